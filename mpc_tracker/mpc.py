@@ -1,0 +1,438 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Linear time-varying MPC on the error model around a reference, solved with OSQP.
+
+The QP is the sparse (non-condensed) form: decision ``z = [e_0 .. e_N, w_0 .. w_{N-1}]`` with
+state errors ``e_k = x_k - x_r,k`` (heading wrapped) and input deviations
+``w_k = u_k - u_r,k``. Its sparsity never changes: each step writes new numbers into the
+equality blocks and the bounds and warm-starts, so the per-step cost is a few vectorised
+numpy calls plus OSQP's own solve. Bounds are on the applied input ``u = w + u_r`` (the
+study bounded ``w``, which lets the robot exceed its steering limit).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+import osqp
+from scipy import sparse
+
+from mpc_tracker.model import (
+    INPUT_SIZE,
+    STATE_SIZE,
+    VehicleGeometry,
+    euler_linearization,
+    euler_step,
+    rk4_linearization,
+    rk4_step,
+    study_linearization,
+    wrap_angle,
+)
+
+
+class MpcStatus(StrEnum):
+    """What the controller did this step."""
+
+    SOLVED = "solved"
+    SOLVED_INACCURATE = "solved_inaccurate"
+    FALLBACK_SHIFTED = "fallback_shifted"  # solver failed: previous plan, shifted
+    FALLBACK_STOP = "fallback_stop"  # solver failed and no plan left: stop
+    INVALID_INPUT = "invalid_input"  # NaN/Inf or malformed state or reference: stop
+
+    @property
+    def is_fallback(self) -> bool:
+        """True when the command did not come from this step's QP solution."""
+        return self not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE)
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """Everything the QP depends on; built from the parameter schema."""
+
+    geometry: VehicleGeometry = VehicleGeometry()
+    horizon_steps: int = 20
+    step_time: float = 0.1
+    speed_limit: float = 2.0
+    steering_limit: float = math.radians(30.0)
+    steering_rate_limit: float = 1.0
+    acceleration_limit: float = 2.0
+    state_weights: tuple[float, float, float] = (10.0, 10.0, 20.0)
+    terminal_weights: tuple[float, float, float] = (300.0, 300.0, 600.0)
+    input_weights: tuple[float, float] = (0.01, 0.01)
+    input_rate_weights: tuple[float, float] = (0.1, 1.0)
+    model: str = "exact"
+    discretization: str = "rk4"
+    solver_max_iterations: int = 4000
+    solver_tolerance: float = 1e-5
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:
+        """Build from (validated) schema values; names the MPC does not use are ignored."""
+        geometry = VehicleGeometry(
+            values["wheelbase"], values["gps_offset_forward"], values["gps_offset_left"]
+        )
+        names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
+        kwargs = {
+            name: tuple(values[name]) if isinstance(values[name], list) else values[name]
+            for name in names
+            if name in values
+        }
+        return cls(geometry=geometry, **kwargs)
+
+    @property
+    def input_lower(self) -> np.ndarray:
+        """Smallest applied input [v (m/s), alpha (rad)]."""
+        return np.array([0.0, -self.steering_limit])
+
+    @property
+    def input_upper(self) -> np.ndarray:
+        """Largest applied input [v (m/s), alpha (rad)]."""
+        return np.array([self.speed_limit, self.steering_limit])
+
+    @property
+    def input_rate_limit(self) -> np.ndarray:
+        """Largest input change per second [m/s^2, rad/s]."""
+        return np.array([self.acceleration_limit, self.steering_rate_limit])
+
+
+@dataclass(frozen=True)
+class MpcResult:
+    """One step's answer: the command, the plan behind it, and how it was obtained."""
+
+    command: np.ndarray  # [v (m/s), alpha (rad)] to apply now
+    predicted_states: np.ndarray  # (N+1, 3) predicted antenna states
+    predicted_inputs: np.ndarray  # (N, 2) planned applied inputs
+    status: MpcStatus
+    solver_status: str
+    iterations: int
+    solve_time_s: float  # OSQP's own time
+    compute_time_s: float  # the whole step: linearise, update, solve, extract
+    message: str = ""
+
+
+def propagate(
+    state: np.ndarray, inputs: np.ndarray, settings: MpcSettings
+) -> np.ndarray:
+    """States ``(len(inputs)+1, 3)`` from applying ``inputs`` with the MPC's discretisation."""
+    step = rk4_step if settings.discretization == "rk4" else euler_step
+    states = np.empty((len(inputs) + 1, STATE_SIZE))
+    states[0] = state
+    for k, control in enumerate(inputs):
+        states[k + 1] = step(states[k], control, settings.geometry, settings.step_time)
+    return states
+
+
+class LtvMpc:
+    """The tracking controller: state and reference horizon in, command out."""
+
+    def __init__(self, settings: MpcSettings) -> None:
+        self.settings = settings
+        n = settings.horizon_steps
+        self._state_count = STATE_SIZE * (n + 1)
+        self._variable_count = self._state_count + INPUT_SIZE * n
+        self._build_constraints()
+        self._build_cost()
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            self._cost_matrix,
+            np.zeros(self._variable_count),
+            self._constraint_matrix,
+            self._lower.copy(),
+            self._upper.copy(),
+            verbose=False,
+            eps_abs=settings.solver_tolerance,
+            eps_rel=settings.solver_tolerance,
+            max_iter=settings.solver_max_iterations,
+            polishing=False,
+            warm_starting=True,
+        )
+        self._last_plan: np.ndarray | None = None
+        self._failures_in_a_row = 0
+
+    # -- QP structure, built once -------------------------------------------------------
+    def _input_column(self, k: int) -> int:
+        return self._state_count + INPUT_SIZE * k
+
+    def _build_constraints(self) -> None:
+        """Rows: initial error, dynamics (N blocks), input bounds (N), input rates (N)."""
+        n = self.settings.horizon_steps
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        values: list[np.ndarray] = []
+
+        def add(row: np.ndarray, col: np.ndarray, value: np.ndarray) -> None:
+            row, col, value = np.broadcast_arrays(row, col, value)
+            rows.append(row.ravel())
+            cols.append(col.ravel())
+            values.append(value.ravel().astype(float))
+
+        # Entries rewritten every step come first, in the order their arrays ravel:
+        # A_k entries (0,2), (1,2) and all six entries of B_k.
+        k = np.arange(n)
+        dyn_row = STATE_SIZE * (k + 1)
+        add(dyn_row[:, None] + np.array([0, 1]), STATE_SIZE * k[:, None] + 2, np.ones((n, 2)))
+        b_rows = dyn_row[:, None, None] + np.arange(STATE_SIZE)[None, :, None]
+        b_cols = self._state_count + INPUT_SIZE * k[:, None, None] + np.arange(INPUT_SIZE)
+        add(b_rows, b_cols, np.ones((n, STATE_SIZE, INPUT_SIZE)))
+        self._dynamic_entry_count = sum(len(v) for v in values)
+        # Constant entries: e_0 = measured error; A_k diagonal (1) and -e_{k+1}.
+        diag = np.arange(self._state_count)
+        add(diag[:STATE_SIZE], diag[:STATE_SIZE], np.ones(STATE_SIZE))
+        block = (STATE_SIZE * k[:, None] + np.arange(STATE_SIZE)).ravel()
+        add(block + STATE_SIZE, block, np.ones(block.size))
+        add(block + STATE_SIZE, block + STATE_SIZE, -np.ones(block.size))
+        # Input bounds on w_k and rate rows w_k - w_{k-1} (w_0 alone: previous command).
+        inputs = np.arange(INPUT_SIZE * n)
+        bound_row0 = self._state_count
+        rate_row0 = bound_row0 + INPUT_SIZE * n
+        add(bound_row0 + inputs, self._state_count + inputs, np.ones(inputs.size))
+        add(rate_row0 + inputs, self._state_count + inputs, np.ones(inputs.size))
+        later = inputs[INPUT_SIZE:]
+        add(rate_row0 + later, self._state_count + later - INPUT_SIZE, -np.ones(later.size))
+        row_count = rate_row0 + INPUT_SIZE * n
+
+        all_rows, all_cols = np.concatenate(rows), np.concatenate(cols)
+        self._entry_values = np.concatenate(values)
+        entry_ids = np.arange(1, all_rows.size + 1, dtype=float)
+        pattern = sparse.coo_matrix(
+            (entry_ids, (all_rows, all_cols)), shape=(row_count, self._variable_count)
+        ).tocsc()
+        # pattern.data[p] names the coo entry stored at CSC position p.
+        self._csc_order = pattern.data.astype(np.int64) - 1
+        pattern.data = self._entry_values[self._csc_order]
+        self._constraint_matrix = pattern
+        self._bound_rows = slice(bound_row0, rate_row0)
+        self._rate_rows = slice(rate_row0, row_count)
+        self._lower = np.zeros(row_count)
+        self._upper = np.zeros(row_count)
+        # Representative numbers for OSQP's scaling at setup.
+        settings = self.settings
+        sample_state = np.array([0.0, 0.0, math.pi / 4.0])
+        sample_input = np.array([settings.speed_limit / 2.0, settings.steering_limit / 2.0])
+        _, a_matrix, b_matrix = self._linearize(
+            np.tile(sample_state, (n + 1, 1)), np.tile(sample_input, (n, 1))
+        )
+        self._write_dynamics(a_matrix, b_matrix)
+        self._constraint_matrix.data = self._entry_values[self._csc_order]
+
+    def _build_cost(self) -> None:
+        """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
+        settings = self.settings
+        n = settings.horizon_steps
+        state_weights = np.tile(settings.state_weights, n + 1).astype(float)
+        state_weights[-STATE_SIZE:] = settings.terminal_weights
+        rate = np.asarray(settings.input_rate_weights, dtype=float)
+        input_weights = np.tile(settings.input_weights, n).astype(float)
+        # Each w_k appears in the rate terms of steps k and k+1 (the last only in step N-1).
+        rate_diag = np.tile(2.0 * rate, n)
+        rate_diag[-INPUT_SIZE:] = rate
+        off_diag = -np.tile(rate, n - 1)
+        input_block = sparse.diags(
+            [input_weights + rate_diag, off_diag, off_diag],
+            [0, INPUT_SIZE, -INPUT_SIZE],
+            shape=(INPUT_SIZE * n, INPUT_SIZE * n),
+        )
+        hessian = sparse.block_diag([sparse.diags(state_weights), input_block])
+        # OSQP minimises 1/2 z'Pz + q'z; the cost is z'Wz + 2 g'z, so P = 2W and q = 2g.
+        self._cost_matrix = sparse.triu(2.0 * hessian, format="csc")
+        self._rate_weights = rate
+
+    # -- per step ----------------------------------------------------------------------
+    def _linearize(
+        self, states: np.ndarray, inputs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Model residual ``F(x_r,k, u_r,k) - x_r,k+1`` and ``(A_k, B_k)`` along the reference.
+
+        The residual keeps the prediction exact along a reference that is not itself a
+        trajectory of the discrete model. The study's formulation has no such term.
+        """
+        settings = self.settings
+        if settings.model == "study":
+            a_matrix, b_matrix = study_linearization(states[:-1], inputs, settings.step_time)
+            return np.zeros((len(inputs), STATE_SIZE)), a_matrix, b_matrix
+        linearize = rk4_linearization if settings.discretization == "rk4" else euler_linearization
+        next_states, a_matrix, b_matrix = linearize(
+            states[:-1], inputs, settings.geometry, settings.step_time
+        )
+        return next_states - states[1:], a_matrix, b_matrix
+
+    def _write_dynamics(self, a_matrix: np.ndarray, b_matrix: np.ndarray) -> None:
+        n = self.settings.horizon_steps
+        self._entry_values[: 2 * n] = a_matrix[:, :2, 2].ravel()
+        self._entry_values[2 * n : self._dynamic_entry_count] = b_matrix.ravel()
+
+    def reset(self) -> None:
+        """Forget the previous plan (e.g. after a new path or a long pause)."""
+        self._last_plan = None
+        self._failures_in_a_row = 0
+
+    def solve(
+        self,
+        state: np.ndarray,
+        reference_states: np.ndarray,
+        reference_inputs: np.ndarray,
+        previous_command: np.ndarray | None = None,
+        elapsed_since_previous: float | None = None,
+    ) -> MpcResult:
+        """Command for ``state`` (3,) tracking ``reference_states`` (N+1, 3), inputs (N, 2).
+
+        ``previous_command`` is the input applied now; the rate limits apply to the change
+        from it over ``elapsed_since_previous`` seconds (default: one step). Never raises:
+        bad numbers or a failed solve give a fallback result with a status and message.
+        """
+        started = time.perf_counter()
+        settings = self.settings
+        n = settings.horizon_steps
+        state = np.asarray(state, dtype=float)
+        reference_states = np.asarray(reference_states, dtype=float)
+        reference_inputs = np.asarray(reference_inputs, dtype=float)
+        problem = self._check_inputs(state, reference_states, reference_inputs, previous_command)
+        if problem:
+            return self._stop(previous_command, MpcStatus.INVALID_INPUT, problem, started)
+
+        ref_states = reference_states.copy()
+        ref_states[:, 2] = np.unwrap(ref_states[:, 2])
+        lower_input, upper_input = settings.input_lower, settings.input_upper
+        if previous_command is None:
+            previous = reference_inputs[0].clip(lower_input, upper_input)
+            first_window = np.full(INPUT_SIZE, np.inf)
+        else:
+            previous = np.clip(previous_command, lower_input, upper_input)
+            elapsed = elapsed_since_previous or settings.step_time
+            first_window = settings.input_rate_limit * max(elapsed, 1e-3)
+
+        residual, a_matrix, b_matrix = self._linearize(ref_states, reference_inputs)
+        self._write_dynamics(a_matrix, b_matrix)
+        lower, upper = self._lower, self._upper
+        initial_error = state - ref_states[0]
+        initial_error[2] = wrap_angle(initial_error[2])
+        lower[:STATE_SIZE] = upper[:STATE_SIZE] = initial_error
+        lower[STATE_SIZE : self._state_count] = upper[STATE_SIZE : self._state_count] = (
+            -residual.ravel()
+        )
+        lower[self._bound_rows] = (lower_input - reference_inputs).ravel()
+        upper[self._bound_rows] = (upper_input - reference_inputs).ravel()
+        input_steps = np.diff(np.vstack((previous, reference_inputs)), axis=0)
+        step_window = settings.input_rate_limit * settings.step_time
+        windows = np.vstack((first_window, np.tile(step_window, (n - 1, 1))))
+        lower[self._rate_rows] = (-windows - input_steps).ravel()
+        upper[self._rate_rows] = (windows - input_steps).ravel()
+        linear_cost = np.zeros(self._variable_count)
+        # Rate term k is (w_k - w_{k-1} + d_k)' S (.) with d_k the reference input step:
+        # its linear part pulls w_k by S d_k and w_{k-1} by -S d_k.
+        rate_pull = self._rate_weights * input_steps
+        gradient = rate_pull.copy()
+        gradient[:-1] -= rate_pull[1:]
+        linear_cost[self._state_count :] = 2.0 * gradient.ravel()
+
+        self._solver.update(
+            q=linear_cost,
+            l=lower,
+            u=upper,
+            Ax=self._entry_values[self._csc_order],
+        )
+        result = self._solver.solve(raise_error=False)
+        status_text = str(result.info.status)
+        accepted = {
+            "solved": MpcStatus.SOLVED,
+            "solved inaccurate": MpcStatus.SOLVED_INACCURATE,
+        }
+        status = accepted.get(status_text)
+        if status is None or result.x is None or not np.all(np.isfinite(result.x)):
+            return self._fallback(previous, status_text, result, started)
+
+        errors = result.x[: self._state_count].reshape(n + 1, STATE_SIZE)
+        deviations = result.x[self._state_count :].reshape(n, INPUT_SIZE)
+        plan = np.clip(reference_inputs + deviations, lower_input, upper_input)
+        if previous_command is not None:
+            plan[0] = np.clip(plan[0], previous - first_window, previous + first_window)
+        self._last_plan = plan
+        self._failures_in_a_row = 0
+        predicted = ref_states + errors  # headings continuous along the reference's branch
+        return MpcResult(
+            command=plan[0].copy(),
+            predicted_states=predicted,
+            predicted_inputs=plan,
+            status=status,
+            solver_status=status_text,
+            iterations=int(result.info.iter),
+            solve_time_s=float(result.info.run_time),
+            compute_time_s=time.perf_counter() - started,
+        )
+
+    def _check_inputs(
+        self,
+        state: np.ndarray,
+        reference_states: np.ndarray,
+        reference_inputs: np.ndarray,
+        previous_command: np.ndarray | None,
+    ) -> str:
+        n = self.settings.horizon_steps
+        if state.shape != (STATE_SIZE,) or not np.all(np.isfinite(state)):
+            return f"state must be 3 finite numbers, got {state!r}"
+        if reference_states.shape != (n + 1, STATE_SIZE):
+            return f"reference states must have shape ({n + 1}, 3), got {reference_states.shape}"
+        if reference_inputs.shape != (n, INPUT_SIZE):
+            return f"reference inputs must have shape ({n}, 2), got {reference_inputs.shape}"
+        if not (np.all(np.isfinite(reference_states)) and np.all(np.isfinite(reference_inputs))):
+            return "reference contains NaN or Inf"
+        if previous_command is not None and not np.all(np.isfinite(previous_command)):
+            return "previous command contains NaN or Inf"
+        return ""
+
+    def _fallback(
+        self, previous: np.ndarray, solver_status: str, result: Any, started: float
+    ) -> MpcResult:
+        """Previous plan shifted by one step per failure, else a stop."""
+        self._failures_in_a_row += 1
+        message = f"OSQP returned '{solver_status}'"
+        plan = self._last_plan
+        if plan is None or self._failures_in_a_row >= len(plan):
+            return self._stop(previous, MpcStatus.FALLBACK_STOP, message, started, solver_status)
+        shifted = np.vstack((plan[self._failures_in_a_row :],
+                             np.repeat(plan[-1:], self._failures_in_a_row, axis=0)))
+        return MpcResult(
+            command=shifted[0].copy(),
+            predicted_states=np.full((len(plan) + 1, STATE_SIZE), np.nan),
+            predicted_inputs=shifted,
+            status=MpcStatus.FALLBACK_SHIFTED,
+            solver_status=solver_status,
+            iterations=int(getattr(result.info, "iter", 0)),
+            solve_time_s=float(getattr(result.info, "run_time", 0.0)),
+            compute_time_s=time.perf_counter() - started,
+            message=message + f"; using the previous plan shifted by {self._failures_in_a_row}",
+        )
+
+    def _stop(
+        self,
+        previous_command: np.ndarray | None,
+        status: MpcStatus,
+        message: str,
+        started: float,
+        solver_status: str = "not run",
+    ) -> MpcResult:
+        """Zero speed, steering held where it is (no jump of the wheels)."""
+        settings = self.settings
+        steering = 0.0
+        if previous_command is not None and np.isfinite(previous_command[1]):
+            steering = float(np.clip(previous_command[1], -settings.steering_limit,
+                                     settings.steering_limit))
+        command = np.array([0.0, steering])
+        n = settings.horizon_steps
+        self._last_plan = None
+        return MpcResult(
+            command=command,
+            predicted_states=np.full((n + 1, STATE_SIZE), np.nan),
+            predicted_inputs=np.tile(command, (n, 1)),
+            status=status,
+            solver_status=solver_status,
+            iterations=0,
+            solve_time_s=0.0,
+            compute_time_s=time.perf_counter() - started,
+            message=message,
+        )

@@ -1,0 +1,202 @@
+# SPDX-License-Identifier: Apache-2.0
+"""One parameter schema for the nodes, the offline command and the YAML files.
+
+Every tunable number is declared once here with its type, default, range and description.
+Nodes declare ROS parameters from it, the CLI validates ``--params`` files against it, and
+ROS 2 parameter files (``/**: ros__parameters: ...``) are read with :func:`load_parameter_file`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ParameterValue = bool | int | float | str | list[float]
+
+
+class ParameterError(ValueError):
+    """A parameter value, name or file that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one parameter."""
+
+    name: str
+    default: ParameterValue
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] = ()
+    length: int | None = None  # for float arrays
+    nodes: tuple[str, ...] = ("controller",)
+    read_only: bool = False
+
+    @property
+    def kind(self) -> type:
+        """Python type of the value: bool, int, float, str or list (of floats)."""
+        return type(self.default)
+
+    def validate(self, value: Any) -> ParameterValue:
+        """Return ``value`` coerced to this parameter's type, or raise ParameterError."""
+        kind = self.kind
+        if kind is list:
+            return self._validate_array(value)
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f"{self.name}: expected true/false, got {value!r}")
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f"{self.name}: expected a string, got {value!r}")
+            if self.choices and value not in self.choices:
+                raise ParameterError(
+                    f"{self.name}: {value!r} is not one of {', '.join(self.choices)}"
+                )
+            return value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParameterError(f"{self.name}: expected a number, got {value!r}")
+        if kind is int:
+            if float(value) != int(value):
+                raise ParameterError(f"{self.name}: expected an integer, got {value!r}")
+            value = int(value)
+        else:
+            value = float(value)
+        self._check_range(value)
+        return value
+
+    def _validate_array(self, value: Any) -> list[float]:
+        if not isinstance(value, list | tuple):
+            raise ParameterError(f"{self.name}: expected a list of numbers, got {value!r}")
+        if self.length is not None and len(value) != self.length:
+            raise ParameterError(
+                f"{self.name}: expected {self.length} numbers, got {len(value)}"
+            )
+        numbers = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, int | float):
+                raise ParameterError(f"{self.name}: {item!r} is not a number")
+            self._check_range(float(item))
+            numbers.append(float(item))
+        return numbers
+
+    def _check_range(self, number: float) -> None:
+        if not math.isfinite(number):
+            raise ParameterError(f"{self.name}: {number!r} is not finite")
+        if self.minimum is not None and number < self.minimum:
+            raise ParameterError(f"{self.name}: {number} is below the minimum {self.minimum}")
+        if self.maximum is not None and number > self.maximum:
+            raise ParameterError(f"{self.name}: {number} is above the maximum {self.maximum}")
+
+
+_VEHICLE = ("controller", "simulator", "path_publisher")
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    # Vehicle geometry (REP-103: metres, radians).
+    ParamSpec("wheelbase", 2.5, "Distance rear axle to front axle L (m)", 0.1, 20.0,
+              nodes=_VEHICLE),
+    ParamSpec("gps_offset_forward", 1.25,
+              "Antenna offset a ahead of the rear-axle centre (m)", -10.0, 10.0, nodes=_VEHICLE),
+    ParamSpec("gps_offset_left", 0.0,
+              "Antenna offset b left of the rear-axle centre (m)", -10.0, 10.0, nodes=_VEHICLE),
+    ParamSpec("steering_limit", math.radians(30.0), "Largest front steering angle |alpha| (rad)",
+              0.01, 1.5, nodes=_VEHICLE),
+    ParamSpec("speed_limit", 2.0, "Largest rear-axle speed v (m/s); the robot drives forward only",
+              0.01, 50.0, nodes=_VEHICLE),
+    ParamSpec("steering_rate_limit", 1.0, "Largest steering rate |d alpha/dt| (rad/s)",
+              0.01, 100.0, nodes=_VEHICLE),
+    ParamSpec("acceleration_limit", 2.0, "Largest |dv/dt| of the commanded speed (m/s^2)",
+              0.01, 100.0, nodes=_VEHICLE),
+    # Controller.
+    ParamSpec("horizon_steps", 20, "Prediction horizon N (steps)", 2, 200),
+    ParamSpec("step_time", 0.1, "Prediction step dt of the MPC (s)", 0.001, 1.0),
+    ParamSpec("state_weights", [10.0, 10.0, 20.0],
+              "Diagonal of Q on the error [x (1/m^2), y (1/m^2), heading (1/rad^2)]", 0.0, 1e6,
+              length=3),
+    ParamSpec("terminal_weights", [300.0, 300.0, 600.0],
+              "Diagonal of the terminal weight on the last predicted error", 0.0, 1e6, length=3),
+    ParamSpec("input_weights", [0.01, 0.01],
+              "Diagonal of R on the input deviation [speed (s^2/m^2), steering (1/rad^2)]",
+              0.0, 1e6, length=2),
+    ParamSpec("input_rate_weights", [0.1, 1.0],
+              "Weight on the change of input between steps [speed, steering]", 0.0, 1e6,
+              length=2),
+    ParamSpec("model", "exact", "Prediction model: exact Jacobians, or the study's printed A, B",
+              choices=("exact", "study")),
+    ParamSpec("discretization", "rk4", "Discretisation of the exact model",
+              choices=("euler", "rk4")),
+    ParamSpec("solver_max_iterations", 4000, "OSQP iteration limit per step", 10, 100000),
+    ParamSpec("solver_tolerance", 1e-5, "OSQP absolute and relative tolerance", 1e-9, 1e-1),
+)
+
+SCHEMA_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}
+
+
+def defaults(node: str | None = None) -> dict[str, ParameterValue]:
+    """Default values, optionally only those a given node declares."""
+    return {
+        spec.name: list(spec.default) if isinstance(spec.default, list) else spec.default
+        for spec in SCHEMA
+        if node is None or node in spec.nodes
+    }
+
+
+def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[str, Any]:
+    """Validate a mapping of overrides; unknown names are an error unless allowed."""
+    checked: dict[str, Any] = {}
+    for name, value in values.items():
+        spec = SCHEMA_BY_NAME.get(name)
+        if spec is None:
+            if allow_unknown:
+                checked[name] = value
+                continue
+            raise ParameterError(f"unknown parameter {name!r}")
+        checked[name] = spec.validate(value)
+    return checked
+
+
+def resolve(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """All parameters: defaults updated with validated overrides."""
+    values: dict[str, Any] = defaults()
+    values.update(validate(overrides or {}))
+    return values
+
+
+def load_parameter_file(path: str | Path, node: str | None = None) -> dict[str, Any]:
+    """Read a ROS 2 parameter YAML file: the ``/**`` section, then the node's own section.
+
+    Sections are ``<node or /**>: ros__parameters: {...}``. Values are validated; names
+    the schema does not know are kept (nodes may have their own), but must be well-formed.
+    """
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ParameterError(f"cannot read parameter file {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ParameterError(f"parameter file {path} is not valid YAML: {error}") from None
+    if not isinstance(document, dict):
+        raise ParameterError(f"parameter file {path} has no '/**: ros__parameters:' section")
+    merged: dict[str, Any] = {}
+    sections = ["/**"] + ([node, f"/{node}"] if node else [])
+    found = False
+    for key in sections:
+        section = document.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or not isinstance(
+            section.get("ros__parameters"), dict
+        ):
+            raise ParameterError(f"{path}: section {key!r} lacks a 'ros__parameters' mapping")
+        merged.update(section["ros__parameters"])
+        found = True
+    if not found:
+        raise ParameterError(
+            f"parameter file {path} has none of the sections {', '.join(map(repr, sections))}"
+        )
+    return validate(merged, allow_unknown=True)

@@ -1,0 +1,166 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The LTV-MPC QP on real OSQP: its solution, its limits, its fallbacks."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mpc_tracker.model import VehicleGeometry, rk4_linearization, wrap_angle
+from mpc_tracker.mpc import LtvMpc, MpcSettings, MpcStatus
+from mpc_tracker.reference import ReferenceRobot
+
+SETTINGS = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+REFERENCE = ReferenceRobot(np.array([-1.0, -1.0, 5.0]), np.array([0.5, math.pi / 9]),
+                           VehicleGeometry())
+
+
+def horizon(settings: MpcSettings = SETTINGS, time: float = 0.0):
+    return REFERENCE.horizon(time, None, settings.horizon_steps, settings.step_time)
+
+
+def condensed_solution(settings, state, ref_states, ref_inputs, previous):
+    """Unconstrained optimum of the same cost, built independently in condensed form."""
+    n = settings.horizon_steps
+    next_states, a_k, b_k = rk4_linearization(ref_states[:-1], ref_inputs, settings.geometry,
+                                              settings.step_time)
+    residual = next_states - ref_states[1:]
+    e0 = state - ref_states[0]
+    e0[2] = wrap_angle(e0[2])
+    # Stack e_1..e_N = Phi e0 + Gamma w + rho.
+    phi = np.zeros((3 * n, 3))
+    gamma = np.zeros((3 * n, 2 * n))
+    rho = np.zeros(3 * n)
+    transition, offset = np.eye(3), np.zeros(3)
+    for k in range(n):
+        transition = a_k[k] @ transition
+        offset = a_k[k] @ offset + residual[k]
+        phi[3 * k:3 * k + 3] = transition
+        rho[3 * k:3 * k + 3] = offset
+        for j in range(k + 1):
+            block = b_k[j]
+            for m in range(j + 1, k + 1):
+                block = a_k[m] @ block
+            gamma[3 * k:3 * k + 3, 2 * j:2 * j + 2] = block
+    q_bar = np.diag(np.r_[np.tile(settings.state_weights, n - 1), settings.terminal_weights])
+    r_bar = np.diag(np.tile(settings.input_weights, n))
+    # Input rates: D w + d with d_0 = u_r,0 - u_prev and d_k = u_r,k - u_r,k-1.
+    diff = np.eye(2 * n) - np.eye(2 * n, k=-2)
+    steps = np.diff(np.vstack((previous, ref_inputs)), axis=0).ravel()
+    s_bar = np.diag(np.tile(settings.input_rate_weights, n))
+    free = phi @ e0 + rho
+    hessian = gamma.T @ q_bar @ gamma + r_bar + diff.T @ s_bar @ diff
+    gradient = gamma.T @ q_bar @ free + diff.T @ s_bar @ steps
+    return np.linalg.solve(hessian, -gradient).reshape(n, 2) + ref_inputs
+
+
+def test_plan_equals_an_independent_condensed_solution_when_no_limit_is_active():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.02, -0.03, 0.01])
+    previous = ref.inputs[0] + np.array([0.01, -0.005])
+    result = mpc.solve(state, ref.states, ref.inputs, previous)
+    assert result.status is MpcStatus.SOLVED
+    expected = condensed_solution(SETTINGS, state, ref.states, ref.inputs, previous)
+    np.testing.assert_allclose(result.predicted_inputs, expected, atol=1e-5)
+
+
+def test_zero_error_gives_the_reference_input_and_the_reference_prediction():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon(time=3.0)
+    result = mpc.solve(ref.states[0], ref.states, ref.inputs, ref.inputs[0])
+    np.testing.assert_allclose(result.command, ref.inputs[0], atol=1e-7)
+    np.testing.assert_allclose(result.predicted_states, ref.states, atol=1e-7)
+
+
+@pytest.mark.parametrize("heading", [0.0, 3.0, -3.1, 12.0, -40.0])
+def test_applied_inputs_stay_within_bounds_and_rates_for_large_errors(heading):
+    settings = MpcSettings(horizon_steps=15)
+    mpc = LtvMpc(settings)
+    ref = REFERENCE.horizon(0.0, None, 15, settings.step_time)
+    state = ref.states[0] + np.array([1.0, 1.0, 0.0])
+    state[2] = heading
+    previous = np.array([0.4, 0.1])
+    result = mpc.solve(state, ref.states, ref.inputs, previous, elapsed_since_previous=0.1)
+    assert not result.status.is_fallback
+    plan = result.predicted_inputs
+    assert np.all(plan >= settings.input_lower - 1e-9)
+    assert np.all(plan <= settings.input_upper + 1e-9)
+    rates = np.abs(np.diff(np.vstack((previous, plan)), axis=0)) / settings.step_time
+    assert np.all(rates <= settings.input_rate_limit + 1e-3)
+
+
+def test_bounds_are_on_the_applied_input_not_on_the_deviation():
+    """The study bounded u - u_r; then the steering could reach u_r + 30 deg."""
+    settings = MpcSettings(horizon_steps=10, steering_rate_limit=100.0)
+    mpc = LtvMpc(settings)
+    ref = horizon(settings)
+    # Far to the right of a left-turning reference: wants far more than 30 deg.
+    state = ref.states[0] + np.array([2.0, -3.0, -0.8])
+    result = mpc.solve(state, ref.states, ref.inputs, None)
+    assert result.command[1] == pytest.approx(settings.steering_limit, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "broken",
+    ["state_nan", "state_inf", "reference_nan", "reference_shape", "previous_nan"],
+)
+def test_bad_numbers_give_a_stop_with_a_reason_never_an_exception(broken):
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state, states, inputs = ref.states[0].copy(), ref.states.copy(), ref.inputs.copy()
+    previous = np.array([0.5, 0.2])
+    if broken == "state_nan":
+        state[0] = np.nan
+    elif broken == "state_inf":
+        state[2] = np.inf
+    elif broken == "reference_nan":
+        states[4, 1] = np.nan
+    elif broken == "reference_shape":
+        states = states[:-2]
+    else:
+        previous = np.array([np.nan, 0.0])
+    result = mpc.solve(state, states, inputs, previous)
+    assert result.status is MpcStatus.INVALID_INPUT
+    assert result.command[0] == 0.0
+    assert result.message
+
+
+def test_solver_failure_shifts_the_previous_plan_then_stops():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    good = mpc.solve(state, ref.states, ref.inputs, ref.inputs[0])
+    assert good.status is MpcStatus.SOLVED
+    # Real OSQP, starved of iterations on a changed problem: it reports failure.
+    mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    commands = []
+    for k in range(1, SETTINGS.horizon_steps + 1):
+        result = mpc.solve(state + 0.05 * k, ref.states, ref.inputs, good.command)
+        assert "maximum iterations" in result.solver_status
+        commands.append((result.status, result.command))
+    for k, (status, command) in enumerate(commands[:-1], start=1):
+        assert status is MpcStatus.FALLBACK_SHIFTED
+        np.testing.assert_allclose(command, good.predicted_inputs[k])
+    status, command = commands[-1]
+    assert status is MpcStatus.FALLBACK_STOP
+    assert command[0] == 0.0
+
+
+def test_first_failure_without_a_plan_stops():
+    settings = MpcSettings(horizon_steps=10, solver_max_iterations=10, solver_tolerance=1e-9)
+    mpc = LtvMpc(settings)
+    ref = horizon(settings)
+    result = mpc.solve(ref.states[0] + 0.5, ref.states, ref.inputs, np.array([0.5, 0.1]))
+    assert result.status is MpcStatus.FALLBACK_STOP
+    assert result.command.tolist() == [0.0, 0.1]
+
+
+def test_the_sparsity_never_changes_between_steps():
+    mpc = LtvMpc(SETTINGS)
+    pattern = mpc._constraint_matrix.indices.copy(), mpc._constraint_matrix.indptr.copy()
+    for time in np.linspace(0.0, 30.0, 7):
+        ref = horizon(time=time)
+        mpc.solve(ref.states[0] + 0.1, ref.states, ref.inputs, ref.inputs[0])
+    np.testing.assert_array_equal(mpc._constraint_matrix.indices, pattern[0])
+    np.testing.assert_array_equal(mpc._constraint_matrix.indptr, pattern[1])

@@ -1,0 +1,56 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Topic names, message types and QoS of a run, shared by the nodes, the recorder and bags.
+
+Names are relative (``odom``, not ``/odom``) so namespaces and remapping work; ``~/`` names
+are private to the publishing node. QoS is described as plain data so the ROS-free bag code
+can write the same ``offered_qos_profiles`` that the nodes offer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """The QoS a topic is offered with (reliability, durability, history depth)."""
+
+    reliable: bool = True
+    transient_local: bool = False
+    depth: int = 10
+
+
+SENSOR = QosSpec(reliable=False, transient_local=False, depth=5)  # accepts any publisher
+COMMAND = QosSpec(reliable=True, transient_local=False, depth=10)  # reaches any subscriber
+LATCHED = QosSpec(reliable=True, transient_local=True, depth=1)  # late joiners get it
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of a run."""
+
+    name: str  # as the node uses it (relative or private)
+    message_type: str  # ROS 2 type name, e.g. nav_msgs/msg/Odometry
+    qos: QosSpec
+    description: str
+
+
+ODOMETRY = TopicSpec("odom", "nav_msgs/msg/Odometry", SENSOR,
+                     "GPS antenna pose (frame map) and twist (frame gps_link)")
+COMMAND_VELOCITY = TopicSpec("cmd_vel", "geometry_msgs/msg/TwistStamped", COMMAND,
+                             "linear.x = v (m/s, rear axle), angular.z = v tan(alpha) / L")
+REFERENCE_PATH = TopicSpec("reference_path", "nav_msgs/msg/Path", LATCHED,
+                           "antenna path; strictly increasing stamps make it a timed trajectory")
+PREDICTED_PATH = TopicSpec("~/predicted_path", "nav_msgs/msg/Path", COMMAND,
+                           "the MPC's predicted antenna positions")
+REFERENCE_HORIZON = TopicSpec("~/reference_horizon", "nav_msgs/msg/Path", COMMAND,
+                              "the reference the MPC tracked this step")
+DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", COMMAND,
+                        "solver status and timing, tracking errors, steering angle")
+GROUND_TRUTH = TopicSpec("~/ground_truth", "nav_msgs/msg/Odometry", COMMAND,
+                         "noise-free antenna odometry from the simulator")
+CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, depth=1),
+                  "simulated time in lockstep mode")
+
+MAP_FRAME = "map"
+ANTENNA_FRAME = "gps_link"

@@ -1,0 +1,98 @@
+# SPDX-License-Identifier: Apache-2.0
+"""package.xml is a valid ament_python manifest that agrees with setup.py and the install tree."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import pytest
+from catkin_pkg.package import parse_package
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = "mpc_tracker"
+
+REQUIRED_EXEC_DEPENDS = {
+    "rclpy",
+    "nav_msgs",
+    "geometry_msgs",
+    "std_msgs",
+    "diagnostic_msgs",
+    "rosgraph_msgs",
+    "python3-numpy",
+}
+
+
+@pytest.fixture(scope="module")
+def manifest():
+    warnings: list[str] = []
+    package = parse_package(str(REPO / "package.xml"), warnings=warnings)
+    package.validate(warnings=warnings)
+    return package
+
+
+def setup_py_constants() -> dict[str, object]:
+    """Module-level literal assignments of setup.py (PACKAGE_NAME, VERSION, NODE_EXECUTABLES)."""
+    tree = ast.parse((REPO / "setup.py").read_text())
+    constants = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign | ast.AnnAssign) and node.value is not None:
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                if isinstance(target, ast.Name):
+                    try:
+                        constants[target.id] = ast.literal_eval(node.value)
+                    except ValueError:
+                        pass
+    return constants
+
+
+def test_manifest_is_format_3_and_validates(manifest):
+    assert manifest.name == PACKAGE
+    assert manifest.package_format == 3
+    assert manifest.licenses == ["Apache-2.0"]
+    assert manifest.maintainers and all(m.email for m in manifest.maintainers)
+
+
+def test_colcon_builds_it_as_ament_python(manifest):
+    assert manifest.get_build_type() == "ament_python"
+
+
+def test_manifest_declares_the_runtime_dependencies(manifest):
+    declared = {dependency.name for dependency in manifest.exec_depends}
+    assert REQUIRED_EXEC_DEPENDS <= declared, REQUIRED_EXEC_DEPENDS - declared
+
+
+def test_manifest_declares_the_test_runner(manifest):
+    assert "python3-pytest" in {dependency.name for dependency in manifest.test_depends}
+
+
+def test_setup_py_name_and_version_match_the_manifest(manifest):
+    constants = setup_py_constants()
+    assert constants["PACKAGE_NAME"] == manifest.name
+    assert constants["VERSION"] == manifest.version
+
+
+def test_ament_resource_marker_exists():
+    assert (REPO / "resource" / PACKAGE).is_file()
+
+
+def test_every_declared_executable_has_its_module():
+    modules = ["cli"] + [f"nodes/{name}" for name in setup_py_constants()["NODE_EXECUTABLES"]]
+    missing = [m for m in modules if not (REPO / PACKAGE / f"{m}.py").is_file()]
+    assert not missing, f"setup.py declares executables whose modules do not exist: {missing}"
+
+
+def test_install_tree_is_an_ament_package(install_prefix):
+    share = install_prefix / "share"
+    assert (share / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
+    assert (share / PACKAGE / "package.xml").is_file()
+
+
+def test_installed_command_runs_with_the_test_interpreter(installed_executable):
+    executable = installed_executable("mpc-tracker")
+    shebang = executable.read_text().splitlines()[0]
+    assert shebang.startswith("#!")
+    # The venv's interpreter: same prefix as the one running the tests.
+    assert Path(shebang[2:].split()[0]).parent == Path(sys.executable).parent

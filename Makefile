@@ -87,11 +87,13 @@ $(BUILD_STAMP): $(PIP_STAMP) $(SOURCES) $(SOURCE_LIST)
 	touch $@
 
 demo: setup
+	source $(VENV)/bin/activate
 	source install/setup.bash
 	$(ROS_LOCAL_ENV)
 	$(VENV_PY) -m mpc_tracker simulate --scenario study3 --out runs/demo
 
 test: setup
+	source $(VENV)/bin/activate
 	source install/setup.bash
 	$(ROS_LOCAL_ENV)
 	$(VENV_PY) -m pytest test -q $(PYTEST_ARGS)

@@ -21,3 +21,33 @@
     discretization: rk4
     solver_max_iterations: 4000
     solver_tolerance: 1.0e-5
+    # ROS nodes. Controller: stop on odometry older than this; path QoS (volatile for Nav2).
+    odom_timeout: 0.5
+    path_durability: transient_local
+    diagnostics_period: 0.1
+    # Simulator: realtime at 50 Hz, or lockstep (publishes /clock, deterministic).
+    mode: realtime
+    rate: 50.0
+    command_timeout: 0.5
+    lockstep_timeout: 5.0
+    stop_after: 0.0
+    initial_x: 0.0
+    initial_y: 0.0
+    initial_yaw: 0.0
+    initial_speed: 0.0
+    initial_steering: 0.0
+    plant_substeps: 10
+    plant_gps_noise_std: 0.0
+    plant_heading_noise_std: 0.0
+    plant_actuation_delay: 0.0
+    plant_steering_time_constant: 0.0
+    plant_speed_scale: 1.0
+    plant_seed: 0
+    ground_truth_log: ""
+    frame_id: map
+    # Path publisher: a study run's reference robot as a timed trajectory, or a track or CSV.
+    scenario: study3
+    path_file: ""
+    trajectory_time_origin: clock
+    trajectory_sample_time: 0.1
+    trajectory_duration: 0.0

@@ -17,6 +17,10 @@ import numpy as np
 STATE_SIZE = 3
 INPUT_SIZE = 2
 
+# Classical Runge-Kutta: where in the step each stage evaluates the slope, and its weight.
+RK4_STAGE_OFFSETS = np.array([0.0, 0.5, 0.5, 1.0])
+RK4_STAGE_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
+
 
 @dataclass(frozen=True)
 class VehicleGeometry:
@@ -30,6 +34,11 @@ class VehicleGeometry:
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Map angles (rad) into [-pi, pi): headings are compared modulo 2 pi everywhere."""
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def heading_rate(control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
+    """Yaw rate ``w = v tan(alpha) / L`` (rad/s) of inputs ``(..., 2)``; no state enters it."""
+    return control[..., 0] * np.tan(control[..., 1]) / geometry.wheelbase
 
 
 def dynamics(state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
@@ -116,22 +125,40 @@ def euler_linearization(
 def rk4_linearization(
     state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Next state and discrete ``(A, B)`` of the RK4 map, by the chain rule through its stages."""
-    identity = np.eye(STATE_SIZE)
-    slope = np.zeros(np.shape(state))
-    dslope_x = np.zeros(np.shape(state) + (3,))
-    dslope_u = np.zeros(np.shape(state) + (2,))
-    sum_slope, sum_x, sum_u = 0.0, 0.0, 0.0
-    for offset, weight in ((0.0, 1.0), (0.5, 2.0), (0.5, 2.0), (1.0, 1.0)):
-        stage_state = state + offset * step_time * slope
-        slope, fx, fu = dynamics_and_jacobians(stage_state, control, geometry)
-        dslope_x = fx @ (identity + offset * step_time * dslope_x)
-        dslope_u = fx @ (offset * step_time * dslope_u) + fu
-        sum_slope = sum_slope + weight * slope
-        sum_x = sum_x + weight * dslope_x
-        sum_u = sum_u + weight * dslope_u
-    scale = step_time / 6.0
-    return state + scale * sum_slope, identity + scale * sum_x, scale * sum_u
+    """Next state and discrete ``(A, B)`` of the RK4 map, by the chain rule through its stages.
+
+    The model keeps the chain rule short. The yaw rate ``w`` depends on the input only, so
+    with the input held over the step, stage ``i`` sees the heading ``phi + c_i dt w`` and the
+    slopes depend on nothing else of the state: all four stages are one vectorised call.
+    With ``J_i = df/dx`` at stage ``i`` (non-zero only in column 2, rows 0 and 1) and
+    ``g = dw/du`` (the last row of ``df/du``, the same at every stage):
+
+        A = I + dt/6 sum_i m_i J_i
+        B = dt/6 sum_i m_i (df/du_i + c_i dt J_i[:, 2] g)
+
+    with RK4 weights ``m = (1, 2, 2, 1)`` and stage offsets ``c = (0, 1/2, 1/2, 1)``.
+    """
+    state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
+    shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
+    stage_count = len(RK4_STAGE_OFFSETS)
+    # One row per stage; the stage positions do not enter the slopes, only the heading does.
+    stage_time = step_time * RK4_STAGE_OFFSETS.reshape((stage_count,) + (1,) * len(shape))
+    stage_states = np.empty((stage_count,) + shape + (STATE_SIZE,))
+    stage_states[...] = state
+    stage_states[..., 2] += stage_time * heading_rate(control, geometry)
+    slopes, jac_state, jac_input = dynamics_and_jacobians(stage_states, control, geometry)
+    # The stage heading moves with the input through c_i dt w: the chain-rule term of B.
+    jac_input += stage_time[..., None, None] * jac_state[..., :, 2:] * jac_input[..., 2:, :]
+    weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
+
+    def weighted_sum(values: np.ndarray) -> np.ndarray:  # over the stage axis
+        return (weights @ values.reshape(stage_count, -1)).reshape(values.shape[1:])
+
+    return (
+        state + weighted_sum(slopes),
+        np.eye(STATE_SIZE) + weighted_sum(jac_state),
+        weighted_sum(jac_input),
+    )
 
 
 def study_linearization(

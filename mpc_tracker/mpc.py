@@ -135,8 +135,15 @@ class LtvMpc:
         n = settings.horizon_steps
         self._state_count = STATE_SIZE * (n + 1)
         self._variable_count = self._state_count + INPUT_SIZE * n
+        self._input_lower = settings.input_lower
+        self._input_upper = settings.input_upper
+        self._input_rate_limit = settings.input_rate_limit
+        # Rate-limit half-widths per step; row 0 is rewritten every step (time since the
+        # previous command), the others are one step's worth.
+        self._rate_windows = np.tile(self._input_rate_limit * settings.step_time, (n, 1))
         self._build_constraints()
         self._build_cost()
+        self._linear_cost = np.zeros(self._variable_count)
         self._solver = osqp.OSQP()
         self._solver.setup(
             self._cost_matrix,
@@ -218,7 +225,6 @@ class LtvMpc:
             np.tile(sample_state, (n + 1, 1)), np.tile(sample_input, (n, 1))
         )
         self._write_dynamics(a_matrix, b_matrix)
-        self._constraint_matrix.data = self._entry_values[self._csc_order]
 
     def _build_cost(self) -> None:
         """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
@@ -262,9 +268,11 @@ class LtvMpc:
         return next_states - states[1:], a_matrix, b_matrix
 
     def _write_dynamics(self, a_matrix: np.ndarray, b_matrix: np.ndarray) -> None:
+        """Write ``(A_k, B_k)`` into the constraint matrix's numbers (its CSC data, in place)."""
         n = self.settings.horizon_steps
         self._entry_values[: 2 * n] = a_matrix[:, :2, 2].ravel()
         self._entry_values[2 * n : self._dynamic_entry_count] = b_matrix.ravel()
+        np.take(self._entry_values, self._csc_order, out=self._constraint_matrix.data)
 
     def reset(self) -> None:
         """Forget the previous plan (e.g. after a new path or a long pause)."""
@@ -296,15 +304,19 @@ class LtvMpc:
             return self._stop(previous_command, MpcStatus.INVALID_INPUT, problem, started)
 
         ref_states = reference_states.copy()
-        ref_states[:, 2] = np.unwrap(ref_states[:, 2])
-        lower_input, upper_input = settings.input_lower, settings.input_upper
+        headings = ref_states[:, 2]
+        if np.any(np.abs(np.diff(headings)) >= math.pi):  # else np.unwrap changes nothing
+            ref_states[:, 2] = np.unwrap(headings)
+        lower_input, upper_input = self._input_lower, self._input_upper
+        windows = self._rate_windows  # rows 1.. are one step's worth of the rate limits
         if previous_command is None:
             previous = reference_inputs[0].clip(lower_input, upper_input)
-            first_window = np.full(INPUT_SIZE, np.inf)
+            windows[0] = np.inf
         else:
             previous = np.clip(previous_command, lower_input, upper_input)
             elapsed = elapsed_since_previous or settings.step_time
-            first_window = settings.input_rate_limit * max(elapsed, 1e-3)
+            windows[0] = self._input_rate_limit * max(elapsed, 1e-3)
+        first_window = windows[0]
 
         residual, a_matrix, b_matrix = self._linearize(ref_states, reference_inputs)
         self._write_dynamics(a_matrix, b_matrix)
@@ -317,24 +329,22 @@ class LtvMpc:
         )
         lower[self._bound_rows] = (lower_input - reference_inputs).ravel()
         upper[self._bound_rows] = (upper_input - reference_inputs).ravel()
-        input_steps = np.diff(np.vstack((previous, reference_inputs)), axis=0)
-        step_window = settings.input_rate_limit * settings.step_time
-        windows = np.vstack((first_window, np.tile(step_window, (n - 1, 1))))
+        # Reference input steps d_k = u_r,k - u_r,k-1, with u_r,-1 the applied input.
+        input_steps = np.empty_like(reference_inputs)
+        input_steps[0] = reference_inputs[0] - previous
+        input_steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
         lower[self._rate_rows] = (-windows - input_steps).ravel()
         upper[self._rate_rows] = (windows - input_steps).ravel()
-        linear_cost = np.zeros(self._variable_count)
-        # Rate term k is (w_k - w_{k-1} + d_k)' S (.) with d_k the reference input step:
-        # its linear part pulls w_k by S d_k and w_{k-1} by -S d_k.
+        # Rate term k is (w_k - w_{k-1} + d_k)' S (.): its linear part pulls w_k by S d_k
+        # and w_{k-1} by -S d_k. The state part of the linear cost stays zero.
         rate_pull = self._rate_weights * input_steps
         gradient = rate_pull.copy()
         gradient[:-1] -= rate_pull[1:]
+        linear_cost = self._linear_cost
         linear_cost[self._state_count :] = 2.0 * gradient.ravel()
 
         self._solver.update(
-            q=linear_cost,
-            l=lower,
-            u=upper,
-            Ax=self._entry_values[self._csc_order],
+            q=linear_cost, l=lower, u=upper, Ax=self._constraint_matrix.data
         )
         result = self._solver.solve(raise_error=False)
         status_text = str(result.info.status)
@@ -373,15 +383,15 @@ class LtvMpc:
         previous_command: np.ndarray | None,
     ) -> str:
         n = self.settings.horizon_steps
-        if state.shape != (STATE_SIZE,) or not np.all(np.isfinite(state)):
+        if state.shape != (STATE_SIZE,) or not np.isfinite(state).all():
             return f"state must be 3 finite numbers, got {state!r}"
         if reference_states.shape != (n + 1, STATE_SIZE):
             return f"reference states must have shape ({n + 1}, 3), got {reference_states.shape}"
         if reference_inputs.shape != (n, INPUT_SIZE):
             return f"reference inputs must have shape ({n}, 2), got {reference_inputs.shape}"
-        if not (np.all(np.isfinite(reference_states)) and np.all(np.isfinite(reference_inputs))):
+        if not (np.isfinite(reference_states).all() and np.isfinite(reference_inputs).all()):
             return "reference contains NaN or Inf"
-        if previous_command is not None and not np.all(np.isfinite(previous_command)):
+        if previous_command is not None and not np.isfinite(previous_command).all():
             return "previous command contains NaN or Inf"
         return ""
 

@@ -51,3 +51,12 @@
     trajectory_time_origin: clock
     trajectory_sample_time: 0.1
     trajectory_duration: 0.0
+    # Paths: cruise speed, lateral/longitudinal limits of the speed profile, off-path limit.
+    path_speed: 2.0
+    lateral_acceleration_limit: 2.0
+    path_acceleration_limit: 1.0
+    path_deceleration_limit: 1.0
+    max_path_distance: 5.0
+    goal_tolerance: 0.1
+    path_resolution: 0.1
+    path_smoothing: 0.0

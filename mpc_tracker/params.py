@@ -206,6 +206,30 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory_duration", 0.0,
               "Length of a published timed trajectory (s; 0: the scenario's duration)",
               0.0, 1e5, nodes=("path_publisher",)),
+    # Paths (issue 3): how a nav_msgs/Path or CSV becomes a reference.
+    ParamSpec("path_speed", 2.0,
+              "Cruise speed of the antenna along a geometric (untimed) path (m/s); the "
+              "profile also keeps the rear-axle speed within speed_limit", 0.01, 50.0),
+    ParamSpec("lateral_acceleration_limit", 2.0,
+              "Largest lateral acceleration on a geometric path, v <= sqrt(a_lat/|kappa|) (m/s^2)",
+              0.01, 100.0),
+    ParamSpec("path_acceleration_limit", 1.0,
+              "Acceleration of the speed profile along a path, and of the start from rest (m/s^2)",
+              0.01, 100.0),
+    ParamSpec("path_deceleration_limit", 1.0,
+              "Deceleration of the speed profile before curves and the end of a path (m/s^2)",
+              0.01, 100.0),
+    ParamSpec("max_path_distance", 5.0,
+              "A robot farther than this from the path (m) is reported and not driven",
+              0.01, 1e6),
+    ParamSpec("goal_tolerance", 0.1,
+              "Distance before the end of an open path (m) at which the goal counts as reached",
+              0.001, 100.0),
+    ParamSpec("path_resolution", 0.1, "Arc-length spacing of the resampled path (m)",
+              0.005, 10.0),
+    ParamSpec("path_smoothing", 0.0,
+              "Bandwidth (m) of the local quadratic smoothing of noisy waypoints (0: none)",
+              0.0, 100.0),
 )
 
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}

@@ -7,12 +7,39 @@ the reference states ``x_r`` (N+1, 3) and inputs ``u_r`` (N, 2) over the horizon
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from mpc_tracker.model import VehicleGeometry, constant_input_trajectory
+from mpc_tracker.params import defaults
+from mpc_tracker.path_geometry import (
+    PathError,
+    PathGeometry,
+    build_geometry,
+    check_waypoints,
+    distance_to_polyline,
+    distinct_points,
+    find_cusp,
+    find_outlier,
+    heading_along,
+    project,
+)
+from mpc_tracker.speed_profile import curvature_speed_cap, speed_profile
+
+__all__ = [
+    "PathError",
+    "PathReference",
+    "PathSettings",
+    "Reference",
+    "ReferenceHorizon",
+    "ReferenceRobot",
+    "TimedPathReference",
+    "path_reference",
+]
 
 
 @dataclass(frozen=True)
@@ -61,3 +88,497 @@ class ReferenceRobot:
             states=self.state_at(times),
             inputs=np.tile(np.asarray(self.control, dtype=float), (steps, 1)),
         )
+
+
+# -- references from paths ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PathSettings:
+    """What a path reference needs from the parameter schema."""
+
+    geometry: VehicleGeometry
+    path_speed: float = 2.0  # m/s, antenna cruise speed
+    speed_limit: float = 2.0  # m/s, rear axle
+    steering_limit: float = math.radians(30.0)  # rad
+    steering_rate_limit: float = 1.0  # rad/s
+    lateral_acceleration_limit: float = 2.0  # m/s^2
+    path_acceleration_limit: float = 1.0  # m/s^2
+    path_deceleration_limit: float = 1.0  # m/s^2
+    max_path_distance: float = 5.0  # m
+    goal_tolerance: float = 0.1  # m
+    path_resolution: float = 0.1  # m
+    path_smoothing: float = 0.0  # m
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:
+        """From schema values (missing names take the schema defaults)."""
+        merged = {**defaults(), **values}
+        geometry = VehicleGeometry(
+            merged["wheelbase"], merged["gps_offset_forward"], merged["gps_offset_left"]
+        )
+        names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
+        return cls(geometry=geometry, **{name: float(merged[name]) for name in names})
+
+
+def secant_inputs(
+    states: np.ndarray,
+    step_time: float,
+    geometry: VehicleGeometry,
+    fallback_steering: np.ndarray,
+) -> np.ndarray:
+    """Constant inputs ``(N, 2)`` that carry each antenna state to the next in ``step_time``.
+
+    A constant input moves the rear axle along an arc of heading change ``dphi``; the chord
+    between the rear-axle positions then has length ``2 r sin(dphi / 2)``. Inverting that
+    gives the speed and steering of each step, so the MPC's model residual
+    ``F(x_r,k, u_r,k) - x_r,k+1`` is only the (second-order) misalignment of the chord.
+    Where the reference does not move the steering is ``fallback_steering`` (N,).
+    """
+    a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
+    phi = states[:, 2]
+    rear_x = states[:, 0] - a * np.cos(phi) + b * np.sin(phi)
+    rear_y = states[:, 1] - a * np.sin(phi) - b * np.cos(phi)
+    chord_x, chord_y = np.diff(rear_x), np.diff(rear_y)
+    turn = np.diff(phi)
+    half = 0.5 * turn
+    mid = phi[:-1] + half
+    chord = np.hypot(chord_x, chord_y)
+    ratio = np.ones_like(half)
+    curved = np.abs(half) > 1e-9
+    ratio[curved] = half[curved] / np.sin(half[curved])
+    arc = chord * ratio
+    forward = chord_x * np.cos(mid) + chord_y * np.sin(mid) >= 0.0
+    speed = np.where(forward, arc / step_time, 0.0)
+    moving = arc > 1e-9
+    steering = np.asarray(fallback_steering, dtype=float).copy()
+    steering[moving] = np.arctan(wheelbase * turn[moving] / arc[moving])
+    return np.stack((speed, steering), axis=1)
+
+
+def _hermite(s: np.ndarray, knots: np.ndarray, xy: np.ndarray, tangent: np.ndarray
+             ) -> np.ndarray:
+    """Positions ``(len(s), 2)`` between samples by cubic Hermite interpolation.
+
+    Uses the samples' unit tangents, so a curve is not cut by chords (a 0.1 m spacing on
+    a 10 m radius would otherwise be off by 0.1 mm).
+    """
+    index = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, len(knots) - 2)
+    width = knots[index + 1] - knots[index]
+    u = np.clip((s - knots[index]) / width, 0.0, 1.0)[:, None]
+    u2, u3 = u * u, u * u * u
+    start, end = xy[index], xy[index + 1]
+    start_slope = np.stack((np.cos(tangent[index]), np.sin(tangent[index])), axis=1)
+    end_slope = np.stack((np.cos(tangent[index + 1]), np.sin(tangent[index + 1])), axis=1)
+    w = width[:, None]
+    return ((2 * u3 - 3 * u2 + 1) * start + (u3 - 2 * u2 + u) * w * start_slope
+            + (-2 * u3 + 3 * u2) * end + (u3 - u2) * w * end_slope)
+
+
+def _stopped(state: np.ndarray, steps: int, **info: Any) -> ReferenceHorizon:
+    """A horizon that holds ``state`` with zero speed (for warnings and the goal)."""
+    held = np.where(np.isfinite(state), state, 0.0)
+    return ReferenceHorizon(
+        states=np.tile(held, (steps + 1, 1)), inputs=np.zeros((steps, 2)), **info
+    )
+
+
+class _PathBase:
+    """Shared by geometric and timed path references: samples, heading, interpolation."""
+
+    def __init__(
+        self,
+        path: PathGeometry,
+        settings: PathSettings,
+        cusp: tuple[float, float] | None,
+        notes: tuple[str, ...],
+    ) -> None:
+        self.path = path
+        self.settings = settings
+        self.heading = heading_along(path, settings.geometry)
+        self.cusp = cusp  # (x, y) where the path would need reversing, or None
+        steering = self.heading.steering
+        infeasible = ~np.isfinite(steering) | (np.abs(steering) > settings.steering_limit)
+        notes = list(notes)
+        if np.any(infeasible):
+            first = int(np.argmax(infeasible))
+            notes.append(
+                f"path curvature {path.curvature[first]:.3f} 1/m at s = {path.s[first]:.1f} m "
+                f"needs more than the steering limit; it will be cut"
+            )
+        limit = settings.steering_limit
+        self._steering = np.clip(np.nan_to_num(steering, nan=0.0), -limit, limit)
+        self.notes = tuple(notes)
+
+    @property
+    def closed(self) -> bool:
+        """Whether the path loops."""
+        return self.path.closed
+
+    def _sample(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(len(s), 3)`` and steady steering at arc lengths ``s`` (laps unrolled)."""
+        path, length = self.path, self.path.length
+        if path.closed:
+            laps = np.floor(s / length)
+            local = s - laps * length
+            turn = self.heading.heading[-1] - self.heading.heading[0]
+        else:
+            laps = np.zeros_like(s)
+            local = np.clip(s, 0.0, length)
+            turn = 0.0
+        states = np.empty((len(s), 3))
+        states[:, :2] = _hermite(local, path.s, path.xy, path.tangent)
+        states[:, 2] = np.interp(local, path.s, self.heading.heading) + laps * turn
+        return states, np.interp(local, path.s, self._steering)
+
+    def _horizon_at(self, s: np.ndarray, step_time: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference states at arc lengths ``s`` (N+1,) and the inputs between them."""
+        states, steering = self._sample(s)
+        inputs = secant_inputs(states, step_time, self.settings.geometry, steering[:-1])
+        settings = self.settings
+        np.clip(inputs[:, 0], 0.0, settings.speed_limit, out=inputs[:, 0])
+        np.clip(inputs[:, 1], -settings.steering_limit, settings.steering_limit,
+                out=inputs[:, 1])
+        return states, inputs
+
+    def cross_track_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere)."""
+        return distance_to_polyline(self.path.xy, points)
+
+    def _cusp_message(self) -> str:
+        x, y = self.cusp if self.cusp is not None else (math.nan, math.nan)
+        return (
+            f"path needs reversing at ({x:.2f}, {y:.2f}) m, s = {self.path.length:.2f} m; "
+            "the robot drives forward only: stopped at the cusp"
+        )
+
+
+class PathReference(_PathBase):
+    """A geometric path driven at a speed profile: the reference starts where the robot is.
+
+    Each horizon starts at the robot's progress (the nearest point of the path, searched in
+    a window ahead of the previous progress so self-crossing paths never jump branches) and
+    runs ahead at the profile speed, ramped up from rest at ``path_acceleration_limit``
+    after a start or a stop. Open paths end at rest (goal reached); closed paths loop.
+    """
+
+    SEARCH_BEHIND_M = 1.0  # how far progress may go back (noise, a robot backing off)
+    SEARCH_AHEAD_M = 2.0  # plus the distance drivable since the previous call
+
+    def __init__(
+        self,
+        path: PathGeometry,
+        settings: PathSettings,
+        speeds: np.ndarray | None = None,
+        cusp: tuple[float, float] | None = None,
+        notes: tuple[str, ...] = (),
+    ) -> None:
+        super().__init__(path, settings, cusp, notes)
+        heading = self.heading
+        ratio = np.maximum(heading.speed_ratio, 1e-3)
+        caps = [
+            curvature_speed_cap(path.curvature, settings.lateral_acceleration_limit),
+            settings.speed_limit / ratio,  # rear-axle speed within its limit
+        ]
+        # Steering changes no faster than the steering-rate limit allows (with a margin).
+        steering_slope = np.abs(np.gradient(self._steering, path.s))
+        with np.errstate(divide="ignore"):
+            caps.append(np.where(steering_slope > 1e-9,
+                                 0.8 * settings.steering_rate_limit / steering_slope, np.inf))
+        if speeds is not None:
+            caps.append(speeds)
+        self.speed = speed_profile(
+            path.s,
+            settings.path_speed,
+            np.min(np.vstack(caps), axis=0),
+            settings.path_acceleration_limit,
+            settings.path_deceleration_limit,
+            closed=path.closed,
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget progress: the next horizon searches the whole path and ramps up from rest."""
+        self._progress: float | None = None  # unrolled arc length (m), laps included
+        self._last_time: float | None = None
+        self._ramp_start: float | None = None
+
+    @property
+    def progress_m(self) -> float:
+        """Arc length reached (m), laps included; NaN before the first horizon."""
+        return math.nan if self._progress is None else self._progress
+
+    def _speed_at(self, s: np.ndarray) -> np.ndarray:
+        local = np.mod(s, self.path.length) if self.path.closed else s
+        return np.interp(local, self.path.s, self.speed)
+
+    def _search(self, point: np.ndarray, heading: float, low: float, high: float
+                ) -> tuple[float, float]:
+        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance)."""
+        path = self.path
+        segments = len(path.s) - 1
+        step = path.length / segments
+        first = int(math.floor(low / step))
+        last = int(math.ceil(high / step))
+        if not path.closed:
+            first, last = max(first, 0), min(max(last, first + 1), segments)
+            arc, distance, _ = project(path.xy, path.s, point, first, last)
+            return arc, distance
+        count = last - first
+        index = np.arange(first, last) % segments
+        xy = np.vstack((path.xy[index], path.xy[(index[-1] + 1) % segments][None]))
+        s = first * step + step * np.arange(count + 1)
+        arc, distance, _ = project(xy, s, point, 0, count)
+        return arc, distance
+
+    def _global_search(self, point: np.ndarray, heading: float) -> tuple[float, float]:
+        """Nearest point of the whole path, preferring where the path heads like the robot."""
+        path = self.path
+        start, direction = path.xy[:-1], np.diff(path.xy, axis=0)
+        length_sq = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-18)
+        fraction = np.clip(np.einsum("ij,ij->i", point - start, direction) / length_sq, 0, 1)
+        distance = np.hypot(*(point - start - fraction[:, None] * direction).T)
+        aligned = np.cos(self.heading.heading[:-1] - heading) > 0.0
+        penalised = distance + np.where(aligned, 0.0, self.settings.max_path_distance)
+        best = int(np.argmin(penalised))
+        return float(path.s[best] + fraction[best] * (path.s[best + 1] - path.s[best])), float(
+            distance[best]
+        )
+
+    def _locate(self, time: float, state: np.ndarray) -> tuple[float, float]:
+        point, heading = state[:2], float(state[2])
+        if self._progress is None:
+            return self._global_search(point, heading)
+        elapsed = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
+        reach = self.SEARCH_AHEAD_M + 1.5 * self.settings.speed_limit * elapsed
+        low, high = self._progress - self.SEARCH_BEHIND_M, self._progress + reach
+        arc, distance = self._search(point, heading, low, high)
+        if distance > self.settings.max_path_distance:
+            # Far from where it was: only a robot moved elsewhere gets here; look everywhere.
+            found, found_distance = self._global_search(point, heading)
+            if found_distance <= self.settings.max_path_distance:
+                laps = math.floor(self._progress / self.path.length) if self.closed else 0
+                return found + laps * self.path.length, found_distance
+        return arc, distance
+
+    def horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        """Reference from the robot's progress ahead along the path; never raises."""
+        try:
+            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
+        except Exception as error:  # noqa: BLE001 - the control loop must get an answer
+            return _stopped(np.zeros(3), steps,
+                            warning=f"path reference failed: {type(error).__name__}: {error}")
+
+    def _horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        settings = self.settings
+        if state.shape != (3,) or not np.all(np.isfinite(state)):
+            return _stopped(np.zeros(3), steps, progress_m=self.progress_m,
+                            warning=f"robot state must be 3 finite numbers, got {state!r}")
+        arc, distance = self._locate(time, state)
+        if distance > settings.max_path_distance:
+            self._ramp_start = None
+            self._last_time = time
+            return _stopped(state, steps, progress_m=self.progress_m, warning=(
+                f"robot is {distance:.2f} m from the path (max_path_distance "
+                f"{settings.max_path_distance:g} m): not driving"))
+        self._progress, self._last_time = arc, time
+        if self._ramp_start is None:
+            self._ramp_start = time
+        length = self.path.length
+        if not self.closed and arc >= length - settings.goal_tolerance:
+            end_state, _ = self._sample(np.array([length]))
+            if self.cusp is not None:
+                return _stopped(end_state[0], steps, progress_m=arc,
+                                warning=self._cusp_message())
+            return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
+        s = np.empty(steps + 1)
+        s[0] = arc
+        ramp_rate = settings.path_acceleration_limit
+        for k in range(steps):
+            elapsed = time + k * step_time - self._ramp_start
+            start_speed = min(float(self._speed_at(s[k : k + 1])[0]), ramp_rate * elapsed)
+            middle = s[k] + 0.5 * step_time * start_speed
+            mid_speed = min(float(self._speed_at(np.array([middle]))[0]),
+                            ramp_rate * (elapsed + 0.5 * step_time))
+            s[k + 1] = s[k] + step_time * mid_speed
+            if not self.closed and s[k + 1] > length:
+                s[k + 1] = length
+        states, inputs = self._horizon_at(s, step_time)
+        return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc)
+
+    def state_at(self, times: np.ndarray) -> np.ndarray:
+        """Where a robot driving the profile exactly from the start at t = 0 would be."""
+        times = np.asarray(times, dtype=float)
+        s = np.zeros(len(times))
+        position, clock, dt = 0.0, 0.0, 0.01
+        ramp = self.settings.path_acceleration_limit
+        for i, target in enumerate(times):
+            while clock < target - 1e-12:
+                step = min(dt, target - clock)
+                speed = min(float(self._speed_at(np.array([position]))[0]), ramp * clock)
+                middle = position + 0.5 * step * speed
+                speed = min(float(self._speed_at(np.array([middle]))[0]), ramp * (clock + step / 2))
+                position += step * speed
+                if not self.closed:
+                    position = min(position, self.path.length)
+                clock += step
+            s[i] = position
+        return self._sample(s)[0]
+
+
+class TimedPathReference(_PathBase):
+    """A time-stamped path: track where the reference is at each time (the study's case).
+
+    Stamps are on the clock ``horizon(time, ...)`` is called with. Before the first stamp the
+    reference waits at the first pose; after the last it holds the last pose, and the goal is
+    reached once the robot has come within ``goal_tolerance`` of the end along the path.
+    """
+
+    def __init__(
+        self,
+        path: PathGeometry,
+        settings: PathSettings,
+        stamps: np.ndarray,
+        stamp_s: np.ndarray,
+        cusp: tuple[float, float] | None = None,
+        notes: tuple[str, ...] = (),
+    ) -> None:
+        super().__init__(path, settings, cusp, notes)
+        self.stamps = np.asarray(stamps, dtype=float)
+        self.stamp_s = np.minimum(np.maximum.accumulate(np.asarray(stamp_s, dtype=float)),
+                                  path.length)
+
+    @property
+    def end_time(self) -> float:
+        """Stamp of the last pose (s)."""
+        return float(self.stamps[-1])
+
+    def _arc_at(self, times: np.ndarray) -> np.ndarray:
+        return np.interp(times, self.stamps, self.stamp_s)
+
+    def state_at(self, times: np.ndarray) -> np.ndarray:
+        """Reference antenna states ``(len(times), 3)`` at the given times (s)."""
+        return self._sample(self._arc_at(np.asarray(times, dtype=float)))[0]
+
+    def horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        """Reference at ``time + k step_time``; never raises."""
+        try:
+            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
+        except Exception as error:  # noqa: BLE001 - the control loop must get an answer
+            return _stopped(np.zeros(3), steps,
+                            warning=f"path reference failed: {type(error).__name__}: {error}")
+
+    def _horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        settings = self.settings
+        s = self._arc_at(time + step_time * np.arange(steps + 1))
+        if state.shape != (3,) or not np.all(np.isfinite(state)):
+            return _stopped(np.zeros(3), steps, progress_m=float(s[0]),
+                            warning=f"robot state must be 3 finite numbers, got {state!r}")
+        states, inputs = self._horizon_at(s, step_time)
+        distance = float(np.hypot(*(state[:2] - states[0, :2])))
+        if distance > settings.max_path_distance:
+            return _stopped(state, steps, progress_m=float(s[0]), warning=(
+                f"robot is {distance:.2f} m from where the timed reference is now "
+                f"(max_path_distance {settings.max_path_distance:g} m): not driving"))
+        if time >= self.end_time:
+            end = states[0]
+            along = (state[0] - end[0]) * math.cos(end[2]) + (state[1] - end[1]) * math.sin(
+                end[2])
+            if along >= -settings.goal_tolerance:
+                if self.cusp is not None:
+                    return _stopped(end, steps, progress_m=float(s[0]),
+                                    warning=self._cusp_message())
+                return _stopped(end, steps, progress_m=float(s[0]), goal_reached=True)
+        return ReferenceHorizon(states=states, inputs=inputs, progress_m=float(s[0]))
+
+
+def path_reference(
+    poses: np.ndarray,
+    stamps: np.ndarray | None,
+    values: Mapping[str, Any],
+    speeds: np.ndarray | None = None,
+) -> PathReference | TimedPathReference:
+    """The reference for a path of antenna poses, as a nav_msgs/Path carries them.
+
+    ``poses`` (K, 3) are [x (m), y (m), yaw (rad)] with yaw NaN where unknown; ``stamps``
+    (K,) in seconds or None; ``values`` the resolved parameters; ``speeds`` (K,) optional
+    speed limits per pose (m/s, from a CSV). Strictly increasing stamps make a timed
+    trajectory (:class:`TimedPathReference`), anything else a geometric path driven at a
+    speed profile (:class:`PathReference`).
+
+    The reference heading is not the pose yaw: it is the heading a forward-driving vehicle
+    needs for its antenna to move along the path (see :func:`heading_along`). Known yaws
+    only mark reverse segments. The path ends at its first cusp (where it would need
+    reversing); the robot stops there with a warning.
+
+    Raises:
+        PathError: empty path, one pose, all poses identical, NaN/Inf positions or stamps
+            given but malformed, coordinates beyond 1e7 m (not a map position), or a lone
+            pose far off its neighbours (a spike of more than 50 m). A path that is merely
+            far from the robot is accepted; its horizons then warn and stop.
+    """
+    settings = PathSettings.from_parameters(values)
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] not in (2, 3):
+        raise PathError(f"poses must have shape (K, 3) [x, y, yaw], got {poses.shape}")
+    xy = check_waypoints(poses[:, :2])
+    yaw = poses[:, 2] if poses.shape[1] == 3 else np.full(len(poses), np.nan)
+    spike = find_outlier(xy)
+    if spike is not None:
+        raise PathError(
+            f"pose {spike} at ({xy[spike, 0]:.4g}, {xy[spike, 1]:.4g}) m is far off its "
+            "neighbours (a spike): refusing the path"
+        )
+    timed = False
+    if stamps is not None:
+        stamps = np.asarray(stamps, dtype=float)
+        if stamps.shape != (len(poses),):
+            raise PathError(f"stamps must have shape ({len(poses)},), got {stamps.shape}")
+        timed = bool(np.all(np.isfinite(stamps)) and np.all(np.diff(stamps) > 0.0))
+    keep = distinct_points(xy)
+    notes: list[str] = []
+    cusp_index = find_cusp(xy[keep], yaw[keep])
+    cusp = None
+    if cusp_index is not None:
+        cusp = (float(xy[keep[cusp_index], 0]), float(xy[keep[cusp_index], 1]))
+        notes.append(f"path needs reversing at pose {int(keep[cusp_index])}; it ends there")
+        last_pose = int(keep[cusp_index])
+        if cusp_index < 1:
+            raise PathError("path starts by reversing: the robot drives forward only")
+        xy, yaw = xy[: last_pose + 1], yaw[: last_pose + 1]
+        stamps = stamps[: last_pose + 1] if stamps is not None else None
+        speeds = speeds[: last_pose + 1] if speeds is not None else None
+        check_waypoints(xy)
+    if timed:
+        path = build_geometry(xy, settings.path_resolution, settings.path_smoothing, closed=False)
+        stamp_s = _arc_length_of_waypoints(xy, path)
+        return TimedPathReference(path, settings, stamps, stamp_s, cusp, tuple(notes))
+    path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
+                          closed=False if cusp is not None else None)
+    speed_caps = None
+    if speeds is not None:
+        speeds = np.asarray(speeds, dtype=float)
+        if speeds.shape != (len(xy),) or not np.all(np.isfinite(speeds)) or np.any(speeds < 0):
+            raise PathError("path speeds must be one finite, non-negative number per pose")
+        speed_caps = np.interp(path.s, _arc_length_of_waypoints(xy, path), speeds)
+    return PathReference(path, settings, speed_caps, cusp, tuple(notes))
+
+
+def _arc_length_of_waypoints(xy: np.ndarray, path: PathGeometry) -> np.ndarray:
+    """Arc length (m) along ``path`` of each waypoint (nearest foot, searched in order)."""
+    result = np.empty(len(xy))
+    segment = 0
+    last = len(path.s) - 1
+    for i, point in enumerate(xy):
+        window_end = min(segment + 400, last)
+        arc, _, segment = project(path.xy, path.s, point, segment, max(window_end, segment + 1))
+        result[i] = arc
+    return np.maximum.accumulate(result)

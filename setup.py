@@ -17,9 +17,9 @@ VERSION = "0.1.0"  # keep equal to <version> in package.xml (test/test_package_x
 # mpc_tracker.nodes.NAME:main, so `ros2 run mpc_tracker NAME` starts it.
 # Adding a node is one line here (and its module mpc_tracker/nodes/NAME.py).
 NODE_EXECUTABLES: list[str] = [
-    # "controller",
-    # "simulator",
-    # "path_publisher",
+    "controller",
+    "simulator",
+    "path_publisher",
     # "recorder",
     # "replay",
 ]

@@ -1,0 +1,314 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The controller node: odometry and a reference path in, one command per odometry out.
+
+A page of glue around :class:`~mpc_tracker.tracker.MpcTracker`. Time is the odometry's stamp
+(sim time under ``use_sim_time``), so the decisions are the offline loop's. What it refuses,
+always with a stop command (speed 0, steering held), a throttled log line and diagnostics:
+
+- odometry with NaN/Inf, or older than ``odom_timeout`` by the node's clock (WARN);
+- a path in another frame than the odometry: there is no TF here (ERROR);
+- a path the core rejects (empty, one pose, degenerate, ...) (WARN).
+
+Before any path has arrived it does not command at all. The MPC's own failures give the
+core's fallback command and a WARN/ERROR diagnostic. Parameter changes are validated when set
+and take effect at the next odometry; SIGINT/SIGTERM send a final stop command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMessage
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+
+from mpc_tracker.model import wrap_angle
+from mpc_tracker.mpc import LtvMpc, MpcSettings, MpcStatus
+from mpc_tracker.nodes.conversions import (
+    command_message,
+    diagnostics_message,
+    odometry_motion,
+    odometry_state,
+    path_arrays,
+    path_message,
+    qos_profile,
+    stamp_seconds,
+)
+from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.reference import PathError, path_reference
+from mpc_tracker.topics import (
+    COMMAND_VELOCITY,
+    DIAGNOSTICS,
+    ODOMETRY,
+    PREDICTED_PATH,
+    REFERENCE_HORIZON,
+    REFERENCE_PATH,
+)
+from mpc_tracker.tracker import MpcTracker, TrackingStep
+
+LOG_REPEAT = 2.0  # s between repeats of the same warning
+IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often; odometry watchdog
+
+# Diagnostic level of each tracking status.
+STATUS_LEVELS = {
+    MpcStatus.SOLVED.value: "ok",
+    MpcStatus.SOLVED_INACCURATE.value: "warn",
+    MpcStatus.FALLBACK_SHIFTED.value: "warn",
+    MpcStatus.FALLBACK_STOP.value: "error",
+    MpcStatus.INVALID_INPUT.value: "error",
+    "reference_warning": "warn",
+    "goal_reached": "ok",
+}
+
+
+class Controller(Node):
+    """LTV-MPC tracking of the GPS antenna point."""
+
+    def __init__(self) -> None:
+        super().__init__("controller")
+        self.parameters = NodeParameters(self, "controller")
+        values = self.parameters.values
+        self.settings = MpcSettings.from_parameters(values)
+        self.tracker = MpcTracker(self.settings)
+        self.path: PathMessage | None = None
+        self.path_problem = ""  # why the last path was refused
+        self.started = False  # rate limits start from the first accepted odometry's motion
+        self.command = np.zeros(2)  # last command sent [v, alpha]
+        self.fallback_count = 0
+        self._answered: tuple[tuple, TwistStamped] | None = None  # last odometry key, reply
+        self._last_odometry_ns: int | None = None
+        self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
+        self._diagnostics_sent_ns: int | None = None
+        self._diagnostics_sent_wall = 0.0
+        self._logged: dict[str, float] = {}
+
+        self.command_publisher = self.create_publisher(
+            TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos)
+        )
+        self.predicted_publisher = self.create_publisher(
+            PathMessage, PREDICTED_PATH.name, qos_profile(PREDICTED_PATH.qos)
+        )
+        self.horizon_publisher = self.create_publisher(
+            PathMessage, REFERENCE_HORIZON.name, qos_profile(REFERENCE_HORIZON.qos)
+        )
+        self.diagnostics_publisher = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos)
+        )
+        latched = values["path_durability"] == "transient_local"
+        self.create_subscription(
+            PathMessage, REFERENCE_PATH.name, self._on_path,
+            qos_profile(REFERENCE_PATH.qos, transient_local=latched),
+        )
+        self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
+                                 qos_profile(ODOMETRY.qos))
+        self.create_timer(IDLE_PERIOD, self._on_idle,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # -- inputs --------------------------------------------------------------------------
+    def _on_path(self, msg: PathMessage) -> None:
+        self.path = msg
+        self._use_path()
+
+    def _use_path(self) -> None:
+        """Build the reference from the last path with the current parameters."""
+        msg = self.path
+        poses, stamps = path_arrays(msg)
+        try:
+            reference = path_reference(poses, stamps, self.parameters.values)
+        except PathError as error:
+            self.path_problem = str(error)
+            self.tracker.set_reference(None)
+            self._log("warn", f"reference path refused, not driving: {error}")
+            return
+        self.path_problem = ""
+        self.tracker.set_reference(reference)
+        kind = "timed trajectory" if stamps is not None else "path"
+        self.get_logger().info(
+            f"new {kind}: {len(poses)} poses in frame '{msg.header.frame_id}'"
+        )
+
+    def _take_parameter_changes(self) -> None:
+        """Apply accepted parameter changes: new MPC settings, the path rebuilt with them."""
+        changes = self.parameters.take_changes()
+        if not changes:
+            return
+        self.settings = MpcSettings.from_parameters(self.parameters.values)
+        # The tracker keeps its last command and time, so rate limits continue smoothly.
+        self.tracker.settings = self.settings
+        self.tracker.mpc = LtvMpc(self.settings)
+        if self.path is not None:
+            self._use_path()
+        self.get_logger().info(
+            "parameters applied: " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))
+        )
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        pose = msg.pose.pose.position
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
+               pose.x, pose.y)
+        if self._answered is not None and self._answered[0] == key:
+            self.command_publisher.publish(self._answered[1])  # the same odometry, re-sent
+            return
+        self._last_odometry_ns = self.get_clock().now().nanoseconds
+        self._take_parameter_changes()
+        if self.path is None:
+            self._log("warn", "waiting for reference_path: not commanding")
+            self._report("warn", "waiting for reference_path: not commanding", {})
+            return
+        state = odometry_state(msg)
+        refusal = self._refusal(msg, state)
+        if refusal is not None:
+            self._stop(msg, key, *refusal)
+            return
+        if not self.started:
+            self.tracker.start_from(odometry_motion(msg, self.settings.geometry))
+            self.started = True
+        step = self.tracker.step(stamp_seconds(msg.header.stamp), state)
+        self._send(step.command, msg, key)
+        self._publish_plan(step, msg)
+        self._report_step(step, state)
+
+    def _refusal(self, msg: Odometry, state: np.ndarray) -> tuple[str, str] | None:
+        """(level, reason) when this odometry must not be driven on."""
+        if not np.all(np.isfinite(state)):
+            return "warn", f"odometry contains NaN or Inf: {state.tolist()}"
+        age = (self.get_clock().now().nanoseconds * 1e-9) - stamp_seconds(msg.header.stamp)
+        timeout = self.parameters.values["odom_timeout"]
+        if age > timeout:
+            return "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
+        path_frame, odom_frame = self.path.header.frame_id, msg.header.frame_id
+        if path_frame != odom_frame:
+            return "error", (
+                f"path frame '{path_frame}' differs from odometry frame '{odom_frame}' "
+                "(no TF here): refusing the path"
+            )
+        if self.path_problem:
+            return "warn", f"reference path refused: {self.path_problem}"
+        return None
+
+    # -- outputs -------------------------------------------------------------------------
+    def _send(self, command: np.ndarray, odometry: Odometry | None, key: tuple | None) -> None:
+        stamp = odometry.header.stamp if odometry else self.get_clock().now().to_msg()
+        frame = odometry.child_frame_id if odometry else ""
+        reply = command_message(command, self.settings.geometry.wheelbase, stamp, frame)
+        self.command_publisher.publish(reply)
+        self.command = np.asarray(command, dtype=float)
+        if key is not None:
+            self._answered = (key, reply)
+
+    def _stop(self, msg: Odometry | None, key: tuple | None, level: str, reason: str) -> None:
+        command = np.array([0.0, self.command[1]])
+        self._send(command, msg, key)
+        self.tracker.start_from(command)  # rate limits restart from standstill
+        self._log(level, reason)
+        self._report(level, reason, {"status": "stopped", "speed_mps": 0.0,
+                                     "steering_angle_rad": float(command[1])})
+
+    def _publish_plan(self, step: TrackingStep, odometry: Odometry) -> None:
+        frame, stamp = odometry.header.frame_id, odometry.header.stamp
+        dt = self.settings.step_time
+        start = stamp_seconds(stamp)
+        if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
+            states = step.mpc.predicted_states
+            self.predicted_publisher.publish(path_message(
+                states, frame, stamp, start + dt * np.arange(len(states))))
+        if step.reference is not None:
+            states = step.reference.states
+            self.horizon_publisher.publish(path_message(
+                states, frame, stamp, start + dt * np.arange(len(states))))
+
+    def _report_step(self, step: TrackingStep, state: np.ndarray) -> None:
+        result, horizon = step.mpc, step.reference
+        if result is not None and result.status.is_fallback:
+            self.fallback_count += 1
+        values: dict[str, Any] = {
+            "status": step.status,
+            "speed_mps": float(step.command[0]),
+            "steering_angle_rad": float(step.command[1]),
+            "fallback_count": self.fallback_count,
+        }
+        if result is not None:
+            values.update(
+                solver_status=result.solver_status,
+                iterations=result.iterations,
+                solve_time_ms=1e3 * result.solve_time_s,
+                compute_time_ms=1e3 * result.compute_time_s,
+            )
+        if horizon is not None:
+            ref = horizon.states[0]
+            dx, dy = state[0] - ref[0], state[1] - ref[1]
+            values.update(
+                cross_track_error_m=-math.sin(ref[2]) * dx + math.cos(ref[2]) * dy,
+                heading_error_rad=float(wrap_angle(state[2] - ref[2])),
+                progress_m=horizon.progress_m,
+            )
+        level = STATUS_LEVELS.get(step.status, "warn")
+        message = step.message or "tracking"
+        if level != "ok":
+            self._log(level, f"{step.status}: {message}")
+        self._report(level, message, values)
+
+    def _report(self, level: str, message: str, values: dict[str, Any]) -> None:
+        """Keep the latest status; publish it unless one went out within diagnostics_period."""
+        self._diagnostics = (level, message, {"fallback_count": self.fallback_count, **values})
+        now = self.get_clock().now().nanoseconds
+        period = self.parameters.values["diagnostics_period"]
+        if self._diagnostics_sent_ns is None or (
+            now - self._diagnostics_sent_ns >= period * 1e9 - 1e3
+            or now < self._diagnostics_sent_ns  # the clock jumped back (sim time restarted)
+        ):
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        level, message, values = self._diagnostics
+        now = self.get_clock().now()
+        self.diagnostics_publisher.publish(diagnostics_message(
+            f"{self.get_fully_qualified_name()}: tracking", "mpc_tracker", level, message,
+            values, now.to_msg(),
+        ))
+        self._diagnostics_sent_ns = now.nanoseconds
+        self._diagnostics_sent_wall = time.monotonic()
+
+    def _log(self, level: str, text: str) -> None:
+        """Log ``text`` when it is new or was last logged LOG_REPEAT seconds ago."""
+        now = time.monotonic()
+        if now - self._logged.get(text, -math.inf) < LOG_REPEAT:
+            return
+        self._logged = {k: t for k, t in self._logged.items() if now - t < LOG_REPEAT}
+        self._logged[text] = now
+        logger = self.get_logger()
+        (logger.error if level == "error" else logger.warning)(text)
+
+    def _on_idle(self) -> None:
+        """Odometry watchdog (stop once it is older than odom_timeout); diagnostics >= 1 Hz."""
+        last = self._last_odometry_ns
+        timeout = self.parameters.values["odom_timeout"]
+        if last is not None and self.command[0] != 0.0 and (
+            self.get_clock().now().nanoseconds - last > timeout * 1e9
+        ):
+            self._stop(None, None, "warn", f"no odometry for more than {timeout:g} s: stopping")
+        if time.monotonic() - self._diagnostics_sent_wall >= IDLE_PERIOD:
+            self._publish_diagnostics()
+
+    def finish(self) -> None:
+        """Final stop command, delivered before the node goes."""
+        self._send(np.array([0.0, self.command[1]]), None, None)
+        self.command_publisher.wait_for_all_acked(Duration(seconds=1.0))
+        self.get_logger().info("sent the final stop command")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run mpc_tracker controller``."""
+    return run_node(Controller, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+# SPDX-License-Identifier: Apache-2.0
+"""ROS parameters from the schema: declared with descriptions and ranges, validated on change.
+
+A node declares every :data:`~mpc_tracker.params.SCHEMA` entry that names it. Values from
+parameter files and ``-p name:=value`` are checked at start; a change through the
+SetParameters service is checked by :meth:`ParamSpec.validate` and rejected with its reason,
+or kept as pending until the node takes it with :meth:`NodeParameters.take_changes` (at its
+next cycle, so a change never interrupts a step).
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from mpc_tracker.params import SCHEMA, ParameterError, ParamSpec
+
+_INT_LIMIT = 2**63 - 1
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """Descriptor of a schema entry: type, description, range or choices, read-only."""
+    kind = spec.kind
+    described = spec.description
+    if spec.choices:
+        described += f" (one of: {', '.join(spec.choices)})"
+    result = ParameterDescriptor(
+        name=spec.name,
+        type={
+            bool: ParameterType.PARAMETER_BOOL,
+            int: ParameterType.PARAMETER_INTEGER,
+            float: ParameterType.PARAMETER_DOUBLE,
+            str: ParameterType.PARAMETER_STRING,
+            list: ParameterType.PARAMETER_DOUBLE_ARRAY,
+        }[kind],
+        description=described,
+        read_only=spec.read_only,
+    )
+    if spec.choices:
+        result.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    if kind is int and (spec.minimum is not None or spec.maximum is not None):
+        low = -_INT_LIMIT if spec.minimum is None else int(spec.minimum)
+        high = _INT_LIMIT if spec.maximum is None else int(spec.maximum)
+        result.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
+    elif kind in (float, list) and (spec.minimum is not None or spec.maximum is not None):
+        low = -sys.float_info.max if spec.minimum is None else float(spec.minimum)
+        high = sys.float_info.max if spec.maximum is None else float(spec.maximum)
+        # For arrays ROS does not check the range; ParamSpec.validate checks each element.
+        result.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    return result
+
+
+def _plain(value: Any) -> Any:
+    """Arrays come from rclpy as array.array; the schema works with lists."""
+    if value is not None and not isinstance(value, bool | int | float | str | list):
+        return list(value)
+    return value
+
+
+class NodeParameters:
+    """The schema parameters of one node: current values and validated pending changes."""
+
+    def __init__(self, node: Node, node_name: str) -> None:
+        self._node = node
+        self.specs = {spec.name: spec for spec in SCHEMA if node_name in spec.nodes}
+        for spec in self.specs.values():
+            node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        self.values: dict[str, Any] = {}
+        for name, spec in self.specs.items():
+            # Values from files and the command line: raises ParameterError with the reason.
+            self.values[name] = spec.validate(_plain(node.get_parameter(name).value))
+        self._pending: dict[str, Any] = {}
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        checked = {}
+        for parameter in parameters:
+            spec = self.specs.get(parameter.name)
+            if spec is None:
+                continue  # use_sim_time and other ROS parameters
+            try:
+                checked[parameter.name] = spec.validate(_plain(parameter.value))
+            except ParameterError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+        self._pending.update(checked)
+        return SetParametersResult(successful=True)
+
+    def take_changes(self) -> dict[str, Any]:
+        """Changes accepted since the last call (empty if none); ``values`` includes them."""
+        changes = {
+            name: value for name, value in self._pending.items() if self.values[name] != value
+        }
+        self._pending.clear()
+        self.values.update(changes)
+        return changes

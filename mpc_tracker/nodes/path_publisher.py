@@ -1,0 +1,120 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The path_publisher node: publishes one reference path, latched (reliable, transient_local).
+
+``scenario`` names a study run (its reference robot sampled every
+``trajectory_sample_time`` seconds as a timed trajectory whose stamps start at the node's
+clock or at zero) or a track; ``path_file`` a CSV of ``x,y[,speed]`` rows instead. A
+parameter change publishes the new path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from nav_msgs.msg import Path as PathMessage
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+
+from mpc_tracker.experiment import geometry_from
+from mpc_tracker.nodes.conversions import path_message, qos_profile
+from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.params import ParameterError
+from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.topics import REFERENCE_PATH
+
+
+def study_trajectory(name: str, values: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A study run's reference robot: states ``(K, 3)`` at times ``(K,)`` from 0 (s)."""
+    run = STUDY_RUNS[name]
+    duration = values["trajectory_duration"] or run.duration
+    sample = values["trajectory_sample_time"]
+    times = sample * np.arange(int(round(duration / sample)) + 1)
+    return run.reference(geometry_from(values)).state_at(times), times
+
+
+def read_path_csv(path: str | Path) -> np.ndarray:
+    """Waypoints ``(K, 3)`` [x, y, NaN] from a CSV of ``x,y[,speed]`` rows (header optional)."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as error:
+        raise ParameterError(f"path_file {path}: {error.strerror}") from None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        fields = [field.strip() for field in line.split(",")]
+        if not line.strip() or (number == 1 and fields[0].lower() == "x"):
+            continue
+        try:
+            rows.append((float(fields[0]), float(fields[1]), np.nan))
+        except (ValueError, IndexError):
+            raise ParameterError(f"path_file {path}:{number}: expected x,y[,speed]") from None
+    return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+def path_poses(values: dict) -> tuple[np.ndarray, np.ndarray | None]:
+    """Poses ``(K, 3)`` and, for a timed trajectory, times from its start (s)."""
+    if values["path_file"]:
+        return read_path_csv(values["path_file"]), None
+    scenario = values["scenario"]
+    if scenario in STUDY_RUNS:
+        return study_trajectory(scenario, values)
+    raise ParameterError(
+        f"scenario {scenario!r} is not one of {', '.join(sorted(STUDY_RUNS))}"
+    )
+
+
+class PathPublisher(Node):
+    """Publishes the configured path once, latched, and again after a parameter change."""
+
+    def __init__(self) -> None:
+        super().__init__("path_publisher")
+        self.parameters = NodeParameters(self, "path_publisher")
+        self.publisher = self.create_publisher(
+            PathMessage, REFERENCE_PATH.name, qos_profile(REFERENCE_PATH.qos)
+        )
+        self.path = path_poses(self.parameters.values)  # raises ParameterError: exit 2
+        self.add_on_set_parameters_callback(self._check_new_path)
+        self.create_timer(0.2, self._republish_on_change)
+        self._publish()
+
+    def _check_new_path(self, parameters: list) -> SetParametersResult:
+        """Refuse a scenario or file that gives no path (the schema checks ranges first)."""
+        values = dict(self.parameters.values)
+        values.update({p.name: p.value for p in parameters if p.name in values})
+        try:
+            path_poses(values)
+        except ParameterError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _republish_on_change(self) -> None:
+        if self.parameters.take_changes():
+            self.path = path_poses(self.parameters.values)
+            self._publish()
+
+    def _publish(self) -> None:
+        values = self.parameters.values
+        poses, times = self.path
+        now = self.get_clock().now()
+        stamps = None
+        if times is not None:
+            origin = 0.0 if values["trajectory_time_origin"] == "zero" else now.nanoseconds * 1e-9
+            stamps = origin + times
+        self.publisher.publish(path_message(poses, values["frame_id"], now.to_msg(), stamps))
+        kind = "timed trajectory" if stamps is not None else "path"
+        source = values["path_file"] or values["scenario"]
+        self.get_logger().info(
+            f"published {source}: {kind} of {len(poses)} poses in frame '{values['frame_id']}'"
+            + (f" from t = {stamps[0]:.3f} s to {stamps[-1]:.3f} s" if stamps is not None else "")
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run mpc_tracker path_publisher``."""
+    return run_node(PathPublisher, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,57 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The ``main`` of every node: start, spin until SIGINT/SIGTERM or done, finish, shut down.
+
+rclpy's own signal handlers shut the context down at once, after which nothing can be
+published; a controller must still send its final stop command. So the nodes install their own
+handlers, which only ask the spin loop to end; the node's :meth:`finish` then runs with the
+context still up, and only then is ROS shut down.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from mpc_tracker.params import ParameterError
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Run one node in this process; returns the exit code (2: bad parameters).
+
+    The node may have a ``done`` attribute (set when it has finished its work) and a
+    ``finish()`` method (last actions while ROS is still up, e.g. a stop command).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop_requested: list[int] = []
+
+    def request_stop(signum: int, _frame: object) -> None:
+        stop_requested.append(signum)
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        try:
+            node = make_node()
+        except (ParameterError, ParameterException) as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop_requested and not getattr(node, "done", False) and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        if hasattr(node, "finish"):
+            node.finish()
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,218 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The simulator node: the core's :class:`~mpc_tracker.simulation.Plant` behind ROS topics.
+
+Publishes ``odom`` (the measured antenna, with noise) and ``~/ground_truth`` (the true
+antenna), takes ``cmd_vel``. Each step publishes the current state, then applies a command
+for one period of ``1/rate`` seconds, exactly as the offline loop does:
+
+- ``realtime``: a timer at ``rate``; the newest command is applied unless it is older than
+  ``command_timeout``, in which case the vehicle is stopped (speed 0, steering held).
+- ``lockstep``: publishes ``/clock`` (simulated time from 0) and advances only when the
+  command stamped with the current step's time has arrived, so a run is deterministic and as
+  fast as the controller answers. The odometry of a step is re-sent every 0.2 s while waiting
+  (it is best-effort); after ``lockstep_timeout`` wall seconds the step is taken with a stop.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMessage
+
+from mpc_tracker.experiment import geometry_from
+from mpc_tracker.nodes.conversions import (
+    command_input,
+    odometry_message,
+    qos_profile,
+    seconds_stamp,
+)
+from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.run_log import GroundTruthWriter
+from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.simulation import Plant, PlantOptions
+from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
+
+RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
+
+
+def plant_options(values: dict) -> PlantOptions:
+    """The plant's disturbances from the simulator's parameters."""
+    return PlantOptions(
+        substeps=values["plant_substeps"],
+        gps_noise_std=values["plant_gps_noise_std"],
+        heading_noise_std=values["plant_heading_noise_std"],
+        actuation_delay=values["plant_actuation_delay"],
+        steering_time_constant=values["plant_steering_time_constant"],
+        speed_scale=values["plant_speed_scale"],
+        seed=values["plant_seed"],
+    )
+
+
+class Simulator(Node):
+    """Simulated car-like robot publishing its GPS antenna's odometry."""
+
+    def __init__(self) -> None:
+        super().__init__("simulator")
+        values = NodeParameters(self, "simulator").values
+        self.geometry = geometry_from(values)
+        self.plant = Plant(
+            self.geometry,
+            np.array([values["initial_x"], values["initial_y"], values["initial_yaw"]]),
+            plant_options(values),
+            initial_steering=values["initial_steering"],
+        )
+        self.period = 1.0 / values["rate"]
+        self.frame_id = values["frame_id"]
+        self.command_timeout = values["command_timeout"]
+        self.lockstep_timeout = values["lockstep_timeout"]
+        self.lockstep = values["mode"] == "lockstep"
+        stop_after = values["stop_after"]
+        self.step_limit = None if stop_after <= 0.0 else int(round(stop_after / self.period))
+        self.motion = np.array([values["initial_speed"], values["initial_steering"]])
+        self.steering = float(values["initial_steering"])  # last commanded steering
+        self.step = 0
+        self.done = False
+        log_path = values["ground_truth_log"]
+        self.log = GroundTruthWriter(log_path) if log_path else None
+
+        self.odom_publisher = self.create_publisher(
+            Odometry, ODOMETRY.name, qos_profile(ODOMETRY.qos)
+        )
+        self.truth_publisher = self.create_publisher(
+            Odometry, GROUND_TRUTH.name, qos_profile(GROUND_TRUTH.qos)
+        )
+        self.create_subscription(
+            TwistStamped, COMMAND_VELOCITY.name, self._on_command, qos_profile(COMMAND_VELOCITY.qos)
+        )
+        self._latest: tuple[np.ndarray, int] | None = None  # command, receive time (ns)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.lockstep:
+            self.clock_publisher = self.create_publisher(
+                ClockMessage, CLOCK.name, qos_profile(CLOCK.qos)
+            )
+            self._measured: np.ndarray | None = None  # published, waiting for its command
+            self._waiting_since = 0.0
+            self._sent_at = 0.0
+            self.create_timer(0.05, self._watch_lockstep, clock=wall)
+        else:
+            self.create_timer(self.period, self._realtime_step)
+        self.get_logger().info(
+            f"{values['mode']} at {values['rate']:g} Hz, frame '{self.frame_id}', "
+            f"start {self.plant.state.tolist()}"
+        )
+
+    # -- one step ------------------------------------------------------------------------
+    def _time(self) -> float:
+        return self.step * self.period
+
+    def _publish_state(self, measured: np.ndarray, stamp) -> None:
+        self.odom_publisher.publish(
+            odometry_message(measured, self.motion, self.geometry, stamp, self.frame_id)
+        )
+        self.truth_publisher.publish(
+            odometry_message(self.plant.state, self.motion, self.geometry, stamp, self.frame_id)
+        )
+
+    def _apply(self, measured: np.ndarray, command: np.ndarray) -> None:
+        """Drive one period with ``command`` and log the step."""
+        state = self.plant.state.copy()
+        self.plant.command(command)
+        self.motion = self.plant.advance(self.period)
+        if self.log is not None:
+            self.log.write(self._time(), state, measured, command, self.motion)
+        self.step += 1
+        if self.step_limit is not None and self.step >= self.step_limit:
+            self.done = True
+
+    def _stop_command(self) -> np.ndarray:
+        return np.array([0.0, self.steering])
+
+    def _on_command(self, msg: TwistStamped) -> None:
+        command = command_input(msg, self.geometry.wheelbase, self.steering)
+        if not np.all(np.isfinite(command)):
+            self.get_logger().warning(
+                "cmd_vel contains NaN or Inf: ignored", throttle_duration_sec=2.0
+            )
+            return
+        self.steering = float(command[1])
+        if not self.lockstep:
+            self._latest = (command, self.get_clock().now().nanoseconds)
+            return
+        if self._measured is None or self.done:
+            return
+        if msg.header.stamp != seconds_stamp(self._time()):
+            return  # an answer to an earlier step (re-sent odometry)
+        self._lockstep_advance(command)
+
+    # -- realtime ------------------------------------------------------------------------
+    def _realtime_step(self) -> None:
+        if self.done:
+            return
+        now = self.get_clock().now()
+        measured = self.plant.measure()
+        self._publish_state(measured, now.to_msg())
+        command = self._stop_command()
+        if self._latest is not None:
+            latest, received = self._latest
+            if (now.nanoseconds - received) * 1e-9 <= self.command_timeout:
+                command = latest
+        self._apply(measured, command)
+
+    # -- lockstep ------------------------------------------------------------------------
+    def _lockstep_publish(self) -> None:
+        """Publish the current step: clock, then the measurement the controller answers."""
+        stamp = seconds_stamp(self._time())
+        self.clock_publisher.publish(ClockMessage(clock=stamp))
+        if self._measured is None:
+            self._measured = self.plant.measure()
+            self._waiting_since = time.monotonic()
+        self._sent_at = time.monotonic()
+        self._publish_state(self._measured, stamp)
+
+    def _lockstep_advance(self, command: np.ndarray) -> None:
+        measured, self._measured = self._measured, None
+        self._apply(measured, command)
+        if not self.done:
+            self._lockstep_publish()
+
+    def _watch_lockstep(self) -> None:
+        """Start once a controller listens; re-send odometry; stop for a step on timeout."""
+        if self.done:
+            return
+        if self._measured is None:
+            if self.step == 0 and (
+                self.odom_publisher.get_subscription_count() == 0
+                or self.count_publishers(COMMAND_VELOCITY.name) == 0
+            ):
+                return  # nobody to answer yet: simulated time does not start
+            self._lockstep_publish()
+            return
+        now = time.monotonic()
+        if now - self._waiting_since > self.lockstep_timeout:
+            self.get_logger().warning(
+                f"no command for t = {self._time():.3f} s within {self.lockstep_timeout:g} s: "
+                "stopping for this step"
+            )
+            self._lockstep_advance(self._stop_command())
+        elif now - self._sent_at > RESEND_PERIOD:
+            self._lockstep_publish()
+
+    def finish(self) -> None:
+        """Close the ground-truth log."""
+        if self.log is not None:
+            self.log.close()
+        self.get_logger().info(f"stopped after {self.step} steps ({self._time():.3f} s)")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run mpc_tracker simulator``."""
+    return run_node(Simulator, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -34,6 +34,9 @@ from mpc_tracker.model import (
     wrap_angle,
 )
 
+# OSQP treats bounds at or beyond this as infinite.
+OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
+
 
 class MpcStatus(StrEnum):
     """What the controller did this step."""
@@ -48,6 +51,9 @@ class MpcStatus(StrEnum):
     def is_fallback(self) -> bool:
         """True when the command did not come from this step's QP solution."""
         return self not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE)
+
+
+_ACCEPTED_STATUS = {"solved": MpcStatus.SOLVED, "solved inaccurate": MpcStatus.SOLVED_INACCURATE}
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,20 @@ class MpcResult:
     message: str = ""
 
 
+@dataclass(frozen=True)
+class QuadraticProgram:
+    """``min 1/2 z'Pz + q'z`` subject to ``l <= Az <= u``, as OSQP is given it.
+
+    ``cost_matrix`` holds the upper triangle of P, as OSQP expects.
+    """
+
+    cost_matrix: sparse.csc_matrix
+    linear_cost: np.ndarray
+    constraint_matrix: sparse.csc_matrix
+    lower: np.ndarray
+    upper: np.ndarray
+
+
 def propagate(
     state: np.ndarray, inputs: np.ndarray, settings: MpcSettings
 ) -> np.ndarray:
@@ -144,20 +164,30 @@ class LtvMpc:
         self._build_constraints()
         self._build_cost()
         self._linear_cost = np.zeros(self._variable_count)
+        # The settings OSQP is set up with (also for benchmarks that replay its QPs).
+        self.solver_options: dict[str, Any] = {
+            "verbose": False,
+            "eps_abs": settings.solver_tolerance,
+            "eps_rel": settings.solver_tolerance,
+            "max_iter": settings.solver_max_iterations,
+            "polishing": False,
+            "warm_starting": True,
+        }
+        initial = self.current_qp()
         self._solver = osqp.OSQP()
         self._solver.setup(
-            self._cost_matrix,
-            np.zeros(self._variable_count),
-            self._constraint_matrix,
-            self._lower.copy(),
-            self._upper.copy(),
-            verbose=False,
-            eps_abs=settings.solver_tolerance,
-            eps_rel=settings.solver_tolerance,
-            max_iter=settings.solver_max_iterations,
-            polishing=False,
-            warm_starting=True,
+            initial.cost_matrix,
+            initial.linear_cost,
+            initial.constraint_matrix,
+            initial.lower,
+            initial.upper,
+            **self.solver_options,
         )
+        # The extension object behind osqp.OSQP. Its update and solve are the wrapper's calls
+        # without the wrapper's per-call Python (bounds clipped to +-OSQP_INFTY, caches for
+        # derivatives, an info namespace built from every field): about 30 us of a 0.2 ms
+        # step. The bounds written here stay within +-OSQP_INFINITY, as the wrapper ensures.
+        self._osqp_core = self._solver._solver
         self._last_plan: np.ndarray | None = None
         self._failures_in_a_row = 0
 
@@ -274,6 +304,19 @@ class LtvMpc:
         self._entry_values[2 * n : self._dynamic_entry_count] = b_matrix.ravel()
         np.take(self._entry_values, self._csc_order, out=self._constraint_matrix.data)
 
+    def current_qp(self) -> QuadraticProgram:
+        """A copy of the QP last given to OSQP (before the first step: the one it was set up with).
+
+        The benchmark replays these on a bare OSQP to time the solver on its own.
+        """
+        return QuadraticProgram(
+            self._cost_matrix.copy(),
+            self._linear_cost.copy(),
+            self._constraint_matrix.copy(),
+            self._lower.copy(),
+            self._upper.copy(),
+        )
+
     def reset(self) -> None:
         """Forget the previous plan (e.g. after a new path or a long pause)."""
         self._last_plan = None
@@ -305,13 +348,13 @@ class LtvMpc:
 
         ref_states = reference_states.copy()
         headings = ref_states[:, 2]
-        if np.any(np.abs(np.diff(headings)) >= math.pi):  # else np.unwrap changes nothing
+        if np.abs(headings[1:] - headings[:-1]).max() >= math.pi:  # else unwrap is a no-op
             ref_states[:, 2] = np.unwrap(headings)
         lower_input, upper_input = self._input_lower, self._input_upper
         windows = self._rate_windows  # rows 1.. are one step's worth of the rate limits
         if previous_command is None:
             previous = reference_inputs[0].clip(lower_input, upper_input)
-            windows[0] = np.inf
+            windows[0] = OSQP_INFINITY
         else:
             previous = np.clip(previous_command, lower_input, upper_input)
             elapsed = elapsed_since_previous or settings.step_time
@@ -343,21 +386,18 @@ class LtvMpc:
         linear_cost = self._linear_cost
         linear_cost[self._state_count :] = 2.0 * gradient.ravel()
 
-        self._solver.update(
-            q=linear_cost, l=lower, u=upper, Ax=self._constraint_matrix.data
-        )
-        result = self._solver.solve(raise_error=False)
-        status_text = str(result.info.status)
-        accepted = {
-            "solved": MpcStatus.SOLVED,
-            "solved inaccurate": MpcStatus.SOLVED_INACCURATE,
-        }
-        status = accepted.get(status_text)
-        if status is None or result.x is None or not np.all(np.isfinite(result.x)):
-            return self._fallback(previous, status_text, result, started)
+        core = self._osqp_core
+        core.update_data_vec(q=linear_cost, l=lower, u=upper)
+        core.update_data_mat(P_x=None, P_i=None, A_x=self._constraint_matrix.data, A_i=None)
+        core.solve()
+        info, solution = core.info, core.solution.x
+        status_text = info.status
+        status = _ACCEPTED_STATUS.get(status_text)
+        if status is None or solution is None or not np.isfinite(solution).all():
+            return self._fallback(previous, status_text, info, started)
 
-        errors = result.x[: self._state_count].reshape(n + 1, STATE_SIZE)
-        deviations = result.x[self._state_count :].reshape(n, INPUT_SIZE)
+        errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)
+        deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
         plan = np.clip(reference_inputs + deviations, lower_input, upper_input)
         if previous_command is not None:
             plan[0] = np.clip(plan[0], previous - first_window, previous + first_window)
@@ -370,8 +410,8 @@ class LtvMpc:
             predicted_inputs=plan,
             status=status,
             solver_status=status_text,
-            iterations=int(result.info.iter),
-            solve_time_s=float(result.info.run_time),
+            iterations=int(info.iter),
+            solve_time_s=float(info.run_time),
             compute_time_s=time.perf_counter() - started,
         )
 
@@ -396,7 +436,7 @@ class LtvMpc:
         return ""
 
     def _fallback(
-        self, previous: np.ndarray, solver_status: str, result: Any, started: float
+        self, previous: np.ndarray, solver_status: str, info: Any, started: float
     ) -> MpcResult:
         """Previous plan shifted by one step per failure, else a stop."""
         self._failures_in_a_row += 1
@@ -412,8 +452,8 @@ class LtvMpc:
             predicted_inputs=shifted,
             status=MpcStatus.FALLBACK_SHIFTED,
             solver_status=solver_status,
-            iterations=int(getattr(result.info, "iter", 0)),
-            solve_time_s=float(getattr(result.info, "run_time", 0.0)),
+            iterations=int(info.iter),
+            solve_time_s=float(info.run_time),
             compute_time_s=time.perf_counter() - started,
             message=message + f"; using the previous plan shifted by {self._failures_in_a_row}",
         )

@@ -1,0 +1,214 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Offline tools on recorded runs: ``evaluate``, ``plot``, ``replay-check`` and ``bag``.
+
+Each takes a bag directory (rosbag2 MCAP) written by the recorder or by ``simulate``. Bad
+input — a missing, truncated, corrupt or non-bag file, a bag without a run's topics — is a
+one-line error and exit code 2; ``replay-check`` exits 1 when the commands differ by more than
+the tolerance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from mpc_tracker.bag import BagError, BagReader, repair_bag
+from mpc_tracker.commands.common import CommandError, add_params_argument, write_json
+
+DEFAULT_TOLERANCE = 1e-6
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``evaluate``, ``plot``, ``replay-check`` and ``bag {info,repair}``."""
+    evaluate = subparsers.add_parser("evaluate", help="metrics of a recorded run")
+    evaluate.add_argument("bag", type=Path, help="bag directory")
+    evaluate.add_argument("--json", type=Path, help="also write the metrics to this file")
+    _add_run_arguments(evaluate)
+    evaluate.set_defaults(func=evaluate_command)
+
+    plot = subparsers.add_parser("plot", help="figure of a recorded run")
+    plot.add_argument("bag", type=Path, help="bag directory")
+    plot.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    _add_run_arguments(plot)
+    plot.set_defaults(func=plot_command)
+
+    check = subparsers.add_parser(
+        "replay-check",
+        help="feed a bag's odometry and path through the controller; compare the commands",
+    )
+    check.add_argument("bag", type=Path, help="bag directory")
+    check.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                       help=f"largest accepted difference (default {DEFAULT_TOLERANCE:g})")
+    _add_run_arguments(check)
+    check.set_defaults(func=replay_check_command)
+
+    bag = subparsers.add_parser("bag", help="inspect or repair a bag")
+    actions = bag.add_subparsers(dest="action", required=True, metavar="ACTION")
+    info = actions.add_parser("info", help="topics, types, counts, duration")
+    info.add_argument("bag", type=Path, help="bag directory")
+    info.set_defaults(func=info_command)
+    repair = actions.add_parser("repair", help="rebuild a complete bag after an interruption")
+    repair.add_argument("bag", type=Path, help="bag directory")
+    repair.set_defaults(func=repair_command)
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    add_params_argument(parser)
+    parser.add_argument("--namespace", default="/", help="namespace of the run's topics")
+
+
+def _load(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """The recorded run and its parameters (the bag's, overridden by --params)."""
+    from mpc_tracker.evaluation import load_run
+    from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file
+
+    run = load_run(args.bag, args.namespace)
+    overrides: dict[str, Any] = {}
+    if args.params is not None:
+        try:
+            overrides = load_parameter_file(args.params, "controller")
+        except ParameterError as error:
+            raise CommandError(str(error)) from None
+        overrides = {k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME}
+    return run, run.parameters(overrides)
+
+
+def _bag_errors(function: Any) -> Any:
+    """Turn a BagError into the command's one-line error."""
+
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return function(args)
+        except BagError as error:
+            raise CommandError(str(error)) from None
+
+    wrapped.__doc__ = function.__doc__
+    return wrapped
+
+
+@_bag_errors
+def evaluate_command(args: argparse.Namespace) -> int:
+    """Print the metrics of a recorded run; optionally write them as JSON."""
+    from mpc_tracker.evaluation import evaluate_run
+
+    run, values = _load(args)
+    metrics = evaluate_run(run, values)
+    for key in sorted(metrics):
+        value = metrics[key]
+        if isinstance(value, dict):
+            value = ", ".join(f"{k} {v:.4g}" for k, v in value.items())
+        elif isinstance(value, float):
+            value = f"{value:.6g}"
+        print(f"{key}: {value}")
+    if not run.has_stored_parameters() and args.params is None:
+        print("(the bag stores no parameters: limits from the defaults; use --params)")
+    if args.json is not None:
+        try:
+            write_json(args.json, metrics)
+        except OSError as error:
+            raise CommandError(f"cannot write {args.json}: {error.strerror}") from None
+    return 0
+
+
+@_bag_errors
+def plot_command(args: argparse.Namespace) -> int:
+    """Write the figure of a recorded run."""
+    from mpc_tracker.evaluation import cross_track, tracking_series
+    from mpc_tracker.run_plot import plot_recorded_run
+
+    run, values = _load(args)
+    series = tracking_series(run, values)
+    path_xy = run.paths[-1].poses[:, :2] if run.paths else None
+    try:
+        plot_recorded_run(
+            args.out, series.times, series.states, series.reference_states, series.commands,
+            title=f"{run.directory.name}", path_xy=path_xy, cross_track_m=cross_track(series),
+        )
+    except OSError as error:
+        raise CommandError(f"cannot write {args.out}: {error.strerror}") from None
+    print(f"wrote {args.out}")
+    return 0
+
+
+@_bag_errors
+def replay_check_command(args: argparse.Namespace) -> int:
+    """Replay the bag through the controller core; exit 1 beyond the tolerance."""
+    from mpc_tracker.replay_check import replay_check
+
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0.0):
+        raise CommandError(f"--tolerance must be a non-negative number, got {args.tolerance}")
+    run, values = _load(args)
+    result = replay_check(run, values, args.tolerance)
+    print(f"replayed {result.steps} steps, compared {result.compared} commands"
+          + (f" ({result.unanswered} steps had no recorded command)" if result.unanswered
+             else ""))
+    print(f"largest difference: speed {result.speed.describe('m/s')}, "
+          f"yaw rate {result.yaw_rate.describe('rad/s')}, "
+          f"steering {result.steering.describe('rad')}")
+    if result.compared == 0:
+        print("FAILED: no recorded command to compare with")
+        return 1
+    verdict = "ok" if result.passed else "FAILED"
+    print(f"{verdict}: largest {result.largest:.3g} against tolerance {result.tolerance:g}")
+    return 0 if result.passed else 1
+
+
+def _size(path: Path) -> str:
+    size = float(path.stat().st_size)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if size < 1024.0 or unit == "GiB":
+            return f"{size:.1f} {unit}"
+        size /= 1024.0
+    return ""
+
+
+def _qos_text(profiles: tuple) -> str:
+    if not profiles:
+        return "unknown"
+    return "; ".join(
+        f"{p['reliability']} {p['durability']} {p['history']} depth {p['depth']}" for p in profiles
+    )
+
+
+@_bag_errors
+def info_command(args: argparse.Namespace) -> int:
+    """Print a bag's files, duration, topics, types and counts (no ROS needed)."""
+    with BagReader(args.bag) as reader:
+        metadata = reader.metadata
+        start = metadata.starting_time_ns
+        end = start + metadata.duration_ns
+        print(f"Bag:          {reader.directory}")
+        print(f"File:         {metadata.storage_file} ({_size(reader.storage_path)})")
+        print(f"Storage:      mcap, metadata version {metadata.version}, "
+              f"ros_distro {metadata.ros_distro or '?'}")
+        print(f"Duration:     {metadata.duration_ns * 1e-9:.9f} s")
+        print(f"Start:        {start * 1e-9:.9f} s ({start} ns)")
+        print(f"End:          {end * 1e-9:.9f} s ({end} ns)")
+        print(f"Messages:     {metadata.message_count}")
+        print("Topics:")
+        width = max((len(t.name) for t in metadata.topics), default=0)
+        for topic in metadata.topics:
+            print(f"  {topic.name:<{width}}  {topic.message_type:<36}  "
+                  f"{topic.message_count:>7}  {topic.serialization_format}  "
+                  f"QoS: {_qos_text(topic.offered_qos_profiles)}")
+        if metadata.custom_data:
+            print("Custom data:  " + ", ".join(sorted(metadata.custom_data)))
+    return 0
+
+
+@_bag_errors
+def repair_command(args: argparse.Namespace) -> int:
+    """Rebuild a complete bag from an interrupted recording."""
+    report = repair_bag(args.bag)
+    if not report.repaired:
+        print(f"{report.directory} is complete ({report.recovered_messages} messages): "
+              "nothing to repair")
+        return 0
+    topics = ", ".join(f"{name} {count}" for name, count in sorted(report.topics.items()))
+    print(f"repaired {report.directory}: recovered {report.recovered_messages} messages "
+          f"({topics or 'none'})")
+    print(f"the damaged file ended: {report.problem}; {report.dropped_bytes} bytes after the "
+          f"last complete record were dropped; original kept as {report.backup.name}")
+    return 0

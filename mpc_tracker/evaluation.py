@@ -1,0 +1,326 @@
+# SPDX-License-Identifier: Apache-2.0
+"""A run read back from its bag: the controller's inputs and outputs, metrics, references.
+
+Works on any bag with a run's topics (:data:`mpc_tracker.run_bag.RUN_TOPICS`), recorded from
+ROS or written by the offline ``simulate``. One control step is one odometry message (the
+simulator re-sends a lockstep step's odometry while it waits; repeats are one step) and the
+command stamped with its time. Metrics are :func:`mpc_tracker.metrics.tracking_metrics` on the
+true antenna states (``simulator/ground_truth``, else the odometry), plus the cross-track
+distance to a path and whether the goal was reached.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mpc_tracker import topics
+from mpc_tracker.bag import BagError, BagReader
+from mpc_tracker.bag.messages import diagnostic_values, stamp_nanoseconds, yaw_of
+from mpc_tracker.metrics import tracking_metrics
+from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.params import ParameterError, resolve
+from mpc_tracker.path_geometry import PathError
+from mpc_tracker.reference import Reference, ReferenceRobot, path_reference
+from mpc_tracker.run_bag import PARAMETERS_KEY, REFERENCE_KEY, RUN_TOPICS
+
+STANDSTILL_SPEED = 1e-6  # m/s: below it a command's yaw rate says nothing about steering
+
+
+@dataclass(frozen=True)
+class OdometrySample:
+    """One odometry message: antenna state and twist in the antenna frame."""
+
+    log_time_ns: int
+    stamp_ns: int
+    frame_id: str
+    child_frame_id: str
+    state: np.ndarray  # (3,) [x, y, phi]; NaN where the message had NaN
+    twist: np.ndarray  # (3,) [linear.x, linear.y, angular.z]
+
+    @property
+    def key(self) -> tuple:
+        """What makes a re-sent odometry the same message (as the controller compares)."""
+        return (self.stamp_ns, self.frame_id, float(self.state[0]), float(self.state[1]))
+
+    @property
+    def time(self) -> float:
+        """Stamp in seconds."""
+        return self.stamp_ns * 1e-9
+
+
+@dataclass(frozen=True)
+class PathSample:
+    """One reference_path message."""
+
+    log_time_ns: int
+    frame_id: str
+    poses: np.ndarray  # (K, 3) [x, y, yaw or NaN]
+    stamps: np.ndarray | None  # (K,) s when they strictly increase
+
+
+@dataclass(frozen=True)
+class DiagnosticsSample:
+    """The controller's status in one /diagnostics message."""
+
+    log_time_ns: int
+    level: int
+    message: str
+    values: dict[str, str]
+
+
+@dataclass
+class RecordedRun:
+    """What a run's bag holds about the control loop, in log-time order."""
+
+    directory: Path
+    custom_data: dict[str, str]
+    odometry: list[OdometrySample] = field(default_factory=list)  # every message, repeats too
+    ground_truth: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> state
+    commands: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> [v, w], first
+    paths: list[PathSample] = field(default_factory=list)
+    diagnostics: list[DiagnosticsSample] = field(default_factory=list)
+
+    def steps(self) -> list[OdometrySample]:
+        """The control steps: each distinct odometry once, in order."""
+        seen: set[tuple] = set()
+        unique = []
+        for sample in self.odometry:
+            if sample.key not in seen:
+                seen.add(sample.key)
+                unique.append(sample)
+        return unique
+
+    def answered_steps(self) -> list[OdometrySample]:
+        """Steps the controller answered with a command."""
+        return [s for s in self.steps() if s.stamp_ns in self.commands]
+
+    def parameters(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The run's parameters (from the bag, else the defaults), then ``overrides``."""
+        stored: dict[str, Any] = {}
+        text = self.custom_data.get(PARAMETERS_KEY)
+        if text:
+            try:
+                stored = json.loads(text)
+            except ValueError:
+                raise BagError(f"{self.directory}: custom_data {PARAMETERS_KEY} is not JSON"
+                               ) from None
+        from mpc_tracker.params import SCHEMA_BY_NAME
+
+        merged = {k: v for k, v in stored.items() if k in SCHEMA_BY_NAME}
+        merged.update(overrides or {})
+        try:
+            return resolve(merged)
+        except ParameterError as error:
+            raise BagError(f"{self.directory}: parameters: {error}") from None
+
+    def has_stored_parameters(self) -> bool:
+        """Whether the bag says which parameters the run used."""
+        return bool(self.custom_data.get(PARAMETERS_KEY))
+
+    def reference_robot(self, geometry: VehicleGeometry) -> ReferenceRobot | None:
+        """The analytic reference an offline study run tracked, if the bag names one."""
+        text = self.custom_data.get(REFERENCE_KEY)
+        if not text:
+            return None
+        try:
+            spec = json.loads(text)
+            if spec.get("kind") != "reference_robot":
+                return None
+            return ReferenceRobot(np.array(spec["initial_state"], dtype=float),
+                                  np.array(spec["control"], dtype=float), geometry)
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise BagError(f"{self.directory}: custom_data {REFERENCE_KEY} is malformed"
+                           ) from None
+
+
+def topic_names(namespace: str = "/") -> dict[str, str]:
+    """Full names of the run's topics by their spec name (``odom`` -> ``/ns/odom``)."""
+    return {topic.spec.name: topic.name(namespace) for topic in RUN_TOPICS}
+
+
+def _vector(point: Any) -> list[float]:
+    return [float(point.x), float(point.y)]
+
+
+def _path_sample(log_time: int, msg: Any) -> PathSample:
+    poses = []
+    stamps = []
+    for pose_stamped in msg.poses:
+        q = pose_stamped.pose.orientation
+        yaw = math.nan if (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0) else yaw_of(q)
+        poses.append([*_vector(pose_stamped.pose.position), yaw])
+        stamps.append(stamp_nanoseconds(pose_stamped.header.stamp) * 1e-9)
+    stamps_array = np.array(stamps, dtype=float)
+    timed = len(stamps_array) >= 2 and bool(np.all(np.diff(stamps_array) > 0.0))
+    return PathSample(log_time, msg.header.frame_id, np.array(poses, dtype=float).reshape(-1, 3),
+                      stamps_array if timed else None)
+
+
+def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
+    """Read the control loop of a run from its bag; BagError without odometry or commands."""
+    names = topic_names(namespace)
+    wanted = {
+        names[topics.ODOMETRY.name]: "odometry",
+        names[topics.GROUND_TRUTH.name]: "ground_truth",
+        names[topics.COMMAND_VELOCITY.name]: "command",
+        names[topics.REFERENCE_PATH.name]: "path",
+        names[topics.DIAGNOSTICS.name]: "diagnostics",
+    }
+    with BagReader(path) as reader:
+        run = RecordedRun(reader.directory, dict(reader.metadata.custom_data or {}))
+        present = reader.topics
+        for required in (names[topics.ODOMETRY.name], names[topics.COMMAND_VELOCITY.name]):
+            if required not in present:
+                raise BagError(f"bag {reader.directory} has no {required} topic (namespace "
+                               f"{namespace!r}): not the bag of a run")
+        for name in wanted:
+            expected = next(t.spec.message_type for t in RUN_TOPICS if names[t.spec.name] == name)
+            if name in present and present[name].message_type != expected:
+                raise BagError(f"bag {reader.directory}: {name} has type "
+                               f"{present[name].message_type}, expected {expected}")
+        for message, msg in reader.decoded([n for n in wanted if n in present]):
+            kind = wanted[message.topic]
+            if kind in ("odometry", "ground_truth"):
+                pose = msg.pose.pose
+                twist = msg.twist.twist
+                sample = OdometrySample(
+                    message.log_time_ns, stamp_nanoseconds(msg.header.stamp),
+                    msg.header.frame_id, msg.child_frame_id,
+                    np.array([*_vector(pose.position), yaw_of(pose.orientation)]),
+                    np.array([twist.linear.x, twist.linear.y, twist.angular.z], dtype=float),
+                )
+                if kind == "odometry":
+                    run.odometry.append(sample)
+                else:
+                    run.ground_truth.setdefault(sample.stamp_ns, sample.state)
+            elif kind == "command":
+                stamp = stamp_nanoseconds(msg.header.stamp)
+                run.commands.setdefault(
+                    stamp, np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)
+                )
+            elif kind == "path":
+                run.paths.append(_path_sample(message.log_time_ns, msg))
+            else:
+                for status in msg.status:
+                    if status.name.endswith(": tracking"):
+                        run.diagnostics.append(DiagnosticsSample(
+                            message.log_time_ns, int(status.level), status.message,
+                            diagnostic_values(status),
+                        ))
+    if not run.odometry:
+        raise BagError(f"bag {run.directory} has no odometry messages")
+    return run
+
+
+def steering_from_commands(twists: np.ndarray, wheelbase: float,
+                           initial_steering: float = 0.0) -> np.ndarray:
+    """[v, alpha] ``(K, 2)`` from [v, yaw rate] commands: alpha = atan(w L / v).
+
+    At standstill the yaw rate says nothing; the steering is held from the command before
+    (as the simulator holds it).
+    """
+    commands = np.empty((len(twists), 2))
+    steering = initial_steering
+    for k, (speed, yaw_rate) in enumerate(np.asarray(twists, dtype=float)):
+        if abs(speed) >= STANDSTILL_SPEED:
+            steering = math.atan(yaw_rate * wheelbase / speed)
+        commands[k] = (speed, steering)
+    return commands
+
+
+def reference_of(run: RecordedRun, values: Mapping[str, Any],
+                 path: PathSample | None = None) -> Reference:
+    """What the run's controller tracked: the bag's reference robot, else the (last) path."""
+    settings = MpcSettings.from_parameters(values)
+    robot = run.reference_robot(settings.geometry)
+    if robot is not None:
+        return robot
+    path = path or (run.paths[-1] if run.paths else None)
+    if path is None:
+        raise BagError(f"bag {run.directory} has no reference_path message")
+    try:
+        return path_reference(path.poses, path.stamps, values)
+    except PathError as error:
+        raise BagError(f"bag {run.directory}: its reference path is refused: {error}") from None
+
+
+def _float(values: Mapping[str, str], key: str) -> float | None:
+    try:
+        return float(values[key])
+    except (KeyError, ValueError):
+        return None
+
+
+@dataclass(frozen=True)
+class TrackingSeries:
+    """The answered steps of a run as arrays, with the reference they are judged against."""
+
+    times: np.ndarray  # (K,) s
+    states: np.ndarray  # (K, 3) true antenna states (ground truth, else odometry)
+    commands: np.ndarray  # (K, 2) [v, alpha] sent
+    reference: Reference
+    reference_states: np.ndarray  # (K, 3)
+    settings: MpcSettings
+
+
+def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeries:
+    """Arrays of the answered steps; BagError if the controller answered none."""
+    steps = run.answered_steps()
+    if not steps:
+        raise BagError(f"bag {run.directory}: no odometry was answered by a command")
+    settings = MpcSettings.from_parameters(values)
+    times = np.array([s.time for s in steps])
+    states = np.array([run.ground_truth.get(s.stamp_ns, s.state) for s in steps])
+    twists = np.array([run.commands[s.stamp_ns] for s in steps])
+    commands = steering_from_commands(
+        twists, settings.geometry.wheelbase,
+        initial_steering=_twist_steering(steps[0].twist, settings.geometry),
+    )
+    reference = reference_of(run, values)
+    return TrackingSeries(times, states, commands, reference, reference.state_at(times),
+                          settings)
+
+
+def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The metrics of metrics.json, computed from the bag."""
+    series = tracking_series(run, values)
+    settings = series.settings
+    failures = max((int(v) for d in run.diagnostics
+                    if (v := d.values.get("fallback_count", "")).isdigit()), default=0)
+    compute_ms = [t for d in run.diagnostics if (t := _float(d.values, "compute_time_ms"))
+                  is not None]
+    metrics = tracking_metrics(
+        series.times, series.states, series.reference_states, series.commands,
+        settings.input_lower, settings.input_upper, failures,
+        np.array(compute_ms) * 1e-3,
+    )
+    distance = cross_track(series)
+    if distance is not None:
+        metrics["cross_track_rms_m"] = float(np.sqrt(np.mean(distance**2)))
+        metrics["cross_track_max_m"] = float(np.max(distance))
+        metrics["goal_reached"] = any(d.values.get("status") == "goal_reached"
+                                      for d in run.diagnostics)
+    return metrics
+
+
+def cross_track(series: TrackingSeries) -> np.ndarray | None:
+    """Distance (m) of the true antenna to the path, when the reference is a path."""
+    measure = getattr(series.reference, "cross_track_distance", None)
+    return None if measure is None else np.asarray(measure(series.states[:, :2]))
+
+
+def _twist_steering(twist: np.ndarray, geometry: VehicleGeometry) -> float:
+    """Steering angle of an odometry twist (antenna frame), 0 at standstill."""
+    yaw_rate = float(twist[2])
+    speed = float(twist[0]) + geometry.gps_offset_left * yaw_rate
+    if abs(speed) < STANDSTILL_SPEED:
+        return 0.0
+    return math.atan(yaw_rate * geometry.wheelbase / speed)

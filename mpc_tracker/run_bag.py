@@ -1,0 +1,267 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The bag of a run: which topics a run has, and an offline run written as those messages.
+
+A ROS run in the root namespace, with nodes named ``controller`` and ``simulator``, has the
+topics of :data:`RUN_TOPICS` (names, types and QoS from :mod:`mpc_tracker.topics`). The offline
+``simulate`` writes the same topics with the same types, QoS and CDR encoding, so every tool
+that reads bags treats offline and ROS runs alike.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mpc_tracker import topics
+from mpc_tracker.bag import BagMetadata, BagWriter, messages
+from mpc_tracker.bag.metadata import qos_from_spec
+from mpc_tracker.model import wrap_angle
+from mpc_tracker.topics import TopicSpec
+
+CONTROLLER_NODE = "controller"
+SIMULATOR_NODE = "simulator"
+
+
+def absolute_name(spec: TopicSpec, node: str, namespace: str = "/") -> str:
+    """The full name of ``spec`` for node ``node`` in ``namespace`` (``~/x`` is private)."""
+    base = namespace.rstrip("/")
+    name = spec.name
+    if name.startswith("/"):
+        return name
+    if name.startswith("~/"):
+        return f"{base}/{node}/{name[2:]}"
+    return f"{base}/{name}"
+
+
+@dataclass(frozen=True)
+class RunTopic:
+    """A topic of a run: its spec and the node that publishes it."""
+
+    spec: TopicSpec
+    node: str
+
+    def name(self, namespace: str = "/") -> str:
+        """Full topic name in ``namespace``."""
+        return absolute_name(self.spec, self.node, namespace)
+
+    def relative_name(self) -> str:
+        """The name relative to the namespace (``odom``, ``controller/predicted_path``)."""
+        return absolute_name(self.spec, self.node, "/")[1:] if not self.spec.name.startswith(
+            "/") else self.spec.name
+
+
+RUN_TOPICS: tuple[RunTopic, ...] = (
+    RunTopic(topics.CLOCK, SIMULATOR_NODE),
+    RunTopic(topics.REFERENCE_PATH, "path_publisher"),
+    RunTopic(topics.ODOMETRY, SIMULATOR_NODE),
+    RunTopic(topics.GROUND_TRUTH, SIMULATOR_NODE),
+    RunTopic(topics.COMMAND_VELOCITY, CONTROLLER_NODE),
+    RunTopic(topics.PREDICTED_PATH, CONTROLLER_NODE),
+    RunTopic(topics.REFERENCE_HORIZON, CONTROLLER_NODE),
+    RunTopic(topics.DIAGNOSTICS, CONTROLLER_NODE),
+)
+
+
+def run_topic_names(namespace: str = "/") -> list[str]:
+    """Full names of every topic of a run in ``namespace``."""
+    return [topic.name(namespace) for topic in RUN_TOPICS]
+
+
+# -- an offline run as the messages of a ROS run -----------------------------------------
+FRAME_ID = topics.MAP_FRAME
+DIAGNOSTICS_NAME = f"/{CONTROLLER_NODE}: tracking"
+HARDWARE_ID = "mpc_tracker"
+DIAGNOSTICS_PERIOD = 0.1  # s, the controller's default diagnostics_period
+
+# Custom data keys in metadata.yaml (strings; JSON values).
+PARAMETERS_KEY = "mpc_tracker.parameters"  # the resolved parameter values of the run
+REFERENCE_KEY = "mpc_tracker.reference"  # what the controller tracked, if not the path topic
+SOURCE_KEY = "mpc_tracker.source"  # "simulate" or "recorder"
+
+# The controller's diagnostic level of each tracking status (mirrors the controller node;
+# test_bag_run checks that they agree).
+STATUS_LEVELS = {
+    "solved": 0,
+    "solved_inaccurate": 1,
+    "fallback_shifted": 1,
+    "fallback_stop": 2,
+    "invalid_input": 2,
+    "reference_warning": 1,
+    "goal_reached": 0,
+}
+WARN = 1
+
+
+def diagnostic_text(value: object) -> str:
+    """A diagnostics value as the controller writes it (floats to 6 significant digits)."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class RunRecording:
+    """An offline run and what a ROS run would also have published about it."""
+
+    log: Any  # SimulationLog
+    settings: Any  # MpcSettings
+    path_poses: np.ndarray  # (K, 3) reference path as path_publisher publishes it
+    path_stamps: np.ndarray | None  # (K,) s, for a timed trajectory
+    initial_motion: np.ndarray  # [v, alpha] the vehicle applies at t = 0
+    frame_id: str = FRAME_ID
+    diagnostics_period: float = DIAGNOSTICS_PERIOD
+
+
+def _tracking_values(step: Any, state: np.ndarray, fallback_count: int) -> dict[str, str]:
+    """The controller's diagnostics key/values for one step."""
+    result, horizon = step.mpc, step.reference
+    values: dict[str, Any] = {
+        "fallback_count": fallback_count,
+        "status": step.status,
+        "speed_mps": float(step.command[0]),
+        "steering_angle_rad": float(step.command[1]),
+    }
+    if result is not None:
+        values.update(
+            solver_status=result.solver_status,
+            iterations=result.iterations,
+            solve_time_ms=1e3 * result.solve_time_s,
+            compute_time_ms=1e3 * result.compute_time_s,
+        )
+    if horizon is not None:
+        ref = horizon.states[0]
+        dx, dy = state[0] - ref[0], state[1] - ref[1]
+        values.update(
+            cross_track_error_m=-math.sin(ref[2]) * dx + math.cos(ref[2]) * dy,
+            heading_error_rad=float(wrap_angle(state[2] - ref[2])),
+            progress_m=horizon.progress_m,
+        )
+    return {key: diagnostic_text(value) for key, value in values.items()}
+
+
+def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: Any, frame: str
+              ) -> bytes:
+    speed, steering = float(motion[0]), float(motion[1])
+    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
+    return messages.serialize(messages.odometry_message(
+        stamp, frame, topics.ANTENNA_FRAME,
+        (float(state[0]), float(state[1]), float(state[2])),
+        (speed - geometry.gps_offset_left * yaw_rate, geometry.gps_offset_forward * yaw_rate,
+         yaw_rate),
+    ))
+
+
+def _plan_path(stamp: int, start: float, states: np.ndarray, dt: float, frame: str) -> bytes:
+    poses = [
+        (messages.to_nanoseconds(start + dt * k), x, y, yaw)
+        for k, (x, y, yaw) in enumerate(np.asarray(states, dtype=float))
+    ]
+    return messages.serialize(messages.path_message(stamp, frame, poses))
+
+
+def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tuple[str, int, bytes]]:
+    """``(topic, log time ns, CDR bytes)`` in the order a lockstep ROS run publishes them."""
+    names = {topic.spec: topic.name(namespace) for topic in RUN_TOPICS}
+    log, settings = recording.log, recording.settings
+    geometry, dt, frame = settings.geometry, settings.step_time, recording.frame_id
+    path_poses = [
+        (0 if recording.path_stamps is None else messages.to_nanoseconds(recording.path_stamps[k]),
+         float(x), float(y), float(yaw))
+        for k, (x, y, yaw) in enumerate(np.asarray(recording.path_poses, dtype=float))
+    ]
+    yield names[topics.REFERENCE_PATH], 0, messages.serialize(
+        messages.path_message(0, frame, path_poses)
+    )
+    motion = np.asarray(recording.initial_motion, dtype=float)
+    fallback_count = 0
+    diagnostics_sent: int | None = None
+    period_ns = recording.diagnostics_period * 1e9 - 1e3
+    for k, step in enumerate(log.steps):
+        time = float(log.times[k])
+        stamp = messages.to_nanoseconds(time)
+        yield names[topics.CLOCK], stamp, messages.serialize(messages.clock_message(stamp))
+        measured = np.asarray(log.measured[k], dtype=float)
+        yield names[topics.ODOMETRY], stamp, _odometry(stamp, measured, motion, geometry, frame)
+        yield names[topics.GROUND_TRUTH], stamp, _odometry(
+            stamp, np.asarray(log.states[k], dtype=float), motion, geometry, frame
+        )
+        speed, steering = float(step.command[0]), float(step.command[1])
+        yield names[topics.COMMAND_VELOCITY], stamp, messages.serialize(
+            messages.twist_stamped_message(
+                stamp, topics.ANTENNA_FRAME, speed, speed * math.tan(steering) / geometry.wheelbase
+            )
+        )
+        if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
+            yield names[topics.PREDICTED_PATH], stamp, _plan_path(
+                stamp, time, step.mpc.predicted_states, dt, frame
+            )
+        if step.reference is not None:
+            yield names[topics.REFERENCE_HORIZON], stamp, _plan_path(
+                stamp, time, step.reference.states, dt, frame
+            )
+        if step.mpc is not None and step.mpc.status.is_fallback:
+            fallback_count += 1
+        if diagnostics_sent is None or stamp - diagnostics_sent >= period_ns:
+            level = STATUS_LEVELS.get(step.status, WARN)
+            status = messages.Status(level, DIAGNOSTICS_NAME, step.message or "tracking",
+                                     HARDWARE_ID, _tracking_values(step, measured, fallback_count))
+            yield names[topics.DIAGNOSTICS], stamp, messages.serialize(
+                messages.diagnostic_array_message(stamp, [status])
+            )
+            diagnostics_sent = stamp
+        motion = np.asarray(log.applied[k], dtype=float)
+
+
+def write_run_bag(
+    path: str | Path,
+    recording: RunRecording,
+    custom_data: Mapping[str, str] | None = None,
+    compression: str = "none",
+) -> BagMetadata:
+    """Write ``recording`` as a bag with the topics, types, QoS and CDR of a ROS run."""
+    custom = {SOURCE_KEY: "simulate", **(custom_data or {})}
+    with BagWriter(path, compression=compression, flush_period=None,
+                   custom_data=custom) as writer:
+        for topic in RUN_TOPICS:
+            writer.add_topic(topic.name(), topic.spec.message_type,
+                             [qos_from_spec(topic.spec.qos)])
+        for name, stamp, data in run_messages(recording):
+            writer.write(name, stamp, data)
+        return writer.metadata()
+
+
+def study_path(run: Any, geometry: Any, duration: float, sample_time: float = 0.1
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A study run's reference robot as path_publisher publishes it: states and times."""
+    times = sample_time * np.arange(int(round(duration / sample_time)) + 1)
+    return run.reference(geometry).state_at(times), times
+
+
+def study_recording(offline_run: Any, scenario: Any, duration: float) -> RunRecording:
+    """The recording of an offline study run (``experiment.run_study``)."""
+    poses, stamps = study_path(scenario, offline_run.settings.geometry, duration)
+    return RunRecording(
+        log=offline_run.log,
+        settings=offline_run.settings,
+        path_poses=poses,
+        path_stamps=stamps,
+        initial_motion=np.array(scenario.reference_input, dtype=float),
+    )
+
+
+def study_custom_data(scenario: Any, values: Mapping[str, Any]) -> dict[str, str]:
+    """Custom data of an offline study bag: its parameters and its reference robot."""
+    return {
+        PARAMETERS_KEY: json.dumps(dict(values), sort_keys=True),
+        REFERENCE_KEY: json.dumps({
+            "kind": "reference_robot",
+            "initial_state": list(scenario.reference_initial_state),
+            "control": list(scenario.reference_input),
+        }),
+    }

@@ -1,0 +1,460 @@
+# SPDX-License-Identifier: Apache-2.0
+"""How fast the controller is, measured in one run against its own solver and a cvxpy version.
+
+Every measurement uses the same control problems: the steps of a closed-loop run of the
+study's run 3 at each horizon, recorded once and replayed. For each horizon the benchmark
+times the controller step (linearise, update, solve, extract) and, on the very QPs the
+controller gave OSQP, a bare OSQP with the same settings (its own solve and update timers,
+and the Python ``update`` + ``solve`` round trip). Passes of the two alternate, so a busy
+machine slows both alike. At horizon 10 it also times the same MPC written with cvxpy and
+rebuilt every step (benchmarks/cvxpy_baseline.py, when cvxpy is installed), pure pursuit
+(when :mod:`mpc_tracker.baselines` provides it), and the whole offline closed loop.
+No ROS here: the closed-loop latency through real nodes is benchmarks/latency.py.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import importlib.util
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import osqp
+
+from mpc_tracker.experiment import run_study
+from mpc_tracker.mpc import LtvMpc, MpcResult, MpcSettings, QuadraticProgram
+from mpc_tracker.scenarios import STUDY_RUNS
+
+SCENARIO = "study3"
+HORIZONS = (10, 20, 50, 100)
+COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
+CVXPY_BASELINE = Path(__file__).resolve().parent.parent / "benchmarks" / "cvxpy_baseline.py"
+
+# The issue's targets (this machine, medians). Reported, never asserted in tests.
+TARGETS = {
+    "step_ms_horizon_10": ("<=", 0.2),
+    "ratio_vs_osqp_solve": ("<=", 4.0),
+    "ratio_vs_cvxpy": (">=", 100.0),
+    "ratio_horizon_100_vs_10": ("<=", 10.0),
+    "offline_realtime_factor": (">=", 100.0),
+}
+
+
+@dataclass(frozen=True)
+class BenchmarkOptions:
+    """How much to measure."""
+
+    horizons: tuple[int, ...] = HORIZONS
+    duration: float = 60.0  # s of closed loop recorded per horizon
+    passes: int = 5  # timed passes over the recorded steps, after one warm-up pass
+    cvxpy_steps: int = 120  # recorded steps (evenly spread) solved with cvxpy
+    offline_runs: int = 3  # timed 60 s closed-loop runs
+
+    @classmethod
+    def quick(cls) -> BenchmarkOptions:
+        """A smaller run that finishes well within a minute."""
+        return cls(duration=20.0, passes=2, cvxpy_steps=20, offline_runs=1)
+
+
+@dataclass(frozen=True)
+class ControlProblem:
+    """The input of one controller step, as it happened in a closed-loop run."""
+
+    state: np.ndarray  # (3,) measured antenna state
+    reference_states: np.ndarray  # (N+1, 3)
+    reference_inputs: np.ndarray  # (N, 2)
+    previous_command: np.ndarray | None
+    elapsed: float | None  # s since the previous command
+
+
+def timing_stats(seconds: Sequence[float]) -> dict[str, float]:
+    """Median, 90th and 99th percentile and maximum in milliseconds, and the sample count."""
+    ms = 1e3 * np.asarray(seconds, dtype=float)
+    if ms.size == 0:
+        return {"median": float("nan"), "p90": float("nan"), "p99": float("nan"),
+                "max": float("nan"), "count": 0}
+    p50, p90, p99 = np.percentile(ms, [50, 90, 99])
+    return {"median": float(p50), "p90": float(p90), "p99": float(p99),
+            "max": float(ms.max()), "count": int(ms.size)}
+
+
+def record_problems(
+    values: Mapping[str, Any], horizon: int, duration: float
+) -> tuple[MpcSettings, list[ControlProblem], np.ndarray]:
+    """Run the scenario closed loop at ``horizon``; its steps' inputs and the commands given."""
+    run = run_study(SCENARIO, dict(values, horizon_steps=horizon), duration)
+    log = run.log
+    start_command = np.array(STUDY_RUNS[SCENARIO].reference_input)  # as run_study starts
+    problems = []
+    for k, step in enumerate(log.steps):
+        if step.mpc is None:  # the reference said not to drive: no controller step
+            continue
+        problems.append(
+            ControlProblem(
+                state=log.measured[k],
+                reference_states=step.reference.states,
+                reference_inputs=step.reference.inputs,
+                previous_command=start_command if k == 0 else log.commands[k - 1],
+                elapsed=None if k == 0 else log.times[k] - log.times[k - 1],
+            )
+        )
+    commands = np.array([log.commands[k] for k, s in enumerate(log.steps) if s.mpc is not None])
+    return run.settings, problems, commands
+
+
+def solve_problem(controller: LtvMpc, problem: ControlProblem) -> MpcResult:
+    """One controller step on a recorded problem."""
+    return controller.solve(
+        problem.state,
+        problem.reference_states,
+        problem.reference_inputs,
+        problem.previous_command,
+        problem.elapsed,
+    )
+
+
+def controller_pass(
+    settings: MpcSettings, problems: Sequence[ControlProblem], record: bool = False
+) -> dict[str, Any]:
+    """Time a fresh controller over the problems; optionally keep the QPs it gave OSQP."""
+    controller = LtvMpc(settings)
+    initial_qp = controller.current_qp()
+    step_s, iterations, commands, qps = [], [], [], []
+    clock = time.perf_counter
+    for problem in problems:
+        started = clock()
+        result = solve_problem(controller, problem)
+        step_s.append(clock() - started)
+        iterations.append(result.iterations)
+        if record:
+            commands.append(result.command)
+            qps.append(controller.current_qp())
+    return {
+        "step_s": step_s,
+        "iterations": iterations,
+        "commands": np.array(commands),
+        "qps": qps,
+        "initial_qp": initial_qp,
+        "solver_options": controller.solver_options,
+    }
+
+
+def osqp_pass(
+    initial_qp: QuadraticProgram, solver_options: Mapping[str, Any],
+    qps: Sequence[QuadraticProgram],
+) -> dict[str, list[float]]:
+    """A bare OSQP, set up as the controller's, given the same QPs in the same order.
+
+    Its warm starts and iterations are then the controller's; OSQP's timers give its own
+    solve and update (refactorisation) times, the wall clock the Python round trip.
+    """
+    solver = osqp.OSQP()
+    solver.setup(
+        initial_qp.cost_matrix,
+        initial_qp.linear_cost,
+        initial_qp.constraint_matrix,
+        initial_qp.lower,
+        initial_qp.upper,
+        **solver_options,
+    )
+    round_trip_s, solve_s, update_s, iterations = [], [], [], []
+    clock = time.perf_counter
+    for qp in qps:
+        started = clock()
+        solver.update(
+            q=qp.linear_cost, l=qp.lower, u=qp.upper, Ax=qp.constraint_matrix.data
+        )
+        result = solver.solve(raise_error=False)
+        round_trip_s.append(clock() - started)
+        solve_s.append(result.info.solve_time)
+        update_s.append(result.info.update_time)
+        iterations.append(result.info.iter)
+    return {"round_trip_s": round_trip_s, "solve_s": solve_s, "update_s": update_s,
+            "iterations": iterations}
+
+
+def measure_horizon(
+    settings: MpcSettings, problems: Sequence[ControlProblem], passes: int
+) -> dict[str, Any]:
+    """Controller and bare-OSQP timings at one horizon, passes alternating after a warm-up."""
+    recorded = controller_pass(settings, problems, record=True)  # warm-up, keeps the QPs
+    osqp_pass(recorded["initial_qp"], recorded["solver_options"], recorded["qps"])  # warm-up
+    step_s: list[float] = []
+    bare: dict[str, list[float]] = {"round_trip_s": [], "solve_s": [], "update_s": []}
+    iterations_match = True
+    for _ in range(passes):
+        timed = controller_pass(settings, problems)
+        step_s += timed["step_s"]
+        replay = osqp_pass(recorded["initial_qp"], recorded["solver_options"], recorded["qps"])
+        for name in bare:
+            bare[name] += replay[name]
+        iterations_match &= replay["iterations"] == recorded["iterations"]
+    return {
+        "step": timing_stats(step_s),
+        "osqp_solve": timing_stats(bare["solve_s"]),
+        "osqp_update": timing_stats(bare["update_s"]),
+        "osqp_round_trip": timing_stats(bare["round_trip_s"]),
+        "iterations_median": float(np.median(recorded["iterations"])),
+        "iterations_max": int(np.max(recorded["iterations"])),
+        "bare_osqp_iterations_match": bool(iterations_match),
+        "commands": recorded["commands"],
+    }
+
+
+def load_cvxpy_baseline() -> tuple[Callable[..., Any] | None, str]:
+    """``cvxpy_step`` from benchmarks/cvxpy_baseline.py, or None and why it is not there."""
+    try:
+        import cvxpy
+    except ImportError:
+        return None, "cvxpy is not installed (pip install -r requirements-bench.txt)"
+    if not CVXPY_BASELINE.is_file():
+        return None, f"{CVXPY_BASELINE} not found (run from a source checkout)"
+    name = "mpc_tracker_benchmarks_cvxpy_baseline"
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, CVXPY_BASELINE)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # its dataclasses look their module up there
+        spec.loader.exec_module(module)
+    return module.cvxpy_step, f"cvxpy {cvxpy.__version__}, problem rebuilt every step, OSQP"
+
+
+def spread(count: int, total: int) -> np.ndarray:
+    """``count`` indices spread evenly over ``range(total)``."""
+    return np.unique(np.linspace(0, total - 1, min(count, total)).round().astype(int))
+
+
+def measure_cvxpy(
+    settings: MpcSettings, problems: Sequence[ControlProblem], commands: np.ndarray, count: int
+) -> dict[str, Any]:
+    """The cvxpy formulation on ``count`` of the recorded problems (after three untimed)."""
+    if settings.model != "exact":
+        return {"measured": False, "note": "cvxpy rows skipped: it implements the exact model"}
+    cvxpy_step, note = load_cvxpy_baseline()
+    if cvxpy_step is None:
+        return {"measured": False, "note": f"cvxpy rows skipped: {note}"}
+
+    def step(problem: ControlProblem) -> Any:
+        return cvxpy_step(settings, problem.state, problem.reference_states,
+                          problem.reference_inputs, problem.previous_command, problem.elapsed)
+
+    for problem in problems[:3]:
+        step(problem)
+    indices = spread(count, len(problems))
+    results = [step(problems[i]) for i in indices]
+    differences = np.abs(np.array([r.command for r in results]) - commands[indices])
+    return {
+        "measured": True,
+        "note": note,
+        "step": timing_stats([r.total_s for r in results]),
+        "solver": timing_stats([r.solver_s for r in results]),
+        "statuses": sorted({r.status for r in results}),
+        "max_command_difference": float(differences.max()),
+    }
+
+
+def measure_pure_pursuit(
+    settings: MpcSettings, problems: Sequence[ControlProblem], passes: int
+) -> dict[str, Any]:
+    """Pure pursuit's step on the same states and references, if the package has one."""
+    try:
+        baselines = importlib.import_module("mpc_tracker.baselines")
+    except ImportError:
+        return {"measured": False, "note": "pure pursuit skipped: no mpc_tracker.baselines yet"}
+    make = getattr(baselines, "pure_pursuit_for_benchmark", None)
+    if make is None:
+        return {"measured": False,
+                "note": "pure pursuit skipped: mpc_tracker.baselines has no benchmark hook"}
+    step = make(settings)
+    for problem in problems:
+        step(problem.state, problem.reference_states, problem.reference_inputs)
+    times = []
+    clock = time.perf_counter
+    for _ in range(passes):
+        for problem in problems:
+            started = clock()
+            step(problem.state, problem.reference_states, problem.reference_inputs)
+            times.append(clock() - started)
+    return {"measured": True, "note": "mpc_tracker.baselines", "step": timing_stats(times)}
+
+
+def measure_offline(values: Mapping[str, Any], runs: int) -> dict[str, Any]:
+    """Wall time of the whole offline closed loop (plant, tracker, metrics) of a 60 s run."""
+    walls = []
+    for _ in range(runs):
+        started = time.perf_counter()
+        run = run_study(SCENARIO, values)
+        walls.append(time.perf_counter() - started)
+    simulated = len(run.log.times) * run.settings.step_time
+    wall = float(np.median(walls))
+    return {"simulated_s": simulated, "wall_s": wall, "wall_s_all": walls,
+            "realtime_factor": simulated / wall, "horizon": run.settings.horizon_steps}
+
+
+def machine_description() -> dict[str, Any]:
+    """What the numbers were measured on."""
+    versions = {"python": platform.python_version()}
+    for name in ("numpy", "scipy", "osqp", "cvxpy"):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "versions": versions,
+        # Set on some machines for old OpenBLAS builds; it slows a current numpy.
+        "openblas_env": {name: os.environ[name] for name in
+                         ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if name in os.environ},
+        "executable": sys.executable,
+    }
+
+
+def evaluate_targets(results: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Each target with its measured value and whether it is met (None: not measured)."""
+    measured = {
+        "step_ms_horizon_10": results["step_ms"].get(str(COMPARISON_HORIZON), {}).get("median"),
+        "ratio_vs_osqp_solve": results["ratio_vs_osqp_solve"],
+        "ratio_vs_cvxpy": results["ratio_vs_cvxpy"],
+        "ratio_horizon_100_vs_10": results["ratio_horizon_100_vs_10"],
+        "offline_realtime_factor": results["offline_realtime_factor"],
+    }
+    evaluated = {}
+    for name, (relation, bound) in TARGETS.items():
+        value = measured[name]
+        met = None if value is None else (value <= bound if relation == "<=" else value >= bound)
+        evaluated[name] = {"value": value, "target": f"{relation} {bound:g}", "met": met}
+    return evaluated
+
+
+def run_benchmark(
+    values: Mapping[str, Any],
+    options: BenchmarkOptions = BenchmarkOptions(),
+    progress: Callable[[str], None] = lambda message: None,
+) -> dict[str, Any]:
+    """Measure everything; returns the JSON document (horizons as string keys)."""
+    started = time.perf_counter()
+    results: dict[str, Any] = {"machine": machine_description(), "options": {
+        "horizons": list(options.horizons), "duration_s": options.duration,
+        "passes": options.passes, "cvxpy_steps": options.cvxpy_steps,
+        "offline_runs": options.offline_runs, "scenario": SCENARIO}}
+    per_horizon: dict[str, dict[str, Any]] = {}
+    comparison = None
+    for horizon in options.horizons:
+        progress(f"horizon {horizon}: recording {options.duration:g} s of closed loop")
+        settings, problems, commands = record_problems(values, horizon, options.duration)
+        progress(f"horizon {horizon}: timing {len(problems)} steps x {options.passes} passes")
+        measured = measure_horizon(settings, problems, options.passes)
+        measured["replay_matches_closed_loop"] = float(
+            np.abs(measured.pop("commands") - commands).max()
+        ) == 0.0
+        measured["steps"] = len(problems)
+        per_horizon[str(horizon)] = measured
+        if horizon == COMPARISON_HORIZON:
+            comparison = (settings, problems, commands)
+    results["horizons"] = per_horizon
+    results["step_ms"] = {h: {k: m["step"][k] for k in ("median", "p90", "p99", "max")}
+                          for h, m in per_horizon.items()}
+    results["osqp_solve_ms"] = {h: m["osqp_solve"]["median"] for h, m in per_horizon.items()}
+    results["osqp_update_ms"] = {h: m["osqp_update"]["median"] for h, m in per_horizon.items()}
+    results["osqp_round_trip_ms"] = {h: m["osqp_round_trip"]["median"]
+                                     for h, m in per_horizon.items()}
+
+    if comparison is None:
+        note = f"horizon {COMPARISON_HORIZON} not benchmarked"
+        results["cvxpy"] = {"measured": False, "note": f"cvxpy rows skipped: {note}"}
+        results["pure_pursuit"] = {"measured": False, "note": f"pure pursuit skipped: {note}"}
+    else:
+        settings, problems, commands = comparison
+        progress(f"cvxpy formulation: {min(options.cvxpy_steps, len(problems))} steps")
+        results["cvxpy"] = measure_cvxpy(settings, problems, commands, options.cvxpy_steps)
+        results["pure_pursuit"] = measure_pure_pursuit(settings, problems, options.passes)
+    cvxpy = results["cvxpy"]
+    results["cvxpy_step_ms"] = cvxpy["step"]["median"] if cvxpy["measured"] else None
+    results["cvxpy_solver_ms"] = cvxpy["solver"]["median"] if cvxpy["measured"] else None
+    pursuit = results["pure_pursuit"]
+    results["pure_pursuit_step_ms"] = pursuit["step"]["median"] if pursuit["measured"] else None
+
+    progress(f"offline closed loop: {options.offline_runs} x 60 s of {SCENARIO}")
+    results["offline"] = measure_offline(values, options.offline_runs)
+    results["offline_realtime_factor"] = results["offline"]["realtime_factor"]
+
+    reference = per_horizon.get(str(COMPARISON_HORIZON))
+    step_10 = None if reference is None else reference["step"]["median"]
+    results["ratio_vs_osqp_solve"] = (
+        None if reference is None else step_10 / reference["osqp_solve"]["median"]
+    )
+    results["ratio_vs_osqp_update_and_solve"] = (
+        None if reference is None else step_10 / (
+            reference["osqp_solve"]["median"] + reference["osqp_update"]["median"])
+    )
+    results["ratio_vs_cvxpy"] = (
+        None if step_10 is None or results["cvxpy_step_ms"] is None
+        else results["cvxpy_step_ms"] / step_10
+    )
+    longest = per_horizon.get("100")
+    results["ratio_horizon_100_vs_10"] = (
+        None if longest is None or step_10 is None else longest["step"]["median"] / step_10
+    )
+    results["targets"] = evaluate_targets(results)
+    results["benchmark_wall_s"] = time.perf_counter() - started
+    return results
+
+
+def format_report(results: Mapping[str, Any]) -> str:
+    """The table (median, p90, p99, max in ms) and the ratios against the targets."""
+    lines = [f"{'measurement (ms)':<44}{'median':>9}{'p90':>9}{'p99':>9}{'max':>9}"]
+
+    def row(label: str, stats: Mapping[str, float]) -> None:
+        lines.append(f"{label:<44}" + "".join(
+            f"{stats[key]:>9.4f}" for key in ("median", "p90", "p99", "max")))
+
+    for horizon, measured in results["horizons"].items():
+        row(f"controller step, N={horizon}", measured["step"])
+        row(f"  OSQP solve (own timer), N={horizon}", measured["osqp_solve"])
+        row(f"  OSQP update, refactorisation, N={horizon}", measured["osqp_update"])
+        row(f"  Python update+solve round trip, N={horizon}", measured["osqp_round_trip"])
+    cvxpy = results["cvxpy"]
+    if cvxpy["measured"]:
+        row(f"cvxpy formulation step, N={COMPARISON_HORIZON}", cvxpy["step"])
+        row(f"  cvxpy's solver time, N={COMPARISON_HORIZON}", cvxpy["solver"])
+    pursuit = results["pure_pursuit"]
+    if pursuit["measured"]:
+        row("pure pursuit step", pursuit["step"])
+    offline = results["offline"]
+    lines.append("")
+    for note in (cvxpy, pursuit):
+        if not note["measured"]:
+            lines.append(note["note"])
+    if cvxpy["measured"]:
+        lines.append(f"cvxpy vs controller commands: max difference "
+                     f"{cvxpy['max_command_difference']:.1e} ({cvxpy['note']})")
+    iterations = ", ".join(f"N={h}: {m['iterations_median']:g}"
+                           for h, m in results["horizons"].items())
+    lines.append(f"OSQP iterations (median): {iterations}")
+    lines.append(f"offline closed loop: {offline['simulated_s']:g} s of {SCENARIO} "
+                 f"(N={offline['horizon']}) in {offline['wall_s']:.3f} s wall")
+    lines.append("")
+    lines.append(f"{'ratio / target':<44}{'value':>9}  {'target':<10}met")
+    for name, target in results["targets"].items():
+        value = "n/a" if target["value"] is None else f"{target['value']:.2f}"
+        met = {True: "yes", False: "NO", None: "-"}[target["met"]]
+        lines.append(f"{name:<44}{value:>9}  {target['target']:<10}{met}")
+    return "\n".join(lines)

@@ -1,0 +1,90 @@
+# SPDX-License-Identifier: Apache-2.0
+"""`mpc-tracker bench`: it runs, and its JSON has the documented shape (numbers not checked)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mpc_tracker import benchmark
+from mpc_tracker.cli import main
+from mpc_tracker.params import resolve
+
+try:
+    import cvxpy  # noqa: F401  (benchmark-only dependency: requirements-bench.txt)
+
+    HAVE_CVXPY = True
+except ImportError:
+    HAVE_CVXPY = False
+
+
+def positive(value) -> bool:
+    return isinstance(value, float) and math.isfinite(value) and value > 0.0
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "out" / "bench.json"
+    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    return json.loads(path.read_text())
+
+
+def test_quick_bench_writes_the_documented_json(quick_results):
+    results = quick_results
+    assert set(results["step_ms"]) == {"10", "20", "50", "100"}
+    for horizon, stats in results["step_ms"].items():
+        assert positive(stats["median"]) and stats["p99"] >= stats["median"], horizon
+        assert positive(results["osqp_solve_ms"][horizon])
+    assert positive(results["ratio_vs_osqp_solve"])
+    assert positive(results["offline_realtime_factor"])
+    assert positive(results["ratio_horizon_100_vs_10"])
+    assert set(results["targets"]) == set(benchmark.TARGETS)
+
+
+def test_replayed_steps_are_the_closed_loop_and_bare_osqp_repeats_its_iterations(quick_results):
+    for horizon, measured in quick_results["horizons"].items():
+        assert measured["replay_matches_closed_loop"], horizon
+        assert measured["bare_osqp_iterations_match"], horizon
+
+
+def test_cvxpy_rows_are_measured_when_cvxpy_is_installed_else_skipped_with_a_note(quick_results):
+    cvxpy = quick_results["cvxpy"]
+    if HAVE_CVXPY:
+        assert cvxpy["measured"]
+        assert positive(quick_results["cvxpy_step_ms"])
+        assert positive(quick_results["ratio_vs_cvxpy"])
+        # The same MPC: the commands agree to about the solver tolerance.
+        assert cvxpy["max_command_difference"] < 1e-2
+    else:
+        assert not cvxpy["measured"] and "cvxpy is not installed" in cvxpy["note"]
+        assert quick_results["cvxpy_step_ms"] is None
+        assert quick_results["ratio_vs_cvxpy"] is None
+
+
+def test_a_missing_cvxpy_baseline_skips_its_rows_with_a_note(monkeypatch, tmp_path):
+    monkeypatch.setattr(benchmark, "CVXPY_BASELINE", tmp_path / "missing.py")
+    if HAVE_CVXPY:
+        settings, problems, commands = benchmark.record_problems(resolve({}), 10, 1.0)
+        result = benchmark.measure_cvxpy(settings, problems, commands, 3)
+        assert not result["measured"]
+        assert "missing.py not found" in result["note"]
+    else:
+        function, note = benchmark.load_cvxpy_baseline()
+        assert function is None and "not installed" in note
+
+
+def test_timing_stats_are_percentiles_in_milliseconds():
+    stats = benchmark.timing_stats(np.arange(1, 101) * 1e-3)
+    assert stats["median"] == pytest.approx(50.5)
+    assert stats["p90"] == pytest.approx(90.1)
+    assert stats["max"] == pytest.approx(100.0)
+    assert stats["count"] == 100
+    assert math.isnan(benchmark.timing_stats([])["median"])
+
+
+def test_json_path_that_is_a_directory_is_a_one_line_error(tmp_path, capsys):
+    assert main(["bench", "--quick", "--json", str(tmp_path)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("mpc-tracker bench: error:") and "is a directory" in error
+    assert "\n" not in error

@@ -48,7 +48,7 @@
     # Path publisher: a study run's reference robot as a timed trajectory, or a track or CSV.
     scenario: study3
     path_file: ""
-    trajectory_time_origin: clock
+    trajectory_start_time: 0.0
     trajectory_sample_time: 0.1
     trajectory_duration: 0.0
     # Paths: cruise speed, lateral/longitudinal limits of the speed profile, off-path limit.
@@ -60,3 +60,5 @@
     goal_tolerance: 0.1
     path_resolution: 0.1
     path_smoothing: 0.0
+    # Controller: known actuation delay to compensate (s).
+    delay_compensation: 0.0

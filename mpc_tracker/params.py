@@ -197,10 +197,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("path_file", "",
               "CSV file of x,y[,speed] rows to publish instead of the scenario (empty: none)",
               nodes=("path_publisher",)),
-    ParamSpec("trajectory_time_origin", "clock",
-              "Stamp of a timed trajectory's first pose: the node's clock when it publishes, "
-              "or zero (for a lockstep simulator, whose clock starts at 0)",
-              choices=("clock", "zero"), nodes=("path_publisher",)),
+    ParamSpec("trajectory_start_time", 0.0,
+              "ROS time (s) of a timed trajectory's first pose; 0: the node's clock when it "
+              "publishes (0 in a lockstep run, whose /clock waits at 0 for the first command)",
+              0.0, 1e10, nodes=("path_publisher",)),
     ParamSpec("trajectory_sample_time", 0.1, "Time between the poses of a timed trajectory (s)",
               0.001, 10.0, nodes=("path_publisher",)),
     ParamSpec("trajectory_duration", 0.0,
@@ -230,6 +230,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("path_smoothing", 0.0,
               "Bandwidth (m) of the local quadratic smoothing of noisy waypoints (0: none)",
               0.0, 100.0),
+    ParamSpec("delay_compensation", 0.0,
+              "Known delay from command to wheels (s): the controller plans from the state "
+              "predicted through the commands still in flight (0: none)", 0.0, 2.0),
 )
 
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}

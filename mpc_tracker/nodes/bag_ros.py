@@ -17,6 +17,7 @@ from rclpy.qos import (
 )
 
 from mpc_tracker.bag.metadata import INFINITE_DURATION, QosProfile
+from mpc_tracker.topics import QosSpec
 
 
 class UnknownTypeError(LookupError):
@@ -33,6 +34,17 @@ def message_class(type_name: str) -> Any:
         return getattr(importlib.import_module(f"{package}.{kind}"), name)
     except (ImportError, AttributeError):
         raise UnknownTypeError(f"message type {type_name} is not installed") from None
+
+
+def qos_profile(spec: QosSpec, depth: int) -> QoSProfile:
+    """A subscription to a topic offered with ``spec``, keeping ``depth`` messages."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+                    else DurabilityPolicy.VOLATILE),
+    )
 
 
 def _duration(value: Duration) -> dict[str, int]:

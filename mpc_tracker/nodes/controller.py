@@ -284,8 +284,11 @@ class Controller(Node):
             return
         self._logged = {k: t for k, t in self._logged.items() if now - t < LOG_REPEAT}
         self._logged[text] = now
-        logger = self.get_logger()
-        (logger.error if level == "error" else logger.warning)(text)
+        # rclpy ties a severity to each call site: one call per level.
+        if level == "error":
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
 
     def _on_idle(self) -> None:
         """Odometry watchdog (stop once it is older than odom_timeout); diagnostics >= 1 Hz."""

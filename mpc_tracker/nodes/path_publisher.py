@@ -2,9 +2,9 @@
 """The path_publisher node: publishes one reference path, latched (reliable, transient_local).
 
 ``scenario`` names a study run (its reference robot sampled every
-``trajectory_sample_time`` seconds as a timed trajectory whose stamps start at the node's
-clock or at zero) or a track; ``path_file`` a CSV of ``x,y[,speed]`` rows instead. A
-parameter change publishes the new path.
+``trajectory_sample_time`` seconds as a timed trajectory starting at
+``trajectory_start_time``, or at the node's clock when that is 0) or a track; ``path_file``
+a CSV of ``x,y[,speed]`` rows instead. A parameter change publishes the new path.
 """
 
 from __future__ import annotations
@@ -100,8 +100,8 @@ class PathPublisher(Node):
         now = self.get_clock().now()
         stamps = None
         if times is not None:
-            origin = 0.0 if values["trajectory_time_origin"] == "zero" else now.nanoseconds * 1e-9
-            stamps = origin + times
+            start = values["trajectory_start_time"] or now.nanoseconds * 1e-9
+            stamps = start + times
         self.publisher.publish(path_message(poses, values["frame_id"], now.to_msg(), stamps))
         kind = "timed trajectory" if stamps is not None else "path"
         source = values["path_file"] or values["scenario"]

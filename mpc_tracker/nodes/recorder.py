@@ -3,8 +3,8 @@
 
 Messages are recorded as the serialized bytes received (no deserialize/serialize round trip),
 with the QoS their publishers offer and the receive time on the node's clock as log time (sim
-time under ``use_sim_time``). A topic is subscribed as soon as a publisher of it appears, with
-the type and QoS the graph reports. Chunks reach the file at least every ``flush_period``
+time under ``use_sim_time``). The run's own topics are subscribed at once; any other topic as
+soon as a publisher of it appears, with the type and QoS the graph reports. Chunks reach the file at least every ``flush_period``
 seconds of wall time; SIGINT/SIGTERM finish the bag (summary, metadata.yaml); after a SIGKILL
 ``mpc-tracker bag repair BAG`` rebuilds it from the flushed chunks.
 
@@ -18,22 +18,25 @@ from __future__ import annotations
 import functools
 import sys
 import time
-from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from mpc_tracker.bag import BagError, BagWriter
 from mpc_tracker.bag.messages import definition
+from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
     message_class,
     profile_to_bag,
+    qos_profile,
     subscription_profile,
 )
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.run_bag import RUN_TOPICS
+from mpc_tracker.topics import TopicSpec
 
 DISCOVERY_PERIOD = 0.1  # s between looks at the graph for topics not yet recorded
 
@@ -53,11 +56,17 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
 
 
 class Recorder(Node):
-    """Subscribes to the requested topics as their publishers appear and records them."""
+    """Subscribes to the requested topics and records them.
+
+    A topic of a run (:data:`~mpc_tracker.run_bag.RUN_TOPICS`) is subscribed at once with the
+    type and QoS the nodes use, so nothing is missed when a lockstep run starts right away;
+    any other topic as soon as the graph shows a publisher of it. The offered QoS written to
+    the bag is what the graph reports for the publishers when the first message arrives.
+    """
 
     def __init__(self) -> None:
         super().__init__("recorder")
-        describe = functools.partial(ParameterDescriptor)
+        describe = ParameterDescriptor
         path = self.declare_parameter(
             "bag_path", "", describe(description="New bag directory (never overwritten)")
         ).value
@@ -81,72 +90,93 @@ class Recorder(Node):
             path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         if not 0.0 < flush_period <= 1.0:
             raise BagError(f"flush_period must be in (0, 1] s, got {flush_period}")
+        if self.queue_depth < 1:
+            raise BagError(f"queue_depth must be at least 1, got {self.queue_depth}")
         self.writer = BagWriter(
             path,
             compression=compression,
             flush_period=flush_period,
             custom_data=parse_custom_data([c for c in custom if c]),
         ).open()
-        self.wanted = {self.resolve_topic_name(name): name for name in requested if name}
+        self.wanted = [self.resolve_topic_name(name) for name in requested if name]
+        known = {topic.name(self.get_namespace()): topic.spec for topic in RUN_TOPICS}
+        self._known: dict[str, TopicSpec] = {n: known[n] for n in self.wanted if n in known}
+        self._subscribed: dict[str, str] = {}  # topic -> type
         self._skipped: set[str] = set()
         self.done = False
         self.error = ""
+        for name, spec in self._known.items():
+            self._subscribe(name, spec.message_type, qos_profile(spec.qos, self.queue_depth))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
         self.create_timer(flush_period / 2.0, self._flush, clock=steady)
-        self.get_logger().info(
-            f"recording {len(self.wanted)} topics into {self.writer.path}"
-        )
+        self.get_logger().info(f"recording {len(self.wanted)} topics into {self.writer.path}")
         self._discover()
 
+    # -- subscriptions -------------------------------------------------------------------
     def _discover(self) -> None:
-        """Subscribe to every wanted topic that has a publisher now."""
+        """Subscribe to every other wanted topic that has a publisher now."""
         for name in self.wanted:
-            if self.writer.has_topic(name) or name in self._skipped or self.done:
+            if name in self._subscribed or name in self._skipped or self.done:
                 continue
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
                 continue
-            try:
-                self._subscribe(name, publishers)
-            except (BagError, UnknownTypeError) as error:
-                if isinstance(error, BagError) and not self.writer.is_open:
-                    self._fail(str(error))
-                    return
-                self._skipped.add(name)
-                self.get_logger().error(f"not recording {name}: {error}")
+            types = sorted({info.topic_type for info in publishers})
+            if len(types) != 1:
+                self._skip(name, f"publishers disagree on the type ({', '.join(types)})")
+                continue
+            offered = [profile_to_bag(info.qos_profile) for info in publishers]
+            self._subscribe(name, types[0], subscription_profile(offered, self.queue_depth))
 
-    def _subscribe(self, name: str, publishers: list[Any]) -> None:
-        types = sorted({info.topic_type for info in publishers})
-        if len(types) != 1:
-            raise BagError(f"publishers disagree on the type ({', '.join(types)})")
-        type_name = types[0]
-        cls = message_class(type_name)
+    def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
+        try:
+            cls = message_class(type_name)
+        except UnknownTypeError as error:
+            self._skip(name, str(error))
+            return
+        self.create_subscription(
+            cls, name, functools.partial(self._on_message, name, type_name), qos, raw=True
+        )
+        self._subscribed[name] = type_name
+
+    def _skip(self, name: str, reason: str) -> None:
+        self._skipped.add(name)
+        self.get_logger().error(f"not recording {name}: {reason}")
+
+    def _add_to_bag(self, name: str, type_name: str) -> None:
+        """Declare the topic in the bag with the QoS its publishers offer now."""
+        publishers = [info for info in self.get_publishers_info_by_topic(name)
+                      if info.topic_type == type_name]
         offered = [profile_to_bag(info.qos_profile) for info in publishers]
-        type_hash = str(publishers[0].topic_type_hash)
+        if not offered and name in self._known:
+            offered = [qos_from_spec(self._known[name].qos)]
+        type_hash = str(publishers[0].topic_type_hash) if publishers else ""
         self.writer.add_topic(
             name, type_name, offered, definition(type_name),
             type_hash=type_hash if type_hash.startswith("RIHS01_") else None,
         )
-        self.create_subscription(
-            cls, name, functools.partial(self._on_message, name),
-            subscription_profile(offered, self.queue_depth), raw=True,
-        )
         self.get_logger().info(f"recording {name} ({type_name})")
 
-    def _on_message(self, topic: str, data: bytes, info: dict[str, int]) -> None:
-        if self.done:
+    # -- recording -----------------------------------------------------------------------
+    def _on_message(self, topic: str, type_name: str, data: bytes, info: dict[str, int]
+                    ) -> None:
+        if self.done or topic in self._skipped:
             return
+        received = self.get_clock().now().nanoseconds
         try:
+            if not self.writer.has_topic(topic):
+                self._add_to_bag(topic, type_name)
             self.writer.write(
-                topic,
-                self.get_clock().now().nanoseconds,
-                data,
+                topic, received, data,
                 publish_time_ns=info.get("source_timestamp"),
                 sequence=info.get("publication_sequence_number", 0),
             )
         except BagError as error:
-            self._fail(str(error))
+            if self.writer.is_open:  # this topic's definition is missing: skip it
+                self._skip(topic, str(error))
+            else:
+                self._fail(str(error))
 
     def _flush(self) -> None:
         if self.done or not self.writer.is_open:

@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """The simulator's ground-truth log: one CSV row per simulation step (no rclpy).
 
-Columns: ``time`` (s, the step's start), the true antenna state ``x, y, yaw`` then, the
-measurement the simulator published (``measured_*``), the command it applied over the step
-(``command_speed``, ``command_steering``) and the input at the wheels at the step's end
-(``applied_*``): the same rows as :class:`~mpc_tracker.simulation.SimulationLog`. Floats are
-written with ``repr`` so they read back exactly.
+Columns: ``time`` (s, ROS time of the step's odometry: simulated time in lockstep), the
+true antenna state ``x, y, yaw`` then, the measurement the simulator published
+(``measured_*``), the command it applied over the step (``command_speed``,
+``command_steering``) and the input at the wheels at the step's end (``applied_*``): the
+rows of :class:`~mpc_tracker.simulation.SimulationLog`. Floats are written with ``repr`` so
+they read back exactly.
 """
 
 from __future__ import annotations

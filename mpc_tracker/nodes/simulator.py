@@ -118,13 +118,13 @@ class Simulator(Node):
             odometry_message(self.plant.state, self.motion, self.geometry, stamp, self.frame_id)
         )
 
-    def _apply(self, measured: np.ndarray, command: np.ndarray) -> None:
-        """Drive one period with ``command`` and log the step."""
+    def _apply(self, stamp_s: float, measured: np.ndarray, command: np.ndarray) -> None:
+        """Drive one period with ``command``; log the step under its odometry stamp (s)."""
         state = self.plant.state.copy()
         self.plant.command(command)
         self.motion = self.plant.advance(self.period)
         if self.log is not None:
-            self.log.write(self._time(), state, measured, command, self.motion)
+            self.log.write(stamp_s, state, measured, command, self.motion)
         self.step += 1
         if self.step_limit is not None and self.step >= self.step_limit:
             self.done = True
@@ -161,7 +161,7 @@ class Simulator(Node):
             latest, received = self._latest
             if (now.nanoseconds - received) * 1e-9 <= self.command_timeout:
                 command = latest
-        self._apply(measured, command)
+        self._apply(now.nanoseconds * 1e-9, measured, command)
 
     # -- lockstep ------------------------------------------------------------------------
     def _lockstep_publish(self) -> None:
@@ -176,7 +176,7 @@ class Simulator(Node):
 
     def _lockstep_advance(self, command: np.ndarray) -> None:
         measured, self._measured = self._measured, None
-        self._apply(measured, command)
+        self._apply(self._time(), measured, command)
         if not self.done:
             self._lockstep_publish()
 

@@ -1,0 +1,212 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The replay node: publishes a bag's messages on their topics with the recorded timing.
+
+Each topic is republished with the QoS recorded in the bag (a transient_local topic such as
+``reference_path`` stays latched for late subscribers) and its serialized bytes unchanged.
+Message ``i`` goes out ``(t_i - t_start) / rate`` seconds of wall time after the start.
+
+Parameters: ``bag_path``; ``rate`` (speed factor, default 1); ``start_offset`` (s of bag time
+skipped at the start; the latest message of each latched topic before it is still sent);
+``loop``; ``topics`` (default: all); ``remappings`` (``FROM:=TO`` bag topic names, on top of
+ROS's own ``--ros-args -r``); ``clock`` (publish ``/clock`` with each message's log time, and
+leave a recorded ``/clock`` out); ``wait_for_subscribers`` (s to wait, before starting, for
+every non-latched topic to have a subscriber; 0: start at once). The node exits when the bag
+has been played (unless ``loop``).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMessage
+
+from mpc_tracker.bag import BagError, BagReader
+from mpc_tracker.bag.metadata import TopicMetadata
+from mpc_tracker.nodes.bag_ros import UnknownTypeError, message_class, publisher_profile
+from mpc_tracker.nodes.conversions import qos_profile
+from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.topics import CLOCK
+
+CLOCK_TOPIC = "/clock"
+POLL = 0.05  # s: longest sleep, so a stop request is seen quickly
+
+
+def parse_remappings(items: list[str]) -> dict[str, str]:
+    """``FROM:=TO`` strings as a mapping; BagError for a malformed entry."""
+    mapping = {}
+    for item in items:
+        source, separator, target = item.partition(":=")
+        if not separator or not source or not target:
+            raise BagError(f"remapping {item!r} is not FROM:=TO")
+        mapping[source] = target
+    return mapping
+
+
+class Replay(Node):
+    """Plays one bag onto the graph."""
+
+    def __init__(self) -> None:
+        super().__init__("replay")
+        describe = ParameterDescriptor
+        path = self.declare_parameter("bag_path", "", describe(description="Bag to play")).value
+        self.rate = float(self.declare_parameter(
+            "rate", 1.0, describe(description="Playback speed factor")).value)
+        self.start_offset = float(self.declare_parameter(
+            "start_offset", 0.0, describe(description="Bag seconds to skip at the start")).value)
+        self.loop = bool(self.declare_parameter(
+            "loop", False, describe(description="Play the bag again at its end")).value)
+        selected = [t for t in self.declare_parameter(
+            "topics", [""], describe(description="Topics to play (default: all)")).value if t]
+        remappings = parse_remappings([r for r in self.declare_parameter(
+            "remappings", [""], describe(description="FROM:=TO topic remappings")).value if r])
+        self.publish_clock = bool(self.declare_parameter(
+            "clock", False, describe(description="Publish /clock from the log times")).value)
+        self.wait_for_subscribers = float(self.declare_parameter(
+            "wait_for_subscribers", 0.0,
+            describe(description="Seconds to wait for subscribers before playing")).value)
+        if not path:
+            raise BagError("parameter bag_path is empty: which bag should be played?")
+        if not self.rate > 0.0:
+            raise BagError(f"rate must be positive, got {self.rate}")
+        if self.start_offset < 0.0:
+            raise BagError(f"start_offset must not be negative, got {self.start_offset}")
+
+        self.reader = BagReader(path).open()
+        topics = self.reader.topics
+        unknown = sorted(set(selected) - set(topics))
+        if unknown:
+            raise BagError(f"bag {self.reader.directory} has no topic {', '.join(unknown)}")
+        names = [n for n in (selected or list(topics))
+                 if not (self.publish_clock and n == CLOCK_TOPIC)]
+        self.publishers: dict[str, Any] = {}
+        self.latched: set[str] = set()
+        for name in names:
+            self._create_publisher(name, topics[name], remappings.get(name, name))
+        if not self.publishers:
+            raise BagError(f"bag {self.reader.directory}: no topic to play")
+        self.clock_publisher = None
+        if self.publish_clock:
+            self.clock_publisher = self.create_publisher(
+                ClockMessage, CLOCK_TOPIC, qos_profile(CLOCK.qos)
+            )
+        self.done = False
+        self.error = ""
+        self.played = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
+        self._thread.start()
+
+    def _create_publisher(self, name: str, topic: TopicMetadata, target: str) -> None:
+        try:
+            cls = message_class(topic.message_type)
+        except UnknownTypeError as error:
+            self.get_logger().error(f"not playing {name}: {error}")
+            return
+        profile = publisher_profile(topic.offered_qos_profiles)
+        self.publishers[name] = self.create_publisher(cls, target, profile)
+        if topic.offered_qos_profiles and all(
+            p["durability"] == "transient_local" for p in topic.offered_qos_profiles
+        ):
+            self.latched.add(name)
+
+    # -- playing (own thread; publishing is thread-safe) ------------------------------------
+    def _sleep_until(self, deadline: float) -> bool:
+        """Wait until ``deadline`` (monotonic); False if a stop was requested."""
+        while not self._stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return True
+            self._stop.wait(min(remaining, POLL))
+        return False
+
+    def _wait_for_subscribers(self) -> None:
+        if self.wait_for_subscribers <= 0.0:
+            return
+        deadline = time.monotonic() + self.wait_for_subscribers
+        waiting = [n for n in self.publishers if n not in self.latched]
+        while waiting and time.monotonic() < deadline and not self._stop.is_set():
+            waiting = [n for n in waiting if self.publishers[n].get_subscription_count() == 0]
+            self._stop.wait(0.02)
+        if waiting:
+            self.get_logger().warning(f"playing without subscribers on {', '.join(waiting)}")
+
+    def _send(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        if self.clock_publisher is not None:
+            self.clock_publisher.publish(ClockMessage(clock=_stamp(log_time_ns)))
+        self.publishers[topic].publish(data)
+        self.played += 1
+
+    def _play(self) -> None:
+        try:
+            self._wait_for_subscribers()
+            while not self._stop.is_set():
+                self._play_once()
+                if not self.loop:
+                    break
+        except BagError as error:
+            self.error = str(error)
+            self.get_logger().error(f"replay stopped: {error}")
+        finally:
+            self.done = True
+
+    def _play_once(self) -> None:
+        first = self.reader.metadata.starting_time_ns
+        begin = first + int(round(self.start_offset * 1e9))
+        held: dict[str, tuple[int, bytes]] = {}  # latched messages before the start offset
+        started: float | None = None
+        for message in self.reader.messages(list(self.publishers)):
+            if message.log_time_ns < begin:
+                if message.topic in self.latched:
+                    held[message.topic] = (message.log_time_ns, message.data)
+                continue
+            if started is None:
+                started = time.monotonic()
+                for topic, (log_time, data) in held.items():
+                    self._send(topic, max(log_time, begin), data)
+            due = started + (message.log_time_ns - begin) * 1e-9 / self.rate
+            if not self._sleep_until(due):
+                return
+            self._send(message.topic, message.log_time_ns, message.data)
+        if started is None:
+            for topic, (log_time, data) in held.items():
+                self._send(topic, log_time, data)
+
+    def finish(self) -> None:
+        """Stop playing and close the bag."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.reader.close()
+        self.get_logger().info(f"played {self.played} messages")
+
+
+def _stamp(nanoseconds: int) -> Time:
+    seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=seconds, nanosec=rest)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the replay; exit code 1 when the bag cannot be played."""
+    nodes: list[Replay] = []
+
+    def make() -> Replay:
+        nodes.append(Replay())
+        return nodes[-1]
+
+    try:
+        code = run_node(make, args)
+    except BagError as error:
+        print(f"replay: error: {error}", file=sys.stderr)
+        return 1
+    if nodes and nodes[-1].error:
+        return 1
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

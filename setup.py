@@ -20,8 +20,8 @@ NODE_EXECUTABLES: list[str] = [
     "controller",
     "simulator",
     "path_publisher",
-    # "recorder",
-    # "replay",
+    "recorder",
+    "replay",
 ]
 
 CONSOLE_SCRIPTS = [

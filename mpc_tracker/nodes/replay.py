@@ -84,11 +84,11 @@ class Replay(Node):
             raise BagError(f"bag {self.reader.directory} has no topic {', '.join(unknown)}")
         names = [n for n in (selected or list(topics))
                  if not (self.publish_clock and n == CLOCK_TOPIC)]
-        self.publishers: dict[str, Any] = {}
+        self.outputs: dict[str, Any] = {}
         self.latched: set[str] = set()
         for name in names:
             self._create_publisher(name, topics[name], remappings.get(name, name))
-        if not self.publishers:
+        if not self.outputs:
             raise BagError(f"bag {self.reader.directory}: no topic to play")
         self.clock_publisher = None
         if self.publish_clock:
@@ -109,7 +109,7 @@ class Replay(Node):
             self.get_logger().error(f"not playing {name}: {error}")
             return
         profile = publisher_profile(topic.offered_qos_profiles)
-        self.publishers[name] = self.create_publisher(cls, target, profile)
+        self.outputs[name] = self.create_publisher(cls, target, profile)
         if topic.offered_qos_profiles and all(
             p["durability"] == "transient_local" for p in topic.offered_qos_profiles
         ):
@@ -129,9 +129,9 @@ class Replay(Node):
         if self.wait_for_subscribers <= 0.0:
             return
         deadline = time.monotonic() + self.wait_for_subscribers
-        waiting = [n for n in self.publishers if n not in self.latched]
+        waiting = [n for n in self.outputs if n not in self.latched]
         while waiting and time.monotonic() < deadline and not self._stop.is_set():
-            waiting = [n for n in waiting if self.publishers[n].get_subscription_count() == 0]
+            waiting = [n for n in waiting if self.outputs[n].get_subscription_count() == 0]
             self._stop.wait(0.02)
         if waiting:
             self.get_logger().warning(f"playing without subscribers on {', '.join(waiting)}")
@@ -139,7 +139,7 @@ class Replay(Node):
     def _send(self, topic: str, log_time_ns: int, data: bytes) -> None:
         if self.clock_publisher is not None:
             self.clock_publisher.publish(ClockMessage(clock=_stamp(log_time_ns)))
-        self.publishers[topic].publish(data)
+        self.outputs[topic].publish(data)
         self.played += 1
 
     def _play(self) -> None:
@@ -160,7 +160,7 @@ class Replay(Node):
         begin = first + int(round(self.start_offset * 1e9))
         held: dict[str, tuple[int, bytes]] = {}  # latched messages before the start offset
         started: float | None = None
-        for message in self.reader.messages(list(self.publishers)):
+        for message in self.reader.messages(list(self.outputs)):
             if message.log_time_ns < begin:
                 if message.topic in self.latched:
                     held[message.topic] = (message.log_time_ns, message.data)

@@ -77,6 +77,7 @@ class Simulator(Node):
         self.steering = float(values["initial_steering"])  # last commanded steering
         self.step = 0
         self.done = False
+        self._wall_start: float | None = None  # when the first step was published
         log_path = values["ground_truth_log"]
         self.log = GroundTruthWriter(log_path) if log_path else None
 
@@ -171,6 +172,8 @@ class Simulator(Node):
         if self._measured is None:
             self._measured = self.plant.measure()
             self._waiting_since = time.monotonic()
+            if self._wall_start is None:
+                self._wall_start = self._waiting_since
         self._sent_at = time.monotonic()
         self._publish_state(self._measured, stamp)
 
@@ -206,7 +209,11 @@ class Simulator(Node):
         """Close the ground-truth log."""
         if self.log is not None:
             self.log.close()
-        self.get_logger().info(f"stopped after {self.step} steps ({self._time():.3f} s)")
+        speed = ""
+        if self.lockstep and self._wall_start is not None and self.step > 0:
+            wall = time.monotonic() - self._wall_start
+            speed = f" in {wall:.3f} s wall: real-time factor {self._time() / wall:.1f}"
+        self.get_logger().info(f"stopped after {self.step} steps ({self._time():.3f} s){speed}")
 
 
 def main(args: list[str] | None = None) -> int:

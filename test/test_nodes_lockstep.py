@@ -1,0 +1,172 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Closed loop through ROS: simulator (lockstep), path_publisher and controller processes.
+
+A lockstep run is deterministic, so it must reproduce the offline closed loop fed the same
+path and noise seed to 1e-6 m, converge as the offline run does, and give the same command
+sequence every time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_share_path
+from builtin_interfaces.msg import Time
+from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
+
+from mpc_tracker.experiment import run_study
+from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.nodes.conversions import path_arrays, path_message
+from mpc_tracker.nodes.path_publisher import study_trajectory
+from mpc_tracker.nodes.run_log import read_ground_truth
+from mpc_tracker.params import load_parameter_file, resolve
+from mpc_tracker.reference import path_reference
+from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.simulation import Plant, PlantOptions, run_closed_loop
+from mpc_tracker.tracker import MpcTracker
+
+RATE = 10.0  # Hz: one simulator step per MPC step, as the offline loop runs
+DURATION = 60.0  # s of simulated time
+NOISE = {"plant_gps_noise_std": 0.01, "plant_heading_noise_std": 0.002, "plant_seed": 11}
+
+
+def ros_value(value: Any) -> str:
+    """A parameter value as ``-p name:=value`` needs it (floats keep their point)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def ros_args(params_file: Path, overrides: dict[str, Any]) -> list[str]:
+    args = ["--ros-args", "--params-file", str(params_file)]
+    for name, value in overrides.items():
+        args += ["-p", f"{name}:={ros_value(value)}"]
+    return args
+
+
+def study_start(name: str) -> dict[str, float]:
+    """Simulator parameters that start the robot as the study run does (moving, steered)."""
+    run = STUDY_RUNS[name]
+    x, y, yaw = run.initial_state
+    speed, steering = run.reference_input
+    return {"initial_x": x, "initial_y": y, "initial_yaw": yaw, "initial_speed": speed,
+            "initial_steering": steering}
+
+
+def run_lockstep(domain_id: int, out: Path, simulator: dict, path: dict) -> dict:
+    """One lockstep run; returns the ground-truth log and the simulator's wall time."""
+    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
+    env = ros_environment(domain_id)
+    processes = ProcessGroup(out / "logs")
+    log_file = out / "ground_truth.csv"
+    try:
+        processes.start("path_publisher", [installed_executable("path_publisher"),
+                                           *ros_args(params, {"use_sim_time": True, **path})], env)
+        processes.start("controller", [installed_executable("controller"),
+                                       *ros_args(params, {"use_sim_time": True})], env)
+        started = time.monotonic()
+        simulator_process = processes.start("simulator", [
+            installed_executable("simulator"),
+            *ros_args(params, {"mode": "lockstep", "rate": RATE, "stop_after": DURATION,
+                               "ground_truth_log": str(log_file), **simulator}),
+        ], env)
+        code = simulator_process.wait(timeout=240)
+        wall = time.monotonic() - started
+        assert code == 0, processes.log("simulator")
+        controller_log = processes.log("controller")
+    finally:
+        processes.stop_all()
+    assert all(p.poll() is not None for p in processes.processes.values())
+    return {"log": read_ground_truth(log_file), "wall_s": wall,
+            "simulator_log": processes.log("simulator"), "controller_log": controller_log}
+
+
+@pytest.fixture(scope="module")
+def domain_id() -> Iterator[int]:
+    lease = acquire_domain_id()
+    try:
+        yield lease.domain_id
+    finally:
+        lease.release()
+
+
+@pytest.fixture(scope="module")
+def study3_runs(domain_id, tmp_path_factory) -> dict[str, dict]:
+    """Study run 3: noise-free, and twice with the same seeded GPS and heading noise."""
+    path = {"scenario": "study3"}
+    runs = {}
+    for name, plant in (("clean", {}), ("noisy_a", NOISE), ("noisy_b", NOISE)):
+        runs[name] = run_lockstep(domain_id, tmp_path_factory.mktemp(name),
+                                  {**study_start("study3"), **plant}, path)
+    return runs
+
+
+def schema_values() -> dict[str, Any]:
+    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
+    return resolve(load_parameter_file(params, "controller"))
+
+
+def offline_with_the_same_path(options: PlantOptions) -> np.ndarray:
+    """The offline loop fed the path the controller receives (through its message)."""
+    values = schema_values()
+    states, times = study_trajectory("study3", {**values, "trajectory_duration": 0.0,
+                                                "trajectory_sample_time": 0.1})
+    poses, stamps = path_arrays(path_message(states, "map", Time(), times))
+    settings = MpcSettings.from_parameters(values)
+    tracker = MpcTracker(settings, path_reference(poses, stamps, values))
+    run = STUDY_RUNS["study3"]
+    tracker.start_from(np.array(run.reference_input))
+    plant = Plant(settings.geometry, np.array(run.initial_state), options,
+                  initial_steering=run.reference_input[1])
+    return run_closed_loop(tracker, plant, DURATION).array("states")
+
+
+def test_lockstep_runs_take_every_step_without_a_timeout(study3_runs):
+    for run in study3_runs.values():
+        assert len(run["log"]["time"]) == int(DURATION * RATE)
+        np.testing.assert_allclose(np.diff(run["log"]["time"]), 1.0 / RATE, atol=1e-9)
+        assert "stopping for this step" not in run["simulator_log"]  # no step timed out
+
+
+def test_lockstep_trajectory_matches_the_offline_loop_fed_the_same_path_and_seed(study3_runs):
+    for name, options in (("clean", PlantOptions()),
+                          ("noisy_a", PlantOptions(gps_noise_std=0.01, heading_noise_std=0.002,
+                                                   seed=11))):
+        offline = offline_with_the_same_path(options)
+        ros = study3_runs[name]["log"]["states"]
+        assert ros.shape == offline.shape
+        difference = np.abs(ros - offline)
+        assert difference[:, :2].max() < 1e-6, (name, difference[:, :2].max())
+        assert difference[:, 2].max() < 1e-6
+
+
+def test_two_lockstep_runs_give_identical_command_sequences(study3_runs):
+    a, b = study3_runs["noisy_a"]["log"], study3_runs["noisy_b"]["log"]
+    np.testing.assert_array_equal(a["commands"], b["commands"])
+    np.testing.assert_array_equal(a["measured"], b["measured"])
+    assert not np.array_equal(a["measured"], a["states"])  # the noise was on
+
+
+def test_lockstep_study3_converges_like_the_offline_run(study3_runs):
+    offline = run_study("study3", schema_values())
+    log = study3_runs["clean"]["log"]
+    times = log["time"]
+    reference = offline.reference.state_at(times)
+    ros_errors = np.hypot(*(log["states"][:, :2] - reference[:, :2]).T)
+    offline_errors = np.hypot(*(offline.log.array("states")[:, :2]
+                                - offline.reference_states[:, :2]).T)
+    assert ros_errors[0] == pytest.approx(np.sqrt(2.0))
+    for after, limit in ((15.0, 0.05), (30.0, 0.005)):
+        window = (times >= after) & (times <= 50.0)  # the published trajectory ends at 60 s
+        assert ros_errors[window].max() < limit
+        assert offline_errors[window].max() < limit
+    commands = log["commands"]
+    assert commands[:, 0].min() >= 0.0 and commands[:, 0].max() <= 2.0 + 1e-9
+    assert np.abs(commands[:, 1]).max() <= np.radians(30.0) + 1e-9

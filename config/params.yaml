@@ -60,5 +60,6 @@
     goal_tolerance: 0.1
     path_resolution: 0.1
     path_smoothing: 0.0
-    # Controller: known actuation delay to compensate (s).
+    # Controller: known actuation delay to compensate (s); GPS filter time constant (s).
     delay_compensation: 0.0
+    measurement_filter_time: 0.3

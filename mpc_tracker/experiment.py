@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Offline runs of named scenarios: build the tracker and plant, simulate, evaluate."""
+"""Offline runs of named scenarios: build the tracker and plant, simulate, evaluate.
+
+The study's runs track a time-indexed reference robot; tracks are geometric paths followed
+by the MPC or a baseline, evaluated by the distance of the true antenna point to the path.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.metrics import tracking_metrics
+from mpc_tracker.baselines import BASELINES
+from mpc_tracker.metrics import path_metrics, tracking_metrics
 from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.reference import Reference
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.params import resolve
+from mpc_tracker.reference import PathError, PathReference, Reference, path_reference
+from mpc_tracker.scenarios import STUDY_RUNS, track
 from mpc_tracker.simulation import Plant, PlantOptions, SimulationLog, run_closed_loop
-from mpc_tracker.tracker import MpcTracker
+from mpc_tracker.speed_profile import travel_time
+from mpc_tracker.tracker import MpcTracker, TrackingStep
 
 
 @dataclass(frozen=True)
@@ -82,3 +89,112 @@ def run_study(
     return OfflineRun(scenario, settings, log, reference, reference_states, metrics)
 
 
+
+
+CONTROLLERS = ("mpc", "pure_pursuit", "stanley")
+SPEED_LIMIT_MARGIN = 1.2  # a run at path speed V needs a vehicle that can go a bit faster
+
+
+@dataclass(frozen=True)
+class TrackRun:
+    """A finished run along a path."""
+
+    track: str
+    controller: str
+    speed: float  # requested path speed (m/s)
+    values: dict[str, Any]  # the parameters the run used
+    log: SimulationLog
+    reference: PathReference
+    metrics: dict[str, Any]
+
+    @property
+    def cross_track_errors(self) -> np.ndarray:
+        """Distance (m) of the true antenna point to the path, one per logged step."""
+        return self.reference.cross_track_distance(self.log.array("states")[:, :2])
+
+
+def track_values(values: Mapping[str, Any], speed: float | None = None) -> dict[str, Any]:
+    """Parameters for a track run at path ``speed``; ``speed_limit`` raised to 1.2 x speed.
+
+    Raises:
+        ParameterError: the speed is out of the schema's range.
+    """
+    merged = dict(values)
+    if speed is not None:
+        merged["path_speed"] = speed
+        merged["speed_limit"] = max(float(merged["speed_limit"]), SPEED_LIMIT_MARGIN * speed)
+    return resolve(merged)
+
+
+def run_track(
+    track_name: str,
+    values: Mapping[str, Any],
+    controller: str = "mpc",
+    speed: float | None = None,
+    plant_options: PlantOptions | None = None,
+    duration: float | None = None,
+    compensate_delay: bool = True,
+) -> TrackRun:
+    """Drive a standard track (or ``file:PATH.csv``) from its start, at rest, on the path.
+
+    Open paths run until the goal is reached (or twice the nominal time plus 30 s); closed
+    paths for one lap. With ``compensate_delay`` the MPC knows the plant's actuation delay.
+
+    Raises:
+        PathError: unknown track, unreadable or unusable path file.
+        ValueError: unknown controller.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller {controller!r} is not one of {', '.join(CONTROLLERS)}")
+    values = track_values(values, speed)
+    options = plant_options or PlantOptions()
+    path = track(track_name)
+    reference = path_reference(path.poses, None, values, path.speeds)
+    if not isinstance(reference, PathReference):
+        raise PathError(f"track {track_name!r} is timed; tracks must be geometric paths")
+    settings = MpcSettings.from_parameters(values)
+    start_state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
+    start_steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
+                           .inputs[0, 1])
+    reference.reset()
+    if controller == "mpc":
+        delay = options.actuation_delay if compensate_delay else values["delay_compensation"]
+        tracker = MpcTracker(settings, reference, delay_compensation=delay,
+                             measurement_filter_time=values["measurement_filter_time"])
+    else:
+        tracker = BASELINES[controller](settings, reference)
+    tracker.start_from(np.array([0.0, start_steering]))
+    plant = Plant(settings.geometry, start_state, options, initial_steering=start_steering)
+    nominal = float(travel_time(reference.path.s, reference.speed)[-1])
+    nominal += float(np.max(reference.speed)) / values["path_acceleration_limit"]
+    limit = duration if duration is not None else 2.0 * nominal + 30.0
+    length = reference.path.length
+
+    def finished(step: TrackingStep) -> bool:
+        if reference.closed:
+            return step.reference is not None and step.reference.progress_m >= length
+        stopped_for_good = bool(reference.end_warning) and step.message == reference.end_warning
+        return step.status == "goal_reached" or stopped_for_good
+
+    log = run_closed_loop(tracker, plant, limit, until=None if duration else finished)
+    goal = any(step.status == "goal_reached" for step in log.steps)
+    if reference.closed:
+        goal = any(step.reference is not None and step.reference.progress_m >= length
+                   for step in log.steps)
+    errors = reference.cross_track_distance(log.array("states")[:, :2])
+    compute_times = np.array(
+        [step.mpc.compute_time_s for step in log.steps if step.mpc is not None]
+    )
+    metrics = path_metrics(errors, log.array("commands"), settings.input_lower,
+                           settings.input_upper, goal, solver_failure_count(log), compute_times)
+    metrics.update({
+        "track": track_name,
+        "controller": controller,
+        "speed": float(values["path_speed"]),
+        "top_speed_m_s": float(np.max(log.array("applied")[:, 0])),
+        "duration_s": float(log.times[-1] + settings.step_time),
+        "path_length_m": length,
+        "closed": reference.closed,
+    })
+    return TrackRun(track_name, controller, float(values["path_speed"]), values, log,
+                    reference, metrics)

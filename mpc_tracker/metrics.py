@@ -69,3 +69,24 @@ def tracking_metrics(
         "solver_failures": int(solver_failures),
         "solve_time_ms": timing_summary(np.asarray(solve_times_s, dtype=float)),
     }
+
+
+def path_metrics(
+    cross_track_errors: np.ndarray,
+    commands: np.ndarray,
+    input_lower: np.ndarray,
+    input_upper: np.ndarray,
+    goal_reached: bool,
+    solver_failures: int,
+    solve_times_s: np.ndarray,
+) -> dict[str, Any]:
+    """Cross-track errors (distance of the true antenna point to the path), goal, limits."""
+    errors = np.asarray(cross_track_errors, dtype=float)
+    return {
+        "cross_track_rms_m": float(np.sqrt(np.mean(errors**2))),
+        "cross_track_max_m": float(np.max(errors)),
+        "goal_reached": bool(goal_reached),
+        "constraint_violations": count_violations(commands, input_lower, input_upper),
+        "solver_failures": int(solver_failures),
+        "solve_time_ms": timing_summary(np.asarray(solve_times_s, dtype=float)),
+    }

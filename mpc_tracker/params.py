@@ -233,6 +233,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("delay_compensation", 0.0,
               "Known delay from command to wheels (s): the controller plans from the state "
               "predicted through the commands still in flight (0: none)", 0.0, 2.0),
+    ParamSpec("measurement_filter_time", 0.3,
+              "Time constant (s) of the model-based GPS filter: measurements are blended with "
+              "the state predicted from the commands sent (0: use raw measurements)", 0.0, 10.0),
 )
 
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}

@@ -292,6 +292,42 @@ def _relax_along(
         beta[current] = value
 
 
+def tightest_turns(geometry: VehicleGeometry, steering_limit: float) -> tuple[float, float]:
+    """Largest antenna-path curvature (1/m) the vehicle can drive: (left, right), both >= 0.
+
+    In a steady turn of rear-axle radius R the antenna circles at sqrt(a^2 + (R -+ b)^2).
+    """
+    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
+    radius = geometry.wheelbase / math.tan(steering_limit)
+    return 1.0 / math.hypot(a, radius - b), 1.0 / math.hypot(a, radius + b)
+
+
+def undrivable_turn(
+    path: PathGeometry, geometry: VehicleGeometry, steering_limit: float, factor: float = 2.0
+) -> tuple[int, float, float] | None:
+    """Where a path turns far tighter than the vehicle can (``factor`` times), or None.
+
+    Returns (last sample before that turn begins, the turn's radius (m), the tightest
+    radius the antenna can drive (m)). Slightly too tight turns are left to the controller,
+    which cuts them by a little; a hairpin of a fraction of a metre cannot be driven at all.
+    """
+    left, right = tightest_turns(geometry, steering_limit)
+    curvature = path.curvature
+    too_tight = (curvature > factor * left) | (curvature < -factor * right)
+    if not np.any(too_tight):
+        return None
+    first = int(np.argmax(too_tight))
+    reachable = (curvature <= left) & (curvature >= -right)
+    before = np.nonzero(reachable[:first])[0]
+    index = int(before[-1]) if before.size else 0
+    stretch = np.abs(curvature[first:])
+    end = first + int(np.argmax(~too_tight[first:])) if np.any(~too_tight[first:]) else len(
+        curvature)
+    radius = 1.0 / float(np.max(stretch[: end - first]))
+    reach = 1.0 / (left if curvature[first] > 0 else right)
+    return index, radius, reach
+
+
 def project(
     xy: np.ndarray, s: np.ndarray, point: np.ndarray, first: int, last: int
 ) -> tuple[float, float, int]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -27,6 +28,7 @@ from mpc_tracker.path_geometry import (
     find_outlier,
     heading_along,
     project,
+    undrivable_turn,
 )
 from mpc_tracker.speed_profile import curvature_speed_cap, speed_profile
 
@@ -38,6 +40,7 @@ __all__ = [
     "ReferenceHorizon",
     "ReferenceRobot",
     "TimedPathReference",
+    "load_path_csv",
     "path_reference",
 ]
 
@@ -193,13 +196,32 @@ class _PathBase:
         cusp: tuple[float, float] | None,
         notes: tuple[str, ...],
     ) -> None:
-        self.path = path
         self.settings = settings
-        self.heading = heading_along(path, settings.geometry)
         self.cusp = cusp  # (x, y) where the path would need reversing, or None
+        # Why the robot stops at the end of the path instead of reaching a goal ("" if it does).
+        self.end_warning = ""
+        notes = list(notes)
+        if cusp is not None:
+            self.end_warning = (
+                f"path needs reversing at ({cusp[0]:.2f}, {cusp[1]:.2f}) m, "
+                f"s = {path.length:.2f} m; the robot drives forward only: stopped at the cusp"
+            )
+        cut = undrivable_turn(path, settings.geometry, settings.steering_limit)
+        if cut is not None:
+            index, radius, reach = cut
+            x, y = path.xy[index]
+            self.end_warning = (
+                f"path turns with radius {radius:.2f} m after ({x:.2f}, {y:.2f}) m, "
+                f"s = {path.s[index]:.2f} m; the antenna cannot turn tighter than {reach:.2f} m: "
+                "stopped before the turn"
+            )
+            notes.append(self.end_warning)
+            path = PathGeometry(path.s[: index + 1], path.xy[: index + 1],
+                                path.tangent[: index + 1], path.curvature[: index + 1], False)
+        self.path = path
+        self.heading = heading_along(path, settings.geometry)
         steering = self.heading.steering
         infeasible = ~np.isfinite(steering) | (np.abs(steering) > settings.steering_limit)
-        notes = list(notes)
         if np.any(infeasible):
             first = int(np.argmax(infeasible))
             notes.append(
@@ -245,12 +267,6 @@ class _PathBase:
         """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere)."""
         return distance_to_polyline(self.path.xy, points)
 
-    def _cusp_message(self) -> str:
-        x, y = self.cusp if self.cusp is not None else (math.nan, math.nan)
-        return (
-            f"path needs reversing at ({x:.2f}, {y:.2f}) m, s = {self.path.length:.2f} m; "
-            "the robot drives forward only: stopped at the cusp"
-        )
 
 
 class PathReference(_PathBase):
@@ -264,6 +280,7 @@ class PathReference(_PathBase):
 
     SEARCH_BEHIND_M = 1.0  # how far progress may go back (noise, a robot backing off)
     SEARCH_AHEAD_M = 2.0  # plus the distance drivable since the previous call
+    CRAWL_SPEED = 0.2  # m/s, the least the profile slows to for curvature or steering rate
 
     def __init__(
         self,
@@ -274,6 +291,7 @@ class PathReference(_PathBase):
         notes: tuple[str, ...] = (),
     ) -> None:
         super().__init__(path, settings, cusp, notes)
+        path = self.path
         heading = self.heading
         ratio = np.maximum(heading.speed_ratio, 1e-3)
         caps = [
@@ -285,6 +303,8 @@ class PathReference(_PathBase):
         with np.errstate(divide="ignore"):
             caps.append(np.where(steering_slope > 1e-9,
                                  0.8 * settings.steering_rate_limit / steering_slope, np.inf))
+        # A floor keeps the reference moving through a kink (a polyline corner) at a crawl.
+        caps = [np.maximum(cap, min(self.CRAWL_SPEED, settings.path_speed)) for cap in caps]
         if speeds is not None:
             caps.append(speeds)
         self.speed = speed_profile(
@@ -330,6 +350,27 @@ class PathReference(_PathBase):
         s = first * step + step * np.arange(count + 1)
         arc, distance, _ = project(xy, s, point, 0, count)
         return arc, distance
+
+    def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
+        """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
+
+        Returns (arc length, distance); arc lengths of closed paths run on over laps.
+        """
+        return self._search(np.asarray(point, dtype=float), 0.0, low, high)
+
+    def tangent_at(self, s: np.ndarray) -> np.ndarray:
+        """Direction of travel (rad) of the path at arc lengths ``s`` (laps unrolled)."""
+        s = np.asarray(s, dtype=float)
+        path = self.path
+        if path.closed:
+            laps = np.floor(s / path.length)
+            turn = path.tangent[-1] - path.tangent[0]
+            return np.interp(s - laps * path.length, path.s, path.tangent) + laps * turn
+        return np.interp(np.clip(s, 0.0, path.length), path.s, path.tangent)
+
+    def position_at(self, s: np.ndarray) -> np.ndarray:
+        """Antenna positions ``(len(s), 2)`` of the path at arc lengths ``s``."""
+        return self._sample(np.atleast_1d(np.asarray(s, dtype=float)))[0][:, :2]
 
     def _global_search(self, point: np.ndarray, heading: float) -> tuple[float, float]:
         """Nearest point of the whole path, preferring where the path heads like the robot."""
@@ -391,9 +432,8 @@ class PathReference(_PathBase):
         length = self.path.length
         if not self.closed and arc >= length - settings.goal_tolerance:
             end_state, _ = self._sample(np.array([length]))
-            if self.cusp is not None:
-                return _stopped(end_state[0], steps, progress_m=arc,
-                                warning=self._cusp_message())
+            if self.end_warning:
+                return _stopped(end_state[0], steps, progress_m=arc, warning=self.end_warning)
             return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
         s = np.empty(steps + 1)
         s[0] = arc
@@ -450,7 +490,7 @@ class TimedPathReference(_PathBase):
         super().__init__(path, settings, cusp, notes)
         self.stamps = np.asarray(stamps, dtype=float)
         self.stamp_s = np.minimum(np.maximum.accumulate(np.asarray(stamp_s, dtype=float)),
-                                  path.length)
+                                  self.path.length)
 
     @property
     def end_time(self) -> float:
@@ -488,15 +528,15 @@ class TimedPathReference(_PathBase):
             return _stopped(state, steps, progress_m=float(s[0]), warning=(
                 f"robot is {distance:.2f} m from where the timed reference is now "
                 f"(max_path_distance {settings.max_path_distance:g} m): not driving"))
-        if time >= self.end_time:
+        if time >= self.end_time or s[0] >= self.path.length - 1e-9:
             end = states[0]
             along = (state[0] - end[0]) * math.cos(end[2]) + (state[1] - end[1]) * math.sin(
                 end[2])
             if along >= -settings.goal_tolerance:
-                if self.cusp is not None:
-                    return _stopped(end, steps, progress_m=float(s[0]),
-                                    warning=self._cusp_message())
-                return _stopped(end, steps, progress_m=float(s[0]), goal_reached=True)
+                if self.end_warning:
+                    return _stopped(end, steps, progress_m=float(s[0]), warning=self.end_warning)
+                if time >= self.end_time:
+                    return _stopped(end, steps, progress_m=float(s[0]), goal_reached=True)
         return ReferenceHorizon(states=states, inputs=inputs, progress_m=float(s[0]))
 
 
@@ -582,3 +622,52 @@ def _arc_length_of_waypoints(xy: np.ndarray, path: PathGeometry) -> np.ndarray:
         arc, _, segment = project(path.xy, path.s, point, segment, max(window_end, segment + 1))
         result[i] = arc
     return np.maximum.accumulate(result)
+
+
+def load_path_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Waypoints from a CSV file of ``x,y[,speed]`` rows (m, m/s).
+
+    A first line that is not numbers is a header; blank lines and ``#`` comments are
+    skipped. Returns poses ``(K, 3)`` with unknown yaw (NaN) and the speeds ``(K,)`` or None.
+
+    Raises:
+        PathError: the file cannot be read, a row is not 2 or 3 numbers, or only some rows
+            have a speed. The message names the file and line.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as error:
+        raise PathError(f"cannot read path file {path}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise PathError(f"path file {path} is not text") from None
+    rows: list[list[float]] = []
+    for number, line in enumerate(lines, start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        fields = [field.strip() for field in text.split(",")]
+        try:
+            values = [float(field) for field in fields]
+        except ValueError:
+            if not rows and number == _first_content_line(lines):
+                continue  # header
+            raise PathError(f"{path}:{number}: expected numbers x,y[,speed], got {text!r}"
+                            ) from None
+        if len(values) not in (2, 3):
+            raise PathError(f"{path}:{number}: expected x,y[,speed], got {len(values)} fields")
+        if rows and len(values) != len(rows[0]):
+            raise PathError(f"{path}:{number}: every row needs the same columns as the first")
+        rows.append(values)
+    if not rows:
+        raise PathError(f"path file {path} has no waypoints")
+    table = np.asarray(rows, dtype=float)
+    poses = np.column_stack((table[:, :2], np.full(len(table), np.nan)))
+    return poses, (table[:, 2].copy() if table.shape[1] == 3 else None)
+
+
+def _first_content_line(lines: list[str]) -> int:
+    for number, line in enumerate(lines, start=1):
+        if line.split("#", 1)[0].strip():
+            return number
+    return 0

@@ -3,19 +3,22 @@
 
 The plant integrates the nonlinear model with RK4 substeps. Disturbances for robustness
 studies: GPS position and heading noise (seeded), a pure actuation delay, a first-order
-steering lag and a speed scale error.
+steering lag, a steering-rate limit of the actuator and a speed scale error.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from mpc_tracker.model import VehicleGeometry, rk4_step
-from mpc_tracker.tracker import MpcTracker, TrackingStep
+from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.tracker import TrackingStep
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,7 @@ class PlantOptions:
     actuation_delay: float = 0.0  # s from command to wheels
     steering_time_constant: float = 0.0  # s, first-order lag of the steering angle
     speed_scale: float = 1.0  # actual speed = speed_scale * commanded speed
+    steering_rate_limit: float = math.inf  # rad/s the steering actuator can turn at most
     seed: int = 0
 
 
@@ -77,6 +81,8 @@ class Plant:
             # Hold the steering over the substep at its value mid-way through the lag.
             start = self.steering
             self.steering = target + (start - target) * lag
+            turn = self.options.steering_rate_limit * dt
+            self.steering = min(max(self.steering, start - turn), start + turn)
             applied = np.array([speed, 0.5 * (start + self.steering)])
             self.state = rk4_step(self.state, applied, self.geometry, dt)
             self.time += dt
@@ -99,13 +105,27 @@ class SimulationLog:
         return np.asarray(getattr(self, name), dtype=float)
 
 
+class Controller(Protocol):
+    """What the loop drives: the MPC tracker, or a baseline with the same interface."""
+
+    settings: MpcSettings
+
+    def step(self, time: float, state: np.ndarray) -> TrackingStep:
+        """Command for the measured state at ``time``."""
+        ...
+
+
 def run_closed_loop(
-    tracker: MpcTracker,
+    tracker: Controller,
     plant: Plant,
     duration: float,
     control_period: float | None = None,
+    until: Callable[[TrackingStep], bool] | None = None,
 ) -> SimulationLog:
-    """Run ``duration`` seconds; the tracker decides every ``control_period`` (default dt)."""
+    """Run ``duration`` seconds; the tracker decides every ``control_period`` (default dt).
+
+    ``until(step)`` true ends the run early, after that step's period has been simulated.
+    """
     period = tracker.settings.step_time if control_period is None else control_period
     log = SimulationLog()
     step_count = int(round(duration / period))
@@ -120,4 +140,6 @@ def run_closed_loop(
         log.steps.append(step)
         plant.command(step.command)
         log.applied.append(plant.advance(period))
+        if until is not None and until(step):
+            break
     return log

@@ -12,6 +12,7 @@ from __future__ import annotations
 import signal
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -40,7 +41,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         try:
             node = make_node()
         except (ParameterError, ParameterException) as error:
-            print(f"error: {error}", file=sys.stderr)
+            print(f"{Path(sys.argv[0]).name}: error: {error}", file=sys.stderr)
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)

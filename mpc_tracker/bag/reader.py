@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """Read rosbag2 MCAP bags: metadata, raw messages in log-time order, decoded messages.
 
-Metadata comes from metadata.yaml (checked here); messages through rosbags' rosbag2 reader,
-an implementation independent of the ``mcap`` writer that wrote them. Every problem — a missing
+Metadata comes from metadata.yaml, checked against the MCAP summary; messages come from the
+MCAP file with every chunk's CRC verified, and decode with rosbags' typestore (the tests read
+the same bags with rosbags' own reader and with mcap_ros2's decoder). Every problem — a missing
 path, a file that is not a bag, an interrupted recording, a truncated or corrupt MCAP file — is
 a :class:`BagError` with a one-line reason.
 """
@@ -10,12 +11,14 @@ a :class:`BagError` with a one-line reason.
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Collection, Iterator
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import IO, Any
+
+from mcap.exceptions import McapError
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
 from mpc_tracker.bag.messages import deserialize, register_definition, typestore
@@ -27,6 +30,9 @@ from mpc_tracker.bag.metadata import (
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+# What the mcap library raises for damaged files (CRC mismatches are ValueErrors).
+_READ_ERRORS = (McapError, OSError, ValueError, KeyError, IndexError, struct.error, zlib.error,
+                EOFError, UnicodeDecodeError, StopIteration)
 
 
 @dataclass(frozen=True)
@@ -89,36 +95,61 @@ class BagReader:
             raise BagError(f"{self.directory}: storage file {self.metadata.storage_file} "
                            f"is missing")
         check_mcap_file(self.storage_path)
-        self._stack: ExitStack | None = None
+        self._stream: IO[bytes] | None = None
         self._reader: Any = None
+        self._summary: Any = None
 
     # -- lifecycle --------------------------------------------------------------------------
     def open(self) -> BagReader:
-        """Open the MCAP file and read its summary."""
-        from rosbags.rosbag2 import Reader, ReaderError
+        """Open the MCAP file, read its summary and check it against metadata.yaml."""
+        from mcap.reader import make_reader
 
-        self._stack = ExitStack()
         try:
-            reader = Reader(self.directory)
-            reader.open()
-        except (ReaderError, OSError, KeyError, ValueError, struct.error) as error:
-            self._stack = None
+            self._stream = self.storage_path.open("rb")
+            self._reader = make_reader(self._stream, validate_crcs=True)
+            self._summary = self._reader.get_summary()
+        except _READ_ERRORS as error:
+            self.close()
             raise BagError(f"cannot read bag {self.directory}: {_reason(error)}") from None
-        self._stack.callback(reader.close)
-        self._reader = reader
-        for connection in reader.connections:
-            if connection.msgtype not in typestore().fielddefs and connection.msgdef.data:
+        if self._summary is None:
+            self.close()
+            raise IncompleteBagError(f"{self.storage_path} has no summary: run "
+                                     f"`mpc-tracker bag repair {self.directory}`")
+        try:
+            self._check_summary()
+        except BagError:
+            self.close()
+            raise
+        for schema in self._summary.schemas.values():
+            if schema.name not in typestore().fielddefs and schema.data:
                 try:
-                    register_definition(connection.msgtype, connection.msgdef.data)
-                except BagError:
+                    register_definition(schema.name, schema.data.decode())
+                except (BagError, UnicodeDecodeError):
                     pass  # raw access still works; decoding this type will say why it fails
         return self
 
+    def _check_summary(self) -> None:
+        """metadata.yaml and the MCAP summary must describe the same topics and counts."""
+        summary = self._summary
+        channels = {channel.topic: channel for channel in summary.channels.values()}
+        counts = summary.statistics.channel_message_counts if summary.statistics else None
+        for topic in self.metadata.topics:
+            channel = channels.get(topic.name)
+            schema = summary.schemas.get(channel.schema_id) if channel else None
+            if channel is None or schema is None or schema.name != topic.message_type:
+                raise BagError(f"bag {self.directory}: metadata.yaml lists {topic.name} "
+                               f"({topic.message_type}), the MCAP file does not")
+            if counts is not None and counts.get(channel.id, 0) != topic.message_count:
+                raise BagError(
+                    f"bag {self.directory}: metadata.yaml counts {topic.message_count} "
+                    f"messages on {topic.name}, the MCAP file {counts.get(channel.id, 0)}"
+                )
+
     def close(self) -> None:
         """Close the file."""
-        stack, self._stack = self._stack, None
-        if stack is not None:
-            stack.close()
+        stream, self._stream = self._stream, None
+        if stream is not None:
+            stream.close()
         self._reader = None
 
     def __enter__(self) -> BagReader:
@@ -139,23 +170,23 @@ class BagReader:
         return {topic.name: topic for topic in self.metadata.topics}
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[BagMessage]:
-        """Raw messages of ``topics`` (default all) in log-time order."""
-        from rosbags.rosbag2 import ReaderError
-
+        """Raw messages of ``topics`` (default all) in log-time order; chunk CRCs checked."""
         if self._reader is None:
             raise BagError(f"bag {self.directory} is not open")
         wanted = set(self.topics if topics is None else topics)
         unknown = wanted - set(self.topics)
         if unknown:
             raise BagError(f"bag {self.directory} has no topic {', '.join(sorted(unknown))}")
-        connections = [c for c in self._reader.connections if c.topic in wanted]
-        if not connections:
+        if not wanted:
             return
+        types = {topic.name: topic.message_type for topic in self.metadata.topics}
         try:
-            for connection, timestamp, data in self._reader.messages(connections=connections):
-                yield BagMessage(connection.topic, connection.msgtype, int(timestamp),
-                                 bytes(data))
-        except (ReaderError, OSError, KeyError, ValueError, struct.error) as error:
+            for _, channel, message in self._reader.iter_messages(
+                topics=sorted(wanted), log_time_order=True
+            ):
+                yield BagMessage(channel.topic, types[channel.topic], int(message.log_time),
+                                 bytes(message.data))
+        except _READ_ERRORS as error:
             raise BagError(f"cannot read bag {self.directory}: {_reason(error)}") from None
 
     def decoded(self, topics: Collection[str] | None = None) -> Iterator[tuple[BagMessage, Any]]:

@@ -97,12 +97,16 @@ class BagWriter:
         if self.path.exists() or self.path.is_symlink():
             raise BagExistsError(f"{self.path} exists already; bags are never overwritten")
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if not self.path.parent.is_dir():
+                self.path.parent.mkdir(parents=True)
             self.path.mkdir()
         except FileExistsError:
-            raise BagExistsError(
-                f"{self.path} exists already; bags are never overwritten"
-            ) from None
+            if self.path.exists():
+                raise BagExistsError(
+                    f"{self.path} exists already; bags are never overwritten"
+                ) from None
+            raise BagError(f"cannot create bag directory {self.path}: Not a directory"
+                           ) from None
         except OSError as error:
             raise BagError(f"cannot create bag directory {self.path}: {error.strerror}") from None
         try:

@@ -4,9 +4,10 @@
 Messages are recorded as the serialized bytes received (no deserialize/serialize round trip),
 with the QoS their publishers offer and the receive time on the node's clock as log time (sim
 time under ``use_sim_time``). The run's own topics are subscribed at once; any other topic as
-soon as a publisher of it appears, with the type and QoS the graph reports. Chunks reach the file at least every ``flush_period``
-seconds of wall time; SIGINT/SIGTERM finish the bag (summary, metadata.yaml); after a SIGKILL
-``mpc-tracker bag repair BAG`` rebuilds it from the flushed chunks.
+soon as a publisher of it appears, with the type and QoS the graph reports. Chunks reach the
+file at least every ``flush_period`` seconds of wall time; SIGINT/SIGTERM finish the bag
+(summary, metadata.yaml); after a SIGKILL ``mpc-tracker bag repair BAG`` rebuilds it from the
+flushed chunks.
 
 Parameters: ``bag_path`` (a new directory; default ``rosbag2_<date>-<time>``), ``topics``
 (default: the run's topics), ``compression`` (``none`` or ``zstd``), ``flush_period`` (s),

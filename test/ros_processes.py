@@ -106,6 +106,16 @@ def installed_executable(name: str) -> Path:
 
 
 # -- processes -------------------------------------------------------------------------------
+def process_alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting to be reaped does not count)."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            state = handle.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
 class ProcessGroup:
     """Processes of one test, each the leader of its own process group."""
 

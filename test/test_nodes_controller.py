@@ -20,7 +20,13 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from ros_processes import installed_executable
+from ros_processes import (  # noqa: F401 - fixtures
+    installed_executable,
+    ros_domain,
+    ros_local_env,
+    ros_probe,
+    ros_processes,
+)
 
 from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.nodes.conversions import (
@@ -30,8 +36,6 @@ from mpc_tracker.nodes.conversions import (
     stamp_seconds,
 )
 from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY, REFERENCE_PATH
-
-pytest_plugins = ["ros_processes"]  # fixtures ros_probe, ros_processes, ros_local_env
 
 TIMEOUT = 20.0  # s to wait for any one reaction (generous: 2 cores, other suites running)
 GEOMETRY = VehicleGeometry()
@@ -138,7 +142,7 @@ def _stamp(nanoseconds: int) -> Time:
 
 
 @pytest.fixture
-def rig(ros_probe, ros_processes, ros_local_env):
+def rig(ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
     from ament_index_python.packages import get_package_share_path
 
     rig = ControllerRig(ros_probe, ros_processes, ros_local_env,

@@ -106,6 +106,7 @@ class TrackRun:
     log: SimulationLog
     reference: PathReference
     metrics: dict[str, Any]
+    waypoints: np.ndarray  # (K, 2) the track as given (the reference may end before it)
 
     @property
     def cross_track_errors(self) -> np.ndarray:
@@ -170,17 +171,26 @@ def run_track(
     limit = duration if duration is not None else 2.0 * nominal + 30.0
     length = reference.path.length
 
+    first_progress: list[float] = []
+
+    def lapped(step: TrackingStep) -> bool:
+        if step.reference is None or not np.isfinite(step.reference.progress_m):
+            return False
+        if not first_progress:
+            first_progress.append(step.reference.progress_m)
+        return step.reference.progress_m >= first_progress[0] + length
+
     def finished(step: TrackingStep) -> bool:
         if reference.closed:
-            return step.reference is not None and step.reference.progress_m >= length
+            return lapped(step)
         stopped_for_good = bool(reference.end_warning) and step.message == reference.end_warning
         return step.status == "goal_reached" or stopped_for_good
 
     log = run_closed_loop(tracker, plant, limit, until=None if duration else finished)
     goal = any(step.status == "goal_reached" for step in log.steps)
     if reference.closed:
-        goal = any(step.reference is not None and step.reference.progress_m >= length
-                   for step in log.steps)
+        first_progress.clear()
+        goal = any([lapped(step) for step in log.steps])
     errors = reference.cross_track_distance(log.array("states")[:, :2])
     compute_times = np.array(
         [step.mpc.compute_time_s for step in log.steps if step.mpc is not None]
@@ -197,4 +207,4 @@ def run_track(
         "closed": reference.closed,
     })
     return TrackRun(track_name, controller, float(values["path_speed"]), values, log,
-                    reference, metrics)
+                    reference, metrics, path.poses[:, :2].copy())

@@ -152,8 +152,11 @@ def is_closed(xy: np.ndarray) -> bool:
     segments = np.hypot(*np.diff(xy, axis=0).T)
     length = float(segments.sum())
     gap = math.hypot(*(xy[-1] - xy[0]))
-    spacing = float(np.median(segments)) if segments.size else 0.0
-    return length > 1.0 and gap <= max(1.5 * spacing, 1e-3) and gap < 0.05 * length
+    if segments.size < 3:
+        return False
+    # The closing gap is one more waypoint spacing, like those next to it or a typical one.
+    spacing = max(1.5 * float(np.median(segments)), 1.5 * max(segments[0], segments[-1]))
+    return length > 1.0 and gap <= max(spacing, 1e-3) and gap < 0.05 * length
 
 
 def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarray:

@@ -370,7 +370,11 @@ class PathReference(_PathBase):
 
     def position_at(self, s: np.ndarray) -> np.ndarray:
         """Antenna positions ``(len(s), 2)`` of the path at arc lengths ``s``."""
-        return self._sample(np.atleast_1d(np.asarray(s, dtype=float)))[0][:, :2]
+        return self.states_along(s)[:, :2]
+
+    def states_along(self, s: np.ndarray) -> np.ndarray:
+        """Reference states ``(len(s), 3)`` (antenna position, vehicle heading) at arc lengths."""
+        return self._sample(np.atleast_1d(np.asarray(s, dtype=float)))[0]
 
     def _global_search(self, point: np.ndarray, heading: float) -> tuple[float, float]:
         """Nearest point of the whole path, preferring where the path heads like the robot."""
@@ -382,9 +386,10 @@ class PathReference(_PathBase):
         aligned = np.cos(self.heading.heading[:-1] - heading) > 0.0
         penalised = distance + np.where(aligned, 0.0, self.settings.max_path_distance)
         best = int(np.argmin(penalised))
-        return float(path.s[best] + fraction[best] * (path.s[best + 1] - path.s[best])), float(
-            distance[best]
-        )
+        arc = float(path.s[best] + fraction[best] * (path.s[best + 1] - path.s[best]))
+        if path.closed and arc >= path.length - self.SEARCH_BEHIND_M:
+            arc -= path.length  # just before the start of a loop: the lap has not begun
+        return arc, float(distance[best])
 
     def _locate(self, time: float, state: np.ndarray) -> tuple[float, float]:
         point, heading = state[:2], float(state[2])

@@ -1,10 +1,16 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``mpc-tracker simulate``: one offline closed-loop run, with metrics and a figure."""
+"""``mpc-tracker simulate``: one offline closed-loop run, with metrics and a figure.
+
+Scenarios are the study's runs (a timed reference robot, as the study tracked it) or tracks
+(a geometric path driven at a speed profile, by the MPC or a baseline controller).
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+import numpy as np
 
 from mpc_tracker.commands.common import (
     CommandError,
@@ -13,20 +19,42 @@ from mpc_tracker.commands.common import (
     output_directory,
     write_json,
 )
-from mpc_tracker.experiment import run_study
+from mpc_tracker.experiment import CONTROLLERS, TrackRun, run_study, run_track
+from mpc_tracker.params import ParameterError
 from mpc_tracker.plotting import plot_run
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.reference import PathError
+from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track
+from mpc_tracker.simulation import PlantOptions
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``simulate`` subcommand."""
     parser = subparsers.add_parser("simulate", help="run one scenario offline")
-    parser.add_argument("--scenario", required=True, choices=sorted(STUDY_RUNS))
+    names = ", ".join([*sorted(STUDY_RUNS), *TRACKS, "file:PATH.csv"])
+    parser.add_argument("--scenario", required=True, help=f"one of {names}")
     parser.add_argument("--model", choices=("exact", "study"), help="override the model")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="mpc",
+                        help="who steers a track (default: mpc)")
+    parser.add_argument("--speed", type=float,
+                        help="path speed on a track (m/s); raises speed_limit to 1.2 x speed")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="GPS noise, standard deviation per coordinate (m)")
+    parser.add_argument("--delay", type=float, default=0.0,
+                        help="actuation delay of the plant (s); the MPC compensates it")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the GPS noise")
     add_params_argument(parser)
     parser.add_argument("--duration", type=float, help="seconds to simulate")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.set_defaults(func=simulate)
+
+
+def plant_options(noise: float, delay: float, seed: int) -> PlantOptions:
+    """Plant disturbances from the command line, checked."""
+    if not noise >= 0.0:
+        raise CommandError(f"--noise must be zero or positive, got {noise}")
+    if not 0.0 <= delay <= 2.0:
+        raise CommandError(f"--delay must be between 0 and 2 s, got {delay}")
+    return PlantOptions(gps_noise_std=noise, actuation_delay=delay, seed=seed)
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -36,8 +64,27 @@ def simulate(args: argparse.Namespace) -> int:
         values["model"] = args.model
     if args.duration is not None and not args.duration > 0.0:
         raise CommandError(f"--duration must be positive, got {args.duration}")
+    if args.scenario in STUDY_RUNS:
+        return simulate_study(args, values)
+    if is_track(args.scenario):
+        return simulate_track(args, values)
+    raise CommandError(
+        f"unknown scenario {args.scenario!r}: expected one of "
+        f"{', '.join([*sorted(STUDY_RUNS), *TRACKS])} or file:PATH.csv"
+    )
+
+
+def simulate_study(args: argparse.Namespace, values: dict) -> int:
+    """One of the study's runs, as the study ran it (optionally with noise and delay)."""
+    if args.controller != "mpc":
+        raise CommandError("the study's runs track a timed reference: only --controller mpc")
+    if args.speed is not None:
+        raise CommandError("--speed applies to tracks; the study's runs fix their speed")
+    options = None
+    if args.noise or args.delay:
+        options = plant_options(args.noise, args.delay, args.seed)
     out = output_directory(args.out)
-    run = run_study(args.scenario, values, args.duration)
+    run = run_study(args.scenario, values, args.duration, options)
     write_json(out / "metrics.json", run.metrics)
     log = run.log
     plot_run(
@@ -61,3 +108,52 @@ def simulate(args: argparse.Namespace) -> int:
     )
     print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
     return 0
+
+
+def simulate_track(args: argparse.Namespace, values: dict) -> int:
+    """A track followed by the chosen controller; cross-track metrics."""
+    if args.speed is not None and not args.speed > 0.0:
+        raise CommandError(f"--speed must be positive, got {args.speed}")
+    options = plant_options(args.noise, args.delay, args.seed)
+    out = output_directory(args.out)
+    try:
+        run = run_track(args.scenario, values, args.controller, args.speed, options,
+                        args.duration)
+    except (PathError, ParameterError) as error:
+        raise CommandError(str(error)) from None
+    write_json(out / "metrics.json", run.metrics)
+    plot_track_run(out / "figure.png", run)
+    metrics = run.metrics
+    ending = "goal reached" if metrics["goal_reached"] else "goal NOT reached"
+    if run.reference.end_warning:
+        ending += f" ({run.reference.end_warning})"
+    print(
+        f"{args.scenario} at {run.speed:g} m/s, {args.controller}: "
+        f"cross-track rms {metrics['cross_track_rms_m']:.4f} m, "
+        f"max {metrics['cross_track_max_m']:.4f} m, {ending}, "
+        f"{metrics['constraint_violations']} constraint violations, "
+        f"{metrics['solver_failures']} solver failures"
+    )
+    print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
+    return 0
+
+
+def plot_track_run(path: Path, run: TrackRun) -> Path:
+    """The study-style figure against the path point the controller aimed at each step."""
+    log = run.log
+    progress = np.array([
+        step.reference.progress_m if step.reference is not None else np.nan
+        for step in log.steps
+    ])
+    progress = np.nan_to_num(progress, nan=0.0)
+    aimed = run.reference.states_along(progress)
+    return plot_run(
+        path,
+        log.array("times"),
+        log.array("states"),
+        aimed,
+        log.array("commands"),
+        title=(f"{run.track} at {run.speed:g} m/s, {run.controller}: cross-track rms "
+               f"{run.metrics['cross_track_rms_m']:.4f} m"),
+        reference_path_xy=run.reference.path.xy,
+    )

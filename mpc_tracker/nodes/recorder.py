@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import sys
 import time
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -40,6 +41,7 @@ from mpc_tracker.run_bag import RUN_TOPICS
 from mpc_tracker.topics import TopicSpec
 
 DISCOVERY_PERIOD = 0.1  # s between looks at the graph for topics not yet recorded
+DRAIN_LIMIT = 2.0  # s (wall) spent at most on queued messages when stopping
 
 
 DEFAULT_TOPICS = [topic.relative_name() for topic in RUN_TOPICS]
@@ -103,6 +105,7 @@ class Recorder(Node):
         known = {topic.name(self.get_namespace()): topic.spec for topic in RUN_TOPICS}
         self._known: dict[str, TopicSpec] = {n: known[n] for n in self.wanted if n in known}
         self._subscribed: dict[str, str] = {}  # topic -> type
+        self._taps: list[Any] = []
         self._skipped: set[str] = set()
         self.done = False
         self.error = ""
@@ -136,9 +139,9 @@ class Recorder(Node):
         except UnknownTypeError as error:
             self._skip(name, str(error))
             return
-        self.create_subscription(
+        self._taps.append(self.create_subscription(
             cls, name, functools.partial(self._on_message, name, type_name), qos, raw=True
-        )
+        ))
         self._subscribed[name] = type_name
 
     def _skip(self, name: str, reason: str) -> None:
@@ -193,10 +196,27 @@ class Recorder(Node):
             self.get_logger().error(f"recording stopped: {reason}")
         self.done = True
 
+    def _drain(self) -> int:
+        """Record what the middleware received but the executor has not handed over yet."""
+        deadline = time.monotonic() + DRAIN_LIMIT
+        taken = 0
+        pending = True
+        while pending and not self.done and time.monotonic() < deadline:
+            pending = False
+            for subscription in self._taps:
+                with subscription.handle:
+                    message = subscription.handle.take_message(subscription.msg_type, True)
+                if message is not None:
+                    subscription.callback(*message)
+                    taken += 1
+                    pending = True
+        return taken
+
     def finish(self) -> None:
-        """Complete the bag: last chunk, summary, metadata.yaml."""
+        """Record what is still queued, then complete the bag: summary, metadata.yaml."""
         if not self.writer.is_open:
             return
+        self._drain()
         try:
             metadata = self.writer.close()
         except BagError as error:

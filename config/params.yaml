@@ -63,3 +63,6 @@
     # Controller: known actuation delay to compensate (s); GPS filter time constant (s).
     delay_compensation: 0.0
     measurement_filter_time: 0.3
+    # Simulator: steering actuator rate limit (0: none). Path publisher: 0 = geometric track.
+    plant_steering_rate_limit: 0.0
+    track_speed: 0.0

@@ -236,6 +236,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("measurement_filter_time", 0.3,
               "Time constant (s) of the model-based GPS filter: measurements are blended with "
               "the state predicted from the commands sent (0: use raw measurements)", 0.0, 10.0),
+    # ROS nodes (issue 4), continued.
+    ParamSpec("plant_steering_rate_limit", 0.0,
+              "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("track_speed", 0.0,
+              "Publish a track as a timed trajectory at this antenna speed (m/s); 0: as a "
+              "geometric path, driven at the controller's speed profile", 0.0, 50.0,
+              nodes=("path_publisher",)),
 )
 
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SCHEMA}

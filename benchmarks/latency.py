@@ -1,0 +1,504 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Closed-loop latency through the real nodes over real DDS (loopback), and lockstep speed.
+
+Starts the installed ``path_publisher``, ``controller`` and ``simulator`` (what ``ros2 run``
+runs) on a ROS domain of their own, loopback discovery only, and measures from outside with a
+probe node in this process:
+
+1. Realtime: the simulator at ``--rate`` Hz (default 50) for ``--duration`` seconds (default
+   300) after a warm-up, tracking the study's run 3 reference robot. The controller replies to
+   every odometry with a command carrying the odometry's stamp, so each reply is matched to its
+   odometry. Reported (median, p99, max):
+
+   - ``controller_ms``: odometry arrival at the probe -> command arrival at the probe: the
+     controller's receive -> publish time plus one DDS hop (the probe and the controller get
+     the odometry at the same moment, give or take their own scheduling);
+   - ``loop_ms``: odometry stamp (simulator clock when it publishes) -> command arrival: the
+     whole loop, two DDS hops included;
+   - ``compute_ms``: the controller's own step time from its /diagnostics (sampled every
+     ``diagnostics_period``).
+
+   ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
+   odometry (from the simulator's ground-truth log: the reply came too late, or never);
+   ``late_replies`` counts replies that reached the probe more than one period after their
+   odometry's stamp. The controller's resident memory (VmRSS) is sampled at the start of the
+   window, every 10 s and at its end.
+2. Lockstep: the simulator publishes /clock and steps as soon as each command arrives; the
+   real-time factor is simulated seconds per wall second over ``--lockstep-duration``
+   simulated seconds.
+
+Run after ``make setup`` with the install sourced (``source install/setup.bash``); ``make
+bench-latency`` does both. Uses the domain-id locks of test/ros_processes.py, so it can run
+beside the test suites. A fixed amount of time, then it stops every process it started.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "test"))  # the shared helpers for ROS processes
+
+from ros_processes import ProcessGroup, acquire_domain_id, ros_environment  # noqa: E402
+
+PACKAGE = "mpc_tracker"
+RSS_SAMPLE_PERIOD = 10.0  # s
+
+# The issue's targets for this benchmark (reported, not asserted).
+TARGETS = {
+    "controller_ms_median": ("<=", 1.0),
+    "controller_ms_p99": ("<=", 3.0),
+    "missed_cycles": ("<=", 0),
+    "memory_growth_mb": ("<", 5.0),
+    "lockstep_realtime_factor": (">=", 10.0),
+}
+
+
+def executable(name: str) -> Path:
+    """``<prefix>/lib/mpc_tracker/<name>`` through the ament index, as ``ros2 run`` finds it."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(PACKAGE))
+    except PackageNotFoundError:
+        raise SystemExit(
+            "latency: mpc_tracker is not installed: source install/setup.bash"
+        ) from None
+    path = prefix / "lib" / PACKAGE / name
+    if not os.access(path, os.X_OK):
+        raise SystemExit(f"latency: {path} is not installed")
+    return path
+
+
+def parameter_file() -> Path:
+    """The installed config/params.yaml (every node reads its ``/**`` section)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory(PACKAGE)) / "config" / "params.yaml"
+
+
+def node_command(name: str, **parameters: Any) -> list[str]:
+    """Command line of an installed node with the parameter file and overrides."""
+    command = [str(executable(name)), "--ros-args", "--params-file", str(parameter_file())]
+    for key, value in parameters.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        command += ["-p", f"{key}:={text}"]
+    return command
+
+
+def resident_mb(pid: int) -> float | None:
+    """VmRSS of a process in MB (None once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def stats_ms(values_ms: list[float]) -> dict[str, float]:
+    """Median, p99 and max (ms) and the count."""
+    if not values_ms:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan, "count": 0}
+    array = np.asarray(values_ms, dtype=float)
+    return {"median": float(np.median(array)), "p99": float(np.percentile(array, 99)),
+            "max": float(array.max()), "count": int(array.size)}
+
+
+def stamp_ns(stamp: Any) -> int:
+    """A message stamp in integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """A node in this process recording when odometry, commands, /clock and diagnostics arrive.
+
+    For odometry and commands it keeps the middleware's message info: ``source_timestamp``
+    (when the publisher wrote the message) and ``received_timestamp`` (when this process's
+    DDS reader got it), both on the system clock that the simulator also stamps odometry with
+    in realtime mode. So a command's source timestamp is the controller's publish time, and
+    the odometry's received timestamp here is when the controller's reader got it too (the
+    writer sends to both readers at once), without this probe's own Python in the numbers.
+    ``topics`` picks what to subscribe (a lockstep run needs only the clock).
+    """
+
+    def __init__(self, domain_id: int, topics: tuple[str, ...] = ("odometry", "commands",
+                                                                    "diagnostics")) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import TwistStamped
+        from nav_msgs.msg import Odometry
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+
+        from mpc_tracker.nodes.conversions import qos_profile
+        from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("latency_probe", context=self.context)
+        self.odometry: dict[int, tuple[int, int]] = {}  # stamp -> (source, received) ns
+        self.commands: dict[int, tuple[int, int, Any]] = {}  # stamp -> (source, received, msg)
+        self.clock: list[tuple[int, int]] = []  # (arrival (ns), simulated time (ns))
+        self.compute_ms: list[tuple[int, float]] = []  # (arrival (ns), controller step ms)
+        self.recording = True  # cleared at the end of the measured window
+
+        def on_odometry(msg: Any, info: dict) -> None:
+            if self.recording:
+                self.odometry.setdefault(stamp_ns(msg.header.stamp),
+                                         (info["source_timestamp"], info["received_timestamp"]))
+
+        def on_command(msg: Any, info: dict) -> None:
+            if self.recording:
+                self.commands.setdefault(
+                    stamp_ns(msg.header.stamp),
+                    (info["source_timestamp"], info["received_timestamp"], msg),
+                )
+
+        def on_clock(msg: Any) -> None:
+            self.clock.append((time.time_ns(), stamp_ns(msg.clock)))
+
+        def on_diagnostics(msg: Any) -> None:
+            for status in msg.status:
+                for item in status.values:
+                    if item.key == "compute_time_ms" and self.recording:
+                        self.compute_ms.append((time.time_ns(), float(item.value)))
+
+        subscriptions = {
+            "odometry": (Odometry, ODOMETRY, on_odometry),
+            "commands": (TwistStamped, COMMAND_VELOCITY, on_command),
+            "clock": (Clock, CLOCK, on_clock),
+            "diagnostics": (DiagnosticArray, DIAGNOSTICS, on_diagnostics),
+        }
+        for topic in topics:
+            message_type, spec, callback = subscriptions[topic]
+            self.node.create_subscription(message_type, spec.name, callback,
+                                          qos_profile(spec.qos))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._running and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        """Stop spinning and shut the context down."""
+        self._running = False
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str,
+               processes: ProcessGroup) -> None:
+    """Poll ``condition``; exit with the process logs' tails if it does not hold in time."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        for name, process in processes.processes.items():
+            if process.poll() is not None:
+                raise SystemExit(f"latency: {name} exited early ({process.returncode}):\n"
+                                 + processes.log(name)[-2000:])
+        time.sleep(0.05)
+    tails = "\n".join(f"--- {n}\n{processes.log(n)[-1000:]}" for n in processes.processes)
+    raise SystemExit(f"latency: timed out after {timeout:g} s waiting for {what}\n{tails}")
+
+
+def missed_cycles(log_path: Path, window: tuple[int, int], commands: dict[int, tuple],
+                  wheelbase: float) -> tuple[int, int]:
+    """(steps in the window, steps that did not apply the reply to the previous odometry)."""
+    from mpc_tracker.nodes.run_log import read_ground_truth
+
+    log = read_ground_truth(log_path)
+    # The log's times are float seconds (about 0.2 us resolution at today's epoch): match
+    # them to the replies' integer-nanosecond stamps by the nearest within 2 us.
+    times_ns = log["time"] * 1e9
+    reply_stamps = np.array(sorted(commands), dtype=np.int64)
+
+    def reply_to(time_ns: float) -> Any:
+        index = int(np.searchsorted(reply_stamps, time_ns))
+        for candidate in (index - 1, index):
+            if 0 <= candidate < len(reply_stamps) and abs(
+                reply_stamps[candidate] - time_ns
+            ) < 2000:
+                return commands[int(reply_stamps[candidate])]
+        return None
+
+    steps = missed = 0
+    for j in range(1, len(times_ns)):
+        if not window[0] <= times_ns[j] <= window[1]:
+            continue
+        steps += 1
+        reply = reply_to(times_ns[j - 1])
+        applied = log["commands"][j]
+        if reply is None:
+            missed += 1
+            continue
+        twist = reply[2].twist
+        speed = twist.linear.x
+        expected_steering = (math.atan(twist.angular.z * wheelbase / speed)
+                             if abs(speed) > 1e-6 else applied[1])
+        if abs(applied[0] - speed) > 1e-9 or abs(applied[1] - expected_steering) > 1e-6:
+            missed += 1
+    return steps, missed
+
+
+def realtime_run(
+    args: argparse.Namespace, workdir: Path, responder: str, duration: float
+) -> dict[str, Any]:
+    """The realtime loop with ``responder`` ("controller" or "echo") answering the odometry.
+
+    Latencies, missed cycles and the responder's memory over ``duration`` seconds.
+    """
+    from mpc_tracker.params import resolve
+
+    wheelbase = resolve({})["wheelbase"]
+    period_ns = int(round(1e9 / args.rate))
+    lease = acquire_domain_id()
+    processes = ProcessGroup(workdir / responder)
+    probe = None
+    try:
+        env = ros_environment(lease.domain_id)
+        probe = Probe(lease.domain_id)
+        if responder == "controller":
+            processes.start("path_publisher", node_command(
+                "path_publisher", scenario="study3",
+                trajectory_duration=args.warmup + duration + 120.0), env)
+            answering = processes.start("controller", node_command("controller"), env)
+            what = "the controller to drive"
+
+            def started() -> bool:
+                return any(r[2].twist.linear.x > 0.0 for r in list(probe.commands.values()))
+        else:
+            answering = processes.start(
+                "echo", [sys.executable, str(REPO / "benchmarks" / "echo_node.py")], env)
+            what = "the echo node to answer"
+
+            def started() -> bool:
+                return bool(probe.commands)
+        log_path = workdir / f"{responder}_ground_truth.csv"
+        processes.start("simulator", node_command(
+            "simulator", mode="realtime", rate=float(args.rate), initial_yaw=5.0,
+            ground_truth_log=str(log_path)), env)
+        wait_until(started, 60.0, what, processes)
+        print(f"latency: {responder} loop running; warm-up {args.warmup:g} s, then "
+              f"{duration:g} s measured", file=sys.stderr, flush=True)
+        time.sleep(args.warmup)
+        start_ns = time.time_ns()
+        rss = [(0.0, resident_mb(answering.pid))]
+        while (elapsed := (time.time_ns() - start_ns) * 1e-9) < duration:
+            time.sleep(min(RSS_SAMPLE_PERIOD, duration - elapsed))
+            rss.append(((time.time_ns() - start_ns) * 1e-9, resident_mb(answering.pid)))
+        end_ns = time.time_ns()
+        time.sleep(0.5)  # let the last replies arrive
+        probe.recording = False
+        alive = {name: p.poll() is None for name, p in processes.processes.items()}
+    finally:
+        if probe is not None:
+            probe.close()
+        processes.stop_all()
+        lease.release()
+
+    window = [s for s in sorted(probe.odometry) if start_ns <= s <= end_ns]
+    with (workdir / f"{responder}_messages.csv").open("w") as table:
+        table.write("stamp_ns,odometry_source_ns,odometry_received_ns,"
+                    "command_source_ns,command_received_ns\n")
+        for stamp in sorted(probe.odometry):
+            reply = probe.commands.get(stamp, ("", "", None))
+            table.write(f"{stamp},{probe.odometry[stamp][0]},{probe.odometry[stamp][1]},"
+                        f"{reply[0]},{reply[1]}\n")
+    controller_ms, publish_ms, loop_ms, late, unanswered = [], [], [], 0, 0
+    for stamp in window:
+        reply = probe.commands.get(stamp)
+        if reply is None:
+            unanswered += 1
+            continue
+        odometry_source, odometry_received = probe.odometry[stamp]
+        command_source, command_received, _ = reply
+        controller_ms.append((command_source - odometry_received) * 1e-6)
+        publish_ms.append((command_source - odometry_source) * 1e-6)
+        loop_ms.append((command_received - stamp) * 1e-6)
+        late += command_received - stamp > period_ns
+    steps, missed = missed_cycles(log_path, (start_ns, end_ns), probe.commands, wheelbase)
+    compute = [ms for arrival, ms in probe.compute_ms if start_ns <= arrival <= end_ns]
+    sizes = [mb for _, mb in rss if mb is not None]
+    return {
+        "responder": responder,
+        "duration_s": (end_ns - start_ns) * 1e-9,
+        "rate_hz": args.rate,
+        "odometry_received": len(window),
+        "controller_ms": stats_ms(controller_ms),
+        "publish_to_publish_ms": stats_ms(publish_ms),
+        "loop_ms": stats_ms(loop_ms),
+        "compute_ms": stats_ms(compute),
+        "unanswered": unanswered,
+        "late_replies": int(late),
+        "simulation_steps": steps,
+        "missed_cycles": missed,
+        "rss_mb": {"start": sizes[0] if sizes else None,
+                              "end": sizes[-1] if sizes else None,
+                              "samples": [[t, mb] for t, mb in rss]},
+        "memory_growth_mb": (sizes[-1] - sizes[0]) if len(sizes) > 1 else None,
+        "processes_alive_at_end": alive,
+    }
+
+
+def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
+    """Lockstep: simulated seconds per wall second."""
+    lease = acquire_domain_id()
+    processes = ProcessGroup(workdir / "lockstep")
+    probe = None
+    try:
+        env = ros_environment(lease.domain_id)
+        probe = Probe(lease.domain_id, topics=("clock",))
+        processes.start("path_publisher", node_command(
+            "path_publisher", scenario="study3", use_sim_time=True,
+            trajectory_duration=args.lockstep_duration + 60.0), env)
+        processes.start("controller", node_command("controller", use_sim_time=True), env)
+        simulator = processes.start("simulator", node_command(
+            "simulator", mode="lockstep", rate=float(args.rate), initial_yaw=5.0,
+            stop_after=float(args.lockstep_duration)), env)
+        wait_until(lambda: len(probe.clock) > 1, 60.0, "the lockstep simulation to start",
+                   processes)
+        wall_limit = 60.0 + 10.0 * args.lockstep_duration
+        deadline = time.monotonic() + wall_limit
+        while simulator.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        finished = simulator.poll() is not None
+    finally:
+        if probe is not None:
+            probe.close()
+        processes.stop_all()
+        lease.release()
+    # From the first /clock (the simulation starts) to the simulator's "stopped after" log
+    # line, whose stamp is the system clock too (the probe may not see every /clock).
+    first_wall, first_sim = probe.clock[0]
+    stopped = [line for line in processes.log("simulator").splitlines() if "stopped after" in line]
+    if not (finished and stopped):
+        return {"finished": False, "realtime_factor": None,
+                "note": "the lockstep simulation did not finish in time"}
+    end_wall = float(stopped[-1].split("]")[1].strip(" [")) * 1e9
+    simulated = args.lockstep_duration - first_sim * 1e-9
+    wall = (end_wall - first_wall) * 1e-9
+    return {"simulated_s": simulated, "wall_s": wall,
+            "realtime_factor": simulated / wall if wall > 0 else None,
+            "finished": True, "clock_messages_seen": len(probe.clock)}
+
+
+def evaluate(results: dict[str, Any]) -> dict[str, Any]:
+    """Each target with its value and whether it is met."""
+    realtime, lockstep = results.get("realtime"), results.get("lockstep")
+    values = {
+        "controller_ms_median": realtime and realtime["controller_ms"]["median"],
+        "controller_ms_p99": realtime and realtime["controller_ms"]["p99"],
+        "missed_cycles": realtime and realtime["missed_cycles"],
+        "memory_growth_mb": realtime and realtime["memory_growth_mb"],
+        "lockstep_realtime_factor": lockstep and lockstep["realtime_factor"],
+    }
+    checks = {"<=": lambda v, b: v <= b, "<": lambda v, b: v < b, ">=": lambda v, b: v >= b}
+    return {name: {"value": values[name], "target": f"{rel} {bound:g}",
+                   "met": None if values[name] is None else checks[rel](values[name], bound)}
+            for name, (rel, bound) in TARGETS.items()}
+
+
+def report(results: dict[str, Any]) -> str:
+    """A table of the latencies and the targets."""
+    lines = []
+    for key in ("realtime", "floor"):
+        run = results.get(key)
+        if not run:
+            continue
+        lines.append(f"{run['responder']} answering a {run['rate_hz']:g} Hz realtime simulator "
+                     f"for {run['duration_s']:.0f} s ({run['odometry_received']} odometry)")
+        lines.append(f"  {'latency (ms)':<52}{'median':>9}{'p99':>9}{'max':>9}")
+        for name, label in (
+            ("controller_ms", "odometry received -> command published"),
+            ("publish_to_publish_ms", "odometry published -> command published"),
+            ("loop_ms", "odometry stamp -> command received (loop)"),
+            ("compute_ms", "MPC step in the node (its diagnostics)"),
+        ):
+            s = run[name]
+            if s["count"]:
+                lines.append(f"  {label:<52}{s['median']:>9.3f}{s['p99']:>9.3f}"
+                             f"{s['max']:>9.3f}")
+        lines.append(f"  missed cycles {run['missed_cycles']} of {run['simulation_steps']} "
+                     f"steps; late replies {run['late_replies']}; unanswered "
+                     f"{run['unanswered']}")
+        rss = run["rss_mb"]
+        if rss["start"] is not None:
+            lines.append(f"  {run['responder']} memory {rss['start']:.1f} MB -> "
+                         f"{rss['end']:.1f} MB")
+    lockstep = results.get("lockstep")
+    if lockstep:
+        lines.append(f"lockstep: {lockstep['simulated_s']:.1f} s simulated in "
+                     f"{lockstep['wall_s']:.2f} s wall")
+    lines.append("")
+    for name, target in results["targets"].items():
+        value = "n/a" if target["value"] is None else f"{target['value']:.3g}"
+        met = {True: "yes", False: "NO", None: "-"}[target["met"]]
+        lines.append(f"{name:<34}{value:>10}  {target['target']:<8}{met}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the realtime and lockstep measurements; print, and write JSON if asked."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=300.0,
+                        help="measured realtime seconds (default 300)")
+    parser.add_argument("--warmup", type=float, default=5.0, help="seconds before measuring")
+    parser.add_argument("--rate", type=float, default=50.0, help="simulator rate (Hz)")
+    parser.add_argument("--lockstep-duration", type=float, default=60.0,
+                        help="simulated seconds of the lockstep run (0: skip it)")
+    parser.add_argument("--floor-duration", type=float, default=30.0,
+                        help="seconds of the echo-node floor run (0: skip it)")
+    parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--workdir", type=Path, default=Path("runs/latency"),
+                        help="process logs and the ground-truth log (default runs/latency)")
+    args = parser.parse_args(argv)
+    for name in ("duration", "rate"):
+        if not getattr(args, name) > 0.0:
+            parser.error(f"--{name} must be positive")
+    if min(args.warmup, args.lockstep_duration, args.floor_duration) < 0.0:
+        parser.error("--warmup, --lockstep-duration and --floor-duration must not be negative")
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"options": {k: (str(v) if isinstance(v, Path) else v)
+                                           for k, v in vars(args).items()},
+                               "cores": os.cpu_count()}
+    results["realtime"] = realtime_run(args, args.workdir, "controller", args.duration)
+    if args.floor_duration > 0.0:
+        results["floor"] = realtime_run(args, args.workdir, "echo", args.floor_duration)
+    if args.lockstep_duration > 0.0:
+        results["lockstep"] = lockstep_run(args, args.workdir)
+    results["lockstep_realtime_factor"] = (results.get("lockstep") or {}).get("realtime_factor")
+    results["targets"] = evaluate(results)
+    print(report(results))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -51,11 +51,13 @@ SOURCES := $(sort package.xml setup.py setup.cfg $(wildcard resource/*) \
 LINT_PATHS := $(wildcard mpc_tracker test launch setup.py)
 PYTEST_ARGS ?=
 
-.PHONY: help setup demo test lint clean distclean lock FORCE
+.PHONY: help setup demo test bench bench-latency lint clean distclean lock FORCE
 
 help:
 	@echo "make demo       set up, then run the offline closed loop (output in runs/demo)"
 	@echo "make test       set up, then run the whole test suite"
+	@echo "make bench      controller speed vs OSQP alone and cvxpy (runs/bench/bench.json)"
+	@echo "make bench-latency  5 min realtime loop through the nodes (LATENCY_ARGS=--duration 60)"
 	@echo "make setup      create $(VENV) ($(VENV_KIND)) and colcon-build into build/ install/"
 	@echo "make lint       ruff check"
 	@echo "make clean      remove build/ install/ log/ runs/ out/ and caches (distclean: also $(VENV))"
@@ -97,6 +99,24 @@ test: setup
 	source install/setup.bash
 	$(ROS_LOCAL_ENV)
 	$(VENV_PY) -m pytest test -q $(PYTEST_ARGS)
+
+# Benchmarks (not run by `make test`). cvxpy is only for the bench's baseline rows.
+BENCH_STAMP := $(VENV)/.mpc-bench-requirements
+LATENCY_ARGS ?=
+
+$(BENCH_STAMP): $(PIP_STAMP) requirements-bench.txt
+	$(VENV_PY) -m pip install --disable-pip-version-check -q -r requirements-bench.txt
+	touch $@
+
+bench: setup $(BENCH_STAMP)
+	source $(VENV)/bin/activate
+	source install/setup.bash
+	$(VENV_PY) -m mpc_tracker bench --json runs/bench/bench.json
+
+bench-latency: setup
+	source $(VENV)/bin/activate
+	source install/setup.bash
+	$(VENV_PY) benchmarks/latency.py --json runs/bench/latency.json $(LATENCY_ARGS)
 
 lint: $(PIP_STAMP)
 	$(VENV)/bin/ruff check $(LINT_PATHS)

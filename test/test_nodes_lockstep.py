@@ -3,7 +3,9 @@
 
 A lockstep run is deterministic, so it must reproduce the offline closed loop fed the same
 path and noise seed to 1e-6 m, converge as the offline run does, and give the same command
-sequence every time.
+sequence every time. "The same path" is the nav_msgs/Path the controller receives, built
+here by the same conversion functions; the offline tracker is set up as the node sets up its
+own (parameters, GPS filter, rate limits starting from the first odometry's motion).
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from ament_index_python.packages import get_package_share_path
 from builtin_interfaces.msg import Time
 from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
 
-from mpc_tracker.experiment import run_study
+from mpc_tracker.commands.run import track_reference, track_start
+from mpc_tracker.experiment import run_study, run_track
 from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.nodes.conversions import path_arrays, path_message
-from mpc_tracker.nodes.path_publisher import study_trajectory
+from mpc_tracker.nodes.path_publisher import path_poses
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.reference import path_reference
@@ -60,7 +63,9 @@ def study_start(name: str) -> dict[str, float]:
             "initial_steering": steering}
 
 
-def run_lockstep(domain_id: int, out: Path, simulator: dict, path: dict) -> dict:
+def run_lockstep(
+    domain_id: int, out: Path, simulator: dict, path: dict, duration: float = DURATION
+) -> dict:
     """One lockstep run; returns the ground-truth log and the simulator's wall time."""
     params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
     env = ros_environment(domain_id)
@@ -74,7 +79,7 @@ def run_lockstep(domain_id: int, out: Path, simulator: dict, path: dict) -> dict
         started = time.monotonic()
         simulator_process = processes.start("simulator", [
             installed_executable("simulator"),
-            *ros_args(params, {"mode": "lockstep", "rate": RATE, "stop_after": DURATION,
+            *ros_args(params, {"mode": "lockstep", "rate": RATE, "stop_after": duration,
                                "ground_truth_log": str(log_file), **simulator}),
         ], env)
         code = simulator_process.wait(timeout=240)
@@ -113,19 +118,33 @@ def schema_values() -> dict[str, Any]:
     return resolve(load_parameter_file(params, "controller"))
 
 
-def offline_with_the_same_path(options: PlantOptions) -> np.ndarray:
+def publisher_values(scenario: str) -> dict[str, Any]:
+    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
+    return resolve({**load_parameter_file(params, "path_publisher"), "scenario": scenario})
+
+
+def offline_with_the_same_path(
+    scenario: str, options: PlantOptions, start: np.ndarray, start_steering: float,
+    start_motion: np.ndarray, duration: float,
+) -> np.ndarray:
     """The offline loop fed the path the controller receives (through its message)."""
     values = schema_values()
-    states, times = study_trajectory("study3", {**values, "trajectory_duration": 0.0,
-                                                "trajectory_sample_time": 0.1})
-    poses, stamps = path_arrays(path_message(states, "map", Time(), times))
+    poses, times = path_poses(publisher_values(scenario))
+    poses, stamps = path_arrays(path_message(poses, "map", Time(), times))
     settings = MpcSettings.from_parameters(values)
-    tracker = MpcTracker(settings, path_reference(poses, stamps, values))
+    tracker = MpcTracker(settings, path_reference(poses, stamps, values),
+                         delay_compensation=values["delay_compensation"],
+                         measurement_filter_time=values["measurement_filter_time"])
+    tracker.start_from(start_motion)
+    plant = Plant(settings.geometry, start, options, initial_steering=start_steering)
+    return run_closed_loop(tracker, plant, duration).array("states")
+
+
+def offline_study3(options: PlantOptions) -> np.ndarray:
     run = STUDY_RUNS["study3"]
-    tracker.start_from(np.array(run.reference_input))
-    plant = Plant(settings.geometry, np.array(run.initial_state), options,
-                  initial_steering=run.reference_input[1])
-    return run_closed_loop(tracker, plant, DURATION).array("states")
+    return offline_with_the_same_path("study3", options, np.array(run.initial_state),
+                                      run.reference_input[1], np.array(run.reference_input),
+                                      DURATION)
 
 
 def test_lockstep_runs_take_every_step_without_a_timeout(study3_runs):
@@ -139,7 +158,7 @@ def test_lockstep_trajectory_matches_the_offline_loop_fed_the_same_path_and_seed
     for name, options in (("clean", PlantOptions()),
                           ("noisy_a", PlantOptions(gps_noise_std=0.01, heading_noise_std=0.002,
                                                    seed=11))):
-        offline = offline_with_the_same_path(options)
+        offline = offline_study3(options)
         ros = study3_runs[name]["log"]["states"]
         assert ros.shape == offline.shape
         difference = np.abs(ros - offline)
@@ -170,3 +189,44 @@ def test_lockstep_study3_converges_like_the_offline_run(study3_runs):
     commands = log["commands"]
     assert commands[:, 0].min() >= 0.0 and commands[:, 0].max() <= 2.0 + 1e-9
     assert np.abs(commands[:, 1]).max() <= np.radians(30.0) + 1e-9
+
+
+FIGURE_EIGHT_DURATION = 70.0  # s: a lap at 2 m/s
+
+
+@pytest.fixture(scope="module")
+def figure_eight(domain_id, tmp_path_factory) -> dict:
+    """A figure-eight run, started on the path at rest as the offline run_track starts."""
+    values = schema_values()
+    state, steering = track_start(track_reference("figure_eight", values), values["step_time"])
+    simulator = {"initial_x": float(state[0]), "initial_y": float(state[1]),
+                 "initial_yaw": float(state[2]), "initial_speed": 0.0,
+                 "initial_steering": steering}
+    run = run_lockstep(domain_id, tmp_path_factory.mktemp("figure_eight"),
+                       simulator, {"scenario": "figure_eight"},
+                       duration=FIGURE_EIGHT_DURATION)
+    return {**run, "start": state, "steering": steering}
+
+
+def test_lockstep_figure_eight_matches_the_offline_loop_fed_the_same_path(figure_eight):
+    # At rest the odometry cannot tell the steering angle: the node starts from [0, 0].
+    offline = offline_with_the_same_path("figure_eight", PlantOptions(), figure_eight["start"],
+                                         figure_eight["steering"], np.zeros(2),
+                                         FIGURE_EIGHT_DURATION)
+    ros = figure_eight["log"]["states"]
+    assert ros.shape == offline.shape == (int(FIGURE_EIGHT_DURATION * RATE), 3)
+    assert np.abs(ros - offline).max() < 1e-6
+
+
+def test_lockstep_figure_eight_tracks_like_the_offline_run(figure_eight):
+    values = schema_values()
+    offline = run_track("figure_eight", values, duration=FIGURE_EIGHT_DURATION)
+    reference = track_reference("figure_eight", values)
+    ros_errors = reference.cross_track_distance(figure_eight["log"]["states"][:, :2])
+    ros_rms = float(np.sqrt(np.mean(ros_errors**2)))
+    assert ros_errors.max() < 0.01
+    assert offline.metrics["cross_track_max_m"] < 0.01
+    assert ros_rms == pytest.approx(offline.metrics["cross_track_rms_m"], rel=0.25, abs=2e-4)
+    # It went round: the antenna passed both lobes' far ends (x = +-20 m).
+    x = figure_eight["log"]["states"][:, 0]
+    assert x.max() > 19.0 and x.min() < -19.0

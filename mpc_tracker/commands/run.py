@@ -38,14 +38,16 @@ from mpc_tracker.commands.common import (
     output_directory,
     write_json,
 )
-from mpc_tracker.metrics import tracking_metrics
+from mpc_tracker.metrics import path_metrics, tracking_metrics
 from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.reference import PathError, PathReference, path_reference
+from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track, track
 
 PACKAGE = "mpc_tracker"
 NODES = ("path_publisher", "controller", "simulator")
 DOMAIN_LOCK = "/tmp/mpc_tracker_ros_domain_{}.lock"
+TRACK_DURATION = 60.0  # s
 REALTIME_START_DELAY = 2.0  # s: the timed reference starts once the nodes are up
 STOP_GRACE = 5.0  # s per signal
 
@@ -55,8 +57,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "run", help="run the ROS nodes (simulator, path_publisher, controller) as processes"
     )
-    parser.add_argument("--scenario", required=True, choices=sorted(STUDY_RUNS))
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
+    parser.add_argument("--scenario", required=True, metavar="NAME",
+                        help=f"one of {', '.join([*STUDY_RUNS, *TRACKS])} or file:PATH.csv")
+    parser.add_argument("--duration", type=float,
+                        help=f"simulated seconds (default: a study run's, {TRACK_DURATION:g} "
+                        "for a track)")
     add_params_argument(parser)
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                         help="lockstep: deterministic, faster than real time (default)")
@@ -104,31 +109,60 @@ def ros_value(value: Any) -> str:
 
 
 # -- what each node gets ------------------------------------------------------------------------
-def node_overrides(
-    scenario: str, mode: str, duration: float, rate: float, out: Path, horizon: float
-) -> tuple[dict[str, dict[str, Any]], float]:
-    """``-p`` overrides per node, and the ROS time (s) at which the reference starts.
+def track_reference(name: str, values: dict[str, Any]) -> PathReference:
+    """The geometric reference the controller builds from a track's path."""
+    try:
+        poses = track(name).poses
+        reference = path_reference(poses, None, values)
+    except PathError as error:
+        raise CommandError(str(error)) from None
+    if not isinstance(reference, PathReference):
+        raise CommandError(f"track {name!r} is not a geometric path")
+    return reference
 
-    The published trajectory outlasts the run by the MPC's horizon (``horizon`` s) and a
-    second, so the run's last steps still see a moving reference, as the offline run does.
+
+def track_start(reference: PathReference, step_time: float) -> tuple[np.ndarray, float]:
+    """Where a track run starts: on the path, at rest, heading and steering of the reference.
+
+    As the offline ``run_track`` starts.
     """
-    run = STUDY_RUNS[scenario]
-    x, y, yaw = run.initial_state
-    speed, steering = run.reference_input
+    state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
+    steering = float(reference.horizon(0.0, state, 1, step_time).inputs[0, 1])
+    reference.reset()
+    return state, steering
+
+
+def node_overrides(
+    scenario: str, mode: str, duration: float, rate: float, out: Path, values: dict[str, Any]
+) -> tuple[dict[str, dict[str, Any]], float]:
+    """``-p`` overrides per node, and the ROS time (s) at which a timed reference starts.
+
+    A study run's trajectory outlasts the run by the MPC's horizon and a second, so the
+    run's last steps still see a moving reference, as the offline run does.
+    """
     lockstep = mode == "lockstep"
     # Lockstep: simulated time starts at 0 and waits there for the first command, so the
     # trajectory starts at 0 too. Realtime: a few seconds from now, once the nodes are up.
     start = 0.0 if lockstep else time.time() + REALTIME_START_DELAY
     sim_time = {"use_sim_time": lockstep}
+    path: dict[str, Any] = {**sim_time, "scenario": scenario}
+    if scenario in STUDY_RUNS:
+        run = STUDY_RUNS[scenario]
+        initial, (speed, steering) = run.initial_state, run.reference_input
+        horizon = values["horizon_steps"] * values["step_time"]
+        path.update(trajectory_start_time=start, trajectory_duration=duration + horizon + 1.0)
+    else:
+        state, steering = track_start(track_reference(scenario, values), values["step_time"])
+        initial, speed, start = state.tolist(), 0.0, -math.inf
+    x, y, yaw = initial
     simulator = {
         "mode": mode, "rate": rate,
-        "stop_after": duration + (0.0 if lockstep else REALTIME_START_DELAY),
+        "stop_after": duration + (0.0 if lockstep or scenario not in STUDY_RUNS
+                                  else REALTIME_START_DELAY),
         "initial_x": x, "initial_y": y, "initial_yaw": yaw,
         "initial_speed": speed, "initial_steering": steering,
         "ground_truth_log": str(out / "ground_truth.csv"),
     }
-    path = {**sim_time, "scenario": scenario, "trajectory_start_time": start,
-            "trajectory_duration": duration + horizon + 1.0}
     return {"path_publisher": path, "controller": sim_time, "simulator": simulator}, start
 
 
@@ -205,8 +239,11 @@ def wait_for_simulator(nodes: list[NodeProcess], limit: float) -> None:
 # -- metrics ------------------------------------------------------------------------------------
 def run_metrics(
     scenario: str, values: dict[str, Any], log_path: Path, start: float
-) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Tracking metrics of the ground truth against the scenario's reference robot."""
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Metrics of the ground truth, as ``simulate`` reports them.
+
+    Errors against a study run's reference robot, or cross-track errors to a track.
+    """
     try:
         log = read_ground_truth(log_path)
     except RunLogError as error:
@@ -214,24 +251,43 @@ def run_metrics(
     keep = log["time"] >= start - 1e-9
     if not np.any(keep):
         raise CommandError(f"{log_path} has no step after the reference started")
-    times = log["time"][keep] - start
+    times = log["time"][keep] - (start if math.isfinite(start) else log["time"][0])
     states, commands = log["states"][keep], log["commands"][keep]
     settings = MpcSettings.from_parameters(values)
-    reference = STUDY_RUNS[scenario].reference(settings.geometry).state_at(times)
-    metrics = tracking_metrics(times, states, reference, commands, settings.input_lower,
-                               settings.input_upper, 0, np.array([]))
+    series: dict[str, Any] = {"times": times, "states": states, "commands": commands}
+    if scenario in STUDY_RUNS:
+        reference = STUDY_RUNS[scenario].reference(settings.geometry).state_at(times)
+        metrics = tracking_metrics(times, states, reference, commands, settings.input_lower,
+                                   settings.input_upper, 0, np.array([]))
+        series.update(reference=reference, path_xy=None)
+    else:
+        path = track_reference(scenario, values)
+        end = path.path.xy[-1]
+        goal = bool(not path.closed and np.hypot(*(states[-1, :2] - end)) <=
+                    values["goal_tolerance"] + 0.05 and log["applied"][keep][-1, 0] < 0.01)
+        metrics = path_metrics(path.cross_track_distance(states[:, :2]), commands,
+                               settings.input_lower, settings.input_upper, goal, 0,
+                               np.array([]))
+        if path.closed:
+            del metrics["goal_reached"]  # a closed track has no goal; it loops
+        series.update(reference=path.state_at(times), path_xy=path.path.xy)
     # Solver statistics are the controller's: they are in its /diagnostics, not the log.
     del metrics["solver_failures"], metrics["solve_time_ms"]
     metrics["steps"] = int(len(times))
     metrics["source"] = "simulator ground truth (ground_truth.csv)"
-    return metrics, {"times": times, "states": states, "reference": reference,
-                     "commands": commands}
+    return metrics, series
 
 
 def run(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the simulated duration, stop them, write metrics."""
     scenario = args.scenario
-    duration = STUDY_RUNS[scenario].duration if args.duration is None else args.duration
+    if scenario not in STUDY_RUNS and not is_track(scenario):
+        raise CommandError(f"unknown scenario {scenario!r}: expected one of "
+                           f"{', '.join([*STUDY_RUNS, *TRACKS])} or file:PATH.csv")
+    if args.duration is not None:
+        duration = args.duration
+    else:
+        duration = STUDY_RUNS[scenario].duration if scenario in STUDY_RUNS else TRACK_DURATION
     if not (math.isfinite(duration) and duration > 0.0):
         raise CommandError(f"--duration must be positive, got {duration}")
     values = load_values(args.params, "controller")  # also checks the file
@@ -254,8 +310,7 @@ def run(args: argparse.Namespace) -> int:
     if not env.get("ROS_DOMAIN_ID"):
         domain_id, lock = lock_domain_id()
         env["ROS_DOMAIN_ID"] = str(domain_id)
-    horizon = values["horizon_steps"] * values["step_time"]
-    overrides, start = node_overrides(scenario, args.mode, duration, rate, out, horizon)
+    overrides, start = node_overrides(scenario, args.mode, duration, rate, out, values)
     (out / "ground_truth.csv").unlink(missing_ok=True)
     began = time.monotonic()
     nodes: list[NodeProcess] = []
@@ -279,14 +334,21 @@ def run(args: argparse.Namespace) -> int:
     from mpc_tracker.plotting import plot_run
 
     plot_run(out / "figure.png", series["times"], series["states"], series["reference"],
-             series["commands"], title=f"{scenario} through ROS ({args.mode})")
-    settling = metrics["settling_time_s"]
+             series["commands"], title=f"{scenario} through ROS ({args.mode})",
+             reference_path_xy=series["path_xy"])
+    if "settling_time_s" in metrics:
+        settling = metrics["settling_time_s"]
+        summary = (f"position error rms {metrics['position_error_rms_m']:.4f} m, "
+                   f"final {metrics['position_error_final_m']:.2e} m, "
+                   f"settled {'never' if settling is None else f'at {settling:.1f} s'}")
+    else:
+        summary = (f"cross-track rms {metrics['cross_track_rms_m']:.4f} m, "
+                   f"max {metrics['cross_track_max_m']:.4f} m"
+                   + (f", goal reached: {metrics['goal_reached']}"
+                      if "goal_reached" in metrics else ""))
     print(
         f"{scenario} ({args.mode}, {rate:g} Hz, ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}): "
-        f"{metrics['steps']} steps in {time.monotonic() - began:.1f} s, "
-        f"position error rms {metrics['position_error_rms_m']:.4f} m, "
-        f"final {metrics['position_error_final_m']:.2e} m, "
-        f"settled {'never' if settling is None else f'at {settling:.1f} s'}, "
+        f"{metrics['steps']} steps in {time.monotonic() - began:.1f} s, {summary}, "
         f"{metrics['constraint_violations']} constraint violations"
     )
     print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'}, ground_truth.csv and logs/")

@@ -30,7 +30,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from mpc_tracker.model import wrap_angle
-from mpc_tracker.mpc import LtvMpc, MpcSettings, MpcStatus
+from mpc_tracker.mpc import MpcSettings, MpcStatus
 from mpc_tracker.nodes.conversions import (
     command_message,
     diagnostics_message,
@@ -77,7 +77,7 @@ class Controller(Node):
         self.parameters = NodeParameters(self, "controller")
         values = self.parameters.values
         self.settings = MpcSettings.from_parameters(values)
-        self.tracker = MpcTracker(self.settings)
+        self.tracker = self._new_tracker()
         self.path: PathMessage | None = None
         self.path_problem = ""  # why the last path was refused
         self.started = False  # rate limits start from the first accepted odometry's motion
@@ -112,6 +112,11 @@ class Controller(Node):
         self.create_timer(IDLE_PERIOD, self._on_idle,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def _new_tracker(self) -> MpcTracker:
+        values = self.parameters.values
+        return MpcTracker(self.settings, delay_compensation=values["delay_compensation"],
+                          measurement_filter_time=values["measurement_filter_time"])
+
     # -- inputs --------------------------------------------------------------------------
     def _on_path(self, msg: PathMessage) -> None:
         self.path = msg
@@ -136,14 +141,19 @@ class Controller(Node):
         )
 
     def _take_parameter_changes(self) -> None:
-        """Apply accepted parameter changes: new MPC settings, the path rebuilt with them."""
+        """Apply accepted changes: a tracker with the new settings, the path rebuilt with them.
+
+        The new tracker starts from the last command sent, so the rate limits continue from
+        what the vehicle does and no odometry goes unanswered.
+        """
         changes = self.parameters.take_changes()
         if not changes:
             return
+        previous = self.tracker.previous_command
         self.settings = MpcSettings.from_parameters(self.parameters.values)
-        # The tracker keeps its last command and time, so rate limits continue smoothly.
-        self.tracker.settings = self.settings
-        self.tracker.mpc = LtvMpc(self.settings)
+        self.tracker = self._new_tracker()
+        if previous is not None:
+            self.tracker.start_from(previous)
         if self.path is not None:
             self._use_path()
         self.get_logger().info(

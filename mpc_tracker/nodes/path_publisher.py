@@ -3,13 +3,12 @@
 
 ``scenario`` names a study run (its reference robot sampled every
 ``trajectory_sample_time`` seconds as a timed trajectory starting at
-``trajectory_start_time``, or at the node's clock when that is 0) or a track; ``path_file``
-a CSV of ``x,y[,speed]`` rows instead. A parameter change publishes the new path.
+``trajectory_start_time``, or at the node's clock when that is 0) or a track (a geometric
+path; with ``track_speed`` > 0 a timed trajectory at that speed); ``path_file`` a CSV of
+``x,y[,speed]`` rows instead. A parameter change publishes the new path.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 from nav_msgs.msg import Path as PathMessage
@@ -21,7 +20,8 @@ from mpc_tracker.nodes.conversions import path_message, qos_profile
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.reference import PathError
+from mpc_tracker.scenarios import FILE_PREFIX, STUDY_RUNS, TRACKS, is_track, track
 from mpc_tracker.topics import REFERENCE_PATH
 
 
@@ -34,35 +34,36 @@ def study_trajectory(name: str, values: dict) -> tuple[np.ndarray, np.ndarray]:
     return run.reference(geometry_from(values)).state_at(times), times
 
 
-def read_path_csv(path: str | Path) -> np.ndarray:
-    """Waypoints ``(K, 3)`` [x, y, NaN] from a CSV of ``x,y[,speed]`` rows (header optional)."""
-    path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as error:
-        raise ParameterError(f"path_file {path}: {error.strerror}") from None
-    rows = []
-    for number, line in enumerate(lines, start=1):
-        fields = [field.strip() for field in line.split(",")]
-        if not line.strip() or (number == 1 and fields[0].lower() == "x"):
-            continue
-        try:
-            rows.append((float(fields[0]), float(fields[1]), np.nan))
-        except (ValueError, IndexError):
-            raise ParameterError(f"path_file {path}:{number}: expected x,y[,speed]") from None
-    return np.array(rows, dtype=float).reshape(-1, 3)
+def timed_by_speed(poses: np.ndarray, speed: float) -> np.ndarray:
+    """Times (s) from the start at which a constant antenna ``speed`` passes each pose."""
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    return np.concatenate(([0.0], np.cumsum(steps))) / speed
 
 
 def path_poses(values: dict) -> tuple[np.ndarray, np.ndarray | None]:
-    """Poses ``(K, 3)`` and, for a timed trajectory, times from its start (s)."""
-    if values["path_file"]:
-        return read_path_csv(values["path_file"]), None
-    scenario = values["scenario"]
-    if scenario in STUDY_RUNS:
-        return study_trajectory(scenario, values)
-    raise ParameterError(
-        f"scenario {scenario!r} is not one of {', '.join(sorted(STUDY_RUNS))}"
-    )
+    """Poses ``(K, 3)`` and, for a timed trajectory, times from its start (s).
+
+    Raises:
+        ParameterError: an unknown scenario, or a path file that cannot be used.
+    """
+    name = f"{FILE_PREFIX}{values['path_file']}" if values["path_file"] else values["scenario"]
+    if name in STUDY_RUNS:
+        return study_trajectory(name, values)
+    if not is_track(name):
+        raise ParameterError(
+            f"scenario {name!r} is not one of {', '.join([*STUDY_RUNS, *TRACKS])} "
+            f"or {FILE_PREFIX}PATH.csv"
+        )
+    try:
+        poses = track(name).poses  # a CSV's speed column has no place in a nav_msgs/Path
+    except PathError as error:
+        raise ParameterError(str(error)) from None
+    speed = values["track_speed"]
+    if speed > 0.0:
+        kept = np.concatenate(([True], np.hypot(*np.diff(poses[:, :2], axis=0).T) > 0.0))
+        poses = poses[kept]  # timed stamps must strictly increase: no repeated points
+        return poses, timed_by_speed(poses, speed)
+    return poses, None
 
 
 class PathPublisher(Node):

@@ -15,6 +15,7 @@ for one period of ``1/rate`` seconds, exactly as the offline loop does:
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -49,6 +50,7 @@ def plant_options(values: dict) -> PlantOptions:
         actuation_delay=values["plant_actuation_delay"],
         steering_time_constant=values["plant_steering_time_constant"],
         speed_scale=values["plant_speed_scale"],
+        steering_rate_limit=values["plant_steering_rate_limit"] or math.inf,
         seed=values["plant_seed"],
     )
 

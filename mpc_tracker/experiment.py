@@ -204,7 +204,7 @@ def run_track(
         "top_speed_m_s": float(np.max(log.array("applied")[:, 0])),
         "duration_s": float(log.times[-1] + settings.step_time),
         "path_length_m": length,
-        "closed": reference.closed,
+        "closed": bool(reference.closed),
     })
     return TrackRun(track_name, controller, float(values["path_speed"]), values, log,
                     reference, metrics, path.poses[:, :2].copy())

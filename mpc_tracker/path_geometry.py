@@ -156,7 +156,7 @@ def is_closed(xy: np.ndarray) -> bool:
         return False
     # The closing gap is one more waypoint spacing, like those next to it or a typical one.
     spacing = max(1.5 * float(np.median(segments)), 1.5 * max(segments[0], segments[-1]))
-    return length > 1.0 and gap <= max(spacing, 1e-3) and gap < 0.05 * length
+    return bool(length > 1.0 and gap <= max(spacing, 1e-3) and gap < 0.05 * length)
 
 
 def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarray:
@@ -168,7 +168,7 @@ def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarr
     if bandwidth <= 0.0 or len(xy) < 4:
         return xy
     u = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
-    total = u[-1]
+    total = u[-1] + (math.hypot(*(xy[-1] - xy[0])) if closed else 0.0)  # one lap
     smoothed = np.empty_like(xy)
     reach = 3.0 * bandwidth
     for i, centre in enumerate(u):
@@ -209,6 +209,7 @@ def build_geometry(
         if len(xy) < 3:
             closed = False
     xy = smooth_waypoints(xy, smoothing, closed)
+    xy = xy[distinct_points(xy)]
     if closed:
         xy = np.vstack((xy, xy[:1]))
     chord = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))

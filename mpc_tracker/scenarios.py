@@ -108,7 +108,7 @@ def switchback_track(spacing: float = 0.1) -> np.ndarray:
     points = np.asarray(SWITCHBACK_WAYPOINTS)
     chord = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))))
     spline = CubicSpline(chord, points, bc_type="natural")
-    u = np.arange(0.0, chord[-1] + 1e-9, spacing)
+    u = np.linspace(0.0, chord[-1], int(math.ceil(chord[-1] / spacing)) + 1)
     xy = spline(u)
     return _waypoints(xy[:, 0], xy[:, 1])
 

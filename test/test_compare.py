@@ -1,0 +1,78 @@
+# SPDX-License-Identifier: Apache-2.0
+"""``mpc-tracker compare`` and the track options of ``simulate``, end to end."""
+
+import json
+
+import pytest
+
+from mpc_tracker.cli import main
+
+
+def test_compare_writes_records_a_table_and_a_plot_per_track(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    code = main(["compare", "--tracks", "s_curve,circle", "--speeds", "3", "--noise", "0.02",
+                 "--delay", "0.1", "--out", str(out)])
+    assert code == 0
+    records = json.loads((out / "compare.json").read_text())
+    assert len(records) == 6
+    keys = {"track", "speed", "controller", "cross_track_rms_m", "cross_track_max_m",
+            "goal_reached", "constraint_violations"}
+    assert all(keys <= set(record) for record in records)
+    assert {(r["track"], r["controller"]) for r in records} == {
+        (t, c) for t in ("s_curve", "circle") for c in ("mpc", "pure_pursuit", "stanley")}
+    by = {(r["track"], r["controller"]): r for r in records}
+    assert by["s_curve", "mpc"]["cross_track_rms_m"] < by["s_curve", "pure_pursuit"][
+        "cross_track_rms_m"]
+    table = (out / "compare.md").read_text()
+    assert "| s_curve | 3 |" in table and "| circle | 3 |" in table
+    assert (out / "xy_s_curve.png").stat().st_size > 10000
+    assert (out / "xy_circle.png").stat().st_size > 10000
+    captured = capsys.readouterr()
+    assert "6/6" in captured.err  # the progress bar
+    assert "MPC rms / max (m)" in captured.out
+
+
+@pytest.mark.parametrize(
+    ("arguments", "reason"),
+    [
+        (["--tracks", "oval"], "unknown track 'oval'"),
+        (["--speeds", "1,fast"], "'fast' is not a number"),
+        (["--speeds", "-1"], "not a positive speed"),
+        (["--controllers", "lqr"], "unknown controller 'lqr'"),
+        (["--noise", "-0.1"], "--noise must be zero or positive"),
+    ],
+)
+def test_compare_rejects_bad_arguments_in_one_line(tmp_path, capsys, arguments, reason):
+    assert main(["compare", *arguments, "--out", str(tmp_path)]) == 2
+    assert reason in capsys.readouterr().err
+
+
+def test_simulate_a_track_adds_cross_track_metrics(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["simulate", "--scenario", "lane_change", "--controller", "stanley",
+                 "--speed", "2", "--noise", "0.02", "--delay", "0.1", "--out", str(out)])
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["goal_reached"] is True
+    assert 0.0 < metrics["cross_track_rms_m"] <= metrics["cross_track_max_m"] < 0.2
+    assert (out / "figure.png").is_file()
+    assert "lane_change at 2 m/s, stanley" in capsys.readouterr().out
+
+
+def test_simulate_study_runs_are_unchanged_and_reject_track_options(tmp_path, capsys):
+    assert main(["simulate", "--scenario", "study1", "--duration", "5",
+                 "--out", str(tmp_path / "s1")]) == 0
+    metrics = json.loads((tmp_path / "s1" / "metrics.json").read_text())
+    assert metrics["position_error_max_m"] < 1e-6 and "cross_track_rms_m" not in metrics
+    assert main(["simulate", "--scenario", "study1", "--controller", "stanley",
+                 "--out", str(tmp_path)]) == 2
+    assert "only --controller mpc" in capsys.readouterr().err
+
+
+def test_simulate_a_csv_file_path(tmp_path):
+    csv = tmp_path / "arc.csv"
+    csv.write_text("".join(f"{x:.3f},{0.02 * x * x:.4f}\n" for x in range(0, 31)))
+    out = tmp_path / "csv"
+    assert main(["simulate", "--scenario", f"file:{csv}", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["goal_reached"] and metrics["cross_track_max_m"] < 0.05

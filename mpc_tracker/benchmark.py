@@ -8,8 +8,8 @@ controller gave OSQP, a bare OSQP with the same settings (its own solve and upda
 and the Python ``update`` + ``solve`` round trip). Passes of the two alternate, so a busy
 machine slows both alike. At horizon 10 it also times the same MPC written with cvxpy and
 rebuilt every step (benchmarks/cvxpy_baseline.py, when cvxpy is installed), pure pursuit
-(when :mod:`mpc_tracker.baselines` provides it), and the whole offline closed loop.
-No ROS here: the closed-loop latency through real nodes is benchmarks/latency.py.
+and the MPC tracker on a path (both with their reference query), and the whole offline
+closed loop. No ROS here: the latency through the real nodes is benchmarks/latency.py.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from mpc_tracker.scenarios import STUDY_RUNS
 SCENARIO = "study3"
 HORIZONS = (10, 20, 50, 100)
 COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
+PATH_TRACK = "circle"  # where pure pursuit is compared
 CVXPY_BASELINE = Path(__file__).resolve().parent.parent / "benchmarks" / "cvxpy_baseline.py"
 
 # The issue's targets (this machine, medians). Reported, never asserted in tests.
@@ -262,28 +263,41 @@ def measure_cvxpy(
 
 
 def measure_pure_pursuit(
-    settings: MpcSettings, problems: Sequence[ControlProblem], passes: int
+    values: Mapping[str, Any], passes: int, duration: float
 ) -> dict[str, Any]:
-    """Pure pursuit's step on the same states and references, if the package has one."""
-    try:
-        baselines = importlib.import_module("mpc_tracker.baselines")
-    except ImportError:
-        return {"measured": False, "note": "pure pursuit skipped: no mpc_tracker.baselines yet"}
-    make = getattr(baselines, "pure_pursuit_for_benchmark", None)
-    if make is None:
-        return {"measured": False,
-                "note": "pure pursuit skipped: mpc_tracker.baselines has no benchmark hook"}
-    step = make(settings)
-    for problem in problems:
-        step(problem.state, problem.reference_states, problem.reference_inputs)
-    times = []
+    """Pure pursuit's step, and the MPC tracker's, on the same path and states.
+
+    Both include their query of the path reference (the MPC's at horizon 10); the states are
+    those of a pure-pursuit closed-loop run around the circle track.
+    """
+    from mpc_tracker.baselines import PurePursuit
+    from mpc_tracker.experiment import run_track
+    from mpc_tracker.tracker import MpcTracker
+
+    values = dict(values, horizon_steps=COMPARISON_HORIZON)
+    run = run_track(PATH_TRACK, values, controller="pure_pursuit", duration=duration)
+    settings = MpcSettings.from_parameters(run.values)
+    samples = list(zip(run.log.times, run.log.measured, strict=True))
+    start_command = np.array([0.0, run.log.applied[0][1]])
+    step_s: dict[str, list[float]] = {"pure_pursuit": [], "mpc_tracker": []}
     clock = time.perf_counter
-    for _ in range(passes):
-        for problem in problems:
-            started = clock()
-            step(problem.state, problem.reference_states, problem.reference_inputs)
-            times.append(clock() - started)
-    return {"measured": True, "note": "mpc_tracker.baselines", "step": timing_stats(times)}
+    for pass_index in range(passes + 1):  # the first pass warms up
+        for name in step_s:
+            run.reference.reset()
+            tracker = (PurePursuit(settings, run.reference) if name == "pure_pursuit"
+                       else MpcTracker(settings, run.reference))
+            tracker.start_from(start_command)
+            for sample_time, state in samples:
+                started = clock()
+                tracker.step(sample_time, state)
+                if pass_index:
+                    step_s[name].append(clock() - started)
+    return {
+        "measured": True,
+        "note": f"{PATH_TRACK} track, {len(samples)} states, reference query included",
+        "step": timing_stats(step_s["pure_pursuit"]),
+        "mpc_tracker_step": timing_stats(step_s["mpc_tracker"]),
+    }
 
 
 def measure_offline(values: Mapping[str, Any], runs: int) -> dict[str, Any]:
@@ -385,12 +399,16 @@ def run_benchmark(
         settings, problems, commands = comparison
         progress(f"cvxpy formulation: {min(options.cvxpy_steps, len(problems))} steps")
         results["cvxpy"] = measure_cvxpy(settings, problems, commands, options.cvxpy_steps)
-        results["pure_pursuit"] = measure_pure_pursuit(settings, problems, options.passes)
+        progress(f"pure pursuit and the MPC tracker on the {PATH_TRACK} track")
+        results["pure_pursuit"] = measure_pure_pursuit(values, options.passes, options.duration)
     cvxpy = results["cvxpy"]
     results["cvxpy_step_ms"] = cvxpy["step"]["median"] if cvxpy["measured"] else None
     results["cvxpy_solver_ms"] = cvxpy["solver"]["median"] if cvxpy["measured"] else None
     pursuit = results["pure_pursuit"]
     results["pure_pursuit_step_ms"] = pursuit["step"]["median"] if pursuit["measured"] else None
+    results["mpc_tracker_path_step_ms"] = (
+        pursuit["mpc_tracker_step"]["median"] if pursuit["measured"] else None
+    )
 
     progress(f"offline closed loop: {options.offline_runs} x 60 s of {SCENARIO}")
     results["offline"] = measure_offline(values, options.offline_runs)
@@ -437,7 +455,9 @@ def format_report(results: Mapping[str, Any]) -> str:
         row(f"  cvxpy's solver time, N={COMPARISON_HORIZON}", cvxpy["solver"])
     pursuit = results["pure_pursuit"]
     if pursuit["measured"]:
-        row("pure pursuit step", pursuit["step"])
+        row(f"pure pursuit step, {PATH_TRACK} track", pursuit["step"])
+        row(f"  MPC tracker step (N={COMPARISON_HORIZON}), same states",
+            pursuit["mpc_tracker_step"])
     offline = results["offline"]
     lines.append("")
     for note in (cvxpy, pursuit):

@@ -315,6 +315,9 @@ class PathReference(_PathBase):
             settings.path_deceleration_limit,
             closed=path.closed,
         )
+        self._speeds = self.speed.tolist()
+        self._length, self._closed = path.length, path.closed
+        self._spacing = self._length / (len(path.s) - 1)
         self.reset()
 
     def reset(self) -> None:
@@ -328,9 +331,14 @@ class PathReference(_PathBase):
         """Arc length reached (m), laps included; NaN before the first horizon."""
         return math.nan if self._progress is None else self._progress
 
-    def _speed_at(self, s: np.ndarray) -> np.ndarray:
-        local = np.mod(s, self.path.length) if self.path.closed else s
-        return np.interp(local, self.path.s, self.speed)
+    def _speed_at(self, s: float) -> float:
+        """Profile speed (m/s) at arc length ``s``; samples are uniform, so no search."""
+        length, speeds = self._length, self._speeds
+        local = s % length if self._closed else min(max(s, 0.0), length)
+        position = local / self._spacing
+        index = min(int(position), len(speeds) - 2)
+        fraction = position - index
+        return speeds[index] + fraction * (speeds[index + 1] - speeds[index])
 
     def _search(self, point: np.ndarray, heading: float, low: float, high: float
                 ) -> tuple[float, float]:
@@ -440,18 +448,18 @@ class PathReference(_PathBase):
             if self.end_warning:
                 return _stopped(end_state[0], steps, progress_m=arc, warning=self.end_warning)
             return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
-        s = np.empty(steps + 1)
-        s[0] = arc
         ramp_rate = settings.path_acceleration_limit
+        position, positions = arc, [arc]
         for k in range(steps):
             elapsed = time + k * step_time - self._ramp_start
-            start_speed = min(float(self._speed_at(s[k : k + 1])[0]), ramp_rate * elapsed)
-            middle = s[k] + 0.5 * step_time * start_speed
-            mid_speed = min(float(self._speed_at(np.array([middle]))[0]),
-                            ramp_rate * (elapsed + 0.5 * step_time))
-            s[k + 1] = s[k] + step_time * mid_speed
-            if not self.closed and s[k + 1] > length:
-                s[k + 1] = length
+            start_speed = min(self._speed_at(position), ramp_rate * elapsed)
+            middle = position + 0.5 * step_time * start_speed
+            mid_speed = min(self._speed_at(middle), ramp_rate * (elapsed + 0.5 * step_time))
+            position += step_time * mid_speed
+            if not self.closed and position > length:
+                position = length
+            positions.append(position)
+        s = np.asarray(positions)
         states, inputs = self._horizon_at(s, step_time)
         return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc)
 
@@ -464,9 +472,9 @@ class PathReference(_PathBase):
         for i, target in enumerate(times):
             while clock < target - 1e-12:
                 step = min(dt, target - clock)
-                speed = min(float(self._speed_at(np.array([position]))[0]), ramp * clock)
+                speed = min(self._speed_at(position), ramp * clock)
                 middle = position + 0.5 * step * speed
-                speed = min(float(self._speed_at(np.array([middle]))[0]), ramp * (clock + step / 2))
+                speed = min(self._speed_at(middle), ramp * (clock + step / 2))
                 position += step * speed
                 if not self.closed:
                     position = min(position, self.path.length)

@@ -5,8 +5,9 @@ Works on any bag with a run's topics (:data:`mpc_tracker.run_bag.RUN_TOPICS`), r
 ROS or written by the offline ``simulate``. One control step is one odometry message (the
 simulator re-sends a lockstep step's odometry while it waits; repeats are one step) and the
 command stamped with its time. Metrics are :func:`mpc_tracker.metrics.tracking_metrics` on the
-true antenna states (``simulator/ground_truth``, else the odometry), plus the cross-track
-distance to a path and whether the goal was reached.
+true antenna states (``simulator/ground_truth``, else the odometry) against a reference robot
+or a timed path, or :func:`mpc_tracker.metrics.path_metrics` (cross-track distance, goal) along
+a geometric path.
 """
 
 from __future__ import annotations
@@ -23,13 +24,20 @@ import numpy as np
 from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.messages import diagnostic_values, stamp_nanoseconds, yaw_of
-from mpc_tracker.metrics import tracking_metrics
+from mpc_tracker.metrics import path_metrics, tracking_metrics
 from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.params import ParameterError, resolve
 from mpc_tracker.path_geometry import PathError
-from mpc_tracker.reference import Reference, ReferenceRobot, path_reference
-from mpc_tracker.run_bag import PARAMETERS_KEY, REFERENCE_KEY, RUN_TOPICS
+from mpc_tracker.reference import PathReference, Reference, ReferenceRobot, path_reference
+from mpc_tracker.run_bag import (
+    CONTROLLER_KEY,
+    INITIAL_COMMAND_KEY,
+    PARAMETERS_KEY,
+    REFERENCE_KEY,
+    RUN_TOPICS,
+    TRACKED_KEY,
+)
 
 STANDSTILL_SPEED = 1e-6  # m/s: below it a command's yaw rate says nothing about steering
 
@@ -125,8 +133,31 @@ class RecordedRun:
         """Whether the bag says which parameters the run used."""
         return bool(self.custom_data.get(PARAMETERS_KEY))
 
+    @property
+    def controller(self) -> str:
+        """Who commanded: "mpc" unless the bag names a baseline."""
+        return self.custom_data.get(CONTROLLER_KEY, "mpc")
+
+    @property
+    def tracked_reference_robot(self) -> bool:
+        """Whether the controller tracked the reference robot itself (offline study runs)."""
+        return self.custom_data.get(TRACKED_KEY) == "reference"
+
+    def initial_command(self) -> np.ndarray | None:
+        """The command an offline controller started its rate limits from, if recorded."""
+        text = self.custom_data.get(INITIAL_COMMAND_KEY)
+        if not text:
+            return None
+        try:
+            command = np.array(json.loads(text), dtype=float)
+        except (ValueError, TypeError):
+            command = np.array([])
+        if command.shape != (2,) or not np.all(np.isfinite(command)):
+            raise BagError(f"{self.directory}: custom_data {INITIAL_COMMAND_KEY} is malformed")
+        return command
+
     def reference_robot(self, geometry: VehicleGeometry) -> ReferenceRobot | None:
-        """The analytic reference an offline study run tracked, if the bag names one."""
+        """The study run's reference robot, if the bag names one (the run is judged on it)."""
         text = self.custom_data.get(REFERENCE_KEY)
         if not text:
             return None
@@ -237,11 +268,15 @@ def steering_from_commands(twists: np.ndarray, wheelbase: float,
 
 
 def reference_of(run: RecordedRun, values: Mapping[str, Any],
-                 path: PathSample | None = None) -> Reference:
-    """What the run's controller tracked: the bag's reference robot, else the (last) path."""
+                 path: PathSample | None = None, tracked: bool = False) -> Reference:
+    """The reference of a run: the bag's reference robot, else the (last) path.
+
+    With ``tracked``, what the controller tracked: the path, unless the bag says the
+    controller tracked the reference robot itself.
+    """
     settings = MpcSettings.from_parameters(values)
     robot = run.reference_robot(settings.geometry)
-    if robot is not None:
+    if robot is not None and (run.tracked_reference_robot or not tracked):
         return robot
     path = path or (run.paths[-1] if run.paths else None)
     if path is None:
@@ -271,8 +306,24 @@ class TrackingSeries:
     settings: MpcSettings
 
 
+def _progress_at(run: RecordedRun, steps: list[OdometrySample]) -> np.ndarray:
+    """Path progress (m) the controller reported at each step (its latest diagnostics)."""
+    reports = [(d.log_time_ns, _float(d.values, "progress_m")) for d in run.diagnostics]
+    reports = [(t, p) for t, p in reports if p is not None and math.isfinite(p)]
+    if not reports:
+        return np.full(len(steps), np.nan)
+    times = np.array([t for t, _ in reports])
+    values = np.array([p for _, p in reports])
+    index = np.searchsorted(times, [s.log_time_ns for s in steps], side="right") - 1
+    return np.where(index >= 0, values[np.maximum(index, 0)], values[0])
+
+
 def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeries:
-    """Arrays of the answered steps; BagError if the controller answered none."""
+    """Arrays of the answered steps; BagError if the controller answered none.
+
+    The reference states are the reference robot's or the timed path's at each step's time;
+    on a geometric path, the path point the controller aimed at (its reported progress).
+    """
     steps = run.answered_steps()
     if not steps:
         raise BagError(f"bag {run.directory}: no odometry was answered by a command")
@@ -285,30 +336,46 @@ def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeri
         initial_steering=_twist_steering(steps[0].twist, settings.geometry),
     )
     reference = reference_of(run, values)
-    return TrackingSeries(times, states, commands, reference, reference.state_at(times),
-                          settings)
+    if isinstance(reference, PathReference):
+        progress = _progress_at(run, steps)
+        if np.all(np.isfinite(progress)):
+            reference_states = reference.states_along(progress)
+        else:
+            reference_states = reference.state_at(times)
+    else:
+        reference_states = reference.state_at(times)
+    return TrackingSeries(times, states, commands, reference, reference_states, settings)
+
+
+def goal_reached(run: RecordedRun, reference: Reference) -> bool:
+    """Open path: the controller reported the goal. Closed path: one lap of progress."""
+    if getattr(reference, "closed", False):
+        progress = [p for d in run.diagnostics
+                    if (p := _float(d.values, "progress_m")) is not None and math.isfinite(p)]
+        return bool(progress) and max(progress) >= progress[0] + reference.path.length
+    return any(d.values.get("status") == "goal_reached" for d in run.diagnostics)
 
 
 def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
-    """The metrics of metrics.json, computed from the bag."""
+    """The metrics of metrics.json, computed from the bag.
+
+    Against a reference robot or a timed path: :func:`~mpc_tracker.metrics.tracking_metrics`.
+    Along a geometric path: :func:`~mpc_tracker.metrics.path_metrics` (cross-track, goal).
+    """
     series = tracking_series(run, values)
     settings = series.settings
     failures = max((int(v) for d in run.diagnostics
                     if (v := d.values.get("fallback_count", "")).isdigit()), default=0)
-    compute_ms = [t for d in run.diagnostics if (t := _float(d.values, "compute_time_ms"))
-                  is not None]
-    metrics = tracking_metrics(
+    compute_s = np.array([t for d in run.diagnostics
+                          if (t := _float(d.values, "compute_time_ms")) is not None]) * 1e-3
+    if isinstance(series.reference, PathReference):
+        return path_metrics(cross_track(series), series.commands, settings.input_lower,
+                            settings.input_upper, goal_reached(run, series.reference),
+                            failures, compute_s)
+    return tracking_metrics(
         series.times, series.states, series.reference_states, series.commands,
-        settings.input_lower, settings.input_upper, failures,
-        np.array(compute_ms) * 1e-3,
+        settings.input_lower, settings.input_upper, failures, compute_s,
     )
-    distance = cross_track(series)
-    if distance is not None:
-        metrics["cross_track_rms_m"] = float(np.sqrt(np.mean(distance**2)))
-        metrics["cross_track_max_m"] = float(np.max(distance))
-        metrics["goal_reached"] = any(d.values.get("status") == "goal_reached"
-                                      for d in run.diagnostics)
-    return metrics
 
 
 def cross_track(series: TrackingSeries) -> np.ndarray | None:

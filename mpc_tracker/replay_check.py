@@ -4,7 +4,8 @@
 Each odometry of the bag goes through the same decisions as the controller node, in log-time
 order with the paths received before it: no command before a path; a stop (speed 0, steering
 held) for odometry with NaN/Inf, a path in another frame or a refused path; otherwise the
-tracker's step, its rate limits started from the first odometry's motion. The resulting
+tracker's step, its rate limits started from the first odometry's motion (or, for an offline
+run, from the command the bag says it started from). The resulting
 commands are compared with the recorded ones (same stamp) as the topic carries them, speed
 ``linear.x`` and yaw rate ``angular.z``, and as steering angle where the speed is not zero.
 
@@ -90,7 +91,9 @@ class _ReplayedController:
         self.run = run
         self.values = values
         self.settings = MpcSettings.from_parameters(values)
-        self.tracker = MpcTracker(self.settings)
+        self.tracker = MpcTracker(self.settings, delay_compensation=values["delay_compensation"],
+                                  measurement_filter_time=values["measurement_filter_time"])
+        self.initial_command = run.initial_command()
         self.path: PathSample | None = None
         self.path_problem = ""
         self.started = False
@@ -99,7 +102,7 @@ class _ReplayedController:
     def on_path(self, path: PathSample) -> None:
         self.path = path
         try:
-            self.tracker.set_reference(reference_of(self.run, self.values, path))
+            self.tracker.set_reference(reference_of(self.run, self.values, path, tracked=True))
             self.path_problem = ""
         except BagError as error:
             self.path_problem = str(error)
@@ -119,7 +122,8 @@ class _ReplayedController:
             self.tracker.start_from(self.command)
             return self.command
         if not self.started:
-            self.tracker.start_from(_motion(sample, self.settings))
+            start = self.initial_command
+            self.tracker.start_from(_motion(sample, self.settings) if start is None else start)
             self.started = True
         step = self.tracker.step(sample.time, sample.state)
         self.command = np.asarray(step.command, dtype=float)
@@ -128,6 +132,9 @@ class _ReplayedController:
 
 def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
     """Replay ``run`` through the core with parameters ``values``; compare the commands."""
+    if run.controller != "mpc":
+        raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
+                       "replay-check replays the MPC controller")
     controller = _ReplayedController(run, values)
     wheelbase = controller.settings.geometry.wheelbase
     events: list[tuple[int, int, Any]] = []

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker import topics
-from mpc_tracker.bag import BagMetadata, BagWriter, messages
+from mpc_tracker.bag import BagError, BagMetadata, BagWriter, messages
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.model import wrap_angle
 from mpc_tracker.topics import TopicSpec
@@ -79,10 +79,13 @@ DIAGNOSTICS_NAME = f"/{CONTROLLER_NODE}: tracking"
 HARDWARE_ID = "mpc_tracker"
 DIAGNOSTICS_PERIOD = 0.1  # s, the controller's default diagnostics_period
 
-# Custom data keys in metadata.yaml (strings; JSON values).
-PARAMETERS_KEY = "mpc_tracker.parameters"  # the resolved parameter values of the run
-REFERENCE_KEY = "mpc_tracker.reference"  # what the controller tracked, if not the path topic
-SOURCE_KEY = "mpc_tracker.source"  # "simulate" or "recorder"
+# Custom data keys in metadata.yaml (strings; JSON values where structured).
+PARAMETERS_KEY = "mpc_tracker.parameters"  # the parameter values the controller used
+REFERENCE_KEY = "mpc_tracker.reference"  # the reference robot the run is judged against
+TRACKED_KEY = "mpc_tracker.tracked"  # "reference": the controller tracked it, not the path
+INITIAL_COMMAND_KEY = "mpc_tracker.initial_command"  # [v, alpha] the controller started from
+CONTROLLER_KEY = "mpc_tracker.controller"  # "mpc" (default), or a baseline's name
+SOURCE_KEY = "mpc_tracker.source"  # "simulate", or what recorded the bag
 
 # The controller's diagnostic level of each tracking status (mirrors the controller node;
 # test_bag_run checks that they agree).
@@ -223,11 +226,12 @@ def write_run_bag(
     recording: RunRecording,
     custom_data: Mapping[str, str] | None = None,
     compression: str = "none",
+    storage_file: str | None = None,
 ) -> BagMetadata:
     """Write ``recording`` as a bag with the topics, types, QoS and CDR of a ROS run."""
     custom = {SOURCE_KEY: "simulate", **(custom_data or {})}
-    with BagWriter(path, compression=compression, flush_period=None,
-                   custom_data=custom) as writer:
+    with BagWriter(path, compression=compression, flush_period=None, custom_data=custom,
+                   storage_file=storage_file) as writer:
         for topic in RUN_TOPICS:
             writer.add_topic(topic.name(), topic.spec.message_type,
                              [qos_from_spec(topic.spec.qos)])
@@ -243,25 +247,97 @@ def study_path(run: Any, geometry: Any, duration: float, sample_time: float = 0.
     return run.reference(geometry).state_at(times), times
 
 
-def study_recording(offline_run: Any, scenario: Any, duration: float) -> RunRecording:
-    """The recording of an offline study run (``experiment.run_study``)."""
-    poses, stamps = study_path(scenario, offline_run.settings.geometry, duration)
-    return RunRecording(
-        log=offline_run.log,
-        settings=offline_run.settings,
-        path_poses=poses,
-        path_stamps=stamps,
-        initial_motion=np.array(scenario.reference_input, dtype=float),
-    )
+def reference_robot_data(scenario: Any) -> str:
+    """Custom data naming a study run's reference robot (``REFERENCE_KEY``)."""
+    return json.dumps({
+        "kind": "reference_robot",
+        "initial_state": list(scenario.reference_initial_state),
+        "control": list(scenario.reference_input),
+    })
 
 
-def study_custom_data(scenario: Any, values: Mapping[str, Any]) -> dict[str, str]:
-    """Custom data of an offline study bag: its parameters and its reference robot."""
-    return {
-        PARAMETERS_KEY: json.dumps(dict(values), sort_keys=True),
-        REFERENCE_KEY: json.dumps({
-            "kind": "reference_robot",
-            "initial_state": list(scenario.reference_initial_state),
-            "control": list(scenario.reference_input),
-        }),
-    }
+def _parameters_data(values: Mapping[str, Any], **used: Any) -> str:
+    return json.dumps({**dict(values), **used}, sort_keys=True)
+
+
+def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = None
+                      ) -> tuple[RunRecording, dict[str, str]]:
+    """The recording and custom data of a finished ``simulate`` run (study run or track).
+
+    Records what the offline controller actually did: the study runs track their reference
+    robot with no delay compensation or filter; a track run's MPC compensates the plant's
+    actuation delay; both start their rate limits from a known command.
+    """
+    from mpc_tracker.experiment import OfflineRun
+    from mpc_tracker.scenarios import STUDY_RUNS, track
+
+    settings = run.settings if isinstance(run, OfflineRun) else None
+    if isinstance(run, OfflineRun):
+        scenario = STUDY_RUNS[run.scenario]
+        horizon = settings.horizon_steps * settings.step_time
+        duration = float(run.log.times[-1]) + settings.step_time
+        poses, stamps = study_path(scenario, settings.geometry, duration + horizon + 1.0)
+        start = np.array(scenario.reference_input, dtype=float)
+        recording = RunRecording(run.log, settings, poses, stamps, start)
+        custom = {
+            PARAMETERS_KEY: _parameters_data(values, delay_compensation=0.0,
+                                             measurement_filter_time=0.0),
+            REFERENCE_KEY: reference_robot_data(scenario),
+            TRACKED_KEY: "reference",
+        }
+    else:
+        from mpc_tracker.mpc import MpcSettings
+
+        settings = MpcSettings.from_parameters(run.values)
+        reference = run.reference
+        start_state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
+        # As run_track starts: at rest on the path, wheels at the path's first steering.
+        reference.reset()
+        steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
+                         .inputs[0, 1])
+        reference.reset()
+        start = np.array([0.0, steering])
+        recording = RunRecording(run.log, settings, track(run.track).poses, None, start)
+        delay = 0.0 if plant_options is None else float(plant_options.actuation_delay)
+        custom = {PARAMETERS_KEY: _parameters_data(run.values, delay_compensation=delay),
+                  CONTROLLER_KEY: run.controller}
+    custom[INITIAL_COMMAND_KEY] = json.dumps([float(v) for v in start])
+    return recording, custom
+
+
+def written_by_simulate(path: Path) -> bool:
+    """Whether ``path`` is a complete bag that ``simulate`` wrote."""
+    from mpc_tracker.bag.metadata import read_metadata_file
+
+    try:
+        return (read_metadata_file(path).custom_data or {}).get(SOURCE_KEY) == "simulate"
+    except BagError:
+        return False
+
+
+def write_offline_bag(path: str | Path, run: Any, values: Mapping[str, Any],
+                      plant_options: Any = None, compression: str = "zstd") -> BagMetadata:
+    """Write the bag of a ``simulate`` run (``DIR/bag``); see :func:`offline_recording`.
+
+    A bag that an earlier ``simulate`` left at ``path`` is replaced (the new one is complete
+    before the old one goes); any other existing path is an error, as for every bag.
+    """
+    import shutil
+
+    from mpc_tracker.bag.metadata import read_metadata_file
+
+    path = Path(path)
+    recording, custom = offline_recording(run, values, plant_options)
+    if not (path.exists() and written_by_simulate(path)):
+        return write_run_bag(path, recording, custom, compression)
+    staging = path.with_name(f".{path.name}.new")
+    if staging.exists():
+        shutil.rmtree(staging)
+    write_run_bag(staging, recording, custom, compression, storage_file=f"{path.name}_0.mcap")
+    retired = path.with_name(f".{path.name}.old")
+    if retired.exists():
+        shutil.rmtree(retired)
+    path.rename(retired)
+    staging.rename(path)
+    shutil.rmtree(retired)
+    return read_metadata_file(path)

@@ -89,3 +89,22 @@ def plot_recorded_run(
     figure.savefig(path, dpi=100)
     plt.close(figure)
     return path
+
+
+def plot_bag(bag: str | Path, png: str | Path, overrides: dict | None = None,
+             namespace: str = "/") -> Path:
+    """The figure of the run recorded in ``bag`` (its parameters, updated by ``overrides``).
+
+    Raises:
+        BagError: the bag cannot be read or is not the bag of a run.
+        OSError: the PNG cannot be written.
+    """
+    from mpc_tracker.evaluation import cross_track, load_run, tracking_series
+
+    run = load_run(bag, namespace)
+    values = run.parameters(overrides)
+    series = tracking_series(run, values)
+    path_xy = run.paths[-1].poses[:, :2] if run.paths else None
+    return plot_recorded_run(png, series.times, series.states, series.reference_states,
+                             series.commands, title=run.directory.name, path_xy=path_xy,
+                             cross_track_m=cross_track(series))

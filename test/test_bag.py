@@ -31,7 +31,7 @@ from mpc_tracker.bag.metadata import normalize_qos_profiles
 from mpc_tracker.bag.repair import scan_mcap
 from mpc_tracker.experiment import run_study
 from mpc_tracker.params import load_parameter_file, resolve
-from mpc_tracker.run_bag import RUN_TOPICS, study_custom_data, study_recording, write_run_bag
+from mpc_tracker.run_bag import RUN_TOPICS, offline_recording, write_offline_bag
 from mpc_tracker.scenarios import STUDY_RUNS
 
 DURATION = 5.0  # s of study run 3: 50 steps
@@ -47,8 +47,7 @@ def simulate_bag(tmp_path_factory) -> Path:
     values = params()
     run = run_study("study3", values, DURATION)
     bag = tmp_path_factory.mktemp("simulate") / "study3"
-    write_run_bag(bag, study_recording(run, STUDY_RUNS["study3"], DURATION),
-                  study_custom_data(STUDY_RUNS["study3"], values))
+    write_offline_bag(bag, run, values)
     return bag
 
 
@@ -139,7 +138,8 @@ def test_simulate_bag_messages_equal_the_nodes_messages_field_by_field(simulate_
     from mpc_tracker.nodes.conversions import command_message, odometry_message, seconds_stamp
 
     geometry = VehicleGeometry()
-    run = study_recording(run_study("study3", params(), DURATION), STUDY_RUNS["study3"], DURATION)
+    values = params()
+    run, _ = offline_recording(run_study("study3", values, DURATION), values)
     with BagReader(simulate_bag) as reader:
         odometry = [x for x in reader.messages(["/odom"])]
         commands = [x for x in reader.messages(["/cmd_vel"])]
@@ -165,8 +165,12 @@ def test_run_bag_mirrors_the_controllers_diagnostics_levels():
 def test_offline_bag_stores_its_parameters_and_reference(simulate_bag):
     with BagReader(simulate_bag) as reader:
         custom = reader.metadata.custom_data
-    assert json.loads(custom["mpc_tracker.parameters"]) == params()
+    stored = json.loads(custom["mpc_tracker.parameters"])
+    assert stored == {**params(), "delay_compensation": 0.0, "measurement_filter_time": 0.0}
     assert json.loads(custom["mpc_tracker.reference"])["kind"] == "reference_robot"
+    assert custom["mpc_tracker.tracked"] == "reference"
+    assert json.loads(custom["mpc_tracker.initial_command"]) == list(
+        STUDY_RUNS["study3"].reference_input)
 
 
 # -- writing ---------------------------------------------------------------------------------

@@ -59,20 +59,25 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--namespace", default="/", help="namespace of the run's topics")
 
 
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The controller parameters of --params (none without it)."""
+    from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file
+
+    if args.params is None:
+        return {}
+    try:
+        overrides = load_parameter_file(args.params, "controller")
+    except ParameterError as error:
+        raise CommandError(str(error)) from None
+    return {k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME}
+
+
 def _load(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """The recorded run and its parameters (the bag's, overridden by --params)."""
     from mpc_tracker.evaluation import load_run
-    from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file
 
     run = load_run(args.bag, args.namespace)
-    overrides: dict[str, Any] = {}
-    if args.params is not None:
-        try:
-            overrides = load_parameter_file(args.params, "controller")
-        except ParameterError as error:
-            raise CommandError(str(error)) from None
-        overrides = {k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME}
-    return run, run.parameters(overrides)
+    return run, run.parameters(_overrides(args))
 
 
 def _bag_errors(function: Any) -> Any:
@@ -115,17 +120,10 @@ def evaluate_command(args: argparse.Namespace) -> int:
 @_bag_errors
 def plot_command(args: argparse.Namespace) -> int:
     """Write the figure of a recorded run."""
-    from mpc_tracker.evaluation import cross_track, tracking_series
-    from mpc_tracker.run_plot import plot_recorded_run
+    from mpc_tracker.run_plot import plot_bag
 
-    run, values = _load(args)
-    series = tracking_series(run, values)
-    path_xy = run.paths[-1].poses[:, :2] if run.paths else None
     try:
-        plot_recorded_run(
-            args.out, series.times, series.states, series.reference_states, series.commands,
-            title=f"{run.directory.name}", path_xy=path_xy, cross_track_m=cross_track(series),
-        )
+        plot_bag(args.bag, args.out, _overrides(args), args.namespace)
     except OSError as error:
         raise CommandError(f"cannot write {args.out}: {error.strerror}") from None
     print(f"wrote {args.out}")
@@ -153,6 +151,18 @@ def replay_check_command(args: argparse.Namespace) -> int:
     verdict = "ok" if result.passed else "FAILED"
     print(f"{verdict}: largest {result.largest:.3g} against tolerance {result.tolerance:g}")
     return 0 if result.passed else 1
+
+
+def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],
+                       plant_options: Any = None) -> Path:
+    """``simulate``'s bag of its run in ``out/bag`` (a one-line error if it cannot be)."""
+    from mpc_tracker.run_bag import write_offline_bag
+
+    try:
+        write_offline_bag(out / "bag", run, values, plant_options)
+    except BagError as error:
+        raise CommandError(str(error)) from None
+    return out / "bag"
 
 
 def _size(path: Path) -> str:

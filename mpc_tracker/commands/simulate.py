@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpc_tracker.commands.bag import write_simulate_bag
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
@@ -86,6 +87,7 @@ def simulate_study(args: argparse.Namespace, values: dict) -> int:
     out = output_directory(args.out)
     run = run_study(args.scenario, values, args.duration, options)
     write_json(out / "metrics.json", run.metrics)
+    write_simulate_bag(out, run, values, options)
     log = run.log
     plot_run(
         out / "figure.png",
@@ -106,7 +108,7 @@ def simulate_study(args: argparse.Namespace, values: dict) -> int:
         f"{metrics['solver_failures']} solver failures, "
         f"step {metrics['solve_time_ms']['median']:.3f} ms median"
     )
-    print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
+    print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'} and {out / 'bag'}")
     return 0
 
 
@@ -122,6 +124,7 @@ def simulate_track(args: argparse.Namespace, values: dict) -> int:
     except (PathError, ParameterError) as error:
         raise CommandError(str(error)) from None
     write_json(out / "metrics.json", run.metrics)
+    write_simulate_bag(out, run, values, options)
     plot_track_run(out / "figure.png", run)
     metrics = run.metrics
     ending = "goal reached" if metrics["goal_reached"] else "goal NOT reached"
@@ -134,7 +137,7 @@ def simulate_track(args: argparse.Namespace, values: dict) -> int:
         f"{metrics['constraint_violations']} constraint violations, "
         f"{metrics['solver_failures']} solver failures"
     )
-    print(f"wrote {out / 'metrics.json'} and {out / 'figure.png'}")
+    print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'} and {out / 'bag'}")
     return 0
 
 

@@ -234,9 +234,17 @@ def spread(count: int, total: int) -> np.ndarray:
 
 
 def measure_cvxpy(
-    settings: MpcSettings, problems: Sequence[ControlProblem], commands: np.ndarray, count: int
+    settings: MpcSettings,
+    problems: Sequence[ControlProblem],
+    commands: np.ndarray,
+    count: int,
+    chunks: int = 2,
 ) -> dict[str, Any]:
-    """The cvxpy formulation on ``count`` of the recorded problems (after three untimed)."""
+    """The cvxpy formulation on ``count`` of the recorded problems (after three untimed).
+
+    The problems are solved in ``chunks``, each after a timed pass of our controller over all
+    problems, so the ratio compares steps measured under the same machine load.
+    """
     if settings.model != "exact":
         return {"measured": False, "note": "cvxpy rows skipped: it implements the exact model"}
     cvxpy_step, note = load_cvxpy_baseline()
@@ -250,11 +258,15 @@ def measure_cvxpy(
     for problem in problems[:3]:
         step(problem)
     indices = spread(count, len(problems))
-    results = [step(problems[i]) for i in indices]
+    results, controller_s = [], []
+    for chunk in np.array_split(indices, max(1, chunks)):
+        controller_s += controller_pass(settings, problems)["step_s"]
+        results += [step(problems[i]) for i in chunk]
     differences = np.abs(np.array([r.command for r in results]) - commands[indices])
     return {
         "measured": True,
         "note": note,
+        "controller_step": timing_stats(controller_s),
         "step": timing_stats([r.total_s for r in results]),
         "solver": timing_stats([r.solver_s for r in results]),
         "statuses": sorted({r.status for r in results}),
@@ -398,7 +410,8 @@ def run_benchmark(
     else:
         settings, problems, commands = comparison
         progress(f"cvxpy formulation: {min(options.cvxpy_steps, len(problems))} steps")
-        results["cvxpy"] = measure_cvxpy(settings, problems, commands, options.cvxpy_steps)
+        results["cvxpy"] = measure_cvxpy(settings, problems, commands, options.cvxpy_steps,
+                                         options.passes)
         progress(f"pure pursuit and the MPC tracker on the {PATH_TRACK} track")
         results["pure_pursuit"] = measure_pure_pursuit(values, options.passes, options.duration)
     cvxpy = results["cvxpy"]
@@ -423,9 +436,10 @@ def run_benchmark(
         None if reference is None else step_10 / (
             reference["osqp_solve"]["median"] + reference["osqp_update"]["median"])
     )
+    # Against our steps timed between the cvxpy chunks (same load as the cvxpy steps).
     results["ratio_vs_cvxpy"] = (
-        None if step_10 is None or results["cvxpy_step_ms"] is None
-        else results["cvxpy_step_ms"] / step_10
+        results["cvxpy_step_ms"] / cvxpy["controller_step"]["median"] if cvxpy["measured"]
+        else None
     )
     longest = per_horizon.get("100")
     results["ratio_horizon_100_vs_10"] = (
@@ -438,7 +452,11 @@ def run_benchmark(
 
 def format_report(results: Mapping[str, Any]) -> str:
     """The table (median, p90, p99, max in ms) and the ratios against the targets."""
-    lines = [f"{'measurement (ms)':<44}{'median':>9}{'p90':>9}{'p99':>9}{'max':>9}"]
+    machine = results["machine"]
+    load = machine["load_average"]
+    lines = [f"{machine['cpu']}, {machine['cores']} cores"
+             + ("" if load is None else f", load average {load[0]:.2f} at the start"),
+             f"{'measurement (ms)':<44}{'median':>9}{'p90':>9}{'p99':>9}{'max':>9}"]
 
     def row(label: str, stats: Mapping[str, float]) -> None:
         lines.append(f"{label:<44}" + "".join(
@@ -453,6 +471,8 @@ def format_report(results: Mapping[str, Any]) -> str:
     if cvxpy["measured"]:
         row(f"cvxpy formulation step, N={COMPARISON_HORIZON}", cvxpy["step"])
         row(f"  cvxpy's solver time, N={COMPARISON_HORIZON}", cvxpy["solver"])
+        row(f"  controller step between its chunks, N={COMPARISON_HORIZON}",
+            cvxpy["controller_step"])
     pursuit = results["pure_pursuit"]
     if pursuit["measured"]:
         row(f"pure pursuit step, {PATH_TRACK} track", pursuit["step"])

@@ -231,6 +231,7 @@ class _PathBase:
         limit = settings.steering_limit
         self._steering = np.clip(np.nan_to_num(steering, nan=0.0), -limit, limit)
         self.notes = tuple(notes)
+        self._dense_xy: np.ndarray | None = None
 
     @property
     def closed(self) -> bool:
@@ -264,8 +265,16 @@ class _PathBase:
         return states, inputs
 
     def cross_track_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere)."""
-        return distance_to_polyline(self.path.xy, points)
+        """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere).
+
+        Measured to the path's curve densified four times between samples, so the chords do
+        not add their sagitta (0.1 mm for 0.1 m samples on a 10 m radius) to the distance.
+        """
+        if self._dense_xy is None:
+            path = self.path
+            s = np.linspace(0.0, path.length, 4 * (len(path.s) - 1) + 1)
+            self._dense_xy = _hermite(s, path.s, path.xy, path.tangent)
+        return distance_to_polyline(self._dense_xy, points)
 
 
 

@@ -1,0 +1,111 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The installed simulator as its own process, driven by this test's node over real DDS."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_share_path
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from ros_processes import (  # noqa: F401 - fixtures
+    installed_executable,
+    ros_domain,
+    ros_local_env,
+    ros_probe,
+    ros_processes,
+)
+from rosgraph_msgs.msg import Clock
+
+from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.nodes.conversions import (
+    command_message,
+    odometry_motion,
+    odometry_state,
+    qos_profile,
+    stamp_seconds,
+)
+from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
+
+TIMEOUT = 20.0
+GEOMETRY = VehicleGeometry()
+
+
+def start_simulator(processes, env, **overrides):
+    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
+    args = []
+    for name, value in overrides.items():
+        args += ["-p", f"{name}:={value}"]
+    return processes.start("simulator", [installed_executable("simulator"), "--ros-args",
+                                         "--params-file", params, *args], env)
+
+
+def test_realtime_drives_the_commanded_arc_and_stops_when_commands_go_stale(
+    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    process = start_simulator(ros_processes, ros_local_env, mode="realtime",
+                              command_timeout=0.3)
+    node = ros_probe.node
+    truth = ros_probe.collect(Odometry, f"/simulator/{GROUND_TRUTH.name[2:]}",
+                              qos_profile(GROUND_TRUTH.qos))
+    odometry = ros_probe.collect(Odometry, ODOMETRY.name, qos_profile(ODOMETRY.qos))
+    commands = node.create_publisher(TwistStamped, COMMAND_VELOCITY.name,
+                                     qos_profile(COMMAND_VELOCITY.qos))
+    ros_probe.wait_for(lambda: len(truth) > 10, TIMEOUT, "ground truth")
+    assert odometry_state(truth[-1]).tolist() == [0.0, 0.0, 0.0]  # no command: standing
+
+    steering = 0.2
+    command = np.array([1.0, steering])
+
+    def send():
+        commands.publish(command_message(command, GEOMETRY.wheelbase,
+                                         node.get_clock().now().to_msg(), "gps_link"))
+
+    timer = node.create_timer(0.05, send)
+    moving = ros_probe.wait_for(lambda: [m for m in list(odometry)
+                                         if m.twist.twist.linear.x > 0.5], TIMEOUT, "motion")
+    # The odometry's twist gives back the commanded speed and steering angle.
+    np.testing.assert_allclose(odometry_motion(moving[-1], GEOMETRY), command, atol=1e-9)
+    ros_probe.wait_for(lambda: math.hypot(*odometry_state(truth[-1])[:2]) > 1.0, TIMEOUT,
+                       "the vehicle to drive 1 m")
+    state = odometry_state(truth[-1])
+    assert state[2] > 0.0  # a left turn: alpha = atan(w L / v) > 0
+
+    timer.cancel()  # commands go stale: the vehicle stops (speed 0, steering held)
+    stopped = ros_probe.wait_for(
+        lambda: [m for m in list(truth)[-5:] if m.twist.twist.linear.x == 0.0], TIMEOUT,
+        "the vehicle to stop")
+    assert odometry_motion(stopped[-1], GEOMETRY)[0] == 0.0
+    resting, count = odometry_state(truth[-1]), len(truth)
+    ros_probe.wait_for(lambda: len(truth) > count + 10, TIMEOUT, "more steps")
+    np.testing.assert_array_equal(odometry_state(truth[-1]), resting)
+    assert process.poll() is None
+
+
+def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
+    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    start_simulator(ros_processes, ros_local_env, mode="lockstep", rate=10.0,
+                    lockstep_timeout=2.0, initial_speed=1.0)
+    node = ros_probe.node
+    clock = ros_probe.collect(Clock, CLOCK.name, qos_profile(CLOCK.qos))
+    odometry = ros_probe.collect(Odometry, ODOMETRY.name, qos_profile(ODOMETRY.qos))
+    commands = node.create_publisher(TwistStamped, COMMAND_VELOCITY.name,
+                                     qos_profile(COMMAND_VELOCITY.qos))
+    # Step 0 is re-sent until its command comes; here none comes: after the timeout the step
+    # is taken with a stop and simulated time moves on.
+    ros_probe.wait_for(lambda: any(stamp_seconds(c.clock) > 0.0 for c in list(clock)),
+                       TIMEOUT, "a timed-out step")
+    assert "no command for t = 0.000 s within 2 s: stopping" in ros_processes.log("simulator")
+    # A command for the current step advances it at once, one period.
+    current = ros_probe.wait_for(lambda: list(odometry)[-1:], TIMEOUT, "odometry")[0]
+    seen = stamp_seconds(current.header.stamp)
+    commands.publish(command_message(np.array([1.0, 0.0]), GEOMETRY.wheelbase,
+                                     current.header.stamp, "gps_link"))
+    after = ros_probe.wait_for(
+        lambda: [m for m in list(odometry) if stamp_seconds(m.header.stamp) > seen + 1e-9],
+        TIMEOUT, "the next step")
+    assert stamp_seconds(after[0].header.stamp) == pytest.approx(seen + 0.1, abs=1e-9)
+    assert after[0].twist.twist.linear.x == 1.0

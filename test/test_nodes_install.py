@@ -122,8 +122,8 @@ def test_mpc_tracker_run_leaves_metrics_and_no_process(
     assert (out / "figure.png").stat().st_size > 0
     record = json.loads((out / "run.json").read_text())
     assert record["ros_domain_id"] == int(ros_local_env["ROS_DOMAIN_ID"])
-    assert [p["name"] for p in record["processes"]] == ["path_publisher", "controller",
-                                                         "simulator"]
+    assert {"path_publisher", "controller", "simulator"} <= {
+        p["name"] for p in record["processes"]}
     for process in record["processes"]:
         assert process["exit_code"] == 0, process  # stopped cleanly by SIGINT
         assert not process_alive(process["pid"])

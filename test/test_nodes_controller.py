@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from ros_processes import (  # noqa: F401 - fixtures
     installed_executable,
     ros_domain,
@@ -35,6 +35,7 @@ from mpc_tracker.nodes.conversions import (
     qos_profile,
     stamp_seconds,
 )
+from mpc_tracker.params import SCHEMA
 from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY, REFERENCE_PATH
 
 TIMEOUT = 20.0  # s to wait for any one reaction (generous: 2 cores, other suites running)
@@ -235,6 +236,28 @@ def get_parameter(rig, name: str):
     response = rig.probe.call(GetParameters, "/controller/get_parameters",
                               GetParameters.Request(names=[name]))
     return response.values[0]
+
+
+def test_every_schema_parameter_is_declared_with_its_description_and_range(rig):
+    names = [spec.name for spec in SCHEMA if "controller" in spec.nodes]
+    response = rig.probe.call(DescribeParameters, "/controller/describe_parameters",
+                              DescribeParameters.Request(names=names))
+    described = {d.name: d for d in response.descriptors}
+    assert set(described) == set(names)
+    for spec in SCHEMA:
+        if "controller" not in spec.nodes:
+            continue
+        descriptor = described[spec.name]
+        assert descriptor.description.startswith(spec.description)
+        assert descriptor.read_only == spec.read_only
+        if spec.kind is int:
+            [limits] = descriptor.integer_range
+            assert (limits.from_value, limits.to_value) == (spec.minimum, spec.maximum)
+        elif spec.kind is float:
+            [limits] = descriptor.floating_point_range
+            assert (limits.from_value, limits.to_value) == (spec.minimum, spec.maximum)
+        if spec.choices:
+            assert all(choice in descriptor.additional_constraints for choice in spec.choices)
 
 
 INVALID_CHANGES = [

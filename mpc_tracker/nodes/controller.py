@@ -131,7 +131,7 @@ class Controller(Node):
         except PathError as error:
             self.path_problem = str(error)
             self.tracker.set_reference(None)
-            self._log("warn", f"reference path refused, not driving: {error}")
+            self._log("path", "warn", f"reference path refused, not driving: {error}")
             return
         self.path_problem = ""
         self.tracker.set_reference(reference)
@@ -170,7 +170,7 @@ class Controller(Node):
         self._last_odometry_ns = self.get_clock().now().nanoseconds
         self._take_parameter_changes()
         if self.path is None:
-            self._log("warn", "waiting for reference_path: not commanding")
+            self._log("waiting", "warn", "waiting for reference_path: not commanding")
             self._report("warn", "waiting for reference_path: not commanding", {})
             return
         state = odometry_state(msg)
@@ -186,22 +186,22 @@ class Controller(Node):
         self._publish_plan(step, msg)
         self._report_step(step, state)
 
-    def _refusal(self, msg: Odometry, state: np.ndarray) -> tuple[str, str] | None:
-        """(level, reason) when this odometry must not be driven on."""
+    def _refusal(self, msg: Odometry, state: np.ndarray) -> tuple[str, str, str] | None:
+        """(kind, level, reason) when this odometry must not be driven on."""
         if not np.all(np.isfinite(state)):
-            return "warn", f"odometry contains NaN or Inf: {state.tolist()}"
+            return "nonfinite", "warn", f"odometry contains NaN or Inf: {state.tolist()}"
         age = (self.get_clock().now().nanoseconds * 1e-9) - stamp_seconds(msg.header.stamp)
         timeout = self.parameters.values["odom_timeout"]
         if age > timeout:
-            return "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
+            return "stale", "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
         path_frame, odom_frame = self.path.header.frame_id, msg.header.frame_id
         if path_frame != odom_frame:
-            return "error", (
+            return "frame", "error", (
                 f"path frame '{path_frame}' differs from odometry frame '{odom_frame}' "
                 "(no TF here): refusing the path"
             )
         if self.path_problem:
-            return "warn", f"reference path refused: {self.path_problem}"
+            return "path", "warn", f"reference path refused: {self.path_problem}"
         return None
 
     # -- outputs -------------------------------------------------------------------------
@@ -214,11 +214,13 @@ class Controller(Node):
         if key is not None:
             self._answered = (key, reply)
 
-    def _stop(self, msg: Odometry | None, key: tuple | None, level: str, reason: str) -> None:
+    def _stop(
+        self, msg: Odometry | None, key: tuple | None, kind: str, level: str, reason: str
+    ) -> None:
         command = np.array([0.0, self.command[1]])
         self._send(command, msg, key)
         self.tracker.start_from(command)  # rate limits restart from standstill
-        self._log(level, reason)
+        self._log(kind, level, reason)
         self._report(level, reason, {"status": "stopped", "speed_mps": 0.0,
                                      "steering_angle_rad": float(command[1])})
 
@@ -263,7 +265,7 @@ class Controller(Node):
         level = STATUS_LEVELS.get(step.status, "warn")
         message = step.message or "tracking"
         if level != "ok":
-            self._log(level, f"{step.status}: {message}")
+            self._log(step.status, level, f"{step.status}: {message}")
         self._report(level, message, values)
 
     def _report(self, level: str, message: str, values: dict[str, Any]) -> None:
@@ -287,13 +289,12 @@ class Controller(Node):
         self._diagnostics_sent_ns = now.nanoseconds
         self._diagnostics_sent_wall = time.monotonic()
 
-    def _log(self, level: str, text: str) -> None:
-        """Log ``text`` when it is new or was last logged LOG_REPEAT seconds ago."""
+    def _log(self, kind: str, level: str, text: str) -> None:
+        """Log ``text`` unless a message of this ``kind`` went out within LOG_REPEAT s."""
         now = time.monotonic()
-        if now - self._logged.get(text, -math.inf) < LOG_REPEAT:
+        if now - self._logged.get(kind, -math.inf) < LOG_REPEAT:
             return
-        self._logged = {k: t for k, t in self._logged.items() if now - t < LOG_REPEAT}
-        self._logged[text] = now
+        self._logged[kind] = now
         # rclpy ties a severity to each call site: one call per level.
         if level == "error":
             self.get_logger().error(text)
@@ -307,7 +308,8 @@ class Controller(Node):
         if last is not None and self.command[0] != 0.0 and (
             self.get_clock().now().nanoseconds - last > timeout * 1e9
         ):
-            self._stop(None, None, "warn", f"no odometry for more than {timeout:g} s: stopping")
+            self._stop(None, None, "silence", "warn",
+                       f"no odometry for more than {timeout:g} s: stopping")
         if time.monotonic() - self._diagnostics_sent_wall >= IDLE_PERIOD:
             self._publish_diagnostics()
 

@@ -314,10 +314,18 @@ class Controller(Node):
             self._publish_diagnostics()
 
     def finish(self) -> None:
-        """Final stop command, delivered before the node goes."""
+        """Final stop command before the node goes.
+
+        Reliable delivery does not need the acknowledgement, which Fast DDS reports only
+        after its next heartbeat (about 1 s here): wait for it a quarter second at most.
+        """
         self._send(np.array([0.0, self.command[1]]), None, None)
-        self.command_publisher.wait_for_all_acked(Duration(seconds=1.0))
-        self.get_logger().info("sent the final stop command")
+        started = time.monotonic()
+        acknowledged = self.command_publisher.wait_for_all_acked(Duration(seconds=0.25))
+        self.get_logger().info(
+            f"sent the final stop command (acknowledged: {acknowledged}, "
+            f"{time.monotonic() - started:.3f} s)"
+        )
 
 
 def main(args: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ import ast
 import json
 import subprocess
 import sys
+import time
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -26,6 +27,15 @@ from ros_processes import (  # noqa: F401 - fixtures
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ("controller", "simulator", "path_publisher")
+
+
+def wait_until(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.02)
+    return bool(condition())
 
 
 @pytest.mark.parametrize("name", NODES)
@@ -94,14 +104,12 @@ def test_the_process_fixture_kills_what_ignores_sigint_and_sigterm(
         "time.sleep(600)\n"
     )
     process = group.start("stubborn", [sys.executable, "-c", stubborn], ros_local_env)
-    deadline = 30.0
-    while not group.log("stubborn").strip() and deadline > 0:
-        deadline -= 0.05
-        subprocess.run(["sleep", "0.05"], check=True)
+    assert wait_until(lambda: group.log("stubborn").strip(), 30.0)
     child = int(group.log("stubborn").split()[0])
     group.stop_all(grace=0.5)
     assert process.poll() is not None
-    assert not process_alive(child)  # the grandchild was in the group too
+    # The grandchild was in the group too (SIGKILL lands a moment later).
+    assert wait_until(lambda: not process_alive(child), 5.0)
 
 
 def test_mpc_tracker_run_leaves_metrics_and_no_process(
@@ -126,7 +134,7 @@ def test_mpc_tracker_run_leaves_metrics_and_no_process(
         p["name"] for p in record["processes"]}
     for process in record["processes"]:
         assert process["exit_code"] == 0, process  # stopped cleanly by SIGINT
-        assert not process_alive(process["pid"])
+        assert wait_until(lambda p=process: not process_alive(p["pid"]), 5.0)
     assert "sent the final stop command" in (out / "logs" / "controller.log").read_text()
 
 

@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """Simulator, path publisher and controller with the installed config/params.yaml.
 
-    ros2 launch mpc_tracker tracking.launch.py [scenario:=study3] [params_file:=FILE]
+    ros2 launch mpc_tracker tracking.launch.py [scenario:=circle] [params_file:=FILE]
 
 Every node reads the same parameter file (its ``/**`` section); ``scenario`` picks what the
-path publisher publishes. Runs in real time (the simulator's ``mode`` in the file). For a
+path publisher publishes (the default circle starts where the simulated robot starts, at the
+origin heading east). Runs in real time (the simulator's ``mode`` in the file). For a
 deterministic run faster than real time use ``mpc-tracker run --mode lockstep``.
 """
 
@@ -28,7 +29,7 @@ def generate_launch_description() -> LaunchDescription:
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS 2 parameter file for all nodes"),
-        DeclareLaunchArgument("scenario", default_value="study3",
+        DeclareLaunchArgument("scenario", default_value="circle",
                               description="what path_publisher publishes"),
         Node(package="mpc_tracker", executable="simulator", name="simulator",
              parameters=[params_file], output="screen"),

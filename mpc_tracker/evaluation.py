@@ -60,8 +60,9 @@ class OdometrySample:
 
     @property
     def time(self) -> float:
-        """Stamp in seconds."""
-        return self.stamp_ns * 1e-9
+        """Stamp in seconds, computed as the controller computes it (sec + 1e-9 nanosec)."""
+        seconds, nanoseconds = divmod(self.stamp_ns, 1_000_000_000)
+        return seconds + 1e-9 * nanoseconds
 
 
 @dataclass(frozen=True)
@@ -188,7 +189,8 @@ def _path_sample(log_time: int, msg: Any) -> PathSample:
         q = pose_stamped.pose.orientation
         yaw = math.nan if (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0) else yaw_of(q)
         poses.append([*_vector(pose_stamped.pose.position), yaw])
-        stamps.append(stamp_nanoseconds(pose_stamped.header.stamp) * 1e-9)
+        stamp = pose_stamped.header.stamp
+        stamps.append(stamp.sec + 1e-9 * stamp.nanosec)  # as the controller computes it
     stamps_array = np.array(stamps, dtype=float)
     timed = len(stamps_array) >= 2 and bool(np.all(np.diff(stamps_array) > 0.0))
     return PathSample(log_time, msg.header.frame_id, np.array(poses, dtype=float).reshape(-1, 3),

@@ -10,7 +10,9 @@ commands are compared with the recorded ones (same stamp) as the topic carries t
 ``linear.x`` and yaw rate ``angular.z``, and as steering angle where the speed is not zero.
 
 The node's check of odometry age against its clock has no offline counterpart; a run that
-stopped for old odometry shows up as a difference.
+stopped for old odometry shows up as a difference. The controller never commands without a
+path, so a first path logged after the first command reached the recorder late (it discovered
+the path publisher after the controller did): it counts from the start.
 """
 
 from __future__ import annotations
@@ -138,8 +140,12 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     controller = _ReplayedController(run, values)
     wheelbase = controller.settings.geometry.wheelbase
     events: list[tuple[int, int, Any]] = []
+    answered = [s.log_time_ns for s in run.odometry if s.stamp_ns in run.commands]
     for order, path in enumerate(run.paths):
-        events.append((path.log_time_ns, 0, (order, path)))
+        received = path.log_time_ns
+        if order == 0 and answered and received > answered[0]:
+            received = -1  # the recorder heard the path late; the controller had it first
+        events.append((received, 0, (order, path)))
     for order, sample in enumerate(run.odometry):
         events.append((sample.log_time_ns, 1, (order, sample)))
     events.sort(key=lambda e: (e[0], e[1], e[2][0]))  # a path first when received together

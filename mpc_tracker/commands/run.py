@@ -31,6 +31,12 @@ from typing import IO, Any
 
 import numpy as np
 
+from mpc_tracker.commands.bag import (
+    RECORDER_GATE_LIMIT,
+    plot_run_bag,
+    start_run_recorder,
+    wait_for_recorder,
+)
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
@@ -184,12 +190,12 @@ class NodeProcess:
 
 def start_nodes(
     prefix: Path, params_file: Path, overrides: dict[str, dict[str, Any]], env: dict[str, str],
-    logs: Path,
+    logs: Path, names: tuple[str, ...] = NODES,
 ) -> list[NodeProcess]:
-    """Start every node, each leading its own process group."""
+    """Start the nodes ``names`` (default every node), each leading its own process group."""
     logs.mkdir(parents=True, exist_ok=True)
     started = []
-    for name in NODES:
+    for name in names:
         command = [str(prefix / "lib" / PACKAGE / name), "--ros-args",
                    "--params-file", str(params_file)]
         for key, value in overrides[name].items():
@@ -315,9 +321,19 @@ def run(args: argparse.Namespace) -> int:
     began = time.monotonic()
     nodes: list[NodeProcess] = []
     try:
-        nodes = start_nodes(prefix, Path(params_file), overrides, env, out / "logs")
+        nodes = [start_run_recorder(prefix, out, args.mode, values, scenario, env, out / "logs")]
+        if args.mode == "lockstep":  # the path starts the run once the recorder hears the rest
+            overrides["simulator"]["lockstep_timeout"] = RECORDER_GATE_LIMIT + 30.0
+            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs",
+                                 ("controller", "simulator"))
+            wait_for_recorder(nodes)
+            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs",
+                                 ("path_publisher",))
+        else:
+            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs")
         limit = 60.0 + (2.0 * duration if args.mode == "lockstep" else duration + 10.0)
         wait_for_simulator(nodes, limit)
+        wait_for_recorder(nodes, ("path",))
     finally:
         stop_nodes(nodes)
         if lock is not None:
@@ -336,6 +352,7 @@ def run(args: argparse.Namespace) -> int:
     plot_run(out / "figure.png", series["times"], series["states"], series["reference"],
              series["commands"], title=f"{scenario} through ROS ({args.mode})",
              reference_path_xy=series["path_xy"])
+    plot_run_bag(out)
     if "settling_time_s" in metrics:
         settling = metrics["settling_time_s"]
         summary = (f"position error rms {metrics['position_error_rms_m']:.4f} m, "
@@ -351,5 +368,6 @@ def run(args: argparse.Namespace) -> int:
         f"{metrics['steps']} steps in {time.monotonic() - began:.1f} s, {summary}, "
         f"{metrics['constraint_violations']} constraint violations"
     )
-    print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'}, ground_truth.csv and logs/")
+    print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'}, ground_truth.csv, logs/, "
+          f"bag/ and plot.png")
     return 0

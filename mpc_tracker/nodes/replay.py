@@ -6,7 +6,9 @@ Each topic is republished with the QoS recorded in the bag (a transient_local to
 Message ``i`` goes out ``(t_i - t_start) / rate`` seconds of wall time after the start.
 
 Parameters: ``bag_path``; ``rate`` (speed factor, default 1); ``start_offset`` (s of bag time
-skipped at the start; the latest message of each latched topic before it is still sent);
+skipped at the start). A latched topic's state at the start is sent first: its latest message
+before the start offset, else its first message (a recorder that discovered the publisher
+late logged it late; the subscribers of the run had it from the start).
 ``loop``; ``topics`` (default: all); ``remappings`` (``FROM:=TO`` bag topic names, on top of
 ROS's own ``--ros-args -r``); ``clock`` (publish ``/clock`` with each message's log time, and
 leave a recorded ``/clock`` out); ``wait_for_subscribers`` (s to wait, before starting, for
@@ -158,24 +160,24 @@ class Replay(Node):
     def _play_once(self) -> None:
         first = self.reader.metadata.starting_time_ns
         begin = first + int(round(self.start_offset * 1e9))
-        held: dict[str, tuple[int, bytes]] = {}  # latched messages before the start offset
-        started: float | None = None
+        # Latched topics: their state at the start goes out first (the latest message before
+        # the start offset, else the first one, which a late-joining recorder logged late).
+        initial: dict[str, Any] = {}
+        for message in self.reader.messages(sorted(self.latched)):
+            if message.log_time_ns < begin or message.topic not in initial:
+                initial[message.topic] = message
+            elif len(initial) == len(self.latched):
+                break
+        started = time.monotonic()
+        for message in initial.values():
+            self._send(message.topic, max(message.log_time_ns, begin), message.data)
         for message in self.reader.messages(list(self.outputs)):
-            if message.log_time_ns < begin:
-                if message.topic in self.latched:
-                    held[message.topic] = (message.log_time_ns, message.data)
+            if message.log_time_ns < begin or message == initial.get(message.topic):
                 continue
-            if started is None:
-                started = time.monotonic()
-                for topic, (log_time, data) in held.items():
-                    self._send(topic, max(log_time, begin), data)
             due = started + (message.log_time_ns - begin) * 1e-9 / self.rate
             if not self._sleep_until(due):
                 return
             self._send(message.topic, message.log_time_ns, message.data)
-        if started is None:
-            for topic, (log_time, data) in held.items():
-                self._send(topic, log_time, data)
 
     def finish(self) -> None:
         """Stop playing and close the bag."""

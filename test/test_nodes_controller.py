@@ -31,12 +31,20 @@ from ros_processes import (  # noqa: F401 - fixtures
 from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.nodes.conversions import (
     odometry_message,
+    path_arrays,
     path_message,
     qos_profile,
     stamp_seconds,
 )
 from mpc_tracker.params import SCHEMA
-from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY, REFERENCE_PATH
+from mpc_tracker.topics import (
+    COMMAND_VELOCITY,
+    DIAGNOSTICS,
+    ODOMETRY,
+    PREDICTED_PATH,
+    REFERENCE_HORIZON,
+    REFERENCE_PATH,
+)
 
 TIMEOUT = 20.0  # s to wait for any one reaction (generous: 2 cores, other suites running)
 GEOMETRY = VehicleGeometry()
@@ -164,6 +172,29 @@ def test_a_good_path_and_odometry_give_one_moving_command_per_odometry(rig):
     assert all(c.twist.linear.x > 0.0 for c in replies)
     # Straight path, robot on it: no steering (angular.z = v tan(alpha) / L = 0).
     assert all(abs(c.twist.angular.z) < 1e-6 for c in replies)
+
+
+def test_the_plan_the_reference_and_the_diagnostics_are_published(rig):
+    qos = qos_profile(PREDICTED_PATH.qos)
+    predicted = rig.probe.collect(Path, f"/controller/{PREDICTED_PATH.name[2:]}", qos)
+    horizon = rig.probe.collect(Path, f"/controller/{REFERENCE_HORIZON.name[2:]}", qos)
+    rig.clear()
+    rig.probe.wait_for(lambda: predicted and horizon, TIMEOUT, "plan and reference horizon")
+    for msg in (predicted[-1], horizon[-1]):
+        assert msg.header.frame_id == "map"
+        assert len(msg.poses) == 21  # horizon_steps + 1
+    poses, stamps = path_arrays(predicted[-1])
+    np.testing.assert_allclose(np.diff(stamps), 0.1, atol=1e-6)  # step_time apart (wall stamps)
+    # Starts at the (filtered) robot position and runs ahead along the path.
+    assert np.hypot(*poses[0, :2]) < 0.1 and poses[-1, 0] > poses[0, 0] + 0.1
+    status = rig.wait_status(DiagnosticStatus.OK, "tracking", "an OK diagnostic")
+    values = {v.key: v.value for v in status.values}
+    for key in ("solve_time_ms", "compute_time_ms", "solver_status", "iterations",
+                "cross_track_error_m", "heading_error_rad", "steering_angle_rad", "speed_mps",
+                "fallback_count", "progress_m", "status"):
+        assert key in values, key
+    assert values["solver_status"] == "solved" and values["fallback_count"] == "0"
+    assert float(values["cross_track_error_m"]) == pytest.approx(0.0, abs=1e-6)
 
 
 BAD_ODOMETRY = [

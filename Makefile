@@ -37,7 +37,7 @@ endif
 COLCON := $(VENV_PY) -c 'import sys; from colcon_core.command import main; sys.argv[0] = "colcon"; sys.exit(main())'
 
 # ROS processes started by the demo and the tests talk over loopback only. The tests give each
-# ROS process its own ROS_DOMAIN_ID (see test/conftest.py); this is the fallback.
+# ROS process its own locked ROS_DOMAIN_ID (see test/ros_processes.py); this is the fallback.
 ROS_LOCAL_ENV := export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-71}
 
 # Stamp files: each step reruns only when its inputs are newer.

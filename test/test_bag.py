@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from bag_helpers import REPO, mcap_summary, normalized, read_with_mcap, read_with_rosbags
+from bag_helpers import DATA, REPO, mcap_summary, normalized, read_with_mcap, read_with_rosbags
 
 from mpc_tracker.bag import (
     BagError,
@@ -86,20 +86,28 @@ def test_simulate_bag_has_the_topics_types_and_qos_of_a_ros_run(simulate_bag):
     assert topics["/reference_path"].message_count == 1
 
 
-def test_rosbags_and_mcap_ros2_decode_the_same_content(simulate_bag):
-    with_rosbags = normalized(read_with_rosbags(simulate_bag))
-    with_mcap = normalized(read_with_mcap(simulate_bag / "study3_0.mcap"))
+def test_rosbags_and_mcap_ros2_decode_the_same_content(any_bag):
+    with_rosbags = normalized(read_with_rosbags(any_bag))
+    with_mcap = normalized(read_with_mcap(next(any_bag.glob("*.mcap"))))
     assert len(with_rosbags) == len(with_mcap) > 0
     assert with_rosbags == with_mcap
 
 
-def test_metadata_yaml_matches_the_mcap_contents(simulate_bag):
-    document = yaml.safe_load((simulate_bag / "metadata.yaml").read_text())
+@pytest.fixture(params=["simulate", "study3_lockstep", "figure_eight_lockstep"])
+def any_bag(request, simulate_bag) -> Path:
+    """A bag from simulate, and the golden bags (written by the recorder)."""
+    if request.param == "simulate":
+        return simulate_bag
+    return DATA / request.param / "bag"
+
+
+def test_metadata_yaml_matches_the_mcap_contents(any_bag):
+    document = yaml.safe_load((any_bag / "metadata.yaml").read_text())
     info = document["rosbag2_bagfile_information"]
     assert info["version"] == 9
     assert info["storage_identifier"] == "mcap"
-    assert info["relative_file_paths"] == ["study3_0.mcap"]
-    summary = mcap_summary(simulate_bag / "study3_0.mcap")
+    (storage,) = info["relative_file_paths"]
+    summary = mcap_summary(any_bag / storage)
     stats = summary.statistics
     assert info["message_count"] == stats.message_count
     assert info["starting_time"]["nanoseconds_since_epoch"] == stats.message_start_time
@@ -121,7 +129,7 @@ def test_metadata_yaml_matches_the_mcap_contents(simulate_bag):
     # The rosbag2 metadata record inside the MCAP file says the same.
     from mcap.reader import make_reader
 
-    with (simulate_bag / "study3_0.mcap").open("rb") as stream:
+    with (any_bag / storage).open("rb") as stream:
         reader = make_reader(stream)
         assert reader.get_header().profile == "ros2"
         records = {r.name: r.metadata for r in reader.iter_metadata()}

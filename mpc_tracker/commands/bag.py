@@ -155,13 +155,14 @@ def replay_check_command(args: argparse.Namespace) -> int:
 
 def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],
                        plant_options: Any = None) -> Path:
-    """``simulate``'s bag of its run in ``out/bag`` (a one-line error if it cannot be)."""
+    """``simulate``'s bag of its run in ``out/bag``, and its figure ``out/plot.png``."""
     from mpc_tracker.run_bag import write_offline_bag
 
     try:
         write_offline_bag(out / "bag", run, values, plant_options)
     except BagError as error:
         raise CommandError(str(error)) from None
+    plot_run_bag(out)
     return out / "bag"
 
 

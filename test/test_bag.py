@@ -377,3 +377,28 @@ def test_repair_of_something_that_is_not_an_mcap_file_is_refused(tmp_path):
     (bag / "bag_0.mcap").write_bytes(np.random.default_rng(1).bytes(5000))
     with pytest.raises(BagError, match="not an MCAP file"):
         repair_bag(bag)
+
+
+def test_a_type_outside_the_standard_store_is_loaded_from_its_installed_msg_file(
+        tmp_path, monkeypatch):
+    """Message packages install share/<pkg>/msg/<Name>.msg and a .json type description."""
+    share = tmp_path / "prefix" / "share" / "h5_test_msgs" / "msg"
+    share.mkdir(parents=True)
+    (share / "Sample.msg").write_text("std_msgs/Header header\nfloat64 value\nstring[] names\n")
+    (share / "Sample.json").write_text(json.dumps({"type_hashes": [
+        {"type_name": "h5_test_msgs/msg/Sample"}, {"type_name": "std_msgs/msg/Header"},
+        {"type_name": "builtin_interfaces/msg/Time"}]}))
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "prefix"))
+    definition = m.definition("h5_test_msgs/msg/Sample")
+    assert definition.type_hash.startswith("RIHS01_")
+    assert "MSG: std_msgs/Header" in definition.text
+    sample = m.typestore().types["h5_test_msgs/msg/Sample"]
+    bag = tmp_path / "bag"
+    with BagWriter(bag) as writer:
+        topic = writer.add_topic("/sample", "h5_test_msgs/msg/Sample", [qos_profile()])
+        writer.write(topic, 5, m.serialize(sample(header=m.header_message(5, "map"),
+                                                  value=2.5, names=["a", "b"])))
+    (record,) = read_with_mcap(bag / "bag_0.mcap")  # decoded from the bag's own schema
+    assert record[2]["value"] == 2.5 and record[2]["names"] == ["a", "b"]
+    with pytest.raises(BagError, match="no definition of message type"):
+        m.definition("h5_test_msgs/msg/Missing")

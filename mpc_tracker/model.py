@@ -101,15 +101,47 @@ def euler_step(
     return state + step_time * dynamics(state, control, geometry)
 
 
+class _Rk4Stages:
+    """The four RK4 stages of one step, evaluated in one vectorised call.
+
+    The yaw rate ``w`` depends on the input only, so with the input held over the step,
+    stage ``i`` sees the heading ``phi + c_i dt w`` (offsets ``c = (0, 1/2, 1/2, 1)``) and the
+    slopes depend on nothing else of the state: the stage positions need not be formed.
+    Arrays carry the stage as their first axis.
+    """
+
+    def __init__(
+        self,
+        state: np.ndarray,
+        control: np.ndarray,
+        geometry: VehicleGeometry,
+        step_time: float,
+        with_jacobians: bool,
+    ) -> None:
+        state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
+        shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
+        self.count = len(RK4_STAGE_OFFSETS)
+        self.time = step_time * RK4_STAGE_OFFSETS.reshape((self.count,) + (1,) * len(shape))
+        stage_states = np.empty((self.count,) + shape + (STATE_SIZE,))
+        stage_states[...] = state  # positions as at the start: they do not enter the slopes
+        stage_states[..., 2] += self.time * heading_rate(control, geometry)
+        self.slopes, self.jac_state, self.jac_input = dynamics_and_jacobians(
+            stage_states, control, geometry, with_jacobians
+        )
+        self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS  # dt/6 (1, 2, 2, 1)
+
+    def weighted_sum(self, values: np.ndarray) -> np.ndarray:
+        """``dt/6 sum_i m_i values_i`` over the stage axis."""
+        return (self.weights @ values.reshape(self.count, -1)).reshape(values.shape[1:])
+
+
 def rk4_step(
     state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
 ) -> np.ndarray:
     """One classical Runge-Kutta step with the input held constant."""
-    k1 = dynamics(state, control, geometry)
-    k2 = dynamics(state + 0.5 * step_time * k1, control, geometry)
-    k3 = dynamics(state + 0.5 * step_time * k2, control, geometry)
-    k4 = dynamics(state + step_time * k3, control, geometry)
-    return state + step_time / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    state = np.asarray(state, dtype=float)
+    stages = _Rk4Stages(state, control, geometry, step_time, with_jacobians=False)
+    return state + stages.weighted_sum(stages.slopes)
 
 
 def euler_linearization(
@@ -127,37 +159,25 @@ def rk4_linearization(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Next state and discrete ``(A, B)`` of the RK4 map, by the chain rule through its stages.
 
-    The model keeps the chain rule short. The yaw rate ``w`` depends on the input only, so
-    with the input held over the step, stage ``i`` sees the heading ``phi + c_i dt w`` and the
-    slopes depend on nothing else of the state: all four stages are one vectorised call.
-    With ``J_i = df/dx`` at stage ``i`` (non-zero only in column 2, rows 0 and 1) and
-    ``g = dw/du`` (the last row of ``df/du``, the same at every stage):
+    The model keeps the chain rule short: only the heading enters the slopes, and stage ``i``
+    sees the heading ``phi + c_i dt w`` (see :class:`_Rk4Stages`). With ``J_i = df/dx`` at
+    stage ``i`` (non-zero only in column 2, rows 0 and 1) and ``g = dw/du`` (the last row of
+    ``df/du``, the same at every stage):
 
         A = I + dt/6 sum_i m_i J_i
         B = dt/6 sum_i m_i (df/du_i + c_i dt J_i[:, 2] g)
 
     with RK4 weights ``m = (1, 2, 2, 1)`` and stage offsets ``c = (0, 1/2, 1/2, 1)``.
     """
-    state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
-    shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
-    stage_count = len(RK4_STAGE_OFFSETS)
-    # One row per stage; the stage positions do not enter the slopes, only the heading does.
-    stage_time = step_time * RK4_STAGE_OFFSETS.reshape((stage_count,) + (1,) * len(shape))
-    stage_states = np.empty((stage_count,) + shape + (STATE_SIZE,))
-    stage_states[...] = state
-    stage_states[..., 2] += stage_time * heading_rate(control, geometry)
-    slopes, jac_state, jac_input = dynamics_and_jacobians(stage_states, control, geometry)
+    state = np.asarray(state, dtype=float)
+    stages = _Rk4Stages(state, control, geometry, step_time, with_jacobians=True)
+    jac_state, jac_input = stages.jac_state, stages.jac_input
     # The stage heading moves with the input through c_i dt w: the chain-rule term of B.
-    jac_input += stage_time[..., None, None] * jac_state[..., :, 2:] * jac_input[..., 2:, :]
-    weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
-
-    def weighted_sum(values: np.ndarray) -> np.ndarray:  # over the stage axis
-        return (weights @ values.reshape(stage_count, -1)).reshape(values.shape[1:])
-
+    jac_input += stages.time[..., None, None] * jac_state[..., :, 2:] * jac_input[..., 2:, :]
     return (
-        state + weighted_sum(slopes),
-        np.eye(STATE_SIZE) + weighted_sum(jac_state),
-        weighted_sum(jac_input),
+        state + stages.weighted_sum(stages.slopes),
+        np.eye(STATE_SIZE) + stages.weighted_sum(jac_state),
+        stages.weighted_sum(jac_input),
     )
 
 

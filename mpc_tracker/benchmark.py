@@ -55,7 +55,7 @@ class BenchmarkOptions:
 
     horizons: tuple[int, ...] = HORIZONS
     duration: float = 60.0  # s of closed loop recorded per horizon
-    passes: int = 5  # timed passes over the recorded steps, after one warm-up pass
+    passes: int = 8  # timed rounds over the recorded steps, after one warm-up pass
     cvxpy_steps: int = 120  # recorded steps (evenly spread) solved with cvxpy
     offline_runs: int = 3  # timed 60 s closed-loop runs
 
@@ -182,32 +182,51 @@ def osqp_pass(
             "iterations": iterations}
 
 
-def measure_horizon(
-    settings: MpcSettings, problems: Sequence[ControlProblem], passes: int
-) -> dict[str, Any]:
-    """Controller and bare-OSQP timings at one horizon, passes alternating after a warm-up."""
-    recorded = controller_pass(settings, problems, record=True)  # warm-up, keeps the QPs
-    osqp_pass(recorded["initial_qp"], recorded["solver_options"], recorded["qps"])  # warm-up
-    step_s: list[float] = []
-    bare: dict[str, list[float]] = {"round_trip_s": [], "solve_s": [], "update_s": []}
-    iterations_match = True
-    for _ in range(passes):
-        timed = controller_pass(settings, problems)
-        step_s += timed["step_s"]
-        replay = osqp_pass(recorded["initial_qp"], recorded["solver_options"], recorded["qps"])
-        for name in bare:
-            bare[name] += replay[name]
-        iterations_match &= replay["iterations"] == recorded["iterations"]
-    return {
-        "step": timing_stats(step_s),
-        "osqp_solve": timing_stats(bare["solve_s"]),
-        "osqp_update": timing_stats(bare["update_s"]),
-        "osqp_round_trip": timing_stats(bare["round_trip_s"]),
-        "iterations_median": float(np.median(recorded["iterations"])),
-        "iterations_max": int(np.max(recorded["iterations"])),
-        "bare_osqp_iterations_match": bool(iterations_match),
-        "commands": recorded["commands"],
-    }
+def measure_horizons(
+    recordings: Mapping[int, tuple[MpcSettings, list[ControlProblem], np.ndarray]],
+    passes: int,
+    progress: Callable[[str], None] = lambda message: None,
+) -> dict[str, dict[str, Any]]:
+    """Controller and bare-OSQP timings at each recorded horizon.
+
+    One untimed pass per horizon first (it also keeps the QPs for the bare OSQP); then
+    ``passes`` rounds, each timing one controller pass and one bare-OSQP pass at every
+    horizon, so a change of machine load during the run reaches all horizons and both
+    measurements alike.
+    """
+    samples: dict[int, dict[str, Any]] = {}
+    for horizon, (settings, problems, _) in recordings.items():
+        recorded = controller_pass(settings, problems, record=True)
+        osqp_pass(recorded["initial_qp"], recorded["solver_options"], recorded["qps"])
+        samples[horizon] = {"recorded": recorded, "step_s": [], "round_trip_s": [],
+                            "solve_s": [], "update_s": [], "iterations_match": True}
+    for round_index in range(passes):
+        progress(f"timing round {round_index + 1} of {passes} over horizons "
+                 + ", ".join(str(h) for h in recordings))
+        for horizon, (settings, problems, _) in recordings.items():
+            sample, recorded = samples[horizon], samples[horizon]["recorded"]
+            sample["step_s"] += controller_pass(settings, problems)["step_s"]
+            replay = osqp_pass(recorded["initial_qp"], recorded["solver_options"],
+                               recorded["qps"])
+            for name in ("round_trip_s", "solve_s", "update_s"):
+                sample[name] += replay[name]
+            sample["iterations_match"] &= replay["iterations"] == recorded["iterations"]
+    measured = {}
+    for horizon, (_, problems, commands) in recordings.items():
+        sample, recorded = samples[horizon], samples[horizon]["recorded"]
+        measured[str(horizon)] = {
+            "steps": len(problems),
+            "step": timing_stats(sample["step_s"]),
+            "osqp_solve": timing_stats(sample["solve_s"]),
+            "osqp_update": timing_stats(sample["update_s"]),
+            "osqp_round_trip": timing_stats(sample["round_trip_s"]),
+            "iterations_median": float(np.median(recorded["iterations"])),
+            "iterations_max": int(np.max(recorded["iterations"])),
+            "bare_osqp_iterations_match": bool(sample["iterations_match"]),
+            # The replayed steps give exactly the closed loop's commands.
+            "replay_matches_closed_loop": bool(np.array_equal(recorded["commands"], commands)),
+        }
+    return measured
 
 
 def load_cvxpy_baseline() -> tuple[Callable[..., Any] | None, str]:
@@ -381,20 +400,12 @@ def run_benchmark(
         "horizons": list(options.horizons), "duration_s": options.duration,
         "passes": options.passes, "cvxpy_steps": options.cvxpy_steps,
         "offline_runs": options.offline_runs, "scenario": SCENARIO}}
-    per_horizon: dict[str, dict[str, Any]] = {}
-    comparison = None
+    recordings = {}
     for horizon in options.horizons:
         progress(f"horizon {horizon}: recording {options.duration:g} s of closed loop")
-        settings, problems, commands = record_problems(values, horizon, options.duration)
-        progress(f"horizon {horizon}: timing {len(problems)} steps x {options.passes} passes")
-        measured = measure_horizon(settings, problems, options.passes)
-        measured["replay_matches_closed_loop"] = float(
-            np.abs(measured.pop("commands") - commands).max()
-        ) == 0.0
-        measured["steps"] = len(problems)
-        per_horizon[str(horizon)] = measured
-        if horizon == COMPARISON_HORIZON:
-            comparison = (settings, problems, commands)
+        recordings[horizon] = record_problems(values, horizon, options.duration)
+    per_horizon = measure_horizons(recordings, options.passes, progress)
+    comparison = recordings.get(COMPARISON_HORIZON)
     results["horizons"] = per_horizon
     results["step_ms"] = {h: {k: m["step"][k] for k in ("median", "p90", "p99", "max")}
                           for h, m in per_horizon.items()}

@@ -183,11 +183,14 @@ class LtvMpc:
             initial.upper,
             **self.solver_options,
         )
-        # The extension object behind osqp.OSQP. Its update and solve are the wrapper's calls
-        # without the wrapper's per-call Python (bounds clipped to +-OSQP_INFTY, caches for
-        # derivatives, an info namespace built from every field): about 30 us of a 0.2 ms
-        # step. The bounds written here stay within +-OSQP_INFINITY, as the wrapper ensures.
-        self._osqp_core = self._solver._solver
+        # The extension object behind osqp.OSQP (osqp 1.x). Its update and solve are the
+        # wrapper's calls without the wrapper's per-call Python (bounds clipped to
+        # +-OSQP_INFTY, caches for derivatives, an info namespace built from every field):
+        # about 30 us of a 0.2 ms step. The bounds written here stay within +-OSQP_INFINITY,
+        # as the wrapper ensures. Other osqp versions get the public calls.
+        core = getattr(self._solver, "_solver", None)
+        needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+        self._osqp_core = core if all(hasattr(core, name) for name in needed) else None
         self._last_plan: np.ndarray | None = None
         self._failures_in_a_row = 0
 
@@ -386,11 +389,7 @@ class LtvMpc:
         linear_cost = self._linear_cost
         linear_cost[self._state_count :] = 2.0 * gradient.ravel()
 
-        core = self._osqp_core
-        core.update_data_vec(q=linear_cost, l=lower, u=upper)
-        core.update_data_mat(P_x=None, P_i=None, A_x=self._constraint_matrix.data, A_i=None)
-        core.solve()
-        info, solution = core.info, core.solution.x
+        info, solution = self._run_osqp(linear_cost, lower, upper)
         status_text = info.status
         status = _ACCEPTED_STATUS.get(status_text)
         if status is None or solution is None or not np.isfinite(solution).all():
@@ -414,6 +413,20 @@ class LtvMpc:
             solve_time_s=float(info.run_time),
             compute_time_s=time.perf_counter() - started,
         )
+
+    def _run_osqp(
+        self, linear_cost: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> tuple[Any, np.ndarray | None]:
+        """Write this step's numbers into OSQP and solve; returns (info, primal solution)."""
+        core = self._osqp_core
+        if core is None:
+            self._solver.update(q=linear_cost, l=lower, u=upper, Ax=self._constraint_matrix.data)
+            result = self._solver.solve(raise_error=False)
+            return result.info, result.x
+        core.update_data_vec(q=linear_cost, l=lower, u=upper)
+        core.update_data_mat(P_x=None, P_i=None, A_x=self._constraint_matrix.data, A_i=None)
+        core.solve()
+        return core.info, core.solution.x
 
     def _check_inputs(
         self,

@@ -164,3 +164,16 @@ def test_the_sparsity_never_changes_between_steps():
         mpc.solve(ref.states[0] + 0.1, ref.states, ref.inputs, ref.inputs[0])
     np.testing.assert_array_equal(mpc._constraint_matrix.indices, pattern[0])
     np.testing.assert_array_equal(mpc._constraint_matrix.indptr, pattern[1])
+
+
+def test_public_osqp_calls_give_the_same_plan_as_the_extension_calls():
+    """Other osqp versions lack the extension object; the public API must then be used."""
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    fast, public = LtvMpc(SETTINGS), LtvMpc(SETTINGS)
+    public._osqp_core = None
+    for _ in range(3):
+        expected = fast.solve(state, ref.states, ref.inputs, ref.inputs[0])
+        result = public.solve(state, ref.states, ref.inputs, ref.inputs[0])
+        assert result.status is expected.status
+        np.testing.assert_allclose(result.predicted_inputs, expected.predicted_inputs, atol=1e-9)

@@ -50,7 +50,7 @@ def test_replayed_odometry_and_path_make_a_controller_send_the_recorded_commands
     replayed = tmp_path / "replayed"
     ros_processes.start("recorder", [
         installed_executable("recorder"), "--ros-args", "-p", f"bag_path:={replayed}",
-        "-p", f"topics:={ros_list(['cmd_vel', '/diagnostics'])}", "-p", "use_sim_time:=true",
+        "-p", f"topics:={ros_list(['cmd_vel', '/diagnostics'])}",
     ], ros_local_env)
     ros_processes.start("controller", [
         installed_executable("controller"), "--ros-args",
@@ -63,7 +63,7 @@ def test_replayed_odometry_and_path_make_a_controller_send_the_recorded_commands
     replay = ros_processes.start("replay", [
         installed_executable("replay"), "--ros-args", "-p", f"bag_path:={GOLDEN}",
         "-p", f"topics:={ros_list(['/odom', '/reference_path'])}", "-p", "clock:=true",
-        "-p", "rate:=2.0", "-p", "wait_for_subscribers:=30.0",
+        "-p", "wait_for_subscribers:=30.0",  # real time: odometry is best-effort, as recorded
     ], ros_local_env)
     assert replay.wait(timeout=120) == 0, ros_processes.log("replay")
     ros_processes.interrupt("controller")

@@ -37,7 +37,7 @@ from mpc_tracker.nodes.conversions import (
     odometry_motion,
     odometry_state,
     path_arrays,
-    path_message,
+    path_bytes,
     qos_profile,
     stamp_seconds,
 )
@@ -161,20 +161,22 @@ class Controller(Node):
         )
 
     def _on_odometry(self, msg: Odometry) -> None:
+        received = time.perf_counter()
         pose = msg.pose.pose.position
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
                pose.x, pose.y)
         if self._answered is not None and self._answered[0] == key:
             self.command_publisher.publish(self._answered[1])  # the same odometry, re-sent
             return
-        self._last_odometry_ns = self.get_clock().now().nanoseconds
+        now_ns = self.get_clock().now().nanoseconds
+        self._last_odometry_ns = now_ns
         self._take_parameter_changes()
         if self.path is None:
             self._log("waiting", "warn", "waiting for reference_path: not commanding")
             self._report("warn", "waiting for reference_path: not commanding", {})
             return
         state = odometry_state(msg)
-        refusal = self._refusal(msg, state)
+        refusal = self._refusal(msg, state, now_ns)
         if refusal is not None:
             self._stop(msg, key, *refusal)
             return
@@ -183,14 +185,18 @@ class Controller(Node):
             self.started = True
         step = self.tracker.step(stamp_seconds(msg.header.stamp), state)
         self._send(step.command, msg, key)
+        receive_to_publish = time.perf_counter() - received
+        # Everything below happens after the command is out.
         self._publish_plan(step, msg)
-        self._report_step(step, state)
+        self._report_step(step, state, receive_to_publish)
 
-    def _refusal(self, msg: Odometry, state: np.ndarray) -> tuple[str, str, str] | None:
-        """(kind, level, reason) when this odometry must not be driven on."""
+    def _refusal(
+        self, msg: Odometry, state: np.ndarray, now_ns: int
+    ) -> tuple[str, str, str] | None:
+        """(kind, level, reason) when this odometry must not be driven on (clock at ``now_ns``)."""
         if not np.all(np.isfinite(state)):
             return "nonfinite", "warn", f"odometry contains NaN or Inf: {state.tolist()}"
-        age = (self.get_clock().now().nanoseconds * 1e-9) - stamp_seconds(msg.header.stamp)
+        age = (now_ns * 1e-9) - stamp_seconds(msg.header.stamp)
         timeout = self.parameters.values["odom_timeout"]
         if age > timeout:
             return "stale", "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
@@ -225,19 +231,23 @@ class Controller(Node):
                                      "steering_angle_rad": float(command[1])})
 
     def _publish_plan(self, step: TrackingStep, odometry: Odometry) -> None:
+        """Predicted and reference states as Paths, serialized here (see path_bytes)."""
         frame, stamp = odometry.header.frame_id, odometry.header.stamp
         dt = self.settings.step_time
         start = stamp_seconds(stamp)
         if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
             states = step.mpc.predicted_states
-            self.predicted_publisher.publish(path_message(
+            self.predicted_publisher.publish(path_bytes(
                 states, frame, stamp, start + dt * np.arange(len(states))))
         if step.reference is not None:
             states = step.reference.states
-            self.horizon_publisher.publish(path_message(
+            self.horizon_publisher.publish(path_bytes(
                 states, frame, stamp, start + dt * np.arange(len(states))))
 
-    def _report_step(self, step: TrackingStep, state: np.ndarray) -> None:
+    def _report_step(
+        self, step: TrackingStep, state: np.ndarray, receive_to_publish: float
+    ) -> None:
+        """Diagnostics of a step; ``receive_to_publish`` (s) from callback start to publish."""
         result, horizon = step.mpc, step.reference
         if result is not None and result.status.is_fallback:
             self.fallback_count += 1
@@ -246,6 +256,7 @@ class Controller(Node):
             "speed_mps": float(step.command[0]),
             "steering_angle_rad": float(step.command[1]),
             "fallback_count": self.fallback_count,
+            "receive_to_publish_ms": 1e3 * receive_to_publish,
         }
         if result is not None:
             values.update(

@@ -10,6 +10,7 @@ when they strictly increase; a zero quaternion in a path pose means "heading unk
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -164,6 +165,52 @@ def path_message(
             pose.pose.orientation = yaw_quaternion(float(yaw))
         msg.poses.append(pose)
     return msg
+
+
+# CDR encapsulation header of little-endian plain CDR (XCDR1), what every ROS 2 RMW uses.
+_CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+_POSE = struct.Struct("<7d")  # geometry_msgs/Pose: Point x, y, z; Quaternion x, y, z, w
+
+
+def path_bytes(
+    states: np.ndarray,
+    frame_id: str,
+    stamp: Time,
+    pose_stamps: np.ndarray | None = None,
+) -> bytes:
+    """The serialized (CDR) form of :func:`path_message`, for ``Publisher.publish``.
+
+    Equal field for field to ``serialize_message(path_message(...))`` and about ten times
+    cheaper: rclpy builds three message objects per pose and converts them again when it
+    publishes, which at a 21-step horizon costs more than the MPC step. Layout: the 4-byte
+    encapsulation header, then each field aligned to its size counted from after that header;
+    a string is its uint32 length (NUL included), its bytes and the NUL; a sequence its uint32
+    length and its elements.
+    """
+    states = np.asarray(states, dtype=float).reshape(-1, 3)
+    frame = frame_id.encode() + b"\0"
+    frame = struct.pack("<I", len(frame)) + frame
+    if pose_stamps is None:
+        stamps = [(stamp.sec, stamp.nanosec)] * len(states)
+    else:
+        nanoseconds = np.rint(np.asarray(pose_stamps, dtype=float) * 1e9).astype(np.int64)
+        stamps = zip((nanoseconds // 1_000_000_000).tolist(),
+                     (nanoseconds % 1_000_000_000).tolist(), strict=True)
+    out = bytearray(_CDR_LITTLE_ENDIAN)
+    out += _STAMP.pack(stamp.sec, stamp.nanosec)
+    out += frame
+    out += bytes(-(len(out) - 4) % 4)
+    out += struct.pack("<I", len(states))
+    for (sec, nanosec), (x, y, yaw) in zip(stamps, states.tolist(), strict=True):
+        out += _STAMP.pack(sec, nanosec)  # offsets stay 4-aligned here: no padding
+        out += frame
+        out += bytes(-(len(out) - 4) % 8)
+        if math.isnan(yaw):
+            out += _POSE.pack(x, y, 0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            out += _POSE.pack(x, y, 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+    return bytes(out)
 
 
 # -- diagnostics -----------------------------------------------------------------------------

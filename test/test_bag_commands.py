@@ -184,10 +184,11 @@ def bad_inputs(tmp_path_factory) -> dict[str, tuple[Path, str]]:
                                   "corrupt", "garbage", "no run topics"])
 def test_bad_input_gives_a_one_line_error_and_no_traceback(bad_inputs, command, case, capsys):
     path, expected = bad_inputs[case]
-    if command == ["bag", "info"] and case == "no run topics":
-        pytest.skip("a bag without a run's topics is still a bag to inspect")
     result = in_process(capsys, *command[:2 if command[0] == "bag" else 1], path,
                         *command[1:] if command[0] == "plot" else [])
+    if command == ["bag", "info"] and case == "no run topics":
+        assert result.returncode == 0 and "/chatter" in result.stdout  # still a bag to inspect
+        return
     assert_one_line_error(result, expected)
 
 

@@ -140,14 +140,16 @@ def secant_inputs(
     """
     a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
     phi = states[:, 2]
-    rear_x = states[:, 0] - a * np.cos(phi) + b * np.sin(phi)
-    rear_y = states[:, 1] - a * np.sin(phi) - b * np.cos(phi)
-    chord_x, chord_y = np.diff(rear_x), np.diff(rear_y)
-    turn = np.diff(phi)
+    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    rear_x = states[:, 0] - a * cos_phi + b * sin_phi
+    rear_y = states[:, 1] - a * sin_phi - b * cos_phi
+    # Differences by slicing: np.diff's own overhead is most of its cost at this size.
+    chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
+    turn = phi[1:] - phi[:-1]
     half = 0.5 * turn
     mid = phi[:-1] + half
     chord = np.hypot(chord_x, chord_y)
-    ratio = np.ones_like(half)
+    ratio = np.ones(len(half))
     curved = np.abs(half) > 1e-9
     ratio[curved] = half[curved] / np.sin(half[curved])
     arc = chord * ratio
@@ -156,23 +158,33 @@ def secant_inputs(
     moving = arc > 1e-9
     steering = np.asarray(fallback_steering, dtype=float).copy()
     steering[moving] = np.arctan(wheelbase * turn[moving] / arc[moving])
-    return np.stack((speed, steering), axis=1)
+    inputs = np.empty((len(speed), 2))
+    inputs[:, 0], inputs[:, 1] = speed, steering
+    return inputs
 
 
-def _hermite(s: np.ndarray, knots: np.ndarray, xy: np.ndarray, tangent: np.ndarray
+def _unit_tangents(tangent: np.ndarray) -> np.ndarray:
+    """Unit vectors ``(M, 2)`` of tangent angles ``(M,)`` (rad)."""
+    return np.stack((np.cos(tangent), np.sin(tangent)), axis=1)
+
+
+def _hermite(s: np.ndarray, knots: np.ndarray, xy: np.ndarray, slope: np.ndarray
              ) -> np.ndarray:
     """Positions ``(len(s), 2)`` between samples by cubic Hermite interpolation.
 
-    Uses the samples' unit tangents, so a curve is not cut by chords (a 0.1 m spacing on
-    a 10 m radius would otherwise be off by 0.1 mm).
+    Uses the samples' unit tangents ``slope`` (M, 2) (:func:`_unit_tangents`), so a curve
+    is not cut by chords (a 0.1 m spacing on a 10 m radius would otherwise be off by 0.1 mm).
     """
-    index = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, len(knots) - 2)
+    # np.minimum/np.maximum rather than np.clip: the same numbers, without its overhead.
+    index = np.searchsorted(knots, s, side="right") - 1
+    np.minimum(np.maximum(index, 0, out=index), len(knots) - 2, out=index)
     width = knots[index + 1] - knots[index]
-    u = np.clip((s - knots[index]) / width, 0.0, 1.0)[:, None]
+    u = (s - knots[index]) / width
+    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
+    u = u[:, None]
     u2, u3 = u * u, u * u * u
     start, end = xy[index], xy[index + 1]
-    start_slope = np.stack((np.cos(tangent[index]), np.sin(tangent[index])), axis=1)
-    end_slope = np.stack((np.cos(tangent[index + 1]), np.sin(tangent[index + 1])), axis=1)
+    start_slope, end_slope = slope[index], slope[index + 1]
     w = width[:, None]
     return ((2 * u3 - 3 * u2 + 1) * start + (u3 - 2 * u2 + u) * w * start_slope
             + (-2 * u3 + 3 * u2) * end + (u3 - u2) * w * end_slope)
@@ -219,6 +231,12 @@ class _PathBase:
             path = PathGeometry(path.s[: index + 1], path.xy[: index + 1],
                                 path.tangent[: index + 1], path.curvature[: index + 1], False)
         self.path = path
+        # Per-path arrays every horizon needs: unit tangents, the segments' vectors.
+        self._slope = _unit_tangents(path.tangent)
+        self._segment_start = path.xy[:-1]
+        self._segment = np.diff(path.xy, axis=0)
+        self._segment_length_sq = np.maximum(
+            np.einsum("ij,ij->i", self._segment, self._segment), 1e-18)
         self.heading = heading_along(path, settings.geometry)
         steering = self.heading.steering
         infeasible = ~np.isfinite(steering) | (np.abs(steering) > settings.steering_limit)
@@ -250,7 +268,7 @@ class _PathBase:
             local = np.clip(s, 0.0, length)
             turn = 0.0
         states = np.empty((len(s), 3))
-        states[:, :2] = _hermite(local, path.s, path.xy, path.tangent)
+        states[:, :2] = _hermite(local, path.s, path.xy, self._slope)
         states[:, 2] = np.interp(local, path.s, self.heading.heading) + laps * turn
         return states, np.interp(local, path.s, self._steering)
 
@@ -259,9 +277,10 @@ class _PathBase:
         states, steering = self._sample(s)
         inputs = secant_inputs(states, step_time, self.settings.geometry, steering[:-1])
         settings = self.settings
-        np.clip(inputs[:, 0], 0.0, settings.speed_limit, out=inputs[:, 0])
-        np.clip(inputs[:, 1], -settings.steering_limit, settings.steering_limit,
-                out=inputs[:, 1])
+        speed, steering = inputs[:, 0], inputs[:, 1]
+        np.minimum(np.maximum(speed, 0.0, out=speed), settings.speed_limit, out=speed)
+        np.minimum(np.maximum(steering, -settings.steering_limit, out=steering),
+                   settings.steering_limit, out=steering)
         return states, inputs
 
     def cross_track_distance(self, points: np.ndarray) -> np.ndarray:
@@ -273,7 +292,7 @@ class _PathBase:
         if self._dense_xy is None:
             path = self.path
             s = np.linspace(0.0, path.length, 4 * (len(path.s) - 1) + 1)
-            self._dense_xy = _hermite(s, path.s, path.xy, path.tangent)
+            self._dense_xy = _hermite(s, path.s, path.xy, self._slope)
         return distance_to_polyline(self._dense_xy, points)
 
 
@@ -359,14 +378,25 @@ class PathReference(_PathBase):
         last = int(math.ceil(high / step))
         if not path.closed:
             first, last = max(first, 0), min(max(last, first + 1), segments)
-            arc, distance, _ = project(path.xy, path.s, point, first, last)
-            return arc, distance
-        count = last - first
-        index = np.arange(first, last) % segments
-        xy = np.vstack((path.xy[index], path.xy[(index[-1] + 1) % segments][None]))
-        s = first * step + step * np.arange(count + 1)
-        arc, distance, _ = project(xy, s, point, 0, count)
-        return arc, distance
+            window = slice(first, last)
+        else:
+            window = np.arange(first, last) % segments  # segments of the laps unrolled
+        # The nearest foot on the window's segments (path_geometry.project, with the
+        # segment vectors cached per path).
+        start, direction = self._segment_start[window], self._segment[window]
+        fraction = np.einsum("ij,ij->i", point - start, direction)
+        fraction /= self._segment_length_sq[window]
+        np.minimum(np.maximum(fraction, 0.0, out=fraction), 1.0, out=fraction)
+        foot = start + fraction[:, None] * direction
+        distance = np.hypot(*(point - foot).T)
+        best = int(np.argmin(distance))
+        if not path.closed:
+            segment = first + best
+            arc_start, arc_end = path.s[segment], path.s[segment + 1]
+        else:
+            arc_start, arc_end = first * step + step * best, first * step + step * (best + 1)
+        arc = arc_start + fraction[best] * (arc_end - arc_start)
+        return float(arc), float(distance[best])
 
     def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
@@ -396,8 +426,8 @@ class PathReference(_PathBase):
     def _global_search(self, point: np.ndarray, heading: float) -> tuple[float, float]:
         """Nearest point of the whole path, preferring where the path heads like the robot."""
         path = self.path
-        start, direction = path.xy[:-1], np.diff(path.xy, axis=0)
-        length_sq = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-18)
+        start, direction = self._segment_start, self._segment
+        length_sq = self._segment_length_sq
         fraction = np.clip(np.einsum("ij,ij->i", point - start, direction) / length_sq, 0, 1)
         distance = np.hypot(*(point - start - fraction[:, None] * direction).T)
         aligned = np.cos(self.heading.heading[:-1] - heading) > 0.0
@@ -459,13 +489,14 @@ class PathReference(_PathBase):
             return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
         ramp_rate = settings.path_acceleration_limit
         position, positions = arc, [arc]
+        speed_at, ramp_start, clamp = self._speed_at, self._ramp_start, not self.closed
         for k in range(steps):
-            elapsed = time + k * step_time - self._ramp_start
-            start_speed = min(self._speed_at(position), ramp_rate * elapsed)
+            elapsed = time + k * step_time - ramp_start
+            start_speed = min(speed_at(position), ramp_rate * elapsed)
             middle = position + 0.5 * step_time * start_speed
-            mid_speed = min(self._speed_at(middle), ramp_rate * (elapsed + 0.5 * step_time))
+            mid_speed = min(speed_at(middle), ramp_rate * (elapsed + 0.5 * step_time))
             position += step_time * mid_speed
-            if not self.closed and position > length:
+            if clamp and position > length:
                 position = length
             positions.append(position)
         s = np.asarray(positions)

@@ -84,12 +84,19 @@ def installed_prefix() -> Path:
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
     try:
-        return Path(get_package_prefix(PACKAGE))
+        prefix = Path(get_package_prefix(PACKAGE))
     except PackageNotFoundError:
         raise CommandError(
             "mpc_tracker is not installed in the ament index: build it and source "
             "install/setup.bash"
         ) from None
+    for name in (*NODES, "recorder"):
+        executable = prefix / "lib" / PACKAGE / name
+        if not os.access(executable, os.X_OK):
+            raise CommandError(
+                f"{executable} is not installed: rebuild the package (make setup, or colcon build)"
+            )
+    return prefix
 
 
 def lock_domain_id() -> tuple[int, IO[str]]:

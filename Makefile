@@ -54,7 +54,7 @@ PYTEST_ARGS ?=
 .PHONY: help setup demo test bench bench-latency lint clean distclean lock FORCE
 
 help:
-	@echo "make demo       set up, then run the offline closed loop (output in runs/demo)"
+	@echo "make demo       set up, then run study run 3 through the ROS nodes (bag and plots in runs/demo)"
 	@echo "make test       set up, then run the whole test suite"
 	@echo "make bench      controller speed vs OSQP alone and cvxpy (runs/bench/bench.json)"
 	@echo "make bench-latency  5 min realtime loop through the nodes (LATENCY_ARGS=--duration 60)"
@@ -91,8 +91,10 @@ $(BUILD_STAMP): $(PIP_STAMP) $(SOURCES) $(SOURCE_LIST)
 demo: setup
 	source $(VENV)/bin/activate
 	source install/setup.bash
-	$(ROS_LOCAL_ENV)
-	$(VENV_PY) -m mpc_tracker simulate --scenario study3 --out runs/demo
+	# Loopback only; `run` locks a free ROS_DOMAIN_ID unless one is set.
+	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+	# The study's run 3 through the installed ROS nodes (lockstep): bag, metrics and plots.
+	$(VENV_PY) -m mpc_tracker run --scenario study3 --out runs/demo
 
 test: setup
 	source $(VENV)/bin/activate

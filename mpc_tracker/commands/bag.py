@@ -120,7 +120,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
 @_bag_errors
 def plot_command(args: argparse.Namespace) -> int:
     """Write the figure of a recorded run."""
-    from mpc_tracker.run_plot import plot_bag
+    from mpc_tracker.plotting import plot_bag
 
     try:
         plot_bag(args.bag, args.out, _overrides(args), args.namespace)
@@ -269,7 +269,7 @@ def wait_for_recorder(nodes: list[Any], gate: tuple[str, ...] = ("simulator", "c
 
 def plot_run_bag(out: Path) -> Path:
     """``out/plot.png`` from ``out/bag`` (a one-line error if the bag is not usable)."""
-    from mpc_tracker.run_plot import plot_bag
+    from mpc_tracker.plotting import plot_bag
 
     try:
         return plot_bag(out / "bag", out / "plot.png")

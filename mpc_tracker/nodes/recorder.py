@@ -36,7 +36,7 @@ from mpc_tracker.nodes.bag_ros import (
     qos_profile,
     subscription_profile,
 )
-from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.nodes.runner import run_fallible_node
 from mpc_tracker.run_bag import RUN_TOPICS
 from mpc_tracker.topics import TopicSpec
 
@@ -230,20 +230,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the recorder; exit code 1 when the bag could not be written."""
-    nodes: list[Recorder] = []
-
-    def make() -> Recorder:
-        nodes.append(Recorder())
-        return nodes[-1]
-
-    try:
-        code = run_node(make, args)
-    except BagError as error:
-        print(f"recorder: error: {error}", file=sys.stderr)
-        return 1
-    if nodes and nodes[-1].error:
-        return 1
-    return code
+    return run_fallible_node(Recorder, "recorder", (BagError,), args)
 
 
 if __name__ == "__main__":

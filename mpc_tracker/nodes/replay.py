@@ -32,7 +32,7 @@ from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.metadata import TopicMetadata
 from mpc_tracker.nodes.bag_ros import UnknownTypeError, message_class, publisher_profile
 from mpc_tracker.nodes.conversions import qos_profile
-from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.nodes.runner import run_fallible_node
 from mpc_tracker.topics import CLOCK
 
 CLOCK_TOPIC = "/clock"
@@ -194,20 +194,7 @@ def _stamp(nanoseconds: int) -> Time:
 
 def main(args: list[str] | None = None) -> int:
     """Run the replay; exit code 1 when the bag cannot be played."""
-    nodes: list[Replay] = []
-
-    def make() -> Replay:
-        nodes.append(Replay())
-        return nodes[-1]
-
-    try:
-        code = run_node(make, args)
-    except BagError as error:
-        print(f"replay: error: {error}", file=sys.stderr)
-        return 1
-    if nodes and nodes[-1].error:
-        return 1
-    return code
+    return run_fallible_node(Replay, "replay", (BagError,), args)
 
 
 if __name__ == "__main__":

@@ -56,3 +56,31 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def run_fallible_node(
+    make_node: Callable[[], Node],
+    program: str,
+    errors: tuple[type[Exception], ...],
+    args: list[str] | None = None,
+) -> int:
+    """Run a node whose work can fail (the recorder, the replay); exit code 1 when it did.
+
+    The work failed when starting or running the node raised one of ``errors`` (printed as
+    one line ``<program>: error: ...``) or when the node ends with a non-empty ``error``
+    attribute; otherwise the exit code is :func:`run_node`'s.
+    """
+    nodes: list[Node] = []
+
+    def make() -> Node:
+        nodes.append(make_node())
+        return nodes[-1]
+
+    try:
+        code = run_node(make, args)
+    except errors as error:
+        print(f"{program}: error: {error}", file=sys.stderr)
+        return 1
+    if nodes and getattr(nodes[-1], "error", ""):
+        return 1
+    return code

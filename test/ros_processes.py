@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """Shared helpers for tests that start ROS processes (import them into a test module).
 
-- :func:`acquire_domain_id` / fixture ``ros_domain``: a ROS_DOMAIN_ID in 1..100 held through an
-  exclusive ``fcntl`` lock on ``/tmp/mpc_tracker_ros_domain_<id>.lock`` for the whole test, so
-  suites running at the same time on this machine never share a domain.
+- :func:`acquire_domain_id` (from :mod:`mpc_tracker.ros_domain`) / fixture ``ros_domain``: a
+  ROS_DOMAIN_ID in 1..100 held through an exclusive ``fcntl`` lock on
+  ``/tmp/mpc_tracker_ros_domain_<id>.lock`` for the whole test, so suites running at the same
+  time on this machine never share a domain.
 - :func:`ros_environment` / fixture ``ros_local_env``: the environment for ROS processes:
   loopback-only discovery and that domain.
 - :func:`installed_executable`: ``<prefix>/lib/mpc_tracker/<name>`` found through the ament
@@ -18,52 +19,23 @@
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import signal
 import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from mpc_tracker.ros_domain import acquire_domain_id
+
 PACKAGE = "mpc_tracker"
-DOMAIN_IDS = range(1, 101)
-LOCK_PATTERN = "/tmp/mpc_tracker_ros_domain_{}.lock"
 
 
-# -- domain ids ------------------------------------------------------------------------------
-@dataclass
-class DomainLease:
-    """A ROS_DOMAIN_ID held by an exclusive lock until :meth:`release`."""
-
-    domain_id: int
-    _file: Any = field(repr=False)
-
-    def release(self) -> None:
-        """Give the id back (closing the file drops the lock)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-
-def acquire_domain_id() -> DomainLease:
-    """Lock the first free domain id in 1..100; fails when all are taken."""
-    for domain_id in DOMAIN_IDS:
-        handle = open(LOCK_PATTERN.format(domain_id), "a")  # noqa: SIM115 - held by the lease
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return DomainLease(domain_id, handle)
-    raise RuntimeError(f"all ROS domain ids {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} are locked")
-
-
+# -- domain ids (the lock scheme is mpc_tracker.ros_domain's, shared with `mpc-tracker run`) --
 def ros_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
     """Environment for a ROS process: loopback discovery only, the given domain."""
     env = dict(os.environ if base is None else base)

@@ -11,15 +11,14 @@ not depend on DDS delivering anything to this command, and a cut-short run still
 
 Processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment says
 otherwise, and on the environment's ``ROS_DOMAIN_ID`` or, without one, on the first id in
-1..100 that no other run or test holds (an exclusive lock on
-``/tmp/mpc_tracker_ros_domain_<id>.lock``, the tests' scheme).
+1..100 that no other run or test holds (:mod:`mpc_tracker.ros_domain`'s lock on
+``/tmp/mpc_tracker_ros_domain_<id>.lock``, which the tests take too).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import fcntl
 import math
 import os
 import signal
@@ -27,7 +26,7 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
@@ -48,11 +47,11 @@ from mpc_tracker.metrics import path_metrics, tracking_metrics
 from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
 from mpc_tracker.reference import PathError, PathReference, path_reference
+from mpc_tracker.ros_domain import DomainIdError, acquire_domain_id
 from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track, track
 
 PACKAGE = "mpc_tracker"
 NODES = ("path_publisher", "controller", "simulator")
-DOMAIN_LOCK = "/tmp/mpc_tracker_ros_domain_{}.lock"
 TRACK_DURATION = 60.0  # s
 REALTIME_START_DELAY = 2.0  # s: the timed reference starts once the nodes are up
 STOP_GRACE = 5.0  # s per signal
@@ -97,19 +96,6 @@ def installed_prefix() -> Path:
                 f"{executable} is not installed: rebuild the package (make setup, or colcon build)"
             )
     return prefix
-
-
-def lock_domain_id() -> tuple[int, IO[str]]:
-    """The first ROS_DOMAIN_ID in 1..100 nobody holds; the open file keeps the lock."""
-    for domain_id in range(1, 101):
-        handle = open(DOMAIN_LOCK.format(domain_id), "a")  # noqa: SIM115 - held for the run
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain_id, handle
-    raise CommandError("every ROS_DOMAIN_ID 1..100 is in use: set ROS_DOMAIN_ID")
 
 
 def ros_value(value: Any) -> str:
@@ -319,10 +305,13 @@ def run(args: argparse.Namespace) -> int:
 
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    lock = None
+    lease = None
     if not env.get("ROS_DOMAIN_ID"):
-        domain_id, lock = lock_domain_id()
-        env["ROS_DOMAIN_ID"] = str(domain_id)
+        try:
+            lease = acquire_domain_id()
+        except DomainIdError:
+            raise CommandError("every ROS_DOMAIN_ID 1..100 is in use: set ROS_DOMAIN_ID") from None
+        env["ROS_DOMAIN_ID"] = str(lease.domain_id)
     overrides, start = node_overrides(scenario, args.mode, duration, rate, out, values)
     (out / "ground_truth.csv").unlink(missing_ok=True)
     began = time.monotonic()
@@ -343,8 +332,8 @@ def run(args: argparse.Namespace) -> int:
         wait_for_recorder(nodes, ("path",))
     finally:
         stop_nodes(nodes)
-        if lock is not None:
-            lock.close()
+        if lease is not None:
+            lease.release()
         write_json(out / "run.json", {
             "scenario": scenario, "mode": args.mode, "duration_s": duration, "rate_hz": rate,
             "ros_domain_id": int(env["ROS_DOMAIN_ID"]),

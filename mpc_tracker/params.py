@@ -3,7 +3,8 @@
 
 Every tunable number is declared once here with its type, default, range and description.
 Nodes declare ROS parameters from it, the CLI validates ``--params`` files against it, and
-ROS 2 parameter files (``/**: ros__parameters: ...``) are read with :func:`load_parameter_file`.
+ROS 2 parameter files (``/**: ros__parameters: ...``) are read with :func:`load_parameter_file`;
+:func:`ros_value` writes a value for a node's ``-p name:=value`` command line.
 """
 
 from __future__ import annotations
@@ -277,6 +278,15 @@ def resolve(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     values: dict[str, Any] = defaults()
     values.update(validate(overrides or {}))
     return values
+
+
+def ros_value(value: Any) -> str:
+    """A parameter value as ``-p name:=value`` reads it (floats keep their decimal point)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
 
 
 def load_parameter_file(path: str | Path, node: str | None = None) -> dict[str, Any]:

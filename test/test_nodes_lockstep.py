@@ -27,7 +27,7 @@ from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.nodes.conversions import path_arrays, path_message
 from mpc_tracker.nodes.path_publisher import path_poses
 from mpc_tracker.nodes.run_log import read_ground_truth
-from mpc_tracker.params import load_parameter_file, resolve
+from mpc_tracker.params import load_parameter_file, resolve, ros_value
 from mpc_tracker.reference import path_reference
 from mpc_tracker.scenarios import STUDY_RUNS
 from mpc_tracker.simulation import Plant, PlantOptions, run_closed_loop
@@ -36,15 +36,6 @@ from mpc_tracker.tracker import MpcTracker
 RATE = 10.0  # Hz: one simulator step per MPC step, as the offline loop runs
 DURATION = 60.0  # s of simulated time
 NOISE = {"plant_gps_noise_std": 0.01, "plant_heading_noise_std": 0.002, "plant_seed": 11}
-
-
-def ros_value(value: Any) -> str:
-    """A parameter value as ``-p name:=value`` needs it (floats keep their point)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 def ros_args(params_file: Path, overrides: dict[str, Any]) -> list[str]:

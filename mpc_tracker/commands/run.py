@@ -46,6 +46,7 @@ from mpc_tracker.commands.common import (
 from mpc_tracker.metrics import path_metrics, tracking_metrics
 from mpc_tracker.mpc import MpcSettings
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
+from mpc_tracker.params import ros_value
 from mpc_tracker.reference import PathError, PathReference, path_reference
 from mpc_tracker.ros_domain import DomainIdError, acquire_domain_id
 from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track, track
@@ -96,15 +97,6 @@ def installed_prefix() -> Path:
                 f"{executable} is not installed: rebuild the package (make setup, or colcon build)"
             )
     return prefix
-
-
-def ros_value(value: Any) -> str:
-    """A parameter value as ``-p name:=value`` reads it (floats keep their decimal point)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 # -- what each node gets ------------------------------------------------------------------------

@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """``mpc-tracker run``: the ROS nodes as processes (what the launch file starts), then metrics.
 
-For machines without ``ros2 launch``: starts the installed ``path_publisher``, ``controller``
-and ``simulator`` executables (found through the ament index, as ``ros2 run`` finds them),
-each in its own process group with its output in ``DIR/logs/``, waits until the simulator
-has simulated the duration and exits, then stops the others with SIGINT (SIGTERM, SIGKILL if
-they do not go). The metrics come from the simulator's ground-truth log
+For machines without ``ros2 launch``: starts the installed ``recorder`` (into ``DIR/bag``),
+then the ``path_publisher``, ``controller`` and ``simulator`` executables (found through the
+ament index, as ``ros2 run`` finds them), each in its own process group with its output in
+``DIR/logs/``, waits until the simulator has simulated the duration and exits, then stops the
+others with SIGINT (SIGTERM, SIGKILL if they do not go), and draws ``DIR/plot.png`` from the
+bag. The metrics come from the simulator's ground-truth log
 (``DIR/ground_truth.csv``): the simulator writes one row per step as it simulates, so they do
 not depend on DDS delivering anything to this command, and a cut-short run still has its log.
 
@@ -19,8 +20,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -30,12 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.commands.bag import (
-    RECORDER_GATE_LIMIT,
-    plot_run_bag,
-    start_run_recorder,
-    wait_for_recorder,
-)
+from mpc_tracker.commands.bag import plot_run_bag
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
@@ -225,6 +223,99 @@ def wait_for_simulator(nodes: list[NodeProcess], limit: float) -> None:
                 raise CommandError(f"{node.name} exited with {code}: {node.tail()}")
         time.sleep(0.1)
     raise CommandError(f"the simulator did not finish within {limit:.0f} s (see logs/)")
+
+
+# -- the recorder -------------------------------------------------------------------------------
+RUN_SOURCE = "mpc-tracker run"
+RECORDER_READY = "recording "  # the recorder's first log line once its subscriptions exist
+RECORDER_START_LIMIT = 20.0  # s
+
+
+def _yaml_strings(items: list[str]) -> str:
+    """A YAML flow sequence of single-quoted strings, as ``-p name:=[...]`` reads it."""
+    return "[" + ", ".join("'" + item.replace("'", "''") + "'" for item in items) + "]"
+
+
+def start_run_recorder(prefix: Path, out: Path, mode: str, values: dict[str, Any],
+                       scenario: str, env: dict[str, str], logs: Path) -> Any:
+    """Start the recorder of ``mpc-tracker run`` into ``out/bag`` and wait until it listens.
+
+    The bag stores the controller's parameters and, for a study run, the reference robot the
+    run is judged against. A bag an earlier ``run`` left in ``out`` is replaced.
+    """
+    from mpc_tracker.bag import BagError
+    from mpc_tracker.bag.metadata import read_metadata_file
+    from mpc_tracker.run_bag import PARAMETERS_KEY, REFERENCE_KEY, SOURCE_KEY, reference_robot_data
+    bag = out / "bag"
+    if bag.exists():
+        try:
+            own = (read_metadata_file(bag).custom_data or {}).get(SOURCE_KEY) == RUN_SOURCE
+        except BagError:
+            own = False
+        if not own:
+            raise CommandError(f"{bag} exists and is not the bag of an earlier run: not "
+                               "overwriting it")
+        shutil.rmtree(bag)
+    custom = [f"{SOURCE_KEY}={RUN_SOURCE}", f"{PARAMETERS_KEY}={json.dumps(values)}"]
+    if scenario in STUDY_RUNS:
+        custom.append(f"{REFERENCE_KEY}={reference_robot_data(STUDY_RUNS[scenario])}")
+    command = [str(prefix / "lib" / PACKAGE / "recorder"), "--ros-args",
+               "-p", f"bag_path:={bag}", "-p", "compression:=zstd",
+               "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}",
+               "-p", f"custom_data:={_yaml_strings(custom)}"]
+    logs.mkdir(parents=True, exist_ok=True)
+    log = logs / "recorder.log"
+    with log.open("wb") as handle:
+        process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=handle,
+                                   stderr=subprocess.STDOUT, start_new_session=True)
+    recorder = NodeProcess("recorder", command, process, log)
+    deadline = time.monotonic() + RECORDER_START_LIMIT
+    while RECORDER_READY not in log.read_text(errors="replace"):
+        if process.poll() is not None:
+            raise CommandError(f"recorder exited with {process.returncode}: {recorder.tail()}")
+        if time.monotonic() > deadline:
+            process.kill()
+            raise CommandError(f"the recorder did not start within {RECORDER_START_LIMIT:g} s")
+        time.sleep(0.05)
+    return recorder
+
+
+RECORDER_GATE_LIMIT = 30.0  # s
+
+
+def wait_for_recorder(nodes: list[Any], gate: tuple[str, ...] = ("simulator", "controller")
+                      ) -> None:
+    """Until the recorder receives messages of the ``gate`` nodes ("path" for the path).
+
+    A node started after the recorder may take seconds to discover it (new participants
+    learn of old ones from their periodic announcements), and a lockstep run is over in
+    about as long. In lockstep the simulator re-sends its first step and the controller
+    reports that it waits for a path, so their messages arriving show that the recorder
+    hears both before the path starts the run; the latched path itself arrives when the
+    recorder discovers the path publisher.
+    """
+    from mpc_tracker import topics
+    from mpc_tracker.run_bag import RUN_TOPICS
+
+    specs = {"simulator": (topics.CLOCK, topics.ODOMETRY, topics.GROUND_TRUTH),
+             "controller": (topics.DIAGNOSTICS,), "path": (topics.REFERENCE_PATH,)}
+    wanted = [spec for name in gate for spec in specs[name]]
+    recorder = next(node for node in nodes if node.name == "recorder")
+    needed = [f"recording {t.name()} " for t in RUN_TOPICS if t.spec in wanted]
+    deadline = time.monotonic() + RECORDER_GATE_LIMIT
+    while True:
+        text = recorder.log.read_text(errors="replace")
+        if all(line in text for line in needed):
+            return
+        for node in nodes:
+            if node.process.poll() is not None and node.name != "simulator":
+                raise CommandError(f"{node.name} exited with {node.process.returncode}: "
+                                   f"{node.tail()}")
+        if time.monotonic() > deadline:
+            missing = [line.split()[1] for line in needed if line not in text]
+            raise CommandError(f"the recorder received nothing on {', '.join(missing)} within "
+                               f"{RECORDER_GATE_LIMIT:g} s (see logs/)")
+        time.sleep(0.05)
 
 
 # -- metrics ------------------------------------------------------------------------------------

@@ -68,11 +68,6 @@ RUN_TOPICS: tuple[RunTopic, ...] = (
 )
 
 
-def run_topic_names(namespace: str = "/") -> list[str]:
-    """Full names of every topic of a run in ``namespace``."""
-    return [topic.name(namespace) for topic in RUN_TOPICS]
-
-
 # -- an offline run as the messages of a ROS run -----------------------------------------
 FRAME_ID = topics.MAP_FRAME
 DIAGNOSTICS_NAME = f"/{CONTROLLER_NODE}: tracking"

@@ -90,10 +90,11 @@ def parameter_file() -> Path:
 
 def node_command(name: str, **parameters: Any) -> list[str]:
     """Command line of an installed node with the parameter file and overrides."""
+    from mpc_tracker.params import ros_value
+
     command = [str(executable(name)), "--ros-args", "--params-file", str(parameter_file())]
     for key, value in parameters.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        command += ["-p", f"{key}:={text}"]
+        command += ["-p", f"{key}:={ros_value(value)}"]
     return command
 
 

@@ -283,6 +283,21 @@ class _PathBase:
                    settings.steering_limit, out=steering)
         return states, inputs
 
+    def horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        """Reference over the next ``steps`` steps; never raises (a failure is a stop)."""
+        try:
+            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
+        except Exception as error:  # noqa: BLE001 - the control loop must get an answer
+            return _stopped(np.zeros(3), steps,
+                            warning=f"path reference failed: {type(error).__name__}: {error}")
+
+    def _horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float
+    ) -> ReferenceHorizon:
+        raise NotImplementedError
+
     def cross_track_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere).
 
@@ -454,16 +469,6 @@ class PathReference(_PathBase):
                 return found + laps * self.path.length, found_distance
         return arc, distance
 
-    def horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
-    ) -> ReferenceHorizon:
-        """Reference from the robot's progress ahead along the path; never raises."""
-        try:
-            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
-        except Exception as error:  # noqa: BLE001 - the control loop must get an answer
-            return _stopped(np.zeros(3), steps,
-                            warning=f"path reference failed: {type(error).__name__}: {error}")
-
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float
     ) -> ReferenceHorizon:
@@ -556,16 +561,6 @@ class TimedPathReference(_PathBase):
     def state_at(self, times: np.ndarray) -> np.ndarray:
         """Reference antenna states ``(len(times), 3)`` at the given times (s)."""
         return self._sample(self._arc_at(np.asarray(times, dtype=float)))[0]
-
-    def horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
-    ) -> ReferenceHorizon:
-        """Reference at ``time + k step_time``; never raises."""
-        try:
-            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
-        except Exception as error:  # noqa: BLE001 - the control loop must get an answer
-            return _stopped(np.zeros(3), steps,
-                            warning=f"path reference failed: {type(error).__name__}: {error}")
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float

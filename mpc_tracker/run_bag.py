@@ -21,8 +21,8 @@ import numpy as np
 from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagMetadata, BagWriter, messages
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.model import wrap_angle
 from mpc_tracker.topics import TopicSpec
+from mpc_tracker.tracker import step_values
 
 CONTROLLER_NODE = "controller"
 SIMULATOR_NODE = "simulator"
@@ -117,29 +117,8 @@ class RunRecording:
 
 
 def _tracking_values(step: Any, state: np.ndarray, fallback_count: int) -> dict[str, str]:
-    """The controller's diagnostics key/values for one step."""
-    result, horizon = step.mpc, step.reference
-    values: dict[str, Any] = {
-        "fallback_count": fallback_count,
-        "status": step.status,
-        "speed_mps": float(step.command[0]),
-        "steering_angle_rad": float(step.command[1]),
-    }
-    if result is not None:
-        values.update(
-            solver_status=result.solver_status,
-            iterations=result.iterations,
-            solve_time_ms=1e3 * result.solve_time_s,
-            compute_time_ms=1e3 * result.compute_time_s,
-        )
-    if horizon is not None:
-        ref = horizon.states[0]
-        dx, dy = state[0] - ref[0], state[1] - ref[1]
-        values.update(
-            cross_track_error_m=-math.sin(ref[2]) * dx + math.cos(ref[2]) * dy,
-            heading_error_rad=float(wrap_angle(state[2] - ref[2])),
-            progress_m=horizon.progress_m,
-        )
+    """The controller's diagnostics key/values for one step, as text."""
+    values = step_values(step, state, fallback_count)
     return {key: diagnostic_text(value) for key, value in values.items()}
 
 

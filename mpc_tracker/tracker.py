@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -213,3 +214,33 @@ class MpcTracker:
         self._previous_time = time
         self.estimator.record(time, command)
         return TrackingStep(time, command, result, horizon, status, message)
+
+
+def step_values(step: TrackingStep, state: np.ndarray, fallback_count: int) -> dict[str, Any]:
+    """What a step reports in diagnostics: command, solver health, tracking errors, progress.
+
+    The controller node and the offline run's bag report the same keys through this.
+    """
+    result, horizon = step.mpc, step.reference
+    values: dict[str, Any] = {
+        "fallback_count": fallback_count,
+        "status": step.status,
+        "speed_mps": float(step.command[0]),
+        "steering_angle_rad": float(step.command[1]),
+    }
+    if result is not None:
+        values.update(
+            solver_status=result.solver_status,
+            iterations=result.iterations,
+            solve_time_ms=1e3 * result.solve_time_s,
+            compute_time_ms=1e3 * result.compute_time_s,
+        )
+    if horizon is not None:
+        ref = horizon.states[0]
+        dx, dy = state[0] - ref[0], state[1] - ref[1]
+        values.update(
+            cross_track_error_m=-math.sin(ref[2]) * dx + math.cos(ref[2]) * dy,
+            heading_error_rad=float(wrap_angle(state[2] - ref[2])),
+            progress_m=horizon.progress_m,
+        )
+    return values

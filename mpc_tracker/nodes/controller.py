@@ -29,7 +29,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 
-from mpc_tracker.model import wrap_angle
 from mpc_tracker.mpc import MpcSettings, MpcStatus
 from mpc_tracker.nodes.conversions import (
     command_message,
@@ -52,7 +51,7 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
 )
-from mpc_tracker.tracker import MpcTracker, TrackingStep
+from mpc_tracker.tracker import MpcTracker, TrackingStep, step_values
 
 LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often; odometry watchdog
@@ -248,31 +247,10 @@ class Controller(Node):
         self, step: TrackingStep, state: np.ndarray, receive_to_publish: float
     ) -> None:
         """Diagnostics of a step; ``receive_to_publish`` (s) from callback start to publish."""
-        result, horizon = step.mpc, step.reference
-        if result is not None and result.status.is_fallback:
+        if step.mpc is not None and step.mpc.status.is_fallback:
             self.fallback_count += 1
-        values: dict[str, Any] = {
-            "status": step.status,
-            "speed_mps": float(step.command[0]),
-            "steering_angle_rad": float(step.command[1]),
-            "fallback_count": self.fallback_count,
-            "receive_to_publish_ms": 1e3 * receive_to_publish,
-        }
-        if result is not None:
-            values.update(
-                solver_status=result.solver_status,
-                iterations=result.iterations,
-                solve_time_ms=1e3 * result.solve_time_s,
-                compute_time_ms=1e3 * result.compute_time_s,
-            )
-        if horizon is not None:
-            ref = horizon.states[0]
-            dx, dy = state[0] - ref[0], state[1] - ref[1]
-            values.update(
-                cross_track_error_m=-math.sin(ref[2]) * dx + math.cos(ref[2]) * dy,
-                heading_error_rad=float(wrap_angle(state[2] - ref[2])),
-                progress_m=horizon.progress_m,
-            )
+        values = step_values(step, state, self.fallback_count)
+        values["receive_to_publish_ms"] = 1e3 * receive_to_publish
         level = STATUS_LEVELS.get(step.status, "warn")
         message = step.message or "tracking"
         if level != "ok":

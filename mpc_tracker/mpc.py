@@ -360,7 +360,9 @@ class LtvMpc:
             windows[0] = OSQP_INFINITY
         else:
             previous = np.clip(previous_command, lower_input, upper_input)
-            elapsed = elapsed_since_previous or settings.step_time
+            elapsed = (
+                settings.step_time if elapsed_since_previous is None else elapsed_since_previous
+            )
             windows[0] = self._input_rate_limit * max(elapsed, 1e-3)
         first_window = windows[0]
 
@@ -393,7 +395,7 @@ class LtvMpc:
         status_text = info.status
         status = _ACCEPTED_STATUS.get(status_text)
         if status is None or solution is None or not np.isfinite(solution).all():
-            return self._fallback(previous, status_text, info, started)
+            return self._fallback(previous, first_window, status_text, info, started)
 
         errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)
         deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
@@ -444,14 +446,22 @@ class LtvMpc:
             return f"reference inputs must have shape ({n}, 2), got {reference_inputs.shape}"
         if not (np.isfinite(reference_states).all() and np.isfinite(reference_inputs).all()):
             return "reference contains NaN or Inf"
-        if previous_command is not None and not np.isfinite(previous_command).all():
-            return "previous command contains NaN or Inf"
+        if previous_command is not None and (
+            np.shape(previous_command) != (INPUT_SIZE,)
+            or not np.isfinite(previous_command).all()
+        ):
+            return f"previous command must be 2 finite numbers, got {previous_command!r}"
         return ""
 
     def _fallback(
-        self, previous: np.ndarray, solver_status: str, info: Any, started: float
+        self,
+        previous: np.ndarray,
+        first_window: np.ndarray,
+        solver_status: str,
+        info: Any,
+        started: float,
     ) -> MpcResult:
-        """Previous plan shifted by one step per failure, else a stop."""
+        """Previous plan shifted by one step per failure (within the rate limits), else a stop."""
         self._failures_in_a_row += 1
         message = f"OSQP returned '{solver_status}'"
         plan = self._last_plan
@@ -459,6 +469,7 @@ class LtvMpc:
             return self._stop(previous, MpcStatus.FALLBACK_STOP, message, started, solver_status)
         shifted = np.vstack((plan[self._failures_in_a_row :],
                              np.repeat(plan[-1:], self._failures_in_a_row, axis=0)))
+        shifted[0] = np.clip(shifted[0], previous - first_window, previous + first_window)
         return MpcResult(
             command=shifted[0].copy(),
             predicted_states=np.full((len(plan) + 1, STATE_SIZE), np.nan),
@@ -482,7 +493,11 @@ class LtvMpc:
         """Zero speed, steering held where it is (no jump of the wheels)."""
         settings = self.settings
         steering = 0.0
-        if previous_command is not None and np.isfinite(previous_command[1]):
+        if (
+            previous_command is not None
+            and np.shape(previous_command) == (INPUT_SIZE,)
+            and np.isfinite(previous_command[1])
+        ):
             steering = float(np.clip(previous_command[1], -settings.steering_limit,
                                      settings.steering_limit))
         command = np.array([0.0, steering])

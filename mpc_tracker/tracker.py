@@ -168,6 +168,7 @@ class MpcTracker:
         """Declare the input the vehicle applies now (rate limits start from it)."""
         self.previous_command = None if command is None else np.asarray(command, dtype=float)
         self._previous_time = None
+        self.mpc.reset()  # a plan from before (e.g. before a stop) must not be replayed
         self.estimator.reset(self.previous_command)
 
     def step(self, time: float, state: np.ndarray) -> TrackingStep:

@@ -135,10 +135,13 @@ def test_solver_failure_shifts_the_previous_plan_then_stops():
     # Real OSQP, starved of iterations on a changed problem: it reports failure.
     mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
     commands = []
+    applied = good.command
     for k in range(1, SETTINGS.horizon_steps + 1):
-        result = mpc.solve(state + 0.05 * k, ref.states, ref.inputs, good.command)
+        result = mpc.solve(state + 0.05 * k, ref.states, ref.inputs, applied,
+                           elapsed_since_previous=SETTINGS.step_time)
         assert "maximum iterations" in result.solver_status
         commands.append((result.status, result.command))
+        applied = result.command
     for k, (status, command) in enumerate(commands[:-1], start=1):
         assert status is MpcStatus.FALLBACK_SHIFTED
         np.testing.assert_allclose(command, good.predicted_inputs[k])
@@ -177,3 +180,26 @@ def test_public_osqp_calls_give_the_same_plan_as_the_extension_calls():
         result = public.solve(state, ref.states, ref.inputs, ref.inputs[0])
         assert result.status is expected.status
         np.testing.assert_allclose(result.predicted_inputs, expected.predicted_inputs, atol=1e-9)
+
+
+@pytest.mark.parametrize("previous", [np.array([0.5]), np.zeros(3), np.float64(0.3)])
+def test_malformed_previous_command_is_a_stop_not_an_exception(previous):
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    result = mpc.solve(ref.states[0], ref.states, ref.inputs, previous)
+    assert result.status is MpcStatus.INVALID_INPUT
+    assert result.command.tolist() == [0.0, 0.0]
+
+
+def test_fallback_plan_respects_the_rate_limits_from_the_last_command():
+    """A plan made before a stop must not jump the speed back when the solver fails."""
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    good = mpc.solve(state, ref.states, ref.inputs, ref.inputs[0])
+    assert good.command[0] > SETTINGS.acceleration_limit * 0.1 + 0.05  # more than one step allows
+    mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    stopped = np.array([0.0, good.command[1]])
+    result = mpc.solve(state + 0.05, ref.states, ref.inputs, stopped, elapsed_since_previous=0.1)
+    assert result.status is MpcStatus.FALLBACK_SHIFTED
+    assert result.command[0] <= SETTINGS.acceleration_limit * 0.1 + 1e-12

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -80,6 +81,7 @@ class ControllerRig:
         self.pose = np.array([0.0, 0.0, 0.0])
         self.frame = "map"
         self.age = 0.0  # s subtracted from the odometry stamp
+        self.frozen_stamp: int | None = None  # a sensor repeating one fix
         self.sent: list[tuple[int, int]] = []  # stamps of published odometry
         self._lock = threading.Lock()
         self.timer = node.create_timer(0.05, self._publish_odometry)
@@ -88,14 +90,18 @@ class ControllerRig:
         now = self.probe.node.get_clock().now()
         with self._lock:
             stamp = (now.nanoseconds - int(self.age * 1e9))
+            if self.frozen_stamp is not None:
+                stamp = self.frozen_stamp
             msg = odometry_message(self.pose, np.zeros(2), GEOMETRY,
                                    _stamp(stamp), self.frame)
             self.sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
         self.odom_publisher.publish(msg)
 
-    def set_odometry(self, pose=None, frame=None, age=None) -> int:
+    def set_odometry(self, pose=None, frame=None, age=None, frozen=False) -> int:
         """Change what is published from now on; returns the index of the next odometry."""
         with self._lock:
+            self.frozen_stamp = (self.probe.node.get_clock().now().nanoseconds
+                                 if frozen else None)
             if pose is not None:
                 self.pose = np.asarray(pose, dtype=float)
             if frame is not None:
@@ -213,6 +219,21 @@ def test_bad_odometry_stops_warns_and_recovers(rig):
         assert {v.key: v.value for v in status.values}["speed_mps"] == "0"
         rig.drive(f"after the bad odometry {bad}")
     rig.assert_alive()
+
+
+def test_a_frozen_sensor_repeating_one_fix_gets_a_stop_not_the_old_command(rig):
+    rig.drive("before the sensor freezes")
+    index = rig.set_odometry(pose=[0.0, 0.0, 0.0], frozen=True)
+    stop = rig.wait_command(index, moving=False, what="a stop once the repeated fix is stale")
+    rig.wait_status(DiagnosticStatus.WARN, "old (odom_timeout",
+                    "a WARN diagnostic about the old odometry")
+    seen = len(rig.commands)
+    time.sleep(1.5)  # the watchdog runs every second; the fix keeps coming at 20 Hz
+    later = list(rig.commands)[seen:]
+    assert later, "the controller stopped answering the repeated odometry"
+    assert all(c.twist.linear.x == 0.0 for c in later), "an old moving command was re-sent"
+    assert stop.header.stamp == later[-1].header.stamp
+    rig.drive("after the sensor recovers")
 
 
 BAD_PATHS = [

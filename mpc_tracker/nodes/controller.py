@@ -164,10 +164,15 @@ class Controller(Node):
         pose = msg.pose.pose.position
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
                pose.x, pose.y)
-        if self._answered is not None and self._answered[0] == key:
-            self.command_publisher.publish(self._answered[1])  # the same odometry, re-sent
-            return
         now_ns = self.get_clock().now().nanoseconds
+        if self._answered is not None and self._answered[0] == key and (
+            now_ns * 1e-9 - stamp_seconds(msg.header.stamp)
+            <= self.parameters.values["odom_timeout"]
+        ):
+            # The same odometry, re-sent (lockstep start): the same answer. A frozen sensor
+            # repeating an old fix falls through to the age check and gets a stop.
+            self.command_publisher.publish(self._answered[1])
+            return
         self._last_odometry_ns = now_ns
         self._take_parameter_changes()
         if self.path is None:
@@ -223,6 +228,8 @@ class Controller(Node):
         self, msg: Odometry | None, key: tuple | None, kind: str, level: str, reason: str
     ) -> None:
         command = np.array([0.0, self.command[1]])
+        if key is None:
+            self._answered = None  # no odometry behind this stop: never re-send the old reply
         self._send(command, msg, key)
         self.tracker.start_from(command)  # rate limits restart from standstill
         self._log(kind, level, reason)

@@ -23,7 +23,9 @@ from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.topics import ANTENNA_FRAME, QosSpec
 
 # Below this speed (m/s) a twist's yaw rate says nothing about the steering angle.
-STANDSTILL_SPEED = 1e-6
+STANDSTILL_SPEED = 1e-6  # m/s: below it a command's steering cannot be recovered from omega
+# m/s: below it a *measured* twist is noise; its steering is taken as 0, not atan(w L / v).
+MEASURED_STANDSTILL_SPEED = 0.05
 
 
 def qos_profile(spec: QosSpec, transient_local: bool | None = None) -> QoSProfile:
@@ -59,7 +61,8 @@ def quaternion_yaw(q: Quaternion) -> float:
     """Heading (rad) of a quaternion; NaN for a zero (unset) quaternion."""
     if q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0:
         return math.nan
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    # Scale-free form: also right for a quaternion that is not normalised.
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), q.w * q.w + q.x * q.x - q.y * q.y - q.z * q.z)
 
 
 # -- odometry --------------------------------------------------------------------------------
@@ -73,12 +76,12 @@ def odometry_motion(msg: Odometry, geometry: VehicleGeometry) -> np.ndarray:
     """The input [v, alpha] the vehicle applies, from the twist in the antenna frame.
 
     The antenna moves at ``(v - b w, a w)`` in vehicle axes with yaw rate ``w``, so
-    ``v = linear.x + b w`` and ``alpha = atan(w L / v)`` (0 at standstill).
+    ``v = linear.x + b w`` and ``alpha = atan(w L / v)`` (0 near standstill).
     """
     twist = msg.twist.twist
     yaw_rate = twist.angular.z
     speed = twist.linear.x + geometry.gps_offset_left * yaw_rate
-    if abs(speed) < STANDSTILL_SPEED:
+    if abs(speed) < MEASURED_STANDSTILL_SPEED:
         return np.array([speed, 0.0])
     return np.array([speed, math.atan(yaw_rate * geometry.wheelbase / speed)])
 

@@ -45,10 +45,13 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop_requested and not getattr(node, "done", False) and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-        if hasattr(node, "finish"):
-            node.finish()
+        try:
+            while not stop_requested and not getattr(node, "done", False) and rclpy.ok():
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            # Also when a callback raised: the final stop command still goes out.
+            if hasattr(node, "finish") and rclpy.ok():
+                node.finish()
         return 0
     finally:
         if node is not None:

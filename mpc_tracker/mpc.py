@@ -27,9 +27,7 @@ from mpc_tracker.model import (
     STATE_SIZE,
     VehicleGeometry,
     euler_linearization,
-    euler_step,
     rk4_linearization,
-    rk4_step,
     study_linearization,
     wrap_angle,
 )
@@ -133,18 +131,6 @@ class QuadraticProgram:
     constraint_matrix: sparse.csc_matrix
     lower: np.ndarray
     upper: np.ndarray
-
-
-def propagate(
-    state: np.ndarray, inputs: np.ndarray, settings: MpcSettings
-) -> np.ndarray:
-    """States ``(len(inputs)+1, 3)`` from applying ``inputs`` with the MPC's discretisation."""
-    step = rk4_step if settings.discretization == "rk4" else euler_step
-    states = np.empty((len(inputs) + 1, STATE_SIZE))
-    states[0] = state
-    for k, control in enumerate(inputs):
-        states[k + 1] = step(states[k], control, settings.geometry, settings.step_time)
-    return states
 
 
 class LtvMpc:

@@ -109,3 +109,20 @@ def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
         TIMEOUT, "the next step")
     assert stamp_seconds(after[0].header.stamp) == pytest.approx(seen + 0.1, abs=1e-9)
     assert after[0].twist.twist.linear.x == 1.0
+
+
+def test_runtime_parameter_changes_are_refused_not_silently_ignored(
+    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    process = start_simulator(ros_processes, ros_local_env, mode="realtime")
+    request = SetParameters.Request(parameters=[Parameter(
+        name="wheelbase",
+        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=3.0))])
+    result = ros_probe.call(SetParameters, "/simulator/set_parameters", request,
+                            timeout=TIMEOUT).results[0]
+    assert not result.successful
+    assert "read-only" in result.reason
+    assert process.poll() is None

@@ -28,7 +28,7 @@ from mpc_tracker.params import SCHEMA, ParameterError, ParamSpec
 _INT_LIMIT = 2**63 - 1
 
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+def descriptor(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
     """Descriptor of a schema entry: type, description, range or choices, read-only."""
     kind = spec.kind
     described = spec.description
@@ -44,7 +44,7 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
             list: ParameterType.PARAMETER_DOUBLE_ARRAY,
         }[kind],
         description=described,
-        read_only=spec.read_only,
+        read_only=spec.read_only or read_only,
     )
     if spec.choices:
         result.additional_constraints = f"one of: {', '.join(spec.choices)}"
@@ -70,11 +70,12 @@ def _plain(value: Any) -> Any:
 class NodeParameters:
     """The schema parameters of one node: current values and validated pending changes."""
 
-    def __init__(self, node: Node, node_name: str) -> None:
+    def __init__(self, node: Node, node_name: str, read_only: bool = False) -> None:
+        """Declare ``node_name``'s parameters; ``read_only`` for a node that reads them once."""
         self._node = node
         self.specs = {spec.name: spec for spec in SCHEMA if node_name in spec.nodes}
         for spec in self.specs.values():
-            node.declare_parameter(spec.name, spec.default, descriptor(spec))
+            node.declare_parameter(spec.name, spec.default, descriptor(spec, read_only))
         self.values: dict[str, Any] = {}
         for name, spec in self.specs.items():
             # Values from files and the command line: raises ParameterError with the reason.

@@ -60,7 +60,8 @@ class Simulator(Node):
 
     def __init__(self) -> None:
         super().__init__("simulator")
-        values = NodeParameters(self, "simulator").values
+        # Read once at start: declared read-only, so a runtime change is refused, not ignored.
+        values = NodeParameters(self, "simulator", read_only=True).values
         self.geometry = geometry_from(values)
         self.plant = Plant(
             self.geometry,

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
+from mpc_tracker.estimator import StateEstimator
 from mpc_tracker.model import VehicleGeometry
 from mpc_tracker.params import resolve
 from mpc_tracker.path_geometry import build_geometry, heading_along
 from mpc_tracker.reference import path_reference
 from mpc_tracker.speed_profile import speed_profile
-from mpc_tracker.tracker import StateEstimator
 
 
 def circle_points(angles, radius=10.0):

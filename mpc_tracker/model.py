@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,46 +103,56 @@ def euler_step(
 
 
 class _Rk4Stages:
-    """The four RK4 stages of one step, evaluated in one vectorised call.
+    """The four RK4 stages of one step, in complex numbers, evaluated in one vectorised pass.
 
-    The yaw rate ``w`` depends on the input only, so with the input held over the step,
-    stage ``i`` sees the heading ``phi + c_i dt w`` (offsets ``c = (0, 1/2, 1/2, 1)``) and the
-    slopes depend on nothing else of the state: the stage positions need not be formed.
-    Arrays carry the stage as their first axis.
+    With the antenna position as ``x + i y``, its velocity is ``(v + w k) e^(i phi)``: the
+    yaw rate ``w = v tan(alpha) / L`` swings the antenna offset, ``k = -b + i a`` (the offset
+    ``a + i b`` turned by 90 degrees). ``w`` depends on the input only, so with the input held
+    over the step stage ``i`` sees the heading ``phi + c_i dt w`` (offsets ``c = (0, 1/2,
+    1/2, 1)``) and nothing else of the state: the whole step needs only the weighted sums
+    ``S = sum_i m_i e^(i phi_i)`` and ``T = sum_i m_i c_i e^(i phi_i)`` (RK4 weights
+    ``m = (1, 2, 2, 1)``). Few numpy calls on the horizon's arrays: this is the MPC's hot path.
     """
 
     def __init__(
-        self,
-        state: np.ndarray,
-        control: np.ndarray,
-        geometry: VehicleGeometry,
+        self, state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
         step_time: float,
-        with_jacobians: bool,
     ) -> None:
         state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
-        shape = np.broadcast_shapes(state.shape[:-1], control.shape[:-1])
-        self.count = len(RK4_STAGE_OFFSETS)
-        self.time = step_time * RK4_STAGE_OFFSETS.reshape((self.count,) + (1,) * len(shape))
-        stage_states = np.empty((self.count,) + shape + (STATE_SIZE,))
-        stage_states[...] = state  # positions as at the start: they do not enter the slopes
-        stage_states[..., 2] += self.time * heading_rate(control, geometry)
-        self.slopes, self.jac_state, self.jac_input = dynamics_and_jacobians(
-            stage_states, control, geometry, with_jacobians
-        )
-        self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS  # dt/6 (1, 2, 2, 1)
+        self.speed, self.steering = control[..., 0], control[..., 1]
+        self.tan_steering = np.tan(self.steering)
+        self.yaw_rate = self.speed * self.tan_steering / geometry.wheelbase
+        batch_axes = max(state.ndim - 1, self.yaw_rate.ndim)
+        stage_times = step_time * RK4_STAGE_OFFSETS.reshape((4,) + (1,) * batch_axes)
+        stage_heading = state[..., 2] + stage_times * self.yaw_rate
+        self.shape = stage_heading.shape[1:]  # of states and inputs broadcast together
+        units = np.exp(1j * stage_heading).reshape(4, -1)
+        sums = (RK4_STAGE_SUMS @ units).reshape((2,) + self.shape)
+        self.unit_sum = (step_time / 6.0) * sums[0]  # dt/6 S
+        self.offset = complex(-geometry.gps_offset_left, geometry.gps_offset_forward)  # k
+        self.velocity_gain = self.speed + self.yaw_rate * self.offset  # v + w k
+        self.displacement = self.velocity_gain * self.unit_sum  # the step's x + i y change
+        self.timed_sum = (step_time**2 / 6.0) * sums[1]  # dt^2/6 T
 
-    def weighted_sum(self, values: np.ndarray) -> np.ndarray:
-        """``dt/6 sum_i m_i values_i`` over the stage axis."""
-        return (self.weights @ values.reshape(self.count, -1)).reshape(values.shape[1:])
+    def next_states(self, state: np.ndarray, step_time: float) -> np.ndarray:
+        """The state one step on."""
+        moved = np.empty(self.shape + (STATE_SIZE,))
+        moved[..., 0] = self.displacement.real
+        moved[..., 1] = self.displacement.imag
+        moved[..., 2] = step_time * self.yaw_rate
+        moved += state
+        return moved
+
+
+# Rows give S and T of _Rk4Stages from the four stages' e^(i phi_i).
+RK4_STAGE_SUMS = np.stack((RK4_STAGE_WEIGHTS, RK4_STAGE_WEIGHTS * RK4_STAGE_OFFSETS))
 
 
 def rk4_step(
     state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
 ) -> np.ndarray:
     """One classical Runge-Kutta step with the input held constant."""
-    state = np.asarray(state, dtype=float)
-    stages = _Rk4Stages(state, control, geometry, step_time, with_jacobians=False)
-    return state + stages.weighted_sum(stages.slopes)
+    return _Rk4Stages(state, control, geometry, step_time).next_states(state, step_time)
 
 
 def euler_linearization(
@@ -154,31 +165,62 @@ def euler_linearization(
     return state + step_time * derivative, jac_state, step_time * jac_input
 
 
+class Rk4Linearization(NamedTuple):
+    """The RK4 map around ``(x, u)``: its value and the Jacobian entries that vary.
+
+    ``A = dF/dx`` is the identity but for the position rows of its heading column: the
+    heading moves the position, nothing moves the heading but the input.
+    """
+
+    next_states: np.ndarray  # (..., 3)
+    heading_column: np.ndarray  # (..., 2): A[..., :2, 2]
+    input_matrix: np.ndarray  # (..., 3, 2): B = dF/du
+
+    def state_matrix(self) -> np.ndarray:
+        """The full ``A`` (..., 3, 3)."""
+        a_matrix = np.zeros(self.heading_column.shape[:-1] + (STATE_SIZE, STATE_SIZE))
+        a_matrix[..., :, :] = np.eye(STATE_SIZE)
+        a_matrix[..., :2, 2] = self.heading_column
+        return a_matrix
+
+
+def rk4_linearization_entries(
+    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
+) -> Rk4Linearization:
+    """Next state and the varying entries of ``(A, B)`` of the RK4 map (see _Rk4Stages).
+
+    The chain rule through the stages, in the complex form: the heading row of ``B`` is
+    ``dt dw/du`` and the position rows follow from ``D = (v + w k) dt/6 S``.
+    """
+    stages = _Rk4Stages(state, control, geometry, step_time)
+    wheelbase = geometry.wheelbase
+    yaw_per_speed = stages.tan_steering / wheelbase  # dw/dv (1/m)
+    yaw_per_steering = stages.speed / (wheelbase * np.cos(stages.steering) ** 2)  # dw/dalpha
+    # The yaw rate moves the position twice: it swings the offset (k dt/6 S) and turns every
+    # later stage (i (v + w k) dt^2/6 T). The speed also moves it directly (dt/6 S).
+    by_yaw = stages.offset * stages.unit_sum + 1j * stages.velocity_gain * stages.timed_sum
+    by_speed = stages.unit_sum + yaw_per_speed * by_yaw
+    by_steering = yaw_per_steering * by_yaw
+    input_matrix = np.empty(stages.shape + (STATE_SIZE, INPUT_SIZE))
+    input_matrix[..., 0, 0] = by_speed.real
+    input_matrix[..., 1, 0] = by_speed.imag
+    input_matrix[..., 0, 1] = by_steering.real
+    input_matrix[..., 1, 1] = by_steering.imag
+    input_matrix[..., 2, 0] = step_time * yaw_per_speed
+    input_matrix[..., 2, 1] = step_time * yaw_per_steering
+    # The heading turns the step's displacement D: d(x + i y)/dphi = i D.
+    heading_column = np.empty(stages.shape + (2,))
+    heading_column[..., 0] = -stages.displacement.imag
+    heading_column[..., 1] = stages.displacement.real
+    return Rk4Linearization(stages.next_states(state, step_time), heading_column, input_matrix)
+
+
 def rk4_linearization(
     state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Next state and discrete ``(A, B)`` of the RK4 map, by the chain rule through its stages.
-
-    The model keeps the chain rule short: only the heading enters the slopes, and stage ``i``
-    sees the heading ``phi + c_i dt w`` (see :class:`_Rk4Stages`). With ``J_i = df/dx`` at
-    stage ``i`` (non-zero only in column 2, rows 0 and 1) and ``g = dw/du`` (the last row of
-    ``df/du``, the same at every stage):
-
-        A = I + dt/6 sum_i m_i J_i
-        B = dt/6 sum_i m_i (df/du_i + c_i dt J_i[:, 2] g)
-
-    with RK4 weights ``m = (1, 2, 2, 1)`` and stage offsets ``c = (0, 1/2, 1/2, 1)``.
-    """
-    state = np.asarray(state, dtype=float)
-    stages = _Rk4Stages(state, control, geometry, step_time, with_jacobians=True)
-    jac_state, jac_input = stages.jac_state, stages.jac_input
-    # The stage heading moves with the input through c_i dt w: the chain-rule term of B.
-    jac_input += stages.time[..., None, None] * jac_state[..., :, 2:] * jac_input[..., 2:, :]
-    return (
-        state + stages.weighted_sum(stages.slopes),
-        np.eye(STATE_SIZE) + stages.weighted_sum(jac_state),
-        stages.weighted_sum(jac_input),
-    )
+    """Next state and discrete ``(A, B)`` of the RK4 map (see rk4_linearization_entries)."""
+    linearization = rk4_linearization_entries(state, control, geometry, step_time)
+    return linearization.next_states, linearization.state_matrix(), linearization.input_matrix
 
 
 def study_linearization(

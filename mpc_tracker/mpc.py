@@ -27,9 +27,8 @@ from mpc_tracker.model import (
     STATE_SIZE,
     VehicleGeometry,
     euler_linearization,
-    rk4_linearization,
+    rk4_linearization_entries,
     study_linearization,
-    wrap_angle,
 )
 
 # OSQP treats bounds at or beyond this as infinite.
@@ -133,6 +132,12 @@ class QuadraticProgram:
     upper: np.ndarray
 
 
+def _clip(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """``np.clip`` (a new array) without its Python wrapper, which costs 1-2 us a call here."""
+    clipped = np.maximum(values, lower)
+    return np.minimum(clipped, upper, out=clipped)
+
+
 class LtvMpc:
     """The tracking controller: state and reference horizon in, command out."""
 
@@ -223,15 +228,19 @@ class LtvMpc:
         row_count = rate_row0 + INPUT_SIZE * n
 
         all_rows, all_cols = np.concatenate(rows), np.concatenate(cols)
-        self._entry_values = np.concatenate(values)
         entry_ids = np.arange(1, all_rows.size + 1, dtype=float)
         pattern = sparse.coo_matrix(
             (entry_ids, (all_rows, all_cols)), shape=(row_count, self._variable_count)
         ).tocsc()
-        # pattern.data[p] names the coo entry stored at CSC position p.
-        self._csc_order = pattern.data.astype(np.int64) - 1
-        pattern.data = self._entry_values[self._csc_order]
+        # pattern.data[p] names the entry (in the order added) stored at CSC position p.
+        csc_order = pattern.data.astype(np.int64) - 1
+        pattern.data = np.concatenate(values)[csc_order]
         self._constraint_matrix = pattern
+        # Where each rewritten entry sits in the CSC numbers OSQP is given.
+        csc_position = np.empty_like(csc_order)
+        csc_position[csc_order] = np.arange(csc_order.size)
+        self._heading_column_positions = csc_position[: 2 * n]
+        self._input_matrix_positions = csc_position[2 * n : self._dynamic_entry_count]
         self._bound_rows = slice(bound_row0, rate_row0)
         self._rate_rows = slice(rate_row0, row_count)
         self._lower = np.zeros(row_count)
@@ -240,10 +249,10 @@ class LtvMpc:
         settings = self.settings
         sample_state = np.array([0.0, 0.0, math.pi / 4.0])
         sample_input = np.array([settings.speed_limit / 2.0, settings.steering_limit / 2.0])
-        _, a_matrix, b_matrix = self._linearize(
+        _, heading_column, input_matrix = self._linearize(
             np.tile(sample_state, (n + 1, 1)), np.tile(sample_input, (n, 1))
         )
-        self._write_dynamics(a_matrix, b_matrix)
+        self._write_dynamics(heading_column, input_matrix)
 
     def _build_cost(self) -> None:
         """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
@@ -271,27 +280,33 @@ class LtvMpc:
     def _linearize(
         self, states: np.ndarray, inputs: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Model residual ``F(x_r,k, u_r,k) - x_r,k+1`` and ``(A_k, B_k)`` along the reference.
+        """Model residual ``F(x_r,k, u_r,k) - x_r,k+1`` and the varying entries of ``A_k, B_k``.
 
-        The residual keeps the prediction exact along a reference that is not itself a
-        trajectory of the discrete model. The study's formulation has no such term.
+        Those are ``A_k[:2, 2]`` (N, 2) and ``B_k`` (N, 3, 2); the rest of ``A_k`` is the
+        identity in every model here. The residual keeps the prediction exact along a
+        reference that is not itself a trajectory of the discrete model. The study's
+        formulation has no such term.
         """
         settings = self.settings
         if settings.model == "study":
             a_matrix, b_matrix = study_linearization(states[:-1], inputs, settings.step_time)
-            return np.zeros((len(inputs), STATE_SIZE)), a_matrix, b_matrix
-        linearize = rk4_linearization if settings.discretization == "rk4" else euler_linearization
-        next_states, a_matrix, b_matrix = linearize(
-            states[:-1], inputs, settings.geometry, settings.step_time
-        )
-        return next_states - states[1:], a_matrix, b_matrix
+            return np.zeros((len(inputs), STATE_SIZE)), a_matrix[:, :2, 2], b_matrix
+        if settings.discretization == "rk4":
+            next_states, heading_column, b_matrix = rk4_linearization_entries(
+                states[:-1], inputs, settings.geometry, settings.step_time
+            )
+        else:
+            next_states, a_matrix, b_matrix = euler_linearization(
+                states[:-1], inputs, settings.geometry, settings.step_time
+            )
+            heading_column = a_matrix[:, :2, 2]
+        return next_states - states[1:], heading_column, b_matrix
 
-    def _write_dynamics(self, a_matrix: np.ndarray, b_matrix: np.ndarray) -> None:
-        """Write ``(A_k, B_k)`` into the constraint matrix's numbers (its CSC data, in place)."""
-        n = self.settings.horizon_steps
-        self._entry_values[: 2 * n] = a_matrix[:, :2, 2].ravel()
-        self._entry_values[2 * n : self._dynamic_entry_count] = b_matrix.ravel()
-        np.take(self._entry_values, self._csc_order, out=self._constraint_matrix.data)
+    def _write_dynamics(self, heading_column: np.ndarray, input_matrix: np.ndarray) -> None:
+        """Write ``A_k[:2, 2]`` and ``B_k`` into the constraint matrix's CSC numbers, in place."""
+        data = self._constraint_matrix.data
+        data[self._heading_column_positions] = heading_column.ravel()
+        data[self._input_matrix_positions] = input_matrix.ravel()
 
     def current_qp(self) -> QuadraticProgram:
         """A copy of the QP last given to OSQP (before the first step: the one it was set up with).
@@ -335,28 +350,29 @@ class LtvMpc:
         if problem:
             return self._stop(previous_command, MpcStatus.INVALID_INPUT, problem, started)
 
-        ref_states = reference_states.copy()
+        ref_states = reference_states
         headings = ref_states[:, 2]
         if np.abs(headings[1:] - headings[:-1]).max() >= math.pi:  # else unwrap is a no-op
+            ref_states = reference_states.copy()
             ref_states[:, 2] = np.unwrap(headings)
         lower_input, upper_input = self._input_lower, self._input_upper
         windows = self._rate_windows  # rows 1.. are one step's worth of the rate limits
         if previous_command is None:
-            previous = reference_inputs[0].clip(lower_input, upper_input)
+            previous = _clip(reference_inputs[0], lower_input, upper_input)
             windows[0] = OSQP_INFINITY
         else:
-            previous = np.clip(previous_command, lower_input, upper_input)
+            previous = _clip(previous_command, lower_input, upper_input)
             elapsed = (
                 settings.step_time if elapsed_since_previous is None else elapsed_since_previous
             )
             windows[0] = self._input_rate_limit * max(elapsed, 1e-3)
         first_window = windows[0]
 
-        residual, a_matrix, b_matrix = self._linearize(ref_states, reference_inputs)
-        self._write_dynamics(a_matrix, b_matrix)
+        residual, heading_column, input_matrix = self._linearize(ref_states, reference_inputs)
+        self._write_dynamics(heading_column, input_matrix)
         lower, upper = self._lower, self._upper
         initial_error = state - ref_states[0]
-        initial_error[2] = wrap_angle(initial_error[2])
+        initial_error[2] = (initial_error[2] + math.pi) % (2.0 * math.pi) - math.pi  # wrap
         lower[:STATE_SIZE] = upper[:STATE_SIZE] = initial_error
         lower[STATE_SIZE : self._state_count] = upper[STATE_SIZE : self._state_count] = (
             -residual.ravel()
@@ -385,9 +401,9 @@ class LtvMpc:
 
         errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)
         deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
-        plan = np.clip(reference_inputs + deviations, lower_input, upper_input)
+        plan = _clip(reference_inputs + deviations, lower_input, upper_input)
         if previous_command is not None:
-            plan[0] = np.clip(plan[0], previous - first_window, previous + first_window)
+            plan[0] = _clip(plan[0], previous - first_window, previous + first_window)
         self._last_plan = plan
         self._failures_in_a_row = 0
         predicted = ref_states + errors  # headings continuous along the reference's branch
@@ -424,6 +440,21 @@ class LtvMpc:
         previous_command: np.ndarray | None,
     ) -> str:
         n = self.settings.horizon_steps
+        shapes_fit = (
+            state.shape == (STATE_SIZE,)
+            and reference_states.shape == (n + 1, STATE_SIZE)
+            and reference_inputs.shape == (n, INPUT_SIZE)
+            and (previous_command is None or np.shape(previous_command) == (INPUT_SIZE,))
+        )
+        if shapes_fit:
+            # A sum is finite only if every term is: one check for all the numbers. (Huge
+            # finite numbers that overflow it go on to the checks below, which pass them.)
+            add = np.add.reduce  # ndarray.sum without its Python wrapper
+            total = float(add(state) + add(reference_states, None) + add(reference_inputs, None))
+            if previous_command is not None:
+                total += float(previous_command[0]) + float(previous_command[1])
+            if math.isfinite(total):
+                return ""
         if state.shape != (STATE_SIZE,) or not np.isfinite(state).all():
             return f"state must be 3 finite numbers, got {state!r}"
         if reference_states.shape != (n + 1, STATE_SIZE):

@@ -64,6 +64,27 @@ def test_exact_jacobians_match_finite_differences_at_large_headings(geometry):
 
 
 @pytest.mark.parametrize("geometry", GEOMETRIES)
+def test_rk4_step_is_the_textbook_runge_kutta_step_of_the_dynamics(geometry):
+    """rk4_step takes a shortcut (complex stage sums); it must equal the four stages."""
+    states, inputs = random_points(8, seed=4)
+    dt = 0.1
+    k1 = dynamics(states, inputs, geometry)
+    k2 = dynamics(states + dt / 2 * k1, inputs, geometry)
+    k3 = dynamics(states + dt / 2 * k2, inputs, geometry)
+    k4 = dynamics(states + dt * k3, inputs, geometry)
+    textbook = states + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(rk4_step(states, inputs, geometry, dt), textbook, atol=1e-12)
+    # One input for many states, one state for many inputs: the same as one by one.
+    together = rk4_step(states, inputs[0], geometry, dt)
+    one_by_one = [rk4_step(state, inputs[0], geometry, dt) for state in states]
+    np.testing.assert_allclose(together, one_by_one, atol=1e-12)
+    _, a_many, b_many = rk4_linearization(states[0], inputs, geometry, dt)
+    _, a_one, b_one = rk4_linearization(states[0], inputs[3], geometry, dt)
+    np.testing.assert_allclose(a_many[3], a_one, atol=1e-15)
+    np.testing.assert_allclose(b_many[3], b_one, atol=1e-15)
+
+
+@pytest.mark.parametrize("geometry", GEOMETRIES)
 def test_rk4_linearization_is_the_derivative_of_the_rk4_step(geometry):
     states, inputs = random_points(10, seed=2)
     dt = 0.1

@@ -138,56 +138,90 @@ def secant_inputs(
     ``F(x_r,k, u_r,k) - x_r,k+1`` is only the (second-order) misalignment of the chord.
     Where the reference does not move the steering is ``fallback_steering`` (N,).
     """
-    a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
-    phi = states[:, 2]
-    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-    rear_x = states[:, 0] - a * cos_phi + b * sin_phi
-    rear_y = states[:, 1] - a * sin_phi - b * cos_phi
-    # Differences by slicing: np.diff's own overhead is most of its cost at this size.
-    chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
-    turn = phi[1:] - phi[:-1]
-    half = 0.5 * turn
-    mid = phi[:-1] + half
-    chord = np.hypot(chord_x, chord_y)
-    ratio = np.ones(len(half))
-    curved = np.abs(half) > 1e-9
-    ratio[curved] = half[curved] / np.sin(half[curved])
-    arc = chord * ratio
-    forward = chord_x * np.cos(mid) + chord_y * np.sin(mid) >= 0.0
-    speed = np.where(forward, arc / step_time, 0.0)
-    moving = arc > 1e-9
-    steering = np.asarray(fallback_steering, dtype=float).copy()
-    steering[moving] = np.arctan(wheelbase * turn[moving] / arc[moving])
+    speed, steering = _secant_speed_steering(
+        states[:, 0], states[:, 1], states[:, 2], step_time, geometry, fallback_steering)
     inputs = np.empty((len(speed), 2))
     inputs[:, 0], inputs[:, 1] = speed, steering
     return inputs
 
 
-def _unit_tangents(tangent: np.ndarray) -> np.ndarray:
-    """Unit vectors ``(M, 2)`` of tangent angles ``(M,)`` (rad)."""
-    return np.stack((np.cos(tangent), np.sin(tangent)), axis=1)
+def _secant_speed_steering(
+    x: np.ndarray,
+    y: np.ndarray,
+    phi: np.ndarray,
+    step_time: float,
+    geometry: VehicleGeometry,
+    fallback_steering: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`secant_inputs` of states given as columns: speeds (N,) and steering (N,).
 
-
-def _hermite(s: np.ndarray, knots: np.ndarray, xy: np.ndarray, slope: np.ndarray
-             ) -> np.ndarray:
-    """Positions ``(len(s), 2)`` between samples by cubic Hermite interpolation.
-
-    Uses the samples' unit tangents ``slope`` (M, 2) (:func:`_unit_tangents`), so a curve
-    is not cut by chords (a 0.1 m spacing on a 10 m radius would otherwise be off by 0.1 mm).
+    Called every control step on ~10 rows, where each numpy call costs more than its
+    arithmetic: one-dimensional columns, masked ufuncs (``where=``) instead of boolean-index
+    copies, and differences by slicing (np.diff's own overhead is most of its cost here).
     """
-    # np.minimum/np.maximum rather than np.clip: the same numbers, without its overhead.
-    index = np.searchsorted(knots, s, side="right") - 1
-    np.minimum(np.maximum(index, 0, out=index), len(knots) - 2, out=index)
-    width = knots[index + 1] - knots[index]
-    u = (s - knots[index]) / width
-    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
-    u = u[:, None]
-    u2, u3 = u * u, u * u * u
-    start, end = xy[index], xy[index + 1]
-    start_slope, end_slope = slope[index], slope[index + 1]
-    w = width[:, None]
-    return ((2 * u3 - 3 * u2 + 1) * start + (u3 - 2 * u2 + u) * w * start_slope
-            + (-2 * u3 + 3 * u2) * end + (u3 - u2) * w * end_slope)
+    a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
+    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    rear_x = x - a * cos_phi + b * sin_phi
+    rear_y = y - a * sin_phi - b * cos_phi
+    chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
+    turn = phi[1:] - phi[:-1]
+    half = 0.5 * turn
+    mid = phi[:-1] + half
+    # arc / chord = half / sin(half); 1 on a straight.
+    ratio = np.divide(half, np.sin(half), out=np.ones(len(half)), where=np.abs(half) > 1e-9)
+    arc = np.hypot(chord_x, chord_y) * ratio
+    forward = chord_x * np.cos(mid) + chord_y * np.sin(mid) >= 0.0
+    speed = np.where(forward, arc / step_time, 0.0)
+    moving = arc > 1e-9
+    steering = np.array(fallback_steering, dtype=float)  # a copy: the fallback is kept
+    curvature = np.divide(wheelbase * turn, arc, out=np.zeros(len(arc)), where=moving)
+    np.arctan(curvature, out=steering, where=moving)
+    return speed, steering
+
+
+class _PathPieces:
+    """A path's samples as one polynomial per segment: a lookup is a search and Horner's rule.
+
+    Between samples ``i`` and ``i + 1`` (``u`` from 0 to 1 across the segment) the position
+    is the cubic Hermite curve through the samples with their unit tangents, so a curve is
+    not cut by chords (a 0.1 m spacing on a 10 m radius would otherwise be off by 0.1 mm);
+    heading and steady steering are linear. The coefficients are fitted once per path, so
+    a horizon's lookup costs a handful of numpy calls whatever its length.
+    """
+
+    ROWS = ("x", "y", "heading", "steering")  # what a lookup returns, in this order
+
+    def __init__(self, path: PathGeometry, heading: np.ndarray, steering: np.ndarray) -> None:
+        width = np.diff(path.s)
+        start, rise = path.xy[:-1].T, (path.xy[1:] - path.xy[:-1]).T
+        unit_tangent = np.stack((np.cos(path.tangent), np.sin(path.tangent)))
+        start_slope = width * unit_tangent[:, :-1]  # d(xy)/du at u = 0, (2, M-1)
+        end_slope = width * unit_tangent[:, 1:]  # and at u = 1
+        # coefficients[p, row, i] multiplies u**p on segment i: the Hermite basis by powers
+        # of u. Segments last, so a lookup gathers contiguous rows.
+        coefficients = np.zeros((4, len(self.ROWS), len(width)))
+        coefficients[0, :2] = start
+        coefficients[1, :2] = start_slope
+        coefficients[2, :2] = 3.0 * rise - 2.0 * start_slope - end_slope
+        coefficients[3, :2] = -2.0 * rise + start_slope + end_slope
+        for row, values in ((2, heading), (3, steering)):
+            coefficients[0, row] = values[:-1]
+            coefficients[1, row] = values[1:] - values[:-1]
+        self.coefficients = coefficients  # (4, 4, M-1) [power of u, row, segment]
+        # Searching the interior knots gives the segment index already clamped to [0, M-2].
+        self._interior_knots = path.s[1:-1]
+        self._segment_start, self._segment_width = path.s[:-1], width
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        """Values ``(4, len(s))`` (:attr:`ROWS`) at arc lengths ``s`` (m) in [0, length].
+
+        The search finds the segment that contains each ``s``, so ``u`` is in [0, 1] (to a
+        rounding error) and needs no clipping.
+        """
+        segment = self._interior_knots.searchsorted(s, "right")
+        u = (s - self._segment_start.take(segment)) / self._segment_width.take(segment)
+        c0, c1, c2, c3 = self.coefficients.take(segment, axis=2)
+        return c0 + u * (c1 + u * (c2 + u * c3))
 
 
 def _stopped(state: np.ndarray, steps: int, **info: Any) -> ReferenceHorizon:
@@ -231,12 +265,6 @@ class _PathBase:
             path = PathGeometry(path.s[: index + 1], path.xy[: index + 1],
                                 path.tangent[: index + 1], path.curvature[: index + 1], False)
         self.path = path
-        # Per-path arrays every horizon needs: unit tangents, the segments' vectors.
-        self._slope = _unit_tangents(path.tangent)
-        self._segment_start = path.xy[:-1]
-        self._segment = np.diff(path.xy, axis=0)
-        self._segment_length_sq = np.maximum(
-            np.einsum("ij,ij->i", self._segment, self._segment), 1e-18)
         self.heading = heading_along(path, settings.geometry)
         steering = self.heading.steering
         infeasible = ~np.isfinite(steering) | (np.abs(steering) > settings.steering_limit)
@@ -249,6 +277,11 @@ class _PathBase:
         limit = settings.steering_limit
         self._steering = np.clip(np.nan_to_num(steering, nan=0.0), -limit, limit)
         self.notes = tuple(notes)
+        # Per-path constants every horizon needs, computed once.
+        self._pieces = _PathPieces(path, self.heading.heading, self._steering)
+        self._length = path.length
+        # Heading gained per lap of a closed path (a lap's samples are unrolled onto the next).
+        self._lap_turn = float(self.heading.heading[-1] - self.heading.heading[0])
         self._dense_xy: np.ndarray | None = None
 
     @property
@@ -256,31 +289,37 @@ class _PathBase:
         """Whether the path loops."""
         return self.path.closed
 
+    def _rows(self, s: np.ndarray) -> np.ndarray:
+        """Rows x, y, heading, steady steering ``(4, len(s))`` at arc lengths ``s``.
+
+        Arc lengths of closed paths run on over laps: the heading gains a lap's turn per lap.
+        """
+        length = self._length
+        if self.path.closed:
+            laps = np.floor(s / length)
+            rows = self._pieces(s - laps * length)
+            rows[2] += laps * self._lap_turn
+            return rows
+        return self._pieces(np.minimum(np.maximum(s, 0.0), length))
+
     def _sample(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States ``(len(s), 3)`` and steady steering at arc lengths ``s`` (laps unrolled)."""
-        path, length = self.path, self.path.length
-        if path.closed:
-            laps = np.floor(s / length)
-            local = s - laps * length
-            turn = self.heading.heading[-1] - self.heading.heading[0]
-        else:
-            laps = np.zeros_like(s)
-            local = np.clip(s, 0.0, length)
-            turn = 0.0
-        states = np.empty((len(s), 3))
-        states[:, :2] = _hermite(local, path.s, path.xy, self._slope)
-        states[:, 2] = np.interp(local, path.s, self.heading.heading) + laps * turn
-        return states, np.interp(local, path.s, self._steering)
+        rows = self._rows(s)
+        return np.ascontiguousarray(rows[:3].T), rows[3]
 
     def _horizon_at(self, s: np.ndarray, step_time: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference states at arc lengths ``s`` (N+1,) and the inputs between them."""
-        states, steering = self._sample(s)
-        inputs = secant_inputs(states, step_time, self.settings.geometry, steering[:-1])
-        settings = self.settings
-        speed, steering = inputs[:, 0], inputs[:, 1]
-        np.minimum(np.maximum(speed, 0.0, out=speed), settings.speed_limit, out=speed)
-        np.minimum(np.maximum(steering, -settings.steering_limit, out=steering),
-                   settings.steering_limit, out=steering)
+        x, y, phi, steady_steering = self._rows(s)
+        speed, steering = _secant_speed_steering(x, y, phi, step_time, self.settings.geometry,
+                                                 steady_steering[:-1])
+        limit = self.settings.steering_limit
+        inputs = np.empty((len(speed), 2))
+        inputs[:, 0] = np.minimum(np.maximum(speed, 0.0, out=speed), self.settings.speed_limit,
+                                  out=speed)
+        inputs[:, 1] = np.minimum(np.maximum(steering, -limit, out=steering), limit,
+                                  out=steering)
+        states = np.empty((len(s), 3))
+        states[:, 0], states[:, 1], states[:, 2] = x, y, phi
         return states, inputs
 
     def horizon(
@@ -307,9 +346,8 @@ class _PathBase:
         if self._dense_xy is None:
             path = self.path
             s = np.linspace(0.0, path.length, 4 * (len(path.s) - 1) + 1)
-            self._dense_xy = _hermite(s, path.s, path.xy, self._slope)
+            self._dense_xy = np.ascontiguousarray(self._pieces(s)[:2].T)
         return distance_to_polyline(self._dense_xy, points)
-
 
 
 class PathReference(_PathBase):
@@ -358,9 +396,22 @@ class PathReference(_PathBase):
             settings.path_deceleration_limit,
             closed=path.closed,
         )
+        # Python floats: _speed_at runs twice per horizon step, where numpy scalars are slow.
         self._speeds = self.speed.tolist()
-        self._length, self._closed = path.length, path.closed
-        self._spacing = self._length / (len(path.s) - 1)
+        self._speed_rises = np.diff(self.speed).tolist()  # from each sample to the next
+        self._closed = path.closed
+        self._segment_count = len(path.s) - 1
+        self._spacing = self._length / self._segment_count
+        # The nearest-point search's segments: start, vector and squared length.
+        self._segment_start = path.xy[:-1]
+        self._segment = np.diff(path.xy, axis=0)
+        self._segment_length_sq = np.maximum(
+            np.einsum("ij,ij->i", self._segment, self._segment), 1e-18)
+        # The same as rows [start x, start y, vector x, vector y, squared length], so a window
+        # of segments is one slice; a closed path's table holds two laps, so a window across
+        # the start of the loop is a slice too.
+        table = np.vstack((self._segment_start.T, self._segment.T, self._segment_length_sq))
+        self._search_table = np.hstack((table, table)) if path.closed else table
         self.reset()
 
     def reset(self) -> None:
@@ -376,42 +427,47 @@ class PathReference(_PathBase):
 
     def _speed_at(self, s: float) -> float:
         """Profile speed (m/s) at arc length ``s``; samples are uniform, so no search."""
-        length, speeds = self._length, self._speeds
+        length = self._length
         local = s % length if self._closed else min(max(s, 0.0), length)
         position = local / self._spacing
-        index = min(int(position), len(speeds) - 2)
-        fraction = position - index
-        return speeds[index] + fraction * (speeds[index + 1] - speeds[index])
+        index = min(int(position), self._segment_count - 1)
+        return self._speeds[index] + (position - index) * self._speed_rises[index]
 
     def _search(self, point: np.ndarray, heading: float, low: float, high: float
                 ) -> tuple[float, float]:
-        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance)."""
-        path = self.path
-        segments = len(path.s) - 1
-        step = path.length / segments
+        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance).
+
+        The window holds a few dozen segments: per-coordinate arithmetic on slices of the
+        search table, squared distances compared, the square root taken of the best only.
+        """
+        x, y = float(point[0]), float(point[1])
+        segments, step = self._segment_count, self._spacing
         first = int(math.floor(low / step))
         last = int(math.ceil(high / step))
-        if not path.closed:
+        if not self._closed:
             first, last = max(first, 0), min(max(last, first + 1), segments)
-            window = slice(first, last)
+            window = self._search_table[:, first:last]
         else:
-            window = np.arange(first, last) % segments  # segments of the laps unrolled
-        # The nearest foot on the window's segments (path_geometry.project, with the
-        # segment vectors cached per path).
-        start, direction = self._segment_start[window], self._segment[window]
-        fraction = np.einsum("ij,ij->i", point - start, direction)
-        fraction /= self._segment_length_sq[window]
+            begin = first % segments  # unrolled segment k is segment k % segments
+            end = begin + last - first
+            if end <= 2 * segments:
+                window = self._search_table[:, begin:end]
+            else:  # a window longer than a lap (a long pause between calls)
+                window = self._search_table[:, np.arange(first, last) % segments]
+        start_x, start_y, vector_x, vector_y, length_sq = window
+        to_x, to_y = x - start_x, y - start_y
+        fraction = (to_x * vector_x + to_y * vector_y) / length_sq
         np.minimum(np.maximum(fraction, 0.0, out=fraction), 1.0, out=fraction)
-        foot = start + fraction[:, None] * direction
-        distance = np.hypot(*(point - foot).T)
-        best = int(np.argmin(distance))
-        if not path.closed:
+        off_x, off_y = to_x - fraction * vector_x, to_y - fraction * vector_y
+        distance_sq = off_x * off_x + off_y * off_y
+        best = int(distance_sq.argmin())
+        if not self._closed:
             segment = first + best
-            arc_start, arc_end = path.s[segment], path.s[segment + 1]
+            arc_start, arc_end = self.path.s[segment], self.path.s[segment + 1]
         else:
             arc_start, arc_end = first * step + step * best, first * step + step * (best + 1)
         arc = arc_start + fraction[best] * (arc_end - arc_start)
-        return float(arc), float(distance[best])
+        return float(arc), math.sqrt(distance_sq[best])
 
     def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
@@ -473,7 +529,7 @@ class PathReference(_PathBase):
         self, time: float, state: np.ndarray, steps: int, step_time: float
     ) -> ReferenceHorizon:
         settings = self.settings
-        if state.shape != (3,) or not np.all(np.isfinite(state)):
+        if state.shape != (3,) or not np.isfinite(state).all():
             return _stopped(np.zeros(3), steps, progress_m=self.progress_m,
                             warning=f"robot state must be 3 finite numbers, got {state!r}")
         arc, distance = self._locate(time, state)

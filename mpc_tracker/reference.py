@@ -8,7 +8,7 @@ the reference states ``x_r`` (N+1, 3) and inputs ``u_r`` (N, 2) over the horizon
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -87,10 +87,9 @@ class ReferenceRobot:
     ) -> ReferenceHorizon:
         """The reference robot's next ``steps`` steps; the measured state does not matter."""
         times = time + step_time * np.arange(steps + 1)
-        return ReferenceHorizon(
-            states=self.state_at(times),
-            inputs=np.tile(np.asarray(self.control, dtype=float), (steps, 1)),
-        )
+        inputs = np.empty((steps, 2))
+        inputs[:] = self.control
+        return ReferenceHorizon(states=self.state_at(times), inputs=inputs)
 
 
 # -- references from paths ------------------------------------------------------------------
@@ -161,8 +160,10 @@ def _secant_speed_steering(
     """
     a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
     cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-    rear_x = x - a * cos_phi + b * sin_phi
-    rear_y = y - a * sin_phi - b * cos_phi
+    rear_x, rear_y = x - a * cos_phi, y - a * sin_phi
+    if b != 0.0:  # an antenna off the centre line; the same sums, left out when b = 0
+        rear_x += b * sin_phi
+        rear_y -= b * cos_phi
     chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
     turn = phi[1:] - phi[:-1]
     half = 0.5 * turn
@@ -314,10 +315,9 @@ class _PathBase:
                                                  steady_steering[:-1])
         limit = self.settings.steering_limit
         inputs = np.empty((len(speed), 2))
-        inputs[:, 0] = np.minimum(np.maximum(speed, 0.0, out=speed), self.settings.speed_limit,
-                                  out=speed)
-        inputs[:, 1] = np.minimum(np.maximum(steering, -limit, out=steering), limit,
-                                  out=steering)
+        np.minimum(np.maximum(speed, 0.0, out=speed), self.settings.speed_limit,
+                   out=inputs[:, 0])
+        np.minimum(np.maximum(steering, -limit, out=steering), limit, out=inputs[:, 1])
         states = np.empty((len(s), 3))
         states[:, 0], states[:, 1], states[:, 2] = x, y, phi
         return states, inputs
@@ -396,22 +396,24 @@ class PathReference(_PathBase):
             settings.path_deceleration_limit,
             closed=path.closed,
         )
-        # Python floats: _speed_at runs twice per horizon step, where numpy scalars are slow.
-        self._speeds = self.speed.tolist()
-        self._speed_rises = np.diff(self.speed).tolist()  # from each sample to the next
         self._closed = path.closed
         self._segment_count = len(path.s) - 1
         self._spacing = self._length / self._segment_count
+        # Profile speed (m/s) at an arc length (m); samples are uniform, so no search.
+        self._speed_at = _profile_lookup(self.speed, self._spacing, self._length, path.closed)
         # The nearest-point search's segments: start, vector and squared length.
         self._segment_start = path.xy[:-1]
         self._segment = np.diff(path.xy, axis=0)
         self._segment_length_sq = np.maximum(
             np.einsum("ij,ij->i", self._segment, self._segment), 1e-18)
-        # The same as rows [start x, start y, vector x, vector y, squared length], so a window
-        # of segments is one slice; a closed path's table holds two laps, so a window across
-        # the start of the loop is a slice too.
-        table = np.vstack((self._segment_start.T, self._segment.T, self._segment_length_sq))
-        self._search_table = np.hstack((table, table)) if path.closed else table
+        # The same for the windowed search, as complex numbers x + iy (a window's arithmetic
+        # then takes half the numpy calls). A closed path's copy holds two laps, so a window
+        # across the start of the loop is a slice too.
+        laps = 2 if path.closed else 1
+        self._window_start = np.tile(self._segment_start @ [1.0, 1.0j], laps)
+        self._window_vector = np.tile(self._segment @ [1.0, 1.0j], laps)
+        self._window_vector_conj = self._window_vector.conj()
+        self._window_length_sq = np.tile(self._segment_length_sq, laps)
         self.reset()
 
     def reset(self) -> None:
@@ -425,49 +427,38 @@ class PathReference(_PathBase):
         """Arc length reached (m), laps included; NaN before the first horizon."""
         return math.nan if self._progress is None else self._progress
 
-    def _speed_at(self, s: float) -> float:
-        """Profile speed (m/s) at arc length ``s``; samples are uniform, so no search."""
-        length = self._length
-        local = s % length if self._closed else min(max(s, 0.0), length)
-        position = local / self._spacing
-        index = min(int(position), self._segment_count - 1)
-        return self._speeds[index] + (position - index) * self._speed_rises[index]
-
     def _search(self, point: np.ndarray, heading: float, low: float, high: float
                 ) -> tuple[float, float]:
-        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance).
-
-        The window holds a few dozen segments: per-coordinate arithmetic on slices of the
-        search table, squared distances compared, the square root taken of the best only.
-        """
-        x, y = float(point[0]), float(point[1])
+        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance)."""
         segments, step = self._segment_count, self._spacing
         first = int(math.floor(low / step))
         last = int(math.ceil(high / step))
+        window: slice | np.ndarray
         if not self._closed:
             first, last = max(first, 0), min(max(last, first + 1), segments)
-            window = self._search_table[:, first:last]
+            window = slice(first, last)
         else:
             begin = first % segments  # unrolled segment k is segment k % segments
             end = begin + last - first
             if end <= 2 * segments:
-                window = self._search_table[:, begin:end]
+                window = slice(begin, end)
             else:  # a window longer than a lap (a long pause between calls)
-                window = self._search_table[:, np.arange(first, last) % segments]
-        start_x, start_y, vector_x, vector_y, length_sq = window
-        to_x, to_y = x - start_x, y - start_y
-        fraction = (to_x * vector_x + to_y * vector_y) / length_sq
+                window = np.arange(first, last) % segments
+        vector = self._window_vector[window]
+        to_point = complex(point[0], point[1]) - self._window_start[window]
+        # Re(to_point * conj(vector)) is the dot product of the two.
+        fraction = (to_point * self._window_vector_conj[window]).real
+        fraction /= self._window_length_sq[window]
         np.minimum(np.maximum(fraction, 0.0, out=fraction), 1.0, out=fraction)
-        off_x, off_y = to_x - fraction * vector_x, to_y - fraction * vector_y
-        distance_sq = off_x * off_x + off_y * off_y
-        best = int(distance_sq.argmin())
+        distance = np.abs(to_point - fraction * vector)
+        best = int(distance.argmin())
         if not self._closed:
             segment = first + best
             arc_start, arc_end = self.path.s[segment], self.path.s[segment + 1]
         else:
             arc_start, arc_end = first * step + step * best, first * step + step * (best + 1)
         arc = arc_start + fraction[best] * (arc_end - arc_start)
-        return float(arc), math.sqrt(distance_sq[best])
+        return float(arc), float(distance[best])
 
     def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
@@ -542,27 +533,42 @@ class PathReference(_PathBase):
         self._progress, self._last_time = arc, time
         if self._ramp_start is None:
             self._ramp_start = time
-        length = self.path.length
+        length = self._length
         if not self.closed and arc >= length - settings.goal_tolerance:
             end_state, _ = self._sample(np.array([length]))
             if self.end_warning:
                 return _stopped(end_state[0], steps, progress_m=arc, warning=self.end_warning)
             return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
-        ramp_rate = settings.path_acceleration_limit
+        s = np.array(self._advance(arc, time, steps, step_time))
+        states, inputs = self._horizon_at(s, step_time)
+        return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc)
+
+    def _advance(self, arc: float, time: float, steps: int, step_time: float) -> list[float]:
+        """Arc lengths (m) of the horizon's ``steps + 1`` states from ``arc`` at ``time``.
+
+        Each step is the midpoint rule through the profile speed, which is capped by the ramp
+        from rest (``path_acceleration_limit`` since the ramp began). Plain floats and
+        comparisons instead of min(): the loop does two profile look-ups per step.
+        """
+        ramp_rate, ramp_start = self.settings.path_acceleration_limit, self._ramp_start
+        speed_at, clamp, length = self._speed_at, not self._closed, self._length
         position, positions = arc, [arc]
-        speed_at, ramp_start, clamp = self._speed_at, self._ramp_start, not self.closed
         for k in range(steps):
             elapsed = time + k * step_time - ramp_start
-            start_speed = min(speed_at(position), ramp_rate * elapsed)
-            middle = position + 0.5 * step_time * start_speed
-            mid_speed = min(speed_at(middle), ramp_rate * (elapsed + 0.5 * step_time))
-            position += step_time * mid_speed
+            speed = speed_at(position)
+            ramp_speed = ramp_rate * elapsed
+            if ramp_speed < speed:
+                speed = ramp_speed
+            middle = position + 0.5 * step_time * speed
+            speed = speed_at(middle)
+            ramp_speed = ramp_rate * (elapsed + 0.5 * step_time)
+            if ramp_speed < speed:
+                speed = ramp_speed
+            position += step_time * speed
             if clamp and position > length:
                 position = length
             positions.append(position)
-        s = np.asarray(positions)
-        states, inputs = self._horizon_at(s, step_time)
-        return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc)
+        return positions
 
     def state_at(self, times: np.ndarray) -> np.ndarray:
         """Where a robot driving the profile exactly from the start at t = 0 would be."""
@@ -714,6 +720,29 @@ def path_reference(
             raise PathError("path speeds must be one finite, non-negative number per pose")
         speed_caps = np.interp(path.s, _arc_length_of_waypoints(xy, path), speeds)
     return PathReference(path, settings, speed_caps, cusp, tuple(notes))
+
+
+def _profile_lookup(
+    speed: np.ndarray, spacing: float, length: float, closed: bool
+) -> Callable[[float], float]:
+    """Speed (m/s) at an arc length (m) from a profile ``speed`` sampled every ``spacing`` m.
+
+    A closure over Python floats and lists: it runs twice per horizon step, where numpy
+    scalars and attribute look-ups would cost several times its arithmetic.
+    """
+    speeds = speed.tolist()
+    rises = np.diff(speed).tolist()  # from each sample to the next
+    last = len(rises) - 1  # the last segment
+
+    def speed_at(s: float) -> float:
+        local = s % length if closed else min(max(s, 0.0), length)
+        position = local / spacing
+        index = int(position)
+        if index > last:
+            index = last
+        return speeds[index] + (position - index) * rises[index]
+
+    return speed_at
 
 
 def _arc_length_of_waypoints(xy: np.ndarray, path: PathGeometry) -> np.ndarray:

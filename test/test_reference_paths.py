@@ -188,3 +188,61 @@ def test_identity_orientations_on_a_turning_path_are_ignored():
     poses[:, 2] = 0.0  # a publisher that left every quaternion at identity
     reference = path_reference(poses, None, resolve())
     assert reference.cusp is None and reference.closed
+
+
+def _straightforward_states(reference, s):
+    """States at arc lengths ``s`` the plain way: Hermite basis per sample, np.interp heading."""
+    path, heading = reference.path, reference.heading.heading
+    length = path.length
+    if path.closed:
+        laps = np.floor(s / length)
+        local = s - laps * length
+    else:
+        laps, local = np.zeros_like(s), np.clip(s, 0.0, length)
+    index = np.clip(np.searchsorted(path.s, local, side="right") - 1, 0, len(path.s) - 2)
+    width = path.s[index + 1] - path.s[index]
+    u = np.clip((local - path.s[index]) / width, 0.0, 1.0)[:, None]
+    slope = np.column_stack((np.cos(path.tangent), np.sin(path.tangent)))
+    w = width[:, None]
+    xy = ((2 * u**3 - 3 * u**2 + 1) * path.xy[index] + (u**3 - 2 * u**2 + u) * w * slope[index]
+          + (-2 * u**3 + 3 * u**2) * path.xy[index + 1] + (u**3 - u**2) * w * slope[index + 1])
+    phi = np.interp(local, path.s, heading) + laps * (heading[-1] - heading[0])
+    return np.column_stack((xy, phi))
+
+
+def _straightforward_inputs(states, step_time, values):
+    """Speed and steering of each step, one step at a time with math (see secant_inputs)."""
+    a, b, wheelbase = values["gps_offset_forward"], values["gps_offset_left"], values["wheelbase"]
+    rear = [(x - a * math.cos(p) + b * math.sin(p), y - a * math.sin(p) - b * math.cos(p))
+            for x, y, p in states]
+    inputs = []
+    for k in range(len(states) - 1):
+        turn = states[k + 1, 2] - states[k, 2]
+        chord = math.hypot(rear[k + 1][0] - rear[k][0], rear[k + 1][1] - rear[k][1])
+        arc = chord * (0.5 * turn / math.sin(0.5 * turn) if abs(turn) > 2e-9 else 1.0)
+        speed = min(arc / step_time, values["speed_limit"])
+        limit = values["steering_limit"]
+        inputs.append((speed, max(-limit, min(limit, math.atan(wheelbase * turn / arc)))))
+    return np.array(inputs)
+
+
+@pytest.mark.parametrize("name", ["circle", "figure_eight", "lane_change"])
+def test_path_queries_equal_a_straightforward_computation(name):
+    """The per-path tables behind the fast horizon give the plain formulas' numbers."""
+    from mpc_tracker.scenarios import track
+
+    values = resolve({})
+    poses = track(name).poses
+    reference = path_reference(poses, None, values)
+    length = reference.path.length
+    s = np.concatenate((np.linspace(-2.0, 2.5 * length, 1001), reference.path.s, [length]))
+    assert np.abs(reference.states_along(s) - _straightforward_states(reference, s)).max() < 1e-9
+    # A horizon from a point near the path, mid-way through a drive.
+    state = reference.states_along(np.array([0.3 * length]))[0] + [0.2, -0.1, 0.05]
+    reference.horizon(0.0, state, 10, 0.1)
+    horizon = reference.horizon(30.0, state, 20, 0.1)
+    assert horizon.states[0, :2] == pytest.approx(state[:2], abs=0.3)
+    moving = horizon.inputs[:, 0] * 0.1 > 0.01  # steps of more than 1 cm: well conditioned
+    assert moving.all()
+    expected = _straightforward_inputs(horizon.states, 0.1, values)
+    assert np.abs(horizon.inputs - expected).max() < 1e-9

@@ -15,7 +15,8 @@ probe node in this process:
      the odometry at the same moment, give or take their own scheduling);
    - ``loop_ms``: odometry stamp (simulator clock when it publishes) -> command arrival: the
      whole loop, two DDS hops included;
-   - ``compute_ms``: the controller's own step time from its /diagnostics (sampled every
+   - ``compute_ms`` and ``callback_ms``: the controller's MPC step and its odometry callback
+     up to the publish call, from its /diagnostics (sampled every
      ``diagnostics_period``).
 
    ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
@@ -38,6 +39,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -124,7 +126,7 @@ def stamp_ns(stamp: Any) -> int:
 
 
 class Probe:
-    """A node in this process recording when odometry, commands, /clock and diagnostics arrive.
+    """A node in this process recording when odometry, commands and diagnostics arrive.
 
     For odometry and commands it keeps the middleware's message info: ``source_timestamp``
     (when the publisher wrote the message) and ``received_timestamp`` (when this process's
@@ -132,7 +134,7 @@ class Probe:
     in realtime mode. So a command's source timestamp is the controller's publish time, and
     the odometry's received timestamp here is when the controller's reader got it too (the
     writer sends to both readers at once), without this probe's own Python in the numbers.
-    ``topics`` picks what to subscribe (a lockstep run needs only the clock).
+    ``topics`` picks what to subscribe.
     """
 
     def __init__(self, domain_id: int, topics: tuple[str, ...] = ("odometry", "commands",
@@ -143,10 +145,9 @@ class Probe:
         from nav_msgs.msg import Odometry
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rosgraph_msgs.msg import Clock
 
         from mpc_tracker.nodes.conversions import qos_profile
-        from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
+        from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
 
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
@@ -156,8 +157,8 @@ class Probe:
         self.node = rclpy.create_node("latency_probe", context=self.context)
         self.odometry: dict[int, tuple[int, int]] = {}  # stamp -> (source, received) ns
         self.commands: dict[int, tuple[int, int, Any]] = {}  # stamp -> (source, received, msg)
-        self.clock: list[tuple[int, int]] = []  # (arrival (ns), simulated time (ns))
         self.compute_ms: list[tuple[int, float]] = []  # (arrival (ns), controller step ms)
+        self.callback_ms: list[tuple[int, float]] = []  # (arrival (ns), receive -> publish)
         self.recording = True  # cleared at the end of the measured window
 
         def on_odometry(msg: Any, info: dict) -> None:
@@ -172,19 +173,17 @@ class Probe:
                     (info["source_timestamp"], info["received_timestamp"], msg),
                 )
 
-        def on_clock(msg: Any) -> None:
-            self.clock.append((time.time_ns(), stamp_ns(msg.clock)))
-
         def on_diagnostics(msg: Any) -> None:
             for status in msg.status:
                 for item in status.values:
                     if item.key == "compute_time_ms" and self.recording:
                         self.compute_ms.append((time.time_ns(), float(item.value)))
+                    if item.key == "receive_to_publish_ms" and self.recording:
+                        self.callback_ms.append((time.time_ns(), float(item.value)))
 
         subscriptions = {
             "odometry": (Odometry, ODOMETRY, on_odometry),
             "commands": (TwistStamped, COMMAND_VELOCITY, on_command),
-            "clock": (Clock, CLOCK, on_clock),
             "diagnostics": (DiagnosticArray, DIAGNOSTICS, on_diagnostics),
         }
         for topic in topics:
@@ -343,6 +342,7 @@ def realtime_run(
         late += command_received - stamp > period_ns
     steps, missed = missed_cycles(log_path, (start_ns, end_ns), probe.commands, wheelbase)
     compute = [ms for arrival, ms in probe.compute_ms if start_ns <= arrival <= end_ns]
+    callback = [ms for arrival, ms in probe.callback_ms if start_ns <= arrival <= end_ns]
     sizes = [mb for _, mb in rss if mb is not None]
     return {
         "responder": responder,
@@ -353,6 +353,7 @@ def realtime_run(
         "publish_to_publish_ms": stats_ms(publish_ms),
         "loop_ms": stats_ms(loop_ms),
         "compute_ms": stats_ms(compute),
+        "callback_ms": stats_ms(callback),
         "unanswered": unanswered,
         "late_replies": int(late),
         "simulation_steps": steps,
@@ -366,13 +367,16 @@ def realtime_run(
 
 
 def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
-    """Lockstep: simulated seconds per wall second."""
+    """Lockstep: simulated seconds per wall second, as the simulator measures them.
+
+    The simulator times itself from its first published step to its stop (its "stopped
+    after" log line). A probe would have to be discovered before the first step to time
+    from outside, and a short run can be over by then; nothing else listens to /clock here.
+    """
     lease = acquire_domain_id()
     processes = ProcessGroup(workdir / "lockstep")
-    probe = None
     try:
         env = ros_environment(lease.domain_id)
-        probe = Probe(lease.domain_id, topics=("clock",))
         processes.start("path_publisher", node_command(
             "path_publisher", scenario="study3", use_sim_time=True,
             trajectory_duration=args.lockstep_duration + 60.0), env)
@@ -380,31 +384,22 @@ def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
         simulator = processes.start("simulator", node_command(
             "simulator", mode="lockstep", rate=float(args.rate), initial_yaw=5.0,
             stop_after=float(args.lockstep_duration)), env)
-        wait_until(lambda: len(probe.clock) > 1, 60.0, "the lockstep simulation to start",
-                   processes)
-        wall_limit = 60.0 + 10.0 * args.lockstep_duration
-        deadline = time.monotonic() + wall_limit
+        deadline = time.monotonic() + 60.0 + 10.0 * args.lockstep_duration
         while simulator.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
         finished = simulator.poll() is not None
     finally:
-        if probe is not None:
-            probe.close()
         processes.stop_all()
         lease.release()
-    # From the first /clock (the simulation starts) to the simulator's "stopped after" log
-    # line, whose stamp is the system clock too (the probe may not see every /clock).
-    first_wall, first_sim = probe.clock[0]
-    stopped = [line for line in processes.log("simulator").splitlines() if "stopped after" in line]
-    if not (finished and stopped):
+    pattern = re.compile(r"stopped after (\d+) steps \(([\d.]+) s\) in ([\d.]+) s wall")
+    found = pattern.findall(processes.log("simulator"))
+    if not (finished and found):
         return {"finished": False, "realtime_factor": None,
                 "note": "the lockstep simulation did not finish in time"}
-    end_wall = float(stopped[-1].split("]")[1].strip(" [")) * 1e9
-    simulated = args.lockstep_duration - first_sim * 1e-9
-    wall = (end_wall - first_wall) * 1e-9
-    return {"simulated_s": simulated, "wall_s": wall,
-            "realtime_factor": simulated / wall if wall > 0 else None,
-            "finished": True, "clock_messages_seen": len(probe.clock)}
+    steps, simulated, wall = int(found[-1][0]), float(found[-1][1]), float(found[-1][2])
+    return {"simulated_s": simulated, "wall_s": wall, "steps": steps,
+            "step_wall_ms": 1e3 * wall / steps if steps else None,
+            "realtime_factor": simulated / wall if wall > 0 else None, "finished": True}
 
 
 def evaluate(results: dict[str, Any]) -> dict[str, Any]:
@@ -438,6 +433,7 @@ def report(results: dict[str, Any]) -> str:
             ("publish_to_publish_ms", "odometry published -> command published"),
             ("loop_ms", "odometry stamp -> command received (loop)"),
             ("compute_ms", "MPC step in the node (its diagnostics)"),
+            ("callback_ms", "callback start -> publish (its diagnostics)"),
         ):
             s = run[name]
             if s["count"]:
@@ -451,9 +447,12 @@ def report(results: dict[str, Any]) -> str:
             lines.append(f"  {run['responder']} memory {rss['start']:.1f} MB -> "
                          f"{rss['end']:.1f} MB")
     lockstep = results.get("lockstep")
-    if lockstep:
+    if lockstep and lockstep["finished"]:
         lines.append(f"lockstep: {lockstep['simulated_s']:.1f} s simulated in "
-                     f"{lockstep['wall_s']:.2f} s wall")
+                     f"{lockstep['wall_s']:.2f} s wall ({lockstep['step_wall_ms']:.2f} ms "
+                     "a step)")
+    elif lockstep:
+        lines.append(f"lockstep: {lockstep['note']}")
     lines.append("")
     for name, target in results["targets"].items():
         value = "n/a" if target["value"] is None else f"{target['value']:.3g}"

@@ -143,6 +143,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_period", 0.1,
               "Shortest time between two /diagnostics messages (s); idle: one per second",
               0.0, 1.0),
+    ParamSpec("cpu_wakeup_latency_us", -1,
+              "While the node runs, ask Linux (PM QoS, /dev/cpu_dma_latency) to keep CPU "
+              "wake-up latency at or below this (us); -1 leaves the system alone. 0 keeps "
+              "idle cores out of deep sleep: a faster, steadier loop for more power. Needs "
+              "write access to the device; without it the node warns and runs on",
+              -1, 1_000_000, nodes=("controller", "simulator"), read_only=True),
     # ROS nodes: simulator.
     ParamSpec("mode", "realtime",
               "realtime: step on a timer at 'rate'; lockstep: publish /clock and step when "

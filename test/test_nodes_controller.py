@@ -9,9 +9,11 @@ the SetParameters service. SIGINT/SIGTERM end it with a final stop command.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
+from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
@@ -379,3 +381,33 @@ def test_shutdown_sends_a_final_stop_command(rig, sig):
     assert stop.twist.linear.x == 0.0
     assert stamp_seconds(stop.header.stamp) > 0.0
     assert "sent the final stop command" in rig.processes.log("controller")
+
+
+def test_a_cpu_wakeup_latency_request_is_held_while_the_node_runs(
+    ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    """cpu_wakeup_latency_us >= 0: the device stays open until the node ends; or a warning."""
+    process = ros_processes.start(
+        "controller",
+        [installed_executable("controller"), "--ros-args", "-p", "cpu_wakeup_latency_us:=0"],
+        ros_local_env,
+    )
+    device = "/dev/cpu_dma_latency"
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline:
+        log = ros_processes.log("controller")
+        if "CPU wake-up latency" in log:
+            break
+        assert process.poll() is None, log
+        time.sleep(0.05)
+    else:
+        pytest.fail("no word about the latency request:\n" + ros_processes.log("controller"))
+    if "holding a CPU wake-up latency request of 0 us" in log:
+        open_files = [os.readlink(fd) for fd in FilePath(f"/proc/{process.pid}/fd").iterdir()]
+        assert device in open_files
+    else:  # no permission here: the node says why and runs on
+        assert f"cannot request a CPU wake-up latency of 0 us: {device}" in log
+        assert "running without it" in log
+        assert not os.access(device, os.W_OK)
+    ros_processes.interrupt("controller")
+    assert process.wait(timeout=TIMEOUT) == 0, ros_processes.log("controller")

@@ -31,7 +31,7 @@ from rclpy.node import Node
 
 from mpc_tracker.mpc import MpcSettings, MpcStatus
 from mpc_tracker.nodes.conversions import (
-    command_message,
+    command_bytes,
     diagnostics_message,
     odometry_motion,
     odometry_state,
@@ -82,7 +82,7 @@ class Controller(Node):
         self.started = False  # rate limits start from the first accepted odometry's motion
         self.command = np.zeros(2)  # last command sent [v, alpha]
         self.fallback_count = 0
-        self._answered: tuple[tuple, TwistStamped] | None = None  # last odometry key, reply
+        self._answered: tuple[tuple, bytes] | None = None  # last odometry key, reply (CDR)
         self._last_odometry_ns: int | None = None
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
@@ -159,8 +159,13 @@ class Controller(Node):
             "parameters applied: " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))
         )
 
-    def _on_odometry(self, msg: Odometry) -> None:
-        received = time.perf_counter()
+    def _on_odometry(self, msg: Odometry, info: dict[str, int]) -> None:
+        """Answer one odometry; ``info`` is the middleware's message info.
+
+        Its ``received_timestamp`` (system clock, ns) is when DDS handed the message to this
+        process, before the executor got to it: the start of the reported latency.
+        """
+        called = time.perf_counter()
         pose = msg.pose.pose.position
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
                pose.x, pose.y)
@@ -189,10 +194,13 @@ class Controller(Node):
             self.started = True
         step = self.tracker.step(stamp_seconds(msg.header.stamp), state)
         self._send(step.command, msg, key)
-        receive_to_publish = time.perf_counter() - received
+        published_ns, callback_s = time.time_ns(), time.perf_counter() - called
         # Everything below happens after the command is out.
         self._publish_plan(step, msg)
-        self._report_step(step, state, receive_to_publish)
+        self._report_step(step, state, {
+            "receive_to_publish_ms": 1e-6 * (published_ns - info["received_timestamp"]),
+            "callback_to_publish_ms": 1e3 * callback_s,
+        })
 
     def _refusal(
         self, msg: Odometry, state: np.ndarray, now_ns: int
@@ -218,8 +226,8 @@ class Controller(Node):
     def _send(self, command: np.ndarray, odometry: Odometry | None, key: tuple | None) -> None:
         stamp = odometry.header.stamp if odometry else self.get_clock().now().to_msg()
         frame = odometry.child_frame_id if odometry else ""
-        reply = command_message(command, self.settings.geometry.wheelbase, stamp, frame)
-        self.command_publisher.publish(reply)
+        reply = command_bytes(command, self.settings.geometry.wheelbase, stamp, frame)
+        self.command_publisher.publish(reply)  # a TwistStamped, serialized here
         self.command = np.asarray(command, dtype=float)
         if key is not None:
             self._answered = (key, reply)
@@ -251,13 +259,13 @@ class Controller(Node):
                 states, frame, stamp, start + dt * np.arange(len(states))))
 
     def _report_step(
-        self, step: TrackingStep, state: np.ndarray, receive_to_publish: float
+        self, step: TrackingStep, state: np.ndarray, latencies_ms: dict[str, float]
     ) -> None:
-        """Diagnostics of a step; ``receive_to_publish`` (s) from callback start to publish."""
+        """Diagnostics of a step, with the odometry -> command latencies of the node (ms)."""
         if step.mpc is not None and step.mpc.status.is_fallback:
             self.fallback_count += 1
         values = step_values(step, state, self.fallback_count)
-        values["receive_to_publish_ms"] = 1e3 * receive_to_publish
+        values.update(latencies_ms)
         level = STATUS_LEVELS.get(step.status, "warn")
         message = step.message or "tracking"
         if level != "ok":

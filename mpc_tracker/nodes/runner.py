@@ -20,7 +20,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from mpc_tracker.cpu_latency import CpuLatencyRequest
 from mpc_tracker.params import ParameterError
+
+CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -37,12 +40,14 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    latency_request = None
     try:
         try:
             node = make_node()
         except (ParameterError, ParameterException) as error:
             print(f"{Path(sys.argv[0]).name}: error: {error}", file=sys.stderr)
             return 2
+        latency_request = request_cpu_latency(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
@@ -54,11 +59,33 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
                 node.finish()
         return 0
     finally:
+        if latency_request is not None:
+            latency_request.close()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def request_cpu_latency(node: Node) -> CpuLatencyRequest | None:
+    """The node's ``cpu_wakeup_latency_us`` request, held while it runs (see cpu_latency).
+
+    None when the node has no such parameter, it is -1, or the request failed (logged as a
+    warning: the node runs on without it).
+    """
+    if not node.has_parameter(CPU_LATENCY_PARAMETER):
+        return None
+    microseconds = node.get_parameter(CPU_LATENCY_PARAMETER).value
+    if microseconds < 0:
+        return None
+    try:
+        request = CpuLatencyRequest(microseconds)
+    except OSError as error:
+        node.get_logger().warning(f"{error}; running without it")
+        return None
+    node.get_logger().info(f"holding a CPU wake-up latency request of {microseconds} us")
+    return request
 
 
 def run_fallible_node(

@@ -10,14 +10,16 @@ probe node in this process:
    every odometry with a command carrying the odometry's stamp, so each reply is matched to its
    odometry. Reported (median, p99, max):
 
-   - ``controller_ms``: odometry arrival at the probe -> command arrival at the probe: the
-     controller's receive -> publish time plus one DDS hop (the probe and the controller get
-     the odometry at the same moment, give or take their own scheduling);
-   - ``loop_ms``: odometry stamp (simulator clock when it publishes) -> command arrival: the
-     whole loop, two DDS hops included;
-   - ``compute_ms`` and ``callback_ms``: the controller's MPC step and its odometry callback
-     up to the publish call, from its /diagnostics (sampled every
-     ``diagnostics_period``).
+   - ``node_ms`` (the target): odometry received -> command published, in the controller:
+     from its DDS reader's receive timestamp to just after its publish call, from its
+     /diagnostics (``receive_to_publish_ms``, sampled every ``diagnostics_period``);
+   - ``callback_ms`` and ``compute_ms``: the part from its callback's start, and its MPC
+     step, from the same diagnostics;
+   - ``probe_ms``: odometry received by this probe -> the command's source timestamp (the
+     controller's publish). A cross-check from outside, and the only figure for the echo
+     node; the probe's reader may get the odometry before or after the controller's;
+   - ``publish_to_publish_ms``: odometry published -> command published, one DDS hop
+     included; ``loop_ms``: odometry stamp -> command arrival, two hops.
 
    ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
    odometry (from the simulator's ground-truth log: the reply came too late, or never);
@@ -56,11 +58,14 @@ from ros_processes import ProcessGroup, acquire_domain_id, ros_environment  # no
 
 PACKAGE = "mpc_tracker"
 RSS_SAMPLE_PERIOD = 10.0  # s
+# The controller's diagnostics values recorded, and their names in the results.
+REPORTED = {"receive_to_publish_ms": "node_ms", "callback_to_publish_ms": "callback_ms",
+            "compute_time_ms": "compute_ms"}
 
 # The issue's targets for this benchmark (reported, not asserted).
 TARGETS = {
-    "controller_ms_median": ("<=", 1.0),
-    "controller_ms_p99": ("<=", 3.0),
+    "node_ms_median": ("<=", 1.0),
+    "node_ms_p99": ("<=", 3.0),
     "missed_cycles": ("<=", 0),
     "memory_growth_mb": ("<", 5.0),
     "lockstep_realtime_factor": (">=", 10.0),
@@ -157,8 +162,8 @@ class Probe:
         self.node = rclpy.create_node("latency_probe", context=self.context)
         self.odometry: dict[int, tuple[int, int]] = {}  # stamp -> (source, received) ns
         self.commands: dict[int, tuple[int, int, Any]] = {}  # stamp -> (source, received, msg)
-        self.compute_ms: list[tuple[int, float]] = []  # (arrival (ns), controller step ms)
-        self.callback_ms: list[tuple[int, float]] = []  # (arrival (ns), receive -> publish)
+        # (arrival (ns), ms) of the controller's diagnostics values, by key
+        self.reported: dict[str, list[tuple[int, float]]] = {key: [] for key in REPORTED}
         self.recording = True  # cleared at the end of the measured window
 
         def on_odometry(msg: Any, info: dict) -> None:
@@ -176,10 +181,8 @@ class Probe:
         def on_diagnostics(msg: Any) -> None:
             for status in msg.status:
                 for item in status.values:
-                    if item.key == "compute_time_ms" and self.recording:
-                        self.compute_ms.append((time.time_ns(), float(item.value)))
-                    if item.key == "receive_to_publish_ms" and self.recording:
-                        self.callback_ms.append((time.time_ns(), float(item.value)))
+                    if item.key in self.reported and self.recording:
+                        self.reported[item.key].append((time.time_ns(), float(item.value)))
 
         subscriptions = {
             "odometry": (Odometry, ODOMETRY, on_odometry),
@@ -285,7 +288,8 @@ def realtime_run(
             processes.start("path_publisher", node_command(
                 "path_publisher", scenario="study3",
                 trajectory_duration=args.warmup + duration + 120.0), env)
-            answering = processes.start("controller", node_command("controller"), env)
+            answering = processes.start("controller", node_command(
+                "controller", cpu_wakeup_latency_us=args.cpu_wakeup_latency_us), env)
             what = "the controller to drive"
 
             def started() -> bool:
@@ -300,7 +304,8 @@ def realtime_run(
         log_path = workdir / f"{responder}_ground_truth.csv"
         processes.start("simulator", node_command(
             "simulator", mode="realtime", rate=float(args.rate), initial_yaw=5.0,
-            ground_truth_log=str(log_path)), env)
+            ground_truth_log=str(log_path), cpu_wakeup_latency_us=args.cpu_wakeup_latency_us),
+            env)
         wait_until(started, 60.0, what, processes)
         print(f"latency: {responder} loop running; warm-up {args.warmup:g} s, then "
               f"{duration:g} s measured", file=sys.stderr, flush=True)
@@ -328,7 +333,7 @@ def realtime_run(
             reply = probe.commands.get(stamp, ("", "", None))
             table.write(f"{stamp},{probe.odometry[stamp][0]},{probe.odometry[stamp][1]},"
                         f"{reply[0]},{reply[1]}\n")
-    controller_ms, publish_ms, loop_ms, late, unanswered = [], [], [], 0, 0
+    probe_ms, publish_ms, loop_ms, late, unanswered = [], [], [], 0, 0
     for stamp in window:
         reply = probe.commands.get(stamp)
         if reply is None:
@@ -336,24 +341,24 @@ def realtime_run(
             continue
         odometry_source, odometry_received = probe.odometry[stamp]
         command_source, command_received, _ = reply
-        controller_ms.append((command_source - odometry_received) * 1e-6)
+        probe_ms.append((command_source - odometry_received) * 1e-6)
         publish_ms.append((command_source - odometry_source) * 1e-6)
         loop_ms.append((command_received - stamp) * 1e-6)
         late += command_received - stamp > period_ns
     steps, missed = missed_cycles(log_path, (start_ns, end_ns), probe.commands, wheelbase)
-    compute = [ms for arrival, ms in probe.compute_ms if start_ns <= arrival <= end_ns]
-    callback = [ms for arrival, ms in probe.callback_ms if start_ns <= arrival <= end_ns]
+    reported = {REPORTED[key]: stats_ms([ms for arrival, ms in samples
+                                         if start_ns <= arrival <= end_ns])
+                for key, samples in probe.reported.items()}
     sizes = [mb for _, mb in rss if mb is not None]
     return {
         "responder": responder,
         "duration_s": (end_ns - start_ns) * 1e-9,
         "rate_hz": args.rate,
         "odometry_received": len(window),
-        "controller_ms": stats_ms(controller_ms),
+        **reported,
+        "probe_ms": stats_ms(probe_ms),
         "publish_to_publish_ms": stats_ms(publish_ms),
         "loop_ms": stats_ms(loop_ms),
-        "compute_ms": stats_ms(compute),
-        "callback_ms": stats_ms(callback),
         "unanswered": unanswered,
         "late_replies": int(late),
         "simulation_steps": steps,
@@ -380,10 +385,13 @@ def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
         processes.start("path_publisher", node_command(
             "path_publisher", scenario="study3", use_sim_time=True,
             trajectory_duration=args.lockstep_duration + 60.0), env)
-        processes.start("controller", node_command("controller", use_sim_time=True), env)
+        processes.start("controller", node_command(
+            "controller", use_sim_time=True,
+            cpu_wakeup_latency_us=args.cpu_wakeup_latency_us), env)
         simulator = processes.start("simulator", node_command(
             "simulator", mode="lockstep", rate=float(args.rate), initial_yaw=5.0,
-            stop_after=float(args.lockstep_duration)), env)
+            stop_after=float(args.lockstep_duration),
+            cpu_wakeup_latency_us=args.cpu_wakeup_latency_us), env)
         deadline = time.monotonic() + 60.0 + 10.0 * args.lockstep_duration
         while simulator.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -406,8 +414,8 @@ def evaluate(results: dict[str, Any]) -> dict[str, Any]:
     """Each target with its value and whether it is met."""
     realtime, lockstep = results.get("realtime"), results.get("lockstep")
     values = {
-        "controller_ms_median": realtime and realtime["controller_ms"]["median"],
-        "controller_ms_p99": realtime and realtime["controller_ms"]["p99"],
+        "node_ms_median": realtime and realtime["node_ms"]["median"],
+        "node_ms_p99": realtime and realtime["node_ms"]["p99"],
         "missed_cycles": realtime and realtime["missed_cycles"],
         "memory_growth_mb": realtime and realtime["memory_growth_mb"],
         "lockstep_realtime_factor": lockstep and lockstep["realtime_factor"],
@@ -429,11 +437,12 @@ def report(results: dict[str, Any]) -> str:
                      f"for {run['duration_s']:.0f} s ({run['odometry_received']} odometry)")
         lines.append(f"  {'latency (ms)':<52}{'median':>9}{'p99':>9}{'max':>9}")
         for name, label in (
-            ("controller_ms", "odometry received -> command published"),
+            ("node_ms", "odometry received -> command published (node)"),
+            ("callback_ms", "  of which callback start -> published"),
+            ("compute_ms", "  of which the MPC step"),
+            ("probe_ms", "odometry received by the probe -> published"),
             ("publish_to_publish_ms", "odometry published -> command published"),
             ("loop_ms", "odometry stamp -> command received (loop)"),
-            ("compute_ms", "MPC step in the node (its diagnostics)"),
-            ("callback_ms", "callback start -> publish (its diagnostics)"),
         ):
             s = run[name]
             if s["count"]:
@@ -472,6 +481,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="simulated seconds of the lockstep run (0: skip it)")
     parser.add_argument("--floor-duration", type=float, default=30.0,
                         help="seconds of the echo-node floor run (0: skip it)")
+    parser.add_argument("--cpu-wakeup-latency-us", type=int, default=-1,
+                        help="the nodes' cpu_wakeup_latency_us (default -1: no PM QoS request; "
+                             "the simulator holds it in the echo run too)")
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--workdir", type=Path, default=Path("runs/latency"),
                         help="process logs and the ground-truth log (default runs/latency)")

@@ -149,11 +149,13 @@ class LtvMpc:
         self._input_lower = settings.input_lower
         self._input_upper = settings.input_upper
         self._input_rate_limit = settings.input_rate_limit
-        # Rate-limit half-widths per step; row 0 is rewritten every step (time since the
-        # previous command), the others are one step's worth.
-        self._rate_windows = np.tile(self._input_rate_limit * settings.step_time, (n, 1))
+        # Rate-limit half-widths of steps 1..N-1 (one step's worth); step 0's depends on the
+        # time since the previous command.
+        self._later_windows = np.tile(self._input_rate_limit * settings.step_time, (n - 1, 1))
+        self._no_rate_window = np.full(INPUT_SIZE, OSQP_INFINITY)
         self._build_constraints()
         self._build_cost()
+        self._build_input_map()
         self._linear_cost = np.zeros(self._variable_count)
         # The settings OSQP is set up with (also for benchmarks that replay its QPs).
         self.solver_options: dict[str, Any] = {
@@ -241,8 +243,6 @@ class LtvMpc:
         csc_position[csc_order] = np.arange(csc_order.size)
         self._heading_column_positions = csc_position[: 2 * n]
         self._input_matrix_positions = csc_position[2 * n : self._dynamic_entry_count]
-        self._bound_rows = slice(bound_row0, rate_row0)
-        self._rate_rows = slice(rate_row0, row_count)
         self._lower = np.zeros(row_count)
         self._upper = np.zeros(row_count)
         # Representative numbers for OSQP's scaling at setup.
@@ -275,6 +275,58 @@ class LtvMpc:
         # OSQP minimises 1/2 z'Pz + q'z; the cost is z'Wz + 2 g'z, so P = 2W and q = 2g.
         self._cost_matrix = sparse.triu(2.0 * hessian, format="csc")
         self._rate_weights = rate
+
+    def input_numbers(
+        self,
+        step_data: np.ndarray,
+        later_windows: np.ndarray,
+        input_lower: np.ndarray,
+        input_upper: np.ndarray,
+    ) -> np.ndarray:
+        """The QP's numbers that depend on the inputs, written out; affine in ``step_data``.
+
+        ``step_data`` is ``[u_r,0 .. u_r,N-1, applied input, first rate window]`` (2N + 4).
+        Returns ``[l, u]`` of the input-bound rows, ``[l, u]`` of the rate rows and the input
+        part of ``q``, in the order :meth:`solve` writes them: bounds on the applied input
+        ``u = w + u_r``; rate rows on ``w_k - w_k-1 + d_k`` with the reference steps
+        ``d_k = u_r,k - u_r,k-1`` (``u_r,-1`` the applied input); rate term k is
+        ``(w_k - w_k-1 + d_k)' S (.)``, whose linear part pulls w_k by S d_k and w_k-1 by
+        -S d_k. ``solve`` uses the map built from this (:meth:`_build_input_map`).
+        """
+        n = self.settings.horizon_steps
+        reference_inputs = step_data[: INPUT_SIZE * n].reshape(n, INPUT_SIZE)
+        previous = step_data[INPUT_SIZE * n : INPUT_SIZE * (n + 1)]
+        windows = np.vstack((step_data[INPUT_SIZE * (n + 1) :], later_windows))
+        steps = np.empty_like(reference_inputs)
+        steps[0] = reference_inputs[0] - previous
+        steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
+        rate_pull = self._rate_weights * steps
+        gradient = rate_pull.copy()
+        gradient[:-1] -= rate_pull[1:]
+        return np.concatenate([
+            (input_lower - reference_inputs).ravel(), (-windows - steps).ravel(),
+            (input_upper - reference_inputs).ravel(), (windows - steps).ravel(),
+            2.0 * gradient.ravel(),
+        ])
+
+    def _build_input_map(self) -> None:
+        """:meth:`input_numbers` as ``map @ step_data + offsets``: one call a step, not twenty.
+
+        The columns come from unit step data with the constants (limits, later windows) at
+        zero, so they are exact (0, +-1, multiples of the rate weights); the offsets from
+        zero step data with the constants. Dense while small, sparse beyond (cheaper there).
+        """
+        n = self.settings.horizon_steps
+        size = INPUT_SIZE * (n + 2)
+        no_constants = (np.zeros_like(self._later_windows), np.zeros(INPUT_SIZE),
+                        np.zeros(INPUT_SIZE))
+        columns = [self.input_numbers(unit, *no_constants) for unit in np.eye(size)]
+        dense = np.column_stack(columns)
+        self._input_map = dense if n <= 30 else sparse.csr_matrix(dense)
+        self._input_offsets = self.input_numbers(
+            np.zeros(size), self._later_windows, self._input_lower, self._input_upper
+        )
+        self._step_data = np.zeros(size)
 
     # -- per step ----------------------------------------------------------------------
     def _linearize(
@@ -356,17 +408,15 @@ class LtvMpc:
             ref_states = reference_states.copy()
             ref_states[:, 2] = np.unwrap(headings)
         lower_input, upper_input = self._input_lower, self._input_upper
-        windows = self._rate_windows  # rows 1.. are one step's worth of the rate limits
         if previous_command is None:
             previous = _clip(reference_inputs[0], lower_input, upper_input)
-            windows[0] = OSQP_INFINITY
+            first_window = self._no_rate_window
         else:
             previous = _clip(previous_command, lower_input, upper_input)
             elapsed = (
                 settings.step_time if elapsed_since_previous is None else elapsed_since_previous
             )
-            windows[0] = self._input_rate_limit * max(elapsed, 1e-3)
-        first_window = windows[0]
+            first_window = self._input_rate_limit * max(elapsed, 1e-3)
 
         residual, heading_column, input_matrix = self._linearize(ref_states, reference_inputs)
         self._write_dynamics(heading_column, input_matrix)
@@ -377,26 +427,23 @@ class LtvMpc:
         lower[STATE_SIZE : self._state_count] = upper[STATE_SIZE : self._state_count] = (
             -residual.ravel()
         )
-        lower[self._bound_rows] = (lower_input - reference_inputs).ravel()
-        upper[self._bound_rows] = (upper_input - reference_inputs).ravel()
-        # Reference input steps d_k = u_r,k - u_r,k-1, with u_r,-1 the applied input.
-        input_steps = np.empty_like(reference_inputs)
-        input_steps[0] = reference_inputs[0] - previous
-        input_steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
-        lower[self._rate_rows] = (-windows - input_steps).ravel()
-        upper[self._rate_rows] = (windows - input_steps).ravel()
-        # Rate term k is (w_k - w_{k-1} + d_k)' S (.): its linear part pulls w_k by S d_k
-        # and w_{k-1} by -S d_k. The state part of the linear cost stays zero.
-        rate_pull = self._rate_weights * input_steps
-        gradient = rate_pull.copy()
-        gradient[:-1] -= rate_pull[1:]
+        # Input bounds, rate rows and the input part of q (see input_numbers); the state
+        # part of the linear cost stays zero.
+        step_data, inputs = self._step_data, INPUT_SIZE * n
+        step_data[:inputs] = reference_inputs.ravel()
+        step_data[inputs : inputs + INPUT_SIZE] = previous
+        step_data[inputs + INPUT_SIZE :] = first_window
+        numbers = self._input_map @ step_data
+        numbers += self._input_offsets
+        lower[self._state_count :] = numbers[: 2 * inputs]
+        upper[self._state_count :] = numbers[2 * inputs : 4 * inputs]
         linear_cost = self._linear_cost
-        linear_cost[self._state_count :] = 2.0 * gradient.ravel()
+        linear_cost[self._state_count :] = numbers[4 * inputs :]
 
         info, solution = self._run_osqp(linear_cost, lower, upper)
         status_text = info.status
         status = _ACCEPTED_STATUS.get(status_text)
-        if status is None or solution is None or not np.isfinite(solution).all():
+        if status is None or solution is None or not math.isfinite(np.add.reduce(solution)):
             return self._fallback(previous, first_window, status_text, info, started)
 
         errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)

@@ -203,3 +203,22 @@ def test_fallback_plan_respects_the_rate_limits_from_the_last_command():
     result = mpc.solve(state + 0.05, ref.states, ref.inputs, stopped, elapsed_since_previous=0.1)
     assert result.status is MpcStatus.FALLBACK_SHIFTED
     assert result.command[0] <= SETTINGS.acceleration_limit * 0.1 + 1e-12
+
+
+@pytest.mark.parametrize("horizon_steps", [1, 2, 10, 40])  # 40: the sparse map
+def test_the_input_map_gives_the_written_out_input_numbers(horizon_steps):
+    """solve() writes bounds, rate rows and q through a precomputed affine map."""
+    settings = MpcSettings(horizon_steps=horizon_steps, input_rate_weights=(0.3, 1.7))
+    controller = LtvMpc(settings)
+    rng = np.random.default_rng(horizon_steps)
+    n = horizon_steps
+    for first_window in (np.array([0.2, 0.1]), np.full(2, 1e30)):  # 1e30: no rate limit
+        data = np.concatenate((rng.normal(size=2 * n), rng.normal(size=2), first_window))
+        written = controller.input_numbers(data, controller._later_windows,
+                                           settings.input_lower, settings.input_upper)
+        mapped = controller._input_map @ data + controller._input_offsets
+        np.testing.assert_allclose(mapped, written, rtol=1e-15, atol=1e-12)
+    # The rate rows of step 0 bound w_0 + d_0 by the first window around zero.
+    lower_rate0 = controller.input_numbers(data, controller._later_windows,
+                                           settings.input_lower, settings.input_upper)[2 * n]
+    assert lower_rate0 == pytest.approx(-1e30)

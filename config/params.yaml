@@ -25,6 +25,8 @@
     odom_timeout: 0.5
     path_durability: transient_local
     diagnostics_period: 0.1
+    # Controller and simulator: hold a PM QoS CPU wake-up latency request (us; -1: none).
+    cpu_wakeup_latency_us: -1
     # Simulator: realtime at 50 Hz, or lockstep (publishes /clock, deterministic).
     mode: realtime
     rate: 50.0

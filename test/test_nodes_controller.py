@@ -23,6 +23,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+from rclpy.serialization import serialize_message
 from ros_processes import (  # noqa: F401 - fixtures
     installed_executable,
     ros_domain,
@@ -84,6 +85,7 @@ class ControllerRig:
         self.frame = "map"
         self.age = 0.0  # s subtracted from the odometry stamp
         self.frozen_stamp: int | None = None  # a sensor repeating one fix
+        self.garbled = False  # publish cut-off bytes instead of the message
         self.sent: list[tuple[int, int]] = []  # stamps of published odometry
         self._lock = threading.Lock()
         self.timer = node.create_timer(0.05, self._publish_odometry)
@@ -97,6 +99,8 @@ class ControllerRig:
             msg = odometry_message(self.pose, np.zeros(2), GEOMETRY,
                                    _stamp(stamp), self.frame)
             self.sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            if self.garbled:
+                msg = serialize_message(msg)[:100]  # rclpy publishes bytes as they are
         self.odom_publisher.publish(msg)
 
     def set_odometry(self, pose=None, frame=None, age=None, frozen=False) -> int:
@@ -221,6 +225,22 @@ def test_bad_odometry_stops_warns_and_recovers(rig):
         assert {v.key: v.value for v in status.values}["speed_mps"] == "0"
         rig.drive(f"after the bad odometry {bad}")
     rig.assert_alive()
+
+
+def test_unreadable_odometry_bytes_stop_with_an_error_and_the_controller_recovers(rig):
+    rig.clear()
+    count = len(rig.commands)
+    with rig._lock:
+        rig.garbled = True
+    status = rig.wait_status(DiagnosticStatus.ERROR, "odometry could not be read",
+                             "an ERROR diagnostic for unreadable odometry")
+    assert "truncated" in status.message
+    stops = [c for c in list(rig.commands)[count:] if c.twist.linear.x == 0.0]
+    assert stops, "no stop command for unreadable odometry"
+    assert "odometry could not be read" in rig.processes.log("controller")
+    with rig._lock:
+        rig.garbled = False
+    rig.drive("after unreadable odometry")
 
 
 def test_a_frozen_sensor_repeating_one_fix_gets_a_stop_not_the_old_command(rig):

@@ -5,7 +5,8 @@ A page of glue around :class:`~mpc_tracker.tracker.MpcTracker`. Time is the odom
 (sim time under ``use_sim_time``), so the decisions are the offline loop's. What it refuses,
 always with a stop command (speed 0, steering held), a throttled log line and diagnostics:
 
-- odometry with NaN/Inf, or older than ``odom_timeout`` by the node's clock (WARN);
+- odometry that cannot be read (ERROR), with NaN/Inf, or older than ``odom_timeout`` by the
+  node's clock (WARN);
 - a path in another frame than the odometry: there is no TF here (ERROR);
 - a path the core rejects (empty, one pose, degenerate, ...) (WARN).
 
@@ -30,15 +31,11 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from mpc_tracker.mpc import MpcSettings, MpcStatus
+from mpc_tracker.nodes.cdr import OdometryFix, command_bytes, parse_odometry, path_bytes
 from mpc_tracker.nodes.conversions import (
-    command_bytes,
     diagnostics_message,
-    odometry_motion,
-    odometry_state,
     path_arrays,
-    path_bytes,
     qos_profile,
-    stamp_seconds,
 )
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.runner import run_node
@@ -106,8 +103,9 @@ class Controller(Node):
             PathMessage, REFERENCE_PATH.name, self._on_path,
             qos_profile(REFERENCE_PATH.qos, transient_local=latched),
         )
+        # Raw: parse_odometry reads the bytes 8x faster than rclpy builds the message.
         self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
-                                 qos_profile(ODOMETRY.qos))
+                                 qos_profile(ODOMETRY.qos), raw=True)
         self.create_timer(IDLE_PERIOD, self._on_idle,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -159,20 +157,22 @@ class Controller(Node):
             "parameters applied: " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))
         )
 
-    def _on_odometry(self, msg: Odometry, info: dict[str, int]) -> None:
-        """Answer one odometry; ``info`` is the middleware's message info.
+    def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
+        """Answer one serialized Odometry; ``info`` is the middleware's message info.
 
         Its ``received_timestamp`` (system clock, ns) is when DDS handed the message to this
         process, before the executor got to it: the start of the reported latency.
         """
         called = time.perf_counter()
-        pose = msg.pose.pose.position
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
-               pose.x, pose.y)
+        try:
+            msg = parse_odometry(data)
+        except ValueError as error:
+            self._stop(None, None, "unreadable", "error", f"odometry could not be read: {error}")
+            return
+        key = (*msg.stamp, msg.frame_id, *msg.position[:2])
         now_ns = self.get_clock().now().nanoseconds
         if self._answered is not None and self._answered[0] == key and (
-            now_ns * 1e-9 - stamp_seconds(msg.header.stamp)
-            <= self.parameters.values["odom_timeout"]
+            now_ns * 1e-9 - msg.stamp_s <= self.parameters.values["odom_timeout"]
         ):
             # The same odometry, re-sent (lockstep start): the same answer. A frozen sensor
             # repeating an old fix falls through to the age check and gets a stop.
@@ -184,15 +184,15 @@ class Controller(Node):
             self._log("waiting", "warn", "waiting for reference_path: not commanding")
             self._report("warn", "waiting for reference_path: not commanding", {})
             return
-        state = odometry_state(msg)
+        state = msg.state()
         refusal = self._refusal(msg, state, now_ns)
         if refusal is not None:
             self._stop(msg, key, *refusal)
             return
         if not self.started:
-            self.tracker.start_from(odometry_motion(msg, self.settings.geometry))
+            self.tracker.start_from(msg.motion(self.settings.geometry))
             self.started = True
-        step = self.tracker.step(stamp_seconds(msg.header.stamp), state)
+        step = self.tracker.step(msg.stamp_s, state)
         self._send(step.command, msg, key)
         published_ns, callback_s = time.time_ns(), time.perf_counter() - called
         # Everything below happens after the command is out.
@@ -203,16 +203,16 @@ class Controller(Node):
         })
 
     def _refusal(
-        self, msg: Odometry, state: np.ndarray, now_ns: int
+        self, msg: OdometryFix, state: np.ndarray, now_ns: int
     ) -> tuple[str, str, str] | None:
         """(kind, level, reason) when this odometry must not be driven on (clock at ``now_ns``)."""
         if not np.all(np.isfinite(state)):
             return "nonfinite", "warn", f"odometry contains NaN or Inf: {state.tolist()}"
-        age = (now_ns * 1e-9) - stamp_seconds(msg.header.stamp)
+        age = (now_ns * 1e-9) - msg.stamp_s
         timeout = self.parameters.values["odom_timeout"]
         if age > timeout:
             return "stale", "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
-        path_frame, odom_frame = self.path.header.frame_id, msg.header.frame_id
+        path_frame, odom_frame = self.path.header.frame_id, msg.frame_id
         if path_frame != odom_frame:
             return "frame", "error", (
                 f"path frame '{path_frame}' differs from odometry frame '{odom_frame}' "
@@ -223,8 +223,10 @@ class Controller(Node):
         return None
 
     # -- outputs -------------------------------------------------------------------------
-    def _send(self, command: np.ndarray, odometry: Odometry | None, key: tuple | None) -> None:
-        stamp = odometry.header.stamp if odometry else self.get_clock().now().to_msg()
+    def _send(
+        self, command: np.ndarray, odometry: OdometryFix | None, key: tuple | None
+    ) -> None:
+        stamp = odometry.stamp if odometry else self.get_clock().now().to_msg()
         frame = odometry.child_frame_id if odometry else ""
         reply = command_bytes(command, self.settings.geometry.wheelbase, stamp, frame)
         self.command_publisher.publish(reply)  # a TwistStamped, serialized here
@@ -233,7 +235,7 @@ class Controller(Node):
             self._answered = (key, reply)
 
     def _stop(
-        self, msg: Odometry | None, key: tuple | None, kind: str, level: str, reason: str
+        self, msg: OdometryFix | None, key: tuple | None, kind: str, level: str, reason: str
     ) -> None:
         command = np.array([0.0, self.command[1]])
         if key is None:
@@ -244,11 +246,11 @@ class Controller(Node):
         self._report(level, reason, {"status": "stopped", "speed_mps": 0.0,
                                      "steering_angle_rad": float(command[1])})
 
-    def _publish_plan(self, step: TrackingStep, odometry: Odometry) -> None:
+    def _publish_plan(self, step: TrackingStep, odometry: OdometryFix) -> None:
         """Predicted and reference states as Paths, serialized here (see path_bytes)."""
-        frame, stamp = odometry.header.frame_id, odometry.header.stamp
+        frame, stamp = odometry.frame_id, odometry.stamp
         dt = self.settings.step_time
-        start = stamp_seconds(stamp)
+        start = odometry.stamp_s
         if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
             states = step.mpc.predicted_states
             self.predicted_publisher.publish(path_bytes(

@@ -10,7 +10,6 @@ when they strictly increase; a zero quaternion in a path pose means "heading unk
 from __future__ import annotations
 
 import math
-import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -59,10 +58,15 @@ def yaw_quaternion(yaw: float) -> Quaternion:
 
 def quaternion_yaw(q: Quaternion) -> float:
     """Heading (rad) of a quaternion; NaN for a zero (unset) quaternion."""
-    if q.x == 0.0 and q.y == 0.0 and q.z == 0.0 and q.w == 0.0:
+    return yaw_of_quaternion(q.x, q.y, q.z, q.w)
+
+
+def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Heading (rad) of the quaternion ``(x, y, z, w)``; NaN for the zero (unset) one."""
+    if x == 0.0 and y == 0.0 and z == 0.0 and w == 0.0:
         return math.nan
     # Scale-free form: also right for a quaternion that is not normalised.
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), q.w * q.w + q.x * q.x - q.y * q.y - q.z * q.z)
+    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
 
 
 # -- odometry --------------------------------------------------------------------------------
@@ -79,11 +83,24 @@ def odometry_motion(msg: Odometry, geometry: VehicleGeometry) -> np.ndarray:
     ``v = linear.x + b w`` and ``alpha = atan(w L / v)`` (0 near standstill).
     """
     twist = msg.twist.twist
-    yaw_rate = twist.angular.z
-    speed = twist.linear.x + geometry.gps_offset_left * yaw_rate
+    return antenna_motion(twist.linear.x, twist.angular.z, geometry)
+
+
+def antenna_motion(forward_speed: float, yaw_rate: float, geometry: VehicleGeometry
+                   ) -> np.ndarray:
+    """[v, alpha] from the antenna's forward speed (m/s) and the yaw rate (rad/s)."""
+    speed = forward_speed + geometry.gps_offset_left * yaw_rate
     if abs(speed) < MEASURED_STANDSTILL_SPEED:
         return np.array([speed, 0.0])
     return np.array([speed, math.atan(yaw_rate * geometry.wheelbase / speed)])
+
+
+def antenna_twist(motion: np.ndarray, geometry: VehicleGeometry) -> tuple[float, float, float]:
+    """(linear.x, linear.y, angular.z) of the antenna frame for the input [v, alpha]."""
+    speed, steering = float(motion[0]), float(motion[1])
+    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
+    return (speed - geometry.gps_offset_left * yaw_rate, geometry.gps_offset_forward * yaw_rate,
+            yaw_rate)
 
 
 def odometry_message(
@@ -101,11 +118,8 @@ def odometry_message(
     msg.pose.pose.position.x = float(state[0])
     msg.pose.pose.position.y = float(state[1])
     msg.pose.pose.orientation = yaw_quaternion(float(state[2]))
-    speed, steering = float(motion[0]), float(motion[1])
-    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
-    msg.twist.twist.linear.x = speed - geometry.gps_offset_left * yaw_rate
-    msg.twist.twist.linear.y = geometry.gps_offset_forward * yaw_rate
-    msg.twist.twist.angular.z = yaw_rate
+    twist = msg.twist.twist
+    twist.linear.x, twist.linear.y, twist.angular.z = antenna_twist(motion, geometry)
     return msg
 
 
@@ -121,25 +135,6 @@ def command_message(
     msg.twist.linear.x = speed
     msg.twist.angular.z = speed * math.tan(steering) / wheelbase
     return msg
-
-
-_TWIST = struct.Struct("<6d")  # geometry_msgs/Twist: linear x, y, z; angular x, y, z
-
-
-def command_bytes(command: np.ndarray, wheelbase: float, stamp: Time, frame_id: str) -> bytes:
-    """The serialized (CDR) form of :func:`command_message`, for ``Publisher.publish``.
-
-    On the controller's path from odometry to command: building a TwistStamped costs about
-    30 us here, these bytes 2 us. Layout as in :func:`path_bytes`.
-    """
-    speed, steering = float(command[0]), float(command[1])
-    frame = frame_id.encode() + b"\0"
-    out = bytearray(_CDR_LITTLE_ENDIAN)
-    out += _STAMP.pack(stamp.sec, stamp.nanosec)
-    out += struct.pack("<I", len(frame)) + frame
-    out += bytes(-(len(out) - 4) % 8)
-    out += _TWIST.pack(speed, 0.0, 0.0, 0.0, 0.0, speed * math.tan(steering) / wheelbase)
-    return bytes(out)
 
 
 def command_input(msg: TwistStamped, wheelbase: float, last_steering: float) -> np.ndarray:
@@ -187,52 +182,6 @@ def path_message(
             pose.pose.orientation = yaw_quaternion(float(yaw))
         msg.poses.append(pose)
     return msg
-
-
-# CDR encapsulation header of little-endian plain CDR (XCDR1), what every ROS 2 RMW uses.
-_CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
-_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
-_POSE = struct.Struct("<7d")  # geometry_msgs/Pose: Point x, y, z; Quaternion x, y, z, w
-
-
-def path_bytes(
-    states: np.ndarray,
-    frame_id: str,
-    stamp: Time,
-    pose_stamps: np.ndarray | None = None,
-) -> bytes:
-    """The serialized (CDR) form of :func:`path_message`, for ``Publisher.publish``.
-
-    Equal field for field to ``serialize_message(path_message(...))`` and about ten times
-    cheaper: rclpy builds three message objects per pose and converts them again when it
-    publishes, which at a 21-step horizon costs more than the MPC step. Layout: the 4-byte
-    encapsulation header, then each field aligned to its size counted from after that header;
-    a string is its uint32 length (NUL included), its bytes and the NUL; a sequence its uint32
-    length and its elements.
-    """
-    states = np.asarray(states, dtype=float).reshape(-1, 3)
-    frame = frame_id.encode() + b"\0"
-    frame = struct.pack("<I", len(frame)) + frame
-    if pose_stamps is None:
-        stamps = [(stamp.sec, stamp.nanosec)] * len(states)
-    else:
-        nanoseconds = np.rint(np.asarray(pose_stamps, dtype=float) * 1e9).astype(np.int64)
-        stamps = zip((nanoseconds // 1_000_000_000).tolist(),
-                     (nanoseconds % 1_000_000_000).tolist(), strict=True)
-    out = bytearray(_CDR_LITTLE_ENDIAN)
-    out += _STAMP.pack(stamp.sec, stamp.nanosec)
-    out += frame
-    out += bytes(-(len(out) - 4) % 4)
-    out += struct.pack("<I", len(states))
-    for (sec, nanosec), (x, y, yaw) in zip(stamps, states.tolist(), strict=True):
-        out += _STAMP.pack(sec, nanosec)  # offsets stay 4-aligned here: no padding
-        out += frame
-        out += bytes(-(len(out) - 4) % 8)
-        if math.isnan(yaw):
-            out += _POSE.pack(x, y, 0.0, 0.0, 0.0, 0.0, 0.0)
-        else:
-            out += _POSE.pack(x, y, 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
-    return bytes(out)
 
 
 # -- diagnostics -----------------------------------------------------------------------------

@@ -26,12 +26,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 from mpc_tracker.experiment import geometry_from
-from mpc_tracker.nodes.conversions import (
-    command_input,
-    odometry_message,
-    qos_profile,
-    seconds_stamp,
-)
+from mpc_tracker.nodes.cdr import odometry_bytes
+from mpc_tracker.nodes.conversions import command_input, qos_profile, seconds_stamp
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
@@ -115,11 +111,12 @@ class Simulator(Node):
         return self.step * self.period
 
     def _publish_state(self, measured: np.ndarray, stamp) -> None:
+        """Measured and true antenna odometry (serialized here: see odometry_bytes)."""
         self.odom_publisher.publish(
-            odometry_message(measured, self.motion, self.geometry, stamp, self.frame_id)
+            odometry_bytes(measured, self.motion, self.geometry, stamp, self.frame_id)
         )
         self.truth_publisher.publish(
-            odometry_message(self.plant.state, self.motion, self.geometry, stamp, self.frame_id)
+            odometry_bytes(self.plant.state, self.motion, self.geometry, stamp, self.frame_id)
         )
 
     def _apply(self, stamp_s: float, measured: np.ndarray, command: np.ndarray) -> None:

@@ -6,7 +6,9 @@ antenna), takes ``cmd_vel``. Each step publishes the current state, then applies
 for one period of ``1/rate`` seconds, exactly as the offline loop does:
 
 - ``realtime``: a timer at ``rate``; the newest command is applied unless it is older than
-  ``command_timeout``, in which case the vehicle is stopped (speed 0, steering held).
+  ``command_timeout``, in which case the vehicle is stopped (speed 0, steering held). A
+  period is integrated at the next tick, just before its measurement is taken, so that the
+  moments after publishing (when a controller answers) find this node idle.
 - ``lockstep``: publishes ``/clock`` (simulated time from 0) and advances only when the
   command stamped with the current step's time has arrived, so a run is deterministic and as
   fast as the controller answers. The odometry of a step is re-sent every 0.2 s while waiting
@@ -90,6 +92,8 @@ class Simulator(Node):
             TwistStamped, COMMAND_VELOCITY.name, self._on_command, qos_profile(COMMAND_VELOCITY.qos)
         )
         self._latest: tuple[np.ndarray, int] | None = None  # command, receive time (ns)
+        # Realtime: the period begun at the last tick, integrated at the next one.
+        self._running_period: tuple[float, np.ndarray, np.ndarray] | None = None
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.clock_publisher = self.create_publisher(
@@ -152,6 +156,7 @@ class Simulator(Node):
 
     # -- realtime ------------------------------------------------------------------------
     def _realtime_step(self) -> None:
+        self._end_running_period()
         if self.done:
             return
         now = self.get_clock().now()
@@ -162,7 +167,13 @@ class Simulator(Node):
             latest, received = self._latest
             if (now.nanoseconds - received) * 1e-9 <= self.command_timeout:
                 command = latest
-        self._apply(now.nanoseconds * 1e-9, measured, command)
+        self._running_period = (now.nanoseconds * 1e-9, measured, command)
+
+    def _end_running_period(self) -> None:
+        """Drive the period begun at the last tick with the command chosen then."""
+        if self._running_period is not None:
+            self._apply(*self._running_period)
+            self._running_period = None
 
     # -- lockstep ------------------------------------------------------------------------
     def _lockstep_publish(self) -> None:
@@ -206,7 +217,8 @@ class Simulator(Node):
             self._lockstep_publish()
 
     def finish(self) -> None:
-        """Close the ground-truth log."""
+        """Log the last period (realtime) and close the ground-truth log."""
+        self._end_running_period()
         if self.log is not None:
             self.log.close()
         speed = ""

@@ -2,19 +2,29 @@
 """A node that answers every odometry at once with a stop command carrying the odometry's stamp.
 
 The floor of benchmarks/latency.py: the same rclpy executor loop as the package's nodes
-(:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, and no
-work in between. The controller's latency above this floor is its own.
+(:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, the same
+raw odometry read and serialized reply as the controller, and no work in between. It reports
+its receive -> publish time as the controller does (``receive_to_publish_ms`` in
+/diagnostics, at most every 0.1 s), so the controller's latency above this floor is its own.
 """
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from mpc_tracker.nodes.conversions import qos_profile
+from mpc_tracker.nodes.cdr import command_bytes, parse_odometry
+from mpc_tracker.nodes.conversions import diagnostics_message, qos_profile
 from mpc_tracker.nodes.runner import run_node
-from mpc_tracker.topics import COMMAND_VELOCITY, ODOMETRY
+from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
+
+DIAGNOSTICS_PERIOD_NS = 100_000_000
+STOP = np.zeros(2)
 
 
 class Echo(Node):
@@ -25,14 +35,23 @@ class Echo(Node):
         self.publisher = self.create_publisher(
             TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos)
         )
+        self.diagnostics = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos)
+        )
         self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
-                                 qos_profile(ODOMETRY.qos))
+                                 qos_profile(ODOMETRY.qos), raw=True)
+        self._reported_ns = 0
 
-    def _on_odometry(self, msg: Odometry) -> None:
-        reply = TwistStamped()
-        reply.header.stamp = msg.header.stamp
-        reply.header.frame_id = msg.child_frame_id
-        self.publisher.publish(reply)
+    def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
+        msg = parse_odometry(data)
+        self.publisher.publish(command_bytes(STOP, 1.0, msg.stamp, msg.child_frame_id))
+        published_ns = time.time_ns()
+        if published_ns - self._reported_ns >= DIAGNOSTICS_PERIOD_NS:
+            self._reported_ns = published_ns
+            latency_ms = 1e-6 * (published_ns - info["received_timestamp"])
+            self.diagnostics.publish(diagnostics_message(
+                "echo", "mpc_tracker", "ok", "echo", {"receive_to_publish_ms": latency_ms},
+                self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -15,11 +15,14 @@ probe node in this process:
      /diagnostics (``receive_to_publish_ms``, sampled every ``diagnostics_period``);
    - ``callback_ms`` and ``compute_ms``: the part from its callback's start, and its MPC
      step, from the same diagnostics;
-   - ``probe_ms``: odometry received by this probe -> the command's source timestamp (the
-     controller's publish). A cross-check from outside, and the only figure for the echo
-     node; the probe's reader may get the odometry before or after the controller's;
-   - ``publish_to_publish_ms``: odometry published -> command published, one DDS hop
-     included; ``loop_ms``: odometry stamp -> command arrival, two hops.
+   - ``loop_ms``: odometry stamp -> command arrival at this probe, two DDS hops;
+   - with ``--probe-odometry`` only (the probe then deserializes every odometry just when
+     the controller answers it, on the same cores, and slows it): ``probe_ms``, odometry
+     received by the probe -> the command's source timestamp, and
+     ``publish_to_publish_ms``, odometry published -> command published.
+
+   The floor run puts benchmarks/echo_node.py in the controller's place: the same executor,
+   raw odometry read and serialized reply, no work, the same ``node_ms`` report.
 
    ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
    odometry (from the simulator's ground-truth log: the reply came too late, or never);
@@ -283,7 +286,11 @@ def realtime_run(
     probe = None
     try:
         env = ros_environment(lease.domain_id)
-        probe = Probe(lease.domain_id)
+        # Off the odometry topic by default: the probe would deserialize each odometry at the
+        # moment the controller answers it, on the same two cores.
+        topics = ("odometry", "commands", "diagnostics") if args.probe_odometry else (
+            "commands", "diagnostics")
+        probe = Probe(lease.domain_id, topics)
         if responder == "controller":
             processes.start("path_publisher", node_command(
                 "path_publisher", scenario="study3",
@@ -325,24 +332,26 @@ def realtime_run(
         processes.stop_all()
         lease.release()
 
-    window = [s for s in sorted(probe.odometry) if start_ns <= s <= end_ns]
+    stamps = sorted(set(probe.odometry) | set(probe.commands))
+    window = [s for s in stamps if start_ns <= s <= end_ns]
     with (workdir / f"{responder}_messages.csv").open("w") as table:
         table.write("stamp_ns,odometry_source_ns,odometry_received_ns,"
                     "command_source_ns,command_received_ns\n")
-        for stamp in sorted(probe.odometry):
+        for stamp in stamps:
+            odometry = probe.odometry.get(stamp, ("", ""))
             reply = probe.commands.get(stamp, ("", "", None))
-            table.write(f"{stamp},{probe.odometry[stamp][0]},{probe.odometry[stamp][1]},"
-                        f"{reply[0]},{reply[1]}\n")
+            table.write(f"{stamp},{odometry[0]},{odometry[1]},{reply[0]},{reply[1]}\n")
     probe_ms, publish_ms, loop_ms, late, unanswered = [], [], [], 0, 0
     for stamp in window:
         reply = probe.commands.get(stamp)
         if reply is None:
-            unanswered += 1
+            unanswered += 1  # seen as odometry, never answered (with --probe-odometry)
             continue
-        odometry_source, odometry_received = probe.odometry[stamp]
         command_source, command_received, _ = reply
-        probe_ms.append((command_source - odometry_received) * 1e-6)
-        publish_ms.append((command_source - odometry_source) * 1e-6)
+        if stamp in probe.odometry:
+            odometry_source, odometry_received = probe.odometry[stamp]
+            probe_ms.append((command_source - odometry_received) * 1e-6)
+            publish_ms.append((command_source - odometry_source) * 1e-6)
         loop_ms.append((command_received - stamp) * 1e-6)
         late += command_received - stamp > period_ns
     steps, missed = missed_cycles(log_path, (start_ns, end_ns), probe.commands, wheelbase)
@@ -354,7 +363,7 @@ def realtime_run(
         "responder": responder,
         "duration_s": (end_ns - start_ns) * 1e-9,
         "rate_hz": args.rate,
-        "odometry_received": len(window),
+        "odometry_answered": len(window) - unanswered,
         **reported,
         "probe_ms": stats_ms(probe_ms),
         "publish_to_publish_ms": stats_ms(publish_ms),
@@ -434,7 +443,8 @@ def report(results: dict[str, Any]) -> str:
         if not run:
             continue
         lines.append(f"{run['responder']} answering a {run['rate_hz']:g} Hz realtime simulator "
-                     f"for {run['duration_s']:.0f} s ({run['odometry_received']} odometry)")
+                     f"for {run['duration_s']:.0f} s ({run['odometry_answered']} odometry "
+                     "answered)")
         lines.append(f"  {'latency (ms)':<52}{'median':>9}{'p99':>9}{'max':>9}")
         for name, label in (
             ("node_ms", "odometry received -> command published (node)"),
@@ -484,6 +494,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cpu-wakeup-latency-us", type=int, default=-1,
                         help="the nodes' cpu_wakeup_latency_us (default -1: no PM QoS request; "
                              "the simulator holds it in the echo run too)")
+    parser.add_argument("--probe-odometry", action="store_true",
+                        help="the probe also listens to odometry (adds the probe's own rows; "
+                             "its deserialization then competes with the controller)")
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--workdir", type=Path, default=Path("runs/latency"),
                         help="process logs and the ground-truth log (default runs/latency)")

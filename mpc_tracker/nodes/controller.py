@@ -247,15 +247,20 @@ class Controller(Node):
                                      "steering_angle_rad": float(command[1])})
 
     def _publish_plan(self, step: TrackingStep, odometry: OdometryFix) -> None:
-        """Predicted and reference states as Paths, serialized here (see path_bytes)."""
+        """Predicted and reference states as Paths, serialized here (see path_bytes).
+
+        Only for topics someone listens to: in lockstep this work runs while the simulator
+        computes the next step on the other core.
+        """
         frame, stamp = odometry.frame_id, odometry.stamp
         dt = self.settings.step_time
         start = odometry.stamp_s
-        if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
+        if (step.mpc is not None and self.predicted_publisher.get_subscription_count()
+                and np.all(np.isfinite(step.mpc.predicted_states))):
             states = step.mpc.predicted_states
             self.predicted_publisher.publish(path_bytes(
                 states, frame, stamp, start + dt * np.arange(len(states))))
-        if step.reference is not None:
+        if step.reference is not None and self.horizon_publisher.get_subscription_count():
             states = step.reference.states
             self.horizon_publisher.publish(path_bytes(
                 states, frame, stamp, start + dt * np.arange(len(states))))

@@ -383,9 +383,10 @@ def realtime_run(
 def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
     """Lockstep: simulated seconds per wall second, as the simulator measures them.
 
-    The simulator times itself from its first published step to its stop (its "stopped
-    after" log line). A probe would have to be discovered before the first step to time
-    from outside, and a short run can be over by then; nothing else listens to /clock here.
+    The simulator times itself from the first command it gets to its stop (its "stopped
+    after" log line), leaving out the start-up wait for a controller with a path. A probe
+    would have to be discovered before the first step to time from outside, and a short run
+    can be over by then; nothing else listens to /clock here.
     """
     lease = acquire_domain_id()
     processes = ProcessGroup(workdir / "lockstep")
@@ -408,7 +409,7 @@ def lockstep_run(args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
     finally:
         processes.stop_all()
         lease.release()
-    pattern = re.compile(r"stopped after (\d+) steps \(([\d.]+) s\) in ([\d.]+) s wall")
+    pattern = re.compile(r"; (\d+) steps \(([\d.]+) s\) in ([\d.]+) s wall from the first")
     found = pattern.findall(processes.log("simulator"))
     if not (finished and found):
         return {"finished": False, "realtime_factor": None,

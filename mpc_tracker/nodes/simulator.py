@@ -78,7 +78,9 @@ class Simulator(Node):
         self.steering = float(values["initial_steering"])  # last commanded steering
         self.step = 0
         self.done = False
-        self._wall_start: float | None = None  # when the first step was published
+        # Lockstep speed: wall time and step when the first command arrived (the time before,
+        # waiting for a controller that has no path yet, says nothing about speed).
+        self._first_answer: tuple[float, int] | None = None
         log_path = values["ground_truth_log"]
         self.log = GroundTruthWriter(log_path) if log_path else None
 
@@ -183,12 +185,12 @@ class Simulator(Node):
         if self._measured is None:
             self._measured = self.plant.measure()
             self._waiting_since = time.monotonic()
-            if self._wall_start is None:
-                self._wall_start = self._waiting_since
         self._sent_at = time.monotonic()
         self._publish_state(self._measured, stamp)
 
     def _lockstep_advance(self, command: np.ndarray) -> None:
+        if self._first_answer is None:
+            self._first_answer = (time.monotonic(), self.step)
         measured, self._measured = self._measured, None
         self._apply(self._time(), measured, command)
         if not self.done:
@@ -222,9 +224,12 @@ class Simulator(Node):
         if self.log is not None:
             self.log.close()
         speed = ""
-        if self.lockstep and self._wall_start is not None and self.step > 0:
-            wall = time.monotonic() - self._wall_start
-            speed = f" in {wall:.3f} s wall: real-time factor {self._time() / wall:.1f}"
+        if self.lockstep and self._first_answer is not None and self.step > 0:
+            started, first_step = self._first_answer
+            wall = time.monotonic() - started
+            simulated = (self.step - first_step) * self.period
+            speed = (f"; {self.step - first_step} steps ({simulated:.3f} s) in {wall:.3f} s "
+                     f"wall from the first command: real-time factor {simulated / wall:.1f}")
         self.get_logger().info(f"stopped after {self.step} steps ({self._time():.3f} s){speed}")
 
 

@@ -5,7 +5,8 @@ The floor of benchmarks/latency.py: the same rclpy executor loop as the package'
 (:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, the same
 raw odometry read and serialized reply as the controller, and no work in between. It reports
 its receive -> publish time as the controller does (``receive_to_publish_ms`` in
-/diagnostics, at most every 0.1 s), so the controller's latency above this floor is its own.
+/diagnostics, at most every 0.1 s, and every step's at exit), so the controller's latency
+above this floor is its own.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
+from mpc_tracker.latency_stats import LatencyHistogram
 from mpc_tracker.nodes.cdr import command_bytes, parse_odometry
 from mpc_tracker.nodes.conversions import diagnostics_message, qos_profile
 from mpc_tracker.nodes.runner import run_node
@@ -41,17 +43,29 @@ class Echo(Node):
         self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
                                  qos_profile(ODOMETRY.qos), raw=True)
         self._reported_ns = 0
+        self.latency = LatencyHistogram()
 
     def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
-        msg = parse_odometry(data)
+        try:
+            msg = parse_odometry(data)
+        except ValueError as error:
+            self.get_logger().error(f"odometry could not be read: {error}")
+            return
         self.publisher.publish(command_bytes(STOP, 1.0, msg.stamp, msg.child_frame_id))
         published_ns = time.time_ns()
+        latency_ms = 1e-6 * (published_ns - info["received_timestamp"])
+        self.latency.add(latency_ms)
         if published_ns - self._reported_ns >= DIAGNOSTICS_PERIOD_NS:
             self._reported_ns = published_ns
-            latency_ms = 1e-6 * (published_ns - info["received_timestamp"])
             self.diagnostics.publish(diagnostics_message(
                 "echo", "mpc_tracker", "ok", "echo", {"receive_to_publish_ms": latency_ms},
                 self.get_clock().now().to_msg()))
+
+
+    def finish(self) -> None:
+        """Log every step's latency, as the controller does."""
+        self.get_logger().info(
+            f"odometry receive -> command publish over {self.latency.summary()}")
 
 
 def main(args: list[str] | None = None) -> int:

@@ -10,9 +10,11 @@ probe node in this process:
    every odometry with a command carrying the odometry's stamp, so each reply is matched to its
    odometry. Reported (median, p99, max):
 
-   - ``node_ms`` (the target): odometry received -> command published, in the controller:
-     from its DDS reader's receive timestamp to just after its publish call, from its
-     /diagnostics (``receive_to_publish_ms``, sampled every ``diagnostics_period``);
+   - ``node_all_ms`` (the target): odometry received -> command published, in the
+     controller: from its DDS reader's receive timestamp to just after its publish call, over
+     every step of its run (warm-up included), from the summary it logs when it stops;
+     ``node_ms``: the same sampled by its /diagnostics (``receive_to_publish_ms``, at most
+     every ``diagnostics_period``), inside the measured window;
    - ``callback_ms`` and ``compute_ms``: the part from its callback's start, and its MPC
      step, from the same diagnostics;
    - ``loop_ms``: odometry stamp -> command arrival at this probe, two DDS hops;
@@ -61,14 +63,16 @@ from ros_processes import ProcessGroup, acquire_domain_id, ros_environment  # no
 
 PACKAGE = "mpc_tracker"
 RSS_SAMPLE_PERIOD = 10.0  # s
+LATENCY_SUMMARY = re.compile(r"odometry receive -> command publish over (\d+) steps: median "
+                             r"([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms")
 # The controller's diagnostics values recorded, and their names in the results.
 REPORTED = {"receive_to_publish_ms": "node_ms", "callback_to_publish_ms": "callback_ms",
             "compute_time_ms": "compute_ms"}
 
 # The issue's targets for this benchmark (reported, not asserted).
 TARGETS = {
-    "node_ms_median": ("<=", 1.0),
-    "node_ms_p99": ("<=", 3.0),
+    "node_all_ms_median": ("<=", 1.0),
+    "node_all_ms_p99": ("<=", 3.0),
     "missed_cycles": ("<=", 0),
     "memory_growth_mb": ("<", 5.0),
     "lockstep_realtime_factor": (">=", 10.0),
@@ -126,6 +130,16 @@ def stats_ms(values_ms: list[float]) -> dict[str, float]:
     array = np.asarray(values_ms, dtype=float)
     return {"median": float(np.median(array)), "p99": float(np.percentile(array, 99)),
             "max": float(array.max()), "count": int(array.size)}
+
+
+def logged_latency(log: str) -> dict[str, float]:
+    """Every step's receive -> publish, from the summary a node logs when it stops."""
+    found = LATENCY_SUMMARY.findall(log)
+    if not found:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan, "count": 0}
+    count, median, p99, maximum = found[-1]
+    return {"median": float(median), "p99": float(p99), "max": float(maximum),
+            "count": int(count)}
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -365,6 +379,7 @@ def realtime_run(
         "rate_hz": args.rate,
         "odometry_answered": len(window) - unanswered,
         **reported,
+        "node_all_ms": logged_latency(processes.log(responder)),
         "probe_ms": stats_ms(probe_ms),
         "publish_to_publish_ms": stats_ms(publish_ms),
         "loop_ms": stats_ms(loop_ms),
@@ -424,8 +439,8 @@ def evaluate(results: dict[str, Any]) -> dict[str, Any]:
     """Each target with its value and whether it is met."""
     realtime, lockstep = results.get("realtime"), results.get("lockstep")
     values = {
-        "node_ms_median": realtime and realtime["node_ms"]["median"],
-        "node_ms_p99": realtime and realtime["node_ms"]["p99"],
+        "node_all_ms_median": realtime and realtime["node_all_ms"]["median"],
+        "node_all_ms_p99": realtime and realtime["node_all_ms"]["p99"],
         "missed_cycles": realtime and realtime["missed_cycles"],
         "memory_growth_mb": realtime and realtime["memory_growth_mb"],
         "lockstep_realtime_factor": lockstep and lockstep["realtime_factor"],
@@ -448,9 +463,10 @@ def report(results: dict[str, Any]) -> str:
                      "answered)")
         lines.append(f"  {'latency (ms)':<52}{'median':>9}{'p99':>9}{'max':>9}")
         for name, label in (
-            ("node_ms", "odometry received -> command published (node)"),
-            ("callback_ms", "  of which callback start -> published"),
-            ("compute_ms", "  of which the MPC step"),
+            ("node_all_ms", "odometry received -> command published (every step)"),
+            ("node_ms", "  the same, sampled by its /diagnostics"),
+            ("callback_ms", "  of which callback start -> published (sampled)"),
+            ("compute_ms", "  of which the MPC step (sampled)"),
             ("probe_ms", "odometry received by the probe -> published"),
             ("publish_to_publish_ms", "odometry published -> command published"),
             ("loop_ms", "odometry stamp -> command received (loop)"),

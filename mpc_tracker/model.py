@@ -34,6 +34,8 @@ class VehicleGeometry:
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Map angles (rad) into [-pi, pi): headings are compared modulo 2 pi everywhere."""
+    if isinstance(angle, float):  # also numpy float64: plain float arithmetic, 10x cheaper
+        return (angle + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -119,6 +121,7 @@ class _Rk4Stages:
         step_time: float,
     ) -> None:
         state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
+        self.step_time = step_time
         self.speed, self.steering = control[..., 0], control[..., 1]
         self.tan_steering = np.tan(self.steering)
         self.yaw_rate = self.speed * self.tan_steering / geometry.wheelbase
@@ -134,12 +137,12 @@ class _Rk4Stages:
         self.displacement = self.velocity_gain * self.unit_sum  # the step's x + i y change
         self.timed_sum = (step_time**2 / 6.0) * sums[1]  # dt^2/6 T
 
-    def next_states(self, state: np.ndarray, step_time: float) -> np.ndarray:
+    def next_states(self, state: np.ndarray) -> np.ndarray:
         """The state one step on."""
         moved = np.empty(self.shape + (STATE_SIZE,))
         moved[..., 0] = self.displacement.real
         moved[..., 1] = self.displacement.imag
-        moved[..., 2] = step_time * self.yaw_rate
+        moved[..., 2] = self.step_time * self.yaw_rate
         moved += state
         return moved
 
@@ -152,7 +155,7 @@ def rk4_step(
     state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
 ) -> np.ndarray:
     """One classical Runge-Kutta step with the input held constant."""
-    return _Rk4Stages(state, control, geometry, step_time).next_states(state, step_time)
+    return _Rk4Stages(state, control, geometry, step_time).next_states(state)
 
 
 def euler_linearization(
@@ -212,7 +215,7 @@ def rk4_linearization_entries(
     heading_column = np.empty(stages.shape + (2,))
     heading_column[..., 0] = -stages.displacement.imag
     heading_column[..., 1] = stages.displacement.real
-    return Rk4Linearization(stages.next_states(state, step_time), heading_column, input_matrix)
+    return Rk4Linearization(stages.next_states(state), heading_column, input_matrix)
 
 
 def rk4_linearization(

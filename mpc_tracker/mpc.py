@@ -29,6 +29,7 @@ from mpc_tracker.model import (
     euler_linearization,
     rk4_linearization_entries,
     study_linearization,
+    wrap_angle,
 )
 
 # OSQP treats bounds at or beyond this as infinite.
@@ -399,6 +400,7 @@ class LtvMpc:
         reference_states = np.asarray(reference_states, dtype=float)
         reference_inputs = np.asarray(reference_inputs, dtype=float)
         problem = self._check_inputs(state, reference_states, reference_inputs, previous_command)
+        problem = problem or self._check_elapsed(elapsed_since_previous)
         if problem:
             return self._stop(previous_command, MpcStatus.INVALID_INPUT, problem, started)
 
@@ -422,7 +424,7 @@ class LtvMpc:
         self._write_dynamics(heading_column, input_matrix)
         lower, upper = self._lower, self._upper
         initial_error = state - ref_states[0]
-        initial_error[2] = (initial_error[2] + math.pi) % (2.0 * math.pi) - math.pi  # wrap
+        initial_error[2] = wrap_angle(initial_error[2])
         lower[:STATE_SIZE] = upper[:STATE_SIZE] = initial_error
         lower[STATE_SIZE : self._state_count] = upper[STATE_SIZE : self._state_count] = (
             -residual.ravel()
@@ -516,6 +518,12 @@ class LtvMpc:
         ):
             return f"previous command must be 2 finite numbers, got {previous_command!r}"
         return ""
+
+    @staticmethod
+    def _check_elapsed(elapsed: float | None) -> str:
+        if elapsed is None or (math.isfinite(elapsed) and elapsed >= 0.0):
+            return ""
+        return f"time since the previous command must be finite and >= 0 s, got {elapsed!r}"
 
     def _fallback(
         self,

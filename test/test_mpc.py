@@ -222,3 +222,40 @@ def test_the_input_map_gives_the_written_out_input_numbers(horizon_steps):
     lower_rate0 = controller.input_numbers(data, controller._later_windows,
                                            settings.input_lower, settings.input_upper)[2 * n]
     assert lower_rate0 == pytest.approx(-1e30)
+
+
+@pytest.mark.parametrize("elapsed", [math.nan, math.inf, -0.1])
+def test_a_bad_time_since_the_previous_command_stops_with_a_reason(elapsed):
+    reference = horizon()
+    result = LtvMpc(SETTINGS).solve(reference.states[0], reference.states, reference.inputs,
+                                    np.array([0.5, 0.1]), elapsed)
+    assert result.status is MpcStatus.INVALID_INPUT
+    assert "time since the previous command" in result.message
+    assert np.all(np.isfinite(result.command)) and result.command[0] == 0.0
+
+
+def test_the_qp_bounds_and_linear_cost_are_the_formulas_of_the_rate_and_input_limits():
+    """Independent of input_numbers: the numbers solve() gave OSQP, from the formulas."""
+    settings = MpcSettings(horizon_steps=6, input_rate_weights=(0.3, 1.7))
+    controller = LtvMpc(settings)
+    reference = horizon(settings)
+    previous, elapsed = np.array([0.4, 0.05]), 0.07
+    controller.solve(reference.states[0], reference.states, reference.inputs, previous, elapsed)
+    qp = controller.current_qp()
+    n, first = settings.horizon_steps, 3 * (settings.horizon_steps + 1)
+    u_r = reference.inputs
+    steps = np.diff(np.vstack((previous, u_r)), axis=0)  # d_k = u_r,k - u_r,k-1
+    windows = np.tile(settings.input_rate_limit * settings.step_time, (n, 1))
+    windows[0] = settings.input_rate_limit * elapsed
+    bounds = slice(first, first + 2 * n)
+    rates = slice(first + 2 * n, first + 4 * n)
+    np.testing.assert_allclose(qp.lower[bounds], (settings.input_lower - u_r).ravel())
+    np.testing.assert_allclose(qp.upper[bounds], (settings.input_upper - u_r).ravel())
+    np.testing.assert_allclose(qp.lower[rates], (-windows - steps).ravel(), atol=1e-15)
+    np.testing.assert_allclose(qp.upper[rates], (windows - steps).ravel(), atol=1e-15)
+    # The rate cost sum_k (w_k - w_k-1 + d_k)' S (.) is linear in w through 2 d_k' S (w_k -
+    # w_k-1): q = 2 S (d_k - d_k+1), with d_N = 0.
+    weights = np.array(settings.input_rate_weights)
+    gradient = 2.0 * weights * (steps - np.vstack((steps[1:], np.zeros(2))))
+    np.testing.assert_allclose(qp.linear_cost[first:], gradient.ravel(), atol=1e-15)
+    np.testing.assert_array_equal(qp.linear_cost[:first], 0.0)

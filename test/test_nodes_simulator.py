@@ -27,6 +27,7 @@ from mpc_tracker.nodes.conversions import (
     qos_profile,
     stamp_seconds,
 )
+from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
 
 TIMEOUT = 20.0
@@ -126,3 +127,31 @@ def test_runtime_parameter_changes_are_refused_not_silently_ignored(
     assert not result.successful
     assert "read-only" in result.reason
     assert process.poll() is None
+
+
+@pytest.mark.parametrize("ending", ["stop_after", "sigint"])
+def test_realtime_logs_every_published_step_once_also_the_last(
+    ros_probe, ros_processes, ros_local_env, tmp_path, ending  # noqa: F811 - fixtures
+):
+    """A period is integrated at the next tick; the last one when the node ends."""
+    log_path = tmp_path / "truth.csv"
+    odometry = ros_probe.collect(Odometry, ODOMETRY.name, qos_profile(ODOMETRY.qos))
+    overrides = {"mode": "realtime", "rate": 20.0, "ground_truth_log": str(log_path),
+                 "initial_speed": 1.0}
+    if ending == "stop_after":
+        overrides["stop_after"] = 4.0
+    process = start_simulator(ros_processes, ros_local_env, **overrides)
+    ros_probe.wait_for(lambda: len(odometry) >= 5, TIMEOUT, "odometry")
+    if ending == "sigint":
+        ros_processes.interrupt("simulator")
+    assert process.wait(timeout=TIMEOUT) == 0, ros_processes.log("simulator")
+    log = read_ground_truth(log_path)
+    steps = len(log["time"])
+    if ending == "stop_after":
+        assert steps == 80  # 4 s at 20 Hz, each step logged once
+    assert steps >= 5 and np.all(np.diff(log["time"]) > 0.0)
+    # Each published step is logged, the last one too (the probe may miss the first ones).
+    published = np.array(sorted(stamp_seconds(m.header.stamp) for m in list(odometry)))
+    gaps = np.abs(published[:, None] - log["time"][None, :]).min(axis=1)
+    assert gaps.max() < 1e-6
+    assert abs(log["time"][-1] - published[-1]) < 1e-6

@@ -30,6 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 
+from mpc_tracker.latency_stats import LatencyHistogram
 from mpc_tracker.mpc import MpcSettings, MpcStatus
 from mpc_tracker.nodes.cdr import OdometryFix, command_bytes, parse_odometry, path_bytes
 from mpc_tracker.nodes.conversions import (
@@ -85,6 +86,7 @@ class Controller(Node):
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
         self._logged: dict[str, float] = {}
+        self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
 
         self.command_publisher = self.create_publisher(
             TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos)
@@ -196,11 +198,13 @@ class Controller(Node):
         self._send(step.command, msg, key)
         published_ns, callback_s = time.time_ns(), time.perf_counter() - called
         # Everything below happens after the command is out.
+        latencies = {"callback_to_publish_ms": 1e3 * callback_s}
+        if info.get("received_timestamp", 0) > 0:  # an RMW may leave it unset (0)
+            latencies["receive_to_publish_ms"] = 1e-6 * (
+                published_ns - info["received_timestamp"])
+            self.latency.add(latencies["receive_to_publish_ms"])
         self._publish_plan(step, msg)
-        self._report_step(step, state, {
-            "receive_to_publish_ms": 1e-6 * (published_ns - info["received_timestamp"]),
-            "callback_to_publish_ms": 1e3 * callback_s,
-        })
+        self._report_step(step, state, latencies)
 
     def _refusal(
         self, msg: OdometryFix, state: np.ndarray, now_ns: int
@@ -330,6 +334,8 @@ class Controller(Node):
         Reliable delivery does not need the acknowledgement, which Fast DDS reports only
         after its next heartbeat (about 1 s here): wait for it a quarter second at most.
         """
+        self.get_logger().info(
+            f"odometry receive -> command publish over {self.latency.summary()}")
         self._send(np.array([0.0, self.command[1]]), None, None)
         started = time.monotonic()
         acknowledged = self.command_publisher.wait_for_all_acked(Duration(seconds=0.25))

@@ -154,6 +154,8 @@ class Simulator(Node):
             return
         if msg.header.stamp != seconds_stamp(self._time()):
             return  # an answer to an earlier step (re-sent odometry)
+        if self._first_answer is None:
+            self._first_answer = (time.monotonic(), self.step)
         self._lockstep_advance(command)
 
     # -- realtime ------------------------------------------------------------------------
@@ -173,9 +175,9 @@ class Simulator(Node):
 
     def _end_running_period(self) -> None:
         """Drive the period begun at the last tick with the command chosen then."""
-        if self._running_period is not None:
-            self._apply(*self._running_period)
-            self._running_period = None
+        period, self._running_period = self._running_period, None
+        if period is not None:  # taken first: a period that failed is not driven twice
+            self._apply(*period)
 
     # -- lockstep ------------------------------------------------------------------------
     def _lockstep_publish(self) -> None:
@@ -189,8 +191,6 @@ class Simulator(Node):
         self._publish_state(self._measured, stamp)
 
     def _lockstep_advance(self, command: np.ndarray) -> None:
-        if self._first_answer is None:
-            self._first_answer = (time.monotonic(), self.step)
         measured, self._measured = self._measured, None
         self._apply(self._time(), measured, command)
         if not self.done:
@@ -220,9 +220,11 @@ class Simulator(Node):
 
     def finish(self) -> None:
         """Log the last period (realtime) and close the ground-truth log."""
-        self._end_running_period()
-        if self.log is not None:
-            self.log.close()
+        try:
+            self._end_running_period()
+        finally:
+            if self.log is not None:
+                self.log.close()
         speed = ""
         if self.lockstep and self._first_answer is not None and self.step > 0:
             started, first_step = self._first_answer

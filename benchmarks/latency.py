@@ -383,7 +383,7 @@ def realtime_run(
         "probe_ms": stats_ms(probe_ms),
         "publish_to_publish_ms": stats_ms(publish_ms),
         "loop_ms": stats_ms(loop_ms),
-        "unanswered": unanswered,
+        "unanswered": unanswered if args.probe_odometry else None,  # needs the odometry
         "late_replies": int(late),
         "simulation_steps": steps,
         "missed_cycles": missed,
@@ -475,9 +475,9 @@ def report(results: dict[str, Any]) -> str:
             if s["count"]:
                 lines.append(f"  {label:<52}{s['median']:>9.3f}{s['p99']:>9.3f}"
                              f"{s['max']:>9.3f}")
+        unanswered = "n/a" if run["unanswered"] is None else run["unanswered"]
         lines.append(f"  missed cycles {run['missed_cycles']} of {run['simulation_steps']} "
-                     f"steps; late replies {run['late_replies']}; unanswered "
-                     f"{run['unanswered']}")
+                     f"steps; late replies {run['late_replies']}; unanswered {unanswered}")
         rss = run["rss_mb"]
         if rss["start"] is not None:
             lines.append(f"  {run['responder']} memory {rss['start']:.1f} MB -> "

@@ -3,8 +3,8 @@
 
 A 50 Hz control loop sleeps about 19 of every 20 ms. An idle CPU drops into a sleep state (on
 a VM: halts, and the hypervisor runs something else), and the first work after waking runs
-from cold caches: here the MPC step took 0.66 ms after a 20 ms sleep against 0.15 ms in a
-tight loop, and 0.19 ms with a 0 us request held. Writing a latency bound (an int32, in
+from cold caches: here the MPC step at N = 10 took 0.66 ms after a 20 ms sleep against
+0.15 ms in a tight loop, and 0.19 ms with a 0 us request held. Writing a latency bound (an int32, in
 microseconds) to ``/dev/cpu_dma_latency`` and keeping the file open tells the kernel not to
 use sleep states slower to leave than that; closing the file withdraws the request. The
 request is system-wide and costs power (a bound of 0 keeps idle cores polling), so nodes make

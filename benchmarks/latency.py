@@ -48,7 +48,6 @@ import math
 import os
 import re
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -59,7 +58,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "test"))  # the shared helpers for ROS processes
 
-from ros_processes import ProcessGroup, acquire_domain_id, ros_environment  # noqa: E402
+from ros_processes import (  # noqa: E402
+    ProcessGroup,
+    RosProbe,
+    acquire_domain_id,
+    ros_environment,
+)
 
 PACKAGE = "mpc_tracker"
 RSS_SAMPLE_PERIOD = 10.0  # s
@@ -161,22 +165,14 @@ class Probe:
 
     def __init__(self, domain_id: int, topics: tuple[str, ...] = ("odometry", "commands",
                                                                     "diagnostics")) -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import TwistStamped
         from nav_msgs.msg import Odometry
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
 
         from mpc_tracker.nodes.conversions import qos_profile
         from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ.pop("ROS_LOCALHOST_ONLY", None)
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id,
-                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("latency_probe", context=self.context)
+        self.ros = RosProbe(domain_id, "latency_probe")  # node, executor thread, loopback
         self.odometry: dict[int, tuple[int, int]] = {}  # stamp -> (source, received) ns
         self.commands: dict[int, tuple[int, int, Any]] = {}  # stamp -> (source, received, msg)
         # (arrival (ns), ms) of the controller's diagnostics values, by key
@@ -208,25 +204,12 @@ class Probe:
         }
         for topic in topics:
             message_type, spec, callback = subscriptions[topic]
-            self.node.create_subscription(message_type, spec.name, callback,
-                                          qos_profile(spec.qos))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._running = True
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self._running and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            self.ros.node.create_subscription(message_type, spec.name, callback,
+                                              qos_profile(spec.qos))
 
     def close(self) -> None:
         """Stop spinning and shut the context down."""
-        self._running = False
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self.ros.close()
 
 
 def wait_until(condition: Callable[[], bool], timeout: float, what: str,

@@ -104,6 +104,11 @@ def _read_string(data: bytes, offset: int, order: str) -> tuple[str, int]:
         raise ValueError(f"string at byte {offset} is not UTF-8: {error}") from None
 
 
+def _align(out: bytearray, size: int) -> None:
+    """Pad ``out`` so the next field of ``size`` bytes is aligned (counted after the header)."""
+    out += bytes(-(len(out) - 4) % size)
+
+
 def _cdr_string(text: str) -> bytes:
     encoded = text.encode() + b"\0"
     return struct.pack("<I", len(encoded)) + encoded
@@ -125,9 +130,9 @@ def odometry_bytes(
     out = bytearray(_CDR_LITTLE_ENDIAN)
     out += _STAMP.pack(stamp.sec, stamp.nanosec)
     out += _cdr_string(frame_id)
-    out += bytes(-(len(out) - 4) % 4)
+    _align(out, 4)
     out += _cdr_string(ANTENNA_FRAME)
-    out += bytes(-(len(out) - 4) % 8)
+    _align(out, 8)
     out += _POSE.pack(x, y, 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
     out += _ZERO_COVARIANCE
     linear_x, linear_y, angular_z = antenna_twist(motion, geometry)
@@ -142,7 +147,7 @@ def command_bytes(command: np.ndarray, wheelbase: float, stamp: Stamp, frame_id:
     out = bytearray(_CDR_LITTLE_ENDIAN)
     out += _STAMP.pack(stamp.sec, stamp.nanosec)
     out += _cdr_string(frame_id)
-    out += bytes(-(len(out) - 4) % 8)
+    _align(out, 8)
     out += _TWIST.pack(speed, 0.0, 0.0, 0.0, 0.0, speed * math.tan(steering) / wheelbase)
     return bytes(out)
 
@@ -170,12 +175,12 @@ def path_bytes(
     out = bytearray(_CDR_LITTLE_ENDIAN)
     out += _STAMP.pack(stamp.sec, stamp.nanosec)
     out += frame
-    out += bytes(-(len(out) - 4) % 4)
+    _align(out, 4)
     out += struct.pack("<I", len(states))
     for (sec, nanosec), (x, y, yaw) in zip(stamps, states.tolist(), strict=True):
         out += _STAMP.pack(sec, nanosec)  # offsets stay 4-aligned here: no padding
         out += frame
-        out += bytes(-(len(out) - 4) % 8)
+        _align(out, 8)
         if math.isnan(yaw):
             out += _POSE.pack(x, y, 0.0, 0.0, 0.0, 0.0, 0.0)
         else:

@@ -21,8 +21,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from ros_processes import (  # noqa: F401 - fixtures
     installed_executable,
@@ -284,25 +284,9 @@ def test_bad_paths_stop_the_robot_and_a_good_path_resumes(rig):
     rig.assert_alive()
 
 
-def parameter(name: str, value) -> Parameter:
-    if isinstance(value, bool):
-        return Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_BOOL, bool_value=value))
-    if isinstance(value, int):
-        return Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_INTEGER, integer_value=value))
-    if isinstance(value, float):
-        return Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
-    if isinstance(value, str):
-        return Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_STRING, string_value=value))
-    return Parameter(name=name, value=ParameterValue(
-        type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(value)))
-
-
 def set_parameters(rig, **values) -> list:
-    request = SetParameters.Request(parameters=[parameter(k, v) for k, v in values.items()])
+    request = SetParameters.Request(parameters=[
+        Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
     return rig.probe.call(SetParameters, "/controller/set_parameters", request).results
 
 

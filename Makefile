@@ -48,7 +48,7 @@ SOURCE_LIST := build/.mpc-sources
 SOURCES := $(sort package.xml setup.py setup.cfg $(wildcard resource/*) \
              $(shell find mpc_tracker launch config -type f -not -path '*/__pycache__/*' 2>/dev/null))
 
-LINT_PATHS := $(wildcard mpc_tracker test launch setup.py)
+LINT_PATHS := $(wildcard mpc_tracker test launch benchmarks setup.py)
 PYTEST_ARGS ?=
 
 .PHONY: help setup demo test bench bench-latency lint clean distclean lock FORCE
@@ -113,7 +113,7 @@ $(BENCH_STAMP): $(PIP_STAMP) requirements-bench.txt
 bench: setup $(BENCH_STAMP)
 	source $(VENV)/bin/activate
 	source install/setup.bash
-	$(VENV_PY) -m mpc_tracker bench --json runs/bench/bench.json
+	$(VENV_PY) benchmarks/speed.py --json runs/bench/bench.json
 
 bench-latency: setup
 	source $(VENV)/bin/activate

@@ -2,7 +2,7 @@
 """The same MPC written the way common Python examples write it: cvxpy, rebuilt every step.
 
 A baseline for ``mpc-tracker bench``, not part of the package (cvxpy is a benchmark-only
-dependency, see requirements-bench.txt). It is the QP of :class:`mpc_tracker.mpc.LtvMpc` -
+dependency, see requirements-bench.txt). It is the QP of :class:`mpc_tracker.control.mpc.LtvMpc` -
 same linearisation, weights, bounds and rate limits, same solver (OSQP) and tolerance - but
 stated as in the usual teaching code: variables for the absolute states and inputs, a loop
 over the horizon that adds ``quad_form`` terms and constraints, and a new ``cp.Problem``
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from mpc_tracker.model import euler_linearization, rk4_linearization, wrap_angle
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.control.model import euler_linearization, rk4_linearization, wrap_angle
+from mpc_tracker.control.mpc import MpcSettings
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from mpc_tracker.latency_stats import LatencyHistogram
+from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.nodes.cdr import command_bytes, parse_odometry
 from mpc_tracker.nodes.conversions import diagnostics_message, qos_profile
 from mpc_tracker.nodes.runner import run_node

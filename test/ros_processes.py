@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Shared helpers for tests that start ROS processes (import them into a test module).
 
-- :func:`acquire_domain_id` (from :mod:`mpc_tracker.ros_domain`) / fixture ``ros_domain``: a
-  ROS_DOMAIN_ID in 1..100 held through an exclusive ``fcntl`` lock on
+- :func:`acquire_domain_id` (from :mod:`mpc_tracker.commands.ros_domain`) / fixture
+  ``ros_domain``: a ROS_DOMAIN_ID in 1..100 held through an exclusive ``fcntl`` lock on
   ``/tmp/mpc_tracker_ros_domain_<id>.lock`` for the whole test, so suites running at the same
   time on this machine never share a domain.
 - :func:`ros_environment` / fixture ``ros_local_env``: the environment for ROS processes:
@@ -30,12 +30,12 @@ from typing import Any
 
 import pytest
 
-from mpc_tracker.ros_domain import acquire_domain_id
+from mpc_tracker.commands.ros_domain import acquire_domain_id
 
 PACKAGE = "mpc_tracker"
 
 
-# -- domain ids (the lock scheme is mpc_tracker.ros_domain's, shared with `mpc-tracker run`) --
+# -- domain ids (the lock scheme of mpc_tracker.commands.ros_domain, as `mpc-tracker run`) --
 def ros_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
     """Environment for a ROS process: loopback discovery only, the given domain."""
     env = dict(os.environ if base is None else base)

@@ -29,10 +29,10 @@ from mpc_tracker.bag import (
 from mpc_tracker.bag import messages as m
 from mpc_tracker.bag.metadata import normalize_qos_profiles
 from mpc_tracker.bag.repair import scan_mcap
-from mpc_tracker.experiment import run_study
+from mpc_tracker.bag.run_bag import RUN_TOPICS, offline_recording, write_offline_bag
 from mpc_tracker.params import load_parameter_file, resolve
-from mpc_tracker.run_bag import RUN_TOPICS, offline_recording, write_offline_bag
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.sim.experiment import run_study
+from mpc_tracker.sim.scenarios import STUDY_RUNS
 
 DURATION = 5.0  # s of study run 3: 50 steps
 
@@ -142,7 +142,7 @@ def test_simulate_bag_messages_equal_the_nodes_messages_field_by_field(simulate_
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message
 
-    from mpc_tracker.model import VehicleGeometry
+    from mpc_tracker.control.model import VehicleGeometry
     from mpc_tracker.nodes.conversions import command_message, odometry_message, seconds_stamp
 
     geometry = VehicleGeometry()
@@ -162,9 +162,9 @@ def test_simulate_bag_messages_equal_the_nodes_messages_field_by_field(simulate_
 
 
 def test_run_bag_mirrors_the_controllers_diagnostics_levels():
+    from mpc_tracker.bag.run_bag import STATUS_LEVELS
     from mpc_tracker.nodes import controller
     from mpc_tracker.nodes.conversions import LEVELS
-    from mpc_tracker.run_bag import STATUS_LEVELS
 
     assert STATUS_LEVELS == {k: int.from_bytes(LEVELS[v], "little") if isinstance(LEVELS[v], bytes)
                              else int(LEVELS[v]) for k, v in controller.STATUS_LEVELS.items()}
@@ -175,7 +175,7 @@ def test_offline_bag_stores_its_parameters_and_reference(simulate_bag):
         custom = reader.metadata.custom_data
     stored = json.loads(custom["mpc_tracker.parameters"])
     assert stored == {**params(), "delay_compensation": 0.0, "measurement_filter_time": 0.0}
-    assert json.loads(custom["mpc_tracker.reference"])["kind"] == "reference_robot"
+    assert json.loads(custom["mpc_tracker.control.reference"])["kind"] == "reference_robot"
     assert custom["mpc_tracker.tracked"] == "reference"
     assert json.loads(custom["mpc_tracker.initial_command"]) == list(
         STUDY_RUNS["study3"].reference_input)

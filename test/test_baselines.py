@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.baselines import PurePursuit, Stanley
-from mpc_tracker.experiment import run_track
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import path_reference
 from mpc_tracker.params import resolve
-from mpc_tracker.reference import path_reference
-from mpc_tracker.scenarios import track
+from mpc_tracker.sim.baselines import PurePursuit, Stanley
+from mpc_tracker.sim.experiment import run_track
+from mpc_tracker.sim.scenarios import track
 
 
 @pytest.mark.parametrize("controller", ["pure_pursuit", "stanley"])

@@ -1,15 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
-"""`mpc-tracker bench`: it runs, and its JSON has the documented shape (numbers not checked)."""
+"""benchmarks/speed.py: it runs, and its JSON has the documented shape (numbers not checked)."""
 
+import importlib.util
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mpc_tracker import benchmark
-from mpc_tracker.cli import main
 from mpc_tracker.params import resolve
+
+_SPEED = Path(__file__).resolve().parent.parent / "benchmarks" / "speed.py"
+_spec = importlib.util.spec_from_file_location("speed_benchmark", _SPEED)
+benchmark = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(benchmark)
+main = benchmark.main
 
 try:
     import cvxpy  # noqa: F401  (benchmark-only dependency: requirements-bench.txt)
@@ -26,7 +32,7 @@ def positive(value) -> bool:
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / "out" / "bench.json"
-    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    assert main(["--quick", "--json", str(path)]) == 0
     return json.loads(path.read_text())
 
 
@@ -84,7 +90,7 @@ def test_timing_stats_are_percentiles_in_milliseconds():
 
 
 def test_json_path_that_is_a_directory_is_a_one_line_error(tmp_path, capsys):
-    assert main(["bench", "--quick", "--json", str(tmp_path)]) == 2
+    assert main(["--quick", "--json", str(tmp_path)]) == 2
     error = capsys.readouterr().err.strip()
-    assert error.startswith("mpc-tracker bench: error:") and "is a directory" in error
+    assert error.startswith("benchmarks/speed.py: error:") and "is a directory" in error
     assert "\n" not in error

@@ -17,7 +17,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.serialization import deserialize_message, serialize_message
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.nodes.cdr import (
     OdometryFix,
     command_bytes,

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-LINTED = ("mpc_tracker", "test", "launch", "setup.py")
+LINTED = ("mpc_tracker", "test", "launch", "benchmarks", "setup.py")
 
 
 def find_ruff() -> str | None:

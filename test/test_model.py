@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.model import (
+from mpc_tracker.control.model import (
     VehicleGeometry,
     constant_input_trajectory,
     dynamics,

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.model import VehicleGeometry, rk4_linearization, wrap_angle
-from mpc_tracker.mpc import LtvMpc, MpcSettings, MpcStatus
-from mpc_tracker.reference import ReferenceRobot
+from mpc_tracker.control.model import VehicleGeometry, rk4_linearization, wrap_angle
+from mpc_tracker.control.mpc import LtvMpc, MpcSettings, MpcStatus
+from mpc_tracker.control.reference import ReferenceRobot
 
 SETTINGS = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
 REFERENCE = ReferenceRobot(np.array([-1.0, -1.0, 5.0]), np.array([0.5, math.pi / 9]),

@@ -32,7 +32,7 @@ from ros_processes import (  # noqa: F401 - fixtures
     ros_processes,
 )
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.nodes.conversions import (
     odometry_message,
     path_arrays,

@@ -22,16 +22,16 @@ from builtin_interfaces.msg import Time
 from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
 
 from mpc_tracker.commands.run import track_reference, track_start
-from mpc_tracker.experiment import run_study, run_track
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import path_reference
+from mpc_tracker.control.tracker import MpcTracker
 from mpc_tracker.nodes.conversions import path_arrays, path_message
 from mpc_tracker.nodes.path_publisher import path_poses
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.params import load_parameter_file, resolve, ros_value
-from mpc_tracker.reference import path_reference
-from mpc_tracker.scenarios import STUDY_RUNS
-from mpc_tracker.simulation import Plant, PlantOptions, run_closed_loop
-from mpc_tracker.tracker import MpcTracker
+from mpc_tracker.sim.experiment import run_study, run_track
+from mpc_tracker.sim.scenarios import STUDY_RUNS
+from mpc_tracker.sim.simulation import Plant, PlantOptions, run_closed_loop
 
 RATE = 10.0  # Hz: one simulator step per MPC step, as the offline loop runs
 DURATION = 60.0  # s of simulated time

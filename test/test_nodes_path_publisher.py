@@ -20,7 +20,7 @@ from ros_processes import (  # noqa: F401 - fixtures
 )
 
 from mpc_tracker.nodes.conversions import path_arrays, qos_profile
-from mpc_tracker.scenarios import STUDY_RUNS, track
+from mpc_tracker.sim.scenarios import STUDY_RUNS, track
 from mpc_tracker.topics import REFERENCE_PATH
 
 TIMEOUT = 20.0

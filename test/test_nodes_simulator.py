@@ -19,7 +19,7 @@ from ros_processes import (  # noqa: F401 - fixtures
 )
 from rosgraph_msgs.msg import Clock
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.nodes.conversions import (
     command_message,
     odometry_motion,

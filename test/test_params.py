@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.params import (
     SCHEMA,
     ParameterError,

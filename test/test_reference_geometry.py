@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.estimator import StateEstimator
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.estimator import StateEstimator
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.path_geometry import build_geometry, heading_along
+from mpc_tracker.control.reference import path_reference
+from mpc_tracker.control.speed_profile import speed_profile
 from mpc_tracker.params import resolve
-from mpc_tracker.path_geometry import build_geometry, heading_along
-from mpc_tracker.reference import path_reference
-from mpc_tracker.speed_profile import speed_profile
 
 
 def circle_points(angles, radius=10.0):
@@ -112,7 +112,7 @@ def test_state_estimator_averages_gps_noise_without_lag():
     rng = np.random.default_rng(0)
     command = np.array([2.0, 0.1])
     estimator.reset(command)
-    from mpc_tracker.model import constant_input_trajectory
+    from mpc_tracker.control.model import constant_input_trajectory
 
     times = np.arange(0.0, 20.0, 0.1)
     truth = constant_input_trajectory(np.zeros(3), command, times, geometry)

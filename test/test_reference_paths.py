@@ -6,17 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.model import VehicleGeometry, rk4_step, wrap_angle
-from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.params import resolve
-from mpc_tracker.reference import (
+from mpc_tracker.control.model import VehicleGeometry, rk4_step, wrap_angle
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import (
     PathError,
     PathReference,
     TimedPathReference,
     path_reference,
 )
-from mpc_tracker.simulation import Plant, run_closed_loop
-from mpc_tracker.tracker import MpcTracker
+from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.params import resolve
+from mpc_tracker.sim.simulation import Plant, run_closed_loop
 
 UNKNOWN = math.nan
 
@@ -135,7 +135,7 @@ def test_circle_of_the_gps_point_is_tracked_with_zero_steady_state_error(a, b):
 
 
 def test_timed_path_reproduces_the_reference_robot_it_was_sampled_from():
-    from mpc_tracker.scenarios import STUDY_RUNS
+    from mpc_tracker.sim.scenarios import STUDY_RUNS
 
     values = resolve()
     geometry = VehicleGeometry(2.5, 1.25, 0.0)
@@ -229,7 +229,7 @@ def _straightforward_inputs(states, step_time, values):
 @pytest.mark.parametrize("name", ["circle", "figure_eight", "lane_change"])
 def test_path_queries_equal_a_straightforward_computation(name):
     """The per-path tables behind the fast horizon give the plain formulas' numbers."""
-    from mpc_tracker.scenarios import track
+    from mpc_tracker.sim.scenarios import track
 
     values = resolve({})
     poses = track(name).poses

@@ -25,10 +25,10 @@ from ros_processes import (  # noqa: F401 - fixtures
     ros_processes,
 )
 
+from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.bag import BagReader, BagWriter, qos_profile
 from mpc_tracker.bag import messages as m
 from mpc_tracker.commands.bag import DEFAULT_TOLERANCE
-from mpc_tracker.evaluation import load_run
 
 GOLDEN = DATA / "study3_lockstep" / "bag"
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mpc_tracker.experiment import run_study
 from mpc_tracker.params import load_parameter_file, resolve
+from mpc_tracker.sim.experiment import run_study
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 
@@ -74,7 +74,7 @@ def test_other_antenna_positions_and_wheelbases_converge(geometry):
 
 @pytest.mark.parametrize("heading", [5.0, -20.0, 100.0])
 def test_large_headings_are_compared_modulo_two_pi(heading, monkeypatch):
-    from mpc_tracker import scenarios
+    from mpc_tracker.sim import scenarios
 
     base = scenarios.STUDY_RUNS["study3"]
     shifted = scenarios.StudyRun((-1.0, -1.0, heading), base.reference_input,

@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry
-from mpc_tracker.mpc import MpcSettings, MpcStatus
-from mpc_tracker.reference import ReferenceRobot
-from mpc_tracker.tracker import MpcTracker
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.mpc import MpcSettings, MpcStatus
+from mpc_tracker.control.reference import ReferenceRobot
+from mpc_tracker.control.tracker import MpcTracker
 
 
 def test_start_from_drops_the_previous_plan():

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.experiment import run_track
+from mpc_tracker.control.path_geometry import tightest_turns
+from mpc_tracker.control.reference import PathError, path_reference
 from mpc_tracker.params import resolve
-from mpc_tracker.path_geometry import tightest_turns
-from mpc_tracker.reference import PathError, path_reference
-from mpc_tracker.scenarios import SWITCHBACK_WAYPOINTS, TRACKS, track
-from mpc_tracker.simulation import Plant, PlantOptions, run_closed_loop
+from mpc_tracker.sim.experiment import run_track
+from mpc_tracker.sim.scenarios import SWITCHBACK_WAYPOINTS, TRACKS, track
+from mpc_tracker.sim.simulation import Plant, PlantOptions, run_closed_loop
 
 NOISY = PlantOptions(gps_noise_std=0.02, actuation_delay=0.1, seed=3)
 OPEN_TRACKS = ("lane_change", "s_curve", "switchback")
@@ -90,8 +90,8 @@ def test_figure_eight_progress_never_jumps_to_the_other_branch_at_the_crossing()
 def test_figure_eight_closed_loop_progress_is_continuous_over_two_laps():
     values = resolve()
     reference = path_reference(track("figure_eight").poses, None, values)
-    from mpc_tracker.mpc import MpcSettings
-    from mpc_tracker.tracker import MpcTracker
+    from mpc_tracker.control.mpc import MpcSettings
+    from mpc_tracker.control.tracker import MpcTracker
 
     settings = MpcSettings.from_parameters(values)
     start = reference.states_along(np.array([0.0]))[0]
@@ -122,7 +122,7 @@ def test_mpc_copes_with_steering_lag_rate_limit_speed_error_and_heading_noise():
 
 
 def test_plant_steering_rate_limit_slows_the_wheels():
-    from mpc_tracker.model import VehicleGeometry
+    from mpc_tracker.control.model import VehicleGeometry
 
     plant = Plant(VehicleGeometry(), np.zeros(3), PlantOptions(steering_rate_limit=0.2))
     plant.command(np.array([1.0, 0.5]))

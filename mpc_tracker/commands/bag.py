@@ -75,7 +75,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def _load(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """The recorded run and its parameters (the bag's, overridden by --params)."""
-    from mpc_tracker.evaluation import load_run
+    from mpc_tracker.analysis.evaluation import load_run
 
     run = load_run(args.bag, args.namespace)
     return run, run.parameters(_overrides(args))
@@ -97,7 +97,7 @@ def _bag_errors(function: Any) -> Any:
 @_bag_errors
 def evaluate_command(args: argparse.Namespace) -> int:
     """Print the metrics of a recorded run; optionally write them as JSON."""
-    from mpc_tracker.evaluation import evaluate_run
+    from mpc_tracker.analysis.evaluation import evaluate_run
 
     run, values = _load(args)
     metrics = evaluate_run(run, values)
@@ -121,7 +121,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
 @_bag_errors
 def plot_command(args: argparse.Namespace) -> int:
     """Write the figure of a recorded run."""
-    from mpc_tracker.plotting import plot_bag
+    from mpc_tracker.analysis.plotting import plot_bag
 
     try:
         plot_bag(args.bag, args.out, _overrides(args), args.namespace)
@@ -134,7 +134,7 @@ def plot_command(args: argparse.Namespace) -> int:
 @_bag_errors
 def replay_check_command(args: argparse.Namespace) -> int:
     """Replay the bag through the controller core; exit 1 beyond the tolerance."""
-    from mpc_tracker.replay_check import replay_check
+    from mpc_tracker.analysis.replay_check import replay_check
 
     if not (math.isfinite(args.tolerance) and args.tolerance >= 0.0):
         raise CommandError(f"--tolerance must be a non-negative number, got {args.tolerance}")
@@ -157,7 +157,7 @@ def replay_check_command(args: argparse.Namespace) -> int:
 def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],
                        plant_options: Any = None) -> Path:
     """``simulate``'s bag of its run in ``out/bag``, and its figure ``out/plot.png``."""
-    from mpc_tracker.run_bag import write_offline_bag
+    from mpc_tracker.bag.run_bag import write_offline_bag
 
     try:
         write_offline_bag(out / "bag", run, values, plant_options)
@@ -169,7 +169,7 @@ def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],
 
 def plot_run_bag(out: Path) -> Path:
     """``out/plot.png`` from ``out/bag`` (a one-line error if the bag is not usable)."""
-    from mpc_tracker.plotting import plot_bag
+    from mpc_tracker.analysis.plotting import plot_bag
 
     try:
         return plot_bag(out / "bag", out / "plot.png")

@@ -22,10 +22,10 @@ from mpc_tracker.commands.common import (
     write_json,
 )
 from mpc_tracker.commands.simulate import plant_options
-from mpc_tracker.experiment import CONTROLLERS, TrackRun, run_track
+from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import ParameterError
-from mpc_tracker.reference import PathError
-from mpc_tracker.scenarios import TRACKS, is_track
+from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_track
+from mpc_tracker.sim.scenarios import TRACKS, is_track
 
 RECORD_KEYS = ("track", "speed", "controller", "cross_track_rms_m", "cross_track_max_m",
                "goal_reached", "constraint_violations", "solver_failures", "top_speed_m_s",

@@ -12,7 +12,7 @@ not depend on DDS delivering anything to this command, and a cut-short run still
 
 Processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment says
 otherwise, and on the environment's ``ROS_DOMAIN_ID`` or, without one, on the first id in
-1..100 that no other run or test holds (:mod:`mpc_tracker.ros_domain`'s lock on
+1..100 that no other run or test holds (:mod:`mpc_tracker.commands.ros_domain`'s lock on
 ``/tmp/mpc_tracker_ros_domain_<id>.lock``, which the tests take too).
 """
 
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
 from mpc_tracker.commands.bag import plot_run_bag
 from mpc_tracker.commands.common import (
     CommandError,
@@ -41,13 +42,12 @@ from mpc_tracker.commands.common import (
     output_directory,
     write_json,
 )
-from mpc_tracker.metrics import path_metrics, tracking_metrics
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.commands.ros_domain import DomainIdError, acquire_domain_id
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import PathError, PathReference, path_reference
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
 from mpc_tracker.params import ros_value
-from mpc_tracker.reference import PathError, PathReference, path_reference
-from mpc_tracker.ros_domain import DomainIdError, acquire_domain_id
-from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track, track
+from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track, track
 
 PACKAGE = "mpc_tracker"
 NODES = ("path_publisher", "controller", "simulator")
@@ -245,7 +245,12 @@ def start_run_recorder(prefix: Path, out: Path, mode: str, values: dict[str, Any
     """
     from mpc_tracker.bag import BagError
     from mpc_tracker.bag.metadata import read_metadata_file
-    from mpc_tracker.run_bag import PARAMETERS_KEY, REFERENCE_KEY, SOURCE_KEY, reference_robot_data
+    from mpc_tracker.bag.run_bag import (
+        PARAMETERS_KEY,
+        REFERENCE_KEY,
+        SOURCE_KEY,
+        reference_robot_data,
+    )
     bag = out / "bag"
     if bag.exists():
         try:
@@ -295,7 +300,7 @@ def wait_for_recorder(nodes: list[Any], gate: tuple[str, ...] = ("simulator", "c
     recorder discovers the path publisher.
     """
     from mpc_tracker import topics
-    from mpc_tracker.run_bag import RUN_TOPICS
+    from mpc_tracker.bag.run_bag import RUN_TOPICS
 
     specs = {"simulator": (topics.CLOCK, topics.ODOMETRY, topics.GROUND_TRUTH),
              "controller": (topics.DIAGNOSTICS,), "path": (topics.REFERENCE_PATH,)}
@@ -426,7 +431,7 @@ def run(args: argparse.Namespace) -> int:
         })
     metrics, series = run_metrics(scenario, values, out / "ground_truth.csv", start)
     write_json(out / "metrics.json", metrics)
-    from mpc_tracker.plotting import plot_run
+    from mpc_tracker.analysis.plotting import plot_run
 
     plot_run(out / "figure.png", series["times"], series["states"], series["reference"],
              series["commands"], title=f"{scenario} through ROS ({args.mode})",

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpc_tracker.analysis.plotting import plot_run
 from mpc_tracker.commands.bag import write_simulate_bag
 from mpc_tracker.commands.common import (
     CommandError,
@@ -20,12 +21,11 @@ from mpc_tracker.commands.common import (
     output_directory,
     write_json,
 )
-from mpc_tracker.experiment import CONTROLLERS, TrackRun, run_study, run_track
+from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import ParameterError
-from mpc_tracker.plotting import plot_run
-from mpc_tracker.reference import PathError
-from mpc_tracker.scenarios import STUDY_RUNS, TRACKS, is_track
-from mpc_tracker.simulation import PlantOptions
+from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_study, run_track
+from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track
+from mpc_tracker.sim.simulation import PlantOptions
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.nodes.conversions import antenna_motion, antenna_twist, yaw_of_quaternion
 from mpc_tracker.topics import ANTENNA_FRAME
 

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The controller node: odometry and a reference path in, one command per odometry out.
 
-A page of glue around :class:`~mpc_tracker.tracker.MpcTracker`. Time is the odometry's stamp
+A page of glue around :class:`~mpc_tracker.control.tracker.MpcTracker`. Time is the odometry's stamp
 (sim time under ``use_sim_time``), so the decisions are the offline loop's. What it refuses,
 always with a stop command (speed 0, steering held), a throttled log line and diagnostics:
 
@@ -30,8 +30,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 
-from mpc_tracker.latency_stats import LatencyHistogram
-from mpc_tracker.mpc import MpcSettings, MpcStatus
+from mpc_tracker.analysis.latency_stats import LatencyHistogram
+from mpc_tracker.control.mpc import MpcSettings, MpcStatus
+from mpc_tracker.control.reference import PathError, path_reference
+from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
 from mpc_tracker.nodes.cdr import OdometryFix, command_bytes, parse_odometry, path_bytes
 from mpc_tracker.nodes.conversions import (
     diagnostics_message,
@@ -40,7 +42,6 @@ from mpc_tracker.nodes.conversions import (
 )
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.runner import run_node
-from mpc_tracker.reference import PathError, path_reference
 from mpc_tracker.topics import (
     COMMAND_VELOCITY,
     DIAGNOSTICS,
@@ -49,7 +50,6 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
 )
-from mpc_tracker.tracker import MpcTracker, TrackingStep, step_values
 
 LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often; odometry watchdog

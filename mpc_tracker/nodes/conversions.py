@@ -18,7 +18,7 @@ from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.topics import ANTENNA_FRAME, QosSpec
 
 # Below this speed (m/s) a twist's yaw rate says nothing about the steering angle.

@@ -15,13 +15,13 @@ from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from mpc_tracker.experiment import geometry_from
+from mpc_tracker.control.reference import PathError
 from mpc_tracker.nodes.conversions import path_message, qos_profile
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
-from mpc_tracker.reference import PathError
-from mpc_tracker.scenarios import FILE_PREFIX, STUDY_RUNS, TRACKS, is_track, track
+from mpc_tracker.sim.experiment import geometry_from
+from mpc_tracker.sim.scenarios import FILE_PREFIX, STUDY_RUNS, TRACKS, is_track, track
 from mpc_tracker.topics import REFERENCE_PATH
 
 

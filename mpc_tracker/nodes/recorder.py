@@ -29,6 +29,7 @@ from rclpy.qos import QoSProfile
 from mpc_tracker.bag import BagError, BagWriter
 from mpc_tracker.bag.messages import definition
 from mpc_tracker.bag.metadata import qos_from_spec
+from mpc_tracker.bag.run_bag import RUN_TOPICS
 from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
     message_class,
@@ -37,7 +38,6 @@ from mpc_tracker.nodes.bag_ros import (
     subscription_profile,
 )
 from mpc_tracker.nodes.runner import run_fallible_node
-from mpc_tracker.run_bag import RUN_TOPICS
 from mpc_tracker.topics import TopicSpec
 
 DISCOVERY_PERIOD = 0.1  # s between looks at the graph for topics not yet recorded
@@ -61,7 +61,7 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
 class Recorder(Node):
     """Subscribes to the requested topics and records them.
 
-    A topic of a run (:data:`~mpc_tracker.run_bag.RUN_TOPICS`) is subscribed at once with the
+    A topic of a run (:data:`~mpc_tracker.bag.run_bag.RUN_TOPICS`) is subscribed at once with the
     type and QoS the nodes use, so nothing is missed when a lockstep run starts right away;
     any other topic as soon as the graph shows a publisher of it. The offered QoS written to
     the bag is what the graph reports for the publishers when the first message arrives.

@@ -5,7 +5,7 @@ Columns: ``time`` (s, ROS time of the step's odometry: simulated time in lockste
 true antenna state ``x, y, yaw`` then, the measurement the simulator published
 (``measured_*``), the command it applied over the step (``command_speed``,
 ``command_steering``) and the input at the wheels at the step's end (``applied_*``): the
-rows of :class:`~mpc_tracker.simulation.SimulationLog`. Floats are written with ``repr`` so
+rows of :class:`~mpc_tracker.sim.simulation.SimulationLog`. Floats are written with ``repr`` so
 they read back exactly.
 """
 

@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from mpc_tracker.cpu_latency import CpuLatencyRequest
+from mpc_tracker.nodes.cpu_latency import CpuLatencyRequest
 from mpc_tracker.params import ParameterError
 
 CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"

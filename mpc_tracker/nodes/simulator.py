@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The simulator node: the core's :class:`~mpc_tracker.simulation.Plant` behind ROS topics.
+"""The simulator node: the core's :class:`~mpc_tracker.sim.simulation.Plant` behind ROS topics.
 
 Publishes ``odom`` (the measured antenna, with noise) and ``~/ground_truth`` (the true
 antenna), takes ``cmd_vel``. Each step publishes the current state, then applies a command
@@ -27,13 +27,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
-from mpc_tracker.experiment import geometry_from
 from mpc_tracker.nodes.cdr import odometry_bytes
 from mpc_tracker.nodes.conversions import command_input, qos_profile, seconds_stamp
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
-from mpc_tracker.simulation import Plant, PlantOptions
+from mpc_tracker.sim.experiment import geometry_from
+from mpc_tracker.sim.simulation import Plant, PlantOptions
 from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
 
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step

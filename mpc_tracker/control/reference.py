@@ -15,9 +15,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry, constant_input_trajectory
-from mpc_tracker.params import defaults
-from mpc_tracker.path_geometry import (
+from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
+from mpc_tracker.control.path_geometry import (
     PathError,
     PathGeometry,
     build_geometry,
@@ -30,7 +29,8 @@ from mpc_tracker.path_geometry import (
     project,
     undrivable_turn,
 )
-from mpc_tracker.speed_profile import curvature_speed_cap, speed_profile
+from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
+from mpc_tracker.params import defaults
 
 __all__ = [
     "PathError",

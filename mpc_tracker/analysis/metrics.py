@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.model import wrap_angle
+from mpc_tracker.control.model import wrap_angle
 
 SETTLING_THRESHOLD_M = 0.05
 VIOLATION_TOLERANCE = 1e-6

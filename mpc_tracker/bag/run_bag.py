@@ -21,8 +21,8 @@ import numpy as np
 from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagMetadata, BagWriter, messages
 from mpc_tracker.bag.metadata import qos_from_spec
+from mpc_tracker.control.tracker import step_values
 from mpc_tracker.topics import TopicSpec
-from mpc_tracker.tracker import step_values
 
 CONTROLLER_NODE = "controller"
 SIMULATOR_NODE = "simulator"
@@ -76,7 +76,7 @@ DIAGNOSTICS_PERIOD = 0.1  # s, the controller's default diagnostics_period
 
 # Custom data keys in metadata.yaml (strings; JSON values where structured).
 PARAMETERS_KEY = "mpc_tracker.parameters"  # the parameter values the controller used
-REFERENCE_KEY = "mpc_tracker.reference"  # the reference robot the run is judged against
+REFERENCE_KEY = "mpc_tracker.control.reference"  # the reference robot the run is judged against
 TRACKED_KEY = "mpc_tracker.tracked"  # "reference": the controller tracked it, not the path
 INITIAL_COMMAND_KEY = "mpc_tracker.initial_command"  # [v, alpha] the controller started from
 CONTROLLER_KEY = "mpc_tracker.controller"  # "mpc" (default), or a baseline's name
@@ -242,8 +242,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
     robot with no delay compensation or filter; a track run's MPC compensates the plant's
     actuation delay; both start their rate limits from a known command.
     """
-    from mpc_tracker.experiment import OfflineRun
-    from mpc_tracker.scenarios import STUDY_RUNS, track
+    from mpc_tracker.sim.experiment import OfflineRun
+    from mpc_tracker.sim.scenarios import STUDY_RUNS, track
 
     settings = run.settings if isinstance(run, OfflineRun) else None
     if isinstance(run, OfflineRun):
@@ -260,7 +260,7 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
             TRACKED_KEY: "reference",
         }
     else:
-        from mpc_tracker.mpc import MpcSettings
+        from mpc_tracker.control.mpc import MpcSettings
 
         settings = MpcSettings.from_parameters(run.values)
         reference = run.reference

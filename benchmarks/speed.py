@@ -14,9 +14,11 @@ closed loop. No ROS here: the latency through the real nodes is benchmarks/laten
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import importlib.metadata
 import importlib.util
+import json
 import os
 import platform
 import sys
@@ -29,15 +31,15 @@ from typing import Any
 import numpy as np
 import osqp
 
-from mpc_tracker.experiment import run_study
-from mpc_tracker.mpc import LtvMpc, MpcResult, MpcSettings, QuadraticProgram
-from mpc_tracker.scenarios import STUDY_RUNS
+from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings, QuadraticProgram
+from mpc_tracker.sim.experiment import run_study
+from mpc_tracker.sim.scenarios import STUDY_RUNS
 
 SCENARIO = "study3"
 HORIZONS = (10, 20, 50, 100)
 COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
 PATH_TRACK = "circle"  # where pure pursuit is compared
-CVXPY_BASELINE = Path(__file__).resolve().parent.parent / "benchmarks" / "cvxpy_baseline.py"
+CVXPY_BASELINE = Path(__file__).resolve().parent / "cvxpy_baseline.py"
 
 # The issue's targets (this machine, medians). Reported, never asserted in tests.
 TARGETS = {
@@ -301,9 +303,9 @@ def measure_pure_pursuit(
     Both include their query of the path reference (the MPC's at horizon 10); the states are
     those of a pure-pursuit closed-loop run around the circle track.
     """
-    from mpc_tracker.baselines import PurePursuit
-    from mpc_tracker.experiment import run_track
-    from mpc_tracker.tracker import MpcTracker
+    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.sim.baselines import PurePursuit
+    from mpc_tracker.sim.experiment import run_track
 
     values = dict(values, horizon_steps=COMPARISON_HORIZON)
     run = run_track(PATH_TRACK, values, controller="pure_pursuit", duration=duration)
@@ -509,3 +511,41 @@ def format_report(results: Mapping[str, Any]) -> str:
         met = {True: "yes", False: "NO", None: "-"}[target["met"]]
         lines.append(f"{name:<44}{value:>9}  {target['target']:<10}{met}")
     return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python benchmarks/speed.py [--quick] [--json FILE] [--params FILE]``."""
+    from mpc_tracker.commands.common import CommandError, load_values
+
+    parser = argparse.ArgumentParser(
+        prog="benchmarks/speed.py",
+        description="time the controller step, OSQP alone, the cvxpy formulation, the offline loop")
+    parser.add_argument("--json", type=Path, help="write the results to this JSON file")
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer steps and passes (well within a minute)")
+    parser.add_argument("--params", type=Path, help="ROS 2 parameter YAML file")
+    args = parser.parse_args(argv)
+    try:
+        values = load_values(args.params)
+        if args.json is not None:
+            if args.json.is_dir():
+                raise CommandError(f"--json {args.json} is a directory; give a file name")
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+    except (CommandError, OSError) as error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
+        return 2
+    options = BenchmarkOptions.quick() if args.quick else BenchmarkOptions()
+
+    def progress(message: str) -> None:
+        print(f"bench: {message}", file=sys.stderr, flush=True)
+
+    results = run_benchmark(values, options, progress)
+    print(format_report(results))
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpc_tracker.model import wrap_angle
+from mpc_tracker.control.model import wrap_angle
 
 
 def continuous_heading(heading: np.ndarray, like: np.ndarray | None = None) -> np.ndarray:
@@ -121,7 +121,7 @@ def plot_bag(bag: str | Path, png: str | Path, overrides: dict | None = None,
         BagError: the bag cannot be read or is not the bag of a run.
         OSError: the PNG cannot be written.
     """
-    from mpc_tracker.evaluation import cross_track, load_run, tracking_series
+    from mpc_tracker.analysis.evaluation import cross_track, load_run, tracking_series
 
     run = load_run(bag, namespace)
     values = run.parameters(overrides)

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.estimator import StateEstimator
-from mpc_tracker.model import wrap_angle
-from mpc_tracker.mpc import LtvMpc, MpcResult, MpcSettings
-from mpc_tracker.reference import Reference, ReferenceHorizon
+from mpc_tracker.control.estimator import StateEstimator
+from mpc_tracker.control.model import wrap_angle
+from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
+from mpc_tracker.control.reference import Reference, ReferenceHorizon
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class TrackingStep:
 
 
 class MpcTracker:
-    """An LTV-MPC following a :class:`~mpc_tracker.reference.Reference`.
+    """An LTV-MPC following a :class:`~mpc_tracker.control.reference.Reference`.
 
     ``delay_compensation`` (s) is the known delay from command to wheels and
     ``measurement_filter_time`` (s) the time constant of the GPS filter (0: none); see

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from mpc_tracker.model import VehicleGeometry
+from mpc_tracker.control.model import VehicleGeometry
 
 # Coordinates beyond this (m) are not a position on Earth in any ENU/UTM frame.
 COORDINATE_LIMIT_M = 1.0e7

@@ -24,16 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.bag import BagError
-from mpc_tracker.evaluation import (
+from mpc_tracker.analysis.evaluation import (
     STANDSTILL_SPEED,
     OdometrySample,
     PathSample,
     RecordedRun,
     reference_of,
 )
-from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.tracker import MpcTracker
+from mpc_tracker.bag import BagError
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.tracker import MpcTracker
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,9 @@ from typing import Protocol
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry, rk4_step
-from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.tracker import TrackingStep
+from mpc_tracker.control.model import VehicleGeometry, rk4_step
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.tracker import TrackingStep
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 
-from mpc_tracker.model import wrap_angle
-from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.reference import PathReference, ReferenceHorizon
-from mpc_tracker.tracker import TrackingStep
+from mpc_tracker.control.model import wrap_angle
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import PathReference, ReferenceHorizon
+from mpc_tracker.control.tracker import TrackingStep
 
 
 class _Baseline:

@@ -13,16 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.baselines import BASELINES
-from mpc_tracker.metrics import path_metrics, tracking_metrics
-from mpc_tracker.model import VehicleGeometry
-from mpc_tracker.mpc import MpcSettings
+from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import PathError, PathReference, Reference, path_reference
+from mpc_tracker.control.speed_profile import travel_time
+from mpc_tracker.control.tracker import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
-from mpc_tracker.reference import PathError, PathReference, Reference, path_reference
-from mpc_tracker.scenarios import STUDY_RUNS, track
-from mpc_tracker.simulation import Plant, PlantOptions, SimulationLog, run_closed_loop
-from mpc_tracker.speed_profile import travel_time
-from mpc_tracker.tracker import MpcTracker, TrackingStep
+from mpc_tracker.sim.baselines import BASELINES
+from mpc_tracker.sim.scenarios import STUDY_RUNS, track
+from mpc_tracker.sim.simulation import Plant, PlantOptions, SimulationLog, run_closed_loop
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from collections import deque
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry, rk4_step, wrap_angle
+from mpc_tracker.control.model import VehicleGeometry, rk4_step, wrap_angle
 
 
 class StateEstimator:

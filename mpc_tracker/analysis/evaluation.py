@@ -1,13 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """A run read back from its bag: the controller's inputs and outputs, metrics, references.
 
-Works on any bag with a run's topics (:data:`mpc_tracker.run_bag.RUN_TOPICS`), recorded from
+Works on any bag with a run's topics (:data:`mpc_tracker.bag.run_bag.RUN_TOPICS`), recorded from
 ROS or written by the offline ``simulate``. One control step is one odometry message (the
 simulator re-sends a lockstep step's odometry while it waits; repeats are one step) and the
-command stamped with its time. Metrics are :func:`mpc_tracker.metrics.tracking_metrics` on the
-true antenna states (``simulator/ground_truth``, else the odometry) against a reference robot
-or a timed path, or :func:`mpc_tracker.metrics.path_metrics` (cross-track distance, goal) along
-a geometric path.
+command stamped with its time. Metrics are
+:func:`~mpc_tracker.analysis.metrics.tracking_metrics` on the true antenna states
+(``simulator/ground_truth``, else the odometry) against a reference robot or a timed path, or
+:func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track distance, goal) along a
+geometric path.
 """
 
 from __future__ import annotations
@@ -22,15 +23,10 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker import topics
+from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.messages import diagnostic_values, stamp_nanoseconds, yaw_of
-from mpc_tracker.metrics import path_metrics, tracking_metrics
-from mpc_tracker.model import VehicleGeometry
-from mpc_tracker.mpc import MpcSettings
-from mpc_tracker.params import ParameterError, resolve
-from mpc_tracker.path_geometry import PathError
-from mpc_tracker.reference import PathReference, Reference, ReferenceRobot, path_reference
-from mpc_tracker.run_bag import (
+from mpc_tracker.bag.run_bag import (
     CONTROLLER_KEY,
     INITIAL_COMMAND_KEY,
     PARAMETERS_KEY,
@@ -38,6 +34,11 @@ from mpc_tracker.run_bag import (
     RUN_TOPICS,
     TRACKED_KEY,
 )
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.path_geometry import PathError
+from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
+from mpc_tracker.params import ParameterError, resolve
 
 STANDSTILL_SPEED = 1e-6  # m/s: below it a command's yaw rate says nothing about steering
 
@@ -361,8 +362,9 @@ def goal_reached(run: RecordedRun, reference: Reference) -> bool:
 def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
     """The metrics of metrics.json, computed from the bag.
 
-    Against a reference robot or a timed path: :func:`~mpc_tracker.metrics.tracking_metrics`.
-    Along a geometric path: :func:`~mpc_tracker.metrics.path_metrics` (cross-track, goal).
+    Against a reference robot or a timed path:
+    :func:`~mpc_tracker.analysis.metrics.tracking_metrics`.
+    Along a geometric path: :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track, goal).
     """
     series = tracking_series(run, values)
     settings = series.settings

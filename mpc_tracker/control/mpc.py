@@ -22,7 +22,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from mpc_tracker.model import (
+from mpc_tracker.control.model import (
     INPUT_SIZE,
     STATE_SIZE,
     VehicleGeometry,

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc_tracker.model import VehicleGeometry
-from mpc_tracker.reference import PathError, ReferenceRobot, load_path_csv
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.reference import PathError, ReferenceRobot, load_path_csv
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ states ``(..., 3)`` and inputs ``(..., 2)`` give Jacobians ``(..., 3, 3)`` and `
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,6 +31,12 @@ class VehicleGeometry:
     wheelbase: float = 2.5
     gps_offset_forward: float = 1.25
     gps_offset_left: float = 0.0
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> VehicleGeometry:
+        """The geometry named by schema values (``wheelbase``, ``gps_offset_*``)."""
+        return cls(float(values["wheelbase"]), float(values["gps_offset_forward"]),
+                   float(values["gps_offset_left"]))
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:

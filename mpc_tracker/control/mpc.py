@@ -77,9 +77,7 @@ class MpcSettings:
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:
         """Build from (validated) schema values; names the MPC does not use are ignored."""
-        geometry = VehicleGeometry(
-            values["wheelbase"], values["gps_offset_forward"], values["gps_offset_left"]
-        )
+        geometry = VehicleGeometry.from_parameters(values)
         names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
         kwargs = {
             name: tuple(values[name]) if isinstance(values[name], list) else values[name]

@@ -1,0 +1,252 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The controller's per-message decisions, without ROS: what to send for each input.
+
+One class owns every decision the controller makes about a message, so the controller node,
+replay-check and the offline equivalence tests cannot disagree:
+
+- no command before a path has arrived;
+- a stop (speed 0, steering held) for odometry with NaN/Inf, older than ``odom_timeout``,
+  unreadable, in another frame than the path, or while the path is refused; the rate limits
+  then restart from standstill;
+- the first accepted odometry starts the rate limits from the vehicle's measured motion,
+  with steering 0 below :data:`START_SPEED` (the yaw rate of a slow twist is noise);
+- the same odometry re-sent (lockstep start) gets the same answer; a frozen sensor repeating
+  an old fix falls through to the age check and gets a stop;
+- the watchdog stops a moving robot once no odometry came for ``odom_timeout``;
+- a parameter change rebuilds the tracker from the last command, and the path with it.
+
+Times are seconds on the caller's clock: the node's (sim time under ``use_sim_time``) or,
+offline, the odometry stamps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mpc_tracker.control.mpc import MpcSettings, MpcStatus
+from mpc_tracker.control.reference import PathError, Reference, path_reference
+from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
+from mpc_tracker.messages import antenna_motion
+
+# m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
+START_SPEED = 0.05
+
+# Diagnostic level of each tracking status.
+STATUS_LEVELS = {
+    MpcStatus.SOLVED.value: "ok",
+    MpcStatus.SOLVED_INACCURATE.value: "warn",
+    MpcStatus.FALLBACK_SHIFTED.value: "warn",
+    MpcStatus.FALLBACK_STOP.value: "error",
+    MpcStatus.INVALID_INPUT.value: "error",
+    "reference_warning": "warn",
+    "goal_reached": "ok",
+}
+
+
+@dataclass(frozen=True)
+class Fix:
+    """One odometry of the antenna point, as the loop reads it."""
+
+    stamp_ns: int  # header stamp (ns)
+    frame_id: str  # frame of the pose
+    child_frame_id: str  # frame of the twist
+    state: np.ndarray  # (3,) [x (m), y (m), phi (rad)]; NaN/Inf as received
+    twist: tuple[float, float, float]  # (linear.x, linear.y (m/s), angular.z (rad/s))
+
+    @property
+    def time(self) -> float:
+        """The stamp in seconds (sec + 1e-9 nanosec, as a message's stamp reads)."""
+        seconds, nanoseconds = divmod(self.stamp_ns, 1_000_000_000)
+        return seconds + 1e-9 * nanoseconds
+
+    @property
+    def key(self) -> tuple:
+        """What makes a re-sent odometry the same message."""
+        return (self.stamp_ns, self.frame_id, float(self.state[0]), float(self.state[1]))
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What to do about one input: the command to send (or none) and what to report."""
+
+    command: np.ndarray | None  # [v (m/s), alpha (rad)]; None: send nothing
+    level: str  # "ok", "warn" or "error"
+    message: str
+    values: dict[str, Any] = field(default_factory=dict)  # diagnostics key/values
+    reason: str = ""  # kind of the problem, for throttled logs ("" when all is well)
+    step: TrackingStep | None = None  # the tracker's step, when one was taken
+    repeated: bool = False  # the answer to an odometry already answered
+
+    @property
+    def stopped(self) -> bool:
+        """Whether this is a stop decided by the loop (not by the tracker)."""
+        return self.command is not None and self.step is None and not self.repeated
+
+
+@dataclass(frozen=True)
+class PathOutcome:
+    """Whether a path became the reference, and why not."""
+
+    accepted: bool
+    message: str
+
+
+class ControlLoop:
+    """Odometry and paths in, commands and diagnostics out; see the module docstring.
+
+    ``values`` are schema parameter values; ``initial_command`` [v, alpha], when given, is
+    what the rate limits start from instead of the first odometry's motion (an offline run
+    that knows the applied input).
+    """
+
+    def __init__(self, values: Mapping[str, Any], initial_command: np.ndarray | None = None
+                 ) -> None:
+        self.values = dict(values)
+        self.settings = MpcSettings.from_parameters(self.values)
+        self.tracker = self._new_tracker()
+        self.initial_command = initial_command
+        self.command = np.zeros(2)  # last command sent [v, alpha]
+        self.started = False
+        self.fallback_count = 0
+        self.path_frame: str | None = None  # frame of the tracked path; None: no path yet
+        self.path_problem = ""  # why the last path was refused
+        self._path: tuple[np.ndarray, np.ndarray | None] | None = None  # poses, stamps
+        self._answered: tuple[tuple, np.ndarray] | None = None  # last odometry key, command
+        self.last_odometry_time: float | None = None  # s, caller's clock
+
+    def _new_tracker(self) -> MpcTracker:
+        return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
+                          measurement_filter_time=self.values["measurement_filter_time"])
+
+    @property
+    def odom_timeout(self) -> float:
+        """Oldest odometry (s) still driven on."""
+        return float(self.values["odom_timeout"])
+
+    # -- paths -----------------------------------------------------------------------------
+    def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str
+                     ) -> PathOutcome:
+        """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given)."""
+        self._path = (poses, stamps)
+        return self._build_reference(frame_id)
+
+    def _build_reference(self, frame_id: str) -> PathOutcome:
+        poses, stamps = self._path
+        try:
+            reference = path_reference(poses, stamps, self.values)
+        except PathError as error:
+            self.track(None, frame_id, str(error))
+            return PathOutcome(False, f"reference path refused, not driving: {error}")
+        self.track(reference, frame_id)
+        kind = "timed trajectory" if stamps is not None else "path"
+        return PathOutcome(True, f"new {kind}: {len(poses)} poses in frame '{frame_id}'")
+
+    def track(self, reference: Reference | None, frame_id: str, problem: str = "") -> None:
+        """Track ``reference`` given in ``frame_id`` (None with ``problem``: a refused one)."""
+        self.path_frame = frame_id
+        self.path_problem = problem
+        self.tracker.set_reference(reference)
+
+    # -- parameters ------------------------------------------------------------------------
+    def set_parameters(self, values: Mapping[str, Any]) -> None:
+        """New parameter values: a tracker with them, continuing from the last command sent."""
+        previous = self.tracker.previous_command
+        self.values = dict(values)
+        self.settings = MpcSettings.from_parameters(self.values)
+        self.tracker = self._new_tracker()
+        if previous is not None:
+            self.tracker.start_from(previous)
+        if self._path is not None:
+            self._build_reference(self.path_frame or "")
+
+    # -- odometry --------------------------------------------------------------------------
+    def receive_odometry(self, fix: Fix, now: float) -> Decision:
+        """The answer to one odometry received at ``now`` (s)."""
+        key = fix.key
+        if self._answered is not None and self._answered[0] == key and (
+            now - fix.time <= self.odom_timeout
+        ):
+            return Decision(self._answered[1], "ok", "repeated odometry", repeated=True)
+        self.last_odometry_time = now
+        if self.path_frame is None:
+            return Decision(None, "warn", "waiting for reference_path: not commanding",
+                            reason="waiting")
+        refusal = self._refusal(fix, now)
+        if refusal is not None:
+            return self._stop(key, *refusal)
+        if not self.started:
+            self.tracker.start_from(self._start_command(fix))
+            self.started = True
+        step = self.tracker.step(fix.time, fix.state)
+        if step.mpc is not None and step.mpc.status.is_fallback:
+            self.fallback_count += 1
+        self._sent(step.command, key)
+        values = step_values(step, fix.state, self.fallback_count)
+        level = STATUS_LEVELS.get(step.status, "warn")
+        reason = "" if level == "ok" else step.status
+        message = step.message or "tracking"
+        return Decision(self.command, level, message, values, reason, step)
+
+    def _start_command(self, fix: Fix) -> np.ndarray:
+        """What the rate limits start from: the given command, else the measured motion."""
+        if self.initial_command is not None:
+            return np.asarray(self.initial_command, dtype=float)
+        motion = antenna_motion(fix.twist[0], fix.twist[2], self.settings.geometry)
+        if not np.all(np.isfinite(motion)):
+            return np.zeros(2)  # an unusable twist: start as from standstill
+        if abs(motion[0]) < START_SPEED:
+            motion[1] = 0.0
+        return motion
+
+    def _refusal(self, fix: Fix, now: float) -> tuple[str, str, str] | None:
+        """(reason, level, message) when this odometry must not be driven on."""
+        if not np.all(np.isfinite(fix.state)):
+            return "nonfinite", "warn", f"odometry contains NaN or Inf: {fix.state.tolist()}"
+        age = now - fix.time
+        if age > self.odom_timeout:
+            return "stale", "warn", (
+                f"odometry is {age:.3g} s old (odom_timeout {self.odom_timeout:g} s)")
+        if self.path_frame != fix.frame_id:
+            return "frame", "error", (
+                f"path frame '{self.path_frame}' differs from odometry frame '{fix.frame_id}' "
+                "(no TF here): refusing the path")
+        if self.path_problem:
+            return "path", "warn", f"reference path refused: {self.path_problem}"
+        return None
+
+    def unreadable(self, problem: str) -> Decision:
+        """An odometry message that could not be decoded: stop."""
+        return self._stop(None, "unreadable", "error", f"odometry could not be read: {problem}")
+
+    def watchdog(self, now: float) -> Decision | None:
+        """A stop when a moving robot has had no odometry for ``odom_timeout`` at ``now`` (s)."""
+        last = self.last_odometry_time
+        if last is None or self.command[0] == 0.0 or now - last <= self.odom_timeout:
+            return None
+        return self._stop(None, "silence", "warn",
+                          f"no odometry for more than {self.odom_timeout:g} s: stopping")
+
+    def final_stop(self) -> np.ndarray:
+        """The command for shutdown: stop, steering held."""
+        self._answered = None
+        self.command = np.array([0.0, self.command[1]])
+        return self.command
+
+    # -- shared ----------------------------------------------------------------------------
+    def _sent(self, command: np.ndarray, key: tuple | None) -> None:
+        self.command = np.asarray(command, dtype=float)
+        self._answered = None if key is None else (key, self.command)
+
+    def _stop(self, key: tuple | None, reason: str, level: str, message: str) -> Decision:
+        """Speed 0 with the steering held; the rate limits restart from it."""
+        command = np.array([0.0, self.command[1]])
+        self._sent(command, key)
+        self.tracker.start_from(command)
+        values = {"fallback_count": self.fallback_count, "status": "stopped",
+                  "speed_mps": 0.0, "steering_angle_rad": float(command[1])}
+        return Decision(command, level, message, values, reason)
+

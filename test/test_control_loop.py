@@ -1,0 +1,170 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The control loop's decisions, without ROS: what each odometry and path gets.
+
+The controller node and replay-check drive this class; their own tests check the wiring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mpc_tracker.control.loop import START_SPEED, ControlLoop, Fix
+from mpc_tracker.messages import antenna_twist
+from mpc_tracker.params import resolve
+from mpc_tracker.sim.scenarios import track
+
+STEP = 0.1  # s
+
+
+@pytest.fixture
+def values() -> dict:
+    return resolve({})
+
+
+def circle_poses() -> np.ndarray:
+    return np.asarray(track("circle").poses, dtype=float)
+
+
+def on_path_fix(loop: ControlLoop, time: float, speed: float = 0.0, steering: float = 0.0,
+                frame: str = "map", offset: float = 0.0) -> Fix:
+    """An odometry at the start of the circle, ``offset`` m to the left, moving as given."""
+    poses = circle_poses()
+    heading = math.atan2(poses[1, 1] - poses[0, 1], poses[1, 0] - poses[0, 0])
+    state = np.array([poses[0, 0] - offset * math.sin(heading),
+                      poses[0, 1] + offset * math.cos(heading), heading])
+    twist = antenna_twist(np.array([speed, steering]), loop.settings.geometry)
+    return Fix(int(round(time * 1e9)), frame, "gps_link", state, twist)
+
+
+def started_loop(values: dict) -> ControlLoop:
+    loop = ControlLoop(values)
+    assert loop.receive_path(circle_poses(), None, "map").accepted
+    return loop
+
+
+def test_no_command_is_sent_before_a_path_arrives(values):
+    loop = ControlLoop(values)
+    decision = loop.receive_odometry(on_path_fix(loop, 0.0), 0.0)
+    assert decision.command is None
+    assert "waiting for reference_path" in decision.message
+
+
+def test_good_odometry_on_a_path_gets_a_tracking_step(values):
+    loop = started_loop(values)
+    decision = loop.receive_odometry(on_path_fix(loop, 0.0), 0.0)
+    assert decision.step is not None and decision.level == "ok"
+    assert decision.values["status"] == "solved"
+    for k in range(1, 20):
+        decision = loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    assert decision.command[0] > 0.0  # ramping up along the path
+
+
+@pytest.mark.parametrize(("change", "reason", "level"), [
+    ({"state": np.array([math.nan, 0.0, 0.0])}, "nonfinite", "warn"),
+    ({"frame": "odom"}, "frame", "error"),
+])
+def test_bad_odometry_gets_a_stop_with_the_steering_held(values, change, reason, level):
+    loop = started_loop(values)
+    for k in range(15):
+        decision = loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    moving = decision.command.copy()
+    assert moving[0] > 0.0
+    fix = on_path_fix(loop, 1.5, frame=change.get("frame", "map"))
+    if "state" in change:
+        fix = Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id, change["state"], fix.twist)
+    stop = loop.receive_odometry(fix, 1.5)
+    assert stop.reason == reason and stop.level == level and stop.step is None
+    np.testing.assert_array_equal(stop.command, [0.0, moving[1]])
+    # The rate limits restart from the stop: the next step accelerates from 0.
+    after = loop.receive_odometry(on_path_fix(loop, 1.6), 1.6)
+    assert after.step is not None
+    assert after.command[0] <= values["acceleration_limit"] * STEP + 1e-9
+
+
+def test_odometry_older_than_the_timeout_gets_a_stop(values):
+    loop = started_loop(values)
+    fix = on_path_fix(loop, 0.0)
+    decision = loop.receive_odometry(fix, values["odom_timeout"] + 0.01)
+    assert decision.reason == "stale" and decision.command[0] == 0.0
+
+
+def test_a_refused_path_stops_the_robot_and_a_good_path_resumes(values):
+    loop = started_loop(values)
+    outcome = loop.receive_path(np.zeros((1, 3)), None, "map")
+    assert not outcome.accepted and "refused" in outcome.message
+    decision = loop.receive_odometry(on_path_fix(loop, 0.0), 0.0)
+    assert decision.reason == "path" and decision.command[0] == 0.0
+    assert loop.receive_path(circle_poses(), None, "map").accepted
+    assert loop.receive_odometry(on_path_fix(loop, 0.1), 0.1).step is not None
+
+
+def test_repeated_odometry_gets_the_same_answer_without_a_new_step(values):
+    loop = started_loop(values)
+    for k in range(10):
+        first = loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    again = loop.receive_odometry(on_path_fix(loop, 0.9), 0.95)
+    assert again.repeated and again.step is None
+    np.testing.assert_array_equal(again.command, first.command)
+
+
+def test_a_frozen_sensor_repeating_an_old_fix_gets_a_stop(values):
+    loop = started_loop(values)
+    for k in range(10):
+        loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    frozen = loop.receive_odometry(on_path_fix(loop, 0.9), 0.9 + values["odom_timeout"] + 0.1)
+    assert not frozen.repeated and frozen.reason == "stale" and frozen.command[0] == 0.0
+
+
+@pytest.mark.parametrize(("speed", "expected_steering"), [
+    (0.03, 0.0),  # below START_SPEED: the twist's yaw rate is noise
+    (0.5, 0.3),
+])
+def test_the_rate_limits_start_from_the_measured_motion(values, speed, expected_steering):
+    assert (speed < START_SPEED) == (expected_steering == 0.0)
+    loop = started_loop(values)
+    decision = loop.receive_odometry(on_path_fix(loop, 0.0, speed=speed, steering=0.3), 0.0)
+    largest_change = values["steering_rate_limit"] * values["step_time"] + 1e-6
+    assert abs(decision.command[1] - expected_steering) <= largest_change
+
+
+def test_a_given_initial_command_is_where_the_rate_limits_start(values):
+    loop = ControlLoop(values, initial_command=np.array([0.4, -0.2]))
+    loop.receive_path(circle_poses(), None, "map")
+    decision = loop.receive_odometry(on_path_fix(loop, 0.0, speed=1.0, steering=0.3), 0.0)
+    rate = values["steering_rate_limit"]
+    assert abs(decision.command[1] - (-0.2)) <= rate * values["step_time"] + 1e-6
+
+
+def test_the_watchdog_stops_a_moving_robot_after_the_timeout_only(values):
+    loop = started_loop(values)
+    for k in range(15):
+        loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    last = 14 * STEP
+    assert loop.watchdog(last + values["odom_timeout"] - 0.01) is None
+    stop = loop.watchdog(last + values["odom_timeout"] + 0.01)
+    assert stop is not None and stop.reason == "silence" and stop.command[0] == 0.0
+    assert loop.watchdog(last + 10.0) is None  # stopped already: nothing more to stop
+
+
+def test_unreadable_odometry_stops_and_forgets_the_last_answer(values):
+    loop = started_loop(values)
+    fix = on_path_fix(loop, 0.0)
+    loop.receive_odometry(fix, 0.0)
+    stop = loop.unreadable("truncated")
+    assert stop.level == "error" and "truncated" in stop.message and stop.command[0] == 0.0
+    assert not loop.receive_odometry(fix, 0.0).repeated
+
+
+def test_a_parameter_change_continues_from_the_last_command(values):
+    loop = started_loop(values)
+    for k in range(15):
+        before = loop.receive_odometry(on_path_fix(loop, k * STEP), k * STEP)
+    loop.set_parameters({**values, "horizon_steps": 20})
+    assert loop.settings.horizon_steps == 20
+    after = loop.receive_odometry(on_path_fix(loop, 1.5), 1.5)
+    assert after.step is not None
+    assert abs(after.command[0] - before.command[0]) <= (
+        values["acceleration_limit"] * STEP + 1e-6)

@@ -14,6 +14,8 @@
   <!-- ROS interfaces used by the nodes. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -23,18 +25,21 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
-  <!-- Python libraries, as rosdep keys from rosdistro's rosdep/python.yaml.
-       osqp and mcap have no key we could verify: see README.md, "Dependencies". -->
+  <!-- Python libraries, as rosdep keys from rosdistro's rosdep/python.yaml. mcap has no key
+       of its own: mcap-ros2-support (a pip key) depends on it, and the bag code reads with
+       both. osqp has no key: see README.md, "Dependencies". -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
 
-  <!-- Tests: pytest, and catkin_pkg for the package.xml checks. Lint is ruff (no rosdep key). -->
+  <!-- Tests: pytest, catkin_pkg for the package.xml checks, ruff for the lint test. -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-catkin-pkg-modules</test_depend>
+  <test_depend>python3-ruff-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

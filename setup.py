@@ -45,6 +45,6 @@ setup(
     maintainer_email="maintainers@mpc-tracker.dev",
     description="LTV-MPC path tracker for a car-like robot that tracks its GPS antenna point.",
     license="Apache-2.0",
-    python_requires=">=3.10",
+    python_requires=">=3.11",  # enum.StrEnum
     entry_points={"console_scripts": CONSOLE_SCRIPTS},
 )

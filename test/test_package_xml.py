@@ -13,15 +13,34 @@ from catkin_pkg.package import parse_package
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "mpc_tracker"
 
-REQUIRED_EXEC_DEPENDS = {
-    "rclpy",
-    "nav_msgs",
-    "geometry_msgs",
-    "std_msgs",
-    "diagnostic_msgs",
-    "rosgraph_msgs",
-    "python3-numpy",
+# The rosdep key of each third-party Python library the package imports; None: no key exists
+# (README.md, "Dependencies", says how it is installed).
+LIBRARY_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
+    "mcap": "mcap-ros2-support",  # no key for mcap alone; this pip key depends on it
+    "mcap_ros2": "mcap-ros2-support",
+    "osqp": None,
 }
+# ROS packages whose message classes mpc_tracker.messages loads by name at run time.
+MESSAGE_PACKAGES = {"builtin_interfaces", "std_msgs", "geometry_msgs", "nav_msgs",
+                    "diagnostic_msgs", "rosgraph_msgs"}
+STANDARD_LIBRARY = set(sys.stdlib_module_names)
+
+
+def imported_top_level_modules() -> set[str]:
+    """Every top-level module that mpc_tracker/ and launch/ import, read from their syntax."""
+    names: set[str] = set()
+    for path in [*(REPO / PACKAGE).rglob("*.py"), *(REPO / "launch").glob("*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names - STANDARD_LIBRARY - {PACKAGE, "__future__"}
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +78,20 @@ def test_colcon_builds_it_as_ament_python(manifest):
     assert manifest.get_build_type() == "ament_python"
 
 
-def test_manifest_declares_the_runtime_dependencies(manifest):
+def test_manifest_declares_every_package_the_code_imports(manifest):
     declared = {dependency.name for dependency in manifest.exec_depends}
-    assert REQUIRED_EXEC_DEPENDS <= declared, REQUIRED_EXEC_DEPENDS - declared
+    imported = imported_top_level_modules()
+    unknown = imported - set(LIBRARY_KEYS) - {"rclpy", "launch", "launch_ros",
+                                                "ament_index_python"} - {
+        name for name in imported if name.endswith(("_msgs", "_interfaces"))}
+    assert not unknown, f"imported, with no rosdep key recorded here: {sorted(unknown)}"
+    required = {LIBRARY_KEYS.get(name, name) for name in imported} - {None} | MESSAGE_PACKAGES
+    assert required <= declared, sorted(required - declared)
+
+
+def test_setup_py_python_requires_the_version_the_code_needs():
+    text = (REPO / "setup.py").read_text()
+    assert 'python_requires=">=3.11"' in text  # enum.StrEnum is new in 3.11
 
 
 def test_manifest_declares_the_test_runner(manifest):

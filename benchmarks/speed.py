@@ -316,7 +316,6 @@ def measure_pure_pursuit(
     clock = time.perf_counter
     for pass_index in range(passes + 1):  # the first pass warms up
         for name in step_s:
-            run.reference.reset()
             tracker = (PurePursuit(settings, run.reference) if name == "pure_pursuit"
                        else MpcTracker(settings, run.reference))
             tracker.start_from(start_command)

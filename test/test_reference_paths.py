@@ -98,7 +98,8 @@ def test_reference_inputs_are_consistent_with_the_reference_states():
         reference = path_reference(circle_poses(), None, values)
         start = reference.horizon(0.0, np.array([10.0, 0.0, math.pi / 2]), 20, 0.1)
         state = start.states[0]
-        horizon = reference.horizon(5.0, state, 20, 0.1)  # ramped up to speed by now
+        # Ramped up to speed by now.
+        horizon = reference.horizon(5.0, state, 20, 0.1, start.progress)
         assert horizon.inputs[-1, 0] > 1.5
         predicted = rk4_step(horizon.states[:-1], horizon.inputs, geometry, 0.1)
         residual = predicted - horizon.states[1:]
@@ -239,8 +240,8 @@ def test_path_queries_equal_a_straightforward_computation(name):
     assert np.abs(reference.states_along(s) - _straightforward_states(reference, s)).max() < 1e-9
     # A horizon from a point near the path, mid-way through a drive.
     state = reference.states_along(np.array([0.3 * length]))[0] + [0.2, -0.1, 0.05]
-    reference.horizon(0.0, state, 10, 0.1)
-    horizon = reference.horizon(30.0, state, 20, 0.1)
+    start = reference.horizon(0.0, state, 10, 0.1)
+    horizon = reference.horizon(30.0, state, 20, 0.1, start.progress)
     assert horizon.states[0, :2] == pytest.approx(state[:2], abs=0.3)
     moving = horizon.inputs[:, 0] * 0.1 > 0.01  # steps of more than 1 cm: well conditioned
     assert moving.all()

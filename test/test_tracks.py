@@ -73,18 +73,19 @@ def test_figure_eight_progress_never_jumps_to_the_other_branch_at_the_crossing()
     # Drive the second branch through the crossing (at s = L/2) along the reference itself.
     s = np.linspace(0.4 * length, 0.6 * length, 200)
     states = reference.states_along(s)
-    reference.reset()
-    reference.horizon(0.0, states[0], 10, 0.1)  # first search: whole path, heading decides
+    # First search: whole path, heading decides.
+    reached = reference.horizon(0.0, states[0], 10, 0.1).progress
     progress = []
     for k, state in enumerate(states):
-        horizon = reference.horizon(0.05 * k, state, 10, 0.1)
+        horizon = reference.horizon(0.05 * k, state, 10, 0.1, reached)
+        reached = horizon.progress
         progress.append(horizon.progress_m)
     crossing = np.argmin(np.hypot(*states[:, :2].T))
     assert np.hypot(*states[crossing, :2]) < 0.1  # the samples go through the crossing
     assert np.allclose(progress, s, atol=0.01)
     # Standing exactly on the crossing, heading along branch 2, after driving branch 2.
-    assert reference.horizon(11.0, states[crossing], 10, 0.1).progress_m == pytest.approx(
-        s[crossing], abs=0.01)
+    assert reference.horizon(11.0, states[crossing], 10, 0.1, reached).progress_m == (
+        pytest.approx(s[crossing], abs=0.01))
 
 
 def test_figure_eight_closed_loop_progress_is_continuous_over_two_laps():

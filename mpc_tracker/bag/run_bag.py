@@ -266,10 +266,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
         reference = run.reference
         start_state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
         # As run_track starts: at rest on the path, wheels at the path's first steering.
-        reference.reset()
         steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
                          .inputs[0, 1])
-        reference.reset()
         start = np.array([0.0, steering])
         recording = RunRecording(run.log, settings, track(run.track).poses, None, start)
         delay = 0.0 if plant_options is None else float(plant_options.actuation_delay)

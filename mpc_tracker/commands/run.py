@@ -117,7 +117,6 @@ def track_start(reference: PathReference, step_time: float) -> tuple[np.ndarray,
     """
     state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
     steering = float(reference.horizon(0.0, state, 1, step_time).inputs[0, 1])
-    reference.reset()
     return state, steering
 
 

@@ -1,16 +1,17 @@
 # SPDX-License-Identifier: Apache-2.0
 """References the MPC tracks: what the reference robot does over the next N steps.
 
-A reference answers one question: given the time and the measured antenna state, what are
-the reference states ``x_r`` (N+1, 3) and inputs ``u_r`` (N, 2) over the horizon?
+A reference answers one question: given the time, the measured antenna state and the
+progress so far, what are the reference states ``x_r`` (N+1, 3) and inputs ``u_r`` (N, 2)
+over the horizon, and what is the progress now? It is a pure query: it keeps no memory
+between calls, the caller keeps the :class:`PathProgress`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -26,21 +27,25 @@ from mpc_tracker.control.path_geometry import (
     find_cusp,
     find_outlier,
     heading_along,
-    project,
     undrivable_turn,
 )
+from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints, profile_lookup
+from mpc_tracker.control.path_progress import START, PathProgress, locate, ramped_positions
+from mpc_tracker.control.path_search import PathSearch
+from mpc_tracker.control.secant import secant_speed_steering
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
 from mpc_tracker.params import defaults
 
 __all__ = [
+    "START",
     "PathError",
+    "PathProgress",
     "PathReference",
     "PathSettings",
     "Reference",
     "ReferenceHorizon",
     "ReferenceRobot",
     "TimedPathReference",
-    "load_path_csv",
     "path_reference",
 ]
 
@@ -54,15 +59,25 @@ class ReferenceHorizon:
     progress_m: float = float("nan")  # arc length reached along a path
     goal_reached: bool = False
     warning: str = ""  # why the robot should not be driven (off path, cusp, bad path)
+    progress: PathProgress = START  # to pass to the next horizon
 
 
 class Reference(Protocol):
     """Anything that produces a horizon reference."""
 
     def horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self,
+        time: float,
+        state: np.ndarray,
+        steps: int,
+        step_time: float,
+        progress: PathProgress = START,
     ) -> ReferenceHorizon:
-        """Reference for ``steps`` steps of ``step_time`` seconds, starting at ``time``."""
+        """Reference for ``steps`` steps of ``step_time`` seconds, starting at ``time``.
+
+        ``progress`` is the previous horizon's :attr:`ReferenceHorizon.progress` (START for
+        the first); equal arguments give equal answers.
+        """
         ...
 
     def state_at(self, times: np.ndarray) -> np.ndarray:
@@ -83,13 +98,21 @@ class ReferenceRobot:
         return constant_input_trajectory(self.initial_state, self.control, times, self.geometry)
 
     def horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self,
+        time: float,
+        state: np.ndarray,
+        steps: int,
+        step_time: float,
+        progress: PathProgress = START,
     ) -> ReferenceHorizon:
-        """The reference robot's next ``steps`` steps; the measured state does not matter."""
+        """The reference robot's next ``steps`` steps; state and progress do not matter.
+
+        ``progress`` comes back unchanged: the reference robot's time says where it is.
+        """
         times = time + step_time * np.arange(steps + 1)
         inputs = np.empty((steps, 2))
         inputs[:] = self.control
-        return ReferenceHorizon(states=self.state_at(times), inputs=inputs)
+        return ReferenceHorizon(states=self.state_at(times), inputs=inputs, progress=progress)
 
 
 # -- references from paths ------------------------------------------------------------------
@@ -121,108 +144,6 @@ class PathSettings:
         )
         names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
         return cls(geometry=geometry, **{name: float(merged[name]) for name in names})
-
-
-def secant_inputs(
-    states: np.ndarray,
-    step_time: float,
-    geometry: VehicleGeometry,
-    fallback_steering: np.ndarray,
-) -> np.ndarray:
-    """Constant inputs ``(N, 2)`` that carry each antenna state to the next in ``step_time``.
-
-    A constant input moves the rear axle along an arc of heading change ``dphi``; the chord
-    between the rear-axle positions then has length ``2 r sin(dphi / 2)``. Inverting that
-    gives the speed and steering of each step, so the MPC's model residual
-    ``F(x_r,k, u_r,k) - x_r,k+1`` is only the (second-order) misalignment of the chord.
-    Where the reference does not move the steering is ``fallback_steering`` (N,).
-    """
-    speed, steering = _secant_speed_steering(
-        states[:, 0], states[:, 1], states[:, 2], step_time, geometry, fallback_steering)
-    inputs = np.empty((len(speed), 2))
-    inputs[:, 0], inputs[:, 1] = speed, steering
-    return inputs
-
-
-def _secant_speed_steering(
-    x: np.ndarray,
-    y: np.ndarray,
-    phi: np.ndarray,
-    step_time: float,
-    geometry: VehicleGeometry,
-    fallback_steering: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`secant_inputs` of states given as columns: speeds (N,) and steering (N,).
-
-    Called every control step on ~10 rows, where each numpy call costs more than its
-    arithmetic: one-dimensional columns, masked ufuncs (``where=``) instead of boolean-index
-    copies, and differences by slicing (np.diff's own overhead is most of its cost here).
-    """
-    a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
-    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-    rear_x, rear_y = x - a * cos_phi, y - a * sin_phi
-    if b != 0.0:  # an antenna off the centre line; the same sums, left out when b = 0
-        rear_x += b * sin_phi
-        rear_y -= b * cos_phi
-    chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
-    turn = phi[1:] - phi[:-1]
-    half = 0.5 * turn
-    mid = phi[:-1] + half
-    # arc / chord = half / sin(half); 1 on a straight.
-    ratio = np.divide(half, np.sin(half), out=np.ones(len(half)), where=np.abs(half) > 1e-9)
-    arc = np.hypot(chord_x, chord_y) * ratio
-    forward = chord_x * np.cos(mid) + chord_y * np.sin(mid) >= 0.0
-    speed = np.where(forward, arc / step_time, 0.0)
-    moving = arc > 1e-9
-    steering = np.array(fallback_steering, dtype=float)  # a copy: the fallback is kept
-    curvature = np.divide(wheelbase * turn, arc, out=np.zeros(len(arc)), where=moving)
-    np.arctan(curvature, out=steering, where=moving)
-    return speed, steering
-
-
-class _PathPieces:
-    """A path's samples as one polynomial per segment: a lookup is a search and Horner's rule.
-
-    Between samples ``i`` and ``i + 1`` (``u`` from 0 to 1 across the segment) the position
-    is the cubic Hermite curve through the samples with their unit tangents, so a curve is
-    not cut by chords (a 0.1 m spacing on a 10 m radius would otherwise be off by 0.1 mm);
-    heading and steady steering are linear. The coefficients are fitted once per path, so
-    a horizon's lookup costs a handful of numpy calls whatever its length.
-    """
-
-    ROWS = ("x", "y", "heading", "steering")  # what a lookup returns, in this order
-
-    def __init__(self, path: PathGeometry, heading: np.ndarray, steering: np.ndarray) -> None:
-        width = np.diff(path.s)
-        start, rise = path.xy[:-1].T, (path.xy[1:] - path.xy[:-1]).T
-        unit_tangent = np.stack((np.cos(path.tangent), np.sin(path.tangent)))
-        start_slope = width * unit_tangent[:, :-1]  # d(xy)/du at u = 0, (2, M-1)
-        end_slope = width * unit_tangent[:, 1:]  # and at u = 1
-        # coefficients[p, row, i] multiplies u**p on segment i: the Hermite basis by powers
-        # of u. Segments last, so a lookup gathers contiguous rows.
-        coefficients = np.zeros((4, len(self.ROWS), len(width)))
-        coefficients[0, :2] = start
-        coefficients[1, :2] = start_slope
-        coefficients[2, :2] = 3.0 * rise - 2.0 * start_slope - end_slope
-        coefficients[3, :2] = -2.0 * rise + start_slope + end_slope
-        for row, values in ((2, heading), (3, steering)):
-            coefficients[0, row] = values[:-1]
-            coefficients[1, row] = values[1:] - values[:-1]
-        self.coefficients = coefficients  # (4, 4, M-1) [power of u, row, segment]
-        # Searching the interior knots gives the segment index already clamped to [0, M-2].
-        self._interior_knots = path.s[1:-1]
-        self._segment_start, self._segment_width = path.s[:-1], width
-
-    def __call__(self, s: np.ndarray) -> np.ndarray:
-        """Values ``(4, len(s))`` (:attr:`ROWS`) at arc lengths ``s`` (m) in [0, length].
-
-        The search finds the segment that contains each ``s``, so ``u`` is in [0, 1] (to a
-        rounding error) and needs no clipping.
-        """
-        segment = self._interior_knots.searchsorted(s, "right")
-        u = (s - self._segment_start.take(segment)) / self._segment_width.take(segment)
-        c0, c1, c2, c3 = self.coefficients.take(segment, axis=2)
-        return c0 + u * (c1 + u * (c2 + u * c3))
 
 
 def _stopped(state: np.ndarray, steps: int, **info: Any) -> ReferenceHorizon:
@@ -279,7 +200,7 @@ class _PathBase:
         self._steering = np.clip(np.nan_to_num(steering, nan=0.0), -limit, limit)
         self.notes = tuple(notes)
         # Per-path constants every horizon needs, computed once.
-        self._pieces = _PathPieces(path, self.heading.heading, self._steering)
+        self._pieces = PathPieces(path, self.heading.heading, self._steering)
         self._length = path.length
         # Heading gained per lap of a closed path (a lap's samples are unrolled onto the next).
         self._lap_turn = float(self.heading.heading[-1] - self.heading.heading[0])
@@ -311,7 +232,7 @@ class _PathBase:
     def _horizon_at(self, s: np.ndarray, step_time: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference states at arc lengths ``s`` (N+1,) and the inputs between them."""
         x, y, phi, steady_steering = self._rows(s)
-        speed, steering = _secant_speed_steering(x, y, phi, step_time, self.settings.geometry,
+        speed, steering = secant_speed_steering(x, y, phi, step_time, self.settings.geometry,
                                                  steady_steering[:-1])
         limit = self.settings.steering_limit
         inputs = np.empty((len(speed), 2))
@@ -323,17 +244,28 @@ class _PathBase:
         return states, inputs
 
     def horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self,
+        time: float,
+        state: np.ndarray,
+        steps: int,
+        step_time: float,
+        progress: PathProgress = START,
     ) -> ReferenceHorizon:
-        """Reference over the next ``steps`` steps; never raises (a failure is a stop)."""
+        """Reference over the next ``steps`` steps; never raises (a failure is a stop).
+
+        ``progress`` is the previous horizon's :attr:`ReferenceHorizon.progress` (START for
+        the first); the answer carries the progress to pass next time.
+        """
         try:
-            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time)
+            return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time,
+                                 progress)
         except Exception as error:  # noqa: BLE001 - the control loop must get an answer
-            return _stopped(np.zeros(3), steps,
+            return _stopped(np.zeros(3), steps, progress=progress,
                             warning=f"path reference failed: {type(error).__name__}: {error}")
 
     def _horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        progress: PathProgress,
     ) -> ReferenceHorizon:
         raise NotImplementedError
 
@@ -354,13 +286,12 @@ class PathReference(_PathBase):
     """A geometric path driven at a speed profile: the reference starts where the robot is.
 
     Each horizon starts at the robot's progress (the nearest point of the path, searched in
-    a window ahead of the previous progress so self-crossing paths never jump branches) and
-    runs ahead at the profile speed, ramped up from rest at ``path_acceleration_limit``
-    after a start or a stop. Open paths end at rest (goal reached); closed paths loop.
+    a window around the :class:`PathProgress` passed in, so self-crossing paths never jump
+    branches) and runs ahead at the profile speed, ramped up from rest at
+    ``path_acceleration_limit`` after a start or a stop. Open paths end at rest (goal
+    reached); closed paths loop.
     """
 
-    SEARCH_BEHIND_M = 1.0  # how far progress may go back (noise, a robot backing off)
-    SEARCH_AHEAD_M = 2.0  # plus the distance drivable since the previous call
     CRAWL_SPEED = 0.2  # m/s, the least the profile slows to for curvature or steering rate
 
     def __init__(
@@ -397,75 +328,17 @@ class PathReference(_PathBase):
             closed=path.closed,
         )
         self._closed = path.closed
-        self._segment_count = len(path.s) - 1
-        self._spacing = self._length / self._segment_count
         # Profile speed (m/s) at an arc length (m); samples are uniform, so no search.
-        self._speed_at = _profile_lookup(self.speed, self._spacing, self._length, path.closed)
-        # The nearest-point search's segments: start, vector and squared length.
-        self._segment_start = path.xy[:-1]
-        self._segment = np.diff(path.xy, axis=0)
-        self._segment_length_sq = np.maximum(
-            np.einsum("ij,ij->i", self._segment, self._segment), 1e-18)
-        # The same for the windowed search, as complex numbers x + iy (a window's arithmetic
-        # then takes half the numpy calls). A closed path's copy holds two laps, so a window
-        # across the start of the loop is a slice too.
-        laps = 2 if path.closed else 1
-        self._window_start = np.tile(self._segment_start @ [1.0, 1.0j], laps)
-        self._window_vector = np.tile(self._segment @ [1.0, 1.0j], laps)
-        self._window_vector_conj = self._window_vector.conj()
-        self._window_length_sq = np.tile(self._segment_length_sq, laps)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget progress: the next horizon searches the whole path and ramps up from rest."""
-        self._progress: float | None = None  # unrolled arc length (m), laps included
-        self._last_time: float | None = None
-        self._ramp_start: float | None = None
-
-    @property
-    def progress_m(self) -> float:
-        """Arc length reached (m), laps included; NaN before the first horizon."""
-        return math.nan if self._progress is None else self._progress
-
-    def _search(self, point: np.ndarray, heading: float, low: float, high: float
-                ) -> tuple[float, float]:
-        """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance)."""
-        segments, step = self._segment_count, self._spacing
-        first = int(math.floor(low / step))
-        last = int(math.ceil(high / step))
-        window: slice | np.ndarray
-        if not self._closed:
-            first, last = max(first, 0), min(max(last, first + 1), segments)
-            window = slice(first, last)
-        else:
-            begin = first % segments  # unrolled segment k is segment k % segments
-            end = begin + last - first
-            if end <= 2 * segments:
-                window = slice(begin, end)
-            else:  # a window longer than a lap (a long pause between calls)
-                window = np.arange(first, last) % segments
-        vector = self._window_vector[window]
-        to_point = complex(point[0], point[1]) - self._window_start[window]
-        # Re(to_point * conj(vector)) is the dot product of the two.
-        fraction = (to_point * self._window_vector_conj[window]).real
-        fraction /= self._window_length_sq[window]
-        np.minimum(np.maximum(fraction, 0.0, out=fraction), 1.0, out=fraction)
-        distance = np.abs(to_point - fraction * vector)
-        best = int(distance.argmin())
-        if not self._closed:
-            segment = first + best
-            arc_start, arc_end = self.path.s[segment], self.path.s[segment + 1]
-        else:
-            arc_start, arc_end = first * step + step * best, first * step + step * (best + 1)
-        arc = arc_start + fraction[best] * (arc_end - arc_start)
-        return float(arc), float(distance[best])
+        spacing = self._length / (len(path.s) - 1)
+        self._speed_at = profile_lookup(self.speed, spacing, self._length, path.closed)
+        self._search = PathSearch(path, heading.heading)
 
     def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
 
         Returns (arc length, distance); arc lengths of closed paths run on over laps.
         """
-        return self._search(np.asarray(point, dtype=float), 0.0, low, high)
+        return self._search.window(np.asarray(point, dtype=float), low, high)
 
     def tangent_at(self, s: np.ndarray) -> np.ndarray:
         """Direction of travel (rad) of the path at arc lengths ``s`` (laps unrolled)."""
@@ -485,90 +358,38 @@ class PathReference(_PathBase):
         """Reference states ``(len(s), 3)`` (antenna position, vehicle heading) at arc lengths."""
         return self._sample(np.atleast_1d(np.asarray(s, dtype=float)))[0]
 
-    def _global_search(self, point: np.ndarray, heading: float) -> tuple[float, float]:
-        """Nearest point of the whole path, preferring where the path heads like the robot."""
-        path = self.path
-        start, direction = self._segment_start, self._segment
-        length_sq = self._segment_length_sq
-        fraction = np.clip(np.einsum("ij,ij->i", point - start, direction) / length_sq, 0, 1)
-        distance = np.hypot(*(point - start - fraction[:, None] * direction).T)
-        aligned = np.cos(self.heading.heading[:-1] - heading) > 0.0
-        penalised = distance + np.where(aligned, 0.0, self.settings.max_path_distance)
-        best = int(np.argmin(penalised))
-        arc = float(path.s[best] + fraction[best] * (path.s[best + 1] - path.s[best]))
-        if path.closed and arc >= path.length - self.SEARCH_BEHIND_M:
-            arc -= path.length  # just before the start of a loop: the lap has not begun
-        return arc, float(distance[best])
-
-    def _locate(self, time: float, state: np.ndarray) -> tuple[float, float]:
-        point, heading = state[:2], float(state[2])
-        if self._progress is None:
-            return self._global_search(point, heading)
-        elapsed = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
-        reach = self.SEARCH_AHEAD_M + 1.5 * self.settings.speed_limit * elapsed
-        low, high = self._progress - self.SEARCH_BEHIND_M, self._progress + reach
-        arc, distance = self._search(point, heading, low, high)
-        if distance > self.settings.max_path_distance:
-            # Far from where it was: only a robot moved elsewhere gets here; look everywhere.
-            found, found_distance = self._global_search(point, heading)
-            if found_distance <= self.settings.max_path_distance:
-                laps = math.floor(self._progress / self.path.length) if self.closed else 0
-                return found + laps * self.path.length, found_distance
-        return arc, distance
-
     def _horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        progress: PathProgress,
     ) -> ReferenceHorizon:
         settings = self.settings
         if state.shape != (3,) or not np.isfinite(state).all():
-            return _stopped(np.zeros(3), steps, progress_m=self.progress_m,
+            return _stopped(np.zeros(3), steps, progress_m=progress.progress_m,
+                            progress=progress,
                             warning=f"robot state must be 3 finite numbers, got {state!r}")
-        arc, distance = self._locate(time, state)
+        arc, distance = locate(self._search, progress, time, state[:2], float(state[2]),
+                               settings.speed_limit, settings.max_path_distance)
         if distance > settings.max_path_distance:
-            self._ramp_start = None
-            self._last_time = time
-            return _stopped(state, steps, progress_m=self.progress_m, warning=(
-                f"robot is {distance:.2f} m from the path (max_path_distance "
-                f"{settings.max_path_distance:g} m): not driving"))
-        self._progress, self._last_time = arc, time
-        if self._ramp_start is None:
-            self._ramp_start = time
+            held = PathProgress(progress.arc_m, time, None)  # stopped: the ramp starts again
+            warning = (f"robot is {distance:.2f} m from the path (max_path_distance "
+                       f"{settings.max_path_distance:g} m): not driving")
+            return _stopped(state, steps, progress_m=progress.progress_m, progress=held,
+                            warning=warning)
+        ramp_start = time if progress.ramp_start is None else progress.ramp_start
+        reached = PathProgress(arc, time, ramp_start)
         length = self._length
         if not self.closed and arc >= length - settings.goal_tolerance:
             end_state, _ = self._sample(np.array([length]))
             if self.end_warning:
-                return _stopped(end_state[0], steps, progress_m=arc, warning=self.end_warning)
-            return _stopped(end_state[0], steps, progress_m=arc, goal_reached=True)
-        s = np.array(self._advance(arc, time, steps, step_time))
+                return _stopped(end_state[0], steps, progress_m=arc, progress=reached,
+                                warning=self.end_warning)
+            return _stopped(end_state[0], steps, progress_m=arc, progress=reached,
+                            goal_reached=True)
+        s = np.array(ramped_positions(
+            self._speed_at, arc, time, ramp_start, settings.path_acceleration_limit,
+            None if self._closed else length, steps, step_time))
         states, inputs = self._horizon_at(s, step_time)
-        return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc)
-
-    def _advance(self, arc: float, time: float, steps: int, step_time: float) -> list[float]:
-        """Arc lengths (m) of the horizon's ``steps + 1`` states from ``arc`` at ``time``.
-
-        Each step is the midpoint rule through the profile speed, which is capped by the ramp
-        from rest (``path_acceleration_limit`` since the ramp began). Plain floats and
-        comparisons instead of min(): the loop does two profile look-ups per step.
-        """
-        ramp_rate, ramp_start = self.settings.path_acceleration_limit, self._ramp_start
-        speed_at, clamp, length = self._speed_at, not self._closed, self._length
-        position, positions = arc, [arc]
-        for k in range(steps):
-            elapsed = time + k * step_time - ramp_start
-            speed = speed_at(position)
-            ramp_speed = ramp_rate * elapsed
-            if ramp_speed < speed:
-                speed = ramp_speed
-            middle = position + 0.5 * step_time * speed
-            speed = speed_at(middle)
-            ramp_speed = ramp_rate * (elapsed + 0.5 * step_time)
-            if ramp_speed < speed:
-                speed = ramp_speed
-            position += step_time * speed
-            if clamp and position > length:
-                position = length
-            positions.append(position)
-        return positions
+        return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc, progress=reached)
 
     def state_at(self, times: np.ndarray) -> np.ndarray:
         """Where a robot driving the profile exactly from the start at t = 0 would be."""
@@ -595,7 +416,8 @@ class TimedPathReference(_PathBase):
 
     Stamps are on the clock ``horizon(time, ...)`` is called with. Before the first stamp the
     reference waits at the first pose; after the last it holds the last pose, and the goal is
-    reached once the robot has come within ``goal_tolerance`` of the end along the path.
+    reached once the robot has come within ``goal_tolerance`` of the end along the path. The
+    time alone says where the reference is: the progress passed in comes back unchanged.
     """
 
     def __init__(
@@ -625,6 +447,12 @@ class TimedPathReference(_PathBase):
         return self._sample(self._arc_at(np.asarray(times, dtype=float)))[0]
 
     def _horizon(
+        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        progress: PathProgress,
+    ) -> ReferenceHorizon:
+        return replace(self._timed_horizon(time, state, steps, step_time), progress=progress)
+
+    def _timed_horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float
     ) -> ReferenceHorizon:
         settings = self.settings
@@ -709,7 +537,7 @@ def path_reference(
         check_waypoints(xy)
     if timed:
         path = build_geometry(xy, settings.path_resolution, settings.path_smoothing, closed=False)
-        stamp_s = _arc_length_of_waypoints(xy, path)
+        stamp_s = arc_length_of_waypoints(xy, path)
         return TimedPathReference(path, settings, stamps, stamp_s, cusp, tuple(notes))
     path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
                           closed=False if cusp is not None else None)
@@ -718,89 +546,5 @@ def path_reference(
         speeds = np.asarray(speeds, dtype=float)
         if speeds.shape != (len(xy),) or not np.all(np.isfinite(speeds)) or np.any(speeds < 0):
             raise PathError("path speeds must be one finite, non-negative number per pose")
-        speed_caps = np.interp(path.s, _arc_length_of_waypoints(xy, path), speeds)
+        speed_caps = np.interp(path.s, arc_length_of_waypoints(xy, path), speeds)
     return PathReference(path, settings, speed_caps, cusp, tuple(notes))
-
-
-def _profile_lookup(
-    speed: np.ndarray, spacing: float, length: float, closed: bool
-) -> Callable[[float], float]:
-    """Speed (m/s) at an arc length (m) from a profile ``speed`` sampled every ``spacing`` m.
-
-    A closure over Python floats and lists: it runs twice per horizon step, where numpy
-    scalars and attribute look-ups would cost several times its arithmetic.
-    """
-    speeds = speed.tolist()
-    rises = np.diff(speed).tolist()  # from each sample to the next
-    last = len(rises) - 1  # the last segment
-
-    def speed_at(s: float) -> float:
-        local = s % length if closed else min(max(s, 0.0), length)
-        position = local / spacing
-        index = int(position)
-        if index > last:
-            index = last
-        return speeds[index] + (position - index) * rises[index]
-
-    return speed_at
-
-
-def _arc_length_of_waypoints(xy: np.ndarray, path: PathGeometry) -> np.ndarray:
-    """Arc length (m) along ``path`` of each waypoint (nearest foot, searched in order)."""
-    result = np.empty(len(xy))
-    segment = 0
-    last = len(path.s) - 1
-    for i, point in enumerate(xy):
-        window_end = min(segment + 400, last)
-        arc, _, segment = project(path.xy, path.s, point, segment, max(window_end, segment + 1))
-        result[i] = arc
-    return np.maximum.accumulate(result)
-
-
-def load_path_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """Waypoints from a CSV file of ``x,y[,speed]`` rows (m, m/s).
-
-    A first line that is not numbers is a header; blank lines and ``#`` comments are
-    skipped. Returns poses ``(K, 3)`` with unknown yaw (NaN) and the speeds ``(K,)`` or None.
-
-    Raises:
-        PathError: the file cannot be read, a row is not 2 or 3 numbers, or only some rows
-            have a speed. The message names the file and line.
-    """
-    path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as error:
-        raise PathError(f"cannot read path file {path}: {error.strerror}") from None
-    except UnicodeDecodeError:
-        raise PathError(f"path file {path} is not text") from None
-    rows: list[list[float]] = []
-    for number, line in enumerate(lines, start=1):
-        text = line.split("#", 1)[0].strip()
-        if not text:
-            continue
-        fields = [field.strip() for field in text.split(",")]
-        try:
-            values = [float(field) for field in fields]
-        except ValueError:
-            if not rows and number == _first_content_line(lines):
-                continue  # header
-            raise PathError(f"{path}:{number}: expected numbers x,y[,speed], got {text!r}"
-                            ) from None
-        if len(values) not in (2, 3):
-            raise PathError(f"{path}:{number}: expected x,y[,speed], got {len(values)} fields")
-        if rows and len(values) != len(rows[0]):
-            raise PathError(f"{path}:{number}: every row needs the same columns as the first")
-        rows.append(values)
-    if not rows:
-        raise PathError(f"path file {path} has no waypoints")
-    table = np.asarray(rows, dtype=float)
-    poses = np.column_stack((table[:, :2], np.full(len(table), np.nan)))
-    return poses, (table[:, 2].copy() if table.shape[1] == 3 else None)
-
-
-def _first_content_line(lines: list[str]) -> int:
-    for number, line in enumerate(lines, start=1):
-        if line.split("#", 1)[0].strip():
-            return number
-    return 0

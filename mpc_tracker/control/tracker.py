@@ -22,6 +22,7 @@ import numpy as np
 from mpc_tracker.control.estimator import StateEstimator
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
+from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
 
 
@@ -43,6 +44,10 @@ class MpcTracker:
     ``delay_compensation`` (s) is the known delay from command to wheels and
     ``measurement_filter_time`` (s) the time constant of the GPS filter (0: none); see
     :class:`StateEstimator`.
+
+    The tracker keeps the reference's :attr:`progress` along the path (the reference itself
+    is a pure query): a new reference starts from :data:`START`; a restart after a stop
+    (:meth:`start_from`) keeps it, so the robot is searched for where it stopped.
     """
 
     def __init__(
@@ -59,6 +64,7 @@ class MpcTracker:
                                         delay_compensation, measurement_filter_time)
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
+        self.progress: PathProgress = START  # passed to each horizon, the answer's kept
 
     @property
     def delay_compensation(self) -> float:
@@ -66,8 +72,9 @@ class MpcTracker:
         return self.estimator.delay
 
     def set_reference(self, reference: Reference | None) -> None:
-        """Track a new reference from the next step on."""
+        """Track a new reference from the next step on, from no progress along it."""
         self.reference = reference
+        self.progress = START
         self.mpc.reset()
 
     def start_from(self, command: np.ndarray | None) -> None:
@@ -87,8 +94,9 @@ class MpcTracker:
         if state.shape == (3,) and np.all(np.isfinite(state)):
             plan_time, plan_state = self.estimator.plan_state(time, state)
         horizon = self.reference.horizon(
-            plan_time, plan_state, settings.horizon_steps, settings.step_time
+            plan_time, plan_state, settings.horizon_steps, settings.step_time, self.progress
         )
+        self.progress = horizon.progress
         if horizon.warning:
             return self._hold(time, horizon, "reference_warning", horizon.warning)
         if horizon.goal_reached:

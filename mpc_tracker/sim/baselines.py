@@ -16,6 +16,7 @@ import numpy as np
 
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
 from mpc_tracker.control.tracker import TrackingStep
 
@@ -27,9 +28,13 @@ class _Baseline:
         self.settings = settings
         self.reference = reference
         self.previous_command: np.ndarray | None = None
+        self.progress: PathProgress = START  # along the reference, as MpcTracker keeps it
 
     def start_from(self, command: np.ndarray | None) -> None:
-        """Declare the input the vehicle applies now (the steering rate starts from it)."""
+        """Declare the input the vehicle applies now (the steering rate starts from it).
+
+        Progress along the path is kept, as :meth:`MpcTracker.start_from` keeps it.
+        """
         self.previous_command = None if command is None else np.asarray(command, dtype=float)
 
     def rear_axle(self, state: np.ndarray) -> np.ndarray:
@@ -44,7 +49,8 @@ class _Baseline:
         """Command for the measured antenna ``state`` (3,) at ``time`` (s)."""
         settings = self.settings
         state = np.asarray(state, dtype=float)
-        horizon = self.reference.horizon(time, state, 2, settings.step_time)
+        horizon = self.reference.horizon(time, state, 2, settings.step_time, self.progress)
+        self.progress = horizon.progress
         steering_now = 0.0 if self.previous_command is None else float(self.previous_command[1])
         if horizon.warning or horizon.goal_reached:
             status = "reference_warning" if horizon.warning else "goal_reached"

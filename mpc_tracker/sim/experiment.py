@@ -157,7 +157,6 @@ def run_track(
     start_state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
     start_steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
                            .inputs[0, 1])
-    reference.reset()
     if controller == "mpc":
         delay = options.actuation_delay if compensate_delay else values["delay_compensation"]
         tracker = MpcTracker(settings, reference, delay_compensation=delay,

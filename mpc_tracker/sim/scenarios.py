@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.control.reference import PathError, ReferenceRobot, load_path_csv
+from mpc_tracker.control.path_io import load_path_csv
+from mpc_tracker.control.reference import PathError, ReferenceRobot
 
 
 @dataclass(frozen=True)

@@ -341,10 +341,10 @@ def _no_storage(bag: Path) -> None:
 @pytest.mark.parametrize("damage,expected", [
     (_truncated, "truncated"),
     (_corrupt_chunk, "cannot read bag"),
-    (_bad_metadata, "not valid YAML"),
-    (_future_version, "unsupported rosbag2 metadata version 99"),
+    (_bad_metadata, "Could not load YAML"),
+    (_future_version, "version 99 not supported"),
     (_not_mcap, "not an MCAP file"),
-    (_no_storage, "is missing"),
+    (_no_storage, "files are missing"),
 ])
 def test_damaged_bags_give_one_line_errors(tmp_path, damage, expected):
     bag = tmp_path / "bag"

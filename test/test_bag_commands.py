@@ -173,7 +173,7 @@ def bad_inputs(tmp_path_factory) -> dict[str, tuple[Path, str]]:
         "empty directory": (empty, "is not a rosbag2 bag"),
         "truncated": (truncated, "truncated"),
         "corrupt": (corrupt, "cannot read bag"),
-        "garbage": (garbage, "not valid YAML"),
+        "garbage": (garbage, "Could not load YAML"),
         "no run topics": (chatter_bag(root / "chatter"), "has no /odom topic"),
     }
 

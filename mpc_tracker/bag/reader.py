@@ -1,11 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """Read rosbag2 MCAP bags: metadata, raw messages in log-time order, decoded messages.
 
-Metadata comes from metadata.yaml, checked against the MCAP summary; messages come from the
-MCAP file with every chunk's CRC verified, and decode with rosbags' typestore (the tests read
-the same bags with rosbags' own reader and with mcap_ros2's decoder). Every problem — a missing
-path, a file that is not a bag, an interrupted recording, a truncated or corrupt MCAP file — is
-a :class:`BagError` with a one-line reason.
+rosbags' reader parses and checks metadata.yaml and the storage file; messages come from the
+mcap package's reader with every chunk's CRC verified (the tests read the same bags with rosbags'
+own reader and with mcap_ros2's decoder), and decode with rosbags' typestore. Every problem — a
+missing path, a file that is not a bag, an interrupted recording, a truncated or corrupt MCAP
+file — is a :class:`BagError` with a one-line reason.
 """
 
 from __future__ import annotations
@@ -18,16 +18,12 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import yaml
 from mcap.exceptions import McapError
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
 from mpc_tracker.bag.messages import deserialize, register_definition, typestore
-from mpc_tracker.bag.metadata import (
-    METADATA_FILE,
-    BagMetadata,
-    TopicMetadata,
-    read_metadata_file,
-)
+from mpc_tracker.bag.metadata import METADATA_FILE, BagMetadata, TopicMetadata, read_metadata_file
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What the mcap library raises for damaged files (CRC mismatches are ValueErrors).
@@ -89,12 +85,8 @@ class BagReader:
         if not (self.directory / METADATA_FILE).is_file() and not storage_files(self.directory):
             raise BagError(f"{self.directory} is not a rosbag2 bag (no {METADATA_FILE}, "
                            f"no .mcap file)")
-        self.metadata: BagMetadata = read_metadata_file(self.directory)
+        self.metadata: BagMetadata = _checked_metadata(self.directory)
         self.storage_path = self.directory / self.metadata.storage_file
-        if not self.storage_path.is_file():
-            raise BagError(f"{self.directory}: storage file {self.metadata.storage_file} "
-                           f"is missing")
-        check_mcap_file(self.storage_path)
         self._stream: IO[bytes] | None = None
         self._reader: Any = None
         self._summary: Any = None
@@ -193,6 +185,27 @@ class BagReader:
         """``(raw, decoded)`` pairs; decoded messages are rosbags typestore objects."""
         for message in self.messages(topics):
             yield message, deserialize(message.data, message.type_name)
+
+
+def _checked_metadata(directory: Path) -> BagMetadata:
+    """Metadata via rosbags; if it rejects a bag whose YAML loads, our repair hint if it fits."""
+    try:
+        return read_metadata_file(directory)
+    except IncompleteBagError:
+        raise
+    except BagError:
+        if _loads(directory / METADATA_FILE):  # else the metadata is the problem, as rosbags says
+            for path in storage_files(directory):
+                check_mcap_file(path)
+        raise
+
+
+def _loads(path: Path) -> bool:
+    try:
+        yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
+    return True
 
 
 def _reason(error: BaseException) -> str:

@@ -11,26 +11,23 @@ beside it with the suffix ``.orig``, and metadata.yaml is written last.
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO, Any
 
-from mcap.data_stream import ReadDataStream
+import yaml
 from mcap.exceptions import McapError
-from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from mpc_tracker.bag.errors import BagError, BagExistsError
 from mpc_tracker.bag.messages import MessageDefinition
 from mpc_tracker.bag.metadata import METADATA_FILE, read_metadata_file
 from mpc_tracker.bag.reader import MCAP_MAGIC, BagReader, bag_directory, storage_files
 from mpc_tracker.bag.writer import BagWriter
-
-_RECORD_HEADER = struct.Struct("<BQ")
 
 
 @dataclass
@@ -58,82 +55,61 @@ class RepairReport:
     repaired: bool
 
 
-def _records(data: bytes, start: int) -> tuple[int, int, bytes] | None:
-    """The record at ``start``: (opcode, end offset, body), or None if it is cut off."""
-    if start + _RECORD_HEADER.size > len(data):
-        return None
-    opcode, length = _RECORD_HEADER.unpack_from(data, start)
-    body_start = start + _RECORD_HEADER.size
-    end = body_start + length
-    if end > len(data):
-        return None
-    return opcode, end, data[body_start:end]
-
-
 def scan_mcap(path: Path) -> ScanResult:
-    """Read the intact prefix of an MCAP file (see the module docstring)."""
+    """Read the intact prefix of an MCAP file with mcap's stream reader (module docstring).
+
+    Chunks are broken up here rather than by the reader, so that one whose CRC is missing
+    (rosbags writes 0) or wrong ends the scan at its start with the reason.
+    """
     try:
-        data = path.read_bytes()
+        stream = path.open("rb")
     except OSError as error:
         raise BagError(f"cannot read {path}: {error.strerror}") from None
-    if not data.startswith(MCAP_MAGIC):
-        raise BagError(f"{path} is not an MCAP file")
-    result = ScanResult(valid_bytes=len(MCAP_MAGIC))
-    offset = len(MCAP_MAGIC)
-    while True:
-        record = _records(data, offset)
-        if record is None:
-            if offset < len(data):
-                result.problem = f"truncated record at byte {offset}"
-            else:
-                result.problem = "file ends without a footer"
-            break
-        opcode, end, body = record
+    with stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagError(f"{path} is not an MCAP file")
+        stream.seek(0)
+        result = ScanResult(valid_bytes=len(MCAP_MAGIC))
+        record: object = None
+        records = StreamReader(stream, emit_chunks=True).records
         try:
-            content = _parse(opcode, body)
-        except (McapError, ValueError, struct.error, IndexError, UnicodeDecodeError,
-                zlib.error) as error:
-            result.problem = f"corrupt record (opcode 0x{opcode:02x}) at byte {offset}: {error}"
-            break
-        for item in content:
-            if isinstance(item, Schema):
-                result.schemas[item.id] = item
-            elif isinstance(item, Channel):
-                result.channels[item.id] = item
-            elif isinstance(item, Message):
-                result.messages.append(item)
-        offset = end
-        result.valid_bytes = offset
-        if opcode == Opcode.FOOTER:
-            result.complete = data[offset:] == MCAP_MAGIC
-            if not result.complete:
-                result.problem = "footer not followed by the closing magic"
-            break
-        if opcode == Opcode.DATA_END:
-            # The summary follows; its schemas and channels repeat the data section's.
-            continue
-    unknown = {m.channel_id for m in result.messages} - set(result.channels)
-    if unknown:
-        result.messages = [m for m in result.messages if m.channel_id in result.channels]
+            for record in records:
+                if isinstance(record, Chunk):
+                    if record.uncompressed_crc == 0:
+                        raise ValueError("chunk without CRC cannot be verified")
+                    contents: list[object] = list(breakup_chunk(record, validate_crc=True))
+                else:
+                    contents = [record]
+                for item in contents:
+                    if isinstance(item, Schema):
+                        result.schemas[item.id] = item
+                    elif isinstance(item, Channel):
+                        result.channels[item.id] = item
+                    elif isinstance(item, Message):
+                        result.messages.append(item)
+                result.valid_bytes = stream.tell()
+            result.complete = True
+        except _SCAN_ERRORS as error:
+            result.problem = ("footer not followed by the closing magic"
+                              if isinstance(record, Footer)
+                              else _problem(stream, result.valid_bytes, error))
+    result.messages = [m for m in result.messages if m.channel_id in result.channels]
     return result
 
 
-def _parse(opcode: int, body: bytes) -> list[object]:
-    stream = ReadDataStream(io.BytesIO(body))
-    if opcode == Opcode.SCHEMA:
-        return [Schema.read(stream)]
-    if opcode == Opcode.CHANNEL:
-        return [Channel.read(stream)]
-    if opcode == Opcode.MESSAGE:
-        return [Message.read(stream, len(body))]
-    if opcode == Opcode.CHUNK:
-        chunk = Chunk.read(stream)
-        if chunk.uncompressed_crc == 0:
-            raise ValueError("chunk without CRC cannot be verified")
-        return list(breakup_chunk(chunk, validate_crc=True))
-    if opcode == Opcode.FOOTER:
-        return [Footer.read(stream)]
-    return []  # indexes, statistics, metadata, attachments: rebuilt or not needed
+_SCAN_ERRORS = (McapError, ValueError, struct.error, IndexError, UnicodeDecodeError, zlib.error)
+
+
+def _problem(stream: IO[bytes], offset: int, error: BaseException) -> str:
+    """Why the scan stopped at ``offset``: the file ends there, a record is cut off, or corrupt."""
+    size = stream.seek(0, os.SEEK_END)
+    if offset >= size:
+        return "file ends without a footer"
+    stream.seek(offset)
+    header = stream.read(9)
+    if len(header) < 9 or offset + 9 + struct.unpack_from("<Q", header, 1)[0] > size:
+        return f"truncated record at byte {offset}"
+    return f"corrupt record (opcode 0x{header[0]:02x}) at byte {offset}: {error}"
 
 
 def _bag_is_complete(directory: Path) -> bool:
@@ -156,12 +132,10 @@ def repair_bag(path: str | Path) -> RepairReport:
         return RepairReport(directory, read_metadata_file(directory).message_count, {}, 0, "",
                             None, False)
     candidates = storage_files(directory)
-    if (directory / METADATA_FILE).is_file():
-        try:
-            named = directory / read_metadata_file(directory).storage_file
-            candidates = [named] if named.is_file() else candidates
-        except BagError:
-            pass
+    recorded = _recorded_metadata(directory)
+    named = [directory / str(p) for p in recorded.get("relative_file_paths") or []][:1]
+    if named and named[0].is_file():
+        candidates = named
     if len(candidates) != 1:
         found = ", ".join(p.name for p in candidates) or "none"
         raise BagError(f"{directory}: expected one .mcap file to repair, found {found}")
@@ -175,8 +149,9 @@ def repair_bag(path: str | Path) -> RepairReport:
 
     original_size = damaged.stat().st_size
     staging = directory.with_name(f".{directory.name}.repair-{os.getpid()}")
+    custom = recorded.get("custom_data")
     writer = BagWriter(staging, storage_file=damaged.name, flush_period=None,
-                       custom_data=_custom_data(directory))
+                       custom_data=custom if isinstance(custom, dict) else None)
     topics: dict[int, str] = {}
     with writer:
         for channel_id, channel in sorted(scan.channels.items()):
@@ -214,8 +189,11 @@ def repair_bag(path: str | Path) -> RepairReport:
     )
 
 
-def _custom_data(directory: Path) -> dict[str, str]:
+def _recorded_metadata(directory: Path) -> dict[str, Any]:
+    """What a damaged bag's metadata.yaml says, if anything (rosbags refuses a damaged bag)."""
     try:
-        return dict(read_metadata_file(directory).custom_data or {})
-    except BagError:
+        document = yaml.safe_load((directory / METADATA_FILE).read_text(encoding="utf-8"))
+        info = document["rosbag2_bagfile_information"]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
         return {}
+    return info if isinstance(info, dict) else {}

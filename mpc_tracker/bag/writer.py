@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """Write rosbag2 bags: a directory with one MCAP file (profile ros2) and metadata.yaml.
 
-Messages are serialized CDR bytes, written as given. The MCAP file has schemas (``ros2msg``),
-channels with ``offered_qos_profiles`` and ``topic_type_hash``, chunks with CRCs and message
-indexes, and on :meth:`BagWriter.close` the summary (schemas, channels, statistics, chunk and
-metadata indexes, summary offsets), the ``rosbag2`` metadata record and metadata.yaml.
+rosbags' ``Writer`` (version 9, MCAP) keeps the topics, counts and times, dumps the QoS and
+writes metadata.yaml and the ``rosbag2`` metadata record. Its MCAP storage is replaced by
+:class:`McapStorage` on the mcap package's writer, because rosbags' own (checked in 0.11.9)
+writes chunks without CRCs, only when 1 MiB is full and never flushes them, drops publish time
+and sequence, and omits the channels' ``topic_type_hash``.
 
 Chunks are written out when full and at least every ``flush_period`` seconds of wall time, so a
 killed recorder leaves a file readable up to its last flushed chunk (see :mod:`.repair`).
@@ -15,44 +16,107 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO
 
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import dump_qos_v9
 
 from mpc_tracker import __version__
 from mpc_tracker.bag.errors import BagError, BagExistsError
-from mpc_tracker.bag.messages import MessageDefinition, definition
+from mpc_tracker.bag.messages import MessageDefinition, definition, register_definition, typestore
 from mpc_tracker.bag.metadata import (
-    SERIALIZATION_FORMAT,
+    METADATA_FILE,
+    METADATA_VERSION,
     BagMetadata,
     QosProfile,
     TopicMetadata,
-    dump_qos_profiles,
-    normalize_qos_profiles,
-    write_metadata_file,
+    parse_qos_profiles,
+    read_metadata_file,
 )
 
 PROFILE = "ros2"
 LIBRARY = f"mpc_tracker-{__version__}"
-COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
+COMPRESSIONS = {"none": CompressionMode.NONE, "zstd": CompressionMode.STORAGE}
 DEFAULT_CHUNK_SIZE = 1 << 20  # bytes of uncompressed chunk data
 DEFAULT_FLUSH_PERIOD = 0.5  # s of wall time between chunk flushes at the latest
-
-
-@dataclass
-class _Topic:
-    metadata: TopicMetadata
-    channel_id: int
-    count: int = 0
 
 
 def storage_file_name(bag: Path) -> str:
     """The MCAP file name rosbag2 gives the first file of bag ``bag``."""
     return f"{bag.name}_0.mcap"
+
+
+class McapStorage:
+    """rosbags' storage-writer protocol on mcap's writer: CRCs, flushes, publish times, fsync."""
+
+    def __init__(self, path: Path, compression: CompressionMode, *, file_name: str,
+                 chunk_size: int) -> None:
+        self.path = path / file_name
+        self._stream = self.path.open("xb")
+        self._mcap = McapWriter(
+            self._stream,
+            chunk_size=chunk_size,
+            compression=(CompressionType.ZSTD if compression == CompressionMode.STORAGE
+                         else CompressionType.NONE),
+            enable_crcs=True,
+        )
+        self._mcap.start(profile=PROFILE, library=LIBRARY)
+        self._stream.flush()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}
+        self.publish_time: int | None = None  # of the next message; rosbags passes only one time
+        self.sequence = 0
+
+    def add_msgtype(self, connection: Connection) -> None:
+        """Register the schema of a type (once per type, as rosbags calls it)."""
+        self._schemas[connection.msgtype] = self._mcap.register_schema(
+            name=connection.msgtype,
+            encoding="ros2idl" if connection.msgdef.data.startswith("=" * 80 + "\nIDL: ")
+            else "ros2msg",
+            data=connection.msgdef.data.encode(),
+        )
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        """Register a channel with the metadata rosbag2 Jazzy reads from MCAP channels."""
+        self._channels[connection.id] = self._mcap.register_channel(
+            topic=connection.topic,
+            message_encoding=connection.ext.serialization_format,  # type: ignore[union-attr]
+            schema_id=self._schemas[connection.msgtype],
+            metadata={"offered_qos_profiles": offered_qos_profiles,
+                      "topic_type_hash": connection.digest},
+        )
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        """Append one message; publish time and sequence are the ones set just before."""
+        publish_time, self.publish_time = self.publish_time, None
+        self._mcap.add_message(
+            channel_id=self._channels[connection.id],
+            log_time=timestamp,
+            data=bytes(data),
+            publish_time=timestamp if publish_time is None else publish_time,
+            sequence=self.sequence & 0xFFFFFFFF,
+        )
+
+    def flush(self) -> None:
+        """Write the open chunk and hand it to the operating system."""
+        self._mcap.flush()
+
+    def close(self, version: int, metadata: str) -> None:
+        """Finish the file with rosbags' serialized metadata record, summary and footer; sync."""
+        self._mcap.flush()
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._mcap.finish()
+        self._stream.flush()
+        os.fsync(self._stream.fileno())
+        self._stream.close()
+
+    def abort(self) -> None:
+        """Close without a summary; what was flushed stays readable by repair."""
+        self._stream.close()
 
 
 class BagWriter:
@@ -81,46 +145,42 @@ class BagWriter:
         self.flush_period = flush_period
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self.storage_file = storage_file or storage_file_name(self.path)
-        self._stream: IO[bytes] | None = None
-        self._mcap: McapWriter | None = None
-        self._topics: dict[str, _Topic] = {}
-        self._schemas: dict[str, int] = {}
-        self._start_ns: int | None = None
-        self._end_ns: int | None = None
+        self._bag: Writer | None = None
+        self._storage: McapStorage | None = None
+        self._topics: dict[str, Connection] = {}
         self._unflushed = 0
         self._last_flush = time.monotonic()
         self._closed = False
 
     # -- lifecycle --------------------------------------------------------------------------
+    def _make_storage(self, path: Path, compression: CompressionMode) -> McapStorage:
+        self._storage = McapStorage(path, compression, file_name=self.storage_file,
+                                    chunk_size=self.chunk_size)
+        return self._storage
+
     def open(self) -> BagWriter:
         """Create the bag directory and the MCAP file; never touches an existing path."""
         if self.path.exists() or self.path.is_symlink():
             raise BagExistsError(f"{self.path} exists already; bags are never overwritten")
         try:
-            if not self.path.parent.is_dir():
-                self.path.parent.mkdir(parents=True)
-            self.path.mkdir()
-        except FileExistsError:
-            if self.path.exists():
-                raise BagExistsError(
-                    f"{self.path} exists already; bags are never overwritten"
-                ) from None
-            raise BagError(f"cannot create bag directory {self.path}: Not a directory"
-                           ) from None
-        except OSError as error:
-            raise BagError(f"cannot create bag directory {self.path}: {error.strerror}") from None
+            bag = Writer(self.path, version=METADATA_VERSION, storage_plugin=StoragePlugin.MCAP)
+        except WriterError as error:
+            raise BagError(str(error)) from None
+        bag.STORAGE_PLUGINS = {StoragePlugin.MCAP: self._make_storage}  # type: ignore[dict-item]
+        bag.set_compression(COMPRESSIONS[self.compression], CompressionFormat.ZSTD)
+        for key, value in self.custom_data.items():
+            bag.set_custom_data(key, value)
         try:
-            self._stream = (self.path / self.storage_file).open("xb")
-            self._mcap = McapWriter(
-                self._stream,
-                chunk_size=self.chunk_size,
-                compression=COMPRESSIONS[self.compression],
-                enable_crcs=True,
-            )
-            self._mcap.start(profile=PROFILE, library=LIBRARY)
-            self._stream.flush()
+            bag.open()
+        except WriterError:
+            raise BagExistsError(
+                f"{self.path} exists already; bags are never overwritten") from None
         except OSError as error:
+            if not self.path.is_dir():
+                raise BagError(f"cannot create bag directory {self.path}: "
+                               f"{error.strerror or error}") from None
             raise self._failure(error) from None
+        self._bag = bag
         return self
 
     def __enter__(self) -> BagWriter:
@@ -140,7 +200,7 @@ class BagWriter:
     @property
     def is_open(self) -> bool:
         """True between :meth:`open` and :meth:`close`/:meth:`abort`."""
-        return self._mcap is not None and not self._closed
+        return self._bag is not None and not self._closed
 
     # -- content ----------------------------------------------------------------------------
     def add_topic(
@@ -152,38 +212,22 @@ class BagWriter:
         type_hash: str | None = None,
     ) -> str:
         """Declare a topic (absolute name); returns the name to pass to :meth:`write`."""
-        mcap = self._require_open()
+        bag = self._require_open()
         if name in self._topics:
             raise BagError(f"topic {name} was added twice")
         if message_definition is None:
             message_definition = definition(type_name)
-        if not isinstance(offered_qos_profiles, str):
-            offered_qos_profiles = list(offered_qos_profiles)
-        profiles = tuple(normalize_qos_profiles(offered_qos_profiles))
-        type_hash = type_hash or message_definition.type_hash
+        profiles = parse_qos_profiles(offered_qos_profiles)
+        type_hash = type_hash or message_definition.type_hash or _hash_of(message_definition)
         try:
-            schema_id = self._schemas.get(type_name)
-            if schema_id is None:
-                schema_id = mcap.register_schema(
-                    name=type_name,
-                    encoding=message_definition.encoding,
-                    data=message_definition.text.encode(),
-                )
-                self._schemas[type_name] = schema_id
-            channel_id = mcap.register_channel(
-                topic=name,
-                message_encoding=SERIALIZATION_FORMAT,
-                schema_id=schema_id,
-                metadata={
-                    "offered_qos_profiles": dump_qos_profiles(profiles),
-                    "topic_type_hash": type_hash,
-                },
+            self._topics[name] = bag.add_connection(
+                name, type_name, msgdef=message_definition.text, rihs01=type_hash,
+                offered_qos_profiles=profiles,
             )
+        except WriterError as error:
+            raise BagError(str(error)) from None
         except OSError as error:
             raise self._failure(error) from None
-        self._topics[name] = _Topic(
-            TopicMetadata(name, type_name, profiles, type_hash, 0), channel_id
-        )
         return name
 
     def has_topic(self, name: str) -> bool:
@@ -199,36 +243,30 @@ class BagWriter:
         sequence: int = 0,
     ) -> None:
         """Append one serialized message of ``topic`` received at ``log_time_ns``."""
-        mcap = self._require_open()
-        entry = self._topics.get(topic)
-        if entry is None:
+        bag = self._require_open()
+        connection = self._topics.get(topic)
+        if connection is None:
             raise BagError(f"topic {topic} was not added to the bag")
         log_time_ns = int(log_time_ns)
         if log_time_ns < 0:
             raise BagError(f"negative log time {log_time_ns} ns on {topic}")
+        assert self._storage is not None
+        self._storage.publish_time = None if publish_time_ns is None else int(publish_time_ns)
+        self._storage.sequence = int(sequence)
         try:
-            mcap.add_message(
-                channel_id=entry.channel_id,
-                log_time=log_time_ns,
-                data=bytes(data),
-                publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                sequence=int(sequence) & 0xFFFFFFFF,
-            )
+            bag.write(connection, log_time_ns, bytes(data))
         except OSError as error:
             raise self._failure(error) from None
-        entry.count += 1
         self._unflushed += 1
-        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns,
-                                                                        log_time_ns)
-        self._end_ns = log_time_ns if self._end_ns is None else max(self._end_ns, log_time_ns)
         self.flush_if_due()
 
     # -- durability -------------------------------------------------------------------------
     def flush(self) -> None:
         """Write the open chunk and hand everything to the operating system."""
-        mcap = self._require_open()
+        self._require_open()
+        assert self._storage is not None
         try:
-            mcap.flush()
+            self._storage.flush()
         except OSError as error:
             raise self._failure(error) from None
         self._unflushed = 0
@@ -250,64 +288,76 @@ class BagWriter:
     @property
     def message_count(self) -> int:
         """Messages written so far."""
-        return sum(entry.count for entry in self._topics.values())
+        return sum(self._bag.counts.values()) if self._bag is not None else 0
 
     def metadata(self) -> BagMetadata:
-        """metadata.yaml for what was written so far."""
-        start = self._start_ns or 0
+        """What metadata.yaml will say, from rosbags' writer's counts and times so far."""
+        bag = self._require_open()
+        count = sum(bag.counts.values())
+        start = bag.min_timestamp if count else 0
         return BagMetadata(
             storage_file=self.storage_file,
             starting_time_ns=start,
-            duration_ns=(self._end_ns or start) - start,
-            message_count=self.message_count,
+            duration_ns=bag.max_timestamp - start if count else 0,
+            message_count=count,
             topics=tuple(
-                TopicMetadata(
-                    entry.metadata.name,
-                    entry.metadata.message_type,
-                    entry.metadata.offered_qos_profiles,
-                    entry.metadata.type_description_hash,
-                    entry.count,
-                )
-                for entry in self._topics.values()
+                TopicMetadata(c.topic, c.msgtype,
+                              tuple(dict(p) for p in dump_qos_v9(c.ext.offered_qos_profiles)),
+                              c.digest, bag.counts[c.id])
+                for c in bag.connections
             ),
-            custom_data=self.custom_data or None,
+            custom_data=dict(bag.custom_data) or None,
+            ros_distro="rosbags",
         )
 
     def close(self) -> BagMetadata:
         """Finish the MCAP file (summary, footer), sync it and write metadata.yaml."""
-        mcap = self._require_open()
-        metadata = self.metadata()
+        bag = self._require_open()
         try:
-            mcap.flush()
-            mcap.add_metadata("rosbag2", {"serialized_metadata": metadata.serialized()})
-            mcap.finish()
-            assert self._stream is not None
-            self._stream.flush()
-            os.fsync(self._stream.fileno())
-            self._stream.close()
+            bag.close()
+            self._closed = True
+            _fsync(self.path / METADATA_FILE)
+            _fsync(self.path)
         except OSError as error:
             raise self._failure(error) from None
-        self._closed = True
-        write_metadata_file(self.path, metadata)
-        return metadata
+        return read_metadata_file(self.path)
 
     def abort(self) -> None:
         """Stop writing; the file keeps what was flushed (``bag repair`` completes it)."""
         if self._closed:
             return
         self._closed = True
-        if self._stream is not None:
+        if self._bag is not None:
             try:
-                self._stream.close()
+                self._bag.abort()
             except OSError:
                 pass  # the bag is being abandoned; the reason was reported already
 
     # -- helpers ----------------------------------------------------------------------------
-    def _require_open(self) -> McapWriter:
-        if self._mcap is None or self._closed:
+    def _require_open(self) -> Writer:
+        if self._bag is None or self._closed:
             raise BagError(f"bag {self.path} is not open for writing")
-        return self._mcap
+        return self._bag
 
     def _failure(self, error: OSError) -> BagError:
         self.abort()
         return BagError(f"cannot write bag {self.path}: {error.strerror or error}")
+
+
+def _hash_of(message_definition: MessageDefinition) -> str:
+    """RIHS01 hash of a type known only from a schema's text (e.g. a bag being repaired)."""
+    register_definition(message_definition.type_name, message_definition.text)
+    try:
+        return str(typestore().hash_rihs01(message_definition.type_name))
+    except Exception as error:  # rosbags raises several kinds for a broken type graph
+        raise BagError(f"cannot hash {message_definition.type_name}: {error}") from None
+
+
+def _fsync(path: Path) -> None:
+    """Sync a file or directory: rosbags renames metadata.yaml into place without a sync."""
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+

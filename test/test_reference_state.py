@@ -80,6 +80,16 @@ def assert_same_horizon(first: ReferenceHorizon, second: ReferenceHorizon) -> No
     assert first.goal_reached == second.goal_reached
     assert first.warning == second.warning
     assert first.progress == second.progress
+    assert first == second
+
+
+def test_horizons_compare_by_value():
+    horizon = line_reference().horizon(0.0, np.array([20.0, 0.0, 0.0]), 5, STEP)
+    assert horizon == ReferenceHorizon(horizon.states.copy(), horizon.inputs.copy(),
+                                       horizon.progress_m, progress=horizon.progress)
+    assert horizon != ReferenceHorizon(horizon.states + 1e-12, horizon.inputs,
+                                       horizon.progress_m, progress=horizon.progress)
+    assert horizon != ReferenceHorizon(horizon.states, horizon.inputs, horizon.progress_m)
 
 
 def calls(reference: Any) -> list[tuple[float, np.ndarray, PathProgress]]:

@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReferenceHorizon:
     """Reference over one horizon, plus what the reference knows about the situation."""
 
@@ -60,6 +60,17 @@ class ReferenceHorizon:
     goal_reached: bool = False
     warning: str = ""  # why the robot should not be driven (off path, cusp, bad path)
     progress: PathProgress = START  # to pass to the next horizon
+
+    def __eq__(self, other: object) -> bool:
+        """Equal values: the same arrays and fields (a NaN progress equals a NaN)."""
+        if not isinstance(other, ReferenceHorizon):
+            return NotImplemented
+        return (np.array_equal(self.states, other.states)
+                and np.array_equal(self.inputs, other.inputs)
+                and (self.progress_m == other.progress_m
+                     or (math.isnan(self.progress_m) and math.isnan(other.progress_m)))
+                and self.goal_reached == other.goal_reached and self.warning == other.warning
+                and self.progress == other.progress)
 
 
 class Reference(Protocol):

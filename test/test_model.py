@@ -5,12 +5,15 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from mpc_tracker.control.model import (
     VehicleGeometry,
     constant_input_trajectory,
     dynamics,
     euler_linearization,
+    euler_step,
+    heading_rate,
     jacobians,
     rk4_linearization,
     rk4_step,
@@ -140,3 +143,73 @@ def test_wrap_angle_maps_into_half_open_interval():
     wrapped = wrap_angle(angles)
     assert np.all(wrapped >= -math.pi) and np.all(wrapped < math.pi)
     np.testing.assert_allclose(np.cos(wrapped), np.cos(angles), atol=1e-12)
+
+
+def exact_rk4_reference(state, control, geometry, duration):
+    """The model integrated by scipy far more accurately than one RK4 step."""
+    solution = solve_ivp(lambda _t, x: dynamics(x, control, geometry), (0.0, duration), state,
+                         method="DOP853", rtol=1e-13, atol=1e-13)
+    return solution.y[:, -1]
+
+
+@pytest.mark.parametrize("geometry", GEOMETRIES)
+def test_rk4_step_has_the_fourth_order_accuracy_of_runge_kutta_against_scipy(geometry):
+    state, control = np.array([1.0, -2.0, 2.5]), np.array([3.0, 0.45])
+    errors = []
+    for step in (0.2, 0.1):
+        exact = exact_rk4_reference(state, control, geometry, step)
+        errors.append(np.max(np.abs(rk4_step(state, control, geometry, step) - exact)))
+    assert errors[1] < 1e-5
+    # A local error of order dt^5: halving the step divides it by about 32.
+    assert 20.0 < errors[0] / errors[1] < 45.0
+
+
+def test_euler_step_is_one_forward_euler_step_of_the_dynamics():
+    states, inputs = random_points(4, seed=5)
+    geometry = GEOMETRIES[2]
+    expected = states + 0.2 * dynamics(states, inputs, geometry)
+    np.testing.assert_allclose(euler_step(states, inputs, geometry, 0.2), expected, atol=1e-12)
+
+
+def test_heading_rate_is_speed_times_tan_steering_over_the_wheelbase():
+    inputs = np.array([[2.0, 0.3], [1.0, -0.2], [0.0, 0.5]])
+    expected = inputs[:, 0] * np.tan(inputs[:, 1]) / 4.0
+    np.testing.assert_allclose(heading_rate(inputs, GEOMETRIES[2]), expected, rtol=1e-15)
+
+
+def test_geometry_from_parameters_reads_wheelbase_and_both_antenna_offsets():
+    values = {"wheelbase": 2.7, "gps_offset_forward": 1.1, "gps_offset_left": -0.2, "x": 1}
+    assert VehicleGeometry.from_parameters(values) == VehicleGeometry(2.7, 1.1, -0.2)
+
+
+@pytest.mark.parametrize("angle", [3 * math.pi, -math.pi, 7.5, -7.5, np.float64(4.0)])
+def test_wrap_angle_of_a_single_float_agrees_with_the_array_form(angle):
+    wrapped = wrap_angle(angle)
+    assert -math.pi <= wrapped < math.pi
+    assert wrapped == pytest.approx(float(wrap_angle(np.array([angle]))[0]), abs=1e-12)
+    assert math.cos(wrapped) == pytest.approx(math.cos(angle), abs=1e-12)
+
+
+def test_study_matrices_are_the_small_angle_euler_jacobian_but_for_the_sign_slip():
+    """At angles near zero every printed entry matches the exact Euler matrices, except
+    that the (1,3) entry carries +v phi dt where the Jacobian has -v phi dt."""
+    states = np.array([[0.0, 0.0, 1e-3], [5.0, -3.0, -2e-3]])
+    inputs = np.array([[0.8, 1.5e-3], [1.6, -1e-3]])
+    dt = 0.1
+    study_a, study_b = study_linearization(states, inputs, dt)
+    _, exact_a, exact_b = euler_linearization(states, inputs, VehicleGeometry(), dt)
+    np.testing.assert_allclose(study_b, exact_b, atol=1e-5 * dt)  # angles squared
+    slip = np.zeros_like(study_a)
+    slip[:, 0, 2] = 2.0 * inputs[:, 0] * states[:, 2] * dt
+    np.testing.assert_allclose(study_a - slip, exact_a, atol=1e-5 * dt)
+
+
+@pytest.mark.parametrize("geometry", GEOMETRIES)
+def test_constant_input_trajectory_without_steering_is_a_straight_line(geometry):
+    initial = np.array([1.0, 2.0, 0.6])
+    times = np.array([0.0, 1.0, 4.0])
+    states = constant_input_trajectory(initial, np.array([1.5, 0.0]), times, geometry)
+    direction = np.array([math.cos(0.6), math.sin(0.6)])
+    np.testing.assert_allclose(states[:, :2], initial[:2] + 1.5 * times[:, None] * direction,
+                               atol=1e-12)
+    np.testing.assert_allclose(states[:, 2], 0.6)

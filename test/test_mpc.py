@@ -5,8 +5,15 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import nnls
 
-from mpc_tracker.control.model import VehicleGeometry, rk4_linearization, wrap_angle
+from mpc_tracker.control.model import (
+    VehicleGeometry,
+    euler_linearization,
+    rk4_linearization,
+    study_linearization,
+    wrap_angle,
+)
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings, MpcStatus
 from mpc_tracker.control.reference import ReferenceRobot
 
@@ -15,12 +22,20 @@ REFERENCE = ReferenceRobot(np.array([-1.0, -1.0, 5.0]), np.array([0.5, math.pi /
                            VehicleGeometry())
 
 
+# A QP solution meets its constraints to OSQP's tolerance (1e-9 in SETTINGS), not exactly.
+FEASIBILITY = 1e-6
+
+
 def horizon(settings: MpcSettings = SETTINGS, time: float = 0.0):
     return REFERENCE.horizon(time, None, settings.horizon_steps, settings.step_time)
 
 
-def condensed_solution(settings, state, ref_states, ref_inputs, previous):
-    """Unconstrained optimum of the same cost, built independently in condensed form."""
+def condensed_problem(settings, state, ref_states, ref_inputs, previous):
+    """The same cost over w = u - u_r alone, built from scratch in condensed form.
+
+    Returns (H, g, D, d): cost w'Hw + 2g'w (+ const.), input rates D w + d (d_0 = u_r,0 -
+    u_prev, d_k = u_r,k - u_r,k-1).
+    """
     n = settings.horizon_steps
     next_states, a_k, b_k = rk4_linearization(ref_states[:-1], ref_inputs, settings.geometry,
                                               settings.step_time)
@@ -44,14 +59,56 @@ def condensed_solution(settings, state, ref_states, ref_inputs, previous):
             gamma[3 * k:3 * k + 3, 2 * j:2 * j + 2] = block
     q_bar = np.diag(np.r_[np.tile(settings.state_weights, n - 1), settings.terminal_weights])
     r_bar = np.diag(np.tile(settings.input_weights, n))
-    # Input rates: D w + d with d_0 = u_r,0 - u_prev and d_k = u_r,k - u_r,k-1.
     diff = np.eye(2 * n) - np.eye(2 * n, k=-2)
     steps = np.diff(np.vstack((previous, ref_inputs)), axis=0).ravel()
     s_bar = np.diag(np.tile(settings.input_rate_weights, n))
     free = phi @ e0 + rho
     hessian = gamma.T @ q_bar @ gamma + r_bar + diff.T @ s_bar @ diff
     gradient = gamma.T @ q_bar @ free + diff.T @ s_bar @ steps
-    return np.linalg.solve(hessian, -gradient).reshape(n, 2) + ref_inputs
+    return hessian, gradient, diff, steps
+
+
+def condensed_solution(settings, state, ref_states, ref_inputs, previous):
+    """Unconstrained optimum of the condensed problem, as applied inputs (N, 2)."""
+    hessian, gradient, _, _ = condensed_problem(settings, state, ref_states, ref_inputs,
+                                                previous)
+    return np.linalg.solve(hessian, -gradient).reshape(-1, 2) + ref_inputs
+
+
+def optimality_gap(settings, state, ref_states, ref_inputs, previous, elapsed, plan):
+    """How far ``plan`` is from optimal for the condensed problem with bounds and rate limits.
+
+    Returns (largest constraint excess, KKT stationarity residual relative to the gradient,
+    number of active constraints). The plan is optimal when some multipliers >= 0 on its
+    active constraints cancel the cost's gradient (scipy's NNLS finds the best ones).
+    """
+    hessian, gradient, diff, steps = condensed_problem(settings, state, ref_states,
+                                                       ref_inputs, previous)
+    n = settings.horizon_steps
+    w = (plan - ref_inputs).ravel()
+    windows = np.tile(settings.input_rate_limit * settings.step_time, n)
+    windows[:2] = settings.input_rate_limit * elapsed
+    identity = np.eye(2 * n)
+    # Rows of C w <= c: upper bounds, lower bounds, rates up, rates down.
+    matrix = np.vstack((identity, -identity, diff, -diff))
+    limits = np.concatenate((np.tile(settings.input_upper, n) - ref_inputs.ravel(),
+                             ref_inputs.ravel() - np.tile(settings.input_lower, n),
+                             windows - steps, windows + steps))
+    slack = limits - matrix @ w
+    active = slack <= 1e-6
+    cost_gradient = 2.0 * (hessian @ w + gradient)
+    _, residual = nnls(matrix[active].T, -cost_gradient) if active.any() else (
+        None, float(np.linalg.norm(cost_gradient)))
+    return float(-slack.min()), residual / (1.0 + np.linalg.norm(cost_gradient)), int(
+        active.sum())
+
+
+def rate_excess(plan, previous, first_window, settings):
+    """How far (>0) a plan's input changes exceed the rate limits; <= 0 when within."""
+    changes = np.abs(np.diff(np.vstack((previous, plan)), axis=0))
+    windows = np.tile(settings.input_rate_limit * settings.step_time, (len(plan), 1))
+    windows[0] = first_window
+    return float(np.max(changes - windows))
 
 
 def test_plan_equals_an_independent_condensed_solution_when_no_limit_is_active():
@@ -83,22 +140,67 @@ def test_applied_inputs_stay_within_bounds_and_rates_for_large_errors(heading):
     previous = np.array([0.4, 0.1])
     result = mpc.solve(state, ref.states, ref.inputs, previous, elapsed_since_previous=0.1)
     assert not result.status.is_fallback
-    plan = result.predicted_inputs
-    assert np.all(plan >= settings.input_lower - 1e-9)
-    assert np.all(plan <= settings.input_upper + 1e-9)
-    rates = np.abs(np.diff(np.vstack((previous, plan)), axis=0)) / settings.step_time
-    assert np.all(rates <= settings.input_rate_limit + 1e-3)
+    tolerance = 10.0 * settings.solver_tolerance
+    for plan in (result.raw_inputs, result.predicted_inputs):
+        assert np.all(plan >= settings.input_lower - tolerance)
+        assert np.all(plan <= settings.input_upper + tolerance)
+        first_window = settings.input_rate_limit * 0.1
+        assert rate_excess(plan, previous, first_window, settings) <= tolerance
 
 
 def test_bounds_are_on_the_applied_input_not_on_the_deviation():
     """The study bounded u - u_r; then the steering could reach u_r + 30 deg."""
-    settings = MpcSettings(horizon_steps=10, steering_rate_limit=100.0)
+    settings = MpcSettings(horizon_steps=10, steering_rate_limit=100.0, solver_tolerance=1e-9)
     mpc = LtvMpc(settings)
     ref = horizon(settings)
     # Far to the right of a left-turning reference: wants far more than 30 deg.
     state = ref.states[0] + np.array([2.0, -3.0, -0.8])
     result = mpc.solve(state, ref.states, ref.inputs, None)
-    assert result.command[1] == pytest.approx(settings.steering_limit, abs=1e-6)
+    raw = result.raw_inputs
+    # On the QP's own solution, before the controller clips it: the limit holds and binds.
+    assert np.all(raw <= settings.input_upper + FEASIBILITY)
+    assert np.all(raw >= settings.input_lower - FEASIBILITY)
+    assert raw[0, 1] == pytest.approx(settings.steering_limit, abs=FEASIBILITY)
+    assert result.command[1] == pytest.approx(settings.steering_limit, abs=FEASIBILITY)
+
+
+def test_the_qp_solution_keeps_every_rate_limit_from_the_previous_command():
+    settings = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+    mpc = LtvMpc(settings)
+    ref = horizon(settings)
+    state = ref.states[0] + np.array([0.5, -0.8, 0.3])
+    previous, elapsed = np.array([1.2, -0.1]), 0.05
+    result = mpc.solve(state, ref.states, ref.inputs, previous, elapsed)
+    assert result.status is MpcStatus.SOLVED
+    first_window = settings.input_rate_limit * elapsed
+    assert rate_excess(result.raw_inputs, previous, first_window, settings) <= FEASIBILITY
+    # The limits bind: the unconstrained optimum would move faster.
+    free = condensed_solution(settings, state, ref.states, ref.inputs, previous)
+    assert rate_excess(free, previous, first_window, settings) > 0.01
+
+
+@pytest.mark.parametrize("horizon_steps", [1, 2, 10, 40])  # 40: the sparse input map
+@pytest.mark.parametrize("with_previous", [True, False])
+def test_the_constrained_plan_is_optimal_for_an_independently_built_condensed_qp(
+    horizon_steps, with_previous
+):
+    settings = MpcSettings(horizon_steps=horizon_steps, input_rate_weights=(0.3, 1.7),
+                           solver_tolerance=1e-10, solver_max_iterations=100000)
+    mpc = LtvMpc(settings)
+    ref = horizon(settings, time=1.0)
+    state = ref.states[0] + np.array([0.4, -0.6, 0.25])
+    if with_previous:
+        previous, elapsed = np.array([1.0, -0.15]), 0.07
+        result = mpc.solve(state, ref.states, ref.inputs, previous, elapsed)
+    else:  # no previous command: the first input may jump, the later ones may not
+        previous, elapsed = ref.inputs[0], 1e6
+        result = mpc.solve(state, ref.states, ref.inputs, None)
+    assert result.status is MpcStatus.SOLVED
+    excess, stationarity, active = optimality_gap(settings, state, ref.states, ref.inputs,
+                                                  previous, elapsed, result.raw_inputs)
+    assert excess <= FEASIBILITY
+    assert stationarity <= 1e-6
+    assert active > 0  # limits bind: not the unconstrained optimum in disguise
 
 
 @pytest.mark.parametrize(
@@ -159,14 +261,34 @@ def test_first_failure_without_a_plan_stops():
     assert result.command.tolist() == [0.0, 0.1]
 
 
-def test_the_sparsity_never_changes_between_steps():
-    mpc = LtvMpc(SETTINGS)
-    pattern = mpc._constraint_matrix.indices.copy(), mpc._constraint_matrix.indptr.copy()
-    for time in np.linspace(0.0, 30.0, 7):
-        ref = horizon(time=time)
-        mpc.solve(ref.states[0] + 0.1, ref.states, ref.inputs, ref.inputs[0])
-    np.testing.assert_array_equal(mpc._constraint_matrix.indices, pattern[0])
-    np.testing.assert_array_equal(mpc._constraint_matrix.indptr, pattern[1])
+@pytest.mark.parametrize(
+    ("model", "discretization"), [("exact", "rk4"), ("exact", "euler"), ("study", "rk4")]
+)
+def test_each_steps_prediction_obeys_that_steps_linearised_model(model, discretization):
+    """What OSQP solved with: the dynamics it holds after every update are this step's."""
+    settings = MpcSettings(horizon_steps=8, model=model, discretization=discretization,
+                           solver_tolerance=1e-10)
+    mpc = LtvMpc(settings)
+    dt = settings.step_time
+    for time, offset in [(0.0, [0.3, -0.2, 0.1]), (7.0, [-0.5, 0.4, -0.3]),
+                         (19.0, [0.1, 0.6, 0.4])]:
+        ref = horizon(settings, time=time)
+        result = mpc.solve(ref.states[0] + np.array(offset), ref.states, ref.inputs,
+                           ref.inputs[0])
+        assert result.status is MpcStatus.SOLVED
+        errors = result.predicted_states - ref.states
+        deviations = result.raw_inputs - ref.inputs
+        if model == "study":
+            a_k, b_k = study_linearization(ref.states[:-1], ref.inputs, dt)
+            residual = np.zeros((settings.horizon_steps, 3))
+        else:
+            linearize = rk4_linearization if discretization == "rk4" else euler_linearization
+            next_states, a_k, b_k = linearize(ref.states[:-1], ref.inputs, settings.geometry, dt)
+            residual = next_states - ref.states[1:]
+        predicted = (np.einsum("kij,kj->ki", a_k, errors[:-1])
+                     + np.einsum("kij,kj->ki", b_k, deviations) + residual)
+        np.testing.assert_allclose(errors[1:], predicted, atol=1e-7)
+        np.testing.assert_allclose(errors[0], np.array(offset), atol=1e-7)
 
 
 def test_public_osqp_calls_give_the_same_plan_as_the_extension_calls():
@@ -203,25 +325,6 @@ def test_fallback_plan_respects_the_rate_limits_from_the_last_command():
     result = mpc.solve(state + 0.05, ref.states, ref.inputs, stopped, elapsed_since_previous=0.1)
     assert result.status is MpcStatus.FALLBACK_SHIFTED
     assert result.command[0] <= SETTINGS.acceleration_limit * 0.1 + 1e-12
-
-
-@pytest.mark.parametrize("horizon_steps", [1, 2, 10, 40])  # 40: the sparse map
-def test_the_input_map_gives_the_written_out_input_numbers(horizon_steps):
-    """solve() writes bounds, rate rows and q through a precomputed affine map."""
-    settings = MpcSettings(horizon_steps=horizon_steps, input_rate_weights=(0.3, 1.7))
-    controller = LtvMpc(settings)
-    rng = np.random.default_rng(horizon_steps)
-    n = horizon_steps
-    for first_window in (np.array([0.2, 0.1]), np.full(2, 1e30)):  # 1e30: no rate limit
-        data = np.concatenate((rng.normal(size=2 * n), rng.normal(size=2), first_window))
-        written = controller.input_numbers(data, controller._later_windows,
-                                           settings.input_lower, settings.input_upper)
-        mapped = controller._input_map @ data + controller._input_offsets
-        np.testing.assert_allclose(mapped, written, rtol=1e-15, atol=1e-12)
-    # The rate rows of step 0 bound w_0 + d_0 by the first window around zero.
-    lower_rate0 = controller.input_numbers(data, controller._later_windows,
-                                           settings.input_lower, settings.input_upper)[2 * n]
-    assert lower_rate0 == pytest.approx(-1e30)
 
 
 @pytest.mark.parametrize("elapsed", [math.nan, math.inf, -0.1])

@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from mpc_tracker.control.model import wrap_angle
+from mpc_tracker.control.mpc import MpcSettings
 
 SETTLING_THRESHOLD_M = 0.05
 VIOLATION_TOLERANCE = 1e-6
@@ -23,15 +25,52 @@ def settling_time(times: np.ndarray, errors: np.ndarray, threshold: float) -> fl
     return float(times[above[-1] + 1])
 
 
+def plan_violates_limits(
+    plan: np.ndarray,
+    settings: MpcSettings,
+    previous: np.ndarray | None,
+    elapsed: float | None = None,
+    tolerance: float | None = None,
+) -> bool:
+    """True when a raw QP plan (N, 2) leaves the input bounds or the rate limits.
+
+    The rate limits are the MPC's: the first input may move from ``previous`` (the command
+    applied, clipped to the bounds; None: no limit) by ``elapsed`` seconds' worth (default
+    one step), each later one from its predecessor by one step's worth. Checked on the
+    solution before the controller clips it, since the clipped command holds by construction.
+    A solution is feasible only to OSQP's tolerance (absolute plus relative to rows of order
+    1-10 here): the default ``tolerance`` is ten times the solver's.
+    """
+    if tolerance is None:
+        tolerance = 10.0 * settings.solver_tolerance
+    plan = np.asarray(plan, dtype=float)
+    lower, upper = settings.input_lower, settings.input_upper
+    if np.any((plan < lower - tolerance) | (plan > upper + tolerance)):
+        return True
+    step_window = settings.input_rate_limit * settings.step_time
+    if np.any(np.abs(np.diff(plan, axis=0)) > step_window + tolerance):
+        return True
+    if previous is None:
+        return False
+    start = np.clip(np.asarray(previous, dtype=float), lower, upper)
+    seconds = settings.step_time if elapsed is None else elapsed
+    first_window = settings.input_rate_limit * max(seconds, 1e-3)
+    return bool(np.any(np.abs(plan[0] - start) > first_window + tolerance))
+
+
 def count_violations(
     commands: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    plan_violations: Sequence[bool] | None = None,
     tolerance: float = VIOLATION_TOLERANCE,
 ) -> int:
-    """Commands (K, 2) with any component outside ``[lower, upper]`` by more than ``tolerance``."""
+    """Steps whose command is out of bounds or whose raw plan broke a bound or rate limit."""
     outside = (commands < lower - tolerance) | (commands > upper + tolerance)
-    return int(np.count_nonzero(outside.any(axis=1)))
+    bad = outside.any(axis=1)
+    if plan_violations is not None:
+        bad = bad | np.asarray(plan_violations, dtype=bool)
+    return int(np.count_nonzero(bad))
 
 
 def timing_summary(seconds: np.ndarray) -> dict[str, float]:
@@ -55,8 +94,13 @@ def tracking_metrics(
     input_upper: np.ndarray,
     solver_failures: int,
     solve_times_s: np.ndarray,
+    plan_violations: Sequence[bool] | None = None,
 ) -> dict[str, Any]:
-    """Position and heading errors against a time-indexed reference, limits, solver health."""
+    """Position and heading errors against a time-indexed reference, limits, solver health.
+
+    ``plan_violations`` (one per step, e.g. from :func:`plan_violates_limits`) adds the
+    steps whose QP solution broke a limit; without it only the commands are checked.
+    """
     position_errors = np.hypot(*(states[:, :2] - reference_states[:, :2]).T)
     heading_errors = wrap_angle(states[:, 2] - reference_states[:, 2])
     return {
@@ -65,7 +109,8 @@ def tracking_metrics(
         "position_error_final_m": float(position_errors[-1]),
         "heading_error_final_rad": float(abs(heading_errors[-1])),
         "settling_time_s": settling_time(times, position_errors, SETTLING_THRESHOLD_M),
-        "constraint_violations": count_violations(commands, input_lower, input_upper),
+        "constraint_violations": count_violations(commands, input_lower, input_upper,
+                                                 plan_violations),
         "solver_failures": int(solver_failures),
         "solve_time_ms": timing_summary(np.asarray(solve_times_s, dtype=float)),
     }
@@ -79,14 +124,19 @@ def path_metrics(
     goal_reached: bool,
     solver_failures: int,
     solve_times_s: np.ndarray,
+    plan_violations: Sequence[bool] | None = None,
 ) -> dict[str, Any]:
-    """Cross-track errors (distance of the true antenna point to the path), goal, limits."""
+    """Cross-track errors (distance of the true antenna point to the path), goal, limits.
+
+    ``plan_violations`` as in :func:`tracking_metrics`.
+    """
     errors = np.asarray(cross_track_errors, dtype=float)
     return {
         "cross_track_rms_m": float(np.sqrt(np.mean(errors**2))),
         "cross_track_max_m": float(np.max(errors)),
         "goal_reached": bool(goal_reached),
-        "constraint_violations": count_violations(commands, input_lower, input_upper),
+        "constraint_violations": count_violations(commands, input_lower, input_upper,
+                                                 plan_violations),
         "solver_failures": int(solver_failures),
         "solve_time_ms": timing_summary(np.asarray(solve_times_s, dtype=float)),
     }

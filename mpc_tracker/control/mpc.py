@@ -115,6 +115,9 @@ class MpcResult:
     solve_time_s: float  # OSQP's own time
     compute_time_s: float  # the whole step: linearise, update, solve, extract
     message: str = ""
+    # (N, 2) applied inputs u = w + u_r of the QP solution as OSQP returned it, before any
+    # clipping; None when no solution was used (fallback, stop). Limits are checked on these.
+    raw_inputs: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -448,7 +451,8 @@ class LtvMpc:
 
         errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)
         deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
-        plan = _clip(reference_inputs + deviations, lower_input, upper_input)
+        raw_inputs = reference_inputs + deviations
+        plan = _clip(raw_inputs, lower_input, upper_input)
         if previous_command is not None:
             plan[0] = _clip(plan[0], previous - first_window, previous + first_window)
         self._last_plan = plan
@@ -463,6 +467,7 @@ class LtvMpc:
             iterations=int(info.iter),
             solve_time_s=float(info.run_time),
             compute_time_s=time.perf_counter() - started,
+            raw_inputs=raw_inputs,
         )
 
     def _run_osqp(

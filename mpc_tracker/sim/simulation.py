@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from mpc_tracker.analysis.metrics import plan_violates_limits
 from mpc_tracker.control.model import VehicleGeometry, rk4_step
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.tracker import TrackingStep
@@ -99,6 +100,8 @@ class SimulationLog:
     commands: list[np.ndarray] = field(default_factory=list)  # [v, alpha] sent
     applied: list[np.ndarray] = field(default_factory=list)  # [v, alpha] at the wheels
     steps: list[TrackingStep] = field(default_factory=list)
+    # True where the step's QP solution (before clipping) broke a bound or rate limit.
+    plan_violations: list[bool] = field(default_factory=list)
 
     def array(self, name: str) -> np.ndarray:
         """One column as an array."""
@@ -113,6 +116,15 @@ class Controller(Protocol):
     def step(self, time: float, state: np.ndarray) -> TrackingStep:
         """Command for the measured state at ``time``."""
         ...
+
+
+def _plan_violated(
+    step: TrackingStep, settings: MpcSettings, previous: np.ndarray | None,
+    elapsed: float | None,
+) -> bool:
+    """Whether the QP solution behind ``step`` broke a limit; False when there was none."""
+    raw = None if step.mpc is None else step.mpc.raw_inputs
+    return raw is not None and plan_violates_limits(raw, settings, previous, elapsed)
 
 
 def run_closed_loop(
@@ -132,12 +144,16 @@ def run_closed_loop(
     for k in range(step_count):
         time = k * period
         measured = plant.measure()
+        # The rate limits of this step's QP start from the command in force before it.
+        previous = getattr(tracker, "previous_command", None)
         step = tracker.step(time, measured)
         log.times.append(time)
         log.states.append(plant.state.copy())
         log.measured.append(measured)
         log.commands.append(step.command.copy())
         log.steps.append(step)
+        log.plan_violations.append(_plan_violated(step, tracker.settings, previous,
+                                                  None if k == 0 else period))
         plant.command(step.command)
         log.applied.append(plant.advance(period))
         if until is not None and until(step):

@@ -1,0 +1,131 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The state estimator: commands act after the delay, GPS is filtered with the model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mpc_tracker.control.estimator import StateEstimator
+from mpc_tracker.control.model import VehicleGeometry, dynamics
+
+GEOMETRY = VehicleGeometry(2.5, 1.25, 0.3)
+START = np.array([2.0, -1.0, 0.4])
+
+
+def integrated(state: np.ndarray, pieces: list[tuple[float, float, np.ndarray]]) -> np.ndarray:
+    """The model integrated by scipy through (start, end, input) pieces, to 1e-12."""
+    current = np.asarray(state, dtype=float)
+    for start, end, control in pieces:
+        solution = solve_ivp(lambda _t, x, u=control: dynamics(x, u, GEOMETRY), (start, end),
+                             current, method="DOP853", rtol=1e-12, atol=1e-12)
+        current = solution.y[:, -1]
+    return current
+
+
+def test_each_command_acts_from_its_send_time_plus_the_delay_until_the_next_one():
+    estimator = StateEstimator(GEOMETRY, step_time=0.01, delay=0.25)
+    acting_now, first, second = np.array([1.0, 0.0]), np.array([1.5, 0.3]), np.array([0.8, -0.2])
+    estimator.reset(acting_now)
+    estimator.record(0.0, first)
+    estimator.record(0.1, second)
+    expected = integrated(START, [(0.0, 0.25, acting_now), (0.25, 0.35, first),
+                                  (0.35, 0.6, second)])
+    np.testing.assert_allclose(estimator.propagate(START, 0.0, 0.6), expected, atol=1e-8)
+
+
+def test_propagation_takes_steps_no_longer_than_the_step_time():
+    """A long span in one RK4 step would be visibly wrong on a tight turn."""
+    control = np.array([2.0, 0.5])
+    estimator = StateEstimator(GEOMETRY, step_time=0.05, delay=0.0)
+    estimator.reset(control)
+    expected = integrated(START, [(0.0, 3.0, control)])
+    np.testing.assert_allclose(estimator.propagate(START, 0.0, 3.0), expected, atol=1e-5)
+
+
+def test_before_any_command_the_vehicle_stands_still():
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, delay=0.3)
+    np.testing.assert_array_equal(estimator.propagate(START, 0.0, 1.0), START)
+    estimator.record(0.5, np.array([1.0, 0.2]))  # acts from 0.8 s
+    expected = integrated(START, [(0.8, 1.0, np.array([1.0, 0.2]))])
+    np.testing.assert_allclose(estimator.propagate(START, 0.0, 1.0), expected, atol=1e-8)
+
+
+def test_the_plan_starts_where_the_vehicle_will_be_when_the_next_command_acts():
+    estimator = StateEstimator(GEOMETRY, step_time=0.02, delay=0.2)
+    sent = np.array([1.2, 0.25])
+    estimator.reset(np.array([1.0, 0.0]))
+    estimator.record(-0.1, sent)
+    time, state = estimator.plan_state(1.0, START)
+    assert time == pytest.approx(1.2)
+    np.testing.assert_allclose(state, integrated(START, [(1.0, 1.2, sent)]), atol=1e-8)
+
+
+def test_without_delay_or_filter_the_plan_starts_at_the_measurement():
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, delay=-1.0, filter_time=-1.0)
+    assert estimator.delay == 0.0 and estimator.filter_time == 0.0
+    estimator.record(0.0, np.array([1.0, 0.2]))
+    time, state = estimator.plan_state(0.5, START)
+    assert time == 0.5
+    np.testing.assert_array_equal(state, START)
+
+
+def test_commands_kept_over_many_steps_still_give_the_delayed_trajectory():
+    """Old commands are dropped as they stop acting, never the one acting now."""
+    delay, period = 0.25, 0.1
+    estimator = StateEstimator(GEOMETRY, step_time=0.01, delay=delay)
+    commands = [np.array([1.0 + 0.1 * k, 0.3 * math.sin(k)]) for k in range(12)]
+    for k, command in enumerate(commands):
+        estimator.plan_state(k * period, START)
+        estimator.record(k * period, command)
+    now = 11 * period
+    # At 1.1 s the command sent at 0.8 s acts (since 1.05 s); 0.9 s's acts from 1.15 s, ...
+    pieces = [(now, 1.15, commands[8]), (1.15, 1.25, commands[9]), (1.25, 1.35, commands[10])]
+    np.testing.assert_allclose(estimator.propagate(START, now, 1.35), integrated(START, pieces),
+                               atol=1e-8)
+
+
+def test_the_filter_blends_the_measurement_into_the_model_prediction():
+    control = np.array([1.0, 0.1])
+    estimator = StateEstimator(GEOMETRY, step_time=0.01, filter_time=0.5)
+    estimator.reset(control)
+    np.testing.assert_array_equal(estimator.estimate(0.0, START), START)  # nothing to blend
+    predicted = integrated(START, [(0.0, 0.2, control)])
+    offset = np.array([0.3, -0.2, 0.1])
+    measured = predicted + offset
+    measured[2] += 2.0 * math.pi  # the same heading, one turn on
+    gain = 1.0 - math.exp(-0.2 / 0.5)
+    np.testing.assert_allclose(estimator.estimate(0.2, measured), predicted + gain * offset,
+                               atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "jump", [[1.1, 0.0, 0.0], [0.0, -1.1, 0.0], [0.0, 0.0, 0.6], [0.0, 0.0, -0.6]]
+)
+def test_a_jump_beyond_the_reset_distance_or_heading_replaces_the_estimate(jump):
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, filter_time=0.5)
+    estimator.estimate(0.0, START)
+    measured = START + np.array(jump)
+    np.testing.assert_array_equal(estimator.estimate(0.1, measured), measured)
+
+
+def test_a_small_offset_within_the_reset_limits_is_filtered_not_taken():
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, filter_time=0.5)
+    estimator.estimate(0.0, START)
+    measured = START + np.array([0.6, 0.7, 0.45])  # 0.92 m, 0.45 rad
+    gain = 1.0 - math.exp(-0.1 / 0.5)
+    np.testing.assert_allclose(estimator.estimate(0.1, measured),
+                               START + gain * (measured - START), atol=1e-12)
+
+
+def test_reset_forgets_the_estimate_and_the_commands():
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, delay=0.1, filter_time=0.5)
+    estimator.record(0.0, np.array([1.0, 0.2]))
+    estimator.estimate(0.0, START)
+    estimator.reset()
+    moved = START + np.array([0.3, 0.0, 0.0])
+    np.testing.assert_array_equal(estimator.estimate(0.2, moved), moved)
+    np.testing.assert_array_equal(estimator.propagate(START, 0.2, 1.0), START)

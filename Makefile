@@ -51,13 +51,14 @@ SOURCES := $(sort package.xml setup.py setup.cfg $(wildcard resource/*) \
 LINT_PATHS := $(wildcard mpc_tracker test launch benchmarks setup.py)
 PYTEST_ARGS ?=
 
-.PHONY: help setup demo test bench bench-latency lint clean distclean lock FORCE
+.PHONY: help setup demo test bench bench-latency mutation lint clean distclean lock FORCE
 
 help:
 	@echo "make demo       set up, then run study run 3 through the ROS nodes (bag and plots in runs/demo)"
 	@echo "make test       set up, then run the whole test suite"
 	@echo "make bench      controller speed vs OSQP alone and cvxpy (runs/bench/bench.json)"
 	@echo "make bench-latency  5 min realtime loop through the nodes (LATENCY_ARGS=--duration 60)"
+	@echo "make mutation   mutmut on the control core, one worker (MUTANTS='mpc_tracker.control.mpc.*')"
 	@echo "make setup      create $(VENV) ($(VENV_KIND)) and colcon-build into build/ install/"
 	@echo "make lint       ruff check"
 	@echo "make clean      remove build/ install/ log/ runs/ out/ and caches (distclean: also $(VENV))"
@@ -119,6 +120,34 @@ bench-latency: setup
 	source $(VENV)/bin/activate
 	source install/setup.bash
 	$(VENV_PY) benchmarks/latency.py --json runs/bench/latency.json $(LATENCY_ARGS)
+
+# Mutation testing (not in CI, not run by `make test`): configured in pyproject.toml
+# [tool.mutmut]; one worker, since the machine is shared. Results stay in mutants/, so a rerun
+# only tests mutants not checked yet; MUTANTS (mutmut name patterns) reruns just those.
+MUTATION_STAMP := $(VENV)/.mpc-mutation-requirements
+MUTANTS ?=
+
+$(MUTATION_STAMP): $(PIP_STAMP) requirements-mutation.txt
+	$(VENV_PY) -m pip install --disable-pip-version-check -q -r requirements-mutation.txt
+	touch $@
+
+# Killed / checked per mutated module, from mutmut's result files.
+define MUTATION_SUMMARY
+import json, pathlib
+killed_codes, untested_codes = {1, 3, 24, -24, 36, 152, 255, 37}, {5, 33, 34, None}
+for meta in sorted(pathlib.Path("mutants").rglob("*.py.meta")):
+    codes = list(json.loads(meta.read_text())["exit_code_by_key"].values())
+    checked = [c for c in codes if c not in untested_codes]
+    killed = sum(c in killed_codes for c in checked)
+    print(f"{str(meta)[8:-5]}: {killed} killed / {len(checked)} checked, {len(codes)} mutants")
+endef
+export MUTATION_SUMMARY
+
+mutation: $(MUTATION_STAMP)
+	source $(VENV)/bin/activate
+	$(VENV)/bin/mutmut run --max-children 1 $(MUTANTS)
+	$(VENV_PY) -c "$$MUTATION_SUMMARY"
+	echo "Survivors: $(VENV)/bin/mutmut results; one mutant's diff: $(VENV)/bin/mutmut show NAME"
 
 lint: $(PIP_STAMP)
 	$(VENV)/bin/ruff check $(LINT_PATHS)

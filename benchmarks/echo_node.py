@@ -2,8 +2,9 @@
 """A node that answers every odometry at once with a stop command carrying the odometry's stamp.
 
 The floor of benchmarks/latency.py: the same rclpy executor loop as the package's nodes
-(:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, the same
-raw odometry read and serialized reply as the controller, and no work in between. It reports
+(:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, the
+odometry taken raw and decoded with rclpy's ``deserialize_message``, a reply built by
+:mod:`mpc_tracker.messages`, and no work in between. It reports
 its receive -> publish time as the controller does (``receive_to_publish_ms`` in
 /diagnostics, at most every 0.1 s, and every step's at exit), so the controller's latency
 above this floor is its own.
@@ -18,10 +19,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.nodes.cdr import command_bytes, parse_odometry
-from mpc_tracker.nodes.conversions import diagnostics_message, qos_profile
+from mpc_tracker.messages import Status, stamp_nanoseconds
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
 
@@ -47,19 +49,21 @@ class Echo(Node):
 
     def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
         try:
-            msg = parse_odometry(data)
-        except ValueError as error:
+            msg = deserialize_message(data, Odometry)
+        except Exception as error:  # rclpy raises its own errors for malformed bytes
             self.get_logger().error(f"odometry could not be read: {error}")
             return
-        self.publisher.publish(command_bytes(STOP, 1.0, msg.stamp, msg.child_frame_id))
+        self.publisher.publish(ROS_MESSAGES.command(stamp_nanoseconds(msg.header.stamp),
+                                                    msg.child_frame_id, STOP, 1.0))
         published_ns = time.time_ns()
         latency_ms = 1e-6 * (published_ns - info["received_timestamp"])
         self.latency.add(latency_ms)
         if published_ns - self._reported_ns >= DIAGNOSTICS_PERIOD_NS:
             self._reported_ns = published_ns
-            self.diagnostics.publish(diagnostics_message(
-                "echo", "mpc_tracker", "ok", "echo", {"receive_to_publish_ms": latency_ms},
-                self.get_clock().now().to_msg()))
+            status = Status("ok", "echo", "echo", "mpc_tracker",
+                            {"receive_to_publish_ms": latency_ms})
+            self.diagnostics.publish(
+                ROS_MESSAGES.diagnostics(self.get_clock().now().nanoseconds, [status]))
 
 
     def finish(self) -> None:

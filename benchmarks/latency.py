@@ -73,7 +73,7 @@ LATENCY_SUMMARY = re.compile(r"odometry receive -> command publish over (\d+) st
 REPORTED = {"receive_to_publish_ms": "node_ms", "callback_to_publish_ms": "callback_ms",
             "compute_time_ms": "compute_ms"}
 
-# The issue's targets for this benchmark (reported, not asserted).
+# Targets of this benchmark (reported, not asserted).
 TARGETS = {
     "node_all_ms_median": ("<=", 1.0),
     "node_all_ms_p99": ("<=", 3.0),
@@ -146,11 +146,6 @@ def logged_latency(log: str) -> dict[str, float]:
             "count": int(count)}
 
 
-def stamp_ns(stamp: Any) -> int:
-    """A message stamp in integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 class Probe:
     """A node in this process recording when odometry, commands and diagnostics arrive.
 
@@ -169,7 +164,8 @@ class Probe:
         from geometry_msgs.msg import TwistStamped
         from nav_msgs.msg import Odometry
 
-        from mpc_tracker.nodes.conversions import qos_profile
+        from mpc_tracker.messages import stamp_nanoseconds
+        from mpc_tracker.nodes.qos import qos_profile
         from mpc_tracker.topics import COMMAND_VELOCITY, DIAGNOSTICS, ODOMETRY
 
         self.ros = RosProbe(domain_id, "latency_probe")  # node, executor thread, loopback
@@ -181,13 +177,13 @@ class Probe:
 
         def on_odometry(msg: Any, info: dict) -> None:
             if self.recording:
-                self.odometry.setdefault(stamp_ns(msg.header.stamp),
+                self.odometry.setdefault(stamp_nanoseconds(msg.header.stamp),
                                          (info["source_timestamp"], info["received_timestamp"]))
 
         def on_command(msg: Any, info: dict) -> None:
             if self.recording:
                 self.commands.setdefault(
-                    stamp_ns(msg.header.stamp),
+                    stamp_nanoseconds(msg.header.stamp),
                     (info["source_timestamp"], info["received_timestamp"], msg),
                 )
 
@@ -231,6 +227,7 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str,
 def missed_cycles(log_path: Path, window: tuple[int, int], commands: dict[int, tuple],
                   wheelbase: float) -> tuple[int, int]:
     """(steps in the window, steps that did not apply the reply to the previous odometry)."""
+    from mpc_tracker.messages import command_input
     from mpc_tracker.nodes.run_log import read_ground_truth
 
     log = read_ground_truth(log_path)
@@ -258,10 +255,7 @@ def missed_cycles(log_path: Path, window: tuple[int, int], commands: dict[int, t
         if reply is None:
             missed += 1
             continue
-        twist = reply[2].twist
-        speed = twist.linear.x
-        expected_steering = (math.atan(twist.angular.z * wheelbase / speed)
-                             if abs(speed) > 1e-6 else applied[1])
+        speed, expected_steering = command_input(reply[2].twist, wheelbase, applied[1])
         if abs(applied[0] - speed) > 1e-9 or abs(applied[1] - expected_steering) > 1e-6:
             missed += 1
     return steps, missed

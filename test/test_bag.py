@@ -136,38 +136,40 @@ def test_metadata_yaml_matches_the_mcap_contents(any_bag):
     assert yaml.safe_load(records["rosbag2"]["serialized_metadata"]) == info
 
 
-def test_simulate_bag_messages_equal_the_nodes_messages_field_by_field(simulate_bag):
-    """Decoded with rclpy, our CDR is the node's message (conversions) for the same numbers."""
+def test_simulate_bag_messages_hold_the_runs_steps_as_the_nodes_read_them(simulate_bag):
+    """Decoded with rclpy: each step's stamp, measured state, wheel motion and command."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message
 
-    from mpc_tracker.control.model import VehicleGeometry
-    from mpc_tracker.nodes.conversions import command_message, odometry_message, seconds_stamp
+    from mpc_tracker.control.model import wrap_angle
+    from mpc_tracker.messages import antenna_motion, command_input, pose_state, stamp_nanoseconds
 
-    geometry = VehicleGeometry()
     values = params()
     run, _ = offline_recording(run_study("study3", values, DURATION), values)
+    geometry = run.settings.geometry
     with BagReader(simulate_bag) as reader:
         odometry = [x for x in reader.messages(["/odom"])]
         commands = [x for x in reader.messages(["/cmd_vel"])]
+    assert len(odometry) == len(commands) == len(run.log.times)
     motion = run.initial_motion
-    for k in range(len(run.log.times)):
-        stamp = seconds_stamp(run.log.times[k])
-        expected = odometry_message(run.log.measured[k], motion, geometry, stamp, "map")
-        assert deserialize_message(odometry[k].data, Odometry) == expected
-        sent = command_message(run.log.commands[k], geometry.wheelbase, stamp, "gps_link")
-        assert deserialize_message(commands[k].data, TwistStamped) == sent
+    for k, seconds in enumerate(run.log.times):
+        msg = deserialize_message(odometry[k].data, Odometry)
+        assert stamp_nanoseconds(msg.header.stamp) == odometry[k].log_time_ns
+        assert msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec == pytest.approx(seconds)
+        assert (msg.header.frame_id, msg.child_frame_id) == ("map", "gps_link")
+        measured = pose_state(msg.pose.pose)
+        np.testing.assert_allclose(measured[:2], run.log.measured[k][:2], atol=1e-12)
+        assert abs(wrap_angle(measured[2] - run.log.measured[k][2])) < 1e-12  # a quaternion's yaw
+        twist = msg.twist.twist
+        np.testing.assert_allclose(antenna_motion(twist.linear.x, twist.angular.z, geometry),
+                                   motion, atol=1e-9)
+        sent = deserialize_message(commands[k].data, TwistStamped)
+        assert sent.header.stamp == msg.header.stamp
+        np.testing.assert_allclose(
+            command_input(sent.twist, geometry.wheelbase, run.log.commands[k - 1][1] if k else 0.0),
+            run.log.commands[k], atol=1e-12)
         motion = run.log.applied[k]
-
-
-def test_run_bag_mirrors_the_controllers_diagnostics_levels():
-    from mpc_tracker.bag.run_bag import STATUS_LEVELS
-    from mpc_tracker.nodes import controller
-    from mpc_tracker.nodes.conversions import LEVELS
-
-    assert STATUS_LEVELS == {k: int.from_bytes(LEVELS[v], "little") if isinstance(LEVELS[v], bytes)
-                             else int(LEVELS[v]) for k, v in controller.STATUS_LEVELS.items()}
 
 
 def test_offline_bag_stores_its_parameters_and_reference(simulate_bag):
@@ -396,7 +398,7 @@ def test_a_type_outside_the_standard_store_is_loaded_from_its_installed_msg_file
     bag = tmp_path / "bag"
     with BagWriter(bag) as writer:
         topic = writer.add_topic("/sample", "h5_test_msgs/msg/Sample", [qos_profile()])
-        writer.write(topic, 5, m.serialize(sample(header=m.header_message(5, "map"),
+        writer.write(topic, 5, m.serialize(sample(header=m.BAG_MESSAGES.header(5, "map"),
                                                   value=2.5, names=["a", "b"])))
     (record,) = read_with_mcap(bag / "bag_0.mcap")  # decoded from the bag's own schema
     assert record[2]["value"] == 2.5 and record[2]["names"] == ["a", "b"]

@@ -19,7 +19,8 @@ from ros_processes import (  # noqa: F401 - fixtures
     ros_processes,
 )
 
-from mpc_tracker.nodes.conversions import path_arrays, qos_profile
+from mpc_tracker.messages import path_arrays
+from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.sim.scenarios import STUDY_RUNS, track
 from mpc_tracker.topics import REFERENCE_PATH
 

@@ -20,18 +20,22 @@ from ros_processes import (  # noqa: F401 - fixtures
 from rosgraph_msgs.msg import Clock
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.nodes.conversions import (
-    command_message,
-    odometry_motion,
-    odometry_state,
-    qos_profile,
-    stamp_seconds,
-)
+from mpc_tracker.messages import antenna_motion, pose_state, stamp_nanoseconds, stamp_seconds
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
 
 TIMEOUT = 20.0
 GEOMETRY = VehicleGeometry()
+
+
+def odometry_state(msg: Odometry) -> np.ndarray:
+    return pose_state(msg.pose.pose)
+
+
+def odometry_motion(msg: Odometry) -> np.ndarray:
+    twist = msg.twist.twist
+    return antenna_motion(twist.linear.x, twist.angular.z, GEOMETRY)
 
 
 def start_simulator(processes, env, **overrides):
@@ -61,14 +65,14 @@ def test_realtime_drives_the_commanded_arc_and_stops_when_commands_go_stale(
     command = np.array([1.0, steering])
 
     def send():
-        commands.publish(command_message(command, GEOMETRY.wheelbase,
-                                         node.get_clock().now().to_msg(), "gps_link"))
+        commands.publish(ROS_MESSAGES.command(node.get_clock().now().nanoseconds, "gps_link",
+                                              command, GEOMETRY.wheelbase))
 
     timer = node.create_timer(0.05, send)
     moving = ros_probe.wait_for(lambda: [m for m in list(odometry)
                                          if m.twist.twist.linear.x > 0.5], TIMEOUT, "motion")
     # The odometry's twist gives back the commanded speed and steering angle.
-    np.testing.assert_allclose(odometry_motion(moving[-1], GEOMETRY), command, atol=1e-9)
+    np.testing.assert_allclose(odometry_motion(moving[-1]), command, atol=1e-9)
     ros_probe.wait_for(lambda: math.hypot(*odometry_state(truth[-1])[:2]) > 1.0, TIMEOUT,
                        "the vehicle to drive 1 m")
     state = odometry_state(truth[-1])
@@ -78,7 +82,7 @@ def test_realtime_drives_the_commanded_arc_and_stops_when_commands_go_stale(
     stopped = ros_probe.wait_for(
         lambda: [m for m in list(truth)[-5:] if m.twist.twist.linear.x == 0.0], TIMEOUT,
         "the vehicle to stop")
-    assert odometry_motion(stopped[-1], GEOMETRY)[0] == 0.0
+    assert odometry_motion(stopped[-1])[0] == 0.0
     resting, count = odometry_state(truth[-1]), len(truth)
     ros_probe.wait_for(lambda: len(truth) > count + 10, TIMEOUT, "more steps")
     np.testing.assert_array_equal(odometry_state(truth[-1]), resting)
@@ -103,8 +107,8 @@ def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
     # A command for the current step advances it at once, one period.
     current = ros_probe.wait_for(lambda: list(odometry)[-1:], TIMEOUT, "odometry")[0]
     seen = stamp_seconds(current.header.stamp)
-    commands.publish(command_message(np.array([1.0, 0.0]), GEOMETRY.wheelbase,
-                                     current.header.stamp, "gps_link"))
+    commands.publish(ROS_MESSAGES.command(stamp_nanoseconds(current.header.stamp), "gps_link",
+                                          np.array([1.0, 0.0]), GEOMETRY.wheelbase))
     after = ros_probe.wait_for(
         lambda: [m for m in list(odometry) if stamp_seconds(m.header.stamp) > seen + 1e-9],
         TIMEOUT, "the next step")

@@ -29,6 +29,7 @@ from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.bag import BagReader, BagWriter, qos_profile
 from mpc_tracker.bag import messages as m
 from mpc_tracker.commands.bag import DEFAULT_TOLERANCE
+from mpc_tracker.messages import stamp_nanoseconds
 
 GOLDEN = DATA / "study3_lockstep" / "bag"
 
@@ -75,7 +76,7 @@ def test_replayed_odometry_and_path_make_a_controller_send_the_recorded_commands
     with BagReader(replayed) as reader:
         commands = {}
         for _, msg in reader.decoded(["/cmd_vel"]):
-            stamp = m.stamp_nanoseconds(msg.header.stamp)
+            stamp = stamp_nanoseconds(msg.header.stamp)
             commands.setdefault(stamp, np.array([msg.twist.linear.x, msg.twist.angular.z]))
     steps = golden.answered_steps()
     assert len(steps) == 150

@@ -25,7 +25,6 @@ import numpy as np
 from mpc_tracker import topics
 from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
 from mpc_tracker.bag import BagError, BagReader
-from mpc_tracker.bag.messages import diagnostic_values, stamp_nanoseconds, yaw_of
 from mpc_tracker.bag.run_bag import (
     CONTROLLER_KEY,
     INITIAL_COMMAND_KEY,
@@ -38,9 +37,17 @@ from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_geometry import PathError
 from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
+from mpc_tracker.messages import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
+from mpc_tracker.messages import (
+    antenna_motion,
+    diagnostic_values,
+    path_arrays,
+    planar_twist,
+    pose_state,
+    stamp_nanoseconds,
+    steering_of,
+)
 from mpc_tracker.params import ParameterError, resolve
-
-STANDSTILL_SPEED = 1e-6  # m/s: below it a command's yaw rate says nothing about steering
 
 
 @dataclass(frozen=True)
@@ -179,23 +186,9 @@ def topic_names(namespace: str = "/") -> dict[str, str]:
     return {topic.spec.name: topic.name(namespace) for topic in RUN_TOPICS}
 
 
-def _vector(point: Any) -> list[float]:
-    return [float(point.x), float(point.y)]
-
-
 def _path_sample(log_time: int, msg: Any) -> PathSample:
-    poses = []
-    stamps = []
-    for pose_stamped in msg.poses:
-        q = pose_stamped.pose.orientation
-        yaw = math.nan if (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0) else yaw_of(q)
-        poses.append([*_vector(pose_stamped.pose.position), yaw])
-        stamp = pose_stamped.header.stamp
-        stamps.append(stamp.sec + 1e-9 * stamp.nanosec)  # as the controller computes it
-    stamps_array = np.array(stamps, dtype=float)
-    timed = len(stamps_array) >= 2 and bool(np.all(np.diff(stamps_array) > 0.0))
-    return PathSample(log_time, msg.header.frame_id, np.array(poses, dtype=float).reshape(-1, 3),
-                      stamps_array if timed else None)
+    poses, stamps = path_arrays(msg)  # as the controller reads it
+    return PathSample(log_time, msg.header.frame_id, poses, stamps)
 
 
 def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
@@ -223,23 +216,19 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
         for message, msg in reader.decoded([n for n in wanted if n in present]):
             kind = wanted[message.topic]
             if kind in ("odometry", "ground_truth"):
-                pose = msg.pose.pose
-                twist = msg.twist.twist
                 sample = OdometrySample(
                     message.log_time_ns, stamp_nanoseconds(msg.header.stamp),
-                    msg.header.frame_id, msg.child_frame_id,
-                    np.array([*_vector(pose.position), yaw_of(pose.orientation)]),
-                    np.array([twist.linear.x, twist.linear.y, twist.angular.z], dtype=float),
+                    msg.header.frame_id, msg.child_frame_id, pose_state(msg.pose.pose),
+                    np.array(planar_twist(msg.twist.twist), dtype=float),
                 )
                 if kind == "odometry":
                     run.odometry.append(sample)
                 else:
                     run.ground_truth.setdefault(sample.stamp_ns, sample.state)
             elif kind == "command":
-                stamp = stamp_nanoseconds(msg.header.stamp)
-                run.commands.setdefault(
-                    stamp, np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)
-                )
+                speed, _, yaw_rate = planar_twist(msg.twist)
+                run.commands.setdefault(stamp_nanoseconds(msg.header.stamp),
+                                        np.array([speed, yaw_rate], dtype=float))
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
             else:
@@ -264,8 +253,7 @@ def steering_from_commands(twists: np.ndarray, wheelbase: float,
     commands = np.empty((len(twists), 2))
     steering = initial_steering
     for k, (speed, yaw_rate) in enumerate(np.asarray(twists, dtype=float)):
-        if abs(speed) >= STANDSTILL_SPEED:
-            steering = math.atan(yaw_rate * wheelbase / speed)
+        steering = steering_of(float(speed), float(yaw_rate), wheelbase, steering)
         commands[k] = (speed, steering)
     return commands
 
@@ -390,8 +378,4 @@ def cross_track(series: TrackingSeries) -> np.ndarray | None:
 
 def _twist_steering(twist: np.ndarray, geometry: VehicleGeometry) -> float:
     """Steering angle of an odometry twist (antenna frame), 0 at standstill."""
-    yaw_rate = float(twist[2])
-    speed = float(twist[0]) + geometry.gps_offset_left * yaw_rate
-    if abs(speed) < STANDSTILL_SPEED:
-        return 0.0
-    return math.atan(yaw_rate * geometry.wheelbase / speed)
+    return float(antenna_motion(float(twist[0]), float(twist[2]), geometry)[1])

@@ -10,7 +10,6 @@ that reads bags treats offline and ROS runs alike.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,9 +18,12 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker import topics
-from mpc_tracker.bag import BagError, BagMetadata, BagWriter, messages
+from mpc_tracker.bag import BagError, BagMetadata, BagWriter
+from mpc_tracker.bag.messages import BAG_MESSAGES, serialize
 from mpc_tracker.bag.metadata import qos_from_spec
+from mpc_tracker.control.loop import STATUS_LEVELS
 from mpc_tracker.control.tracker import step_values
+from mpc_tracker.messages import Status, to_nanoseconds
 from mpc_tracker.topics import TopicSpec
 
 CONTROLLER_NODE = "controller"
@@ -82,26 +84,6 @@ INITIAL_COMMAND_KEY = "mpc_tracker.initial_command"  # [v, alpha] the controller
 CONTROLLER_KEY = "mpc_tracker.controller"  # "mpc" (default), or a baseline's name
 SOURCE_KEY = "mpc_tracker.source"  # "simulate", or what recorded the bag
 
-# The controller's diagnostic level of each tracking status (mirrors the controller node;
-# test_bag_run checks that they agree).
-STATUS_LEVELS = {
-    "solved": 0,
-    "solved_inaccurate": 1,
-    "fallback_shifted": 1,
-    "fallback_stop": 2,
-    "invalid_input": 2,
-    "reference_warning": 1,
-    "goal_reached": 0,
-}
-WARN = 1
-
-
-def diagnostic_text(value: object) -> str:
-    """A diagnostics value as the controller writes it (floats to 6 significant digits)."""
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
 
 @dataclass(frozen=True)
 class RunRecording:
@@ -116,30 +98,15 @@ class RunRecording:
     diagnostics_period: float = DIAGNOSTICS_PERIOD
 
 
-def _tracking_values(step: Any, state: np.ndarray, fallback_count: int) -> dict[str, str]:
-    """The controller's diagnostics key/values for one step, as text."""
-    values = step_values(step, state, fallback_count)
-    return {key: diagnostic_text(value) for key, value in values.items()}
-
-
 def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: Any, frame: str
               ) -> bytes:
-    speed, steering = float(motion[0]), float(motion[1])
-    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
-    return messages.serialize(messages.odometry_message(
-        stamp, frame, topics.ANTENNA_FRAME,
-        (float(state[0]), float(state[1]), float(state[2])),
-        (speed - geometry.gps_offset_left * yaw_rate, geometry.gps_offset_forward * yaw_rate,
-         yaw_rate),
-    ))
+    return serialize(BAG_MESSAGES.antenna_odometry(stamp, frame, topics.ANTENNA_FRAME, state,
+                                                   motion, geometry))
 
 
 def _plan_path(stamp: int, start: float, states: np.ndarray, dt: float, frame: str) -> bytes:
-    poses = [
-        (messages.to_nanoseconds(start + dt * k), x, y, yaw)
-        for k, (x, y, yaw) in enumerate(np.asarray(states, dtype=float))
-    ]
-    return messages.serialize(messages.path_message(stamp, frame, poses))
+    pose_stamps = [to_nanoseconds(start + dt * k) for k in range(len(states))]
+    return serialize(BAG_MESSAGES.path(stamp, frame, states, pose_stamps))
 
 
 def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tuple[str, int, bytes]]:
@@ -147,13 +114,10 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
     names = {topic.spec: topic.name(namespace) for topic in RUN_TOPICS}
     log, settings = recording.log, recording.settings
     geometry, dt, frame = settings.geometry, settings.step_time, recording.frame_id
-    path_poses = [
-        (0 if recording.path_stamps is None else messages.to_nanoseconds(recording.path_stamps[k]),
-         float(x), float(y), float(yaw))
-        for k, (x, y, yaw) in enumerate(np.asarray(recording.path_poses, dtype=float))
-    ]
-    yield names[topics.REFERENCE_PATH], 0, messages.serialize(
-        messages.path_message(0, frame, path_poses)
+    path_stamps = (None if recording.path_stamps is None
+                   else [to_nanoseconds(float(t)) for t in recording.path_stamps])
+    yield names[topics.REFERENCE_PATH], 0, serialize(
+        BAG_MESSAGES.path(0, frame, recording.path_poses, path_stamps)
     )
     motion = np.asarray(recording.initial_motion, dtype=float)
     fallback_count = 0
@@ -161,18 +125,15 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
     period_ns = recording.diagnostics_period * 1e9 - 1e3
     for k, step in enumerate(log.steps):
         time = float(log.times[k])
-        stamp = messages.to_nanoseconds(time)
-        yield names[topics.CLOCK], stamp, messages.serialize(messages.clock_message(stamp))
+        stamp = to_nanoseconds(time)
+        yield names[topics.CLOCK], stamp, serialize(BAG_MESSAGES.clock(stamp))
         measured = np.asarray(log.measured[k], dtype=float)
         yield names[topics.ODOMETRY], stamp, _odometry(stamp, measured, motion, geometry, frame)
         yield names[topics.GROUND_TRUTH], stamp, _odometry(
             stamp, np.asarray(log.states[k], dtype=float), motion, geometry, frame
         )
-        speed, steering = float(step.command[0]), float(step.command[1])
-        yield names[topics.COMMAND_VELOCITY], stamp, messages.serialize(
-            messages.twist_stamped_message(
-                stamp, topics.ANTENNA_FRAME, speed, speed * math.tan(steering) / geometry.wheelbase
-            )
+        yield names[topics.COMMAND_VELOCITY], stamp, serialize(
+            BAG_MESSAGES.command(stamp, topics.ANTENNA_FRAME, step.command, geometry.wheelbase)
         )
         if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
             yield names[topics.PREDICTED_PATH], stamp, _plan_path(
@@ -185,11 +146,11 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
         if step.mpc is not None and step.mpc.status.is_fallback:
             fallback_count += 1
         if diagnostics_sent is None or stamp - diagnostics_sent >= period_ns:
-            level = STATUS_LEVELS.get(step.status, WARN)
-            status = messages.Status(level, DIAGNOSTICS_NAME, step.message or "tracking",
-                                     HARDWARE_ID, _tracking_values(step, measured, fallback_count))
-            yield names[topics.DIAGNOSTICS], stamp, messages.serialize(
-                messages.diagnostic_array_message(stamp, [status])
+            status = Status(STATUS_LEVELS.get(step.status, "warn"), DIAGNOSTICS_NAME,
+                            step.message or "tracking", HARDWARE_ID,
+                            step_values(step, measured, fallback_count))
+            yield names[topics.DIAGNOSTICS], stamp, serialize(
+                BAG_MESSAGES.diagnostics(stamp, [status])
             )
             diagnostics_sent = stamp
         motion = np.asarray(log.applied[k], dtype=float)

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Iterable
 from typing import Any
 
@@ -17,7 +16,7 @@ from rclpy.qos import (
 )
 
 from mpc_tracker.bag.metadata import INFINITE_DURATION, QosProfile
-from mpc_tracker.topics import QosSpec
+from mpc_tracker.messages import rclpy_types
 
 
 class UnknownTypeError(LookupError):
@@ -29,22 +28,10 @@ def message_class(type_name: str) -> Any:
     parts = type_name.split("/")
     if len(parts) != 3:
         raise UnknownTypeError(f"'{type_name}' is not a package/msg/Name type")
-    package, kind, name = parts
     try:
-        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+        return rclpy_types(type_name)
     except (ImportError, AttributeError):
         raise UnknownTypeError(f"message type {type_name} is not installed") from None
-
-
-def qos_profile(spec: QosSpec, depth: int) -> QoSProfile:
-    """A subscription to a topic offered with ``spec``, keeping ``depth`` messages."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
-                    else DurabilityPolicy.VOLATILE),
-    )
 
 
 def _duration(value: Duration) -> dict[str, int]:

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.nodes.conversions import antenna_motion, antenna_twist, yaw_of_quaternion
+from mpc_tracker.messages import antenna_motion, antenna_twist, yaw_of
 from mpc_tracker.topics import ANTENNA_FRAME
 
 _CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # the encapsulation header we write
@@ -34,6 +34,15 @@ _POSE = struct.Struct("<7d")  # geometry_msgs/Pose: Point x, y, z; Quaternion x,
 _TWIST = struct.Struct("<6d")  # geometry_msgs/Twist: linear x, y, z; angular x, y, z
 _COVARIANCE_SIZE = 36 * 8  # float64[36]
 _ZERO_COVARIANCE = bytes(_COVARIANCE_SIZE)
+# m/s: below it a measured twist is noise; its steering is taken as 0, not atan(w L / v).
+MEASURED_STANDSTILL_SPEED = 0.05
+
+
+class _Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
 
 
 class Stamp(NamedTuple):
@@ -63,11 +72,14 @@ class OdometryFix:
     def state(self) -> np.ndarray:
         """Antenna state [x (m), y (m), phi (rad)]; NaN/Inf pass through for the caller."""
         return np.array([self.position[0], self.position[1],
-                         yaw_of_quaternion(*self.orientation)])
+                         yaw_of(_Quaternion(*self.orientation))])
 
     def motion(self, geometry: VehicleGeometry) -> np.ndarray:
-        """The input [v, alpha] the vehicle applies (see conversions.odometry_motion)."""
-        return antenna_motion(self.linear[0], self.angular[2], geometry)
+        """The input [v, alpha] the vehicle applies (steering 0 near standstill)."""
+        motion = antenna_motion(self.linear[0], self.angular[2], geometry)
+        if abs(motion[0]) < MEASURED_STANDSTILL_SPEED:
+            motion[1] = 0.0
+        return motion
 
 
 def parse_odometry(data: bytes) -> OdometryFix:
@@ -121,7 +133,7 @@ def odometry_bytes(
     stamp: Stamp,
     frame_id: str,
 ) -> bytes:
-    """Serialized ``conversions.odometry_message(...)`` (covariances zero).
+    """Serialized ``MessageBuilder.antenna_odometry(...)`` (covariances zero).
 
     The simulator publishes two per step; an Odometry object and its conversion cost about
     25 us in a tight loop, these bytes 3 us.
@@ -142,7 +154,7 @@ def odometry_bytes(
 
 
 def command_bytes(command: np.ndarray, wheelbase: float, stamp: Stamp, frame_id: str) -> bytes:
-    """Serialized ``conversions.command_message(...)``: 2 us against 30 us for the object."""
+    """Serialized ``MessageBuilder.command(...)``: 2 us against 30 us for the object."""
     speed, steering = float(command[0]), float(command[1])
     out = bytearray(_CDR_LITTLE_ENDIAN)
     out += _STAMP.pack(stamp.sec, stamp.nanosec)
@@ -158,7 +170,7 @@ def path_bytes(
     stamp: Stamp,
     pose_stamps: np.ndarray | None = None,
 ) -> bytes:
-    """Serialized ``conversions.path_message(...)``.
+    """Serialized ``MessageBuilder.path(...)``.
 
     About ten times cheaper than the message: rclpy builds three objects per pose and
     converts them again when it publishes, which at a 21-step horizon cost more than the

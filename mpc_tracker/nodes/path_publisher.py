@@ -16,8 +16,9 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from mpc_tracker.control.reference import PathError
-from mpc_tracker.nodes.conversions import path_message, qos_profile
+from mpc_tracker.messages import to_nanoseconds
 from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
 from mpc_tracker.sim.experiment import geometry_from
@@ -103,7 +104,9 @@ class PathPublisher(Node):
         if times is not None:
             start = values["trajectory_start_time"] or now.nanoseconds * 1e-9
             stamps = start + times
-        self.publisher.publish(path_message(poses, values["frame_id"], now.to_msg(), stamps))
+        pose_nanoseconds = None if stamps is None else [to_nanoseconds(s) for s in stamps]
+        self.publisher.publish(
+            ROS_MESSAGES.path(now.nanoseconds, values["frame_id"], poses, pose_nanoseconds))
         kind = "timed trajectory" if stamps is not None else "path"
         source = values["path_file"] or values["scenario"]
         self.get_logger().info(

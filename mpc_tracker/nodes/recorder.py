@@ -34,9 +34,9 @@ from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
     message_class,
     profile_to_bag,
-    qos_profile,
     subscription_profile,
 )
+from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_fallible_node
 from mpc_tracker.topics import TopicSpec
 
@@ -110,7 +110,7 @@ class Recorder(Node):
         self.done = False
         self.error = ""
         for name, spec in self._known.items():
-            self._subscribe(name, spec.message_type, qos_profile(spec.qos, self.queue_depth))
+            self._subscribe(name, spec.message_type, qos_profile(spec.qos, depth=self.queue_depth))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD, self._discover, clock=steady)
         self.create_timer(flush_period / 2.0, self._flush, clock=steady)

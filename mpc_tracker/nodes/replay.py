@@ -23,7 +23,6 @@ import threading
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -31,7 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.metadata import TopicMetadata
 from mpc_tracker.nodes.bag_ros import UnknownTypeError, message_class, publisher_profile
-from mpc_tracker.nodes.conversions import qos_profile
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.runner import run_fallible_node
 from mpc_tracker.topics import CLOCK
 
@@ -140,7 +139,7 @@ class Replay(Node):
 
     def _send(self, topic: str, log_time_ns: int, data: bytes) -> None:
         if self.clock_publisher is not None:
-            self.clock_publisher.publish(ClockMessage(clock=_stamp(log_time_ns)))
+            self.clock_publisher.publish(ROS_MESSAGES.clock(log_time_ns))
         self.outputs[topic].publish(data)
         self.played += 1
 
@@ -185,11 +184,6 @@ class Replay(Node):
         self._thread.join(timeout=5.0)
         self.reader.close()
         self.get_logger().info(f"played {self.played} messages")
-
-
-def _stamp(nanoseconds: int) -> Time:
-    seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
-    return Time(sec=seconds, nanosec=rest)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -27,14 +27,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
-from mpc_tracker.nodes.cdr import odometry_bytes
-from mpc_tracker.nodes.conversions import command_input, qos_profile, seconds_stamp
+from mpc_tracker.messages import command_input, stamp_nanoseconds, to_nanoseconds
 from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.sim.experiment import geometry_from
 from mpc_tracker.sim.simulation import Plant, PlantOptions
-from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
+from mpc_tracker.topics import ANTENNA_FRAME, CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
 
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
 
@@ -116,14 +116,12 @@ class Simulator(Node):
     def _time(self) -> float:
         return self.step * self.period
 
-    def _publish_state(self, measured: np.ndarray, stamp) -> None:
-        """Measured and true antenna odometry (serialized here: see odometry_bytes)."""
-        self.odom_publisher.publish(
-            odometry_bytes(measured, self.motion, self.geometry, stamp, self.frame_id)
-        )
-        self.truth_publisher.publish(
-            odometry_bytes(self.plant.state, self.motion, self.geometry, stamp, self.frame_id)
-        )
+    def _publish_state(self, measured: np.ndarray, nanoseconds: int) -> None:
+        """Measured and true antenna odometry, stamped ``nanoseconds``."""
+        for publisher, state in ((self.odom_publisher, measured),
+                                 (self.truth_publisher, self.plant.state)):
+            publisher.publish(ROS_MESSAGES.antenna_odometry(
+                nanoseconds, self.frame_id, ANTENNA_FRAME, state, self.motion, self.geometry))
 
     def _apply(self, stamp_s: float, measured: np.ndarray, command: np.ndarray) -> None:
         """Drive one period with ``command``; log the step under its odometry stamp (s)."""
@@ -140,7 +138,7 @@ class Simulator(Node):
         return np.array([0.0, self.steering])
 
     def _on_command(self, msg: TwistStamped) -> None:
-        command = command_input(msg, self.geometry.wheelbase, self.steering)
+        command = command_input(msg.twist, self.geometry.wheelbase, self.steering)
         if not np.all(np.isfinite(command)):
             self.get_logger().warning(
                 "cmd_vel contains NaN or Inf: ignored", throttle_duration_sec=2.0
@@ -152,7 +150,7 @@ class Simulator(Node):
             return
         if self._measured is None or self.done:
             return
-        if msg.header.stamp != seconds_stamp(self._time()):
+        if stamp_nanoseconds(msg.header.stamp) != to_nanoseconds(self._time()):
             return  # an answer to an earlier step (re-sent odometry)
         if self._first_answer is None:
             self._first_answer = (time.monotonic(), self.step)
@@ -165,7 +163,7 @@ class Simulator(Node):
             return
         now = self.get_clock().now()
         measured = self.plant.measure()
-        self._publish_state(measured, now.to_msg())
+        self._publish_state(measured, now.nanoseconds)
         command = self._stop_command()
         if self._latest is not None:
             latest, received = self._latest
@@ -182,8 +180,8 @@ class Simulator(Node):
     # -- lockstep ------------------------------------------------------------------------
     def _lockstep_publish(self) -> None:
         """Publish the current step: clock, then the measurement the controller answers."""
-        stamp = seconds_stamp(self._time())
-        self.clock_publisher.publish(ClockMessage(clock=stamp))
+        stamp = to_nanoseconds(self._time())
+        self.clock_publisher.publish(ROS_MESSAGES.clock(stamp))
         if self._measured is None:
             self._measured = self.plant.measure()
             self._waiting_since = time.monotonic()

@@ -1,0 +1,31 @@
+# SPDX-License-Identifier: Apache-2.0
+"""What only the nodes need from rclpy: QoS profiles of topics, messages of rclpy's classes.
+
+Conversions themselves live in :mod:`mpc_tracker.messages`; here its builder is bound to the
+message packages' classes, which rclpy serializes when a node publishes.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from mpc_tracker.messages import MessageBuilder, rclpy_types
+from mpc_tracker.topics import QosSpec
+
+# Builds rclpy messages (e.g. ``ROS_MESSAGES.odometry(...)``) for publishing.
+ROS_MESSAGES = MessageBuilder(rclpy_types)
+
+
+def qos_profile(spec: QosSpec, transient_local: bool | None = None, depth: int | None = None
+                ) -> QoSProfile:
+    """The rclpy profile of a topic's QoS.
+
+    Durability and depth can be overridden: by a parameter, or by a recorder's deeper queue.
+    """
+    latched = spec.transient_local if transient_local is None else transient_local
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=spec.depth if depth is None else depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )

@@ -4,10 +4,9 @@
 The floor of benchmarks/latency.py: the same rclpy executor loop as the package's nodes
 (:func:`mpc_tracker.nodes.runner.run_node`), the same topics and QoS, the same DDS, the
 odometry taken raw and decoded with rclpy's ``deserialize_message``, a reply built by
-:mod:`mpc_tracker.messages`, and no work in between. It reports
-its receive -> publish time as the controller does (``receive_to_publish_ms`` in
-/diagnostics, at most every 0.1 s, and every step's at exit), so the controller's latency
-above this floor is its own.
+:mod:`mpc_tracker.messages`, and no work in between. It reports its receive -> publish time
+as the controller does (``receive_to_publish_ms`` in /diagnostics, at most every 0.1 s, and
+every step's at exit), so the controller's latency above this floor is its own.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ probe node in this process:
      ``publish_to_publish_ms``, odometry published -> command published.
 
    The floor run puts benchmarks/echo_node.py in the controller's place: the same executor,
-   raw odometry read and serialized reply, no work, the same ``node_ms`` report.
+   raw odometry decoded by rclpy, a TwistStamped reply, no work, the same ``node_ms`` report.
 
    ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
    odometry (from the simulator's ground-truth log: the reply came too late, or never);

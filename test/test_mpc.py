@@ -362,3 +362,80 @@ def test_the_qp_bounds_and_linear_cost_are_the_formulas_of_the_rate_and_input_li
     gradient = 2.0 * weights * (steps - np.vstack((steps[1:], np.zeros(2))))
     np.testing.assert_allclose(qp.linear_cost[first:], gradient.ravel(), atol=1e-15)
     np.testing.assert_array_equal(qp.linear_cost[:first], 0.0)
+
+
+def test_a_fallback_plan_is_the_previous_plan_shifted_and_padded_with_its_last_input():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    good = mpc.solve(state, ref.states, ref.inputs, ref.inputs[0])
+    mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    n = SETTINGS.horizon_steps
+    applied = good.command
+    for shift in (1, 2, 3):
+        result = mpc.solve(state + 0.05 * shift, ref.states, ref.inputs, applied,
+                           elapsed_since_previous=SETTINGS.step_time)
+        assert result.status is MpcStatus.FALLBACK_SHIFTED
+        expected = np.vstack((good.predicted_inputs[shift:],
+                              np.repeat(good.predicted_inputs[-1:], shift, axis=0)))
+        np.testing.assert_allclose(result.predicted_inputs[1:], expected[1:])
+        assert result.predicted_states.shape == (n + 1, 3)
+        assert np.isnan(result.predicted_states).all()
+        assert result.raw_inputs is None  # nothing of this step's QP was used
+        assert str(shift) in result.message and "maximum iterations" in result.message
+        assert result.iterations == 10 and result.solve_time_s > 0.0
+        assert 0.0 < result.compute_time_s < 1.0
+        applied = result.command
+
+
+@pytest.mark.parametrize("applied_speed", [0.0, 1.0])
+def test_a_fallback_command_moves_from_the_applied_input_by_no_more_than_the_rate_window(
+    applied_speed,
+):
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    good = mpc.solve(state, ref.states, ref.inputs, ref.inputs[0])
+    mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    planned = good.predicted_inputs[1]
+    assert 0.05 < planned[0] < 0.9  # farther than one window (0.04 m/s) from both
+    applied = np.array([applied_speed, planned[1]])
+    result = mpc.solve(state, ref.states, ref.inputs, applied, elapsed_since_previous=0.02)
+    assert result.status is MpcStatus.FALLBACK_SHIFTED
+    window = SETTINGS.input_rate_limit * 0.02
+    toward_plan = np.sign(planned[0] - applied_speed)
+    assert result.command[0] == pytest.approx(applied_speed + toward_plan * window[0])
+    assert result.command[1] == pytest.approx(planned[1])
+
+
+@pytest.mark.parametrize("steering", [0.9, -0.9])
+def test_a_stop_holds_the_steering_but_within_the_steering_limit(steering):
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0].copy()
+    state[0] = np.nan
+    result = mpc.solve(state, ref.states, ref.inputs, np.array([0.5, steering]))
+    assert result.status is MpcStatus.INVALID_INPUT
+    limit = math.copysign(SETTINGS.steering_limit, steering)
+    assert result.command.tolist() == [0.0, limit]
+    n = SETTINGS.horizon_steps
+    np.testing.assert_array_equal(result.predicted_inputs, np.tile([0.0, limit], (n, 1)))
+    assert result.predicted_states.shape == (n + 1, 3)
+    assert np.isnan(result.predicted_states).all()
+    assert result.solver_status == "not run" and result.raw_inputs is None
+    assert result.iterations == 0 and result.solve_time_s == 0.0
+    assert 0.0 <= result.compute_time_s < 1.0
+
+
+def test_after_a_reset_a_failed_solve_stops_instead_of_replaying_the_old_plan():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    state = ref.states[0] + np.array([0.3, -0.2, 0.1])
+    mpc.solve(state, ref.states, ref.inputs, ref.inputs[0])
+    mpc._solver.update_settings(max_iter=10, eps_abs=1e-12, eps_rel=1e-12)
+    mpc.solve(state + 0.05, ref.states, ref.inputs, ref.inputs[0])
+    mpc.reset()
+    result = mpc.solve(state + 0.1, ref.states, ref.inputs, np.array([0.5, 0.1]))
+    assert result.status is MpcStatus.FALLBACK_STOP
+    assert result.command.tolist() == [0.0, 0.1]
+    assert "maximum iterations" in result.message

@@ -21,8 +21,10 @@
     discretization: rk4
     solver_max_iterations: 4000
     solver_tolerance: 1.0e-5
-    # ROS nodes. Controller: stop on odometry older than this; path QoS (volatile for Nav2).
+    # ROS nodes. Controller: stop on odometry older than this, or stamped further ahead;
+    # path QoS (volatile for Nav2).
     odom_timeout: 0.5
+    odom_future_tolerance: 0.1
     path_durability: transient_local
     diagnostics_period: 0.1
     # Controller and simulator: hold a PM QoS CPU wake-up latency request (us; -1: none).

@@ -133,10 +133,13 @@ SCHEMA: tuple[ParamSpec, ...] = (
               choices=("euler", "rk4")),
     ParamSpec("solver_max_iterations", 4000, "OSQP iteration limit per step", 10, 100000),
     ParamSpec("solver_tolerance", 1e-5, "OSQP absolute and relative tolerance", 1e-9, 1e-1),
-    # ROS nodes (issue 4): controller.
+    # ROS nodes: controller.
     ParamSpec("odom_timeout", 0.5,
               "Odometry older than this (s, by the node's clock) makes the controller stop",
               0.01, 60.0),
+    ParamSpec("odom_future_tolerance", 0.1,
+              "Odometry stamped more than this (s) ahead of the node's clock is refused (a "
+              "clock that jumped or a wrong stamp): the controller stops", 0.0, 60.0),
     ParamSpec("path_durability", "transient_local",
               "Durability of the reference_path subscription (volatile matches Nav2's planner)",
               choices=("transient_local", "volatile"), read_only=True),
@@ -213,7 +216,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory_duration", 0.0,
               "Length of a published timed trajectory (s; 0: the scenario's duration)",
               0.0, 1e5, nodes=("path_publisher",)),
-    # Paths (issue 3): how a nav_msgs/Path or CSV becomes a reference.
+    # Paths: how a nav_msgs/Path or CSV becomes a reference.
     ParamSpec("path_speed", 2.0,
               "Cruise speed of the antenna along a geometric (untimed) path (m/s); the "
               "profile also keeps the rear-axle speed within speed_limit", 0.01, 50.0),
@@ -243,7 +246,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("measurement_filter_time", 0.3,
               "Time constant (s) of the model-based GPS filter: measurements are blended with "
               "the state predicted from the commands sent (0: use raw measurements)", 0.0, 10.0),
-    # ROS nodes (issue 4), continued.
+    # ROS nodes, continued.
     ParamSpec("plant_steering_rate_limit", 0.0,
               "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,
               nodes=("simulator",), read_only=True),

@@ -17,7 +17,6 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
@@ -33,13 +32,8 @@ from ros_processes import (  # noqa: F401 - fixtures
 )
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.nodes.conversions import (
-    odometry_message,
-    path_arrays,
-    path_message,
-    qos_profile,
-    stamp_seconds,
-)
+from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, stamp_seconds
+from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.params import SCHEMA
 from mpc_tracker.topics import (
     COMMAND_VELOCITY,
@@ -52,12 +46,13 @@ from mpc_tracker.topics import (
 
 TIMEOUT = 20.0  # s to wait for any one reaction (generous: 2 cores, other suites running)
 GEOMETRY = VehicleGeometry()
+MESSAGES = MessageBuilder(rclpy_types)
 
 
 def straight_path(frame: str = "map", count: int = 101) -> Path:
     """A geometric path along x from the origin, 50 m long."""
     x = np.linspace(0.0, 50.0, count)
-    return path_message(np.stack((x, 0 * x, np.full(count, np.nan)), 1), frame, Time())
+    return MESSAGES.path(0, frame, np.stack((x, 0 * x, np.full(count, np.nan)), 1))
 
 
 class ControllerRig:
@@ -96,8 +91,8 @@ class ControllerRig:
             stamp = (now.nanoseconds - int(self.age * 1e9))
             if self.frozen_stamp is not None:
                 stamp = self.frozen_stamp
-            msg = odometry_message(self.pose, np.zeros(2), GEOMETRY,
-                                   _stamp(stamp), self.frame)
+            msg = MESSAGES.antenna_odometry(stamp, self.frame, "gps_link", self.pose,
+                                            np.zeros(2), GEOMETRY)
             self.sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
             if self.garbled:
                 msg = serialize_message(msg)[:100]  # rclpy publishes bytes as they are
@@ -156,10 +151,6 @@ class ControllerRig:
     def assert_alive(self) -> None:
         if self.process.poll() is not None:
             pytest.fail(f"the controller exited:\n{self.processes.log('controller')}")
-
-
-def _stamp(nanoseconds: int) -> Time:
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 @pytest.fixture
@@ -234,7 +225,7 @@ def test_unreadable_odometry_bytes_stop_with_an_error_and_the_controller_recover
         rig.garbled = True
     status = rig.wait_status(DiagnosticStatus.ERROR, "odometry could not be read",
                              "an ERROR diagnostic for unreadable odometry")
-    assert "truncated" in status.message
+    assert "deserialize" in status.message  # rclpy's reason, in one line
     stops = [c for c in list(rig.commands)[count:] if c.twist.linear.x == 0.0]
     assert stops, "no stop command for unreadable odometry"
     assert "odometry could not be read" in rig.processes.log("controller")
@@ -261,12 +252,11 @@ def test_a_frozen_sensor_repeating_one_fix_gets_a_stop_not_the_old_command(rig):
 BAD_PATHS = [
     ("other frame", lambda: straight_path(frame="odom"), DiagnosticStatus.ERROR,
      "path frame 'odom' differs from odometry frame 'map'"),
-    ("empty", lambda: path_message(np.zeros((0, 3)), "map", Time()), DiagnosticStatus.WARN,
+    ("empty", lambda: MESSAGES.path(0, "map", np.zeros((0, 3))), DiagnosticStatus.WARN,
      "reference path refused"),
     ("one pose", lambda: straight_path(count=1), DiagnosticStatus.WARN,
      "reference path refused"),
-    ("all identical", lambda: path_message(np.tile([3.0, 4.0, math.nan], (20, 1)), "map",
-                                           Time()),
+    ("all identical", lambda: MESSAGES.path(0, "map", np.tile([3.0, 4.0, math.nan], (20, 1))),
      DiagnosticStatus.WARN, "reference path refused"),
 ]
 

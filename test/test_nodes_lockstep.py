@@ -5,7 +5,7 @@ A lockstep run is deterministic, so it must reproduce the offline closed loop fe
 path and noise seed to 1e-6 m, converge as the offline run does, and give the same command
 sequence every time. "The same path" is the nav_msgs/Path the controller receives, built
 here by the same conversion functions; the offline tracker is set up as the node sets up its
-own (parameters, GPS filter, rate limits starting from the first odometry's motion).
+own: its ControlLoop, answering each odometry the simulator would publish.
 """
 
 from __future__ import annotations
@@ -18,14 +18,18 @@ from typing import Any
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_path
-from builtin_interfaces.msg import Time
 from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
 
 from mpc_tracker.commands.run import track_reference, track_start
-from mpc_tracker.control.mpc import MpcSettings
-from mpc_tracker.control.reference import path_reference
-from mpc_tracker.control.tracker import MpcTracker
-from mpc_tracker.nodes.conversions import path_arrays, path_message
+from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.tracker import TrackingStep
+from mpc_tracker.messages import (
+    MessageBuilder,
+    antenna_twist,
+    path_arrays,
+    rclpy_types,
+    to_nanoseconds,
+)
 from mpc_tracker.nodes.path_publisher import path_poses
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.params import load_parameter_file, resolve, ros_value
@@ -114,21 +118,41 @@ def publisher_values(scenario: str) -> dict[str, Any]:
     return resolve({**load_parameter_file(params, "path_publisher"), "scenario": scenario})
 
 
+class LoopController:
+    """The controller node's ControlLoop as the offline loop's controller.
+
+    Each measurement becomes the odometry the simulator would publish (stamped with the
+    step's time, moving with ``start_motion``: only the first one's twist is read), answered
+    on the stamp's clock, as the node answers it under sim time.
+    """
+
+    def __init__(self, loop: ControlLoop, frame_id: str, start_motion: np.ndarray) -> None:
+        self.loop = loop
+        self.settings = loop.settings
+        self.frame_id = frame_id
+        self.twist = antenna_twist(start_motion, loop.settings.geometry)
+
+    def step(self, time: float, state: np.ndarray) -> TrackingStep:
+        fix = Fix(to_nanoseconds(time), self.frame_id, "gps_link", state, self.twist)
+        decision = self.loop.receive_odometry(fix, fix.time)
+        assert decision.step is not None, decision.message
+        return decision.step
+
+
 def offline_with_the_same_path(
     scenario: str, options: PlantOptions, start: np.ndarray, start_steering: float,
     start_motion: np.ndarray, duration: float,
 ) -> np.ndarray:
-    """The offline loop fed the path the controller receives (through its message)."""
+    """The offline loop, with the node's ControlLoop fed the path the controller receives."""
     values = schema_values()
     poses, times = path_poses(publisher_values(scenario))
-    poses, stamps = path_arrays(path_message(poses, "map", Time(), times))
-    settings = MpcSettings.from_parameters(values)
-    tracker = MpcTracker(settings, path_reference(poses, stamps, values),
-                         delay_compensation=values["delay_compensation"],
-                         measurement_filter_time=values["measurement_filter_time"])
-    tracker.start_from(start_motion)
-    plant = Plant(settings.geometry, start, options, initial_steering=start_steering)
-    return run_closed_loop(tracker, plant, duration).array("states")
+    pose_stamps = None if times is None else [to_nanoseconds(t) for t in times]
+    poses, stamps = path_arrays(MessageBuilder(rclpy_types).path(0, "map", poses, pose_stamps))
+    loop = ControlLoop(values)
+    assert loop.receive_path(poses, stamps, "map").accepted
+    plant = Plant(loop.settings.geometry, start, options, initial_steering=start_steering)
+    controller = LoopController(loop, "map", start_motion)
+    return run_closed_loop(controller, plant, duration).array("states")
 
 
 def offline_study3(options: PlantOptions) -> np.ndarray:
@@ -200,9 +224,10 @@ def figure_eight(domain_id, tmp_path_factory) -> dict:
 
 
 def test_lockstep_figure_eight_matches_the_offline_loop_fed_the_same_path(figure_eight):
-    # At rest the odometry cannot tell the steering angle: the node starts from [0, 0].
+    # At rest the odometry cannot tell the steering angle: the loop starts from [0, 0].
     offline = offline_with_the_same_path("figure_eight", PlantOptions(), figure_eight["start"],
-                                         figure_eight["steering"], np.zeros(2),
+                                         figure_eight["steering"],
+                                         np.array([0.0, figure_eight["steering"]]),
                                          FIGURE_EIGHT_DURATION)
     ros = figure_eight["log"]["states"]
     assert ros.shape == offline.shape == (int(FIGURE_EIGHT_DURATION * RATE), 3)

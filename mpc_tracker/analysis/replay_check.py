@@ -1,18 +1,17 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Regression against a recorded run: the controller core fed the bag's odometry and path.
+"""Regression against a recorded run: the controller's control loop fed the bag's inputs.
 
-Each odometry of the bag goes through the same decisions as the controller node, in log-time
-order with the paths received before it: no command before a path; a stop (speed 0, steering
-held) for odometry with NaN/Inf, a path in another frame or a refused path; otherwise the
-tracker's step, its rate limits started from the first odometry's motion (or, for an offline
-run, from the command the bag says it started from). The resulting
-commands are compared with the recorded ones (same stamp) as the topic carries them, speed
-``linear.x`` and yaw rate ``angular.z``, and as steering angle where the speed is not zero.
+Each odometry of the bag goes, in log-time order with the paths received before it, through
+:class:`~mpc_tracker.control.loop.ControlLoop`, the class that makes the controller node's
+decisions; an offline run's loop starts its rate limits from the command the bag says it
+started from. The resulting commands are compared with the recorded ones (same stamp) as the
+topic carries them, speed ``linear.x`` and yaw rate ``angular.z``, and as steering angle where
+the speed is not zero.
 
-The node's check of odometry age against its clock has no offline counterpart; a run that
-stopped for old odometry shows up as a difference. The controller never commands without a
-path, so a first path logged after the first command reached the recorder late (it discovered
-the path publisher after the controller did): it counts from the start.
+The odometry's age is taken against its own stamp: a run that stopped for old odometry shows
+up as a difference. The controller never commands without a path, so a first path logged
+after the first command reached the recorder late (it discovered the path publisher after the
+controller did): it counts from the start.
 """
 
 from __future__ import annotations
@@ -25,15 +24,14 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker.analysis.evaluation import (
-    STANDSTILL_SPEED,
     OdometrySample,
     PathSample,
     RecordedRun,
     reference_of,
 )
 from mpc_tracker.bag import BagError
-from mpc_tracker.control.mpc import MpcSettings
-from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.messages import STANDSTILL_SPEED
 
 
 @dataclass(frozen=True)
@@ -76,60 +74,23 @@ class ReplayCheck:
         return self.compared > 0 and self.largest <= self.tolerance
 
 
-def _motion(sample: OdometrySample, settings: MpcSettings) -> np.ndarray:
-    """The input [v, alpha] the vehicle applies, from the odometry's twist (node logic)."""
-    geometry = settings.geometry
-    yaw_rate = float(sample.twist[2])
-    speed = float(sample.twist[0]) + geometry.gps_offset_left * yaw_rate
-    if abs(speed) < STANDSTILL_SPEED:
-        return np.array([speed, 0.0])
-    return np.array([speed, math.atan(yaw_rate * geometry.wheelbase / speed)])
+def _fix(sample: OdometrySample) -> Fix:
+    return Fix(sample.stamp_ns, sample.frame_id, sample.child_frame_id, sample.state,
+               tuple(float(v) for v in sample.twist))
 
 
-class _ReplayedController:
-    """The controller node's per-message decisions, without ROS."""
+def _loop_for(run: RecordedRun, values: Mapping[str, Any]) -> ControlLoop:
+    """The control loop as the recorded controller ran it (an offline run's start command)."""
+    return ControlLoop(values, initial_command=run.initial_command())
 
-    def __init__(self, run: RecordedRun, values: Mapping[str, Any]) -> None:
-        self.run = run
-        self.values = values
-        self.settings = MpcSettings.from_parameters(values)
-        self.tracker = MpcTracker(self.settings, delay_compensation=values["delay_compensation"],
-                                  measurement_filter_time=values["measurement_filter_time"])
-        self.initial_command = run.initial_command()
-        self.path: PathSample | None = None
-        self.path_problem = ""
-        self.started = False
-        self.command = np.zeros(2)
 
-    def on_path(self, path: PathSample) -> None:
-        self.path = path
-        try:
-            self.tracker.set_reference(reference_of(self.run, self.values, path, tracked=True))
-            self.path_problem = ""
-        except BagError as error:
-            self.path_problem = str(error)
-            self.tracker.set_reference(None)
-
-    def on_odometry(self, sample: OdometrySample) -> np.ndarray | None:
-        """The command [v, alpha] for this odometry, or None when none is sent."""
-        if self.path is None:
-            return None
-        refused = (
-            not np.all(np.isfinite(sample.state))
-            or self.path.frame_id != sample.frame_id
-            or bool(self.path_problem)
-        )
-        if refused:
-            self.command = np.array([0.0, self.command[1]])
-            self.tracker.start_from(self.command)
-            return self.command
-        if not self.started:
-            start = self.initial_command
-            self.tracker.start_from(_motion(sample, self.settings) if start is None else start)
-            self.started = True
-        step = self.tracker.step(sample.time, sample.state)
-        self.command = np.asarray(step.command, dtype=float)
-        return self.command
+def _receive_path(loop: ControlLoop, run: RecordedRun, values: Mapping[str, Any],
+                  path: PathSample) -> None:
+    """The path as the controller took it (or the reference robot an offline run tracked)."""
+    if run.tracked_reference_robot:
+        loop.track(reference_of(run, values, path, tracked=True), path.frame_id)
+    else:
+        loop.receive_path(path.poses, path.stamps, path.frame_id)
 
 
 def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
@@ -137,8 +98,8 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     if run.controller != "mpc":
         raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
                        "replay-check replays the MPC controller")
-    controller = _ReplayedController(run, values)
-    wheelbase = controller.settings.geometry.wheelbase
+    loop = _loop_for(run, values)
+    wheelbase = loop.settings.geometry.wheelbase
     events: list[tuple[int, int, Any]] = []
     answered = [s.log_time_ns for s in run.odometry if s.stamp_ns in run.commands]
     for order, path in enumerate(run.paths):
@@ -149,18 +110,18 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     for order, sample in enumerate(run.odometry):
         events.append((sample.log_time_ns, 1, (order, sample)))
     events.sort(key=lambda e: (e[0], e[1], e[2][0]))  # a path first when received together
-    seen: set[tuple] = set()
     replayed, recorded, times = [], [], []
     steps = unanswered = 0
     for _, kind, (_, item) in events:
         if kind == 0:
-            controller.on_path(item)
+            _receive_path(loop, run, values, item)
             continue
-        if item.key in seen:
-            continue  # a re-sent odometry: the controller re-sends its answer
-        seen.add(item.key)
+        fix = _fix(item)
+        decision = loop.receive_odometry(fix, fix.time)
+        if decision.repeated:
+            continue  # a re-sent odometry: the controller re-sent its answer
         steps += 1
-        command = controller.on_odometry(item)
+        command = decision.command
         target = run.commands.get(item.stamp_ns)
         if target is None:
             unanswered += 1

@@ -21,11 +21,13 @@ class StateEstimator:
     from the previous estimate, ``x = x_pred + (1 - exp(-dt / filter_time)) (z - x_pred)``:
     GPS noise is averaged over about ``filter_time`` seconds while the model carries the
     motion, so the estimate does not lag. A measurement more than ``RESET_DISTANCE_M`` or
-    ``RESET_HEADING`` from the prediction (a jump, a new start) replaces the estimate.
+    ``RESET_HEADING`` from the prediction (a jump, a new start), or more than ``RESET_GAP_S``
+    after the previous one, replaces the estimate.
     """
 
     RESET_DISTANCE_M = 1.0
     RESET_HEADING = 0.5  # rad
+    RESET_GAP_S = 1.0  # a longer gap between measurements starts over (bounded work)
 
     def __init__(
         self, geometry: VehicleGeometry, step_time: float, delay: float = 0.0,
@@ -85,7 +87,8 @@ class StateEstimator:
         measured = np.asarray(measured, dtype=float)
         previous, previous_time = self._estimate, self._estimate_time
         estimate = measured
-        if self.filter_time > 0.0 and previous is not None and time >= previous_time:
+        if (self.filter_time > 0.0 and previous is not None
+                and previous_time <= time <= previous_time + self.RESET_GAP_S):
             predicted = self.propagate(previous, previous_time, time)
             innovation = measured - predicted
             innovation[2] = float(wrap_angle(innovation[2]))

@@ -93,6 +93,44 @@ class PathOutcome:
 
     accepted: bool
     message: str
+    changed: bool = True  # False: the same path again (a planner re-sending it)
+
+
+@dataclass(frozen=True)
+class PreparedPath:
+    """A path message's reference, built (possibly off the control thread) before it is used.
+
+    ``reference`` is None when the path was refused, with ``problem`` saying why.
+    """
+
+    poses: np.ndarray  # (K, 3)
+    stamps: np.ndarray | None  # (K,) s
+    frame_id: str
+    reference: Reference | None
+    problem: str = ""
+
+    def same_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
+        """Whether ``poses``, ``stamps`` and ``frame_id`` are this path's (NaN equal to NaN)."""
+        if frame_id != self.frame_id or poses.shape != self.poses.shape:
+            return False
+        if (stamps is None) != (self.stamps is None):
+            return False
+        return bool(np.array_equal(poses, self.poses, equal_nan=True)
+                    and (stamps is None or np.array_equal(stamps, self.stamps)))
+
+
+def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+                 values: Mapping[str, Any]) -> PreparedPath:
+    """Build the reference of a path (pure: safe to call on a worker thread)."""
+    poses = np.asarray(poses, dtype=float)
+    try:
+        return PreparedPath(poses, stamps, frame_id, path_reference(poses, stamps, values))
+    except PathError as error:
+        return PreparedPath(poses, stamps, frame_id, None, str(error))
+
+
+# m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
+PLAN_AGREEMENT_M = 0.05
 
 
 class ControlLoop:
@@ -114,9 +152,11 @@ class ControlLoop:
         self.fallback_count = 0
         self.path_frame: str | None = None  # frame of the tracked path; None: no path yet
         self.path_problem = ""  # why the last path was refused
-        self._path: tuple[np.ndarray, np.ndarray | None] | None = None  # poses, stamps
+        self._path: PreparedPath | None = None  # the path tracked (or refused) now
         self._answered: tuple[tuple, np.ndarray] | None = None  # last odometry key, command
-        self.last_odometry_time: float | None = None  # s, caller's clock
+        self._last_fix: Fix | None = None  # the last odometry driven on
+        self._last_horizon: np.ndarray | None = None  # (N+1, 3) reference states used last
+        self.last_received: float | None = None  # s, watchdog clock, last odometry received
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
@@ -131,19 +171,50 @@ class ControlLoop:
     def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str
                      ) -> PathOutcome:
         """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given)."""
-        self._path = (poses, stamps)
-        return self._build_reference(frame_id)
+        poses = np.asarray(poses, dtype=float)
+        if self.is_current(poses, stamps, frame_id):
+            return self.unchanged()
+        return self.use_path(prepare_path(poses, stamps, frame_id, self.values))
 
-    def _build_reference(self, frame_id: str) -> PathOutcome:
-        poses, stamps = self._path
-        try:
-            reference = path_reference(poses, stamps, self.values)
-        except PathError as error:
-            self.track(None, frame_id, str(error))
-            return PathOutcome(False, f"reference path refused, not driving: {error}")
-        self.track(reference, frame_id)
-        kind = "timed trajectory" if stamps is not None else "path"
-        return PathOutcome(True, f"new {kind}: {len(poses)} poses in frame '{frame_id}'")
+    def is_current(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
+        """Whether this is the path tracked now, re-sent (nothing to rebuild)."""
+        return self._path is not None and self._path.same_path(poses, stamps, frame_id)
+
+    def unchanged(self) -> PathOutcome:
+        """The outcome of a path re-sent unchanged."""
+        path = self._path
+        if path is not None and path.reference is None:
+            return PathOutcome(False, f"reference path refused, not driving: {path.problem}",
+                               changed=False)
+        return PathOutcome(True, "the same path again: nothing to rebuild", changed=False)
+
+    def use_path(self, prepared: PreparedPath) -> PathOutcome:
+        """Swap in a prepared path: a replan continues from the robot's progress and speed."""
+        if prepared.reference is None:
+            self._path = prepared
+            self.track(None, prepared.frame_id, prepared.problem)
+            return PathOutcome(False, f"reference path refused, not driving: {prepared.problem}")
+        previous = self.tracker.reference
+        self._path = prepared
+        self.path_frame, self.path_problem = prepared.frame_id, ""
+        kind = "timed trajectory" if prepared.stamps is not None else "path"
+        message = f"new {kind}: {len(prepared.poses)} poses in frame '{prepared.frame_id}'"
+        fix = self._last_fix
+        if previous is None or fix is None or not self.started:
+            self.tracker.set_reference(prepared.reference)
+            return PathOutcome(True, message)
+        speed = float(self._measured_motion(fix)[0])
+        self.tracker.continue_on(prepared.reference, fix.time, speed,
+                                 keep_plan=self._plan_agrees(prepared.reference))
+        return PathOutcome(True, message + f", continuing at {speed:.3g} m/s")
+
+    def _plan_agrees(self, reference: Reference) -> bool:
+        """Whether ``reference`` passes within PLAN_AGREEMENT_M of the last horizon's states."""
+        last = self._last_horizon
+        distance = getattr(reference, "cross_track_distance", None)
+        if last is None or distance is None:
+            return False
+        return bool(np.max(distance(last[:, :2])) <= PLAN_AGREEMENT_M)
 
     def track(self, reference: Reference | None, frame_id: str, problem: str = "") -> None:
         """Track ``reference`` given in ``frame_id`` (None with ``problem``: a refused one)."""
@@ -161,17 +232,23 @@ class ControlLoop:
         if previous is not None:
             self.tracker.start_from(previous)
         if self._path is not None:
-            self._build_reference(self.path_frame or "")
+            path = self._path
+            self.use_path(prepare_path(path.poses, path.stamps, path.frame_id, self.values))
 
     # -- odometry --------------------------------------------------------------------------
-    def receive_odometry(self, fix: Fix, now: float) -> Decision:
-        """The answer to one odometry received at ``now`` (s)."""
+    def receive_odometry(self, fix: Fix, now: float, received: float | None = None
+                         ) -> Decision:
+        """The answer to one odometry received at ``now`` (s, the clock stamps are on).
+
+        ``received`` (s) is the time on the watchdog's clock (the node's steady clock, which
+        runs on when a sim clock stops); default ``now``.
+        """
         key = fix.key
         if self._answered is not None and self._answered[0] == key and (
             now - fix.time <= self.odom_timeout
         ):
             return Decision(self._answered[1], "ok", "repeated odometry", repeated=True)
-        self.last_odometry_time = now
+        self.last_received = now if received is None else received
         if self.path_frame is None:
             return Decision(None, "warn", "waiting for reference_path: not commanding",
                             reason="waiting")
@@ -182,6 +259,8 @@ class ControlLoop:
             self.tracker.start_from(self._start_command(fix))
             self.started = True
         step = self.tracker.step(fix.time, fix.state)
+        self._last_fix = fix
+        self._last_horizon = None if step.reference is None else step.reference.states
         if step.mpc is not None and step.mpc.status.is_fallback:
             self.fallback_count += 1
         self._sent(step.command, key)
@@ -195,9 +274,13 @@ class ControlLoop:
         """What the rate limits start from: the given command, else the measured motion."""
         if self.initial_command is not None:
             return np.asarray(self.initial_command, dtype=float)
+        return self._measured_motion(fix)
+
+    def _measured_motion(self, fix: Fix) -> np.ndarray:
+        """[v, alpha] from the odometry's twist; steering 0 below START_SPEED."""
         motion = antenna_motion(fix.twist[0], fix.twist[2], self.settings.geometry)
         if not np.all(np.isfinite(motion)):
-            return np.zeros(2)  # an unusable twist: start as from standstill
+            return np.zeros(2)  # an unusable twist: taken as standstill
         if abs(motion[0]) < START_SPEED:
             motion[1] = 0.0
         return motion
@@ -210,6 +293,11 @@ class ControlLoop:
         if age > self.odom_timeout:
             return "stale", "warn", (
                 f"odometry is {age:.3g} s old (odom_timeout {self.odom_timeout:g} s)")
+        ahead = float(self.values["odom_future_tolerance"])
+        if -age > ahead:
+            return "future", "error", (
+                f"odometry is stamped {-age:.3g} s ahead of the clock "
+                f"(odom_future_tolerance {ahead:g} s)")
         if self.path_frame != fix.frame_id:
             return "frame", "error", (
                 f"path frame '{self.path_frame}' differs from odometry frame '{fix.frame_id}' "
@@ -223,8 +311,11 @@ class ControlLoop:
         return self._stop(None, "unreadable", "error", f"odometry could not be read: {problem}")
 
     def watchdog(self, now: float) -> Decision | None:
-        """A stop when a moving robot has had no odometry for ``odom_timeout`` at ``now`` (s)."""
-        last = self.last_odometry_time
+        """A stop when a moving robot has had no odometry for ``odom_timeout`` at ``now``.
+
+        ``now`` (s) is on the clock of ``received`` in :meth:`receive_odometry`.
+        """
+        last = self.last_received
         if last is None or self.command[0] == 0.0 or now - last <= self.odom_timeout:
             return None
         return self._stop(None, "silence", "warn",

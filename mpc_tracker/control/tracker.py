@@ -77,6 +77,23 @@ class MpcTracker:
         self.progress = START
         self.mpc.reset()
 
+    def continue_on(self, reference: Reference, time: float, speed: float,
+                    keep_plan: bool) -> None:
+        """Track a new version of the path (a planner's replan) without starting over.
+
+        The robot is searched for on the new path; the speed ramp goes on from ``speed``
+        (m/s, measured at ``time`` s) instead of from rest; the previous plan stays the
+        fallback when ``keep_plan`` (the new path agrees with it).
+        """
+        self.reference = reference
+        ramp_start = None
+        rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)
+        if rate and speed > 0.0 and math.isfinite(speed) and math.isfinite(time):
+            ramp_start = time - speed / rate
+        self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start)
+        if not keep_plan:
+            self.mpc.reset()
+
     def start_from(self, command: np.ndarray | None) -> None:
         """Declare the input the vehicle applies now (rate limits start from it)."""
         self.previous_command = None if command is None else np.asarray(command, dtype=float)

@@ -1,24 +1,20 @@
 # SPDX-License-Identifier: Apache-2.0
 """The controller node: odometry and a reference path in, one command per odometry out.
 
-A page of glue around :class:`~mpc_tracker.control.tracker.MpcTracker`. Time is the odometry's stamp
-(sim time under ``use_sim_time``), so the decisions are the offline loop's. What it refuses,
-always with a stop command (speed 0, steering held), a throttled log line and diagnostics:
-
-- odometry that cannot be read (ERROR), with NaN/Inf, or older than ``odom_timeout`` by the
-  node's clock (WARN);
-- a path in another frame than the odometry: there is no TF here (ERROR);
-- a path the core rejects (empty, one pose, degenerate, ...) (WARN).
-
-Before any path has arrived it does not command at all. The MPC's own failures give the
-core's fallback command and a WARN/ERROR diagnostic. Parameter changes are validated when set
-and take effect at the next odometry; SIGINT/SIGTERM send a final stop command.
+A page of glue around :class:`~mpc_tracker.control.loop.ControlLoop`, which decides what each
+message gets (refusals, start, stop, repeats, the watchdog): this node converts messages with
+:mod:`mpc_tracker.messages`, keeps the timers and publishes. Time is the node clock (sim time
+under ``use_sim_time``) against the odometry's stamp, so the decisions are the offline loop's.
+Every refusal sends a stop command (speed 0, steering held), a throttled log line and
+diagnostics. Parameter changes are validated when set and take effect at the next odometry;
+SIGINT/SIGTERM send a final stop command.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -29,18 +25,21 @@ from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.control.mpc import MpcSettings, MpcStatus
-from mpc_tracker.control.reference import PathError, path_reference
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
-from mpc_tracker.nodes.cdr import OdometryFix, command_bytes, parse_odometry, path_bytes
-from mpc_tracker.nodes.conversions import (
-    diagnostics_message,
+from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, prepare_path
+from mpc_tracker.messages import (
+    MessageBuilder,
+    Status,
     path_arrays,
-    qos_profile,
+    planar_twist,
+    pose_state,
+    rclpy_types,
+    stamp_nanoseconds,
 )
 from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
     COMMAND_VELOCITY,
@@ -52,18 +51,16 @@ from mpc_tracker.topics import (
 )
 
 LOG_REPEAT = 2.0  # s between repeats of the same warning
-IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often; odometry watchdog
+IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
+WATCHDOG_CHECKS = 10  # watchdog checks per odom_timeout: a stop within 10 % of it
 
-# Diagnostic level of each tracking status.
-STATUS_LEVELS = {
-    MpcStatus.SOLVED.value: "ok",
-    MpcStatus.SOLVED_INACCURATE.value: "warn",
-    MpcStatus.FALLBACK_SHIFTED.value: "warn",
-    MpcStatus.FALLBACK_STOP.value: "error",
-    MpcStatus.INVALID_INPUT.value: "error",
-    "reference_warning": "warn",
-    "goal_reached": "ok",
-}
+MESSAGES = MessageBuilder(rclpy_types)
+
+
+def odometry_fix(msg: Odometry) -> Fix:
+    """What the control loop reads from an Odometry."""
+    return Fix(stamp_nanoseconds(msg.header.stamp), msg.header.frame_id, msg.child_frame_id,
+               pose_state(msg.pose.pose), planar_twist(msg.twist.twist))
 
 
 class Controller(Node):
@@ -73,15 +70,10 @@ class Controller(Node):
         super().__init__("controller")
         self.parameters = NodeParameters(self, "controller")
         values = self.parameters.values
-        self.settings = MpcSettings.from_parameters(values)
-        self.tracker = self._new_tracker()
-        self.path: PathMessage | None = None
-        self.path_problem = ""  # why the last path was refused
-        self.started = False  # rate limits start from the first accepted odometry's motion
-        self.command = np.zeros(2)  # last command sent [v, alpha]
-        self.fallback_count = 0
-        self._answered: tuple[tuple, bytes] | None = None  # last odometry key, reply (CDR)
-        self._last_odometry_ns: int | None = None
+        self.loop = ControlLoop(values)
+        # Paths are built off the control path: the previous one drives until the new is ready.
+        self._path_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="path")
+        self._pending_path: Future | None = None
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
@@ -105,56 +97,61 @@ class Controller(Node):
             PathMessage, REFERENCE_PATH.name, self._on_path,
             qos_profile(REFERENCE_PATH.qos, transient_local=latched),
         )
-        # Raw: parse_odometry reads the bytes 8x faster than rclpy builds the message.
+        # Raw, decoded here: bytes that do not decode get a stop instead of an executor error.
         self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
                                  qos_profile(ODOMETRY.qos), raw=True)
-        self.create_timer(IDLE_PERIOD, self._on_idle,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # The watchdog runs on the steady clock: a stopped /clock (use_sim_time) or a clock
+        # jump cannot silence it.
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._watchdog = self.create_timer(
+            values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog, clock=self._steady)
+        self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady)
 
-    def _new_tracker(self) -> MpcTracker:
-        values = self.parameters.values
-        return MpcTracker(self.settings, delay_compensation=values["delay_compensation"],
-                          measurement_filter_time=values["measurement_filter_time"])
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     # -- inputs --------------------------------------------------------------------------
     def _on_path(self, msg: PathMessage) -> None:
-        self.path = msg
-        self._use_path()
+        """Build the path's reference on the worker thread; the newest one wins."""
+        self._pending_path = self._path_worker.submit(
+            self._prepare_path, msg, dict(self.parameters.values))
 
-    def _use_path(self) -> None:
-        """Build the reference from the last path with the current parameters."""
-        msg = self.path
+    def _prepare_path(self, msg: PathMessage, values: dict[str, Any]) -> PreparedPath | None:
+        """Worker thread: the message's reference, or None for the path tracked now."""
         poses, stamps = path_arrays(msg)
-        try:
-            reference = path_reference(poses, stamps, self.parameters.values)
-        except PathError as error:
-            self.path_problem = str(error)
-            self.tracker.set_reference(None)
-            self._log("path", "warn", f"reference path refused, not driving: {error}")
+        if self.loop.is_current(poses, stamps, msg.header.frame_id):
+            return None
+        return prepare_path(poses, stamps, msg.header.frame_id, values)
+
+    def _take_prepared_path(self) -> None:
+        """Swap in a path the worker finished (between two steps, so never mid-step)."""
+        pending = self._pending_path
+        if pending is None or not pending.done():
             return
-        self.path_problem = ""
-        self.tracker.set_reference(reference)
-        kind = "timed trajectory" if stamps is not None else "path"
-        self.get_logger().info(
-            f"new {kind}: {len(poses)} poses in frame '{msg.header.frame_id}'"
-        )
+        self._pending_path = None
+        try:
+            prepared = pending.result()
+        except Exception as error:  # a bug in path handling must not stop the controller
+            self._log("path", "error", f"reference path could not be built: {error!r}")
+            return
+        outcome = self.loop.unchanged() if prepared is None else self.loop.use_path(prepared)
+        if outcome.accepted:
+            if outcome.changed:
+                self.get_logger().info(outcome.message)
+        else:
+            self._log("path", "warn", outcome.message)
 
     def _take_parameter_changes(self) -> None:
-        """Apply accepted changes: a tracker with the new settings, the path rebuilt with them.
-
-        The new tracker starts from the last command sent, so the rate limits continue from
-        what the vehicle does and no odometry goes unanswered.
-        """
+        """Apply accepted changes: the loop continues from the last command with them."""
         changes = self.parameters.take_changes()
         if not changes:
             return
-        previous = self.tracker.previous_command
-        self.settings = MpcSettings.from_parameters(self.parameters.values)
-        self.tracker = self._new_tracker()
-        if previous is not None:
-            self.tracker.start_from(previous)
-        if self.path is not None:
-            self._use_path()
+        self.loop.set_parameters(self.parameters.values)
+        if "odom_timeout" in changes:
+            self._watchdog.cancel()
+            self._watchdog = self.create_timer(
+                self.parameters.values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog,
+                clock=self._steady)
         self.get_logger().info(
             "parameters applied: " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))
         )
@@ -167,35 +164,16 @@ class Controller(Node):
         """
         called = time.perf_counter()
         try:
-            msg = parse_odometry(data)
-        except ValueError as error:
-            self._stop(None, None, "unreadable", "error", f"odometry could not be read: {error}")
+            fix = odometry_fix(deserialize_message(data, Odometry))
+        except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
+            self._answer(self.loop.unreadable(str(error).split(", at ")[0]), None)
             return
-        key = (*msg.stamp, msg.frame_id, *msg.position[:2])
-        now_ns = self.get_clock().now().nanoseconds
-        if self._answered is not None and self._answered[0] == key and (
-            now_ns * 1e-9 - msg.stamp_s <= self.parameters.values["odom_timeout"]
-        ):
-            # The same odometry, re-sent (lockstep start): the same answer. A frozen sensor
-            # repeating an old fix falls through to the age check and gets a stop.
-            self.command_publisher.publish(self._answered[1])
-            return
-        self._last_odometry_ns = now_ns
         self._take_parameter_changes()
-        if self.path is None:
-            self._log("waiting", "warn", "waiting for reference_path: not commanding")
-            self._report("warn", "waiting for reference_path: not commanding", {})
+        self._take_prepared_path()
+        decision = self.loop.receive_odometry(fix, self._now(), received=time.monotonic())
+        self._answer(decision, fix)
+        if decision.step is None:
             return
-        state = msg.state()
-        refusal = self._refusal(msg, state, now_ns)
-        if refusal is not None:
-            self._stop(msg, key, *refusal)
-            return
-        if not self.started:
-            self.tracker.start_from(msg.motion(self.settings.geometry))
-            self.started = True
-        step = self.tracker.step(msg.stamp_s, state)
-        self._send(step.command, msg, key)
         published_ns, callback_s = time.time_ns(), time.perf_counter() - called
         # Everything below happens after the command is out.
         latencies = {"callback_to_publish_ms": 1e3 * callback_s}
@@ -203,89 +181,52 @@ class Controller(Node):
             latencies["receive_to_publish_ms"] = 1e-6 * (
                 published_ns - info["received_timestamp"])
             self.latency.add(latencies["receive_to_publish_ms"])
-        self._publish_plan(step, msg)
-        self._report_step(step, state, latencies)
-
-    def _refusal(
-        self, msg: OdometryFix, state: np.ndarray, now_ns: int
-    ) -> tuple[str, str, str] | None:
-        """(kind, level, reason) when this odometry must not be driven on (clock at ``now_ns``)."""
-        if not np.all(np.isfinite(state)):
-            return "nonfinite", "warn", f"odometry contains NaN or Inf: {state.tolist()}"
-        age = (now_ns * 1e-9) - msg.stamp_s
-        timeout = self.parameters.values["odom_timeout"]
-        if age > timeout:
-            return "stale", "warn", f"odometry is {age:.3g} s old (odom_timeout {timeout:g} s)"
-        path_frame, odom_frame = self.path.header.frame_id, msg.frame_id
-        if path_frame != odom_frame:
-            return "frame", "error", (
-                f"path frame '{path_frame}' differs from odometry frame '{odom_frame}' "
-                "(no TF here): refusing the path"
-            )
-        if self.path_problem:
-            return "path", "warn", f"reference path refused: {self.path_problem}"
-        return None
+        self._publish_plan(decision, fix)
+        self._report(decision.level, decision.message, {**decision.values, **latencies})
 
     # -- outputs -------------------------------------------------------------------------
-    def _send(
-        self, command: np.ndarray, odometry: OdometryFix | None, key: tuple | None
-    ) -> None:
-        stamp = odometry.stamp if odometry else self.get_clock().now().to_msg()
-        frame = odometry.child_frame_id if odometry else ""
-        reply = command_bytes(command, self.settings.geometry.wheelbase, stamp, frame)
-        self.command_publisher.publish(reply)  # a TwistStamped, serialized here
-        self.command = np.asarray(command, dtype=float)
-        if key is not None:
-            self._answered = (key, reply)
+    def _answer(self, decision: Decision, fix: Fix | None) -> None:
+        """Send the decision's command (stamped as the odometry, else now); report it."""
+        if decision.command is not None:
+            self._send(decision.command, fix)
+        if decision.repeated:
+            return
+        if decision.reason:
+            self._log(decision.reason, decision.level,
+                      decision.message if decision.step is None
+                      else f"{decision.reason}: {decision.message}")
+        if decision.step is None:
+            self._report(decision.level, decision.message, decision.values)
 
-    def _stop(
-        self, msg: OdometryFix | None, key: tuple | None, kind: str, level: str, reason: str
-    ) -> None:
-        command = np.array([0.0, self.command[1]])
-        if key is None:
-            self._answered = None  # no odometry behind this stop: never re-send the old reply
-        self._send(command, msg, key)
-        self.tracker.start_from(command)  # rate limits restart from standstill
-        self._log(kind, level, reason)
-        self._report(level, reason, {"status": "stopped", "speed_mps": 0.0,
-                                     "steering_angle_rad": float(command[1])})
+    def _send(self, command: np.ndarray, fix: Fix | None) -> None:
+        """A TwistStamped stamped and framed as the odometry it answers (else now, no frame)."""
+        stamp_ns = fix.stamp_ns if fix is not None else self.get_clock().now().nanoseconds
+        frame = fix.child_frame_id if fix is not None else ""
+        self.command_publisher.publish(MESSAGES.command(
+            stamp_ns, frame, command, self.loop.settings.geometry.wheelbase))
 
-    def _publish_plan(self, step: TrackingStep, odometry: OdometryFix) -> None:
-        """Predicted and reference states as Paths, serialized here (see path_bytes).
-
-        Only for topics someone listens to: in lockstep this work runs while the simulator
-        computes the next step on the other core.
-        """
-        frame, stamp = odometry.frame_id, odometry.stamp
-        dt = self.settings.step_time
-        start = odometry.stamp_s
+    def _publish_plan(self, decision: Decision, fix: Fix) -> None:
+        """Predicted and reference states as Paths, only for topics someone listens to."""
+        step = decision.step
+        dt = self.loop.settings.step_time
+        start_ns = fix.stamp_ns
         if (step.mpc is not None and self.predicted_publisher.get_subscription_count()
                 and np.all(np.isfinite(step.mpc.predicted_states))):
             states = step.mpc.predicted_states
-            self.predicted_publisher.publish(path_bytes(
-                states, frame, stamp, start + dt * np.arange(len(states))))
+            self.predicted_publisher.publish(self._path(states, fix.frame_id, start_ns, dt))
         if step.reference is not None and self.horizon_publisher.get_subscription_count():
             states = step.reference.states
-            self.horizon_publisher.publish(path_bytes(
-                states, frame, stamp, start + dt * np.arange(len(states))))
+            self.horizon_publisher.publish(self._path(states, fix.frame_id, start_ns, dt))
 
-    def _report_step(
-        self, step: TrackingStep, state: np.ndarray, latencies_ms: dict[str, float]
-    ) -> None:
-        """Diagnostics of a step, with the odometry -> command latencies of the node (ms)."""
-        if step.mpc is not None and step.mpc.status.is_fallback:
-            self.fallback_count += 1
-        values = step_values(step, state, self.fallback_count)
-        values.update(latencies_ms)
-        level = STATUS_LEVELS.get(step.status, "warn")
-        message = step.message or "tracking"
-        if level != "ok":
-            self._log(step.status, level, f"{step.status}: {message}")
-        self._report(level, message, values)
+    @staticmethod
+    def _path(states: np.ndarray, frame_id: str, start_ns: int, step_time: float) -> Any:
+        stamps = [start_ns + int(round(k * step_time * 1e9)) for k in range(len(states))]
+        return MESSAGES.path(start_ns, frame_id, states, stamps)
 
     def _report(self, level: str, message: str, values: dict[str, Any]) -> None:
         """Keep the latest status; publish it unless one went out within diagnostics_period."""
-        self._diagnostics = (level, message, {"fallback_count": self.fallback_count, **values})
+        self._diagnostics = (level, message,
+                             {"fallback_count": self.loop.fallback_count, **values})
         now = self.get_clock().now().nanoseconds
         period = self.parameters.values["diagnostics_period"]
         if self._diagnostics_sent_ns is None or (
@@ -296,12 +237,11 @@ class Controller(Node):
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self._diagnostics
-        now = self.get_clock().now()
-        self.diagnostics_publisher.publish(diagnostics_message(
-            f"{self.get_fully_qualified_name()}: tracking", "mpc_tracker", level, message,
-            values, now.to_msg(),
-        ))
-        self._diagnostics_sent_ns = now.nanoseconds
+        now = self.get_clock().now().nanoseconds
+        status = Status(level, f"{self.get_fully_qualified_name()}: tracking", message,
+                        "mpc_tracker", values)
+        self.diagnostics_publisher.publish(MESSAGES.diagnostics(now, [status]))
+        self._diagnostics_sent_ns = now
         self._diagnostics_sent_wall = time.monotonic()
 
     def _log(self, kind: str, level: str, text: str) -> None:
@@ -316,15 +256,14 @@ class Controller(Node):
         else:
             self.get_logger().warning(text)
 
+    def _on_watchdog(self) -> None:
+        """Stop a moving robot once no odometry came for odom_timeout (the loop decides)."""
+        stop = self.loop.watchdog(time.monotonic())
+        if stop is not None:
+            self._answer(stop, None)
+
     def _on_idle(self) -> None:
-        """Odometry watchdog (stop once it is older than odom_timeout); diagnostics >= 1 Hz."""
-        last = self._last_odometry_ns
-        timeout = self.parameters.values["odom_timeout"]
-        if last is not None and self.command[0] != 0.0 and (
-            self.get_clock().now().nanoseconds - last > timeout * 1e9
-        ):
-            self._stop(None, None, "silence", "warn",
-                       f"no odometry for more than {timeout:g} s: stopping")
+        """Diagnostics at least every IDLE_PERIOD, also while no odometry comes."""
         if time.monotonic() - self._diagnostics_sent_wall >= IDLE_PERIOD:
             self._publish_diagnostics()
 
@@ -336,7 +275,8 @@ class Controller(Node):
         """
         self.get_logger().info(
             f"odometry receive -> command publish over {self.latency.summary()}")
-        self._send(np.array([0.0, self.command[1]]), None, None)
+        self._send(self.loop.final_stop(), None)
+        self._path_worker.shutdown(wait=False, cancel_futures=True)
         started = time.monotonic()
         acknowledged = self.command_publisher.wait_for_all_acked(Duration(seconds=0.25))
         self.get_logger().info(

@@ -9,6 +9,7 @@ ROS 2 parameter files (``/**: ros__parameters: ...``) are read with :func:`load_
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -277,7 +278,7 @@ def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[
             if allow_unknown:
                 checked[name] = value
                 continue
-            raise ParameterError(f"unknown parameter {name!r}")
+            raise ParameterError(unknown_parameter_message([name], SCHEMA_BY_NAME, "parameters"))
         checked[name] = spec.validate(value)
     return checked
 
@@ -298,11 +299,102 @@ def ros_value(value: Any) -> str:
     return str(value)
 
 
-def load_parameter_file(path: str | Path, node: str | None = None) -> dict[str, Any]:
-    """Read a ROS 2 parameter YAML file: the ``/**`` section, then the node's own section.
+# Parameters every rclpy node has, and ROS's own families (rclpy reads qos_overrides.* itself).
+ROS_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+ROS_PARAMETER_PREFIXES = ("qos_overrides.",)
+WILDCARD_TOKENS = ("*", "**")
 
-    Sections are ``<node or /**>: ros__parameters: {...}``. Values are validated; names
-    the schema does not know are kept (nodes may have their own), but must be well-formed.
+
+def is_ros_parameter(name: str) -> bool:
+    """Whether ``name`` is one of ROS's own parameters rather than one of the schema's."""
+    return name in ROS_PARAMETERS or name.startswith(ROS_PARAMETER_PREFIXES)
+
+
+def node_parameter_names(node: str) -> frozenset[str]:
+    """The schema parameters ``node`` declares."""
+    return frozenset(spec.name for spec in SCHEMA if node in spec.nodes)
+
+
+def section_matches(section: str, node: str, namespace: str = "/") -> bool:
+    """Whether a parameter file's node key applies to ``namespace/node``, as rcl decides.
+
+    rcl reads a key without a leading slash as a root-namespace name (``controller`` is
+    ``/controller``), ``*`` as one name token and ``**`` as any number of tokens, none included.
+    """
+    tokens = [t for t in section.strip("/").split("/") if t]
+    target = [t for t in namespace.strip("/").split("/") if t] + [node]
+    return _tokens_match(tokens, target)
+
+
+def _tokens_match(pattern: list[str], target: list[str]) -> bool:
+    if not pattern:
+        return not target
+    head, rest = pattern[0], pattern[1:]
+    if head == "**":
+        return any(_tokens_match(rest, target[skip:]) for skip in range(len(target) + 1))
+    if not target:
+        return False
+    return (head == "*" or head == target[0]) and _tokens_match(rest, target[1:])
+
+
+def flatten_parameters(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as dotted names, as rcl reads them (``a: {b: 1}`` is ``a.b``)."""
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_parameters(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def unknown_parameter_message(names: list[str], known: Mapping[str, Any] | frozenset[str],
+                              where: str) -> str:
+    """One line naming each unknown parameter and the closest known name, if any."""
+    parts = []
+    for name in names:
+        close = difflib.get_close_matches(name, sorted(known), n=1)
+        parts.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    noun = "parameter" if len(names) == 1 else "parameters"
+    return f"{where}: unknown {noun} {', '.join(parts)}"
+
+
+def check_section_names(names: list[str], node: str | None, section: str,
+                        path: Path | str) -> None:
+    """Raise ParameterError for names of ``section`` that ``node`` cannot take.
+
+    A section addressed to the node by name takes the node's own parameters; a wildcard
+    section (``/**``, ``/ns/*``) reaches every node, so any node's schema parameters are fine.
+    ROS's own parameters are always fine.
+    """
+    last = section.rstrip("/").rsplit("/", 1)[-1]
+    own = node is not None and last not in WILDCARD_TOKENS
+    known = node_parameter_names(node) if own and node else frozenset(SCHEMA_BY_NAME)
+    unknown = [n for n in names if n not in known and not is_ros_parameter(n)]
+    if not unknown:
+        return
+    where = f"{path}: section {section!r}"
+    message = unknown_parameter_message(unknown, known, where)
+    foreign = [n for n in unknown if n in SCHEMA_BY_NAME]
+    if foreign:
+        owners = ", ".join(sorted({o for n in foreign for o in SCHEMA_BY_NAME[n].nodes}))
+        message += f"; {', '.join(map(repr, foreign))} belong to another node ({owners})"
+    raise ParameterError(message)
+
+
+def load_parameter_file(path: str | Path, node: str | None = None, namespace: str = "/",
+                        schema_node: str | None = None,
+                        require_section: bool = True) -> dict[str, Any]:
+    """Read a ROS 2 parameter YAML file: the sections that apply to ``namespace/node``.
+
+    Sections are ``<node key>: ros__parameters: {...}``; they apply as rcl applies them (see
+    :func:`section_matches`), later ones overriding earlier ones, and without ``node`` only
+    ``/**`` applies. Values are validated and unknown names are an error naming the closest
+    known one (ROS itself would silently ignore them); sections of other nodes are not checked.
+    ``schema_node`` is the schema's name of a node running under another name (default ``node``);
+    ``require_section=False`` accepts a file with no section for the node (a node given a file
+    shared by several nodes), which is otherwise an error.
     """
     path = Path(path)
     try:
@@ -310,23 +402,28 @@ def load_parameter_file(path: str | Path, node: str | None = None) -> dict[str, 
     except OSError as error:
         raise ParameterError(f"cannot read parameter file {path}: {error.strerror}") from None
     except yaml.YAMLError as error:
-        raise ParameterError(f"parameter file {path} is not valid YAML: {error}") from None
+        reason = " ".join(str(error).split())
+        raise ParameterError(f"parameter file {path} is not valid YAML: {reason}") from None
     if not isinstance(document, dict):
         raise ParameterError(f"parameter file {path} has no '/**: ros__parameters:' section")
     merged: dict[str, Any] = {}
-    sections = ["/**"] + ([node, f"/{node}"] if node else [])
     found = False
-    for key in sections:
-        section = document.get(key)
-        if section is None:
-            continue
+    for key, section in document.items():
+        key = str(key)
+        applies = (key.strip("/") == "**" if node is None
+                   else section_matches(key, node, namespace))
+        if not applies:
+            continue  # another node's section
         if not isinstance(section, dict) or not isinstance(
             section.get("ros__parameters"), dict
         ):
             raise ParameterError(f"{path}: section {key!r} lacks a 'ros__parameters' mapping")
-        merged.update(section["ros__parameters"])
+        values = flatten_parameters(section["ros__parameters"])
+        check_section_names(list(values), schema_node or node, key, path)
+        merged.update(values)
         found = True
-    if not found:
+    if not found and require_section:
+        sections = ["/**"] + ([node, f"/{node}"] if node else [])
         raise ParameterError(
             f"parameter file {path} has none of the sections {', '.join(map(repr, sections))}"
         )

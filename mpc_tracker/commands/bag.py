@@ -16,7 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from mpc_tracker.bag import BagError, BagReader, repair_bag
-from mpc_tracker.commands.common import CommandError, add_params_argument, write_json
+from mpc_tracker.commands.common import (
+    CommandError,
+    add_params_argument,
+    load_overrides,
+    write_json,
+)
 
 DEFAULT_TOLERANCE = 1e-6
 
@@ -61,16 +66,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The controller parameters of --params (none without it)."""
-    from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file
-
-    if args.params is None:
-        return {}
-    try:
-        overrides = load_parameter_file(args.params, "controller")
-    except ParameterError as error:
-        raise CommandError(str(error)) from None
-    return {k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME}
+    """The controller parameters of --params (none without it), for the run's namespace."""
+    return load_overrides(args.params, "controller", args.namespace)
 
 
 def _load(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:

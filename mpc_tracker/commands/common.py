@@ -20,11 +20,23 @@ def add_params_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", type=Path, help="ROS 2 parameter YAML file")
 
 
-def load_values(params_file: Path | None, node: str = "controller") -> dict[str, Any]:
-    """Schema defaults overridden by the file's ``/**`` and node sections."""
+def load_overrides(params_file: Path | None, node: str = "controller",
+                   namespace: str = "/") -> dict[str, Any]:
+    """The schema values the file sets for ``namespace/node`` (unknown names are an error)."""
+    if params_file is None:
+        return {}
     try:
-        overrides = {} if params_file is None else load_parameter_file(params_file, node)
-        return resolve({k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME})
+        overrides = load_parameter_file(params_file, node, namespace)
+    except ParameterError as error:
+        raise CommandError(str(error)) from None
+    return {k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME}
+
+
+def load_values(params_file: Path | None, node: str = "controller",
+                namespace: str = "/") -> dict[str, Any]:
+    """Schema defaults overridden by the sections of the file that apply to the node."""
+    try:
+        return resolve(load_overrides(params_file, node, namespace))
     except ParameterError as error:
         raise CommandError(str(error)) from None
 

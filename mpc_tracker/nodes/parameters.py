@@ -23,7 +23,15 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from mpc_tracker.params import SCHEMA, ParameterError, ParamSpec
+from mpc_tracker.params import (
+    SCHEMA,
+    SCHEMA_BY_NAME,
+    ParameterError,
+    ParamSpec,
+    is_ros_parameter,
+    load_parameter_file,
+    unknown_parameter_message,
+)
 
 _INT_LIMIT = 2**63 - 1
 
@@ -67,6 +75,43 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def params_files(argv: list[str]) -> list[str]:
+    """The ``--params-file FILE`` arguments inside the ``--ros-args`` parts of ``argv``."""
+    files = []
+    in_ros_args = False
+    for index, item in enumerate(argv):
+        if item == "--ros-args":
+            in_ros_args = True
+        elif item == "--":
+            in_ros_args = False
+        elif in_ros_args and item == "--params-file" and index + 1 < len(argv):
+            files.append(argv[index + 1])
+    return files
+
+
+def check_parameter_files(node: Node, node_name: str, files: list[str]) -> None:
+    """Refuse names the node does not know in the sections of ``files`` that reach it.
+
+    rclpy silently ignores a file's value for a parameter the node never declares, so a typo
+    (``horizon_step``) would run the robot on the default. The check is the offline command's:
+    sections addressed to this node take its own parameters, ``/**`` and other wildcards any
+    node's of this package, and ROS's own parameters are always fine.
+    """
+    for path in files:
+        load_parameter_file(path, node.get_name(), node.get_namespace(), schema_node=node_name,
+                            require_section=False)
+
+
+def check_overrides(node: Node) -> None:
+    """Refuse a ``-p NAME:=VALUE`` (or file value) that no node of this package declares."""
+    overrides = getattr(node, "_parameter_overrides", {})
+    unknown = sorted(name for name in overrides
+                     if name not in SCHEMA_BY_NAME and not is_ros_parameter(name))
+    if unknown:
+        raise ParameterError(unknown_parameter_message(
+            unknown, SCHEMA_BY_NAME, f"{node.get_fully_qualified_name()}"))
+
+
 class NodeParameters:
     """The schema parameters of one node: current values and validated pending changes."""
 
@@ -74,6 +119,8 @@ class NodeParameters:
         """Declare ``node_name``'s parameters; ``read_only`` for a node that reads them once."""
         self._node = node
         self.specs = {spec.name: spec for spec in SCHEMA if node_name in spec.nodes}
+        check_parameter_files(node, node_name, params_files(sys.argv))
+        check_overrides(node)
         for spec in self.specs.values():
             node.declare_parameter(spec.name, spec.default, descriptor(spec, read_only))
         self.values: dict[str, Any] = {}

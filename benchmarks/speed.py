@@ -41,7 +41,7 @@ COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
 PATH_TRACK = "circle"  # where pure pursuit is compared
 CVXPY_BASELINE = Path(__file__).resolve().parent / "cvxpy_baseline.py"
 
-# The targets (this machine, medians). Reported, never asserted in tests.
+# Targets on this machine (medians): reported, never asserted in tests.
 TARGETS = {
     "step_ms_horizon_10": ("<=", 0.2),
     "ratio_vs_osqp_solve": ("<=", 4.0),
@@ -102,7 +102,7 @@ def record_problems(
             continue
         problems.append(
             ControlProblem(
-                state=log.measured[k],
+                state=log.measured[k] if step.plan_state is None else step.plan_state,
                 reference_states=step.reference.states,
                 reference_inputs=step.reference.inputs,
                 previous_command=start_command if k == 0 else log.commands[k - 1],

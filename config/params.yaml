@@ -55,6 +55,7 @@
     trajectory_start_time: 0.0
     trajectory_sample_time: 0.1
     trajectory_duration: 0.0
+    republish_rate: 0.0
     # Paths: cruise speed, lateral/longitudinal limits of the speed profile, off-path limit.
     path_speed: 2.0
     lateral_acceleration_limit: 2.0

@@ -217,6 +217,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory_duration", 0.0,
               "Length of a published timed trajectory (s; 0: the scenario's duration)",
               0.0, 1e5, nodes=("path_publisher",)),
+    ParamSpec("republish_rate", 0.0,
+              "Publish the path again this often (Hz, on the node's clock), as a planner "
+              "re-sends its plan; 0: once (and after a parameter change)", 0.0, 1000.0,
+              nodes=("path_publisher",)),
     # Paths: how a nav_msgs/Path or CSV becomes a reference.
     ParamSpec("path_speed", 2.0,
               "Cruise speed of the antenna along a geometric (untimed) path (m/s); the "

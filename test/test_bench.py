@@ -4,6 +4,7 @@
 import importlib.util
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from mpc_tracker.params import resolve
 _SPEED = Path(__file__).resolve().parent.parent / "benchmarks" / "speed.py"
 _spec = importlib.util.spec_from_file_location("speed_benchmark", _SPEED)
 benchmark = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = benchmark  # dataclasses look their module up there
 _spec.loader.exec_module(benchmark)
 main = benchmark.main
 

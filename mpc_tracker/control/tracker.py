@@ -36,6 +36,7 @@ class TrackingStep:
     reference: ReferenceHorizon | None
     status: str  # an MpcStatus value, "goal_reached" or "reference_warning"
     message: str = ""
+    plan_state: np.ndarray | None = None  # (3,) the state the MPC planned from (estimate)
 
 
 class MpcTracker:
@@ -123,7 +124,7 @@ class MpcTracker:
             plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed
         )
         return self._commit(time, result.command, result, horizon, result.status.value,
-                            result.message)
+                            result.message, plan_state)
 
     def _hold(
         self, time: float, horizon: ReferenceHorizon | None, status: str, message: str
@@ -141,11 +142,12 @@ class MpcTracker:
         horizon: ReferenceHorizon | None,
         status: str,
         message: str,
+        plan_state: np.ndarray | None = None,
     ) -> TrackingStep:
         self.previous_command = command
         self._previous_time = time
         self.estimator.record(time, command)
-        return TrackingStep(time, command, result, horizon, status, message)
+        return TrackingStep(time, command, result, horizon, status, message, plan_state)
 
 
 def step_values(step: TrackingStep, state: np.ndarray, fallback_count: int) -> dict[str, Any]:

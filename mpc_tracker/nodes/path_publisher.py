@@ -5,7 +5,8 @@
 ``trajectory_sample_time`` seconds as a timed trajectory starting at
 ``trajectory_start_time``, or at the node's clock when that is 0) or a track (a geometric
 path; with ``track_speed`` > 0 a timed trajectory at that speed); ``path_file`` a CSV of
-``x,y[,speed]`` rows instead. A parameter change publishes the new path.
+``x,y[,speed]`` rows instead. A parameter change publishes the new path; with
+``republish_rate`` the path is published again at that rate, as a planner re-sends its plan.
 """
 
 from __future__ import annotations
@@ -79,6 +80,11 @@ class PathPublisher(Node):
         self.path = path_poses(self.parameters.values)  # raises ParameterError: exit 2
         self.add_on_set_parameters_callback(self._check_new_path)
         self.create_timer(0.2, self._republish_on_change)
+        self._trajectory_start: float | None = None  # s: a timed path keeps its stamps
+        self._published = False  # logged once; a parameter change logs again
+        rate = self.parameters.values["republish_rate"]
+        if rate > 0.0:
+            self.create_timer(1.0 / rate, self._publish)
         self._publish()
 
     def _check_new_path(self, parameters: list) -> SetParametersResult:
@@ -94,6 +100,8 @@ class PathPublisher(Node):
     def _republish_on_change(self) -> None:
         if self.parameters.take_changes():
             self.path = path_poses(self.parameters.values)
+            self._trajectory_start = None
+            self._published = False
             self._publish()
 
     def _publish(self) -> None:
@@ -102,13 +110,18 @@ class PathPublisher(Node):
         now = self.get_clock().now()
         stamps = None
         if times is not None:
-            start = values["trajectory_start_time"] or now.nanoseconds * 1e-9
-            stamps = start + times
+            if self._trajectory_start is None:
+                self._trajectory_start = (values["trajectory_start_time"]
+                                          or now.nanoseconds * 1e-9)
+            stamps = self._trajectory_start + times
         pose_nanoseconds = None if stamps is None else [to_nanoseconds(s) for s in stamps]
         self.publisher.publish(
             ROS_MESSAGES.path(now.nanoseconds, values["frame_id"], poses, pose_nanoseconds))
         kind = "timed trajectory" if stamps is not None else "path"
         source = values["path_file"] or values["scenario"]
+        if self._published:
+            return  # re-sent: said once
+        self._published = True
         self.get_logger().info(
             f"published {source}: {kind} of {len(poses)} poses in frame '{values['frame_id']}'"
             + (f" from t = {stamps[0]:.3f} s to {stamps[-1]:.3f} s" if stamps is not None else "")

@@ -129,3 +129,13 @@ def test_reset_forgets_the_estimate_and_the_commands():
     moved = START + np.array([0.3, 0.0, 0.0])
     np.testing.assert_array_equal(estimator.estimate(0.2, moved), moved)
     np.testing.assert_array_equal(estimator.propagate(START, 0.2, 1.0), START)
+
+
+def test_a_measurement_after_a_long_gap_replaces_the_estimate():
+    estimator = StateEstimator(GEOMETRY, step_time=0.1, filter_time=0.5)
+    estimator.estimate(0.0, START)
+    gap = StateEstimator.RESET_GAP_S
+    measured = START + np.array([0.2, 0.0, 0.0])  # close enough to be filtered after 0.1 s
+    np.testing.assert_array_equal(estimator.estimate(gap + 0.1, measured), measured)
+    later = measured + np.array([0.2, 0.0, 0.0])
+    assert not np.array_equal(estimator.estimate(gap + 0.2, later), later)

@@ -97,6 +97,43 @@ def installed_prefix() -> Path:
     return prefix
 
 
+# -- the ROS graph the run joins ----------------------------------------------------------------
+GRAPH_CHECK_WAIT = 1.5  # s: how long to listen for other participants before starting
+GRAPH_TOPICS = ("/odom", "/cmd_vel", "/reference_path", "/clock")
+
+
+def foreign_publishers(domain_id: int, wait: float = GRAPH_CHECK_WAIT) -> list[str]:
+    """Nodes already publishing a run's topics on ``domain_id``, as ``/node on /topic``.
+
+    Two runs (or a run and a robot) on one domain would drive each other's simulators and
+    record each other's messages, so the run looks before it starts anything.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    found: list[str] = []
+    try:
+        node = rclpy.create_node("mpc_tracker_run_graph_check", context=context,
+                                 start_parameter_services=False, enable_rosout=False)
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+            found = [f"{info.node_namespace.rstrip('/')}/{info.node_name} on {topic}"
+                     for topic in GRAPH_TOPICS
+                     for info in node.get_publishers_info_by_topic(topic)]
+            # An endpoint is discovered before its node's name: wait for the names.
+            if found and not any("_UNKNOWN_" in name for name in found):
+                break
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
+    return found
+
+
 # -- what each node gets ------------------------------------------------------------------------
 def track_reference(name: str, values: dict[str, Any]) -> PathReference:
     """The geometric reference the controller builds from a track's path."""
@@ -399,6 +436,15 @@ def run(args: argparse.Namespace) -> int:
         except DomainIdError:
             raise CommandError("every ROS_DOMAIN_ID 1..100 is in use: set ROS_DOMAIN_ID") from None
         env["ROS_DOMAIN_ID"] = str(lease.domain_id)
+    # The check joins the graph as the nodes will: same domain, same discovery range.
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+    others = foreign_publishers(int(env["ROS_DOMAIN_ID"]))  # a lease ends with the process
+    if others:
+        if lease is not None:
+            lease.release()
+        raise CommandError(
+            f"ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']} is in use: {', '.join(others)}; a run "
+            "there would mix with them: set another ROS_DOMAIN_ID (or unset it) or stop them")
     overrides, start = node_overrides(scenario, args.mode, duration, rate, out, values)
     (out / "ground_truth.csv").unlink(missing_ok=True)
     began = time.monotonic()

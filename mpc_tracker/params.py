@@ -255,6 +255,36 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("plant_steering_rate_limit", 0.0,
               "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,
               nodes=("simulator",), read_only=True),
+    # Simulated plant: vehicle model and actuators (ks, st, mb from commonroad-vehicle-models).
+    ParamSpec("plant_model", "kinematic",
+              "Simulated vehicle: kinematic (the controller's own antenna model), or "
+              "CommonRoad's ks (kinematic single track), st (single track with tyres) or mb "
+              "(multi-body); the controller's wheelbase must be the vehicle's",
+              choices=("kinematic", "ks", "st", "mb"), nodes=("simulator",), read_only=True),
+    ParamSpec("vehicle", 2,
+              "CommonRoad parameter set of a ks/st/mb plant (1 Ford Escort, 2 BMW 320i, "
+              "3 VW Vanagon); config/vehicle_N.yaml has its geometry and limits", 1, 3,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("plant_speed_time_constant", 0.0,
+              "Simulated first-order lag of the speed loop (s; 0: none)", 0.0, 10.0,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("plant_acceleration_limit", 0.0,
+              "Simulated speed loop's largest |dv/dt| (m/s^2; 0: unlimited, or the CommonRoad "
+              "vehicle's own limit)", 0.0, 100.0, nodes=("simulator",), read_only=True),
+    ParamSpec("plant_steering_limit", 0.0,
+              "Simulated steering servo's largest wheel angle (rad; 0: unlimited, or the "
+              "CommonRoad vehicle's own limit)", 0.0, 1.5, nodes=("simulator",), read_only=True),
+    ParamSpec("plant_integration_step", 0.001,
+              "RK4 step of the CommonRoad plants (s)", 1e-5, 0.1, nodes=("simulator",),
+              read_only=True),
+    ParamSpec("plant_speed_noise_std", 0.0, "Simulated wheel-speed noise (m/s)", 0.0, 10.0,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("plant_speed_bias", 0.0, "Simulated wheel-speed bias (m/s)", -10.0, 10.0,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("plant_yaw_rate_noise_std", 0.0, "Simulated IMU yaw-rate noise (rad/s)", 0.0, 10.0,
+              nodes=("simulator",), read_only=True),
+    ParamSpec("plant_yaw_rate_bias", 0.0, "Simulated IMU yaw-rate bias (rad/s)", -1.0, 1.0,
+              nodes=("simulator",), read_only=True),
     ParamSpec("track_speed", 0.0,
               "Publish a track as a timed trajectory at this antenna speed (m/s); 0: as a "
               "geometric path, driven at the controller's speed profile", 0.0, 50.0,

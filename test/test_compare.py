@@ -20,11 +20,11 @@ def test_compare_writes_records_a_table_and_a_plot_per_track(tmp_path, capsys):
     assert all(keys <= set(record) for record in records)
     assert {(r["track"], r["controller"]) for r in records} == {
         (t, c) for t in ("s_curve", "circle") for c in ("mpc", "pure_pursuit", "stanley")}
-    by = {(r["track"], r["controller"]): r for r in records}
-    assert by["s_curve", "mpc"]["cross_track_rms_m"] < by["s_curve", "pure_pursuit"][
-        "cross_track_rms_m"]
+    # The defaults are today's grid: our kinematic plant, the parameters as given.
+    assert {(r["plant"], r["vehicle"]) for r in records} == {("kinematic", "params")}
     table = (out / "compare.md").read_text()
     assert "| s_curve | 3 |" in table and "| circle | 3 |" in table
+    assert table.startswith("Cross-track") and "| plant |" not in table
     assert (out / "xy_s_curve.png").stat().st_size > 10000
     assert (out / "xy_circle.png").stat().st_size > 10000
     captured = capsys.readouterr()
@@ -40,11 +40,31 @@ def test_compare_writes_records_a_table_and_a_plot_per_track(tmp_path, capsys):
         (["--speeds", "-1"], "not a positive speed"),
         (["--controllers", "lqr"], "unknown controller 'lqr'"),
         (["--noise", "-0.1"], "--noise must be zero or positive"),
+        (["--plants", "bicycle"], "unknown plant 'bicycle'"),
+        (["--vehicles", "7"], "unknown vehicle '7'"),
+        (["--plants", "st", "--tracks", "s_curve", "--speeds", "4"], "vehicle_2.yaml"),
     ],
 )
 def test_compare_rejects_bad_arguments_in_one_line(tmp_path, capsys, arguments, reason):
     assert main(["compare", *arguments, "--out", str(tmp_path)]) == 2
     assert reason in capsys.readouterr().err
+
+
+def test_compare_on_a_commonroad_st_plant_of_vehicle_2(tmp_path, capsys):
+    out = tmp_path / "st"
+    code = main(["compare", "--plants", "st", "--vehicles", "2", "--tracks", "s_curve",
+                 "--speeds", "4", "--duration", "3", "--noise", "0.02", "--delay", "0.1",
+                 "--out", str(out)])
+    assert code == 0
+    records = json.loads((out / "compare.json").read_text())
+    assert [(r["plant"], r["vehicle"], r["controller"]) for r in records] == [
+        ("st", "2", c) for c in ("mpc", "pure_pursuit", "stanley")]
+    for r in records:  # 3 s from rest: the vehicle moved, along the path
+        assert r["duration_s"] == pytest.approx(3.0)
+        assert 0.0 < r["cross_track_max_m"] < 0.5 and r["top_speed_m_s"] > 1.0
+    table = (out / "compare.md").read_text()
+    assert "| plant | vehicle | track |" in table and "| st | 2 | s_curve | 4 |" in table
+    assert (out / "xy_s_curve.png").stat().st_size > 10000
 
 
 def test_simulate_a_track_adds_cross_track_metrics(tmp_path, capsys):

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The study's three runs, closed loop, offline: reproduced, and fixed."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -83,3 +84,25 @@ def test_large_headings_are_compared_modulo_two_pi(heading, monkeypatch):
     run = run_study("study3", values())
     assert error_after(run, 30.0) < 0.005
     assert run.metrics["heading_error_final_rad"] < 1e-3
+
+
+def test_study_runs_use_the_delay_compensation_and_filter_of_their_values():
+    from mpc_tracker.bag.run_bag import PARAMETERS_KEY, offline_recording
+    from mpc_tracker.sim.simulation import PlantOptions
+
+    delayed = PlantOptions(actuation_delay=0.2)
+    raw = run_study("study3", values(measurement_filter_time=0.0), 20.0, delayed)
+    compensated = run_study("study3", values(delay_compensation=0.2,
+                                             measurement_filter_time=0.0), 20.0, delayed)
+    filtered = run_study("study3", values(measurement_filter_time=1.0), 20.0, delayed)
+    assert (compensated.delay_compensation, compensated.measurement_filter_time) == (0.2, 0.0)
+    assert filtered.measurement_filter_time == 1.0
+    commands = {name: run.log.array("commands") for name, run in
+                (("raw", raw), ("compensated", compensated), ("filtered", filtered))}
+    assert not np.allclose(commands["raw"], commands["compensated"])
+    assert not np.allclose(commands["raw"], commands["filtered"])
+    # The run's bag records the values the tracker used.
+    _, custom = offline_recording(compensated, values(delay_compensation=0.2,
+                                                      measurement_filter_time=0.0), delayed)
+    recorded = json.loads(custom[PARAMETERS_KEY])
+    assert (recorded["delay_compensation"], recorded["measurement_filter_time"]) == (0.2, 0.0)

@@ -200,8 +200,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
     """The recording and custom data of a finished ``simulate`` run (study run or track).
 
     Records what the offline controller actually did: the study runs track their reference
-    robot with no delay compensation or filter; a track run's MPC compensates the plant's
-    actuation delay; both start their rate limits from a known command.
+    robot with the delay compensation and filter their values give; a track run's MPC
+    compensates the plant's actuation delay; both start their rate limits from a known command.
     """
     from mpc_tracker.sim.experiment import OfflineRun
     from mpc_tracker.sim.scenarios import STUDY_RUNS, track
@@ -215,8 +215,9 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
         start = np.array(scenario.reference_input, dtype=float)
         recording = RunRecording(run.log, settings, poses, stamps, start)
         custom = {
-            PARAMETERS_KEY: _parameters_data(values, delay_compensation=0.0,
-                                             measurement_filter_time=0.0),
+            PARAMETERS_KEY: _parameters_data(
+                values, delay_compensation=run.delay_compensation,
+                measurement_filter_time=run.measurement_filter_time),
             REFERENCE_KEY: reference_robot_data(scenario),
             TRACKED_KEY: "reference",
         }

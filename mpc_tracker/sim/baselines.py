@@ -1,24 +1,39 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Baseline path trackers to compare the MPC against: pure pursuit and Stanley.
+"""Baseline path trackers to compare the MPC against: pure pursuit and Stanley, done right.
 
-References to beat, not products. Both drive the speed of the same path reference as the
-MPC (its profile, ramp, goal and warnings) and steer by their textbook laws, applied to the
-true vehicle points: pure pursuit steers the rear axle towards a point of the antenna path
-a speed-scaled lookahead ahead; Stanley steers the front axle onto it. Steering is clipped
-to the steering limit and moved no faster than the steering-rate limit.
+Both track the vehicle point their law is derived for, on the path that point must follow
+when the antenna follows the antenna path: the rear-axle path is the antenna path shifted
+back by the antenna offset (a, b) along the reference heading, and the front-axle path is
+the rear-axle path moved the wheelbase forward along it. Pure pursuit steers the rear axle
+to a point of the rear-axle path with the lookahead law of Nav2's regulated pure pursuit
+(``lookahead = clamp(v * lookahead_time, min_lookahead, max_lookahead)``, the point
+interpolated on the lookahead circle). Stanley steers the front wheels along the front-axle
+path's tangent (the direction a front wheel rolls in) plus ``atan(k e / (v + softening))``
+of the front axle's offset. On a circle both have no steady-state offset.
+
+Both drive the speed of the same path reference as the MPC (its profile, ramp, goal and
+warnings). Steering is clipped to the steering limit and moved no faster than the
+steering-rate limit. Tuned gains per vehicle live in ``config/baselines.yaml``.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
 from mpc_tracker.control.tracker import TrackingStep
+
+SAMPLE_SPACING = 0.05  # m of antenna arc between the samples of the axle paths
 
 
 class _Baseline:
@@ -39,11 +54,24 @@ class _Baseline:
 
     def rear_axle(self, state: np.ndarray) -> np.ndarray:
         """Rear-axle centre (2,) of the antenna state (3,)."""
-        geometry = self.settings.geometry
-        cos_phi, sin_phi = math.cos(state[2]), math.sin(state[2])
-        a, b = geometry.gps_offset_forward, geometry.gps_offset_left
-        return np.array([state[0] - a * cos_phi + b * sin_phi,
-                         state[1] - a * sin_phi - b * cos_phi])
+        return _rear_of(np.asarray(state, dtype=float)[None, :], self.settings)[0]
+
+    def axle_path(self, low: float, high: float, forward: float = 0.0
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Points (K, 2) of the axle path ``forward`` m ahead of the rear axle, and headings.
+
+        Sampled at antenna arc lengths ``[low, high]`` (m): where that axle is when the
+        antenna is at each point of its path with the reference heading.
+        """
+        count = max(int(math.ceil((high - low) / SAMPLE_SPACING)), 1) + 1
+        s = np.linspace(low, high, count)
+        if not self.reference.closed:
+            s = np.clip(s, 0.0, self.reference.path.length)
+        states = self.reference.states_along(s)
+        points = _rear_of(states, self.settings)
+        if forward:
+            points += forward * np.column_stack((np.cos(states[:, 2]), np.sin(states[:, 2])))
+        return points, states[:, 2]
 
     def step(self, time: float, state: np.ndarray) -> TrackingStep:
         """Command for the measured antenna ``state`` (3,) at ``time`` (s)."""
@@ -76,46 +104,117 @@ class _Baseline:
         return TrackingStep(time, command, None, horizon, status, message)
 
 
+def _rear_of(states: np.ndarray, settings: MpcSettings) -> np.ndarray:
+    """Rear-axle centres (K, 2) of antenna states (K, 3)."""
+    geometry = settings.geometry
+    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
+    cos_phi, sin_phi = np.cos(states[:, 2]), np.sin(states[:, 2])
+    return np.column_stack((states[:, 0] - a * cos_phi + b * sin_phi,
+                            states[:, 1] - a * sin_phi - b * cos_phi))
+
+
+def _nearest_on_polyline(points: np.ndarray, point: np.ndarray) -> tuple[int, float, float]:
+    """Segment index, fraction along it and distance of the polyline point nearest ``point``."""
+    starts, ends = points[:-1], points[1:]
+    delta = ends - starts
+    length2 = np.maximum(np.einsum("ij,ij->i", delta, delta), 1e-18)
+    fraction = np.clip(np.einsum("ij,ij->i", point - starts, delta) / length2, 0.0, 1.0)
+    foot = starts + fraction[:, None] * delta
+    distance = np.hypot(*(foot - point).T)
+    index = int(np.argmin(distance))
+    return index, float(fraction[index]), float(distance[index])
+
+
 class PurePursuit(_Baseline):
-    """Pure pursuit of the rear axle: lookahead ``gain * v + minimum`` (m) on the path."""
+    """Pure pursuit of the rear axle on the rear-axle path, Nav2's lookahead law.
+
+    ``lookahead = clamp(v * lookahead_time, min_lookahead, max_lookahead)`` (m) with ``v``
+    the path reference's speed command; curvature ``2 y / d^2`` to the lookahead point at
+    lateral offset ``y`` and distance ``d``; steering ``atan(L kappa)``.
+    """
 
     def __init__(self, settings: MpcSettings, reference: PathReference,
-                 lookahead_gain: float = 0.1, minimum_lookahead: float = 2.0) -> None:
+                 lookahead_time: float = 1.5, min_lookahead: float = 2.0,
+                 max_lookahead: float = 20.0) -> None:
         super().__init__(settings, reference)
-        self.lookahead_gain = lookahead_gain  # s
-        self.minimum_lookahead = minimum_lookahead  # m
+        self.lookahead_time = lookahead_time  # s
+        self.min_lookahead = min_lookahead  # m
+        self.max_lookahead = max_lookahead  # m
+
+    def lookahead(self, speed: float) -> float:
+        """Lookahead distance (m) at ``speed`` (m/s)."""
+        return min(max(abs(speed) * self.lookahead_time, self.min_lookahead), self.max_lookahead)
 
     def steering(self, state: np.ndarray, progress: float, speed: float) -> float:
-        """``atan(2 L sin(eta) / Ld)`` towards the first path point ``Ld`` from the rear axle."""
+        """``atan(2 L y / d^2)`` towards the lookahead point of the rear-axle path."""
         rear = self.rear_axle(state)
-        lookahead = self.lookahead_gain * speed + self.minimum_lookahead
-        reach = 2.0 * lookahead + 2.0 * abs(self.settings.geometry.gps_offset_forward)
-        s = progress + np.linspace(0.0, reach, 200)
-        points = self.reference.position_at(s)
-        beyond = np.nonzero(np.hypot(*(points - rear).T) >= lookahead)[0]
-        target = points[beyond[0]] if beyond.size else points[-1]
-        eta = math.atan2(target[1] - rear[1], target[0] - rear[0]) - state[2]
-        distance = max(math.hypot(*(target - rear)), 1e-6)
-        return math.atan2(2.0 * self.settings.geometry.wheelbase * math.sin(eta), distance)
+        lookahead = self.lookahead(speed)
+        offset = abs(self.settings.geometry.gps_offset_forward) + abs(
+            self.settings.geometry.gps_offset_left)
+        points, _ = self.axle_path(progress - offset - 2.0,
+                                   progress + 2.0 * lookahead + offset + 2.0)
+        index, _, _ = _nearest_on_polyline(points, rear)
+        ahead = points[index:]
+        distance = np.hypot(*(ahead - rear).T)
+        beyond = np.nonzero(distance >= lookahead)[0]
+        if beyond.size == 0:
+            target = ahead[-1]
+        elif beyond[0] == 0:
+            target = ahead[0]
+        else:
+            target = _circle_crossing(ahead[beyond[0] - 1], ahead[beyond[0]], rear, lookahead)
+        cos_phi, sin_phi = math.cos(state[2]), math.sin(state[2])
+        dx, dy = target - rear
+        lateral = -sin_phi * dx + cos_phi * dy
+        distance2 = max(dx * dx + dy * dy, 1e-9)
+        return math.atan(self.settings.geometry.wheelbase * 2.0 * lateral / distance2)
+
+
+def _circle_crossing(inside: np.ndarray, outside: np.ndarray, centre: np.ndarray,
+                     radius: float) -> np.ndarray:
+    """Where the segment from ``inside`` to ``outside`` leaves the circle (Nav2's carrot)."""
+    p, d = inside - centre, outside - inside
+    a, b, c = d @ d, 2.0 * (p @ d), p @ p - radius * radius
+    root = (-b + math.sqrt(max(b * b - 4.0 * a * c, 0.0))) / (2.0 * max(a, 1e-18))
+    return inside + min(max(root, 0.0), 1.0) * d
 
 
 class Stanley(_Baseline):
-    """Stanley: heading error plus ``atan(k e / (v + softening))`` of the front axle."""
+    """Stanley of the front axle on the front-axle path.
 
-    def __init__(self, settings: MpcSettings, reference: PathReference, gain: float = 0.5,
-                 softening: float = 0.5) -> None:
+    ``delta = (path tangent - heading) - atan(k e / (v + softening))`` with ``e`` the front
+    axle's offset left of the front-axle path and the tangent that path's own direction.
+    """
+
+    def __init__(self, settings: MpcSettings, reference: PathReference, gain: float = 1.0,
+                 softening: float = 1.0) -> None:
         super().__init__(settings, reference)
         self.gain = gain  # 1/s
         self.softening = softening  # m/s
 
     def steering(self, state: np.ndarray, progress: float, speed: float) -> float:
-        """Steer the front axle onto the path and along its tangent."""
-        wheelbase = self.settings.geometry.wheelbase
-        front = self.rear_axle(state) + wheelbase * np.array([math.cos(state[2]),
-                                                              math.sin(state[2])])
-        arc, _ = self.reference.nearest(front, progress - 2.0, progress + 2.0 * wheelbase + 5.0)
-        foot = self.reference.position_at(np.array([arc]))[0]
-        tangent = float(self.reference.tangent_at(np.array([arc]))[0])
+        """Steer the front axle onto the front-axle path and along its tangent."""
+        geometry = self.settings.geometry
+        wheelbase = geometry.wheelbase
+        heading = np.array([math.cos(state[2]), math.sin(state[2])])
+        front = self.rear_axle(state) + wheelbase * heading
+        reach = wheelbase + abs(geometry.gps_offset_forward) + abs(geometry.gps_offset_left)
+        points, _ = self.axle_path(progress - reach - 2.0, progress + reach + 4.0,
+                                   forward=wheelbase)
+        index, fraction, _ = _nearest_on_polyline(points, front)
+        # Tangent at the foot: vertex tangents (central differences) interpolated along the
+        # segment, so the sampling of the path leaves no steady offset.
+        gradient = np.gradient(points, axis=0)
+        moving = np.hypot(*gradient.T) > 1e-12
+        if not moving[index] or not moving[index + 1]:  # clipped samples at a path end
+            moved = np.nonzero(moving)[0]
+            index = int(moved[-1]) - 1 if moved.size > 1 else index
+            fraction = 1.0
+        angles = np.unwrap(np.arctan2(gradient[index:index + 2, 1], gradient[index:index + 2, 0]))
+        tangent = float(angles[0] + fraction * (angles[1] - angles[0]))
+        start, end = points[index], points[index + 1]
+        segment = end - start
+        foot = start + fraction * segment
         offset = front - foot
         left_error = -math.sin(tangent) * offset[0] + math.cos(tangent) * offset[1]
         heading_error = float(wrap_angle(tangent - state[2]))
@@ -123,3 +222,35 @@ class Stanley(_Baseline):
 
 
 BASELINES = {"pure_pursuit": PurePursuit, "stanley": Stanley}
+DEFAULT_KEY = "default"  # tuned gains for the parameters as given (no vehicle file)
+
+
+def load_tuned(path: str | Path) -> dict[str, dict[str, dict[str, float]]]:
+    """Tuned gains ``{controller: {vehicle key: {argument: value}}}`` from a YAML file.
+
+    Raises:
+        ValueError: unreadable file, an unknown controller or argument.
+    """
+    try:
+        document = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as error:
+        raise ValueError(f"cannot read baseline gains {path}: {error}") from None
+    tuned: dict[str, dict[str, dict[str, float]]] = {}
+    for controller, by_vehicle in document.items():
+        if controller not in BASELINES or not isinstance(by_vehicle, Mapping):
+            raise ValueError(f"{path}: {controller!r} is not a baseline")
+        arguments = list(inspect.signature(BASELINES[controller]).parameters)[2:]
+        tuned[controller] = {}
+        for key, gains in by_vehicle.items():
+            unknown = set(gains or {}) - set(arguments)
+            if unknown:
+                raise ValueError(f"{path}: {controller} has no gains {sorted(unknown)}")
+            tuned[controller][str(key)] = {k: float(v) for k, v in (gains or {}).items()}
+    return tuned
+
+
+def tuned_gains(tuned: Mapping[str, Mapping[str, Mapping[str, float]]], controller: str,
+                vehicle_key: str) -> dict[str, Any]:
+    """The gains of ``controller`` for ``vehicle_key`` (``vehicle_N`` or default)."""
+    by_vehicle = tuned.get(controller, {})
+    return dict(by_vehicle.get(vehicle_key, by_vehicle.get(DEFAULT_KEY, {})))

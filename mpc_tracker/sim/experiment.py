@@ -21,8 +21,9 @@ from mpc_tracker.control.speed_profile import travel_time
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.baselines import BASELINES
+from mpc_tracker.sim.plants import plant_from_values, plant_options_from
 from mpc_tracker.sim.scenarios import STUDY_RUNS, track
-from mpc_tracker.sim.simulation import Plant, PlantOptions, SimulationLog, run_closed_loop
+from mpc_tracker.sim.simulation import PlantOptions, SimulationLog, run_closed_loop
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,8 @@ class OfflineRun:
     reference: Reference
     reference_states: np.ndarray  # (K, 3) reference at the logged times
     metrics: dict[str, Any]
+    delay_compensation: float = 0.0  # s, what the tracker compensated
+    measurement_filter_time: float = 0.0  # s, the tracker's GPS filter time constant
 
 
 def geometry_from(values: Mapping[str, Any]) -> VehicleGeometry:
@@ -57,19 +60,24 @@ def run_study(
     duration: float | None = None,
     plant_options: PlantOptions | None = None,
 ) -> OfflineRun:
-    """One of the study's runs: track its reference robot from its initial state."""
+    """One of the study's runs: track its reference robot from its initial state.
+
+    The tracker compensates ``delay_compensation`` and filters with
+    ``measurement_filter_time`` as the values say; the plant is the one they name
+    (``plant_model``, ``vehicle``), with ``plant_options`` or the values' ``plant_*``.
+    """
     run = STUDY_RUNS[scenario]
     settings = MpcSettings.from_parameters(values)
     reference = run.reference(settings.geometry)
-    tracker = MpcTracker(settings, reference)
+    delay = float(values["delay_compensation"])
+    filter_time = float(values["measurement_filter_time"])
+    tracker = MpcTracker(settings, reference, delay_compensation=delay,
+                         measurement_filter_time=filter_time)
     # The reference robot is already moving at t = 0; so is the robot (rate limits start there).
     tracker.start_from(np.array(run.reference_input))
-    plant = Plant(
-        settings.geometry,
-        np.array(run.initial_state),
-        plant_options or PlantOptions(),
-        initial_steering=run.reference_input[1],
-    )
+    plant = plant_from_values(values, settings.geometry, np.array(run.initial_state),
+                              plant_options, initial_steering=run.reference_input[1],
+                              initial_speed=run.reference_input[0])
     log = run_closed_loop(tracker, plant, run.duration if duration is None else duration)
     times = log.array("times")
     reference_states = reference.state_at(times)
@@ -86,9 +94,8 @@ def run_study(
         solver_failure_count(log),
         compute_times,
     )
-    return OfflineRun(scenario, settings, log, reference, reference_states, metrics)
-
-
+    return OfflineRun(scenario, settings, log, reference, reference_states, metrics, delay,
+                      filter_time)
 
 
 CONTROLLERS = ("mpc", "pure_pursuit", "stanley")
@@ -135,20 +142,24 @@ def run_track(
     plant_options: PlantOptions | None = None,
     duration: float | None = None,
     compensate_delay: bool = True,
+    baseline_gains: Mapping[str, float] | None = None,
 ) -> TrackRun:
     """Drive a standard track (or ``file:PATH.csv``) from its start, at rest, on the path.
 
     Open paths run until the goal is reached (or twice the nominal time plus 30 s); closed
     paths for one lap. With ``compensate_delay`` the MPC knows the plant's actuation delay.
+    ``baseline_gains`` are keyword arguments of a baseline (its tuned gains).
+    The plant is the one the values name (``plant_model``, ``vehicle``); its options are
+    ``plant_options``, or the values' ``plant_*``.
 
     Raises:
         PathError: unknown track, unreadable or unusable path file.
-        ValueError: unknown controller.
+        ValueError: unknown controller, or a plant that does not fit the geometry.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller {controller!r} is not one of {', '.join(CONTROLLERS)}")
     values = track_values(values, speed)
-    options = plant_options or PlantOptions()
+    options = plant_options or plant_options_from(values)
     path = track(track_name)
     reference = path_reference(path.poses, None, values, path.speeds)
     if not isinstance(reference, PathReference):
@@ -162,9 +173,10 @@ def run_track(
         tracker = MpcTracker(settings, reference, delay_compensation=delay,
                              measurement_filter_time=values["measurement_filter_time"])
     else:
-        tracker = BASELINES[controller](settings, reference)
+        tracker = BASELINES[controller](settings, reference, **(baseline_gains or {}))
     tracker.start_from(np.array([0.0, start_steering]))
-    plant = Plant(settings.geometry, start_state, options, initial_steering=start_steering)
+    plant = plant_from_values(values, settings.geometry, start_state, options,
+                              initial_steering=start_steering)
     nominal = float(travel_time(reference.path.s, reference.speed)[-1])
     nominal += float(np.max(reference.speed)) / values["path_acceleration_limit"]
     limit = duration if duration is not None else 2.0 * nominal + 30.0

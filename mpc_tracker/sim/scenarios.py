@@ -65,7 +65,8 @@ def circle_track(radius: float = 10.0, spacing: float = 0.1) -> np.ndarray:
 def figure_eight_track(half_width: float = 20.0, spacing: float = 0.1) -> np.ndarray:
     """Lissajous figure eight ``(w sin t, w/2 sin 2t)``: crosses itself at the origin at 90 deg.
 
-    Smallest turning radius ``w`` (20 m at the ends of the lobes).
+    The radius is ``w`` at the tips of the lobes (20 m), but tightest just before and after
+    them: 0.209 w (4.18 m) at about (+-0.78 w, +-0.49 w), i.e. (+-15.7, +-9.7) m.
     """
     count = max(int(round(6.1 * half_width / spacing)), 16)
     t = 2.0 * math.pi * np.arange(count) / count

@@ -1,9 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """The closed loop without ROS: the tracker drives a simulated plant.
 
-The plant integrates the nonlinear model with RK4 substeps. Disturbances for robustness
-studies: GPS position and heading noise (seeded), a pure actuation delay, a first-order
-steering lag, a steering-rate limit of the actuator and a speed scale error.
+:class:`Plant` integrates the controller's own kinematic antenna model with RK4 substeps;
+:mod:`mpc_tracker.sim.plants` has independent vehicle models with the same interface
+(:class:`SimulatedPlant`). Disturbances for robustness studies, shared by every plant: GPS
+position and heading noise (seeded), a pure actuation delay, a first-order steering servo
+with rate and angle limits, a first-order speed loop with an acceleration limit, a speed
+scale error and a measured twist (wheel speed, yaw rate) with noise and bias.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from mpc_tracker.control.tracker import TrackingStep
 class PlantOptions:
     """How the simulated vehicle differs from the controller's ideal model."""
 
-    substeps: int = 10  # RK4 substeps per control period
+    substeps: int = 10  # RK4 substeps per control period (kinematic plant)
     gps_noise_std: float = 0.0  # m, on each antenna coordinate
     heading_noise_std: float = 0.0  # rad
     actuation_delay: float = 0.0  # s from command to wheels
@@ -34,10 +37,101 @@ class PlantOptions:
     speed_scale: float = 1.0  # actual speed = speed_scale * commanded speed
     steering_rate_limit: float = math.inf  # rad/s the steering actuator can turn at most
     seed: int = 0
+    speed_time_constant: float = 0.0  # s, first-order lag of the speed loop (0: none)
+    acceleration_limit: float = math.inf  # m/s^2 the speed loop can reach at most
+    steering_limit: float = math.inf  # rad, largest wheel angle of the servo
+    integration_step: float = 0.001  # s, RK4 step of the library vehicle models
+    speed_noise_std: float = 0.0  # m/s, on the measured wheel speed
+    speed_bias: float = 0.0  # m/s, added to the measured wheel speed
+    yaw_rate_noise_std: float = 0.0  # rad/s, on the measured (IMU) yaw rate
+    yaw_rate_bias: float = 0.0  # rad/s, added to the measured yaw rate
+
+
+class SimulatedPlant(Protocol):
+    """What the closed loop drives: true antenna pose, sensors, delayed actuators."""
+
+    state: np.ndarray  # (3,) true antenna pose [x (m), y (m), heading (rad)]
+    time: float  # s
+
+    def measure(self) -> np.ndarray:
+        """Antenna pose (3,) as the GPS reports it."""
+        ...
+
+    def measure_twist(self) -> np.ndarray:
+        """[wheel speed (m/s, rear axle), yaw rate (rad/s)] as the sensors report them."""
+        ...
+
+    def command(self, command: np.ndarray) -> None:
+        """Queue ``[v (m/s), alpha (rad)]``; it reaches the actuators after the delay."""
+        ...
+
+    def advance(self, duration: float) -> np.ndarray:
+        """Integrate ``duration`` s; returns [rear-axle speed, wheel angle] at the end."""
+        ...
+
+
+class Sensors:
+    """Seeded noise and bias of the GPS and twist sensors, in one random stream."""
+
+    def __init__(self, options: PlantOptions) -> None:
+        self.options = options
+        self._rng = np.random.default_rng(options.seed)
+
+    def pose(self, true_pose: np.ndarray) -> np.ndarray:
+        """GPS antenna position and heading with noise (the stream of the old plant)."""
+        noise = np.zeros(3)
+        if self.options.gps_noise_std > 0.0:
+            noise[:2] = self._rng.normal(0.0, self.options.gps_noise_std, 2)
+        if self.options.heading_noise_std > 0.0:
+            noise[2] = self._rng.normal(0.0, self.options.heading_noise_std)
+        return true_pose + noise
+
+    def twist(self, speed: float, yaw_rate: float) -> np.ndarray:
+        """Wheel speed and yaw rate with bias and noise."""
+        options = self.options
+        measured = np.array([speed + options.speed_bias, yaw_rate + options.yaw_rate_bias])
+        if options.speed_noise_std > 0.0:
+            measured[0] += self._rng.normal(0.0, options.speed_noise_std)
+        if options.yaw_rate_noise_std > 0.0:
+            measured[1] += self._rng.normal(0.0, options.yaw_rate_noise_std)
+        return measured
+
+
+class CommandQueue:
+    """Commands in flight: each reaches the actuators ``delay`` seconds after it was sent."""
+
+    def __init__(self, delay: float, initial: np.ndarray) -> None:
+        self.delay = delay
+        self._pending: deque[tuple[float, np.ndarray]] = deque()
+        self.active = np.asarray(initial, dtype=float).copy()
+
+    def push(self, time: float, command: np.ndarray) -> None:
+        """Queue ``command`` sent at ``time`` (s)."""
+        self._pending.append((time + self.delay, np.array(command, dtype=float)))
+
+    def at(self, time: float) -> np.ndarray:
+        """The command acting at ``time`` (s)."""
+        while self._pending and self._pending[0][0] <= time + 1e-9:
+            self.active = self._pending.popleft()[1]
+        return self.active
+
+
+def first_order(value: float, target: float, time_constant: float, rate_limit: float,
+                dt: float) -> float:
+    """``value`` after ``dt`` s of an exact first-order lag towards ``target``, rate-limited."""
+    lag = 0.0 if time_constant <= 0.0 else math.exp(-dt / time_constant)
+    moved = target + (value - target) * lag
+    turn = rate_limit * dt
+    return min(max(moved, value - turn), value + turn)
 
 
 class Plant:
-    """The simulated vehicle: true antenna state, actuator state and sensor model."""
+    """The controller's own kinematic antenna model with actuators and sensors.
+
+    ``plant_model: kinematic``. With the default options the speed follows the command at
+    once and the steering moves by an exact first-order lag; a speed time constant and an
+    acceleration limit make the speed loop first order too.
+    """
 
     def __init__(
         self,
@@ -45,49 +139,61 @@ class Plant:
         initial_state: np.ndarray,
         options: PlantOptions = PlantOptions(),
         initial_steering: float = 0.0,
+        initial_speed: float = 0.0,
     ) -> None:
         self.geometry = geometry
         self.options = options
         self.state = np.asarray(initial_state, dtype=float).copy()
         self.steering = float(initial_steering)  # actual wheel angle (rad)
+        self.speed = float(initial_speed)  # actual rear-axle speed (m/s)
         self.time = 0.0
-        self._rng = np.random.default_rng(options.seed)
-        self._pending: deque[tuple[float, np.ndarray]] = deque()
-        self._active = np.array([0.0, self.steering])
+        self._sensors = Sensors(options)
+        self._commands = CommandQueue(options.actuation_delay,
+                                      np.array([initial_speed, self.steering]))
+
+    @property
+    def _speed_is_ideal(self) -> bool:
+        return (self.options.speed_time_constant <= 0.0
+                and math.isinf(self.options.acceleration_limit))
 
     def measure(self) -> np.ndarray:
         """GPS antenna position and heading as a sensor reports them."""
-        noise = np.zeros(3)
-        if self.options.gps_noise_std > 0.0:
-            noise[:2] = self._rng.normal(0.0, self.options.gps_noise_std, 2)
-        if self.options.heading_noise_std > 0.0:
-            noise[2] = self._rng.normal(0.0, self.options.heading_noise_std)
-        return self.state + noise
+        return self._sensors.pose(self.state)
+
+    def measure_twist(self) -> np.ndarray:
+        """Wheel speed (rear axle) and yaw rate ``v tan(alpha) / L`` as sensors report them."""
+        yaw_rate = self.speed * math.tan(self.steering) / self.geometry.wheelbase
+        return self._sensors.twist(self.speed, yaw_rate)
 
     def command(self, command: np.ndarray) -> None:
         """Queue a command; it reaches the wheels after the actuation delay."""
-        self._pending.append((self.time + self.options.actuation_delay, np.array(command)))
+        self._commands.push(self.time, command)
 
     def advance(self, duration: float) -> np.ndarray:
         """Integrate ``duration`` seconds; returns the input actually applied at the end."""
-        substeps = max(1, self.options.substeps)
+        options = self.options
+        substeps = max(1, options.substeps)
         dt = duration / substeps
-        tau = self.options.steering_time_constant
-        lag = 0.0 if tau <= 0.0 else math.exp(-dt / tau)
         for _ in range(substeps):
-            while self._pending and self._pending[0][0] <= self.time + 1e-9:
-                self._active = self._pending.popleft()[1]
-            speed = self._active[0] * self.options.speed_scale
-            target = float(self._active[1])
-            # Hold the steering over the substep at its value mid-way through the lag.
+            active = self._commands.at(self.time)
+            target_speed = float(active[0]) * options.speed_scale
+            target = min(max(float(active[1]), -options.steering_limit), options.steering_limit)
+            # Hold each input over the substep at its value mid-way through the lag.
             start = self.steering
-            self.steering = target + (start - target) * lag
-            turn = self.options.steering_rate_limit * dt
-            self.steering = min(max(self.steering, start - turn), start + turn)
+            self.steering = first_order(start, target, options.steering_time_constant,
+                                        options.steering_rate_limit, dt)
+            if self._speed_is_ideal:
+                speed = target_speed
+                self.speed = speed
+            else:
+                before = self.speed
+                self.speed = first_order(before, target_speed, options.speed_time_constant,
+                                         options.acceleration_limit, dt)
+                speed = 0.5 * (before + self.speed)
             applied = np.array([speed, 0.5 * (start + self.steering)])
             self.state = rk4_step(self.state, applied, self.geometry, dt)
             self.time += dt
-        return np.array([speed, self.steering])
+        return np.array([self.speed, self.steering])
 
 
 @dataclass
@@ -129,7 +235,7 @@ def _plan_violated(
 
 def run_closed_loop(
     tracker: Controller,
-    plant: Plant,
+    plant: SimulatedPlant,
     duration: float,
     control_period: float | None = None,
     until: Callable[[TrackingStep], bool] | None = None,

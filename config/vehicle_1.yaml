@@ -1,0 +1,17 @@
+# CommonRoad vehicle 1 (Ford Escort, commonroad-vehicle-models parameters_vehicle1) for the
+# controller and the simulator (ROS 2 parameter file; use with --params or a node's params file).
+# Geometry and limits are the library's: wheelbase = lf + lr = 0.88392 + 1.50876 m, steering
+# within +-0.91 rad at <= 0.4 rad/s, |acceleration| <= 11.5 m/s^2 (above
+# 4.755 m/s the library lowers it to 11.5 * 4.755 / v), top speed 45.8 m/s.
+# The GPS antenna is mounted as on the study's robot: 1.25 m ahead of the rear axle, centred.
+/**:
+  ros__parameters:
+    wheelbase: 2.3926800000000004
+    gps_offset_forward: 1.25
+    gps_offset_left: 0.0
+    steering_limit: 0.91
+    steering_rate_limit: 0.4
+    speed_limit: 45.8
+    acceleration_limit: 11.5
+    # Simulator: which CommonRoad car a ks/st/mb plant is (plant_model picks the model).
+    vehicle: 1

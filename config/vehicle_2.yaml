@@ -1,0 +1,17 @@
+# CommonRoad vehicle 2 (BMW 320i, commonroad-vehicle-models parameters_vehicle2) for the
+# controller and the simulator (ROS 2 parameter file; use with --params or a node's params file).
+# Geometry and limits are the library's: wheelbase = lf + lr = 1.156195706 + 1.422717094 m, steering
+# within +-1.066 rad at <= 0.4 rad/s, |acceleration| <= 11.5 m/s^2 (above
+# 7.319 m/s the library lowers it to 11.5 * 7.319 / v), top speed 50.8 m/s.
+# The GPS antenna is mounted as on the study's robot: 1.25 m ahead of the rear axle, centred.
+/**:
+  ros__parameters:
+    wheelbase: 2.5789128
+    gps_offset_forward: 1.25
+    gps_offset_left: 0.0
+    steering_limit: 1.066
+    steering_rate_limit: 0.4
+    speed_limit: 50.0
+    acceleration_limit: 11.5
+    # Simulator: which CommonRoad car a ks/st/mb plant is (plant_model picks the model).
+    vehicle: 2

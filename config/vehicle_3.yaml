@@ -1,0 +1,17 @@
+# CommonRoad vehicle 3 (VW Vanagon, commonroad-vehicle-models parameters_vehicle3) for the
+# controller and the simulator (ROS 2 parameter file; use with --params or a node's params file).
+# Geometry and limits are the library's: wheelbase = lf + lr = 1.150791602 + 1.321136398 m, steering
+# within +-1.023 rad at <= 0.4 rad/s, |acceleration| <= 11.5 m/s^2 (above
+# 7.824 m/s the library lowers it to 11.5 * 7.824 / v), top speed 41.7 m/s.
+# The GPS antenna is mounted as on the study's robot: 1.25 m ahead of the rear axle, centred.
+/**:
+  ros__parameters:
+    wheelbase: 2.471928
+    gps_offset_forward: 1.25
+    gps_offset_left: 0.0
+    steering_limit: 1.023
+    steering_rate_limit: 0.4
+    speed_limit: 41.7
+    acceleration_limit: 11.5
+    # Simulator: which CommonRoad car a ks/st/mb plant is (plant_model picks the model).
+    vehicle: 3

@@ -1,0 +1,109 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The sweep that tunes the baselines: a small grid of gains per vehicle, best mean RMS.
+
+Each candidate runs every track x speed of the sweep on the vehicle's plant with the
+disturbances of the comparison; its score is the mean cross-track RMS of the antenna (m),
+a run that misses its goal counting as 1 m. ``python -m mpc_tracker.sim.tuning --out DIR``
+writes ``DIR/sweep.json`` (every candidate's runs) and ``DIR/baselines.yaml`` (the best
+gains per vehicle and controller, the format of ``config/baselines.yaml``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mpc_tracker.params import SCHEMA_BY_NAME, load_parameter_file, resolve
+from mpc_tracker.sim.experiment import run_track
+from mpc_tracker.sim.plants import plant_options_from
+
+GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
+    "pure_pursuit": {"lookahead_time": (0.5, 1.0), "min_lookahead": (3.0, 5.0, 8.0),
+                     "max_lookahead": (20.0,)},
+    "stanley": {"gain": (0.5, 1.0, 2.0), "softening": (0.5, 2.0)},
+}
+TRACKS = ("lane_change", "s_curve", "circle")
+SPEEDS = (4.0, 8.0, 12.0)
+MISSED_GOAL_RMS = 1.0  # m, the score of a run that does not reach its goal
+
+
+def candidates(controller: str) -> list[dict[str, float]]:
+    """Every combination of the controller's grid."""
+    grid = GRIDS[controller]
+    return [dict(zip(grid, combination, strict=True))
+            for combination in itertools.product(*grid.values())]
+
+
+def sweep_values(vehicle: int | None, plant: str, lateral_acceleration: float
+                 ) -> dict[str, Any]:
+    """Parameters of a sweep: the vehicle's file (``None``: the defaults) and the plant."""
+    overrides: dict[str, Any] = {}
+    if vehicle is not None:
+        config = Path(__file__).resolve().parents[2] / "config" / f"vehicle_{vehicle}.yaml"
+        overrides = {k: v for k, v in load_parameter_file(config, "controller").items()
+                     if k in SCHEMA_BY_NAME}
+    overrides.update(plant_model=plant, lateral_acceleration_limit=lateral_acceleration)
+    return resolve(overrides)
+
+
+def score(controller: str, gains: Mapping[str, float], values: Mapping[str, Any],
+          noise: float, delay: float, tracks: Sequence[str], speeds: Sequence[float]
+          ) -> tuple[float, list[dict[str, Any]]]:
+    """Mean cross-track RMS (m) of ``gains`` over tracks x speeds, and the runs' metrics."""
+    options = plant_options_from(values, gps_noise_std=noise, actuation_delay=delay)
+    runs = []
+    for track in tracks:
+        for speed in speeds:
+            metrics = run_track(track, values, controller, speed, options,
+                                baseline_gains=gains).metrics
+            runs.append({key: metrics[key] for key in
+                         ("track", "speed", "cross_track_rms_m", "cross_track_max_m",
+                          "goal_reached")})
+    scores = [run["cross_track_rms_m"] if run["goal_reached"] else MISSED_GOAL_RMS
+              for run in runs]
+    return sum(scores) / len(scores), runs
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Sweep the grids for each vehicle; write sweep.json and baselines.yaml."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--vehicles", default="1,2,3",
+                        help="comma-separated CommonRoad vehicles, or 'default'")
+    parser.add_argument("--plant", default="st")
+    parser.add_argument("--noise", type=float, default=0.02)
+    parser.add_argument("--delay", type=float, default=0.1)
+    parser.add_argument("--lateral-acceleration", type=float, default=4.0)
+    parser.add_argument("--speeds", default=",".join(f"{s:g}" for s in SPEEDS))
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    speeds = [float(s) for s in args.speeds.split(",")]
+    sweep: list[dict[str, Any]] = []
+    best: dict[str, dict[str, dict[str, float]]] = {name: {} for name in GRIDS}
+    for name in args.vehicles.split(","):
+        vehicle = None if name == "default" else int(name)
+        key = "default" if vehicle is None else f"vehicle_{vehicle}"
+        values = sweep_values(vehicle, args.plant, args.lateral_acceleration)
+        for controller in GRIDS:
+            results = []
+            for gains in candidates(controller):
+                mean, runs = score(controller, gains, values, args.noise, args.delay, TRACKS,
+                                   speeds)
+                results.append((mean, gains))
+                sweep.append({"vehicle": key, "controller": controller, "gains": gains,
+                              "mean_rms_m": mean, "runs": runs})
+                print(f"{key} {controller} {gains}: mean rms {mean:.4f} m", flush=True)
+            best[controller][key] = min(results, key=lambda item: item[0])[1]
+    (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
+    (args.out / "baselines.yaml").write_text(yaml.safe_dump(best, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

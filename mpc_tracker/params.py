@@ -243,8 +243,19 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("path_resolution", 0.1, "Arc-length spacing of the resampled path (m)",
               0.005, 10.0),
     ParamSpec("path_smoothing", 0.0,
-              "Bandwidth (m) of the local quadratic smoothing of noisy waypoints (0: none)",
+              "Bandwidth (m) of extra local quadratic smoothing of waypoints (0: none); noisy "
+              "waypoints are smoothed by their estimated jitter in any case",
               0.0, 100.0),
+    ParamSpec("undrivable_turn", "follow",
+              "A turn tighter than the vehicle can drive: follow a drivable curve near it "
+              "(reported once with where and how far off), or stop before it",
+              choices=("follow", "stop")),
+    ParamSpec("path_max_poses", 200_000,
+              "Paths with more poses than this are refused (bounds the work per path)",
+              2, 100_000_000),
+    ParamSpec("path_max_samples", 1_000_000,
+              "Paths needing more resampled points than this (length / path_resolution) are "
+              "refused before anything that size is allocated", 10, 1_000_000_000),
     ParamSpec("delay_compensation", 0.0,
               "Known delay from command to wheels (s): the controller plans from the state "
               "predicted through the commands still in flight (0: none)", 0.0, 2.0),

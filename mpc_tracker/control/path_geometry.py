@@ -4,7 +4,7 @@
 A path is a list of GPS-antenna positions. It becomes a :class:`PathGeometry`: points
 ``(M, 2)`` every ``resolution`` metres of arc length on a cubic spline through the (optionally
 smoothed) waypoints, with the tangent angle and curvature of that spline. The vehicle heading
-along an antenna path is not the tangent when the antenna sits off the rear axle (DESIGN §2):
+along an antenna path is not the tangent when the antenna sits off the rear axle:
 :func:`heading_along` integrates its first-order ODE in the stable direction.
 """
 
@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, UnivariateSpline
 
 from mpc_tracker.control.model import VehicleGeometry
 
@@ -25,8 +25,14 @@ DUPLICATE_TOLERANCE_M = 1.0e-3
 # Travel directions for cusp detection are measured over at least this length (m), so GPS
 # noise on densely spaced waypoints does not look like a reversal.
 CUSP_SPAN_M = 0.3
+# Paths sampled more densely than this (m) get the heading ODE integrated every 0.1 m.
+HEADING_STEP_M = 0.025
 # A turn sharper than this at one place (rad) is a reversal: forward driving cannot do it.
 CUSP_ANGLE = math.radians(120.0)
+# Waypoint jitter (m, per coordinate) below which waypoints are taken as they are.
+NOISE_THRESHOLD_M = 0.01
+# Noisy waypoints are smoothed in overlapping blocks of this many, so the work stays linear.
+CONDITION_BLOCK = 4000
 
 
 class PathError(ValueError):
@@ -42,6 +48,7 @@ class PathGeometry:
     tangent: np.ndarray  # (M,) direction of travel (rad), continuous (unwrapped)
     curvature: np.ndarray  # (M,) signed curvature (1/m), left turns positive
     closed: bool
+    noise: float = 0.0  # estimated waypoint jitter (m) when the waypoints were conditioned
 
     @property
     def length(self) -> float:
@@ -83,12 +90,23 @@ def check_waypoints(xy: np.ndarray) -> np.ndarray:
 
 
 def distinct_points(xy: np.ndarray) -> np.ndarray:
-    """Indices of the waypoints kept when consecutive near-duplicates are merged."""
-    keep = [0]
-    for i in range(1, len(xy)):
-        if math.hypot(*(xy[i] - xy[keep[-1]])) >= DUPLICATE_TOLERANCE_M:
-            keep.append(i)
-    return np.asarray(keep)
+    """Indices of the waypoints kept when consecutive near-duplicates are merged.
+
+    Vectorised: the first waypoint of each ``DUPLICATE_TOLERANCE_M`` bin of cumulative chord
+    length is kept (waypoints at least that far apart are all kept, repeats are dropped),
+    then kept points that still lie within the tolerance of their predecessor are dropped.
+    """
+    count = len(xy)
+    if count < 2:
+        return np.arange(count)
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    cumulative = np.concatenate(([0.0], np.cumsum(steps)))
+    bins = np.floor(cumulative / DUPLICATE_TOLERANCE_M)
+    keep = np.concatenate(([True], (bins[1:] > bins[:-1]) & (steps > 0.0)))
+    kept = np.nonzero(keep)[0]
+    gaps = np.hypot(*np.diff(xy[kept], axis=0).T)
+    close = np.concatenate(([False], gaps < DUPLICATE_TOLERANCE_M))
+    return kept[~close]
 
 
 def find_outlier(xy: np.ndarray, factor: float = 20.0, minimum_m: float = 50.0) -> int | None:
@@ -117,18 +135,22 @@ def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
     that left the identity quaternion) and ignored.
     """
     count = len(xy)
+    if count < 2:
+        return None
     cumulative = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
-    for i in range(1, count - 1):
-        back = np.searchsorted(cumulative, cumulative[i] - CUSP_SPAN_M, side="right") - 1
-        ahead = np.searchsorted(cumulative, cumulative[i] + CUSP_SPAN_M, side="left")
-        back, ahead = max(back, 0), min(ahead, count - 1)
-        incoming, outgoing = xy[i] - xy[back], xy[ahead] - xy[i]
-        norms = np.hypot(*incoming) * np.hypot(*outgoing)
-        if norms <= 0.0:
-            continue
-        cosine = float(np.dot(incoming, outgoing)) / norms
-        if cosine < math.cos(CUSP_ANGLE):
-            return i
+    if count > 2:
+        inner = np.arange(1, count - 1)
+        back = np.searchsorted(cumulative, cumulative[inner] - CUSP_SPAN_M, side="right") - 1
+        ahead = np.searchsorted(cumulative, cumulative[inner] + CUSP_SPAN_M, side="left")
+        back, ahead = np.maximum(back, 0), np.minimum(ahead, count - 1)
+        incoming, outgoing = xy[inner] - xy[back], xy[ahead] - xy[inner]
+        norms = np.hypot(*incoming.T) * np.hypot(*outgoing.T)
+        dots = np.einsum("ij,ij->i", incoming, outgoing)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            reverses = (norms > 0.0) & (dots < math.cos(CUSP_ANGLE) * norms)
+        hits = np.nonzero(reverses)[0]
+        if hits.size:
+            return int(inner[hits[0]])
     if yaw is None:
         return None
     yaw = np.asarray(yaw, dtype=float)
@@ -155,7 +177,8 @@ def is_closed(xy: np.ndarray) -> bool:
     if segments.size < 3:
         return False
     # The closing gap is one more waypoint spacing, like those next to it or a typical one.
-    spacing = max(1.5 * float(np.median(segments)), 1.5 * max(segments[0], segments[-1]))
+    spacing = max(1.5 * float(np.median(segments)), 1.5 * max(segments[0], segments[-1]),
+                  float(segments.max()))  # unevenly spaced surveys: no gap beyond the widest
     return bool(length > 1.0 and gap <= max(spacing, 1e-3) and gap < 0.05 * length)
 
 
@@ -189,15 +212,81 @@ def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarr
     return smoothed
 
 
+def waypoint_noise(xy: np.ndarray) -> float:
+    """Estimated jitter (m, standard deviation per coordinate) of distinct waypoints.
+
+    Each interior waypoint is compared with the chord-length interpolation of its two
+    neighbours; for independent jitter sigma the residual has variance
+    ``sigma^2 (1 + t^2 + (1 - t)^2)`` per coordinate. The median makes the estimate robust
+    to corners; a smooth curve adds only its sagitta (0.5 mm at 0.1 m spacing on 10 m).
+    """
+    if len(xy) < 5:
+        return 0.0
+    before = np.hypot(*(xy[1:-1] - xy[:-2]).T)
+    after = np.hypot(*(xy[2:] - xy[1:-1]).T)
+    t = before / np.maximum(before + after, 1e-300)
+    chord = xy[2:] - xy[:-2]
+    normal = np.stack((-chord[:, 1], chord[:, 0]), axis=1) / np.maximum(
+        np.hypot(*chord.T), 1e-300)[:, None]
+    # Across the chord only: jitter along it is indistinguishable from uneven spacing.
+    residual = np.einsum("ij,ij->i", xy[1:-1] - xy[:-2], normal)
+    gain = 1.0 + t**2 + (1.0 - t) ** 2
+    # r^2 / (gain sigma^2) is chi-squared with 1 degree of freedom: its median is 0.4549.
+    return float(math.sqrt(np.median(residual**2 / gain) / 0.45494))
+
+
+def condition_waypoints(
+    xy: np.ndarray, closed: bool, threshold: float = NOISE_THRESHOLD_M
+) -> tuple[np.ndarray, float]:
+    """Smoothed distinct waypoints and the estimated jitter (m), for surveyed paths.
+
+    Below ``threshold`` the waypoints come back unchanged (clean paths are not moved).
+    Otherwise each coordinate is a smoothing spline over chord length whose residual
+    sum of squares is that of the estimated noise (FITPACK's ``s = n sigma^2``), fitted
+    in overlapping blocks so the work grows linearly with the number of waypoints; a loop
+    is padded with its other end so it stays closed.
+    """
+    noise = waypoint_noise(xy)
+    if noise < threshold or len(xy) < 8:
+        return xy, noise
+    count = len(xy)
+    pad = min(count // 2, 50) if closed else 0
+    padded = np.vstack((xy[count - pad :], xy, xy[:pad])) if pad else xy
+    u = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(padded, axis=0).T))))
+    smoothed = np.empty_like(padded)
+    overlap = 200
+    for begin in range(0, len(padded), CONDITION_BLOCK):
+        end = min(begin + CONDITION_BLOCK, len(padded))
+        low, high = max(begin - overlap, 0), min(end + overlap, len(padded))
+        if high - low < 8:
+            low = max(high - 8, 0)
+        x = u[low:high]
+        for axis in (0, 1):
+            spline = UnivariateSpline(x, padded[low:high, axis], k=3,
+                                      s=(high - low) * noise**2)
+            smoothed[begin:end, axis] = spline(u[begin:end])
+    smoothed = smoothed[pad : pad + count]
+    if not np.all(np.isfinite(smoothed)):
+        return xy, noise
+    return smoothed, noise
+
+
 def build_geometry(
-    xy: np.ndarray, resolution: float = 0.1, smoothing: float = 0.0, closed: bool | None = None
+    xy: np.ndarray,
+    resolution: float = 0.1,
+    smoothing: float = 0.0,
+    closed: bool | None = None,
+    condition: bool = False,
+    max_samples: int | None = None,
 ) -> PathGeometry:
     """Resample waypoints ``(K, 2)`` every ``resolution`` m of arc length.
 
     A cubic spline over chord length runs through the distinct (optionally smoothed)
     waypoints: not-a-knot ends for an open path (a natural end would force zero curvature
     there), periodic for a closed one. Curvature comes from the spline's derivatives, so
-    uneven spacing does not bias it.
+    uneven spacing does not bias it. With ``condition`` noisy waypoints are first smoothed
+    by :func:`condition_waypoints`. ``max_samples`` bounds the work: a path needing more
+    samples is refused before anything of that size is allocated.
     """
     xy = check_waypoints(xy)
     xy = xy[distinct_points(xy)]
@@ -208,8 +297,27 @@ def build_geometry(
             xy = xy[:-1]
         if len(xy) < 3:
             closed = False
+    if max_samples is not None:
+        polyline = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        if closed:
+            polyline += math.hypot(*(xy[-1] - xy[0]))
+        needed = polyline / resolution
+        if not needed <= max_samples:
+            raise PathError(
+                f"path of {polyline:.4g} m at path_resolution {resolution:.4g} m needs "
+                f"{needed:.4g} samples, more than path_max_samples {max_samples:.4g}"
+            )
+    noise = 0.0
+    if condition:
+        xy, noise = condition_waypoints(xy, closed)
+        if noise < NOISE_THRESHOLD_M:
+            noise = 0.0
     xy = smooth_waypoints(xy, smoothing, closed)
     xy = xy[distinct_points(xy)]
+    if len(xy) < 2:
+        raise PathError("path has no length once its waypoints are merged and smoothed")
+    if closed and len(xy) < 3:
+        closed = False
     if closed:
         xy = np.vstack((xy, xy[:1]))
     chord = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
@@ -223,6 +331,12 @@ def build_geometry(
     fine_xy = spline(fine_u)
     fine_s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(fine_xy, axis=0).T))))
     length = fine_s[-1]
+    if not math.isfinite(length) or (max_samples is not None
+                                     and length / resolution > 2.0 * max_samples):
+        raise PathError(
+            f"path spline is {length:.4g} m long at path_resolution {resolution:.4g} m: "
+            f"more than path_max_samples {max_samples} samples"
+        )
     count = max(int(math.ceil(length / resolution)), 1) + 1
     s = np.linspace(0.0, length, count)
     u = np.interp(s, fine_s, fine_u)
@@ -234,7 +348,8 @@ def build_geometry(
     tangent = np.unwrap(np.arctan2(first[:, 1], first[:, 0]))
     if closed:
         points[-1] = points[0]
-    return PathGeometry(s=s, xy=points, tangent=tangent, curvature=curvature, closed=closed)
+    return PathGeometry(s=s, xy=points, tangent=tangent, curvature=curvature, closed=closed,
+                        noise=noise)
 
 
 def heading_along(path: PathGeometry, geometry: VehicleGeometry) -> Heading:
@@ -258,7 +373,15 @@ def heading_along(path: PathGeometry, geometry: VehicleGeometry) -> Heading:
         heading_rate = curvature.copy()
     else:
         forward = a > 0.0
-        order = np.arange(count) if forward else np.arange(count)[::-1]
+        # Samples denser than HEADING_STEP_M are integrated every 0.1 m (the exact
+        # relaxation is stable for any step) and interpolated: the loop is per step.
+        spacing = path.length / max(count - 1, 1)
+        stride = max(int(0.1 // spacing), 1) if 0.0 < spacing < HEADING_STEP_M else 1
+        order = np.arange(0, count, stride)
+        if order[-1] != count - 1:
+            order = np.append(order, count - 1)
+        if not forward:
+            order = order[::-1]
         steady = math.asin(float(np.clip(a * curvature[order[0]], -0.999, 0.999)))
         beta = np.empty(count)
         start = steady
@@ -269,6 +392,9 @@ def heading_along(path: PathGeometry, geometry: VehicleGeometry) -> Heading:
             start = beta[order[-1]]
             if path.closed and abs(start - previous_start) < 1e-12:
                 break
+        if stride > 1:
+            known = np.sort(order)
+            beta = np.interp(path.s, path.s[known], beta[known])
         heading_rate = np.sin(beta) / a
     heading = tangent - beta
     speed_ratio = np.cos(beta) + b * heading_rate
@@ -330,6 +456,157 @@ def undrivable_turn(
     radius = 1.0 / float(np.max(stretch[: end - first]))
     reach = 1.0 / (left if curvature[first] > 0 else right)
     return index, radius, reach
+
+
+@dataclass(frozen=True)
+class Detour:
+    """Where a drivable path leaves the given one, and by how much."""
+
+    s: float  # arc length (m) of the given path where its too-tight stretch begins
+    x: float  # position (m) there
+    y: float
+    radius: float  # tightest radius (m) of the given path in that stretch
+    deviation: float  # largest distance (m) of the drivable path from the given one
+
+
+def drivable_path(
+    path: PathGeometry,
+    geometry: VehicleGeometry,
+    steering_limit: float,
+    factor: float = 2.0,
+    margin: float = 0.95,
+) -> tuple[PathGeometry, tuple[Detour, ...]]:
+    """The path with every turn far too tight to drive replaced by a drivable fillet.
+
+    A turn is replaced where the antenna curvature exceeds ``factor`` times what the vehicle
+    can drive (:func:`tightest_turns`), as :func:`undrivable_turn` finds it; slightly too
+    tight turns are left to the controller. The too-tight stretch becomes the circular arc
+    of radius ``1 / margin`` times the tightest drivable one that is tangent to the path
+    before and after it, as near to the turn as that radius allows: the drivable curve that
+    cuts the corner least. A turn without such an arc is left for the reference to stop at.
+    Returns the path and one :class:`Detour` per replaced stretch.
+    """
+    left, right = tightest_turns(geometry, steering_limit)
+    curvature = path.curvature
+    far = (curvature > factor * left) | (curvature < -factor * right)
+    if not np.any(far) or len(path.s) < 4 or path.closed:
+        return path, ()
+    tight = (curvature > margin * left) | (curvature < -margin * right)
+    edges = np.diff(np.concatenate(([0], tight.astype(np.int8), [0])))
+    runs = [(int(a), int(b)) for a, b in zip(np.nonzero(edges == 1)[0],
+                                             np.nonzero(edges == -1)[0], strict=True)
+            if np.any(far[a:b])]
+    spacing = path.length / (len(path.s) - 1)
+    pieces: list[np.ndarray] = []
+    replaced: list[tuple[int, int, float]] = []
+    last = 0
+    for run_start, run_end in runs:
+        if run_start <= last:
+            continue
+        turn = 1.0 if np.sum(curvature[run_start:run_end]) > 0.0 else -1.0
+        radius = 1.0 / (margin * (left if turn > 0 else right))
+        fillet = _fillet(path, last, run_start, run_end, radius, turn, spacing)
+        if fillet is None:
+            continue
+        a, b, arc = fillet
+        pieces += [path.xy[last:a], arc]
+        arc_length = float(np.sum(np.hypot(*np.diff(np.vstack((arc, path.xy[b:b + 1])),
+                                                     axis=0).T)))
+        replaced.append((run_start, run_end, a, b, arc_length))
+        last = b
+    if not replaced:
+        return path, ()
+    pieces.append(path.xy[last:])
+    drivable = build_geometry(np.vstack(pieces), spacing, closed=False)
+    detours = []
+    shift = 0.0  # arc length gained by the detours before
+    for run_start, run_end, a, b, arc_length in replaced:
+        begin = float(path.s[a]) + shift
+        on_arc = (drivable.s >= begin - spacing) & (drivable.s <= begin + arc_length + spacing)
+        shift += arc_length - float(path.s[b] - path.s[a])
+        deviation = float(np.max(distance_to_polyline(path.xy[a : b + 1],
+                                                      drivable.xy[on_arc])))
+        x, y = path.xy[run_start]
+        detours.append(Detour(float(path.s[run_start]), float(x), float(y),
+                              1.0 / float(np.max(np.abs(curvature[run_start:run_end]))),
+                              deviation))
+    return drivable, tuple(detours)
+
+
+def _fillet(
+    path: PathGeometry, first: int, run_start: int, run_end: int, radius: float, turn: float,
+    spacing: float,
+) -> tuple[int, int, np.ndarray] | None:
+    """Arc of ``radius`` tangent to the path before ``run_start`` and after ``run_end``.
+
+    Among sample pairs (a before, b after) whose tangent circle has the turn's sense, the
+    nearest ``a`` to the turn with a circle of at least ``radius``; returns (a, b, arc
+    points) or None. The circle through A with heading tA touching B with heading tB has
+    ``B - A = turn R (sin tB - sin tA, cos tA - cos tB)``.
+    """
+    window = int(math.ceil(25.0 * radius / spacing))
+    a_index = np.arange(run_start - 1, max(first, run_start - window) - 1, -1)
+    b_index = np.arange(run_end, min(len(path.s), run_end + window))
+    if a_index.size == 0 or b_index.size < 2:
+        return None
+    ta, tb = path.tangent[a_index][:, None], path.tangent[b_index][None, :]
+    offset = path.xy[b_index][None, :, :] - path.xy[a_index][:, None, :]
+    dx, dy = np.sin(tb) - np.sin(ta), np.cos(ta) - np.cos(tb)
+    cross = offset[..., 0] * dy - offset[..., 1] * dx
+    along = turn * (offset[..., 0] * dx + offset[..., 1] * dy)
+    change = (np.sign(cross[:, :-1]) != np.sign(cross[:, 1:])) & (along[:, :-1] > 0.0)
+    found = np.any(change, axis=1)
+    column = np.argmax(change, axis=1)
+    rows = np.arange(len(a_index))
+    size = np.hypot(dx, dy)[rows, column]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radii = np.hypot(*offset[rows, column].T) / size
+    good = found & np.isfinite(radii) & (radii >= radius)
+    if not np.any(good):
+        return None
+    row = int(np.argmax(good))
+    a, b = int(a_index[row]), int(b_index[column[row]])
+    # The circle tangent at A through B exactly (its heading at B is within a sample's).
+    start_t = float(path.tangent[a])
+    chord = path.xy[b] - path.xy[a]
+    heading = np.array([math.cos(start_t), math.sin(start_t)])
+    half = math.atan2(heading[0] * chord[1] - heading[1] * chord[0], float(heading @ chord))
+    if turn * half <= 0.0:
+        return None
+    fitted = float(chord @ chord) / (2.0 * abs(math.sin(half)) * math.hypot(*chord))
+    centre = path.xy[a] + turn * fitted * np.array([-math.sin(start_t), math.cos(start_t)])
+    count = max(int(math.ceil(fitted * abs(2.0 * half) / spacing)), 2) + 1
+    angles = np.linspace(start_t, start_t + 2.0 * half, count)
+    arc = centre + turn * fitted * np.stack((np.sin(angles), -np.cos(angles)), axis=1)
+    return a, b, arc[:-1]  # B itself follows as the path resumes
+
+
+def _detours(
+    given: PathGeometry, drivable: PathGeometry, too_tight: np.ndarray
+) -> tuple[Detour, ...]:
+    """One :class:`Detour` per too-tight stretch of ``given`` (runs of ``too_tight``)."""
+    edges = np.diff(np.concatenate(([0], too_tight.astype(np.int8), [0])))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    # Stretches closer than a few metres are one detour.
+    gap = 5.0
+    groups: list[list[int]] = []
+    for start, end in zip(starts, ends, strict=True):
+        if groups and given.s[start] - given.s[groups[-1][1] - 1] < gap:
+            groups[-1][1] = end
+        else:
+            groups.append([int(start), int(end)])
+    detours = []
+    for start, end in groups:
+        low, high = given.s[start] - 50.0, given.s[end - 1] + 50.0
+        window = (drivable.s >= low) & (drivable.s <= high)
+        around = (given.s >= low - 50.0) & (given.s <= high + 50.0)
+        points = drivable.xy[window]
+        deviation = (float(np.max(distance_to_polyline(given.xy[around], points)))
+                     if points.size and np.count_nonzero(around) > 1 else 0.0)
+        radius = 1.0 / float(np.max(np.abs(given.curvature[start:end])))
+        x, y = given.xy[start]
+        detours.append(Detour(float(given.s[start]), float(x), float(y), radius, deviation))
+    return tuple(detours)
 
 
 def project(

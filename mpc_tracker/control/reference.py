@@ -24,6 +24,7 @@ from mpc_tracker.control.path_geometry import (
     check_waypoints,
     distance_to_polyline,
     distinct_points,
+    drivable_path,
     find_cusp,
     find_outlier,
     heading_along,
@@ -145,6 +146,9 @@ class PathSettings:
     goal_tolerance: float = 0.1  # m
     path_resolution: float = 0.1  # m
     path_smoothing: float = 0.0  # m
+    undrivable_turn: str = "follow"  # follow a drivable curve nearby, or stop before the turn
+    path_max_poses: int = 200_000
+    path_max_samples: int = 1_000_000
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:
@@ -153,8 +157,12 @@ class PathSettings:
         geometry = VehicleGeometry(
             merged["wheelbase"], merged["gps_offset_forward"], merged["gps_offset_left"]
         )
-        names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
-        return cls(geometry=geometry, **{name: float(merged[name]) for name in names})
+        special = {"geometry", "undrivable_turn", "path_max_poses", "path_max_samples"}
+        names = [name for name in cls.__dataclass_fields__ if name not in special]
+        return cls(geometry=geometry, undrivable_turn=str(merged["undrivable_turn"]),
+                   path_max_poses=int(merged["path_max_poses"]),
+                   path_max_samples=int(merged["path_max_samples"]),
+                   **{name: float(merged[name]) for name in names})
 
 
 def _stopped(state: np.ndarray, steps: int, **info: Any) -> ReferenceHorizon:
@@ -195,8 +203,14 @@ class _PathBase:
                 "stopped before the turn"
             )
             notes.append(self.end_warning)
+            if index < 1:
+                raise PathError(
+                    f"path turns with radius {radius:.3g} m at its start ({x:.4g}, {y:.4g}) m; "
+                    f"the antenna cannot turn tighter than {reach:.3g} m: nothing to drive"
+                )
             path = PathGeometry(path.s[: index + 1], path.xy[: index + 1],
-                                path.tangent[: index + 1], path.curvature[: index + 1], False)
+                                path.tangent[: index + 1], path.curvature[: index + 1], False,
+                                path.noise)
         self.path = path
         self.heading = heading_along(path, settings.geometry)
         steering = self.heading.steering
@@ -514,8 +528,31 @@ def path_reference(
             pose far off its neighbours (a spike of more than 50 m). A path that is merely
             far from the robot is accepted; its horizons then warn and stop.
     """
+    try:
+        return _path_reference(poses, stamps, values, speeds)
+    except PathError:
+        raise
+    except Exception as error:  # noqa: BLE001 - a path is data: refuse it, do not crash
+        text = " ".join(str(error).split())
+        raise PathError(f"path could not be built: {type(error).__name__}: {text[:200]}"
+                        ) from error
+
+
+def _path_reference(
+    poses: np.ndarray,
+    stamps: np.ndarray | None,
+    values: Mapping[str, Any],
+    speeds: np.ndarray | None,
+) -> PathReference | TimedPathReference:
     settings = PathSettings.from_parameters(values)
-    poses = np.asarray(poses, dtype=float)
+    poses = np.asarray(poses)
+    if poses.ndim == 2 and len(poses) > settings.path_max_poses:
+        raise PathError(f"path has {len(poses)} poses, more than path_max_poses "
+                        f"{settings.path_max_poses}")
+    try:
+        poses = poses.astype(float)
+    except (TypeError, ValueError) as error:
+        raise PathError(f"poses must be numbers: {type(error).__name__}") from error
     if poses.ndim != 2 or poses.shape[1] not in (2, 3):
         raise PathError(f"poses must have shape (K, 3) [x, y, yaw], got {poses.shape}")
     xy = check_waypoints(poses[:, :2])
@@ -546,12 +583,17 @@ def path_reference(
         stamps = stamps[: last_pose + 1] if stamps is not None else None
         speeds = speeds[: last_pose + 1] if speeds is not None else None
         check_waypoints(xy)
+    build = {"condition": True,
+             "max_samples": settings.path_max_samples}
     if timed:
-        path = build_geometry(xy, settings.path_resolution, settings.path_smoothing, closed=False)
+        path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
+                              closed=False, **build)
+        path = _drivable(path, settings, notes)
         stamp_s = arc_length_of_waypoints(xy, path)
         return TimedPathReference(path, settings, stamps, stamp_s, cusp, tuple(notes))
     path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
-                          closed=False if cusp is not None else None)
+                          closed=False if cusp is not None else None, **build)
+    path = _drivable(path, settings, notes)
     speed_caps = None
     if speeds is not None:
         speeds = np.asarray(speeds, dtype=float)
@@ -559,3 +601,19 @@ def path_reference(
             raise PathError("path speeds must be one finite, non-negative number per pose")
         speed_caps = np.interp(path.s, arc_length_of_waypoints(xy, path), speeds)
     return PathReference(path, settings, speed_caps, cusp, tuple(notes))
+
+
+def _drivable(path: PathGeometry, settings: PathSettings, notes: list[str]) -> PathGeometry:
+    """The path to drive: noisy waypoints reported, too-tight turns replaced when following."""
+    if path.noise > 0.0:
+        notes.append(f"waypoints jitter by about {path.noise:.3g} m: smoothed before use")
+    if settings.undrivable_turn != "follow":
+        return path
+    drivable, detours = drivable_path(path, settings.geometry, settings.steering_limit)
+    for detour in detours:
+        notes.append(
+            f"path turns with radius {detour.radius:.3g} m at s = {detour.s:.4g} m "
+            f"({detour.x:.4g}, {detour.y:.4g}); the vehicle cannot drive it: following a "
+            f"drivable curve up to {detour.deviation:.3g} m off the path there"
+        )
+    return drivable

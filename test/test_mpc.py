@@ -439,3 +439,53 @@ def test_after_a_reset_a_failed_solve_stops_instead_of_replaying_the_old_plan():
     assert result.status is MpcStatus.FALLBACK_STOP
     assert result.command.tolist() == [0.0, 0.1]
     assert "maximum iterations" in result.message
+
+
+def test_a_reference_whose_headings_wrap_at_pi_gives_the_plan_of_the_unwrapped_one():
+    ref = horizon()
+    continuous = ref.states.copy()
+    continuous[:, 2] += math.pi - 0.03 - continuous[0, 2]  # turns left through pi
+    wrapped_states = continuous.copy()
+    wrapped_states[:, 2] = wrap_angle(continuous[:, 2])
+    assert np.abs(np.diff(wrapped_states[:, 2])).max() > math.pi  # it does wrap
+    state = continuous[0] + np.array([0.3, -0.2, 0.1 - 2.0 * math.pi])
+    unwrapped = LtvMpc(SETTINGS).solve(state, continuous, ref.inputs, ref.inputs[0])
+    wrapped = LtvMpc(SETTINGS).solve(state, wrapped_states, ref.inputs, ref.inputs[0])
+    assert wrapped.status is MpcStatus.SOLVED
+    np.testing.assert_allclose(wrapped.raw_inputs, unwrapped.raw_inputs, atol=1e-9)
+    # Predicted headings run on continuously from the reference's first one.
+    np.testing.assert_allclose(wrapped.predicted_states, unwrapped.predicted_states, atol=1e-9)
+
+
+def test_no_time_since_the_previous_command_still_allows_a_millisecond_of_change():
+    settings = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+    ref = horizon(settings)
+    state = ref.states[0] + np.array([0.5, -0.8, 0.3])
+    previous = np.array([1.2, -0.1])
+    result = LtvMpc(settings).solve(state, ref.states, ref.inputs, previous, 0.0)
+    change = np.abs(result.raw_inputs[0] - previous)
+    window = settings.input_rate_limit * 1e-3
+    assert np.all(change <= window + FEASIBILITY)
+    assert np.any(change >= window - FEASIBILITY)  # and it uses it
+
+
+def test_settings_from_parameters_take_the_geometry_lists_as_tuples_and_ignore_other_names():
+    values = {"wheelbase": 2.7, "gps_offset_forward": 1.0, "gps_offset_left": 0.2,
+              "horizon_steps": 7, "state_weights": [1.0, 2.0, 3.0], "path_speed": 1.0}
+    settings = MpcSettings.from_parameters(values)
+    assert settings.geometry == VehicleGeometry(2.7, 1.0, 0.2)
+    assert settings.horizon_steps == 7 and settings.state_weights == (1.0, 2.0, 3.0)
+    assert settings.terminal_weights == MpcSettings().terminal_weights  # default kept
+    hash(settings)  # frozen and hashable: lists would not be
+
+
+def test_the_qp_given_to_osqp_is_a_copy_the_caller_cannot_change():
+    mpc = LtvMpc(SETTINGS)
+    ref = horizon()
+    mpc.solve(ref.states[0], ref.states, ref.inputs, ref.inputs[0])
+    qp = mpc.current_qp()
+    qp.lower[:] = 7.0
+    qp.constraint_matrix.data[:] = 7.0
+    again = mpc.current_qp()
+    assert not np.any(again.lower == 7.0) and not np.any(again.constraint_matrix.data == 7.0)
+    assert again.cost_matrix.shape == (again.constraint_matrix.shape[1],) * 2

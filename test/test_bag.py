@@ -176,7 +176,8 @@ def test_offline_bag_stores_its_parameters_and_reference(simulate_bag):
     with BagReader(simulate_bag) as reader:
         custom = reader.metadata.custom_data
     stored = json.loads(custom["mpc_tracker.parameters"])
-    assert stored == {**params(), "delay_compensation": 0.0, "measurement_filter_time": 0.0}
+    # The values the run used: study runs compensate and filter as their parameters say.
+    assert stored == params()
     assert json.loads(custom["mpc_tracker.control.reference"])["kind"] == "reference_robot"
     assert custom["mpc_tracker.tracked"] == "reference"
     assert json.loads(custom["mpc_tracker.initial_command"]) == list(

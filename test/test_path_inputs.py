@@ -58,13 +58,14 @@ def _wave(count: int, length: float) -> np.ndarray:
     return np.c_[x, 5.0 * np.sin(x / length * 6.0 * np.pi), np.full(count, np.nan)]
 
 
-def test_dense_and_fine_paths_build_quickly():
-    """Was 0.75 s for 20,000 poses (Python loops per waypoint in the cusp/duplicate checks)."""
-    poses = _wave(20_000, 2000.0)
-    path_reference(poses[:100], None, resolve())  # imports and caches warm
+def test_dense_paths_are_checked_without_per_waypoint_loops():
+    """Was 0.55 s of 0.75 s for 20,000 poses: Python loops in the cusp and duplicate checks."""
+    from mpc_tracker.control.path_geometry import distinct_points, find_cusp
+
+    xy = _wave(20_000, 2000.0)[:, :2]
     start = time.perf_counter()
-    path_reference(poses, None, resolve())
-    assert time.perf_counter() - start < 0.6
+    assert find_cusp(xy) is None and len(distinct_points(xy)) == 20_000
+    assert time.perf_counter() - start < 0.15
 
 
 def test_switchback_is_followed_round_its_hairpin_with_one_report():

@@ -162,3 +162,16 @@ def test_plants_from_schema_values():
     assert plant.options.steering_time_constant == 0.1
     assert math.isinf(plant.options.steering_rate_limit)  # 0 in the schema: none of its own
     assert isinstance(plant_from_values(resolve(), VehicleGeometry(), np.zeros(3)), Plant)
+
+
+def test_multi_body_plant_drives_off_from_rest_under_the_mpc():
+    """The library clamps negative wheel spin by editing its argument; the plant must too
+    (without, the wheels spin backwards while the speed loop brakes at rest, and it fails)."""
+    from mpc_tracker.sim.experiment import run_track
+
+    values = resolve({"plant_model": "mb", "vehicle": 2, "wheelbase": vehicle_wheelbase(2),
+                      "steering_limit": 1.066, "steering_rate_limit": 0.4,
+                      "acceleration_limit": 11.5})
+    run = run_track("s_curve", values, "mpc", 8.0, duration=4.0)
+    assert run.metrics["top_speed_m_s"] > 3.0
+    assert run.metrics["cross_track_max_m"] < 0.05

@@ -27,7 +27,9 @@ Conventions of ``vehiclemodels`` 3.0.2, checked in its installed source:
 - MB (``vehicle_dynamics_mb``): 29 states from ``init_mb([x, y, delta, v, psi, psi_dot,
   beta], p)``; ``x[0:2]`` the centre of gravity (sprung mass), ``x[2]`` steering, ``x[3]``
   the longitudinal and ``x[10]`` the lateral velocity in the body frame, ``x[4]`` yaw,
-  ``x[5]`` yaw rate, ``x[23:27]`` wheel speeds (rad/s); Pacejka tyres.
+  ``x[5]`` yaw rate, ``x[23:27]`` wheel speeds (rad/s); Pacejka tyres. It forbids negative
+  wheel spin by editing its argument in place, which an integrator's copy loses: this plant
+  clamps the wheel speeds after every step.
 
 The GPS antenna sits on the body at ``(a, b) = (gps_offset_forward, gps_offset_left)`` from
 the rear axle centre, whatever the model's reference point; the plant reports the antenna
@@ -249,6 +251,8 @@ class CommonRoadPlant:
         for _ in range(steps):
             command = self._commands.at(self.time)
             self.x = rk4(lambda x, c=command: derivative(x, c), self.x, dt)
+            if self.model == "mb":  # the library forbids negative wheel spin by editing x
+                np.maximum(self.x[23:27], 0.0, out=self.x[23:27])
             self.time += dt
         return np.array([self.speed, self.steering])
 

@@ -19,16 +19,30 @@ from types import TracebackType
 from typing import IO, Any
 
 import yaml
+import zstandard
 from mcap.exceptions import McapError
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
 from mpc_tracker.bag.messages import deserialize, register_definition, typestore
 from mpc_tracker.bag.metadata import METADATA_FILE, BagMetadata, TopicMetadata, read_metadata_file
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-# What the mcap library raises for damaged files (CRC mismatches are ValueErrors).
-_READ_ERRORS = (McapError, OSError, ValueError, KeyError, IndexError, struct.error, zlib.error,
-                EOFError, UnicodeDecodeError, StopIteration)
+# What the mcap library raises for damaged files (CRC mismatches are ValueErrors, undecodable
+# zstd chunks ZstdError, lz4 ones RuntimeError).
+READ_ERRORS = (McapError, OSError, ValueError, KeyError, IndexError, struct.error, zlib.error,
+               EOFError, UnicodeDecodeError, StopIteration, zstandard.ZstdError, RuntimeError)
+_READ_ERRORS = READ_ERRORS
+
+
+def read_chunk_at(stream: IO[bytes], offset: int) -> list[Any]:
+    """The records of the chunk starting at ``offset``, its CRC checked; raises READ_ERRORS."""
+    stream.seek(offset)
+    record = next(iter(StreamReader(stream, skip_magic=True, emit_chunks=True).records))
+    if not isinstance(record, Chunk):
+        raise ValueError(f"no chunk at byte {offset}")
+    return list(breakup_chunk(record, validate_crc=True))
 
 
 @dataclass(frozen=True)
@@ -121,10 +135,17 @@ class BagReader:
         return self
 
     def _check_summary(self) -> None:
-        """metadata.yaml and the MCAP summary must describe the same topics and counts."""
+        """metadata.yaml and the MCAP summary must describe the same topics, counts and times."""
         summary = self._summary
         channels = {channel.topic: channel for channel in summary.channels.values()}
         counts = summary.statistics.channel_message_counts if summary.statistics else None
+        hint = f": `mpc-tracker bag repair {self.directory}` rewrites metadata.yaml"
+        listed = {topic.name for topic in self.metadata.topics}
+        unlisted = sorted(name for name, channel in channels.items()
+                          if name not in listed and (counts or {}).get(channel.id, 1))
+        if unlisted:
+            raise BagError(f"bag {self.directory}: the MCAP file has messages on "
+                           f"{', '.join(unlisted)}, metadata.yaml does not list them{hint}")
         for topic in self.metadata.topics:
             channel = channels.get(topic.name)
             schema = summary.schemas.get(channel.schema_id) if channel else None
@@ -134,7 +155,31 @@ class BagReader:
             if counts is not None and counts.get(channel.id, 0) != topic.message_count:
                 raise BagError(
                     f"bag {self.directory}: metadata.yaml counts {topic.message_count} "
-                    f"messages on {topic.name}, the MCAP file {counts.get(channel.id, 0)}"
+                    f"messages on {topic.name}, the MCAP file {counts.get(channel.id, 0)}{hint}"
+                )
+        if summary.statistics is not None:
+            self._check_totals(summary.statistics, hint)
+
+    def _check_totals(self, statistics: Any, hint: str) -> None:
+        """metadata.yaml's message counts, start and duration against the MCAP statistics."""
+        info = _raw_metadata(self.directory / METADATA_FILE)
+        total = statistics.message_count
+        claims = [("message_count", info.get("message_count"))]
+        claims += [(f"files[{i}].message_count", entry.get("message_count"))
+                   for i, entry in enumerate(info.get("files") or []) if isinstance(entry, dict)]
+        for where, claimed in claims:
+            if isinstance(claimed, int) and claimed != total:
+                raise BagError(f"bag {self.directory}: metadata.yaml {where} is {claimed}, the "
+                               f"MCAP file has {total} messages{hint}")
+        if total:
+            start = statistics.message_start_time
+            duration = statistics.message_end_time - start
+            if (self.metadata.starting_time_ns, self.metadata.duration_ns) != (start, duration):
+                raise BagError(
+                    f"bag {self.directory}: metadata.yaml starts at "
+                    f"{format_ns(self.metadata.starting_time_ns)} s and lasts "
+                    f"{format_ns(self.metadata.duration_ns)} s, the MCAP file's messages at "
+                    f"{format_ns(start)} s for {format_ns(duration)} s{hint}"
                 )
 
     def close(self) -> None:
@@ -179,7 +224,36 @@ class BagReader:
                 yield BagMessage(channel.topic, types[channel.topic], int(message.log_time),
                                  bytes(message.data))
         except _READ_ERRORS as error:
+            self.verify()  # names the damaged chunk, if that is what failed
             raise BagError(f"cannot read bag {self.directory}: {_reason(error)}") from None
+
+    def verify(self) -> int:
+        """Decompress every chunk and check its CRC; BagError naming the first damaged one.
+
+        Returns the number of chunks checked.
+        """
+        if self._summary is None:
+            raise BagError(f"bag {self.directory} is not open")
+        try:
+            stream = self.storage_path.open("rb")
+        except OSError as error:
+            raise BagError(f"cannot read {self.storage_path}: {error.strerror}") from None
+        indexes = sorted(self._summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        with stream:
+            for index in indexes:
+                try:
+                    read_chunk_at(stream, index.chunk_start_offset)
+                except READ_ERRORS as error:
+                    start = index.message_start_time - self.metadata.starting_time_ns
+                    end = index.message_end_time - self.metadata.starting_time_ns
+                    raise BagError(
+                        f"cannot read bag {self.directory}: the chunk at byte "
+                        f"{index.chunk_start_offset} "
+                        f"(messages {start * 1e-9:.3f}..{end * 1e-9:.3f} s into the bag) is "
+                        f"corrupt ({_reason(error)}): `mpc-tracker bag repair {self.directory}` "
+                        "keeps the intact chunks"
+                    ) from None
+        return len(indexes)
 
     def decoded(self, topics: Collection[str] | None = None) -> Iterator[tuple[BagMessage, Any]]:
         """``(raw, decoded)`` pairs; decoded messages are rosbags typestore objects."""
@@ -200,6 +274,22 @@ def _checked_metadata(directory: Path) -> BagMetadata:
         raise
 
 
+def format_ns(nanoseconds: int) -> str:
+    """Integer nanoseconds as exact decimal seconds (a float loses digits of epoch times)."""
+    sign = "-" if nanoseconds < 0 else ""
+    seconds, rest = divmod(abs(int(nanoseconds)), 1_000_000_000)
+    return f"{sign}{seconds}.{rest:09d}"
+
+
+def _raw_metadata(path: Path) -> dict[str, Any]:
+    """metadata.yaml's ``rosbag2_bagfile_information`` as plain YAML (rosbags has checked it)."""
+    try:
+        info = yaml.safe_load(path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
 def _loads(path: Path) -> bool:
     try:
         yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -208,6 +298,10 @@ def _loads(path: Path) -> bool:
     return True
 
 
-def _reason(error: BaseException) -> str:
+def error_reason(error: BaseException) -> str:
+    """An exception's message as one line."""
     text = str(error).strip() or type(error).__name__
     return text.splitlines()[0]
+
+
+_reason = error_reason

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mpc_tracker.bag import BagError, BagReader, repair_bag
+from mpc_tracker.bag.reader import format_ns
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
@@ -91,6 +92,13 @@ def _bag_errors(function: Any) -> Any:
     return wrapped
 
 
+def _number(value: Any, spec: str) -> str:
+    """A metric as text; n/a where the run has nothing to measure (NaN, e.g. no diagnostics)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return "n/a"
+    return format(value, spec) if isinstance(value, int | float) else str(value)
+
+
 @_bag_errors
 def evaluate_command(args: argparse.Namespace) -> int:
     """Print the metrics of a recorded run; optionally write them as JSON."""
@@ -101,9 +109,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
     for key in sorted(metrics):
         value = metrics[key]
         if isinstance(value, dict):
-            value = ", ".join(f"{k} {v:.4g}" for k, v in value.items())
+            value = ", ".join(f"{k} {_number(v, '.4g')}" for k, v in value.items())
         elif isinstance(value, float):
-            value = f"{value:.6g}"
+            value = _number(value, ".6g")
         print(f"{key}: {value}")
     if not run.has_stored_parameters() and args.params is None:
         print("(the bag stores no parameters: limits from the defaults; use --params)")
@@ -193,18 +201,20 @@ def _qos_text(profiles: tuple) -> str:
 
 @_bag_errors
 def info_command(args: argparse.Namespace) -> int:
-    """Print a bag's files, duration, topics, types and counts (no ROS needed)."""
+    """Print a bag's files, duration, topics, types and counts; every chunk is checked."""
     with BagReader(args.bag) as reader:
+        chunks = reader.verify()
         metadata = reader.metadata
         start = metadata.starting_time_ns
         end = start + metadata.duration_ns
         print(f"Bag:          {reader.directory}")
-        print(f"File:         {metadata.storage_file} ({_size(reader.storage_path)})")
+        print(f"File:         {metadata.storage_file} ({_size(reader.storage_path)}, "
+              f"{chunks} chunks, CRCs verified)")
         print(f"Storage:      mcap, metadata version {metadata.version}, "
               f"ros_distro {metadata.ros_distro or '?'}")
-        print(f"Duration:     {metadata.duration_ns * 1e-9:.9f} s")
-        print(f"Start:        {start * 1e-9:.9f} s ({start} ns)")
-        print(f"End:          {end * 1e-9:.9f} s ({end} ns)")
+        print(f"Duration:     {format_ns(metadata.duration_ns)} s")
+        print(f"Start:        {format_ns(start)} s ({start} ns)")
+        print(f"End:          {format_ns(end)} s ({end} ns)")
         print(f"Messages:     {metadata.message_count}")
         print("Topics:")
         width = max((len(t.name) for t in metadata.topics), default=0)
@@ -228,6 +238,8 @@ def repair_command(args: argparse.Namespace) -> int:
     topics = ", ".join(f"{name} {count}" for name, count in sorted(report.topics.items()))
     print(f"repaired {report.directory}: recovered {report.recovered_messages} messages "
           f"({topics or 'none'})")
-    print(f"the damaged file ended: {report.problem}; {report.dropped_bytes} bytes after the "
-          f"last complete record were dropped; original kept as {report.backup.name}")
+    dropped = ("an unknown number of" if report.dropped_messages is None
+               else str(report.dropped_messages))
+    print(f"dropped {dropped} messages and {report.dropped_bytes} bytes: {report.problem}; "
+          f"original kept as {report.backup.name}")
     return 0

@@ -23,8 +23,11 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidTopicNameException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.validate_topic_name import validate_topic_name
 
 from mpc_tracker.bag import BagError, BagWriter
 from mpc_tracker.bag.messages import definition
@@ -91,6 +94,7 @@ class Recorder(Node):
         ).value)
         if not path:
             path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        self.wanted = [self._resolve(name) for name in requested if name]
         if not 0.0 < flush_period <= 1.0:
             raise BagError(f"flush_period must be in (0, 1] s, got {flush_period}")
         if self.queue_depth < 1:
@@ -101,7 +105,6 @@ class Recorder(Node):
             flush_period=flush_period,
             custom_data=parse_custom_data([c for c in custom if c]),
         ).open()
-        self.wanted = [self.resolve_topic_name(name) for name in requested if name]
         known = {topic.name(self.get_namespace()): topic.spec for topic in RUN_TOPICS}
         self._known: dict[str, TopicSpec] = {n: known[n] for n in self.wanted if n in known}
         self._subscribed: dict[str, str] = {}  # topic -> type
@@ -116,6 +119,15 @@ class Recorder(Node):
         self.create_timer(flush_period / 2.0, self._flush, clock=steady)
         self.get_logger().info(f"recording {len(self.wanted)} topics into {self.writer.path}")
         self._discover()
+
+    def _resolve(self, name: str) -> str:
+        """The full name of a requested topic; BagError (before any file exists) if invalid."""
+        try:
+            validate_topic_name(name)
+            return self.resolve_topic_name(name)
+        except (InvalidTopicNameException, _rclpy.RCLError) as error:
+            reason = str(error).split(", at ")[0].splitlines()[0].rstrip(": ")
+            raise BagError(f"topics: {name!r} is not a valid topic name ({reason})") from None
 
     # -- subscriptions -------------------------------------------------------------------
     def _discover(self) -> None:

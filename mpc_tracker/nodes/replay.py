@@ -96,9 +96,16 @@ class Replay(Node):
             self.clock_publisher = self.create_publisher(
                 ClockMessage, CLOCK_TOPIC, qos_profile(CLOCK.qos)
             )
+        duration = self.reader.metadata.duration_ns * 1e-9
+        if self.start_offset > duration:
+            self.get_logger().warning(
+                f"start_offset {self.start_offset:g} s is past the end of the bag "
+                f"({duration:g} s): only the latched topics' last messages are played")
         self.done = False
         self.error = ""
         self.played = 0
+        self.expected = 0  # messages of the current pass that should go out
+        self.pass_played = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
         self._thread.start()
@@ -142,6 +149,7 @@ class Replay(Node):
             self.clock_publisher.publish(ROS_MESSAGES.clock(log_time_ns))
         self.outputs[topic].publish(data)
         self.played += 1
+        self.pass_played += 1
 
     def _play(self) -> None:
         try:
@@ -151,14 +159,18 @@ class Replay(Node):
                 if not self.loop:
                     break
         except BagError as error:
-            self.error = str(error)
-            self.get_logger().error(f"replay stopped: {error}")
+            self.error = (f"{error} (played {self.pass_played} of {self.expected} messages"
+                          f"{' of this pass' if self.loop else ''})")
+            self.get_logger().error(f"replay stopped: {self.error}")
         finally:
             self.done = True
 
     def _play_once(self) -> None:
         first = self.reader.metadata.starting_time_ns
         begin = first + int(round(self.start_offset * 1e9))
+        topics = self.reader.topics
+        self.expected = sum(topics[name].message_count for name in self.outputs)
+        self.pass_played = 0
         # Latched topics: their state at the start goes out first (the latest message before
         # the start offset, else the first one, which a late-joining recorder logged late).
         initial: dict[str, Any] = {}
@@ -170,8 +182,13 @@ class Replay(Node):
         started = time.monotonic()
         for message in initial.values():
             self._send(message.topic, max(message.log_time_ns, begin), message.data)
+        sent_first = {message.topic: message for message in initial.values()}
         for message in self.reader.messages(list(self.outputs)):
-            if message.log_time_ns < begin or message == initial.get(message.topic):
+            if message == sent_first.get(message.topic):
+                del sent_first[message.topic]  # sent already, counted once
+                continue
+            if message.log_time_ns < begin:
+                self.expected -= 1  # skipped by start_offset
                 continue
             due = started + (message.log_time_ns - begin) * 1e-9 / self.rate
             if not self._sleep_until(due):
@@ -179,11 +196,19 @@ class Replay(Node):
             self._send(message.topic, message.log_time_ns, message.data)
 
     def finish(self) -> None:
-        """Stop playing and close the bag."""
+        """Stop playing and close the bag; a bag not played to its end is an error."""
+        interrupted = not self.done
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.reader.close()
-        self.get_logger().info(f"played {self.played} messages")
+        summary = f"played {self.pass_played} of {self.expected} messages"
+        if interrupted:
+            self.get_logger().info(f"stopped: {summary}")
+        elif not self.error and self.pass_played < self.expected:
+            self.error = f"{summary}: the bag ended early"
+            self.get_logger().error(self.error)
+        elif not self.error:
+            self.get_logger().info(summary)
 
 
 def main(args: list[str] | None = None) -> int:

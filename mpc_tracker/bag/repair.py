@@ -3,10 +3,12 @@
 
 A recorder killed with SIGKILL (or a full disk) leaves an MCAP file without summary and footer,
 and no metadata.yaml. The file is scanned record by record from the start; every complete record
-is kept — schemas, channels, and the messages of each chunk whose length and CRC check out —
-until the first truncated or corrupt one. The recovered content is written as a new complete
-MCAP file (same file name, same topics, QoS and timestamps), the damaged original is kept
-beside it with the suffix ``.orig``, and metadata.yaml is written last.
+is kept — schemas, channels, and the messages of each chunk whose length and CRC check out. A
+chunk that does not decompress or check out is skipped (its messages are counted as dropped)
+and the scan goes on; it ends at a truncated record or the end of the file. The recovered
+content is written as a new complete MCAP file (same file name, same topics, QoS and
+timestamps), the damaged original is kept beside it with the suffix ``.orig``, and
+metadata.yaml is written last.
 """
 
 from __future__ import annotations

@@ -273,18 +273,20 @@ def test_each_steps_prediction_obeys_that_steps_linearised_model(model, discreti
     for time, offset in [(0.0, [0.3, -0.2, 0.1]), (7.0, [-0.5, 0.4, -0.3]),
                          (19.0, [0.1, 0.6, 0.4])]:
         ref = horizon(settings, time=time)
-        result = mpc.solve(ref.states[0] + np.array(offset), ref.states, ref.inputs,
-                           ref.inputs[0])
+        # Not a trajectory of the model: the residual F(x_r,k, u_r,k) - x_r,k+1 matters.
+        states = ref.states + 0.02 * np.sin(np.arange(9.0) + time)[:, None]
+        result = mpc.solve(states[0] + np.array(offset), states, ref.inputs, ref.inputs[0])
         assert result.status is MpcStatus.SOLVED
-        errors = result.predicted_states - ref.states
+        errors = result.predicted_states - states
         deviations = result.raw_inputs - ref.inputs
         if model == "study":
-            a_k, b_k = study_linearization(ref.states[:-1], ref.inputs, dt)
+            a_k, b_k = study_linearization(states[:-1], ref.inputs, dt)
             residual = np.zeros((settings.horizon_steps, 3))
         else:
             linearize = rk4_linearization if discretization == "rk4" else euler_linearization
-            next_states, a_k, b_k = linearize(ref.states[:-1], ref.inputs, settings.geometry, dt)
-            residual = next_states - ref.states[1:]
+            next_states, a_k, b_k = linearize(states[:-1], ref.inputs, settings.geometry, dt)
+            residual = next_states - states[1:]
+            assert np.abs(residual).max() > 0.01
         predicted = (np.einsum("kij,kj->ki", a_k, errors[:-1])
                      + np.einsum("kij,kj->ki", b_k, deviations) + residual)
         np.testing.assert_allclose(errors[1:], predicted, atol=1e-7)

@@ -49,6 +49,12 @@ DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", C
                         "solver status and timing, tracking errors, steering angle")
 GROUND_TRUTH = TopicSpec("~/ground_truth", "nav_msgs/msg/Odometry", COMMAND,
                          "noise-free antenna odometry from the simulator")
+# Transient local with 20 s of history at 50 Hz: a recorder that discovers the controller a
+# little late still gets the first steps.
+STEPS = TopicSpec("~/steps", "diagnostic_msgs/msg/DiagnosticArray",
+                  QosSpec(reliable=True, transient_local=True, depth=1000),
+                  "what each control step decided on (odometry, clock, path): replay-check "
+                  "reproduces any run from it")
 CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, depth=1),
                   "simulated time in lockstep mode")
 

@@ -118,7 +118,7 @@ def test_metadata_yaml_matches_the_mcap_contents(any_bag):
     for entry in info["topics_with_message_count"]:
         topic = entry["topic_metadata"]
         channel = channels[topic["name"]]
-        assert entry["message_count"] == stats.channel_message_counts[channel.id]
+        assert entry["message_count"] == stats.channel_message_counts.get(channel.id, 0)
         schema = summary.schemas[channel.schema_id]
         assert (schema.name, schema.encoding) == (topic["type"], "ros2msg")
         assert channel.message_encoding == topic["serialization_format"] == "cdr"
@@ -178,7 +178,7 @@ def test_offline_bag_stores_its_parameters_and_reference(simulate_bag):
     stored = json.loads(custom["mpc_tracker.parameters"])
     # The values the run used: study runs compensate and filter as their parameters say.
     assert stored == params()
-    assert json.loads(custom["mpc_tracker.control.reference"])["kind"] == "reference_robot"
+    assert json.loads(custom["mpc_tracker.reference"])["kind"] == "reference_robot"
     assert custom["mpc_tracker.tracked"] == "reference"
     assert json.loads(custom["mpc_tracker.initial_command"]) == list(
         STUDY_RUNS["study3"].reference_input)

@@ -37,6 +37,8 @@ from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_geometry import PathError
 from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
+from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
+from mpc_tracker.control.step_record import StepRecord
 from mpc_tracker.messages import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
 from mpc_tracker.messages import (
     antenna_motion,
@@ -81,6 +83,7 @@ class PathSample:
     frame_id: str
     poses: np.ndarray  # (K, 3) [x, y, yaw or NaN]
     stamps: np.ndarray | None  # (K,) s when they strictly increase
+    stamp_ns: int = 0  # the message's header stamp
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,7 @@ class RecordedRun:
     commands: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> [v, w], first
     paths: list[PathSample] = field(default_factory=list)
     diagnostics: list[DiagnosticsSample] = field(default_factory=list)
+    step_records: list[StepRecord] = field(default_factory=list)  # the controller's ~/steps
 
     def steps(self) -> list[OdometrySample]:
         """The control steps: each distinct odometry once, in order."""
@@ -188,7 +192,8 @@ def topic_names(namespace: str = "/") -> dict[str, str]:
 
 def _path_sample(log_time: int, msg: Any) -> PathSample:
     poses, stamps = path_arrays(msg)  # as the controller reads it
-    return PathSample(log_time, msg.header.frame_id, poses, stamps)
+    return PathSample(log_time, msg.header.frame_id, poses, stamps,
+                      stamp_nanoseconds(msg.header.stamp))
 
 
 def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
@@ -200,6 +205,7 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
         names[topics.COMMAND_VELOCITY.name]: "command",
         names[topics.REFERENCE_PATH.name]: "path",
         names[topics.DIAGNOSTICS.name]: "diagnostics",
+        names[topics.STEPS.name]: "steps",
     }
     with BagReader(path) as reader:
         run = RecordedRun(reader.directory, dict(reader.metadata.custom_data or {}))
@@ -231,6 +237,15 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                                         np.array([speed, yaw_rate], dtype=float))
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
+            elif kind == "steps":
+                for status in msg.status:
+                    if status.name == STEP_RECORD_NAME:
+                        try:
+                            run.step_records.append(
+                                StepRecord.from_values(diagnostic_values(status)))
+                        except (KeyError, ValueError):
+                            raise BagError(f"bag {run.directory}: a {message.topic} message "
+                                           "is not a step record") from None
             else:
                 for status in msg.status:
                     if status.name.endswith(": tracking"):

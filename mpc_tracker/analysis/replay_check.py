@@ -16,8 +16,9 @@ controller did): it counts from the start.
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,7 @@ from mpc_tracker.analysis.evaluation import (
 )
 from mpc_tracker.bag import BagError
 from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE
 from mpc_tracker.messages import STANDSTILL_SPEED
 
 
@@ -90,16 +92,16 @@ def _receive_path(loop: ControlLoop, run: RecordedRun, values: Mapping[str, Any]
     if run.tracked_reference_robot:
         loop.track(reference_of(run, values, path, tracked=True), path.frame_id)
     else:
-        loop.receive_path(path.poses, path.stamps, path.frame_id)
+        loop.receive_path(path.poses, path.stamps, path.frame_id, path.stamp_ns)
 
 
-def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
-    """Replay ``run`` through the core with parameters ``values``; compare the commands."""
-    if run.controller != "mpc":
-        raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
-                       "replay-check replays the MPC controller")
-    loop = _loop_for(run, values)
-    wheelbase = loop.settings.geometry.wheelbase
+def _from_log_order(run: RecordedRun, values: Mapping[str, Any], loop: ControlLoop
+                    ) -> Iterator[tuple[Fix, np.ndarray | None]]:
+    """Each step's odometry and the loop's command, fed in the bag's log-time order.
+
+    For bags without the controller's step records: exact for lockstep runs, where the
+    controller answers every odometry before the next one is sent.
+    """
     events: list[tuple[int, int, Any]] = []
     answered = [s.log_time_ns for s in run.odometry if s.stamp_ns in run.commands]
     for order, path in enumerate(run.paths):
@@ -110,19 +112,70 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     for order, sample in enumerate(run.odometry):
         events.append((sample.log_time_ns, 1, (order, sample)))
     events.sort(key=lambda e: (e[0], e[1], e[2][0]))  # a path first when received together
-    replayed, recorded, times = [], [], []
-    steps = unanswered = 0
     for _, kind, (_, item) in events:
         if kind == 0:
             _receive_path(loop, run, values, item)
             continue
         fix = _fix(item)
         decision = loop.receive_odometry(fix, fix.time)
-        if decision.repeated:
-            continue  # a re-sent odometry: the controller re-sent its answer
+        if not decision.repeated:  # a re-sent odometry: the controller re-sent its answer
+            yield fix, decision.command
+
+
+def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: ControlLoop
+                       ) -> Iterator[tuple[Fix, np.ndarray | None]]:
+    """Each step as the controller's records say it decided: its odometry, clock and path.
+
+    Exact for any run, realtime included, whatever the recorder dropped or reordered.
+    """
+    first_record = next((r.fix.stamp_ns for r in run.step_records if r.fix is not None), None)
+    if first_record is not None and run.commands and min(run.commands) < first_record:
+        raise BagError(
+            f"bag {run.directory}: its controller step records begin "
+            f"{(first_record - min(run.commands)) * 1e-9:.3g} s after the first command (the "
+            "recorder joined late): the run cannot be replayed from its start")
+    paths = {}
+    for path in run.paths:
+        paths.setdefault(path.stamp_ns, path)
+    current: int | None = None
+    for record in run.step_records:
+        if record.path_stamp_ns is not None and record.path_stamp_ns != current:
+            path = paths.get(record.path_stamp_ns)
+            if path is None:
+                raise BagError(
+                    f"bag {run.directory} lacks the reference_path message stamped "
+                    f"{record.path_stamp_ns} ns that the controller tracked: record the path "
+                    "topic from before the controller gets a path")
+            _receive_path(loop, run, values, path)
+            current = record.path_stamp_ns
+        if record.event == UNREADABLE:
+            loop.unreadable("replayed")  # a stop stamped with the clock: nothing to compare
+        elif record.event == SILENCE:
+            loop.silence_stop()
+        elif record.event == PARAMETERS:
+            loop.set_parameters({**loop.values, **json.loads(record.parameters)})
+        else:
+            command = loop.receive_odometry(record.fix, record.now_ns * 1e-9).command
+            if command is not None:  # none sent (no path yet): the record says so too
+                yield record.fix, command
+
+
+def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
+    """Replay ``run`` through the core with parameters ``values``; compare the commands.
+
+    Driven by the controller's step records when the bag has them, else by log-time order.
+    """
+    if run.controller != "mpc":
+        raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
+                       "replay-check replays the MPC controller")
+    loop = _loop_for(run, values)
+    wheelbase = loop.settings.geometry.wheelbase
+    steps_in = _from_step_records if run.step_records else _from_log_order
+    replayed, recorded, times = [], [], []
+    steps = unanswered = 0
+    for fix, command in steps_in(run, values, loop):
         steps += 1
-        command = decision.command
-        target = run.commands.get(item.stamp_ns)
+        target = run.commands.get(fix.stamp_ns)
         if target is None:
             unanswered += 1
             continue
@@ -131,7 +184,7 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
         speed, steering = float(command[0]), float(command[1])
         replayed.append((speed, speed * math.tan(steering) / wheelbase))
         recorded.append(tuple(target))
-        times.append(item.time)
+        times.append(fix.time)
     replayed_array = np.array(replayed, dtype=float).reshape(-1, 2)
     recorded_array = np.array(recorded, dtype=float).reshape(-1, 2)
     times_array = np.array(times, dtype=float)

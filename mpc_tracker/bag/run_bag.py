@@ -67,6 +67,7 @@ RUN_TOPICS: tuple[RunTopic, ...] = (
     RunTopic(topics.PREDICTED_PATH, CONTROLLER_NODE),
     RunTopic(topics.REFERENCE_HORIZON, CONTROLLER_NODE),
     RunTopic(topics.DIAGNOSTICS, CONTROLLER_NODE),
+    RunTopic(topics.STEPS, CONTROLLER_NODE),
 )
 
 
@@ -78,7 +79,7 @@ DIAGNOSTICS_PERIOD = 0.1  # s, the controller's default diagnostics_period
 
 # Custom data keys in metadata.yaml (strings; JSON values where structured).
 PARAMETERS_KEY = "mpc_tracker.parameters"  # the parameter values the controller used
-REFERENCE_KEY = "mpc_tracker.control.reference"  # the reference robot the run is judged against
+REFERENCE_KEY = "mpc_tracker.reference"  # the reference robot the run is judged against
 TRACKED_KEY = "mpc_tracker.tracked"  # "reference": the controller tracked it, not the path
 INITIAL_COMMAND_KEY = "mpc_tracker.initial_command"  # [v, alpha] the controller started from
 CONTROLLER_KEY = "mpc_tracker.controller"  # "mpc" (default), or a baseline's name

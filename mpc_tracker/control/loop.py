@@ -108,6 +108,7 @@ class PreparedPath:
     frame_id: str
     reference: Reference | None
     problem: str = ""
+    stamp_ns: int = 0  # header stamp of the path message (ns): names it in step records
 
     def same_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
         """Whether ``poses``, ``stamps`` and ``frame_id`` are this path's (NaN equal to NaN)."""
@@ -120,13 +121,14 @@ class PreparedPath:
 
 
 def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
-                 values: Mapping[str, Any]) -> PreparedPath:
+                 values: Mapping[str, Any], stamp_ns: int = 0) -> PreparedPath:
     """Build the reference of a path (pure: safe to call on a worker thread)."""
     poses = np.asarray(poses, dtype=float)
     try:
-        return PreparedPath(poses, stamps, frame_id, path_reference(poses, stamps, values))
+        return PreparedPath(poses, stamps, frame_id, path_reference(poses, stamps, values),
+                            stamp_ns=stamp_ns)
     except PathError as error:
-        return PreparedPath(poses, stamps, frame_id, None, str(error))
+        return PreparedPath(poses, stamps, frame_id, None, str(error), stamp_ns)
 
 
 # m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
@@ -168,13 +170,21 @@ class ControlLoop:
         return float(self.values["odom_timeout"])
 
     # -- paths -----------------------------------------------------------------------------
-    def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str
-                     ) -> PathOutcome:
-        """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given)."""
+    def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+                     stamp_ns: int = 0) -> PathOutcome:
+        """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given).
+
+        ``stamp_ns`` is the path message's header stamp, which names it in step records.
+        """
         poses = np.asarray(poses, dtype=float)
         if self.is_current(poses, stamps, frame_id):
             return self.unchanged()
-        return self.use_path(prepare_path(poses, stamps, frame_id, self.values))
+        return self.use_path(prepare_path(poses, stamps, frame_id, self.values, stamp_ns))
+
+    @property
+    def path_stamp_ns(self) -> int | None:
+        """Header stamp (ns) of the path message tracked (or refused) now; None: no path."""
+        return None if self._path is None else self._path.stamp_ns
 
     def is_current(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
         """Whether this is the path tracked now, re-sent (nothing to rebuild)."""
@@ -233,7 +243,8 @@ class ControlLoop:
             self.tracker.start_from(previous)
         if self._path is not None:
             path = self._path
-            self.use_path(prepare_path(path.poses, path.stamps, path.frame_id, self.values))
+            self.use_path(prepare_path(path.poses, path.stamps, path.frame_id, self.values,
+                                       path.stamp_ns))
 
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None
@@ -318,6 +329,10 @@ class ControlLoop:
         last = self.last_received
         if last is None or self.command[0] == 0.0 or now - last <= self.odom_timeout:
             return None
+        return self.silence_stop()
+
+    def silence_stop(self) -> Decision:
+        """The watchdog's stop (also replayed from a record of it)."""
         return self._stop(None, "silence", "warn",
                           f"no odometry for more than {self.odom_timeout:g} s: stopping")
 

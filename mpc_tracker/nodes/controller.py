@@ -12,6 +12,7 @@ SIGINT/SIGTERM send a final stop command.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -29,6 +30,8 @@ from rclpy.serialization import deserialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, prepare_path
+from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
+from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
     Status,
@@ -48,6 +51,7 @@ from mpc_tracker.topics import (
     PREDICTED_PATH,
     REFERENCE_HORIZON,
     REFERENCE_PATH,
+    STEPS,
 )
 
 LOG_REPEAT = 2.0  # s between repeats of the same warning
@@ -92,6 +96,8 @@ class Controller(Node):
         self.diagnostics_publisher = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos)
         )
+        self.steps_publisher = self.create_publisher(
+            DiagnosticArray, STEPS.name, qos_profile(STEPS.qos))
         latched = values["path_durability"] == "transient_local"
         self.create_subscription(
             PathMessage, REFERENCE_PATH.name, self._on_path,
@@ -121,7 +127,8 @@ class Controller(Node):
         poses, stamps = path_arrays(msg)
         if self.loop.is_current(poses, stamps, msg.header.frame_id):
             return None
-        return prepare_path(poses, stamps, msg.header.frame_id, values)
+        return prepare_path(poses, stamps, msg.header.frame_id, values,
+                            stamp_nanoseconds(msg.header.stamp))
 
     def _take_prepared_path(self) -> None:
         """Swap in a path the worker finished (between two steps, so never mid-step)."""
@@ -147,6 +154,9 @@ class Controller(Node):
         if not changes:
             return
         self.loop.set_parameters(self.parameters.values)
+        self._record(StepRecord(self.get_clock().now().nanoseconds, None,
+                                self.loop.path_stamp_ns, PARAMETERS,
+                                json.dumps(changes, sort_keys=True)))
         if "odom_timeout" in changes:
             self._watchdog.cancel()
             self._watchdog = self.create_timer(
@@ -167,12 +177,18 @@ class Controller(Node):
             fix = odometry_fix(deserialize_message(data, Odometry))
         except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
             self._answer(self.loop.unreadable(str(error).split(", at ")[0]), None)
+            self._record(StepRecord(self.get_clock().now().nanoseconds, None,
+                                    self.loop.path_stamp_ns, UNREADABLE))
             return
         self._take_parameter_changes()
         self._take_prepared_path()
-        decision = self.loop.receive_odometry(fix, self._now(), received=time.monotonic())
+        now_ns = self.get_clock().now().nanoseconds
+        decision = self.loop.receive_odometry(fix, now_ns * 1e-9, received=time.monotonic())
         self._answer(decision, fix)
+        if decision.repeated:
+            return
         if decision.step is None:
+            self._record(StepRecord(now_ns, fix, self.loop.path_stamp_ns))
             return
         published_ns, callback_s = time.time_ns(), time.perf_counter() - called
         # Everything below happens after the command is out.
@@ -182,7 +198,13 @@ class Controller(Node):
                 published_ns - info["received_timestamp"])
             self.latency.add(latencies["receive_to_publish_ms"])
         self._publish_plan(decision, fix)
+        self._record(StepRecord(now_ns, fix, self.loop.path_stamp_ns))
         self._report(decision.level, decision.message, {**decision.values, **latencies})
+
+    def _record(self, record: StepRecord) -> None:
+        """Publish what this step decided on (see control.step_record)."""
+        status = Status("ok", STEP_RECORD_NAME, "", "mpc_tracker", record.values())
+        self.steps_publisher.publish(MESSAGES.diagnostics(record.now_ns, [status]))
 
     # -- outputs -------------------------------------------------------------------------
     def _answer(self, decision: Decision, fix: Fix | None) -> None:
@@ -261,6 +283,8 @@ class Controller(Node):
         stop = self.loop.watchdog(time.monotonic())
         if stop is not None:
             self._answer(stop, None)
+            self._record(StepRecord(self.get_clock().now().nanoseconds, None,
+                                    self.loop.path_stamp_ns, SILENCE))
 
     def _on_idle(self) -> None:
         """Diagnostics at least every IDLE_PERIOD, also while no odometry comes."""

@@ -93,6 +93,7 @@ def run_study(
         settings.input_upper,
         solver_failure_count(log),
         compute_times,
+        log.plan_violations,
     )
     return OfflineRun(scenario, settings, log, reference, reference_states, metrics, delay,
                       filter_time)
@@ -207,7 +208,8 @@ def run_track(
         [step.mpc.compute_time_s for step in log.steps if step.mpc is not None]
     )
     metrics = path_metrics(errors, log.array("commands"), settings.input_lower,
-                           settings.input_upper, goal, solver_failure_count(log), compute_times)
+                           settings.input_upper, goal, solver_failure_count(log), compute_times,
+                           log.plan_violations)
     metrics.update({
         "track": track_name,
         "controller": controller,

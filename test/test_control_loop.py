@@ -64,6 +64,7 @@ def test_good_odometry_on_a_path_gets_a_tracking_step(values):
 
 @pytest.mark.parametrize(("change", "reason", "level"), [
     ({"state": np.array([math.nan, 0.0, 0.0])}, "nonfinite", "warn"),
+    ({"twist": (math.inf, 0.0, 0.0)}, "nonfinite", "warn"),
     ({"frame": "odom"}, "frame", "error"),
 ])
 def test_bad_odometry_gets_a_stop_with_the_steering_held(values, change, reason, level):
@@ -73,8 +74,9 @@ def test_bad_odometry_gets_a_stop_with_the_steering_held(values, change, reason,
     moving = decision.command.copy()
     assert moving[0] > 0.0
     fix = on_path_fix(loop, 1.5, frame=change.get("frame", "map"))
-    if "state" in change:
-        fix = Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id, change["state"], fix.twist)
+    if "state" in change or "twist" in change:
+        fix = Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id,
+                  change.get("state", fix.state), change.get("twist", fix.twist))
     stop = loop.receive_odometry(fix, 1.5)
     assert stop.reason == reason and stop.level == level and stop.step is None
     np.testing.assert_array_equal(stop.command, [0.0, moving[1]])
@@ -168,3 +170,13 @@ def test_a_parameter_change_continues_from_the_last_command(values):
     assert after.step is not None
     assert abs(after.command[0] - before.command[0]) <= (
         values["acceleration_limit"] * STEP + 1e-6)
+
+
+def test_refusal_messages_print_a_few_digits_and_name_what_is_wrong(values):
+    loop = started_loop(values)
+    fix = on_path_fix(loop, 0.0)
+    huge = Fix(fix.stamp_ns, "map", "gps_link", np.array([1e300, math.nan, 0.0]), fix.twist)
+    message = loop.receive_odometry(huge, 0.0).message
+    assert "pose" in message and "1e+300" in message and len(message) < 100
+    bad_twist = Fix(fix.stamp_ns + 1, "map", "gps_link", fix.state, (math.nan, 0.0, 0.0))
+    assert "twist" in loop.receive_odometry(bad_twist, 0.0).message

@@ -35,6 +35,11 @@ from mpc_tracker.messages import antenna_motion
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
 
+def format_numbers(values: Any) -> str:
+    """Numbers for a message to a person: a few significant digits each."""
+    return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
+
+
 # Diagnostic level of each tracking status.
 STATUS_LEVELS = {
     MpcStatus.SOLVED.value: "ok",
@@ -209,6 +214,9 @@ class ControlLoop:
         self.path_frame, self.path_problem = prepared.frame_id, ""
         kind = "timed trajectory" if prepared.stamps is not None else "path"
         message = f"new {kind}: {len(prepared.poses)} poses in frame '{prepared.frame_id}'"
+        notes = getattr(prepared.reference, "notes", ())
+        if notes:  # said once per path: a detour around an undrivable turn, smoothed jitter
+            message += "; " + "; ".join(notes)
         fix = self._last_fix
         if previous is None or fix is None or not self.started:
             self.tracker.set_reference(prepared.reference)
@@ -290,8 +298,6 @@ class ControlLoop:
     def _measured_motion(self, fix: Fix) -> np.ndarray:
         """[v, alpha] from the odometry's twist; steering 0 below START_SPEED."""
         motion = antenna_motion(fix.twist[0], fix.twist[2], self.settings.geometry)
-        if not np.all(np.isfinite(motion)):
-            return np.zeros(2)  # an unusable twist: taken as standstill
         if abs(motion[0]) < START_SPEED:
             motion[1] = 0.0
         return motion
@@ -299,7 +305,11 @@ class ControlLoop:
     def _refusal(self, fix: Fix, now: float) -> tuple[str, str, str] | None:
         """(reason, level, message) when this odometry must not be driven on."""
         if not np.all(np.isfinite(fix.state)):
-            return "nonfinite", "warn", f"odometry contains NaN or Inf: {fix.state.tolist()}"
+            return "nonfinite", "warn", (
+                f"odometry pose contains NaN or Inf: {format_numbers(fix.state)}")
+        if not np.all(np.isfinite(fix.twist)):
+            return "nonfinite", "warn", (
+                f"odometry twist contains NaN or Inf: {format_numbers(fix.twist)}")
         age = now - fix.time
         if age > self.odom_timeout:
             return "stale", "warn", (

@@ -1,0 +1,94 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The shape of the package: a core without ROS, thin nodes, and a public API that works.
+
+Checked on the import graph as Python sees it (a fresh interpreter per check), not on the
+file list: a module that pulls rclpy in through another module fails here too.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = REPO / "mpc_tracker"
+# Folders of the ROS-free core, and the shared modules at the top.
+CORE = ("control", "sim", "analysis", "bag")
+SHARED = ("params", "topics", "messages")
+
+
+def core_modules() -> list[str]:
+    names = [f"mpc_tracker.{name}" for name in SHARED]
+    for folder in CORE:
+        for path in sorted((PACKAGE / folder).glob("*.py")):
+            stem = "" if path.stem == "__init__" else f".{path.stem}"
+            names.append(f"mpc_tracker.{folder}{stem}")
+    return names
+
+
+def imports_after(module: str) -> set[str]:
+    """Top-level module names loaded by importing ``module`` in a fresh interpreter."""
+    code = (f"import sys, importlib; importlib.import_module({module!r}); "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=REPO, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return set(result.stdout.split())
+
+
+def test_the_core_imports_no_rclpy():
+    loaded = imports_after("mpc_tracker")  # the package itself
+    assert "rclpy" not in loaded
+    code = ("import sys, importlib\n"
+            f"for name in {core_modules()!r}:\n"
+            "    importlib.import_module(name)\n"
+            "print('rclpy' in sys.modules, 'rosidl_runtime_py' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=REPO, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["False", "False"]
+
+
+def test_rclpy_is_imported_in_nodes_only():
+    for path in PACKAGE.rglob("*.py"):
+        relative = path.relative_to(PACKAGE)
+        if relative.parts[0] in ("nodes",) or relative.parts[:2] == ("commands", "run.py"):
+            continue  # the nodes, and `run`, which checks the ROS graph before it starts
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.split(".")[0] == "rclpy" for n in names), relative
+
+
+@pytest.mark.parametrize("name", __import__("mpc_tracker").__all__)
+def test_every_public_name_resolves(name):
+    import mpc_tracker
+
+    assert getattr(mpc_tracker, name) is not None
+
+
+def test_the_readme_example_runs():
+    """The public API as the README shows it: a loop, a path, one odometry, a command."""
+    import numpy as np
+
+    from mpc_tracker import ControlLoop, Fix, resolve
+
+    loop = ControlLoop(resolve({"path_speed": 1.5}))
+    x = np.linspace(0.0, 20.0, 201)
+    poses = np.stack((x, 0 * x, np.full_like(x, np.nan)), 1)
+    assert loop.receive_path(poses, None, "map").accepted
+    fix = Fix(0, "map", "gps_link", np.zeros(3), (0.0, 0.0, 0.0))
+    decision = loop.receive_odometry(fix, now=0.0)
+    assert decision.command is not None and decision.command.shape == (2,)
+
+
+def test_unknown_public_names_are_an_attribute_error():
+    import mpc_tracker
+
+    with pytest.raises(AttributeError):
+        mpc_tracker.not_a_public_name  # noqa: B018

@@ -106,6 +106,12 @@ class TimeRig:
             return self.commands and self.commands[-1][1].twist.linear.x > 0.1
         self.probe.wait_for(moving, 30.0, what)
 
+    def wait_first_stop_after(self, sent: float, what: str) -> float:
+        """Monotonic time (s) of the first stop command received after ``sent``."""
+        def stops():
+            return [t for t, c in list(self.commands) if t > sent and c.twist.linear.x == 0.0]
+        return self.probe.wait_for(stops, 5.0, what)[0]
+
     def assert_alive(self) -> None:
         if self.process.poll() is not None:
             pytest.fail(f"the controller exited:\n{self.processes.log('controller')}")
@@ -143,9 +149,7 @@ def test_silence_gets_a_stop_within_the_timeout_plus_20_percent(rig):
     with rig._lock:
         rig.publishing = False
         last_sent = rig.sent[-1][0]
-    def stopped():
-        return [t for t, c in list(rig.commands) if t > last_sent and c.twist.linear.x == 0.0]
-    first_stop = rig.probe.wait_for(stopped, 5.0, "a stop after the silence")[0]
+    first_stop = rig.wait_first_stop_after(last_sent, "a stop after the silence")
     assert first_stop - last_sent <= 1.2 * ODOM_TIMEOUT, first_stop - last_sent
     assert first_stop - last_sent >= 0.9 * ODOM_TIMEOUT, first_stop - last_sent
 
@@ -157,7 +161,5 @@ def test_the_watchdog_fires_under_sim_time_with_the_clock_dead(sim_rig):
         rig.publishing = False
         rig.clock_running = False
         last_sent = rig.sent[-1][0]
-    def stopped():
-        return [t for t, c in list(rig.commands) if t > last_sent and c.twist.linear.x == 0.0]
-    first_stop = rig.probe.wait_for(stopped, 5.0, "a stop with /clock dead")[0]
+    first_stop = rig.wait_first_stop_after(last_sent, "a stop with /clock dead")
     assert first_stop - last_sent <= 1.2 * ODOM_TIMEOUT, first_stop - last_sent

@@ -7,13 +7,10 @@ controller must neither restart the speed ramp nor lose steps to rebuilding it.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
-from test_nodes_lockstep import run_lockstep, schema_values
+from test_nodes_lockstep import domain_id, run_lockstep, schema_values  # noqa: F401 - fixture
 
-from mpc_tracker.commands.ros_domain import acquire_domain_id
 from mpc_tracker.commands.run import track_reference, track_start
 
 TRACK = "lane_change"
@@ -21,16 +18,7 @@ DURATION = 20.0  # s of simulated time
 
 
 @pytest.fixture(scope="module")
-def domain_id() -> Iterator[int]:
-    lease = acquire_domain_id()
-    try:
-        yield lease.domain_id
-    finally:
-        lease.release()
-
-
-@pytest.fixture(scope="module")
-def runs(domain_id, tmp_path_factory) -> dict[float, dict]:
+def runs(domain_id, tmp_path_factory) -> dict[float, dict]:  # noqa: F811 - fixture
     values = schema_values()
     reference = track_reference(TRACK, values)
     (x, y, yaw), steering = track_start(reference, values["step_time"])

@@ -82,9 +82,32 @@ $(SOURCE_LIST): FORCE
 	@mkdir -p $(@D)
 	echo '$(SOURCES)' | cmp -s - $@ || echo '$(SOURCES)' > $@
 
+# Interface packages a ROS installation has from apt but the wheels lack (ackermann_msgs,
+# tf2_msgs, nav2_msgs reduced to FollowPath): generated from the upstream definitions in
+# interfaces/ with the wheels' rosidl generators, into the same install/ (about 80 s, only when
+# those files change). interfaces/COLCON_IGNORE keeps every other colcon run from finding them;
+# with a system ROS they come from apt (package.xml exec_depend) and are not built.
+INTERFACE_PACKAGES := ackermann_msgs tf2_msgs nav2_msgs
+ifeq ($(USE_SYSTEM_ROS),1)
+INTERFACES_STAMP :=
+else
+INTERFACES_STAMP := install/.mpc-interfaces
+endif
+INTERFACE_SOURCES := $(sort $(shell find interfaces -type f 2>/dev/null))
+
+install/.mpc-interfaces: $(PIP_STAMP) $(INTERFACE_SOURCES)
+	bash interfaces/fix-wheel-cmake.sh $(VENV)
+	export AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $(VENV))
+	export MAKEFLAGS=-j2 CMAKE_BUILD_PARALLEL_LEVEL=2
+	nice -n 10 $(COLCON) build --executor sequential \
+	  --paths $(addprefix interfaces/,$(INTERFACE_PACKAGES)) \
+	  --cmake-args -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release \
+	    -DPython3_EXECUTABLE=$(abspath $(VENV_PY))
+	touch $@
+
 # A plain (not symlinked) install, so install/ is what `ros2 run` sees; rebuilt from scratch
 # (about a second) so files deleted from the sources do not linger there.
-$(BUILD_STAMP): $(PIP_STAMP) $(SOURCES) $(SOURCE_LIST)
+$(BUILD_STAMP): $(PIP_STAMP) $(INTERFACES_STAMP) $(SOURCES) $(SOURCE_LIST)
 	rm -rf build/mpc_tracker install/mpc_tracker
 	$(COLCON) build --paths .
 	touch $@

@@ -21,6 +21,13 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- Drive-stack interfaces, optional at import (the nodes log when one is missing): from
+       apt on a ROS machine; `make setup` builds them from interfaces/ where ROS comes from
+       PyPI wheels. -->
+  <exec_depend>ackermann_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>nav2_msgs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <!-- launch/*.py files installed into share/mpc_tracker/launch. -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

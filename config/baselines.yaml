@@ -1,11 +1,17 @@
-# placeholder, replaced by the tuning sweep
+# Tuned baseline gains, per vehicle: the best mean cross-track RMS of the sweep in
+# mpc_tracker/sim/tuning.py (python -m mpc_tracker.sim.tuning). vehicle_N: CommonRoad vehicle N on
+# the ST plant, GPS noise 0.02 m, actuation delay 0.1 s, lateral acceleration limit 4 m/s^2,
+# lane_change, s_curve and circle at 4, 8, 12 m/s. default: the parameters as given (the study's
+# robot) on the kinematic plant, same noise and delay, lateral limit 2 m/s^2, 1, 3, 5 m/s.
+# Grids: pure pursuit lookahead_time 0.25, 0.5, 1 s x min_lookahead 1.5, 3, 5, 8 m (max 20 m);
+# Stanley gain 0.5, 1, 2, 4, 8 1/s x softening 0.5, 2 m/s. Read by `mpc-tracker compare`.
 pure_pursuit:
-  default: {lookahead_time: 1.0, min_lookahead: 3.0, max_lookahead: 20.0}
-  vehicle_1: {lookahead_time: 1.0, min_lookahead: 3.0, max_lookahead: 20.0}
-  vehicle_2: {lookahead_time: 1.0, min_lookahead: 3.0, max_lookahead: 20.0}
-  vehicle_3: {lookahead_time: 1.0, min_lookahead: 3.0, max_lookahead: 20.0}
+  default: {lookahead_time: 0.25, max_lookahead: 20, min_lookahead: 3}  # mean rms 0.0087 m
+  vehicle_1: {lookahead_time: 0.5, max_lookahead: 20, min_lookahead: 3}  # mean rms 0.0183 m
+  vehicle_2: {lookahead_time: 0.5, max_lookahead: 20, min_lookahead: 3}  # mean rms 0.0190 m
+  vehicle_3: {lookahead_time: 0.5, max_lookahead: 20, min_lookahead: 3}  # mean rms 0.0189 m
 stanley:
-  default: {gain: 1.0, softening: 1.0}
-  vehicle_1: {gain: 1.0, softening: 1.0}
-  vehicle_2: {gain: 1.0, softening: 1.0}
-  vehicle_3: {gain: 1.0, softening: 1.0}
+  default: {gain: 4, softening: 2}  # mean rms 0.0063 m
+  vehicle_1: {gain: 2, softening: 0.5}  # mean rms 0.0335 m
+  vehicle_2: {gain: 2, softening: 0.5}  # mean rms 0.0360 m
+  vehicle_3: {gain: 2, softening: 0.5}  # mean rms 0.0350 m

@@ -24,9 +24,9 @@ from mpc_tracker.sim.experiment import run_track
 from mpc_tracker.sim.plants import plant_options_from
 
 GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
-    "pure_pursuit": {"lookahead_time": (0.5, 1.0), "min_lookahead": (3.0, 5.0, 8.0),
+    "pure_pursuit": {"lookahead_time": (0.25, 0.5, 1.0), "min_lookahead": (1.5, 3.0, 5.0, 8.0),
                      "max_lookahead": (20.0,)},
-    "stanley": {"gain": (0.5, 1.0, 2.0), "softening": (0.5, 2.0)},
+    "stanley": {"gain": (0.5, 1.0, 2.0, 4.0, 8.0), "softening": (0.5, 2.0)},
 }
 TRACKS = ("lane_change", "s_curve", "circle")
 SPEEDS = (4.0, 8.0, 12.0)
@@ -80,8 +80,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--delay", type=float, default=0.1)
     parser.add_argument("--lateral-acceleration", type=float, default=4.0)
     parser.add_argument("--speeds", default=",".join(f"{s:g}" for s in SPEEDS))
+    parser.add_argument("--reuse", type=Path, action="append", default=[],
+                        help="sweep.json of an earlier sweep whose candidates are not rerun")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
+    earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
+               entry for path in args.reuse for entry in json.loads(path.read_text())}
     args.out.mkdir(parents=True, exist_ok=True)
     speeds = [float(s) for s in args.speeds.split(",")]
     sweep: list[dict[str, Any]] = []
@@ -93,8 +97,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         for controller in GRIDS:
             results = []
             for gains in candidates(controller):
-                mean, runs = score(controller, gains, values, args.noise, args.delay, TRACKS,
-                                   speeds)
+                known = earlier.get((key, controller, json.dumps(gains, sort_keys=True)))
+                if known is not None:
+                    mean, runs = known["mean_rms_m"], known["runs"]
+                else:
+                    mean, runs = score(controller, gains, values, args.noise, args.delay,
+                                       TRACKS, speeds)
                 results.append((mean, gains))
                 sweep.append({"vehicle": key, "controller": controller, "gains": gains,
                               "mean_rms_m": mean, "runs": runs})

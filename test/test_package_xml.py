@@ -23,7 +23,9 @@ LIBRARY_KEYS = {
     "rosbags": "python3-rosbags-pip",
     "mcap": "mcap-ros2-support",  # no key for mcap alone; this pip key depends on it
     "mcap_ros2": "mcap-ros2-support",
+    "zstandard": "mcap-ros2-support",  # no key of its own; mcap (its dependent) requires it
     "osqp": None,
+    "vehiclemodels": None,  # commonroad-vehicle-models: pip only, for the simulated plants
 }
 # ROS packages whose message classes mpc_tracker.messages loads by name at run time.
 MESSAGE_PACKAGES = {"builtin_interfaces", "std_msgs", "geometry_msgs", "nav_msgs",

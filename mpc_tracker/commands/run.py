@@ -98,7 +98,9 @@ def installed_prefix() -> Path:
 
 
 # -- the ROS graph the run joins ----------------------------------------------------------------
-GRAPH_CHECK_WAIT = 1.5  # s: how long to listen for other participants before starting
+# s: how long to listen for other participants before starting; beyond the first second
+# Fast DDS re-announces a participant every few seconds, so a lost first exchange costs that.
+GRAPH_CHECK_WAIT = 3.5
 GRAPH_TOPICS = ("/odom", "/cmd_vel", "/reference_path", "/clock")
 
 

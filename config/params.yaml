@@ -29,6 +29,14 @@
     diagnostics_period: 0.1
     # Controller and simulator: hold a PM QoS CPU wake-up latency request (us; -1: none).
     cpu_wakeup_latency_us: -1
+    # Drive stack: commands (twist, ackermann, both), odometry of the antenna or base_link,
+    # frames (REP-105), Nav2 FollowPath action name; simulator's TF.
+    command_type: twist
+    odometry_point: antenna
+    antenna_frame: gps_link
+    base_frame: base_link
+    follow_path_action: follow_path
+    publish_tf: true
     # Simulator: realtime at 50 Hz, or lockstep (publishes /clock, deterministic).
     mode: realtime
     rate: 50.0

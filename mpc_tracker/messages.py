@@ -105,6 +105,38 @@ def antenna_twist(motion: np.ndarray, geometry: VehicleGeometry) -> tuple[float,
             yaw_rate)
 
 
+def antenna_of_base(state: np.ndarray, twist: tuple[float, float, float],
+                    geometry: VehicleGeometry) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """The antenna's pose and twist from the rear-axle centre's (base_link odometry).
+
+    The antenna sits at (a, b) in the body frame and its frame is parallel to base_link, so
+    its position is ``p + R(phi) (a, b)`` and its twist ``(vx - b w, vy + a w, w)``: for a
+    rear-axle twist (v, 0, w) that is (v - b w, a w, w), the model's antenna velocity.
+    """
+    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
+    x, y, phi = (float(value) for value in state)
+    cos, sin = math.cos(phi), math.sin(phi)
+    vx, vy, yaw_rate = (float(value) for value in twist)
+    return (np.array([x + a * cos - b * sin, y + a * sin + b * cos, phi]),
+            (vx - b * yaw_rate, vy + a * yaw_rate, yaw_rate))
+
+
+def base_of_antenna(state: np.ndarray, twist: tuple[float, float, float],
+                    geometry: VehicleGeometry) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """The rear-axle centre's pose and twist from the antenna's (inverse of antenna_of_base)."""
+    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
+    x, y, phi = (float(value) for value in state)
+    cos, sin = math.cos(phi), math.sin(phi)
+    vx, vy, yaw_rate = (float(value) for value in twist)
+    return (np.array([x - a * cos + b * sin, y - a * sin - b * cos, phi]),
+            (vx + b * yaw_rate, vy - a * yaw_rate, yaw_rate))
+
+
+def ackermann_input(drive: Any) -> np.ndarray:
+    """[v (m/s), alpha (rad)] of an ackermann_msgs/AckermannDrive."""
+    return np.array([float(drive.speed), float(drive.steering_angle)])
+
+
 def path_arrays(path: Any) -> tuple[np.ndarray, np.ndarray | None]:
     """Poses ``(K, 3)`` [x, y, yaw or NaN] of a nav_msgs/Path, and its stamps (s).
 
@@ -224,6 +256,34 @@ class MessageBuilder:
         speed, steering = float(command[0]), float(command[1])
         return self.twist_stamped(nanoseconds, frame_id, speed,
                                   speed * math.tan(steering) / wheelbase)
+
+    def ackermann(self, nanoseconds: int, frame_id: str, command: np.ndarray,
+                  rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Any:
+        """ackermann_msgs/AckermannDriveStamped of [v, alpha] and its planned rates.
+
+        ``rates`` are (steering angle velocity (rad/s), acceleration (m/s^2), jerk (m/s^3)),
+        magnitudes as AckermannDrive defines them (0: as fast as the vehicle can).
+        """
+        speed, steering = float(command[0]), float(command[1])
+        steering_rate, acceleration, jerk = (abs(float(rate)) for rate in rates)
+        drive = self.type("ackermann_msgs/msg/AckermannDrive")(
+            steering_angle=steering, steering_angle_velocity=steering_rate, speed=speed,
+            acceleration=acceleration, jerk=jerk)
+        return self.type("ackermann_msgs/msg/AckermannDriveStamped")(
+            header=self.header(nanoseconds, frame_id), drive=drive)
+
+    def transform(self, nanoseconds: int, parent: str, child: str, x: float, y: float,
+                  yaw: float) -> Any:
+        """geometry_msgs/TransformStamped of ``child`` at (x, y, yaw) in ``parent``."""
+        translation = self.vector3(x, y)
+        return self.type("geometry_msgs/msg/TransformStamped")(
+            header=self.header(nanoseconds, parent), child_frame_id=child,
+            transform=self.type("geometry_msgs/msg/Transform")(
+                translation=translation, rotation=self.quaternion(float(yaw))))
+
+    def transforms(self, transforms: Iterable[Any]) -> Any:
+        """tf2_msgs/TFMessage of TransformStamped messages."""
+        return self.type("tf2_msgs/msg/TFMessage")(transforms=list(transforms))
 
     def twist_stamped(self, nanoseconds: int, frame_id: str, linear_x: float, angular_z: float
                       ) -> Any:

@@ -153,6 +153,27 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "idle cores out of deep sleep: a faster, steadier loop for more power. Needs "
               "write access to the device; without it the node warns and runs on",
               -1, 1_000_000, nodes=("controller", "simulator"), read_only=True),
+    # ROS nodes: drive-stack interfaces (commands, odometry point, frames, Nav2 action).
+    ParamSpec("command_type", "twist",
+              "Commands to send: TwistStamped on cmd_vel, AckermannDriveStamped on "
+              "ackermann_cmd, or both", choices=("twist", "ackermann", "both"), read_only=True),
+    ParamSpec("odometry_point", "antenna",
+              "Point the odometry describes: the GPS antenna (child frame antenna_frame) or the "
+              "rear-axle centre (child frame base_frame, e.g. a base_link EKF); the controller "
+              "moves base_link odometry to the antenna through gps_offset_forward/left",
+              choices=("antenna", "base_link"), nodes=("controller", "simulator"),
+              read_only=True),
+    ParamSpec("antenna_frame", "gps_link", "Frame of the GPS antenna (REP-105 child of "
+              "base_frame)", nodes=("controller", "simulator"), read_only=True),
+    ParamSpec("base_frame", "base_link",
+              "Frame of the rear-axle centre: commands are stamped in it (REP-105 base_link)",
+              nodes=("controller", "simulator"), read_only=True),
+    ParamSpec("follow_path_action", "follow_path",
+              "Name of the nav2_msgs/action/FollowPath server (Nav2's controller_server's)",
+              read_only=True),
+    ParamSpec("publish_tf", True,
+              "Publish /tf (frame_id -> base_frame) and /tf_static (base_frame -> antenna_frame)",
+              nodes=("simulator",), read_only=True),
     # ROS nodes: simulator.
     ParamSpec("mode", "realtime",
               "realtime: step on a timer at 'rate'; lockstep: publish /clock and step when "

@@ -60,3 +60,14 @@ CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, de
 
 MAP_FRAME = "map"
 ANTENNA_FRAME = "gps_link"
+
+# Drive-stack interfaces (optional packages: ackermann_msgs, tf2_msgs).
+ACKERMANN_COMMAND = TopicSpec("ackermann_cmd", "ackermann_msgs/msg/AckermannDriveStamped",
+                              COMMAND, "steering angle and rear-axle speed with their rates "
+                              "from the MPC's plan")
+# tf2's own QoS: /tf reliable, volatile, depth 100; /tf_static latched, depth 1.
+TF = TopicSpec("/tf", "tf2_msgs/msg/TFMessage", QosSpec(reliable=True, depth=100),
+               "frame_id -> base_link of the simulated robot, every step")
+TF_STATIC = TopicSpec("/tf_static", "tf2_msgs/msg/TFMessage", LATCHED,
+                      "base_link -> gps_link (the antenna offset)")
+BASE_FRAME = "base_link"

@@ -13,7 +13,12 @@ replay-check and the offline equivalence tests cannot disagree:
 - the same odometry re-sent (lockstep start) gets the same answer; a frozen sensor repeating
   an old fix falls through to the age check and gets a stop;
 - the watchdog stops a moving robot once no odometry came for ``odom_timeout``;
-- a parameter change rebuilds the tracker from the last command, and the path with it.
+- a parameter change rebuilds the tracker from the last command, and the path with it;
+- odometry whose child frame is not the configured point's (``odometry_point``: the antenna's
+  ``antenna_frame`` or the rear axle's ``base_frame``) gets a stop; base_link odometry is moved
+  to the antenna before tracking;
+- a halt (a cancelled FollowPath goal) stops the robot until a new path arrives;
+- where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`).
 
 Times are seconds on the caller's clock: the node's (sim time under ``use_sim_time``) or,
 offline, the odometry stamps.
@@ -21,6 +26,7 @@ offline, the odometry stamps.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,7 +36,7 @@ import numpy as np
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, Reference, path_reference
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
-from mpc_tracker.messages import antenna_motion
+from mpc_tracker.messages import antenna_motion, antenna_of_base
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
@@ -85,6 +91,9 @@ class Decision:
     reason: str = ""  # kind of the problem, for throttled logs ("" when all is well)
     step: TrackingStep | None = None  # the tracker's step, when one was taken
     repeated: bool = False  # the answer to an odometry already answered
+    # Planned rates of the command: steering angle (rad/s), speed (m/s^2, m/s^3); zero for a
+    # stop (AckermannDrive reads 0 as "as fast as possible").
+    rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def stopped(self) -> bool:
@@ -139,6 +148,43 @@ def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
 # m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
 PLAN_AGREEMENT_M = 0.05
 
+# Outcomes of a FollowPath goal: "succeeded", or the name of a nav2_msgs FollowPath result
+# error code (the node looks the number up in the message class).
+SUCCEEDED = "succeeded"
+GOAL_ERRORS = {
+    "frame": "TF_ERROR",
+    "child_frame": "TF_ERROR",
+    "path": "INVALID_PATH",
+    "stale": "CONTROLLER_TIMED_OUT",
+    "silence": "CONTROLLER_TIMED_OUT",
+}
+
+
+@dataclass(frozen=True)
+class GoalReport:
+    """Where a FollowPath goal stands after one decision: feedback, and its end if it ended."""
+
+    distance_to_goal: float  # m along the path still to go (NaN: unknown)
+    speed: float  # m/s, measured rear-axle speed
+    outcome: str = ""  # "": still running; SUCCEEDED; or a FollowPath error code name
+    message: str = ""
+
+
+def planned_rates(inputs: np.ndarray, step_time: float) -> tuple[float, float, float]:
+    """(|d alpha/dt|, |dv/dt|, |d2v/dt2|) of a plan's first inputs ``(N, 2)`` [v, alpha].
+
+    Differences of the first two (and three) planned inputs over ``step_time``; 0 where the
+    plan is too short or not finite.
+    """
+    inputs = np.asarray(inputs, dtype=float)
+    if inputs.ndim != 2 or len(inputs) < 2 or not np.all(np.isfinite(inputs[:3])):
+        return (0.0, 0.0, 0.0)
+    first = (inputs[1] - inputs[0]) / step_time
+    jerk = 0.0
+    if len(inputs) >= 3:
+        jerk = abs(float(inputs[2, 0] - 2.0 * inputs[1, 0] + inputs[0, 0])) / step_time**2
+    return (abs(float(first[1])), abs(float(first[0])), jerk)
+
 
 class ControlLoop:
     """Odometry and paths in, commands and diagnostics out; see the module docstring.
@@ -164,6 +210,7 @@ class ControlLoop:
         self._last_fix: Fix | None = None  # the last odometry driven on
         self._last_horizon: np.ndarray | None = None  # (N+1, 3) reference states used last
         self.last_received: float | None = None  # s, watchdog clock, last odometry received
+        self.halted = ""  # why the robot is held stopped until a new path ("" if it is not)
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
@@ -205,6 +252,7 @@ class ControlLoop:
 
     def use_path(self, prepared: PreparedPath) -> PathOutcome:
         """Swap in a prepared path: a replan continues from the robot's progress and speed."""
+        self.halted = ""
         if prepared.reference is None:
             self._path = prepared
             self.track(None, prepared.frame_id, prepared.problem)
@@ -274,6 +322,7 @@ class ControlLoop:
         refusal = self._refusal(fix, now)
         if refusal is not None:
             return self._stop(key, *refusal)
+        fix = self.antenna_fix(fix)
         if not self.started:
             self.tracker.start_from(self._start_command(fix))
             self.started = True
@@ -287,7 +336,24 @@ class ControlLoop:
         level = STATUS_LEVELS.get(step.status, "warn")
         reason = "" if level == "ok" else step.status
         message = step.message or "tracking"
-        return Decision(self.command, level, message, values, reason, step)
+        rates = (0.0, 0.0, 0.0)
+        if step.mpc is not None and not step.mpc.status.is_fallback:
+            rates = planned_rates(step.mpc.predicted_inputs, self.settings.step_time)
+        return Decision(self.command, level, message, values, reason, step, rates=rates)
+
+    @property
+    def odometry_frame(self) -> str:
+        """The child frame odometry must have: the antenna's or base_link's."""
+        if self.values.get("odometry_point", "antenna") == "base_link":
+            return str(self.values.get("base_frame", "base_link"))
+        return str(self.values.get("antenna_frame", "gps_link"))
+
+    def antenna_fix(self, fix: Fix) -> Fix:
+        """The odometry as the antenna's: base_link odometry moved through (a, b)."""
+        if self.values.get("odometry_point", "antenna") != "base_link":
+            return fix
+        state, twist = antenna_of_base(fix.state, fix.twist, self.settings.geometry)
+        return Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id, state, twist)
 
     def _start_command(self, fix: Fix) -> np.ndarray:
         """What the rate limits start from: the given command, else the measured motion."""
@@ -319,13 +385,73 @@ class ControlLoop:
             return "future", "error", (
                 f"odometry is stamped {-age:.3g} s ahead of the clock "
                 f"(odom_future_tolerance {ahead:g} s)")
+        expected = self.odometry_frame
+        if fix.child_frame_id != expected:
+            return "child_frame", "error", (
+                f"odometry child_frame_id '{fix.child_frame_id}' is not '{expected}' "
+                f"(odometry_point {self.values.get('odometry_point', 'antenna')}): refusing it")
         if self.path_frame != fix.frame_id:
             return "frame", "error", (
                 f"path frame '{self.path_frame}' differs from odometry frame '{fix.frame_id}' "
                 "(no TF here): refusing the path")
         if self.path_problem:
             return "path", "warn", f"reference path refused: {self.path_problem}"
+        if self.halted:
+            return "halted", "warn", f"stopped: {self.halted}"
         return None
+
+    def halt(self, reason: str) -> Decision:
+        """Stop now and on every odometry until a new path arrives (a cancelled goal)."""
+        self.halted = reason
+        return self._stop(None, "halted", "warn", f"stopped: {reason}")
+
+    def odometry_silent(self, now: float, since: float) -> bool:
+        """Whether no odometry came for ``odom_timeout`` until ``now`` (watchdog clock, s).
+
+        Counted from ``since`` (a goal's start) when none came after it.
+        """
+        last = since if self.last_received is None else max(self.last_received, since)
+        return now - last > self.odom_timeout
+
+    def goal_report(self, decision: Decision) -> GoalReport:
+        """Feedback for a FollowPath goal after ``decision``, and its outcome if it ended.
+
+        Succeeded at the goal; aborted when the path is refused or ends short of the goal (a
+        cusp, an undrivable turn), the robot is too far from it, the odometry is in the wrong
+        frame, or it stopped coming. A single unreadable or non-finite odometry only stops.
+        """
+        fix = self._last_fix
+        speed = math.nan if fix is None else float(self._measured_motion(fix)[0])
+        distance = self._distance_to_goal()
+        error = GOAL_ERRORS.get(decision.reason, "")
+        if error:
+            return GoalReport(distance, speed, error, decision.message)
+        step = decision.step
+        if step is None:
+            return GoalReport(distance, speed)
+        if step.status == "goal_reached":
+            return GoalReport(0.0, speed, SUCCEEDED, "goal reached")
+        if step.status == "reference_warning":
+            reference = self.tracker.reference
+            short = reference is None or step.message == getattr(reference, "end_warning", "")
+            return GoalReport(distance, speed, "INVALID_PATH" if short else "NO_VALID_CONTROL",
+                              step.message)
+        return GoalReport(distance, speed)
+
+    def _distance_to_goal(self) -> float:
+        """Arc length (m) from the robot's progress to the end of the path; NaN unknown."""
+        path = self._path
+        if path is None or path.reference is None or len(path.poses) == 0:
+            return math.nan
+        geometry = getattr(path.reference, "path", None)
+        arc = getattr(self.tracker.progress, "arc_m", None)
+        progress = math.nan if arc is None else float(arc)
+        if geometry is not None and not geometry.closed and math.isfinite(progress):
+            return max(0.0, float(geometry.length) - progress)
+        fix = self._last_fix
+        if fix is None:
+            return math.nan
+        return float(np.hypot(*(path.poses[-1, :2] - fix.state[:2])))
 
     def unreadable(self, problem: str) -> Decision:
         """An odometry message that could not be decoded: stop."""

@@ -8,6 +8,11 @@ under ``use_sim_time``) against the odometry's stamp, so the decisions are the o
 Every refusal sends a stop command (speed 0, steering held), a throttled log line and
 diagnostics. Parameter changes are validated when set and take effect at the next odometry;
 SIGINT/SIGTERM send a final stop command.
+
+Commands go out as TwistStamped on ``cmd_vel``, AckermannDriveStamped on ``ackermann_cmd``, or
+both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as
+goals of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`). ackermann_msgs and
+nav2_msgs are optional: without them the node logs why and runs without that interface.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
+    ACKERMANN_COMMAND,
     COMMAND_VELOCITY,
     DIAGNOSTICS,
     ODOMETRY,
@@ -59,6 +65,15 @@ IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
 WATCHDOG_CHECKS = 10  # watchdog checks per odom_timeout: a stop within 10 % of it
 
 MESSAGES = MessageBuilder(rclpy_types)
+
+try:  # optional interfaces: from apt, or built by `make setup` from interfaces/
+    from ackermann_msgs.msg import AckermannDriveStamped
+except ImportError as error:
+    AckermannDriveStamped, ACKERMANN_MISSING = None, str(error)
+try:
+    from mpc_tracker.nodes.follow_path import FollowPathServer
+except ImportError as error:
+    FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
 
 
 def odometry_fix(msg: Odometry) -> Fix:
@@ -78,15 +93,24 @@ class Controller(Node):
         # Paths are built off the control path: the previous one drives until the new is ready.
         self._path_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="path")
         self._pending_path: Future | None = None
+        self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
         self._logged: dict[str, float] = {}
         self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
 
-        self.command_publisher = self.create_publisher(
-            TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos)
-        )
+        kind = values["command_type"]
+        self.command_publisher = None if kind == "ackermann" else self.create_publisher(
+            TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
+        self.ackermann_publisher = None
+        if kind != "twist" and AckermannDriveStamped is None:
+            self.get_logger().error(f"command_type {kind}: ackermann_msgs is not installed "
+                                    f"({ACKERMANN_MISSING}); sending no Ackermann commands")
+        elif kind != "twist":
+            self.ackermann_publisher = self.create_publisher(
+                AckermannDriveStamped, ACKERMANN_COMMAND.name, qos_profile(ACKERMANN_COMMAND.qos))
+        self.base_frame = values["base_frame"]
         self.predicted_publisher = self.create_publisher(
             PathMessage, PREDICTED_PATH.name, qos_profile(PREDICTED_PATH.qos)
         )
@@ -112,15 +136,35 @@ class Controller(Node):
         self._watchdog = self.create_timer(
             values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog, clock=self._steady)
         self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady)
+        self.follow_path = None
+        self._goal_started = 0.0  # steady s: when the active goal came (its odometry timeout)
+        if FollowPathServer is None:
+            self.get_logger().warning(f"nav2_msgs is not installed ({FOLLOW_PATH_MISSING}): "
+                                      "no FollowPath action server, paths on reference_path only")
+        else:
+            self.follow_path = FollowPathServer(self, values["follow_path_action"],
+                                                self._on_goal_path, self._halt)
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     # -- inputs --------------------------------------------------------------------------
-    def _on_path(self, msg: PathMessage) -> None:
+    def _on_path(self, msg: PathMessage, from_goal: bool = False) -> None:
         """Build the path's reference on the worker thread; the newest one wins."""
+        if not from_goal and self.follow_path is not None:
+            self.follow_path.replaced("a path on reference_path replaced the goal")
         self._pending_path = self._path_worker.submit(
             self._prepare_path, msg, dict(self.parameters.values))
+        self._pending_from_goal = from_goal
+
+    def _on_goal_path(self, msg: PathMessage) -> None:
+        """A FollowPath goal's path: the same handling as a reference_path message."""
+        self._goal_started = time.monotonic()
+        self._on_path(msg, from_goal=True)
+
+    def _halt(self, reason: str) -> None:
+        """Stop now and until a new path (a cancelled goal)."""
+        self._answer(self.loop.halt(reason), None)
 
     def _prepare_path(self, msg: PathMessage, values: dict[str, Any]) -> PreparedPath | None:
         """Worker thread: the message's reference, or None for the path tracked now."""
@@ -147,6 +191,8 @@ class Controller(Node):
                 self.get_logger().info(outcome.message)
         else:
             self._log("path", "warn", outcome.message)
+            if self._pending_from_goal and self.follow_path is not None:
+                self.follow_path.path_refused(outcome.message)
 
     def _take_parameter_changes(self) -> None:
         """Apply accepted changes: the loop continues from the last command with them."""
@@ -210,9 +256,11 @@ class Controller(Node):
     def _answer(self, decision: Decision, fix: Fix | None) -> None:
         """Send the decision's command (stamped as the odometry, else now); report it."""
         if decision.command is not None:
-            self._send(decision.command, fix)
+            self._send(decision.command, fix, decision.rates)
         if decision.repeated:
             return
+        if self.follow_path is not None and self.follow_path.active:
+            self.follow_path.report(self.loop.goal_report(decision))
         if decision.reason:
             self._log(decision.reason, decision.level,
                       decision.message if decision.step is None
@@ -220,12 +268,16 @@ class Controller(Node):
         if decision.step is None:
             self._report(decision.level, decision.message, decision.values)
 
-    def _send(self, command: np.ndarray, fix: Fix | None) -> None:
-        """A TwistStamped stamped and framed as the odometry it answers (else now, no frame)."""
+    def _send(self, command: np.ndarray, fix: Fix | None,
+              rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """The command stamped as the odometry it answers (else now), in base_frame."""
         stamp_ns = fix.stamp_ns if fix is not None else self.get_clock().now().nanoseconds
-        frame = fix.child_frame_id if fix is not None else ""
-        self.command_publisher.publish(MESSAGES.command(
-            stamp_ns, frame, command, self.loop.settings.geometry.wheelbase))
+        if self.command_publisher is not None:
+            self.command_publisher.publish(MESSAGES.command(
+                stamp_ns, self.base_frame, command, self.loop.settings.geometry.wheelbase))
+        if self.ackermann_publisher is not None:
+            self.ackermann_publisher.publish(
+                MESSAGES.ackermann(stamp_ns, self.base_frame, command, rates))
 
     def _publish_plan(self, decision: Decision, fix: Fix) -> None:
         """Predicted and reference states as Paths, only for topics someone listens to."""
@@ -285,6 +337,9 @@ class Controller(Node):
             self._answer(stop, None)
             self._record(StepRecord(self.get_clock().now().nanoseconds, None,
                                     self.loop.path_stamp_ns, SILENCE))
+        elif (self.follow_path is not None and self.follow_path.active
+              and self.loop.odometry_silent(time.monotonic(), self._goal_started)):
+            self.follow_path.report(self.loop.goal_report(self.loop.silence_stop()))
 
     def _on_idle(self) -> None:
         """Diagnostics at least every IDLE_PERIOD, also while no odometry comes."""
@@ -300,9 +355,14 @@ class Controller(Node):
         self.get_logger().info(
             f"odometry receive -> command publish over {self.latency.summary()}")
         self._send(self.loop.final_stop(), None)
+        if self.follow_path is not None:
+            self.follow_path.close()
         self._path_worker.shutdown(wait=False, cancel_futures=True)
         started = time.monotonic()
-        acknowledged = self.command_publisher.wait_for_all_acked(Duration(seconds=0.25))
+        acknowledged = all(
+            publisher.wait_for_all_acked(Duration(seconds=0.25))
+            for publisher in (self.command_publisher, self.ackermann_publisher)
+            if publisher is not None)
         self.get_logger().info(
             f"sent the final stop command (acknowledged: {acknowledged}, "
             f"{time.monotonic() - started:.3f} s)"

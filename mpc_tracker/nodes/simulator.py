@@ -13,6 +13,11 @@ for one period of ``1/rate`` seconds, exactly as the offline loop does:
   command stamped with the current step's time has arrived, so a run is deterministic and as
   fast as the controller answers. The odometry of a step is re-sent every 0.2 s while waiting
   (it is best-effort); after ``lockstep_timeout`` wall seconds the step is taken with a stop.
+
+Commands come as TwistStamped on ``cmd_vel`` or AckermannDriveStamped on ``ackermann_cmd``
+(when ackermann_msgs is installed); the newest wins. With ``publish_tf`` it publishes /tf
+(frame_id -> base_frame, each step) and /tf_static (base_frame -> antenna_frame); with
+``odometry_point: base_link`` its ``odom`` describes the rear-axle centre (child base_frame).
 """
 
 from __future__ import annotations
@@ -27,14 +32,38 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
-from mpc_tracker.messages import command_input, stamp_nanoseconds, to_nanoseconds
+from mpc_tracker.messages import (
+    ackermann_input,
+    antenna_twist,
+    base_of_antenna,
+    command_input,
+    stamp_nanoseconds,
+    to_nanoseconds,
+)
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.sim.experiment import geometry_from
 from mpc_tracker.sim.simulation import Plant, PlantOptions
-from mpc_tracker.topics import ANTENNA_FRAME, CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY
+from mpc_tracker.topics import (
+    ACKERMANN_COMMAND,
+    CLOCK,
+    COMMAND_VELOCITY,
+    GROUND_TRUTH,
+    ODOMETRY,
+    TF,
+    TF_STATIC,
+)
+
+try:  # optional interfaces: from apt, or built by `make setup` from interfaces/
+    from ackermann_msgs.msg import AckermannDriveStamped
+except ImportError as error:
+    AckermannDriveStamped, ACKERMANN_MISSING = None, str(error)
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError as error:
+    TFMessage, TF_MISSING = None, str(error)
 
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
 
@@ -93,6 +122,7 @@ class Simulator(Node):
         self.create_subscription(
             TwistStamped, COMMAND_VELOCITY.name, self._on_command, qos_profile(COMMAND_VELOCITY.qos)
         )
+        self._setup_drive_stack(values)
         self._latest: tuple[np.ndarray, int] | None = None  # command, receive time (ns)
         # Realtime: the period begun at the last tick, integrated at the next one.
         self._running_period: tuple[float, np.ndarray, np.ndarray] | None = None
@@ -116,12 +146,43 @@ class Simulator(Node):
     def _time(self) -> float:
         return self.step * self.period
 
+    def _setup_drive_stack(self, values: dict) -> None:
+        """Ackermann commands in; TF out; which point the odometry describes."""
+        self.antenna_frame, self.base_frame = values["antenna_frame"], values["base_frame"]
+        self.base_odometry = values["odometry_point"] == "base_link"
+        if AckermannDriveStamped is None:
+            self.get_logger().warning(f"ackermann_msgs is not installed ({ACKERMANN_MISSING}): "
+                                      "commands on cmd_vel only")
+        else:
+            self.create_subscription(AckermannDriveStamped, ACKERMANN_COMMAND.name,
+                                     self._on_ackermann, qos_profile(ACKERMANN_COMMAND.qos))
+        self.tf_publisher = None
+        if values["publish_tf"] and TFMessage is None:
+            self.get_logger().warning(f"tf2_msgs is not installed ({TF_MISSING}): no /tf")
+        elif values["publish_tf"]:
+            self.tf_publisher = self.create_publisher(TFMessage, TF.name, qos_profile(TF.qos))
+            static = self.create_publisher(TFMessage, TF_STATIC.name, qos_profile(TF_STATIC.qos))
+            static.publish(ROS_MESSAGES.transforms([ROS_MESSAGES.transform(
+                self.get_clock().now().nanoseconds, self.base_frame, self.antenna_frame,
+                self.geometry.gps_offset_forward, self.geometry.gps_offset_left, 0.0)]))
+            self._static_publisher = static  # kept alive: late joiners get it (transient local)
+
     def _publish_state(self, measured: np.ndarray, nanoseconds: int) -> None:
-        """Measured and true antenna odometry, stamped ``nanoseconds``."""
+        """Measured and true odometry (antenna or base_link), stamped ``nanoseconds``; /tf."""
+        twist = antenna_twist(self.motion, self.geometry)
+        child = self.base_frame if self.base_odometry else self.antenna_frame
         for publisher, state in ((self.odom_publisher, measured),
                                  (self.truth_publisher, self.plant.state)):
-            publisher.publish(ROS_MESSAGES.antenna_odometry(
-                nanoseconds, self.frame_id, ANTENNA_FRAME, state, self.motion, self.geometry))
+            pose, velocity = state, twist
+            if self.base_odometry:
+                pose, velocity = base_of_antenna(state, twist, self.geometry)
+            publisher.publish(ROS_MESSAGES.odometry(
+                nanoseconds, self.frame_id, child,
+                (float(pose[0]), float(pose[1]), float(pose[2])), velocity))
+        if self.tf_publisher is not None:
+            base, _ = base_of_antenna(self.plant.state, twist, self.geometry)
+            self.tf_publisher.publish(ROS_MESSAGES.transforms([ROS_MESSAGES.transform(
+                nanoseconds, self.frame_id, self.base_frame, *base)]))
 
     def _apply(self, stamp_s: float, measured: np.ndarray, command: np.ndarray) -> None:
         """Drive one period with ``command``; log the step under its odometry stamp (s)."""
@@ -138,10 +199,17 @@ class Simulator(Node):
         return np.array([0.0, self.steering])
 
     def _on_command(self, msg: TwistStamped) -> None:
-        command = command_input(msg.twist, self.geometry.wheelbase, self.steering)
+        self._take_command(command_input(msg.twist, self.geometry.wheelbase, self.steering), msg,
+                           COMMAND_VELOCITY.name)
+
+    def _on_ackermann(self, msg: AckermannDriveStamped) -> None:
+        self._take_command(ackermann_input(msg.drive), msg, ACKERMANN_COMMAND.name)
+
+    def _take_command(self, command: np.ndarray, msg: TwistStamped, topic: str) -> None:
+        """The newest command of either topic drives."""
         if not np.all(np.isfinite(command)):
             self.get_logger().warning(
-                "cmd_vel contains NaN or Inf: ignored", throttle_duration_sec=2.0
+                f"{topic} contains NaN or Inf: ignored", throttle_duration_sec=2.0
             )
             return
         self.steering = float(command[1])
@@ -201,7 +269,8 @@ class Simulator(Node):
         if self._measured is None:
             if self.step == 0 and (
                 self.odom_publisher.get_subscription_count() == 0
-                or self.count_publishers(COMMAND_VELOCITY.name) == 0
+                or self.count_publishers(COMMAND_VELOCITY.name)
+                + self.count_publishers(ACKERMANN_COMMAND.name) == 0
             ):
                 return  # nobody to answer yet: simulated time does not start
             self._lockstep_publish()

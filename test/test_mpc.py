@@ -128,6 +128,8 @@ def test_zero_error_gives_the_reference_input_and_the_reference_prediction():
     result = mpc.solve(ref.states[0], ref.states, ref.inputs, ref.inputs[0])
     np.testing.assert_allclose(result.command, ref.inputs[0], atol=1e-7)
     np.testing.assert_allclose(result.predicted_states, ref.states, atol=1e-7)
+    # Timings for diagnostics: OSQP's part of the whole step.
+    assert 0.0 < result.solve_time_s <= result.compute_time_s < 1.0
 
 
 @pytest.mark.parametrize("heading", [0.0, 3.0, -3.1, 12.0, -40.0])

@@ -8,30 +8,58 @@ plant alike. Baselines run with their tuned gains for the vehicle (``config/base
 Writes ``DIR/compare.json`` (one record per run), ``DIR/compare.md`` (a markdown table, every
 row) and ``DIR/xy_<track>.png`` (the path and every controller's antenna trace, one panel per
 plant, vehicle and speed). A progress bar goes to stderr.
+
+Every run (a cell) is one Dask task: on a local cluster of one worker per core, or on an
+existing scheduler (``--scheduler``). Cells are deterministic (their seed is a parameter), so
+the results are the same wherever they run. Each finished cell is kept in ``DIR/cells`` and
+the tables (also ``DIR/compare.parquet``) are assembled from complete cells only: a rerun
+into the same directory runs only the cells not done yet.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from mpc_tracker.analysis.fleet import (
+    Cell,
+    CellResult,
+    FleetError,
+    add_cluster_arguments,
+    dask_client,
+    run_grid,
+    write_parquet,
+    write_text,
+)
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
     load_values,
     output_directory,
-    write_json,
 )
 from mpc_tracker.commands.simulate import plant_options
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file, resolve
 from mpc_tracker.sim.baselines import DEFAULT_KEY, load_tuned, tuned_gains
-from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_track
-from mpc_tracker.sim.plants import PLANT_MODELS, VEHICLES, plant_options_from
+from mpc_tracker.sim.experiment import (
+    CONTROLLERS,
+    TrackRun,
+    geometry_from,
+    run_track,
+    track_values,
+)
+from mpc_tracker.sim.plants import PLANT_MODELS, VEHICLES, plant_from_values, plant_options_from
 from mpc_tracker.sim.scenarios import TRACKS, is_track
+from mpc_tracker.sim.scenarios import track as load_track
 
 RECORD_KEYS = ("plant", "vehicle", "track", "speed", "controller", "cross_track_rms_m",
                "cross_track_max_m", "goal_reached", "constraint_violations", "solver_failures",
@@ -39,6 +67,8 @@ RECORD_KEYS = ("plant", "vehicle", "track", "speed", "controller", "cross_track_
 CONTROLLER_NAMES = {"mpc": "MPC", "pure_pursuit": "pure pursuit", "stanley": "Stanley"}
 DEFAULT_PLANT = "kinematic"
 DEFAULT_VEHICLE = "params"  # the parameters as given, no vehicle file
+CELL_NAMES = ("plant", "vehicle", "track", "speed", "controller")  # what tells cells apart
+CELLS_DIRECTORY = "cells"
 
 
 def config_file(name: str) -> Path:
@@ -93,6 +123,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration", type=float,
                         help="seconds per run (default: to the goal or one lap)")
     add_params_argument(parser)
+    add_cluster_arguments(parser)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.set_defaults(func=compare)
 
@@ -178,7 +209,33 @@ def _track_order(name: str) -> int:
     return names.index(name) if name in names else len(names)
 
 
-def plot_track(path: Path, runs: list[TrackRun],
+@dataclass(frozen=True)
+class Trace:
+    """What a plot needs of a run: kept with each cell, so a resumed grid plots every run."""
+
+    track: str
+    controller: str
+    speed: float
+    cross_track_rms_m: float
+    waypoints: np.ndarray  # (K, 2) the track as given
+    path_xy: np.ndarray  # (M, 2) the path followed
+    states_xy: np.ndarray  # (S, 2) the true antenna point
+
+    @classmethod
+    def of(cls, run: TrackRun) -> Trace:
+        """The trace of a finished run."""
+        return cls(run.track, run.controller, run.speed, run.metrics["cross_track_rms_m"],
+                   run.waypoints, run.reference.path.xy, run.log.array("states")[:, :2])
+
+    @classmethod
+    def from_cell(cls, record: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> Trace:
+        """The trace kept with a cell's result."""
+        return cls(record["track"], record["controller"], record["speed"],
+                   record["cross_track_rms_m"], arrays["waypoints"], arrays["path_xy"],
+                   arrays["states_xy"])
+
+
+def plot_track(path: Path, runs: list[TrackRun | Trace],
                grids: list[tuple[str, str]] | None = None) -> Path:
     """The path and the antenna traces of every controller, a panel per speed.
 
@@ -189,6 +246,7 @@ def plot_track(path: Path, runs: list[TrackRun],
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    runs = [run if isinstance(run, Trace) else Trace.of(run) for run in runs]
     grids = grids or [(DEFAULT_PLANT, DEFAULT_VEHICLE)] * len(runs)
     rows = sorted(set(grids), key=_grid_order)
     speeds = sorted({run.speed for run in runs})
@@ -206,7 +264,7 @@ def plot_track(path: Path, runs: list[TrackRun],
     return path
 
 
-def _plot_panel(panel: Any, at_speed: list[TrackRun], title: str) -> None:
+def _plot_panel(panel: Any, at_speed: list[Trace], title: str) -> None:
     """One panel: the track, the path followed and each controller's trace."""
     if not at_speed:
         panel.set_visible(False)
@@ -214,13 +272,12 @@ def _plot_panel(panel: Any, at_speed: list[TrackRun], title: str) -> None:
     speed = at_speed[0].speed
     panel.plot(*at_speed[0].waypoints.T, ":", color="0.3", linewidth=1.0,
                label="track as given")
-    panel.plot(*at_speed[0].reference.path.xy.T, color="0.55", linewidth=3.0, alpha=0.5,
+    panel.plot(*at_speed[0].path_xy.T, color="0.55", linewidth=3.0, alpha=0.5,
                label="path followed")
     for run in at_speed:
-        states = run.log.array("states")
-        panel.plot(states[:, 0], states[:, 1], linewidth=1.0,
+        panel.plot(run.states_xy[:, 0], run.states_xy[:, 1], linewidth=1.0,
                    label=f"{CONTROLLER_NAMES[run.controller]} "
-                   f"(rms {run.metrics['cross_track_rms_m'] * 100:.1f} cm)")
+                   f"(rms {run.cross_track_rms_m * 100:.1f} cm)")
     panel.set_title(f"{title}{at_speed[0].track} at {speed:g} m/s")
     panel.set_xlabel("x east (m)")
     panel.set_ylabel("y north (m)")
@@ -260,47 +317,151 @@ def compare(args: argparse.Namespace) -> int:
         by_vehicle = {vehicle: vehicle_values(values, vehicle) for vehicle in vehicles}
     except (ValueError, ParameterError) as error:
         raise CommandError(str(error)) from None
+    cells = compare_cells(values=by_vehicle, tracks=tracks, plants=plants, vehicles=vehicles,
+                          speeds=speeds, controllers=controllers, tuned=tuned, noise=args.noise,
+                          delay=args.delay, seed=args.seed, duration=args.duration)
     out = output_directory(args.out)
-    total = len(plants) * len(vehicles) * len(tracks) * len(speeds) * len(controllers)
-    records: list[dict[str, Any]] = []
-    figures = []
-    started = time.perf_counter()
-    done = 0
+    try:
+        results = run_cells(cells, out, args.scheduler, args.workers)
+        return write_outputs(out, cells, results, tracks, controllers, args)
+    except FleetError as error:
+        raise CommandError(str(error)) from None
+
+
+def compare_cells(values: Mapping[str, dict[str, Any]], tracks: list[str], plants: list[str],
+                  vehicles: list[str], speeds: list[float], controllers: list[str],
+                  tuned: Mapping[str, Any], noise: float, delay: float, seed: int,
+                  duration: float | None, traces: bool = True) -> list[Cell]:
+    """The grid's cells in the table's order; each holds everything its run depends on.
+
+    ``values`` are the parameters per vehicle. Raises CommandError for a track, speed or
+    plant that no cell could run (checked here, before any cluster starts).
+    """
+    digests = {name: _track_digest(name) for name in tracks}
+    for plant in plants:
+        for vehicle in vehicles:
+            _check_plant(dict(values[vehicle], plant_model=plant), speeds)
+    cells = []
     for name in tracks:
-        runs: list[TrackRun] = []
-        grids: list[tuple[str, str]] = []
         for plant in plants:
             for vehicle in vehicles:
-                run_values = dict(by_vehicle[vehicle], plant_model=plant)
-                options = plant_options_from(run_values, gps_noise_std=args.noise,
-                                             actuation_delay=args.delay, seed=args.seed)
+                run_values = dict(values[vehicle], plant_model=plant)
                 for speed in speeds:
                     for controller in controllers:
-                        label = f"{plant} {vehicle} {name} {speed:g} m/s {controller}"
-                        sys.stderr.write(progress_bar(done, total, label, started))
-                        sys.stderr.flush()
                         gains = tuned_gains(tuned, controller, vehicle_key(vehicle))
-                        try:
-                            run = run_track(name, run_values, controller, speed, options,
-                                            args.duration, baseline_gains=gains)
-                        except (PathError, ParameterError, ValueError) as error:
-                            sys.stderr.write("\n")
-                            raise CommandError(f"{name}: {error}") from None
-                        runs.append(run)
-                        grids.append((plant, vehicle))
-                        records.append(record(run, plant, vehicle))
-                        done += 1
-        figures.append(plot_track(out / f"xy_{_file_name(name)}.png", runs, grids))
-    sys.stderr.write(progress_bar(done, total, "done", started) + "\n")
-    write_json(out / "compare.json", records)
+                        cells.append(Cell({
+                            "plant": plant, "vehicle": vehicle, "track": name, "speed": speed,
+                            "controller": controller, "values": run_values, "noise": noise,
+                            "delay": delay, "seed": seed, "duration": duration,
+                            "gains": gains, "track_digest": digests[name], "traces": traces,
+                        }))
+    return cells
+
+
+def _track_digest(name: str) -> str:
+    """The track's waypoints as a digest (a changed path file is a new cell); checks the track."""
+    try:
+        poses = load_track(name).poses
+    except (PathError, ValueError) as error:
+        raise CommandError(f"{name}: {error}") from None
+    return hashlib.sha256(np.ascontiguousarray(poses, dtype=float).tobytes()).hexdigest()[:16]
+
+
+def _check_plant(values: dict[str, Any], speeds: list[float]) -> None:
+    """Fail in one line for speeds or a plant the parameters cannot run."""
+    try:
+        for speed in speeds:
+            track_values(values, speed)
+        plant_from_values(values, geometry_from(values), np.zeros(3))
+    except (ParameterError, ValueError) as error:
+        raise CommandError(str(error)) from None
+
+
+def compare_cell(params: Mapping[str, Any]) -> dict[str, Any]:
+    """One run of the grid (on a worker): its compare.json record and its plot's arrays."""
+    values = params["values"]
+    options = plant_options_from(values, gps_noise_std=params["noise"],
+                                 actuation_delay=params["delay"], seed=params["seed"])
+    run = run_track(params["track"], values, params["controller"], params["speed"], options,
+                    params["duration"], baseline_gains=params["gains"])
+    arrays = {}
+    if params.get("traces", True):
+        trace = Trace.of(run)
+        arrays = {"waypoints": trace.waypoints, "path_xy": trace.path_xy,
+                  "states_xy": trace.states_xy}
+    return {"record": record(run, params["plant"], params["vehicle"]), "arrays": arrays}
+
+
+def cell_label(cell: Cell) -> str:
+    """``st 2 s_curve 4 m/s mpc``: a cell for the progress bar."""
+    p = cell.params
+    return f"{p['plant']} {p['vehicle']} {p['track']} {p['speed']:g} m/s {p['controller']}"
+
+
+def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int | None,
+              stream: Any = None) -> dict[str, CellResult]:
+    """Run the cells on Dask with a progress bar; finished ones are kept in ``out/cells``.
+
+    Tables of an earlier run are removed first, so none is left that does not describe
+    this grid; on Ctrl-C the cells done so far stay for the next run.
+    """
+    stream = stream or sys.stderr
+    for name in ("compare.json", "compare.md", "compare.parquet"):
+        (out / name).unlink(missing_ok=True)
+    started = time.perf_counter()
+    stream.write(progress_bar(0, len(cells), "starting the cluster", started))
+    stream.flush()
+
+    def show(result: CellResult, done: int, total: int) -> None:
+        label = cell_label(result.cell) + ("" if result.ok else " FAILED")
+        stream.write(progress_bar(done, total, label, started))
+        stream.flush()
+
+    try:
+        with dask_client(scheduler, workers) as client:
+            results = run_grid(client, compare_cell, cells, out / CELLS_DIRECTORY, show)
+    except KeyboardInterrupt:
+        stream.write(f"\ninterrupted: the finished cells are kept in {out / CELLS_DIRECTORY}; "
+                     "the same command resumes\n")
+        raise
+    except FleetError:
+        stream.write("\n")
+        raise
+    stream.write(progress_bar(len(results), len(cells), "done", started) + "\n")
+    return results
+
+
+def write_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
+                  tracks: list[str], controllers: list[str], args: argparse.Namespace) -> int:
+    """compare.json, compare.parquet, compare.md and the plots, from the complete cells.
+
+    Failed cells are reported with their parameters on stderr (exit code 1).
+    """
+    done = [results[cell.key] for cell in cells if results[cell.key].ok]
+    failed = [results[cell.key] for cell in cells if not results[cell.key].ok]
+    records = [result.record for result in done]
+    figures = []
+    for name in tracks:
+        at_track = [r for r in done if r.cell.params["track"] == name]
+        if not at_track:
+            continue
+        traces = [Trace.from_cell(r.record, r.arrays) for r in at_track]
+        grids = [(r.cell.params["plant"], r.cell.params["vehicle"]) for r in at_track]
+        figures.append(plot_track(out / f"xy_{_file_name(name)}.png", traces, grids))
+    write_text(out / "compare.json", json.dumps(records, indent=2, sort_keys=True) + "\n")
+    write_parquet(out / "compare.parquet", records)
     table = markdown_table(records, controllers)
-    (out / "compare.md").write_text(
-        f"Cross-track error of the true antenna point (m): GPS noise {args.noise:g} m, "
-        f"actuation delay {args.delay:g} s, seed {args.seed}.\n\n" + table
-    )
+    missing = "".join(f"- FAILED {r.cell.describe(CELL_NAMES)}: {r.error}\n" for r in failed)
+    write_text(out / "compare.md",
+               f"Cross-track error of the true antenna point (m): GPS noise {args.noise:g} m, "
+               f"actuation delay {args.delay:g} s, seed {args.seed}.\n\n" + table
+               + (f"\n{len(failed)} of {len(cells)} runs failed:\n{missing}" if failed else ""))
     print(table, end="")
     print(f"wrote {out / 'compare.json'}, {out / 'compare.md'} and {len(figures)} plots")
-    return 0
+    for result in failed:
+        print(f"mpc-tracker compare: cell {result.cell.describe(CELL_NAMES)} failed: "
+              f"{result.error}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _file_name(track: str) -> str:

@@ -283,6 +283,27 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("measurement_filter_time", 0.3,
               "Time constant (s) of the model-based GPS filter: measurements are blended with "
               "the state predicted from the commands sent (0: use raw measurements)", 0.0, 10.0),
+    # Controller: the vehicle beyond the kinematic model (0 / kinematic: today's model).
+    ParamSpec("steering_time_constant", 0.0,
+              "Time constant (s) of the steering servo the MPC and the estimator predict with: "
+              "the wheels' angle is a state lagging the command (0: the wheels follow at once)",
+              0.0, 5.0),
+    ParamSpec("prediction_model", "kinematic",
+              "kinematic, or dynamic: the linear-tyre single track (vehicle_mass, "
+              "cog_to_rear_axle, cornering_stiffness_*) with its lateral modes settled",
+              choices=("kinematic", "dynamic")),
+    ParamSpec("vehicle_mass", 1000.0, "Mass m of the vehicle (kg; prediction_model dynamic)",
+              1.0, 1e6),
+    ParamSpec("cog_to_rear_axle", 1.25,
+              "Distance l_r of the centre of gravity ahead of the rear axle (m)", 0.0, 20.0),
+    ParamSpec("cornering_stiffness_front", 1e5,
+              "Cornering stiffness C_f of the front axle (N/rad)", 1.0, 1e8),
+    ParamSpec("cornering_stiffness_rear", 1e5,
+              "Cornering stiffness C_r of the rear axle (N/rad)", 1.0, 1e8),
+    ParamSpec("disturbance_time_constant", 0.0,
+              "Time constant (s) of the estimator's learning of a slow lateral-velocity and "
+              "yaw-rate disturbance, which the MPC then predicts (offset-free; 0: none)",
+              0.0, 1000.0),
     # ROS nodes, continued.
     ParamSpec("plant_steering_rate_limit", 0.0,
               "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,

@@ -22,6 +22,12 @@ import numpy as np
 import osqp
 from scipy import sparse
 
+from mpc_tracker.control.actuated_model import (
+    ACTUATED_STATE_SIZE,
+    ActuatedModel,
+    actuated_linearization,
+    adapt_reference,
+)
 from mpc_tracker.control.model import (
     INPUT_SIZE,
     STATE_SIZE,
@@ -73,18 +79,26 @@ class MpcSettings:
     discretization: str = "rk4"
     solver_max_iterations: int = 4000
     solver_tolerance: float = 1e-5
+    # The vehicle beyond the kinematic model (servo lag, slip); None: the kinematic model.
+    actuated: ActuatedModel | None = None
+    # s, how fast the estimator learns the disturbance the MPC predicts (0: none).
+    disturbance_time_constant: float = 0.0
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:
         """Build from (validated) schema values; names the MPC does not use are ignored."""
         geometry = VehicleGeometry.from_parameters(values)
-        names = [name for name in cls.__dataclass_fields__ if name != "geometry"]
+        names = [name for name in cls.__dataclass_fields__
+                 if name not in ("geometry", "actuated")]
         kwargs = {
             name: tuple(values[name]) if isinstance(values[name], list) else values[name]
             for name in names
             if name in values
         }
-        return cls(geometry=geometry, **kwargs)
+        actuated = None
+        if uses_actuated_model(values):
+            actuated = ActuatedModel.from_parameters(values)
+        return cls(geometry=geometry, actuated=actuated, **kwargs)
 
     @property
     def input_lower(self) -> np.ndarray:
@@ -100,6 +114,13 @@ class MpcSettings:
     def input_rate_limit(self) -> np.ndarray:
         """Largest input change per second [m/s^2, rad/s]."""
         return np.array([self.acceleration_limit, self.steering_rate_limit])
+
+
+def uses_actuated_model(values: Mapping[str, Any]) -> bool:
+    """Whether the values ask for more than the kinematic model (servo, slip, disturbance)."""
+    return (float(values.get("steering_time_constant", 0.0)) > 0.0
+            or values.get("prediction_model", "kinematic") != "kinematic"
+            or float(values.get("disturbance_time_constant", 0.0)) > 0.0)
 
 
 @dataclass(frozen=True)
@@ -146,7 +167,9 @@ class LtvMpc:
     def __init__(self, settings: MpcSettings) -> None:
         self.settings = settings
         n = settings.horizon_steps
-        self._state_count = STATE_SIZE * (n + 1)
+        # The actuated model adds the wheels' actual steering angle to the state.
+        self._nx = STATE_SIZE if settings.actuated is None else ACTUATED_STATE_SIZE
+        self._state_count = self._nx * (n + 1)
         self._variable_count = self._state_count + INPUT_SIZE * n
         self._input_lower = settings.input_lower
         self._input_upper = settings.input_upper
@@ -208,19 +231,32 @@ class LtvMpc:
 
         # Entries rewritten every step come first, in the order their arrays ravel:
         # A_k entries (0,2), (1,2) and all six entries of B_k.
+        nx = self._nx
         k = np.arange(n)
-        dyn_row = STATE_SIZE * (k + 1)
-        add(dyn_row[:, None] + np.array([0, 1]), STATE_SIZE * k[:, None] + 2, np.ones((n, 2)))
+        dyn_row = nx * (k + 1)
+        # Varying A_k entries (row, column): the heading column, and the steering column.
+        varying = ((0, 2), (1, 2)) if nx == STATE_SIZE else ((0, 2), (1, 2), (0, 3), (1, 3),
+                                                               (2, 3))
+        a_rows, a_cols = np.array(varying).T
+        add(dyn_row[:, None] + a_rows, nx * k[:, None] + a_cols, np.ones((n, len(varying))))
         b_rows = dyn_row[:, None, None] + np.arange(STATE_SIZE)[None, :, None]
         b_cols = self._state_count + INPUT_SIZE * k[:, None, None] + np.arange(INPUT_SIZE)
         add(b_rows, b_cols, np.ones((n, STATE_SIZE, INPUT_SIZE)))
         self._dynamic_entry_count = sum(len(v) for v in values)
+        self._varying_a_count = len(varying)
         # Constant entries: e_0 = measured error; A_k diagonal (1) and -e_{k+1}.
         diag = np.arange(self._state_count)
-        add(diag[:STATE_SIZE], diag[:STATE_SIZE], np.ones(STATE_SIZE))
-        block = (STATE_SIZE * k[:, None] + np.arange(STATE_SIZE)).ravel()
-        add(block + STATE_SIZE, block, np.ones(block.size))
-        add(block + STATE_SIZE, block + STATE_SIZE, -np.ones(block.size))
+        add(diag[:nx], diag[:nx], np.ones(nx))
+        block = (nx * k[:, None] + np.arange(nx)).ravel()
+        diagonal = np.ones((n, nx))
+        if nx == ACTUATED_STATE_SIZE:
+            # The servo: delta_k+1 = E delta_k + (1 - E) delta_c,k (E may be 0: kept stored).
+            _, end_lag = self.settings.actuated.step_lag(self.settings.step_time)
+            diagonal[:, 3] = end_lag
+            add(dyn_row + 3, self._state_count + INPUT_SIZE * k + 1,
+                np.full(n, 1.0 - end_lag))
+        add(block + nx, block, diagonal.ravel())
+        add(block + nx, block + nx, -np.ones(block.size))
         # Input bounds on w_k and rate rows w_k - w_{k-1} (w_0 alone: previous command).
         inputs = np.arange(INPUT_SIZE * n)
         bound_row0 = self._state_count
@@ -243,13 +279,14 @@ class LtvMpc:
         # Where each rewritten entry sits in the CSC numbers OSQP is given.
         csc_position = np.empty_like(csc_order)
         csc_position[csc_order] = np.arange(csc_order.size)
-        self._heading_column_positions = csc_position[: 2 * n]
-        self._input_matrix_positions = csc_position[2 * n : self._dynamic_entry_count]
+        a_count = self._varying_a_count * n
+        self._heading_column_positions = csc_position[:a_count]
+        self._input_matrix_positions = csc_position[a_count : self._dynamic_entry_count]
         self._lower = np.zeros(row_count)
         self._upper = np.zeros(row_count)
         # Representative numbers for OSQP's scaling at setup.
         settings = self.settings
-        sample_state = np.array([0.0, 0.0, math.pi / 4.0])
+        sample_state = np.array([0.0, 0.0, math.pi / 4.0, settings.steering_limit / 2.0])[:nx]
         sample_input = np.array([settings.speed_limit / 2.0, settings.steering_limit / 2.0])
         _, heading_column, input_matrix = self._linearize(
             np.tile(sample_state, (n + 1, 1)), np.tile(sample_input, (n, 1))
@@ -260,8 +297,11 @@ class LtvMpc:
         """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
         settings = self.settings
         n = settings.horizon_steps
-        state_weights = np.tile(settings.state_weights, n + 1).astype(float)
-        state_weights[-STATE_SIZE:] = settings.terminal_weights
+        weights = np.zeros(self._nx)  # the actual steering angle is not weighted
+        weights[:STATE_SIZE] = settings.state_weights
+        state_weights = np.tile(weights, n + 1)
+        state_weights[-self._nx : len(state_weights) - self._nx + STATE_SIZE] = (
+            settings.terminal_weights)
         rate = np.asarray(settings.input_rate_weights, dtype=float)
         input_weights = np.tile(settings.input_weights, n).astype(float)
         # Each w_k appears in the rate terms of steps k and k+1 (the last only in step N-1).
@@ -332,7 +372,7 @@ class LtvMpc:
 
     # -- per step ----------------------------------------------------------------------
     def _linearize(
-        self, states: np.ndarray, inputs: np.ndarray
+        self, states: np.ndarray, inputs: np.ndarray, disturbance: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Model residual ``F(x_r,k, u_r,k) - x_r,k+1`` and the varying entries of ``A_k, B_k``.
 
@@ -342,6 +382,10 @@ class LtvMpc:
         formulation has no such term.
         """
         settings = self.settings
+        if settings.actuated is not None:
+            lin = actuated_linearization(settings.actuated, states[:-1], inputs,
+                                         settings.step_time, disturbance)
+            return lin.next_states - states[1:], lin.state_entries, lin.input_matrix
         if settings.model == "study":
             a_matrix, b_matrix = study_linearization(states[:-1], inputs, settings.step_time)
             return np.zeros((len(inputs), STATE_SIZE)), a_matrix[:, :2, 2], b_matrix
@@ -387,12 +431,16 @@ class LtvMpc:
         reference_inputs: np.ndarray,
         previous_command: np.ndarray | None = None,
         elapsed_since_previous: float | None = None,
+        disturbance: np.ndarray | None = None,
     ) -> MpcResult:
         """Command for ``state`` (3,) tracking ``reference_states`` (N+1, 3), inputs (N, 2).
 
         ``previous_command`` is the input applied now; the rate limits apply to the change
         from it over ``elapsed_since_previous`` seconds (default: one step). Never raises:
         bad numbers or a failed solve give a fallback result with a status and message.
+        With the actuated model the state is (4,), the wheels' actual steering last, the
+        reference is made consistent with slip and ``disturbance`` (2,) [d_y, d_w], and the
+        disturbance enters the prediction.
         """
         started = time.perf_counter()
         settings = self.settings
@@ -410,6 +458,12 @@ class LtvMpc:
         if np.abs(headings[1:] - headings[:-1]).max() >= math.pi:  # else unwrap is a no-op
             ref_states = reference_states.copy()
             ref_states[:, 2] = np.unwrap(headings)
+        actuated = settings.actuated
+        if actuated is not None:
+            ref_states, reference_inputs = adapt_reference(actuated, ref_states,
+                                                           reference_inputs, disturbance)
+            steering = np.append(reference_inputs[:, 1], reference_inputs[-1, 1])
+            ref_states = np.column_stack((ref_states, steering))
         lower_input, upper_input = self._input_lower, self._input_upper
         if previous_command is None:
             previous = _clip(reference_inputs[0], lower_input, upper_input)
@@ -421,13 +475,15 @@ class LtvMpc:
             )
             first_window = self._input_rate_limit * max(elapsed, 1e-3)
 
-        residual, heading_column, input_matrix = self._linearize(ref_states, reference_inputs)
+        residual, heading_column, input_matrix = self._linearize(ref_states, reference_inputs,
+                                                                 disturbance)
         self._write_dynamics(heading_column, input_matrix)
         lower, upper = self._lower, self._upper
         initial_error = state - ref_states[0]
         initial_error[2] = wrap_angle(initial_error[2])
-        lower[:STATE_SIZE] = upper[:STATE_SIZE] = initial_error
-        lower[STATE_SIZE : self._state_count] = upper[STATE_SIZE : self._state_count] = (
+        nx = self._nx
+        lower[:nx] = upper[:nx] = initial_error
+        lower[nx : self._state_count] = upper[nx : self._state_count] = (
             -residual.ravel()
         )
         # Input bounds, rate rows and the input part of q (see input_numbers); the state
@@ -449,7 +505,7 @@ class LtvMpc:
         if status is None or solution is None or not math.isfinite(np.add.reduce(solution)):
             return self._fallback(previous, first_window, status_text, info, started)
 
-        errors = solution[: self._state_count].reshape(n + 1, STATE_SIZE)
+        errors = solution[: self._state_count].reshape(n + 1, nx)
         deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
         raw_inputs = reference_inputs + deviations
         plan = _clip(raw_inputs, lower_input, upper_input)
@@ -458,6 +514,8 @@ class LtvMpc:
         self._last_plan = plan
         self._failures_in_a_row = 0
         predicted = ref_states + errors  # headings continuous along the reference's branch
+        if nx != STATE_SIZE:
+            predicted = predicted[:, :STATE_SIZE]
         return MpcResult(
             command=plan[0].copy(),
             predicted_states=predicted,
@@ -493,7 +551,7 @@ class LtvMpc:
     ) -> str:
         n = self.settings.horizon_steps
         shapes_fit = (
-            state.shape == (STATE_SIZE,)
+            state.shape == (self._nx,)
             and reference_states.shape == (n + 1, STATE_SIZE)
             and reference_inputs.shape == (n, INPUT_SIZE)
             and (previous_command is None or np.shape(previous_command) == (INPUT_SIZE,))
@@ -507,8 +565,8 @@ class LtvMpc:
                 total += float(previous_command[0]) + float(previous_command[1])
             if math.isfinite(total):
                 return ""
-        if state.shape != (STATE_SIZE,) or not np.isfinite(state).all():
-            return f"state must be 3 finite numbers, got {state!r}"
+        if state.shape != (self._nx,) or not np.isfinite(state).all():
+            return f"state must be {self._nx} finite numbers, got {state!r}"
         if reference_states.shape != (n + 1, STATE_SIZE):
             return f"reference states must have shape ({n + 1}, 3), got {reference_states.shape}"
         if reference_inputs.shape != (n, INPUT_SIZE):

@@ -62,7 +62,8 @@ class MpcTracker:
         self.mpc = LtvMpc(settings)
         self.reference = reference
         self.estimator = StateEstimator(settings.geometry, settings.step_time,
-                                        delay_compensation, measurement_filter_time)
+                                        delay_compensation, measurement_filter_time,
+                                        settings.actuated, settings.disturbance_time_constant)
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
@@ -112,7 +113,7 @@ class MpcTracker:
         if state.shape == (3,) and np.all(np.isfinite(state)):
             plan_time, plan_state = self.estimator.plan_state(time, state)
         horizon = self.reference.horizon(
-            plan_time, plan_state, settings.horizon_steps, settings.step_time, self.progress
+            plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )
         self.progress = horizon.progress
         if horizon.warning:
@@ -120,11 +121,21 @@ class MpcTracker:
         if horizon.goal_reached:
             return self._hold(time, horizon, "goal_reached", "goal reached")
         elapsed = None if self._previous_time is None else time - self._previous_time
+        disturbance = None
+        if settings.actuated is not None:
+            if plan_state.shape == (3,):  # a state the estimator refused: wheels unknown
+                plan_state = np.append(plan_state, self._commanded_steering())
+            if settings.disturbance_time_constant > 0.0:
+                disturbance = self.estimator.disturbance
         result = self.mpc.solve(
-            plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed
+            plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed,
+            disturbance,
         )
         return self._commit(time, result.command, result, horizon, result.status.value,
-                            result.message, plan_state)
+                            result.message, plan_state[:3])
+
+    def _commanded_steering(self) -> float:
+        return 0.0 if self.previous_command is None else float(self.previous_command[1])
 
     def _hold(
         self, time: float, horizon: ReferenceHorizon | None, status: str, message: str

@@ -1,0 +1,278 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The antenna model with what the vehicle adds: a steering servo, tyre slip, a disturbance.
+
+State ``[x, y, phi, delta]``: antenna position (m), heading (rad) and the wheels' actual
+steering angle (rad); input ``[v, delta_c]``: rear-axle speed (m/s) and commanded steering.
+
+- Steering servo: ``delta`` follows ``delta_c`` as a first-order lag of time constant
+  ``tau`` (0: at once, the kinematic model of :mod:`model`). Within a step the lag is solved
+  exactly, so each RK4 stage sees the steering of its own time.
+- Tyre slip (``prediction_model: dynamic``): the linear-tyre single track with its lateral
+  and yaw modes settled. Those modes take m v / (C_f + C_r), a few hundredths of a second on
+  a car, well inside a 0.1 s step (and stiff for RK4 at that step at low speed), so the
+  steady-state solution is what a step sees: yaw rate ``w = v delta / (L + K v^2)`` with the
+  understeer gradient ``K = (m / L)(l_r / C_f - l_f / C_r)`` and the rear axle sliding
+  outwards at ``-c v^2 w``, ``c = m l_f / (C_r L)``. The lag the settling adds looks like a
+  steering lag and is left to ``tau``.
+- Disturbance ``d = [d_y, d_w]``: a slow lateral velocity of the antenna (m/s, body frame)
+  and a yaw-rate offset (rad/s) that the estimator learns (offset-free tracking).
+
+The antenna velocity is ``(v + w k(v) + i d_y) e^(i phi)`` with ``k(v) = -b + i (a - c v^2)``
+and the heading rate ``w + d_w``: the complex form of :mod:`model` with stage-wise yaw rates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from mpc_tracker.control.model import RK4_STAGE_OFFSETS, RK4_STAGE_WEIGHTS, VehicleGeometry
+
+ACTUATED_STATE_SIZE = 4
+GRAVITY = 9.81  # m/s^2
+# Stage i's heading moves by H_i times stage i-1's heading rate (RK4: 0, dt/2, dt/2, dt).
+_HEADING_STEP = RK4_STAGE_OFFSETS
+
+
+@dataclass(frozen=True)
+class ActuatedModel:
+    """Servo lag, slip coefficients and geometry of the prediction model."""
+
+    geometry: VehicleGeometry = VehicleGeometry()
+    steering_time_constant: float = 0.0  # s
+    understeer_gradient: float = 0.0  # K (s^2/m): w = v delta / (L + K v^2)
+    rear_slip_coefficient: float = 0.0  # c (s^2/m): rear axle slides at -c v^2 w
+    linear_steering: bool = False  # linear tyres: delta; kinematic: tan(delta)
+    steering_rate_limit: float = math.inf  # rad/s of the servo (estimator only)
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> ActuatedModel:
+        """The model the schema values name (``prediction_model``, ``steering_time_constant``)."""
+        geometry = VehicleGeometry.from_parameters(values)
+        understeer = slip = 0.0
+        dynamic = values.get("prediction_model", "kinematic") == "dynamic"
+        if dynamic:
+            understeer, slip = slip_coefficients(
+                geometry.wheelbase, float(values["vehicle_mass"]),
+                float(values["cog_to_rear_axle"]), float(values["cornering_stiffness_front"]),
+                float(values["cornering_stiffness_rear"]))
+        return cls(geometry, float(values.get("steering_time_constant", 0.0)), understeer,
+                   slip, dynamic, float(values["steering_rate_limit"]))
+
+    def step_lag(self, step_time: float) -> tuple[np.ndarray, float]:
+        """(share of ``delta - delta_c`` left at the four stage times, and at the step's end)."""
+        tau = self.steering_time_constant
+        if tau <= 0.0:
+            return np.zeros(4), 0.0
+        return np.exp(-RK4_STAGE_OFFSETS * step_time / tau), math.exp(-step_time / tau)
+
+    def yaw_rate(self, speed: np.ndarray, steering: np.ndarray) -> np.ndarray:
+        """``w(v, delta)`` (rad/s) without the disturbance."""
+        shape = steering if self.linear_steering else np.tan(steering)
+        return speed * shape / (self.geometry.wheelbase + self.understeer_gradient * speed**2)
+
+    def steering_for(self, speed: np.ndarray, yaw_rate: np.ndarray) -> np.ndarray:
+        """The steering angle whose yaw rate at ``speed`` is ``yaw_rate`` (inverse of yaw_rate)."""
+        speed = np.asarray(speed, dtype=float)
+        safe = np.where(np.abs(speed) > 1e-6, speed, 1e-6)
+        shape = yaw_rate * (self.geometry.wheelbase + self.understeer_gradient * speed**2) / safe
+        return shape if self.linear_steering else np.arctan(shape)
+
+
+def slip_coefficients(wheelbase: float, mass: float, cog_to_rear: float,
+                      stiffness_front: float, stiffness_rear: float) -> tuple[float, float]:
+    """(understeer gradient K, rear slip coefficient c) of a linear-tyre single track (s^2/m)."""
+    cog_to_front = wheelbase - cog_to_rear
+    understeer = mass / wheelbase * (cog_to_rear / stiffness_front
+                                     - cog_to_front / stiffness_rear)
+    return understeer, mass * cog_to_front / (stiffness_rear * wheelbase)
+
+
+class _Stages:
+    """One step's four RK4 stages with the steering of each stage (..., 4) given."""
+
+    def __init__(self, model: ActuatedModel, state: np.ndarray, speed: np.ndarray,
+                 stage_steering: np.ndarray, step_time: float, disturbance: np.ndarray
+                 ) -> None:
+        geometry = model.geometry
+        self.speed = speed
+        self.stage_steering = stage_steering
+        self.yaw = model.yaw_rate(speed[..., None], stage_steering)  # (..., 4)
+        self.rates = self.yaw + disturbance[1]
+        # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
+        shifted = np.concatenate((self.rates[..., :1], self.rates[..., :-1]), axis=-1)
+        self.shifted = shifted
+        self.headings = state[..., 2:3] + step_time * _HEADING_STEP * shifted
+        self.units = np.exp(1j * self.headings)
+        slip = model.rear_slip_coefficient
+        self.offset = (-geometry.gps_offset_left
+                       + 1j * (geometry.gps_offset_forward - slip * np.square(speed)[..., None]))
+        self.gains = speed[..., None] + self.yaw * self.offset + 1j * disturbance[0]
+        self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
+        self.displacement = np.sum(self.weights * self.gains * self.units, axis=-1)
+        self.turn = np.sum(self.weights * self.rates, axis=-1)
+
+
+class ActuatedLinearization(NamedTuple):
+    """The step map around ``(x, u)`` and the Jacobian entries that vary.
+
+    ``A`` is the identity with ``A[:2, 2]``, ``A[:3, 3]`` varying and ``A[3, 3] = E``;
+    ``B[:3]`` varies and ``B[3] = (0, 1 - E)``, with ``E`` the lag left after a step.
+    """
+
+    next_states: np.ndarray  # (..., 4)
+    state_entries: np.ndarray  # (..., 5): A[0, 2], A[1, 2], A[0, 3], A[1, 3], A[2, 3]
+    input_matrix: np.ndarray  # (..., 3, 2): B[:3]
+
+
+def stage_step(model: ActuatedModel, state: np.ndarray, speed: float,
+               stage_steering: np.ndarray, step_time: float,
+               disturbance: np.ndarray | None = None) -> np.ndarray:
+    """Antenna pose (3,) one step on, the steering of the four RK4 stages given (4,)."""
+    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+    state = np.asarray(state, dtype=float)
+    stages = _Stages(model, state, np.asarray(speed, dtype=float), np.asarray(stage_steering),
+                     step_time, d)
+    return np.array([state[0] + stages.displacement.real, state[1] + stages.displacement.imag,
+                     state[2] + stages.turn])
+
+
+def actuated_step(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
+                  step_time: float, disturbance: np.ndarray | None = None) -> np.ndarray:
+    """The state (..., 4) one step on with the input (..., 2) held (servo lag, no rate limit)."""
+    return actuated_linearization(model, state, control, step_time, disturbance).next_states
+
+
+def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
+                           step_time: float, disturbance: np.ndarray | None = None
+                           ) -> ActuatedLinearization:
+    """Next state and the exact Jacobian entries of the step map (chain rule through stages)."""
+    state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
+    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+    speed, command = control[..., 0], control[..., 1]
+    lags, end_lag = model.step_lag(step_time)
+    gap = (state[..., 3] - command)[..., None]
+    stage_steering = command[..., None] + gap * lags
+    stages = _Stages(model, state, speed, stage_steering, step_time, d)
+    wheelbase, understeer = model.geometry.wheelbase, model.understeer_gradient
+    denominator = (wheelbase + understeer * speed**2)[..., None]
+    if model.linear_steering:
+        shape, slope = stage_steering, np.ones_like(stage_steering)
+    else:
+        shape = np.tan(stage_steering)
+        slope = 1.0 + shape**2
+    speed_col = speed[..., None]
+    yaw_by_speed = shape * (wheelbase - understeer * speed_col**2) / denominator**2
+    yaw_by_steering = speed_col * slope / denominator  # dw_i / d delta_i
+    weights, units, gains = stages.weights, stages.units, stages.gains
+    offset_by_speed = -2j * model.rear_slip_coefficient * speed_col
+
+    def position_and_turn(yaw_change: np.ndarray, gain_change: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """d(x + i y) and d phi of the step for stage yaw-rate and gain changes."""
+        shifted = np.concatenate((yaw_change[..., :1], yaw_change[..., :-1]), axis=-1)
+        heading_change = step_time * _HEADING_STEP * shifted
+        position = np.sum(weights * (gain_change + 1j * gains * heading_change) * units, axis=-1)
+        return position, np.sum(weights * yaw_change, axis=-1)
+
+    by_speed = position_and_turn(
+        yaw_by_speed, 1.0 + yaw_by_speed * stages.offset + stages.yaw * offset_by_speed)
+    yaw_actual = yaw_by_steering * lags
+    by_actual = position_and_turn(yaw_actual, yaw_actual * stages.offset)
+    yaw_command = yaw_by_steering * (1.0 - lags)
+    by_command = position_and_turn(yaw_command, yaw_command * stages.offset)
+
+    shape_out = speed.shape
+    next_states = np.empty(shape_out + (ACTUATED_STATE_SIZE,))
+    next_states[..., 0] = state[..., 0] + stages.displacement.real
+    next_states[..., 1] = state[..., 1] + stages.displacement.imag
+    next_states[..., 2] = state[..., 2] + stages.turn
+    next_states[..., 3] = command + (state[..., 3] - command) * end_lag
+    entries = np.empty(shape_out + (5,))
+    entries[..., 0] = -stages.displacement.imag  # d(x + i y)/d phi = i D
+    entries[..., 1] = stages.displacement.real
+    entries[..., 2] = by_actual[0].real
+    entries[..., 3] = by_actual[0].imag
+    entries[..., 4] = by_actual[1]
+    input_matrix = np.empty(shape_out + (3, 2))
+    for column, (position, turn) in enumerate((by_speed, by_command)):
+        input_matrix[..., 0, column] = position.real
+        input_matrix[..., 1, column] = position.imag
+        input_matrix[..., 2, column] = turn
+    return ActuatedLinearization(next_states, entries, input_matrix)
+
+
+def actuated_matrices(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
+                      step_time: float, disturbance: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Next state and the full ``(A, B)`` (..., 4, 4), (..., 4, 2) of the step map."""
+    lin = actuated_linearization(model, state, control, step_time, disturbance)
+    _, end_lag = model.step_lag(step_time)
+    shape = lin.next_states.shape[:-1]
+    a_matrix = np.zeros(shape + (4, 4))
+    a_matrix[..., :, :] = np.eye(4)
+    a_matrix[..., 3, 3] = end_lag
+    a_matrix[..., 0, 2], a_matrix[..., 1, 2] = lin.state_entries[..., 0], lin.state_entries[..., 1]
+    a_matrix[..., :3, 3] = lin.state_entries[..., 2:]
+    b_matrix = np.zeros(shape + (4, 2))
+    b_matrix[..., :3, :] = lin.input_matrix
+    b_matrix[..., 3, 1] = 1.0 - end_lag
+    return lin.next_states, a_matrix, b_matrix
+
+
+def servo_pieces(model: ActuatedModel, steering: float, command: float, span: float
+                 ) -> list[tuple[float, np.ndarray, float]]:
+    """The rate-limited servo over ``span`` s: (duration, stage steering (4,), end) pieces.
+
+    The servo turns at its rate limit while the lag would ask for more (a ramp), then follows
+    the lag; each piece is one regime, so RK4 stages see the exact steering.
+    """
+    tau, rate = model.steering_time_constant, model.steering_rate_limit
+    gap = command - steering
+    pieces: list[tuple[float, np.ndarray, float]] = []
+    ramp_time = 0.0
+    if math.isfinite(rate) and rate > 0.0 and abs(gap) > rate * tau:
+        ramp_time = min((abs(gap) - rate * tau) / rate, span)
+    if ramp_time > 1e-12:
+        turn = math.copysign(rate, gap)
+        end = steering + turn * ramp_time
+        pieces.append((ramp_time, steering + turn * ramp_time * RK4_STAGE_OFFSETS, end))
+        steering = end
+    rest = span - ramp_time
+    if rest > 1e-12:
+        lags, end_lag = model.step_lag(rest)
+        pieces.append((rest, command + (steering - command) * lags,
+                       command + (steering - command) * end_lag))
+    return pieces
+
+
+def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray,
+                    disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Reference heading and steering consistent with slip and disturbance, same path.
+
+    The reference comes from the kinematic model: its yaw rate ``w_r = v tan(delta_r) / L``
+    and the direction of its antenna velocity are the path's. The model here needs the
+    steering that gives ``w_r`` (with ``d_w``) and the heading that points its antenna
+    velocity along the path; otherwise the cost pulls the heading against the position.
+    """
+    geometry = model.geometry
+    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+    speed = inputs[:, 0]
+    path_yaw = speed * np.tan(inputs[:, 1]) / geometry.wheelbase
+    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
+    along = speed - b * path_yaw
+    kinematic = np.arctan2(a * path_yaw, along)
+    lateral = (a - model.rear_slip_coefficient * speed**2) * path_yaw + d[0]
+    adapted_inputs = inputs.copy()
+    moving = speed > 1e-3
+    adapted_inputs[:, 1] = np.where(moving, model.steering_for(speed, path_yaw - d[1]),
+                                    inputs[:, 1])
+    shift = np.where(moving, kinematic - np.arctan2(lateral, along), 0.0)
+    adapted_states = states.copy()
+    adapted_states[:-1, 2] += shift
+    adapted_states[-1, 2] += shift[-1]
+    return adapted_states, adapted_inputs

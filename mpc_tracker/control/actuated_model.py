@@ -36,6 +36,7 @@ ACTUATED_STATE_SIZE = 4
 GRAVITY = 9.81  # m/s^2
 # Stage i's heading moves by H_i times stage i-1's heading rate (RK4: 0, dt/2, dt/2, dt).
 _HEADING_STEP = RK4_STAGE_OFFSETS
+_PREVIOUS_STAGE = np.array([0, 0, 1, 2])
 
 
 @dataclass(frozen=True)
@@ -104,17 +105,16 @@ class _Stages:
         self.yaw = model.yaw_rate(speed[..., None], stage_steering)  # (..., 4)
         self.rates = self.yaw + disturbance[1]
         # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
-        shifted = np.concatenate((self.rates[..., :1], self.rates[..., :-1]), axis=-1)
-        self.shifted = shifted
-        self.headings = state[..., 2:3] + step_time * _HEADING_STEP * shifted
+        self.headings = state[..., 2:3] + (step_time * _HEADING_STEP) * self.rates[
+            ..., _PREVIOUS_STAGE]
         self.units = np.exp(1j * self.headings)
         slip = model.rear_slip_coefficient
         self.offset = (-geometry.gps_offset_left
                        + 1j * (geometry.gps_offset_forward - slip * np.square(speed)[..., None]))
         self.gains = speed[..., None] + self.yaw * self.offset + 1j * disturbance[0]
         self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
-        self.displacement = np.sum(self.weights * self.gains * self.units, axis=-1)
-        self.turn = np.sum(self.weights * self.rates, axis=-1)
+        self.displacement = (self.gains * self.units) @ self.weights
+        self.turn = self.rates @ self.weights
 
 
 class ActuatedLinearization(NamedTuple):
@@ -170,14 +170,14 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     yaw_by_steering = speed_col * slope / denominator  # dw_i / d delta_i
     weights, units, gains = stages.weights, stages.units, stages.gains
     offset_by_speed = -2j * model.rear_slip_coefficient * speed_col
+    heading_steps = step_time * _HEADING_STEP
 
     def position_and_turn(yaw_change: np.ndarray, gain_change: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
         """d(x + i y) and d phi of the step for stage yaw-rate and gain changes."""
-        shifted = np.concatenate((yaw_change[..., :1], yaw_change[..., :-1]), axis=-1)
-        heading_change = step_time * _HEADING_STEP * shifted
-        position = np.sum(weights * (gain_change + 1j * gains * heading_change) * units, axis=-1)
-        return position, np.sum(weights * yaw_change, axis=-1)
+        heading_change = yaw_change[..., _PREVIOUS_STAGE] * heading_steps
+        position = ((gain_change + 1j * gains * heading_change) * units) @ weights
+        return position, yaw_change @ weights
 
     by_speed = position_and_turn(
         yaw_by_speed, 1.0 + yaw_by_speed * stages.offset + stages.yaw * offset_by_speed)

@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Subcommand modules; each has ``register(subparsers)`` and sets ``func`` on its parser.
-COMMAND_MODULES = ("simulate", "bag", "run", "compare")
+COMMAND_MODULES = ("simulate", "bag", "run", "compare", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

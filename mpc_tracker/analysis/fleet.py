@@ -29,8 +29,8 @@ import numpy as np
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 CONNECT_TIMEOUT_S = 3.0
-# A cell whose worker dies is run once more; a second death reports it (Dask's KilledWorker).
-WORKER_DEATHS_ALLOWED = 1
+# A cell whose worker dies is run again, twice at most; a third death reports it (KilledWorker).
+WORKER_DEATHS_ALLOWED = 2
 LOOPBACK = "127.0.0.1"
 RECORD_ENTRY = "__record__"
 
@@ -113,7 +113,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     """A Dask client: on ``scheduler`` (or $DASK_SCHEDULER_ADDRESS), else a LocalCluster.
 
     The local cluster has ``workers`` single-threaded worker processes (default one per
-    core), listens on 127.0.0.1 only and has no dashboard.
+    core) and listens on 127.0.0.1 only (its HTTP endpoint too, on a free port).
 
     Raises:
         FleetError: the scheduler cannot be reached, or the local cluster cannot start.
@@ -139,7 +139,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         try:
             cluster = LocalCluster(n_workers=workers or available_cores(), threads_per_worker=1,
                                    processes=True, host=LOOPBACK, scheduler_port=0,
-                                   dashboard_address=None, silence_logs=logging.CRITICAL)
+                                   dashboard_address=f"{LOOPBACK}:0",
+                                   silence_logs=logging.CRITICAL)
         except (OSError, RuntimeError, TimeoutError) as error:
             raise FleetError(f"cannot start a local Dask cluster: {error}") from None
         try:
@@ -282,11 +283,13 @@ def read_cell(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None
 
 
 def write_parquet(path: Path, records: Sequence[Mapping[str, Any]]) -> Path:
-    """The records as one Parquet table (a column per key), written atomically."""
+    """The records as one Parquet table (a column per key of any record), written atomically."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist([dict(r) for r in records])
+    columns = list(dict.fromkeys(key for record in records for key in record))
+    table = pa.Table.from_pylist([{key: record.get(key) for key in columns}
+                                  for record in records])
     return write_atomically(path, lambda stream: pq.write_table(table, stream))
 
 

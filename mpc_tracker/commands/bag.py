@@ -6,15 +6,32 @@ input — a missing, truncated, corrupt or non-bag file, a bag without a run's t
 one-line error and exit code 2; ``replay-check`` exits 1 when the commands differ by more than
 the tolerance. Also here: ``simulate``'s bag of its run, and the ``plot.png`` that ``simulate``
 and ``run`` leave beside their bags.
+
+``evaluate`` and ``replay-check`` also take a directory tree of bags: every bag is one Dask
+task (a local cluster on 127.0.0.1, or ``--scheduler``), and one summary table has a row per
+bag; a corrupt bag is a row, not the end of the run, and any bag that fails makes exit code 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from mpc_tracker.analysis.fleet import (
+    Cell,
+    FleetError,
+    ProgressLine,
+    add_cluster_arguments,
+    dask_client,
+    run_grid,
+    write_parquet,
+)
 from mpc_tracker.bag import BagError, BagReader, repair_bag
 from mpc_tracker.bag.reader import format_ns
 from mpc_tracker.commands.common import (
@@ -30,9 +47,10 @@ DEFAULT_TOLERANCE = 1e-6
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``evaluate``, ``plot``, ``replay-check`` and ``bag {info,repair}``."""
     evaluate = subparsers.add_parser("evaluate", help="metrics of a recorded run")
-    evaluate.add_argument("bag", type=Path, help="bag directory")
+    evaluate.add_argument("bag", type=Path, help="bag directory, or a directory tree of bags")
     evaluate.add_argument("--json", type=Path, help="also write the metrics to this file")
     _add_run_arguments(evaluate)
+    _add_tree_arguments(evaluate)
     evaluate.set_defaults(func=evaluate_command)
 
     plot = subparsers.add_parser("plot", help="figure of a recorded run")
@@ -45,10 +63,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "replay-check",
         help="feed a bag's odometry and path through the controller; compare the commands",
     )
-    check.add_argument("bag", type=Path, help="bag directory")
+    check.add_argument("bag", type=Path, help="bag directory, or a directory tree of bags")
     check.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                        help=f"largest accepted difference (default {DEFAULT_TOLERANCE:g})")
     _add_run_arguments(check)
+    _add_tree_arguments(check)
     check.set_defaults(func=replay_check_command)
 
     bag = subparsers.add_parser("bag", help="inspect or repair a bag")
@@ -64,6 +83,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     add_params_argument(parser)
     parser.add_argument("--namespace", default="/", help="namespace of the run's topics")
+
+
+def _add_tree_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--table", type=Path,
+                        help="for a directory of bags: also write the summary as Parquet")
+    add_cluster_arguments(parser)
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -104,6 +129,10 @@ def evaluate_command(args: argparse.Namespace) -> int:
     """Print the metrics of a recorded run; optionally write them as JSON."""
     from mpc_tracker.analysis.evaluation import evaluate_run
 
+    bags = bag_tree(args.bag)
+    if bags is not None:
+        return _tree_command(args, bags, evaluate_cell, EVALUATE_COLUMNS,
+                             failing=("corrupt", "error"))
     run, values = _load(args)
     metrics = evaluate_run(run, values)
     for key in sorted(metrics):
@@ -143,6 +172,10 @@ def replay_check_command(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.tolerance) and args.tolerance >= 0.0):
         raise CommandError(f"--tolerance must be a non-negative number, got {args.tolerance}")
+    bags = bag_tree(args.bag)
+    if bags is not None:
+        return _tree_command(args, bags, replay_check_cell, REPLAY_COLUMNS,
+                             failing=("FAILED", "corrupt", "error"))
     run, values = _load(args)
     result = replay_check(run, values, args.tolerance)
     print(f"replayed {result.steps} steps, compared {result.compared} commands"
@@ -157,6 +190,135 @@ def replay_check_command(args: argparse.Namespace) -> int:
     verdict = "ok" if result.passed else "FAILED"
     print(f"{verdict}: largest {result.largest:.3g} against tolerance {result.tolerance:g}")
     return 0 if result.passed else 1
+
+
+METADATA_FILE = "metadata.yaml"
+REPLAY_COLUMNS = ("bag", "status", "steps", "compared", "largest", "detail")
+EVALUATE_COLUMNS = ("bag", "status", "position_error_rms_m", "cross_track_rms_m",
+                    "cross_track_max_m", "constraint_violations", "solver_failures", "detail")
+
+
+def find_bags(root: Path) -> list[Path]:
+    """Bag directories (metadata.yaml or an .mcap file in them) under ``root``, sorted."""
+    found = []
+    for directory, subdirectories, files in os.walk(root):
+        if METADATA_FILE in files or any(name.endswith(".mcap") for name in files):
+            found.append(Path(directory))
+            subdirectories.clear()  # a bag's own folders are not more bags
+        else:
+            subdirectories.sort()
+    return sorted(found)
+
+
+def bag_tree(path: Path) -> list[Path] | None:
+    """The bags under a directory that is not itself a bag; None for one bag (or no bags)."""
+    if not path.is_dir() or (path / METADATA_FILE).exists() or any(path.glob("*.mcap")):
+        return None
+    return find_bags(path) or None
+
+
+def _bag_params(args: argparse.Namespace, bags: Sequence[Path]) -> list[Cell]:
+    overrides = _overrides(args)
+    tolerance = getattr(args, "tolerance", None)
+    return [Cell({"bag": str(bag.resolve()), "name": str(bag.relative_to(args.bag)) or ".",
+                  "namespace": args.namespace, "overrides": overrides, "tolerance": tolerance})
+            for bag in bags]
+
+
+def replay_check_cell(params: Mapping[str, Any]) -> dict[str, Any]:
+    """One bag's replay-check (on a worker): ok, FAILED or corrupt, and the differences."""
+    from mpc_tracker.analysis.evaluation import load_run
+    from mpc_tracker.analysis.replay_check import replay_check
+
+    record: dict[str, Any] = {"bag": params["name"], "steps": None, "compared": None,
+                              "largest": None, "speed": None, "yaw_rate": None,
+                              "steering": None, "detail": ""}
+    try:
+        run = load_run(Path(params["bag"]), params["namespace"])
+        result = replay_check(run, run.parameters(params["overrides"]), params["tolerance"])
+    except BagError as error:
+        return {"record": dict(record, status="corrupt", detail=str(error))}
+    passed = result.passed and result.compared > 0
+    record.update(status="ok" if passed else "FAILED", steps=result.steps,
+                  compared=result.compared, largest=float(result.largest),
+                  speed=float(result.speed.value), yaw_rate=float(result.yaw_rate.value),
+                  steering=float(result.steering.value),
+                  detail="" if passed else ("no recorded command to compare with"
+                                            if result.compared == 0 else
+                                            f"beyond tolerance {result.tolerance:g}"))
+    return {"record": record}
+
+
+def evaluate_cell(params: Mapping[str, Any]) -> dict[str, Any]:
+    """One bag's metrics (on a worker), nested ones flattened (``solve_time_ms.median``)."""
+    from mpc_tracker.analysis.evaluation import evaluate_run, load_run
+
+    try:
+        run = load_run(Path(params["bag"]), params["namespace"])
+        metrics = evaluate_run(run, run.parameters(params["overrides"]))
+    except BagError as error:
+        return {"record": {"bag": params["name"], "status": "corrupt", "detail": str(error)}}
+    record: dict[str, Any] = {"bag": params["name"], "status": "ok", "detail": ""}
+    for key, value in sorted(metrics.items()):
+        if isinstance(value, dict):
+            record.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            record[key] = value
+    return {"record": record}
+
+
+def _tree_command(args: argparse.Namespace, bags: list[Path], function: Any,
+                  columns: Sequence[str], failing: Sequence[str]) -> int:
+    """Every bag of the tree on Dask; one table; exit 1 if any bag's status is failing."""
+    cells = _bag_params(args, bags)
+    progress = ProgressLine(sys.stderr)
+    started = time.perf_counter()
+
+    def show(result: Any, done: int, total: int) -> None:
+        progress.show(done, total, result.cell.params["name"][-36:])
+
+    try:
+        with dask_client(args.scheduler, args.workers) as client:
+            progress.show(0, len(cells), "starting the cluster")
+            results = run_grid(client, function, cells, on_result=show)
+    except FleetError as error:
+        progress.close()
+        raise CommandError(str(error)) from None
+    progress.close()
+    elapsed = time.perf_counter() - started
+    records = []
+    for cell in cells:
+        result = results[cell.key]
+        records.append(result.record if result.ok else
+                       {"bag": cell.params["name"], "status": "error", "detail": result.error})
+    shown = [c for c in columns if any(r.get(c) is not None for r in records)]
+    print("| " + " | ".join(shown) + " |")
+    print("|" + "---|" * len(shown))
+    for r in records:
+        print("| " + " | ".join(_cell_text(r.get(c)) for c in shown) + " |")
+    counts = {status: sum(r["status"] == status for r in records)
+              for status in dict.fromkeys(r["status"] for r in records)}
+    print(f"{len(records)} bags: " + ", ".join(f"{n} {s}" for s, n in counts.items())
+          + f" ({elapsed:.1f} s, {len(records) / elapsed:.1f} bags/s)")
+    try:
+        if args.table is not None:
+            write_parquet(args.table, records)
+            print(f"wrote {args.table}")
+        if getattr(args, "json", None) is not None:
+            write_json(args.json, records)
+    except FleetError as error:
+        raise CommandError(str(error)) from None
+    except OSError as error:
+        raise CommandError(f"cannot write {args.json}: {error.strerror}") from None
+    return 1 if any(r["status"] in failing for r in records) else 0
+
+
+def _cell_text(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return _number(value, ".3g")
+    return str(value).replace("|", "/").replace("\n", " ")
 
 
 def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],

@@ -158,4 +158,81 @@ def test_realtime_logs_every_published_step_once_also_the_last(
     published = np.array(sorted(stamp_seconds(m.header.stamp) for m in list(odometry)))
     gaps = np.abs(published[:, None] - log["time"][None, :]).min(axis=1)
     assert gaps.max() < 1e-6
-    assert abs(log["time"][-1] - published[-1]) < 1e-6
+    # The last step is logged too: the probe's last, or the one whose odometry was still in
+    # flight (best effort) when the node stopped.
+    assert -1e-6 < log["time"][-1] - published[-1] < 1.5 / overrides["rate"]
+
+
+@pytest.mark.parametrize(("sent", "applied", "warning"), [
+    ([-2.0, 0.1], [0.0, 0.1], "backwards"),
+    ([1e6, 0.1], [2.0, 0.1], "above speed_limit"),
+    ([1.0, math.radians(89.0)], [1.0, math.radians(30.0)], "beyond steering_limit"),
+])
+def test_commands_beyond_the_vehicle_are_clamped_with_a_warning(
+    ros_probe, ros_processes, ros_local_env, sent, applied, warning  # noqa: F811 - fixtures
+):
+    """A real drive saturates or refuses such commands; the simulator must not apply them."""
+    start_simulator(ros_processes, ros_local_env, mode="realtime", command_timeout=0.3)
+    node = ros_probe.node
+    truth = ros_probe.collect(Odometry, f"/simulator/{GROUND_TRUTH.name[2:]}",
+                              qos_profile(GROUND_TRUTH.qos))
+    commands = node.create_publisher(TwistStamped, COMMAND_VELOCITY.name,
+                                     qos_profile(COMMAND_VELOCITY.qos))
+    msg = TwistStamped()
+    msg.header.frame_id = "base_link"
+    msg.twist.linear.x = sent[0]
+    msg.twist.angular.z = sent[0] * math.tan(sent[1]) / GEOMETRY.wheelbase
+
+    def send():
+        msg.header.stamp = node.get_clock().now().to_msg()
+        commands.publish(msg)
+
+    timer = node.create_timer(0.05, send)
+    ros_probe.wait_for(lambda: warning in ros_processes.log("simulator"), TIMEOUT,
+                       f"the simulator's warning '{warning}'")
+    ros_probe.wait_for(lambda: len(truth) > 20, TIMEOUT, "steps")
+    timer.cancel()
+    motion = odometry_motion(list(truth)[-1])
+    if applied[0] > 0.0:
+        np.testing.assert_allclose(motion, applied, atol=1e-9)
+    else:  # standing: the twist carries no steering; the vehicle did not move back
+        assert motion[0] == 0.0
+        assert odometry_state(list(truth)[-1])[0] >= 0.0
+
+
+def test_a_commonroad_single_track_plant_drives_behind_the_node(
+    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    """plant_model st, vehicle 2: the node integrates CommonRoad's model, not ours."""
+    from mpc_tracker.sim.plants import vehicle_wheelbase
+
+    wheelbase = vehicle_wheelbase(2)
+    start_simulator(ros_processes, ros_local_env, mode="realtime", plant_model="st",
+                    vehicle=2, wheelbase=wheelbase, speed_limit=10.0, command_timeout=0.5)
+    node = ros_probe.node
+    truth = ros_probe.collect(Odometry, f"/simulator/{GROUND_TRUTH.name[2:]}",
+                              qos_profile(GROUND_TRUTH.qos))
+    commands = node.create_publisher(TwistStamped, COMMAND_VELOCITY.name,
+                                     qos_profile(COMMAND_VELOCITY.qos))
+    command = np.array([3.0, 0.1])
+
+    def send():
+        commands.publish(ROS_MESSAGES.command(node.get_clock().now().nanoseconds, "base_link",
+                                              command, wheelbase))
+
+    timer = node.create_timer(0.05, send)
+    ros_probe.wait_for(lambda: truth and truth[-1].twist.twist.linear.x > 0.5, TIMEOUT,
+                       "the ST plant to move")
+    ros_probe.wait_for(lambda: math.hypot(*odometry_state(truth[-1])[:2]) > 2.0, TIMEOUT,
+                       "the ST plant to drive 2 m")
+    timer.cancel()
+    assert odometry_state(truth[-1])[2] > 0.0  # turning left
+
+
+def test_a_wheelbase_that_is_not_the_vehicle_s_is_refused_at_start(
+    ros_processes, ros_local_env  # noqa: F811 - fixtures
+):
+    process = start_simulator(ros_processes, ros_local_env, plant_model="st", vehicle=2)
+    assert process.wait(timeout=30) == 2
+    log = ros_processes.log("simulator")
+    assert "is not vehicle 2's" in log and "Traceback" not in log

@@ -1,5 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The simulator node: the core's :class:`~mpc_tracker.sim.simulation.Plant` behind ROS topics.
+"""The simulator node: a simulated plant of the core behind ROS topics.
+
+The plant is ``plant_model`` (our kinematic model, or CommonRoad's ks/st/mb of ``vehicle``,
+with the steering servo, speed loop, delay and sensor noise of the ``plant_*`` parameters);
+commands beyond the vehicle's limits (backwards, above ``speed_limit``, beyond
+``steering_limit``) are clamped with a throttled warning, as a real drive saturates them.
+The odometry's twist comes from the plant's wheel-speed and yaw-rate sensors.
 
 Publishes ``odom`` (the measured antenna, with noise) and ``~/ground_truth`` (the true
 antenna), takes ``cmd_vel``. Each step publishes the current state, then applies a command
@@ -22,7 +28,6 @@ Commands come as TwistStamped on ``cmd_vel`` or AckermannDriveStamped on ``acker
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -34,7 +39,6 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 
 from mpc_tracker.messages import (
     ackermann_input,
-    antenna_twist,
     base_of_antenna,
     command_input,
     stamp_nanoseconds,
@@ -44,8 +48,10 @@ from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.params import ParameterError
 from mpc_tracker.sim.experiment import geometry_from
-from mpc_tracker.sim.simulation import Plant, PlantOptions
+from mpc_tracker.sim.plants import plant_from_values
+from mpc_tracker.sim.simulation import clamp_command
 from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     CLOCK,
@@ -68,20 +74,6 @@ except ImportError as error:
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
 
 
-def plant_options(values: dict) -> PlantOptions:
-    """The plant's disturbances from the simulator's parameters."""
-    return PlantOptions(
-        substeps=values["plant_substeps"],
-        gps_noise_std=values["plant_gps_noise_std"],
-        heading_noise_std=values["plant_heading_noise_std"],
-        actuation_delay=values["plant_actuation_delay"],
-        steering_time_constant=values["plant_steering_time_constant"],
-        speed_scale=values["plant_speed_scale"],
-        steering_rate_limit=values["plant_steering_rate_limit"] or math.inf,
-        seed=values["plant_seed"],
-    )
-
-
 class Simulator(Node):
     """Simulated car-like robot publishing its GPS antenna's odometry."""
 
@@ -90,12 +82,15 @@ class Simulator(Node):
         # Read once at start: declared read-only, so a runtime change is refused, not ignored.
         values = NodeParameters(self, "simulator", read_only=True).values
         self.geometry = geometry_from(values)
-        self.plant = Plant(
-            self.geometry,
-            np.array([values["initial_x"], values["initial_y"], values["initial_yaw"]]),
-            plant_options(values),
-            initial_steering=values["initial_steering"],
-        )
+        try:
+            self.plant = plant_from_values(
+                values, self.geometry,
+                np.array([values["initial_x"], values["initial_y"], values["initial_yaw"]]),
+                initial_steering=values["initial_steering"],
+                initial_speed=values["initial_speed"])
+        except ValueError as error:  # a CommonRoad vehicle with another wheelbase
+            raise ParameterError(str(error)) from None
+        self.speed_limit, self.steering_limit = values["speed_limit"], values["steering_limit"]
         self.period = 1.0 / values["rate"]
         self.frame_id = values["frame_id"]
         self.command_timeout = values["command_timeout"]
@@ -104,6 +99,7 @@ class Simulator(Node):
         stop_after = values["stop_after"]
         self.step_limit = None if stop_after <= 0.0 else int(round(stop_after / self.period))
         self.motion = np.array([values["initial_speed"], values["initial_steering"]])
+        self._twist = self._measured_twist()  # of the measurement being published
         self.steering = float(values["initial_steering"])  # last commanded steering
         self.step = 0
         self.done = False
@@ -167,9 +163,15 @@ class Simulator(Node):
                 self.geometry.gps_offset_forward, self.geometry.gps_offset_left, 0.0)]))
             self._static_publisher = static  # kept alive: late joiners get it (transient local)
 
+    def _measured_twist(self) -> tuple[float, float, float]:
+        """The antenna frame's twist from the plant's wheel speed and yaw rate sensors."""
+        speed, yaw_rate = (float(v) for v in self.plant.measure_twist())
+        a, b = self.geometry.gps_offset_forward, self.geometry.gps_offset_left
+        return (speed - b * yaw_rate, a * yaw_rate, yaw_rate)
+
     def _publish_state(self, measured: np.ndarray, nanoseconds: int) -> None:
         """Measured and true odometry (antenna or base_link), stamped ``nanoseconds``; /tf."""
-        twist = antenna_twist(self.motion, self.geometry)
+        twist = self._twist
         child = self.base_frame if self.base_odometry else self.antenna_frame
         for publisher, state in ((self.odom_publisher, measured),
                                  (self.truth_publisher, self.plant.state)):
@@ -212,6 +214,10 @@ class Simulator(Node):
                 f"{topic} contains NaN or Inf: ignored", throttle_duration_sec=2.0
             )
             return
+        command, problem = clamp_command(command, self.speed_limit, self.steering_limit)
+        if problem:
+            self.get_logger().warning(f"{topic}: {problem}: clamped to the vehicle's limits",
+                                      throttle_duration_sec=2.0)
         self.steering = float(command[1])
         if not self.lockstep:
             self._latest = (command, self.get_clock().now().nanoseconds)
@@ -231,6 +237,7 @@ class Simulator(Node):
             return
         now = self.get_clock().now()
         measured = self.plant.measure()
+        self._twist = self._measured_twist()
         self._publish_state(measured, now.nanoseconds)
         command = self._stop_command()
         if self._latest is not None:
@@ -252,6 +259,7 @@ class Simulator(Node):
         self.clock_publisher.publish(ROS_MESSAGES.clock(stamp))
         if self._measured is None:
             self._measured = self.plant.measure()
+            self._twist = self._measured_twist()  # once a step: re-sends repeat it
             self._waiting_since = time.monotonic()
         self._sent_at = time.monotonic()
         self._publish_state(self._measured, stamp)

@@ -12,8 +12,8 @@ late logged it late; the subscribers of the run had it from the start).
 ``loop``; ``topics`` (default: all); ``remappings`` (``FROM:=TO`` bag topic names, on top of
 ROS's own ``--ros-args -r``); ``clock`` (publish ``/clock`` with each message's log time, and
 leave a recorded ``/clock`` out); ``wait_for_subscribers`` (s to wait, before starting, for
-every non-latched topic to have a subscriber; 0: start at once). The node exits when the bag
-has been played (unless ``loop``).
+every non-latched topic, ``/clock`` included, to have a subscriber; 0: start at once). The
+node exits when the bag has been played (unless ``loop``).
 """
 
 from __future__ import annotations
@@ -137,9 +137,12 @@ class Replay(Node):
         if self.wait_for_subscribers <= 0.0:
             return
         deadline = time.monotonic() + self.wait_for_subscribers
-        waiting = [n for n in self.outputs if n not in self.latched]
+        publishers = {n: p for n, p in self.outputs.items() if n not in self.latched}
+        if self.clock_publisher is not None:  # /clock is volatile too: its first tick counts
+            publishers["/clock"] = self.clock_publisher
+        waiting = list(publishers)
         while waiting and time.monotonic() < deadline and not self._stop.is_set():
-            waiting = [n for n in waiting if self.outputs[n].get_subscription_count() == 0]
+            waiting = [n for n in waiting if publishers[n].get_subscription_count() == 0]
             self._stop.wait(0.02)
         if waiting:
             self.get_logger().warning(f"playing without subscribers on {', '.join(waiting)}")

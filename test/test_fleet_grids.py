@@ -80,24 +80,34 @@ def test_an_interrupted_compare_resumes_with_the_cells_done(tmp_path, monkeypatc
     assert json.loads((out / "compare.json").read_text()) == expected
 
 
+def scheduler_address(path: Path, timeout: float = 60.0) -> str:
+    """The address the scheduler wrote to its scheduler file (once it is complete)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return json.loads(path.read_text())["address"]
+        except (OSError, ValueError, KeyError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
 def test_a_cluster_of_separate_processes_gives_the_same_table(tmp_path, expected):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    dask = str(Path(sys.executable).parent / "dask")  # the venv's `dask` command
     scheduler_file = tmp_path / "scheduler.json"
     processes = [subprocess.Popen(
-        [*dask, "--host", "127.0.0.1", "--port", "0", "--dashboard-address", "127.0.0.1:0",
-         "--scheduler-file", str(scheduler_file)], env=env, cwd=tmp_path,
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
+         "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(scheduler_file)],
+        env=env, cwd=tmp_path,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
-        deadline = time.monotonic() + 60.0
-        while not scheduler_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(scheduler_file.read_text())["address"]
+        address = scheduler_address(scheduler_file)
         assert address.startswith("tcp://127.0.0.1:")
         for _ in range(2):
             processes.append(subprocess.Popen(
-                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
+                [dask, "worker", address, "--host",
                  "127.0.0.1", "--nthreads", "1", "--no-dashboard"], env=env, cwd=tmp_path,
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         out = tmp_path / "cmp"

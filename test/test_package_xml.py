@@ -26,6 +26,10 @@ LIBRARY_KEYS = {
     "zstandard": "mcap-ros2-support",  # no key of its own; mcap (its dependent) requires it
     "osqp": None,
     "vehiclemodels": None,  # commonroad-vehicle-models: pip only, for the simulated plants
+    "dask": None,  # dask, distributed, pyarrow, optuna: pip only, for the fleet-scale grids
+    "distributed": None,
+    "pyarrow": None,
+    "optuna": None,
 }
 # ROS packages whose message classes mpc_tracker.messages loads by name at run time.
 MESSAGE_PACKAGES = {"builtin_interfaces", "std_msgs", "geometry_msgs", "nav_msgs",

@@ -140,6 +140,14 @@ def test_tune_writes_loadable_parameters_and_resumes_its_study(tmp_path, capsys)
     capsys.readouterr()
     assert main(["tune", "--tracks", "oval", "--out", str(out)]) == 2
     assert "unknown track 'oval'" in capsys.readouterr().err
+    space = tmp_path / "space.yaml"
+    space.write_text("search: [{name: h, parameter: horizon_steps, low: 30, high: 40, "
+                     "type: int}]\n")
+    assert main(["tune", "--space", str(space), "--out", str(tmp_path / "t")]) == 2
+    assert "h: the value as given, 20, is outside [30, 40]" in capsys.readouterr().err
+    space.write_text("search: [{name: w, parameter: state_weights, low: 1, high: 2}]\n")
+    assert main(["tune", "--space", str(space), "--out", str(tmp_path / "t")]) == 2
+    assert "elements [] do not fit state_weights" in capsys.readouterr().err
 
 
 def test_replay_check_and_evaluate_a_directory_of_bags(tmp_path, capsys):

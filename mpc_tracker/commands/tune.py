@@ -264,6 +264,11 @@ def _parse(args: argparse.Namespace) -> tuple[Setup, list[Row], list[Row], list[
     rows = [(t, s) for t in tracks for s in speeds]
     every = [(t, s) for t in tracks + holdout_tracks for s in speeds + holdout_speeds]
     holdout = [row for row in dict.fromkeys(every) if row not in rows]
+    for dimension in dimensions:  # the first trial is the parameters as given
+        default = dimension.value_in(values)
+        if not dimension.low <= default <= dimension.high:
+            raise CommandError(f"{dimension.name}: the value as given, {default:g}, is outside "
+                               f"[{dimension.low:g}, {dimension.high:g}]: widen the range")
     setup.cells(values, rows + holdout, ["mpc"])  # one-line errors before any cluster starts
     return setup, rows, holdout, dimensions
 

@@ -34,6 +34,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
+from mpc_tracker.bag.messages import typestore
 from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, prepare_path
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
@@ -124,8 +125,8 @@ class Controller(Node):
             DiagnosticArray, STEPS.name, qos_profile(STEPS.qos))
         latched = values["path_durability"] == "transient_local"
         self.create_subscription(
-            PathMessage, REFERENCE_PATH.name, self._on_path,
-            qos_profile(REFERENCE_PATH.qos, transient_local=latched),
+            PathMessage, REFERENCE_PATH.name, self._on_path_bytes,
+            qos_profile(REFERENCE_PATH.qos, transient_local=latched), raw=True,
         )
         # Raw, decoded here: bytes that do not decode get a stop instead of an executor error.
         self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
@@ -166,8 +167,23 @@ class Controller(Node):
         """Stop now and until a new path (a cancelled goal)."""
         self._answer(self.loop.halt(reason), None)
 
-    def _prepare_path(self, msg: PathMessage, values: dict[str, Any]) -> PreparedPath | None:
-        """Worker thread: the message's reference, or None for the path tracked now."""
+    def _on_path_bytes(self, data: bytes) -> None:
+        """A path, decoded on the worker: a long one must not hold up the odometry."""
+        self._on_path(data)
+
+    def _prepare_path(self, msg: PathMessage | bytes, values: dict[str, Any]
+                      ) -> PreparedPath | None:
+        """Worker thread: the message's reference, or None for the path tracked now.
+
+        Bytes are decoded with rosbags' pure-Python CDR reader, which lets the executor
+        thread run between its steps (rclpy's decoder holds the interpreter for the whole
+        message: 2.8 s for 100,000 poses here); rclpy decodes what rosbags cannot.
+        """
+        if isinstance(msg, bytes | bytearray | memoryview):
+            try:
+                msg = typestore().deserialize_cdr(bytes(msg), REFERENCE_PATH.message_type)
+            except Exception:  # an encoding rosbags does not read: rclpy's decoder
+                msg = deserialize_message(bytes(msg), PathMessage)
         poses, stamps = path_arrays(msg)
         if self.loop.is_current(poses, stamps, msg.header.frame_id):
             return None

@@ -181,8 +181,12 @@ def test_cancel_stops_the_robot_with_steering_held(nav2):
     response = side.result(handle, 10.0)
     assert response.status == 5, processes.log("controller")  # GoalStatus.STATUS_CANCELED
     side.probe.wait_for(lambda: side.speed() < 1e-6, 10.0, "the robot stopped")
-    held = side.ackermann[before - 1].drive.steering_angle
-    stops = side.ackermann[before:]
+    # Commands already on their way when the cancel was sent still move; from the first stop on
+    # every command is a stop with the steering the last moving command had.
+    sent = list(side.ackermann)
+    first_stop = next(i for i in range(before, len(sent)) if sent[i].drive.speed == 0.0)
+    held = sent[first_stop - 1].drive.steering_angle
+    stops = sent[first_stop:]
     assert stops and all(msg.drive.speed == 0.0 for msg in stops)
     assert all(msg.drive.steering_angle == held for msg in stops)
     assert all(msg.header.frame_id == "base_link" for msg in stops)

@@ -154,6 +154,8 @@ class Controller(Node):
         """Build the path's reference on the worker thread; the newest one wins."""
         if not from_goal and self.follow_path is not None:
             self.follow_path.replaced("a path on reference_path replaced the goal")
+        if self._pending_path is not None:
+            self._pending_path.cancel()  # superseded: not built at all if not begun
         self._pending_path = self._path_worker.submit(
             self._prepare_path, msg, dict(self.parameters.values))
         self._pending_from_goal = from_goal

@@ -154,9 +154,7 @@ class PathSettings:
     def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:
         """From schema values (missing names take the schema defaults)."""
         merged = {**defaults(), **values}
-        geometry = VehicleGeometry(
-            merged["wheelbase"], merged["gps_offset_forward"], merged["gps_offset_left"]
-        )
+        geometry = VehicleGeometry.from_parameters(merged)
         special = {"geometry", "undrivable_turn", "path_max_poses", "path_max_samples"}
         names = [name for name in cls.__dataclass_fields__ if name not in special]
         return cls(geometry=geometry, undrivable_turn=str(merged["undrivable_turn"]),

@@ -42,9 +42,7 @@ class OfflineRun:
 
 def geometry_from(values: Mapping[str, Any]) -> VehicleGeometry:
     """Vehicle geometry from schema values."""
-    return VehicleGeometry(
-        values["wheelbase"], values["gps_offset_forward"], values["gps_offset_left"]
-    )
+    return VehicleGeometry.from_parameters(values)
 
 
 def solver_failure_count(log: SimulationLog) -> int:

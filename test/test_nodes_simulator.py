@@ -105,7 +105,10 @@ def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
                        TIMEOUT, "a timed-out step")
     assert "no command for t = 0.000 s within 2 s: stopping" in ros_processes.log("simulator")
     # A command for the current step advances it at once, one period.
-    current = ros_probe.wait_for(lambda: list(odometry)[-1:], TIMEOUT, "odometry")[0]
+    # The step after the timed-out one (a late re-send of step 0 may still arrive after it).
+    current = ros_probe.wait_for(
+        lambda: [m for m in list(odometry) if stamp_seconds(m.header.stamp) > 0.0][-1:],
+        TIMEOUT, "odometry of the next step")[0]
     seen = stamp_seconds(current.header.stamp)
     commands.publish(ROS_MESSAGES.command(stamp_nanoseconds(current.header.stamp), "gps_link",
                                           np.array([1.0, 0.0]), GEOMETRY.wheelbase))

@@ -180,3 +180,15 @@ def test_refusal_messages_print_a_few_digits_and_name_what_is_wrong(values):
     assert "pose" in message and "1e+300" in message and len(message) < 100
     bad_twist = Fix(fix.stamp_ns + 1, "map", "gps_link", fix.state, (math.nan, 0.0, 0.0))
     assert "twist" in loop.receive_odometry(bad_twist, 0.0).message
+
+
+def test_a_parameter_change_while_driving_does_not_ramp_up_from_rest_again(values):
+    loop = started_loop(values)
+    for k in range(40):
+        before = loop.receive_odometry(on_path_fix(loop, k * STEP, speed=loop.command[0]),
+                                       k * STEP)
+    assert before.command[0] > 1.0
+    loop.set_parameters({**values, "horizon_steps": 15})
+    after = loop.receive_odometry(on_path_fix(loop, 4.0, speed=before.command[0]), 4.0)
+    # The reference goes on at the robot's speed: the plan's first speed stays near cruise.
+    assert after.step.reference.inputs[0, 0] > 0.9 * before.command[0]

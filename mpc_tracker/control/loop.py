@@ -250,8 +250,11 @@ class ControlLoop:
                                changed=False)
         return PathOutcome(True, "the same path again: nothing to rebuild", changed=False)
 
-    def use_path(self, prepared: PreparedPath) -> PathOutcome:
-        """Swap in a prepared path: a replan continues from the robot's progress and speed."""
+    def use_path(self, prepared: PreparedPath, replan: bool | None = None) -> PathOutcome:
+        """Swap in a prepared path: a replan continues from the robot's progress and speed.
+
+        ``replan`` None: whether a path is being tracked decides.
+        """
         self.halted = ""
         if prepared.reference is None:
             self._path = prepared
@@ -266,7 +269,8 @@ class ControlLoop:
         if notes:  # said once per path: a detour around an undrivable turn, smoothed jitter
             message += "; " + "; ".join(notes)
         fix = self._last_fix
-        if previous is None or fix is None or not self.started:
+        replan = previous is not None if replan is None else replan
+        if not replan or fix is None or not self.started:
             self.tracker.set_reference(prepared.reference)
             return PathOutcome(True, message)
         speed = float(self._measured_motion(fix)[0])
@@ -292,15 +296,16 @@ class ControlLoop:
     def set_parameters(self, values: Mapping[str, Any]) -> None:
         """New parameter values: a tracker with them, continuing from the last command sent."""
         previous = self.tracker.previous_command
+        tracking = self.tracker.reference is not None
         self.values = dict(values)
         self.settings = MpcSettings.from_parameters(self.values)
         self.tracker = self._new_tracker()
         if previous is not None:
             self.tracker.start_from(previous)
-        if self._path is not None:
+        if self._path is not None:  # the same path, rebuilt with the new values: drive on
             path = self._path
             self.use_path(prepare_path(path.poses, path.stamps, path.frame_id, self.values,
-                                       path.stamp_ns))
+                                       path.stamp_ns), replan=tracking)
 
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None

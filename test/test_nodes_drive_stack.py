@@ -138,9 +138,29 @@ class Nav2Side:
         return handle, feedback
 
     def result(self, handle: Any, timeout: float) -> Any:
-        future = handle.get_result_async()
-        self.probe.wait_for(future.done, timeout, "the FollowPath result")
-        return future.result()
+        return self._request(handle.get_result_async, timeout, "the FollowPath result")
+
+    def cancel(self, handle: Any) -> Any:
+        return self._request(handle.cancel_goal_async, 10.0, "the cancel response")
+
+    def _request(self, send: Any, timeout: float, what: str) -> Any:
+        """A service request of the action client, asked again if its response was dropped.
+
+        The probe spins in its own thread while the test calls the client: rclpy's client can
+        then see the response before it has recorded the request ("Ignoring unexpected cancel
+        response") and drop it. The server answers a repeated cancel or result request alike.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            future = send()
+            wait = min(3.0, max(deadline - time.monotonic(), 0.1))
+            end = time.monotonic() + wait
+            while time.monotonic() < end and not future.done():
+                time.sleep(0.02)
+            if future.done():
+                return future.result()
+            if time.monotonic() >= deadline:
+                pytest.fail(f"timed out after {timeout} s waiting for {what}")
 
     def speed(self) -> float:
         twist = self.odometry[-1].twist.twist
@@ -176,8 +196,7 @@ def test_cancel_stops_the_robot_with_steering_held(nav2):
     handle, _ = side.send(straight_path(40.0))
     side.probe.wait_for(lambda: side.speed() > 1.0, 20.0, "the robot moving")
     before = len(side.ackermann)
-    cancel = handle.cancel_goal_async()
-    side.probe.wait_for(cancel.done, 10.0, "the cancel response")
+    side.cancel(handle)
     response = side.result(handle, 10.0)
     assert response.status == 5, processes.log("controller")  # GoalStatus.STATUS_CANCELED
     side.probe.wait_for(lambda: side.speed() < 1e-6, 10.0, "the robot stopped")
@@ -207,8 +226,7 @@ def test_a_new_goal_mid_drive_continues_without_slowing_down(nav2):
     speeds = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
               for m in side.odometry[mark:]]
     assert min(speeds) > 0.95 * cruise, processes.log("controller")
-    cancel = second.cancel_goal_async()
-    side.probe.wait_for(cancel.done, 10.0, "the cancel response")
+    side.cancel(second)
 
 
 def test_tf_and_tf_static_are_published_and_a_wrong_child_frame_aborts_the_goal(

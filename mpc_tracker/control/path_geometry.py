@@ -617,6 +617,17 @@ def project(
     Returns (arc length of the foot, distance, segment index). Indices may run past the end
     of a closed path's samples; they are taken modulo the segment count by the caller.
     """
+    segment, fraction, distance = nearest_segment(xy, point, first, last)
+    arc = s[segment] + fraction * (s[segment + 1] - s[segment])
+    return float(arc), distance, segment
+
+
+def nearest_segment(xy: np.ndarray, point: np.ndarray, first: int, last: int
+                    ) -> tuple[int, float, float]:
+    """Segment, fraction along it and distance (m) of the point nearest ``point``.
+
+    Searched on segments ``first .. last-1`` of the polyline ``xy``.
+    """
     segments = np.arange(first, last)
     start, end = xy[segments], xy[segments + 1]
     direction = end - start
@@ -625,9 +636,7 @@ def project(
     foot = start + fraction[:, None] * direction
     distance = np.hypot(*(point - foot).T)
     best = int(np.argmin(distance))
-    segment = int(segments[best])
-    arc = s[segment] + fraction[best] * (s[segment + 1] - s[segment])
-    return float(arc), float(distance[best]), segment
+    return int(segments[best]), float(fraction[best]), float(distance[best])
 
 
 def distance_to_polyline(xy: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:

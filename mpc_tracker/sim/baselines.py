@@ -29,6 +29,7 @@ import yaml
 
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.path_geometry import nearest_segment
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
 from mpc_tracker.control.tracker import TrackingStep
@@ -115,14 +116,7 @@ def _rear_of(states: np.ndarray, settings: MpcSettings) -> np.ndarray:
 
 def _nearest_on_polyline(points: np.ndarray, point: np.ndarray) -> tuple[int, float, float]:
     """Segment index, fraction along it and distance of the polyline point nearest ``point``."""
-    starts, ends = points[:-1], points[1:]
-    delta = ends - starts
-    length2 = np.maximum(np.einsum("ij,ij->i", delta, delta), 1e-18)
-    fraction = np.clip(np.einsum("ij,ij->i", point - starts, delta) / length2, 0.0, 1.0)
-    foot = starts + fraction[:, None] * delta
-    distance = np.hypot(*(foot - point).T)
-    index = int(np.argmin(distance))
-    return index, float(fraction[index]), float(distance[index])
+    return nearest_segment(points, point, 0, len(points) - 1)
 
 
 class PurePursuit(_Baseline):

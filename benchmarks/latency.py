@@ -34,6 +34,17 @@ probe node in this process:
 2. Lockstep: the simulator publishes /clock and steps as soon as each command arrives; the
    real-time factor is simulated seconds per wall second over ``--lockstep-duration``
    simulated seconds.
+3. Side by side (``--baseline INSTALL``, instead of 1 and 2): the controller of another
+   checkout's colcon install (e.g. an older commit's, built into its own prefix) against this
+   install's, ``--rounds`` rounds of ``--duration`` seconds each, the two interleaved (their
+   order alternating from round to round), and this install's echo node for
+   ``--floor-duration`` seconds in every round. Only the controller differs: the simulator,
+   the path publisher, the echo floor and the probe are this install's in every run. Each
+   round reports ``node_all_ms`` of both, the floor's and the load average (other jobs on the
+   machine show up in the numbers). To rerun the comparison with commit C::
+
+       git worktree add /tmp/before C && (cd /tmp/before && colcon build --paths .)
+       python benchmarks/latency.py --baseline /tmp/before/install --rounds 3 --duration 40
 
 Run after ``make setup`` with the install sourced (``source install/setup.bash``); ``make
 bench-latency`` does both. Uses the domain-id locks of test/ros_processes.py, so it can run
@@ -83,37 +94,59 @@ TARGETS = {
 }
 
 
-def executable(name: str) -> Path:
-    """``<prefix>/lib/mpc_tracker/<name>`` through the ament index, as ``ros2 run`` finds it."""
+def package_prefix(install: Path | None = None) -> Path:
+    """The package's prefix: in the ament index (the sourced install), or in ``install``.
+
+    ``install`` is a colcon install directory (``<checkout>/install``) of another checkout.
+    """
+    if install is not None:
+        prefix = install / PACKAGE
+        if not (prefix / "lib" / PACKAGE).is_dir():
+            raise SystemExit(f"latency: no {PACKAGE} install in {install}")
+        return prefix
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
     try:
-        prefix = Path(get_package_prefix(PACKAGE))
+        return Path(get_package_prefix(PACKAGE))
     except PackageNotFoundError:
         raise SystemExit(
             "latency: mpc_tracker is not installed: source install/setup.bash"
         ) from None
-    path = prefix / "lib" / PACKAGE / name
+
+
+def executable(name: str, install: Path | None = None) -> Path:
+    """``<prefix>/lib/mpc_tracker/<name>``, as ``ros2 run`` finds it."""
+    path = package_prefix(install) / "lib" / PACKAGE / name
     if not os.access(path, os.X_OK):
         raise SystemExit(f"latency: {path} is not installed")
     return path
 
 
-def parameter_file() -> Path:
+def parameter_file(install: Path | None = None) -> Path:
     """The installed config/params.yaml (every node reads its ``/**`` section)."""
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory(PACKAGE)) / "config" / "params.yaml"
+    return package_prefix(install) / "share" / PACKAGE / "config" / "params.yaml"
 
 
-def node_command(name: str, **parameters: Any) -> list[str]:
-    """Command line of an installed node with the parameter file and overrides."""
+def node_command(name: str, install: Path | None = None, **parameters: Any) -> list[str]:
+    """Command line of an installed node with its parameter file and overrides."""
     from mpc_tracker.params import ros_value
 
-    command = [str(executable(name)), "--ros-args", "--params-file", str(parameter_file())]
+    command = [str(executable(name, install)), "--ros-args", "--params-file",
+               str(parameter_file(install))]
     for key, value in parameters.items():
         command += ["-p", f"{key}:={ros_value(value)}"]
     return command
+
+
+def install_environment(env: dict[str, str], install: Path) -> dict[str, str]:
+    """``env`` with another install's package first: its Python modules and share files."""
+    prefix = package_prefix(install)
+    sites = sorted(str(p) for p in prefix.glob("lib/python3*/site-packages"))
+    found = dict(env)
+    found["PYTHONPATH"] = os.pathsep.join([*sites, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    found["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        [str(prefix), env.get("AMENT_PREFIX_PATH", "")]).rstrip(os.pathsep)
+    return found
 
 
 def resident_mb(pid: int) -> float | None:
@@ -262,11 +295,13 @@ def missed_cycles(log_path: Path, window: tuple[int, int], commands: dict[int, t
 
 
 def realtime_run(
-    args: argparse.Namespace, workdir: Path, responder: str, duration: float
+    args: argparse.Namespace, workdir: Path, responder: str, duration: float,
+    controller_install: Path | None = None,
 ) -> dict[str, Any]:
     """The realtime loop with ``responder`` ("controller" or "echo") answering the odometry.
 
-    Latencies, missed cycles and the responder's memory over ``duration`` seconds.
+    Latencies, missed cycles and the responder's memory over ``duration`` seconds. The
+    controller is ``controller_install``'s when given, else this install's.
     """
     from mpc_tracker.params import resolve
 
@@ -287,7 +322,10 @@ def realtime_run(
                 "path_publisher", scenario="study3",
                 trajectory_duration=args.warmup + duration + 120.0), env)
             answering = processes.start("controller", node_command(
-                "controller", cpu_wakeup_latency_us=args.cpu_wakeup_latency_us), env)
+                "controller", controller_install,
+                cpu_wakeup_latency_us=args.cpu_wakeup_latency_us),
+                env if controller_install is None else install_environment(
+                    env, controller_install))
             what = "the controller to drive"
 
             def started() -> bool:
@@ -352,6 +390,8 @@ def realtime_run(
     sizes = [mb for _, mb in rss if mb is not None]
     return {
         "responder": responder,
+        "install": str(package_prefix(controller_install)) if responder == "controller"
+        else None,
         "duration_s": (end_ns - start_ns) * 1e-9,
         "rate_hz": args.rate,
         "odometry_answered": len(window) - unanswered,
@@ -474,6 +514,48 @@ def report(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def side_by_side(args: argparse.Namespace) -> dict[str, Any]:
+    """Rounds of the baseline's controller, this install's and the echo floor, interleaved."""
+    runs: list[dict[str, Any]] = []
+    for round_index in range(1, args.rounds + 1):
+        order = [("before", args.baseline), ("now", None)]
+        if round_index % 2 == 0:
+            order.reverse()  # alternate, so a drift of the machine's load favours neither
+        for label, install in [*order, ("floor", None)]:
+            responder = "echo" if label == "floor" else "controller"
+            duration = args.floor_duration if label == "floor" else args.duration
+            if duration <= 0.0:
+                continue
+            load = os.getloadavg()
+            run = realtime_run(args, args.workdir / f"round{round_index}" / label, responder,
+                               duration, install)
+            run.update(round=round_index, label=label,
+                       load_before=load, load_after=os.getloadavg())
+            runs.append(run)
+            print(f"latency: round {round_index} {label}: node_all_ms median "
+                  f"{run['node_all_ms']['median']:.3f} (load {load[0]:.2f})",
+                  file=sys.stderr, flush=True)
+    return {"rounds": args.rounds, "baseline": str(args.baseline), "runs": runs}
+
+
+def side_by_side_report(results: dict[str, Any]) -> str:
+    """One row per run: receive -> publish (every step) and the load it ran under."""
+    lines = [f"side by side: before = {results['baseline']}, now = this install; "
+             "odometry received -> command published, every step (ms)",
+             f"  {'round':<6}{'run':<8}{'median':>8}{'p99':>8}{'max':>9}{'steps':>7}"
+             f"{'missed':>7}  load (1 min) before/after"]
+    for run in results["runs"]:
+        s = run["node_all_ms"]
+        lines.append(f"  {run['round']:<6}{run['label']:<8}{s['median']:>8.3f}{s['p99']:>8.3f}"
+                     f"{s['max']:>9.2f}{s['count']:>7}{run['missed_cycles']:>7}  "
+                     f"{run['load_before'][0]:.2f}/{run['load_after'][0]:.2f}")
+    for label in ("before", "now", "floor"):
+        medians = [r["node_all_ms"]["median"] for r in results["runs"] if r["label"] == label]
+        if medians:
+            lines.append(f"  {label:<14}medians " + ", ".join(f"{m:.3f}" for m in medians))
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the realtime and lockstep measurements; print, and write JSON if asked."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -491,6 +573,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--probe-odometry", action="store_true",
                         help="the probe also listens to odometry (adds the probe's own rows; "
                              "its deserialization then competes with the controller)")
+    parser.add_argument("--baseline", type=Path,
+                        help="side by side: a colcon install directory of another checkout "
+                             "whose controller runs against this install's (no lockstep)")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="side-by-side rounds (default 3)")
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--workdir", type=Path, default=Path("runs/latency"),
                         help="process logs and the ground-truth log (default runs/latency)")
@@ -500,10 +587,29 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name} must be positive")
     if min(args.warmup, args.lockstep_duration, args.floor_duration) < 0.0:
         parser.error("--warmup, --lockstep-duration and --floor-duration must not be negative")
+    if args.rounds < 1:
+        parser.error("--rounds must be at least 1")
     args.workdir.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"options": {k: (str(v) if isinstance(v, Path) else v)
                                            for k, v in vars(args).items()},
                                "cores": os.cpu_count()}
+    if args.baseline is not None:
+        args.baseline = args.baseline.resolve()
+        package_prefix(args.baseline)  # a wrong directory fails before any run
+        results["side_by_side"] = side_by_side(args)
+        text = side_by_side_report(results["side_by_side"])
+    else:
+        text = measure(args, results)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def measure(args: argparse.Namespace, results: dict[str, Any]) -> str:
+    """The realtime, floor and lockstep runs into ``results``; their report."""
     results["realtime"] = realtime_run(args, args.workdir, "controller", args.duration)
     if args.floor_duration > 0.0:
         results["floor"] = realtime_run(args, args.workdir, "echo", args.floor_duration)
@@ -511,12 +617,7 @@ def main(argv: list[str] | None = None) -> int:
         results["lockstep"] = lockstep_run(args, args.workdir)
     results["lockstep_realtime_factor"] = (results.get("lockstep") or {}).get("realtime_factor")
     results["targets"] = evaluate(results)
-    print(report(results))
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-        print(f"wrote {args.json}")
-    return 0
+    return report(results)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,10 @@ and the Python ``update`` + ``solve`` round trip). Passes of the two alternate, 
 machine slows both alike. At horizon 10 it also times the same MPC written with cvxpy and
 rebuilt every step (benchmarks/cvxpy_baseline.py, when cvxpy is installed), pure pursuit
 and the MPC tracker on a path (both with their reference query), and the whole offline
-closed loop. No ROS here: the latency through the real nodes is benchmarks/latency.py.
+closed loop. At horizon 20 it times the MPC with the actuator states against the kinematic
+MPC on the same problems, recorded from a closed loop of CommonRoad vehicle 2 on its ST
+plant (servo, delay, GPS noise). No ROS here: the latency through the real nodes is
+benchmarks/latency.py.
 """
 
 from __future__ import annotations
@@ -23,14 +26,16 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import osqp
 
+from mpc_tracker.control import tracker as tracker_module
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings, QuadraticProgram
 from mpc_tracker.sim.experiment import run_study
 from mpc_tracker.sim.scenarios import STUDY_RUNS
@@ -40,6 +45,19 @@ HORIZONS = (10, 20, 50, 100)
 COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
 PATH_TRACK = "circle"  # where pure pursuit is compared
 CVXPY_BASELINE = Path(__file__).resolve().parent / "cvxpy_baseline.py"
+# The MPC with actuator states against the kinematic MPC (the controller before them): the
+# closed loop the problems are recorded from, as the README's vehicle table runs it.
+ACTUATED_HORIZON = 20
+ACTUATED_VEHICLE = "2"  # config/vehicle_2.yaml: dynamic prediction, 0.03 s servo, disturbance
+ACTUATED_RUN = {"track": "lane_change", "speed": 8.0, "plant_model": "st", "noise": 0.02,
+                "delay": 0.1, "lateral_acceleration_limit": 4.0}
+# Each variant: the vehicle's parameters with these overrides (None: as the file has them).
+ACTUATED_VARIANTS = {
+    "kinematic": {"prediction_model": "kinematic", "steering_time_constant": 0.0,
+                  "disturbance_time_constant": 0.0},
+    "servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0},
+    "vehicle": {},
+}
 
 # Targets on this machine (medians): reported, never asserted in tests.
 TARGETS = {
@@ -48,6 +66,7 @@ TARGETS = {
     "ratio_vs_cvxpy": (">=", 100.0),
     "ratio_horizon_100_vs_10": ("<=", 10.0),
     "offline_realtime_factor": (">=", 100.0),
+    "ratio_servo_vs_kinematic": ("<=", 1.5),
 }
 
 
@@ -60,11 +79,13 @@ class BenchmarkOptions:
     passes: int = 8  # timed rounds over the recorded steps, after one warm-up pass
     cvxpy_steps: int = 120  # recorded steps (evenly spread) solved with cvxpy
     offline_runs: int = 3  # timed 60 s closed-loop runs
+    actuated_duration: float = 20.0  # s of the ST closed loop recorded for the actuated rows
 
     @classmethod
     def quick(cls) -> BenchmarkOptions:
         """A smaller run that finishes well within a minute."""
-        return cls(duration=20.0, passes=2, cvxpy_steps=20, offline_runs=1)
+        return cls(duration=20.0, passes=2, cvxpy_steps=20, offline_runs=1,
+                   actuated_duration=6.0)
 
 
 @dataclass(frozen=True)
@@ -76,6 +97,7 @@ class ControlProblem:
     reference_inputs: np.ndarray  # (N, 2)
     previous_command: np.ndarray | None
     elapsed: float | None  # s since the previous command
+    disturbance: np.ndarray | None = None  # (2,) learnt disturbance (actuated model only)
 
 
 def timing_stats(seconds: Sequence[float]) -> dict[str, float]:
@@ -121,6 +143,7 @@ def solve_problem(controller: LtvMpc, problem: ControlProblem) -> MpcResult:
         problem.reference_inputs,
         problem.previous_command,
         problem.elapsed,
+        problem.disturbance,
     )
 
 
@@ -229,6 +252,143 @@ def measure_horizons(
             "replay_matches_closed_loop": bool(np.array_equal(recorded["commands"], commands)),
         }
     return measured
+
+
+@contextmanager
+def _recording_tracker_mpc() -> Iterator[list[ControlProblem]]:
+    """While active, the trackers the offline runs build record their MPC's step inputs."""
+    recorded: list[ControlProblem] = []
+
+    def copy(values: np.ndarray | None) -> np.ndarray | None:
+        return None if values is None else np.array(values, dtype=float)
+
+    class RecordingMpc(LtvMpc):
+        def solve(self, state: np.ndarray, reference_states: np.ndarray,
+                  reference_inputs: np.ndarray, previous_command: np.ndarray | None = None,
+                  elapsed_since_previous: float | None = None,
+                  disturbance: np.ndarray | None = None) -> MpcResult:
+            recorded.append(ControlProblem(
+                copy(state), copy(reference_states), copy(reference_inputs),
+                copy(previous_command), elapsed_since_previous, copy(disturbance)))
+            return super().solve(state, reference_states, reference_inputs, previous_command,
+                                 elapsed_since_previous, disturbance)
+
+    original = tracker_module.LtvMpc
+    tracker_module.LtvMpc = RecordingMpc
+    try:
+        yield recorded
+    finally:
+        tracker_module.LtvMpc = original
+
+
+def actuated_values(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` with vehicle ACTUATED_VEHICLE's file and the recorded run's limit over them."""
+    from mpc_tracker.commands.compare import vehicle_values
+    from mpc_tracker.params import resolve
+
+    run = ACTUATED_RUN
+    merged = dict(values, plant_model=run["plant_model"],
+                  lateral_acceleration_limit=run["lateral_acceleration_limit"],
+                  horizon_steps=ACTUATED_HORIZON)
+    return vehicle_values(resolve(merged), ACTUATED_VEHICLE)
+
+
+def record_vehicle_problems(
+    values: Mapping[str, Any], duration: float
+) -> tuple[dict[str, Any], list[ControlProblem], np.ndarray]:
+    """The MPC's steps of ACTUATED_RUN on the ST plant, with the vehicle's full MPC.
+
+    Returns the run's parameters, the problems (4-state plan states, disturbances) and the
+    commands the closed loop applied.
+    """
+    from mpc_tracker.sim.experiment import run_track
+    from mpc_tracker.sim.plants import plant_options_from
+
+    run = ACTUATED_RUN
+    vehicle = actuated_values(values)
+    options = plant_options_from(vehicle, gps_noise_std=run["noise"],
+                                 actuation_delay=run["delay"], seed=0)
+    with _recording_tracker_mpc() as problems:
+        track_run = run_track(run["track"], vehicle, "mpc", run["speed"], options, duration)
+    commands = np.array([step.mpc.command for step in track_run.log.steps
+                         if step.mpc is not None])
+    return track_run.values, problems, commands
+
+
+def variant_problems(
+    settings: MpcSettings, problems: Sequence[ControlProblem]
+) -> list[ControlProblem]:
+    """The recorded problems as an MPC of ``settings`` takes them, as the tracker gives them.
+
+    The kinematic MPC plans from the antenna state alone; the disturbance goes only to an
+    MPC that learns one.
+    """
+    actuated = settings.actuated is not None
+    learns = actuated and settings.disturbance_time_constant > 0.0
+    return [replace(p, state=p.state if actuated else p.state[:3],
+                    disturbance=p.disturbance if learns else None) for p in problems]
+
+
+def measure_actuated(
+    values: Mapping[str, Any], duration: float, passes: int,
+    progress: Callable[[str], None] = lambda message: None,
+) -> dict[str, Any]:
+    """The N = 20 step of the kinematic MPC, with the servo state, and the vehicle's full MPC.
+
+    All three on the same problems (the full MPC's closed loop on the ST plant), after one
+    untimed pass each; then ``passes`` rounds timing each once, so load changes reach all.
+    """
+    progress(f"actuated rows: recording {duration:g} s of {ACTUATED_RUN['track']} at "
+             f"{ACTUATED_RUN['speed']:g} m/s on the ST plant of vehicle {ACTUATED_VEHICLE}")
+    run_values, recorded, commands = record_vehicle_problems(values, duration)
+    variant_values = {name: dict(run_values, **overrides)
+                      for name, overrides in ACTUATED_VARIANTS.items()}
+    settings = {name: MpcSettings.from_parameters(v) for name, v in variant_values.items()}
+    problems = {name: variant_problems(settings[name], recorded) for name in ACTUATED_VARIANTS}
+    samples = {name: {"step_s": [], "solve_s": []} for name in ACTUATED_VARIANTS}
+    iterations, replay_matches = {}, False
+    for name in ACTUATED_VARIANTS:
+        controller = LtvMpc(settings[name])
+        results = [solve_problem(controller, problem) for problem in problems[name]]
+        iterations[name] = [result.iterations for result in results]
+        if name == "vehicle":
+            replay_matches = bool(np.array_equal([r.command for r in results], commands))
+    clock = time.perf_counter
+    for round_index in range(passes):
+        progress(f"actuated rows: timing round {round_index + 1} of {passes}")
+        for name in ACTUATED_VARIANTS:
+            controller, sample = LtvMpc(settings[name]), samples[name]
+            for problem in problems[name]:
+                started = clock()
+                result = solve_problem(controller, problem)
+                sample["step_s"].append(clock() - started)
+                sample["solve_s"].append(result.solve_time_s)
+    variants = {
+        name: {
+            "state_size": int(problems[name][0].state.size) if problems[name] else None,
+            **{key: variant_values[name][key] for key in (
+                "prediction_model", "steering_time_constant", "disturbance_time_constant")},
+            "step": timing_stats(samples[name]["step_s"]),
+            "osqp_run": timing_stats(samples[name]["solve_s"]),
+            "iterations_median": float(np.median(iterations[name])),
+        }
+        for name in ACTUATED_VARIANTS
+    }
+    kinematic_step = variants["kinematic"]["step"]["median"]
+    run = ACTUATED_RUN
+    return {
+        "measured": True,
+        "note": (f"N={ACTUATED_HORIZON}, {len(recorded)} steps of {run['track']} at "
+                 f"{run['speed']:g} m/s on the ST plant of vehicle {ACTUATED_VEHICLE} "
+                 f"(noise {run['noise']:g} m, delay {run['delay']:g} s, lateral limit "
+                 f"{run['lateral_acceleration_limit']:g} m/s^2)"),
+        "horizon": ACTUATED_HORIZON,
+        "steps": len(recorded),
+        "variants": variants,
+        "replay_matches_closed_loop": replay_matches,
+        "ratio_servo_vs_kinematic": variants["servo"]["step"]["median"] / kinematic_step,
+        "ratio_vehicle_vs_kinematic": variants["vehicle"]["step"]["median"] / kinematic_step,
+    }
 
 
 def load_cvxpy_baseline() -> tuple[Callable[..., Any] | None, str]:
@@ -381,6 +541,7 @@ def evaluate_targets(results: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         "ratio_vs_cvxpy": results["ratio_vs_cvxpy"],
         "ratio_horizon_100_vs_10": results["ratio_horizon_100_vs_10"],
         "offline_realtime_factor": results["offline_realtime_factor"],
+        "ratio_servo_vs_kinematic": results["ratio_servo_vs_kinematic"],
     }
     evaluated = {}
     for name, (relation, bound) in TARGETS.items():
@@ -400,7 +561,8 @@ def run_benchmark(
     results: dict[str, Any] = {"machine": machine_description(), "options": {
         "horizons": list(options.horizons), "duration_s": options.duration,
         "passes": options.passes, "cvxpy_steps": options.cvxpy_steps,
-        "offline_runs": options.offline_runs, "scenario": SCENARIO}}
+        "offline_runs": options.offline_runs, "scenario": SCENARIO,
+        "actuated_duration_s": options.actuated_duration}}
     recordings = {}
     for horizon in options.horizons:
         progress(f"horizon {horizon}: recording {options.duration:g} s of closed loop")
@@ -434,6 +596,11 @@ def run_benchmark(
     results["mpc_tracker_path_step_ms"] = (
         pursuit["mpc_tracker_step"]["median"] if pursuit["measured"] else None
     )
+
+    results["actuated"] = measure_actuated(values, options.actuated_duration, options.passes,
+                                           progress)
+    for name in ("ratio_servo_vs_kinematic", "ratio_vehicle_vs_kinematic"):
+        results[name] = results["actuated"][name]
 
     progress(f"offline closed loop: {options.offline_runs} x 60 s of {SCENARIO}")
     results["offline"] = measure_offline(values, options.offline_runs)
@@ -490,6 +657,11 @@ def format_report(results: Mapping[str, Any]) -> str:
         row(f"pure pursuit step, {PATH_TRACK} track", pursuit["step"])
         row(f"  MPC tracker step (N={COMPARISON_HORIZON}), same states",
             pursuit["mpc_tracker_step"])
+    actuated = results["actuated"]
+    labels = {"kinematic": "kinematic MPC", "servo": "with servo state",
+              "vehicle": f"vehicle {ACTUATED_VEHICLE}: dynamic+servo+dist."}
+    for name, label in labels.items():
+        row(f"step N={actuated['horizon']}, {label}", actuated["variants"][name]["step"])
     offline = results["offline"]
     lines.append("")
     for note in (cvxpy, pursuit):
@@ -503,6 +675,10 @@ def format_report(results: Mapping[str, Any]) -> str:
     lines.append(f"OSQP iterations (median): {iterations}")
     lines.append(f"offline closed loop: {offline['simulated_s']:g} s of {SCENARIO} "
                  f"(N={offline['horizon']}) in {offline['wall_s']:.3f} s wall")
+    iterations = ", ".join(f"{name} {v['iterations_median']:g}"
+                           for name, v in actuated["variants"].items())
+    lines.append(f"actuated rows: {actuated['note']}; OSQP iterations (median): {iterations}; "
+                 f"vehicle / kinematic step {actuated['ratio_vehicle_vs_kinematic']:.2f}")
     lines.append("")
     lines.append(f"{'ratio / target':<44}{'value':>9}  {'target':<10}met")
     for name, target in results["targets"].items():

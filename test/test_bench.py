@@ -47,6 +47,8 @@ def test_quick_bench_writes_the_documented_json(quick_results):
     assert positive(results["ratio_vs_osqp_solve"])
     assert positive(results["offline_realtime_factor"])
     assert positive(results["ratio_horizon_100_vs_10"])
+    assert positive(results["ratio_servo_vs_kinematic"])
+    assert positive(results["ratio_vehicle_vs_kinematic"])
     assert set(results["targets"]) == set(benchmark.TARGETS)
 
 
@@ -54,6 +56,57 @@ def test_replayed_steps_are_the_closed_loop_and_bare_osqp_repeats_its_iterations
     for horizon, measured in quick_results["horizons"].items():
         assert measured["replay_matches_closed_loop"], horizon
         assert measured["bare_osqp_iterations_match"], horizon
+
+
+def test_actuated_rows_time_the_three_mpcs_at_horizon_20_on_the_same_problems(quick_results):
+    actuated = quick_results["actuated"]
+    assert actuated["measured"] and actuated["horizon"] == 20 and actuated["steps"] > 0
+    variants = actuated["variants"]
+    assert set(variants) == {"kinematic", "servo", "vehicle"}
+    for name, variant in variants.items():
+        assert positive(variant["step"]["median"]), name
+        assert variant["step"]["count"] == 2 * actuated["steps"], name  # two quick passes
+        assert positive(variant["osqp_run"]["median"]), name
+    # The kinematic MPC plans from the antenna state; the others also carry the wheels.
+    assert variants["kinematic"]["state_size"] == 3
+    assert variants["kinematic"]["steering_time_constant"] == 0.0
+    assert variants["servo"]["state_size"] == variants["vehicle"]["state_size"] == 4
+    assert variants["servo"]["steering_time_constant"] > 0.0
+    assert variants["servo"]["prediction_model"] == "kinematic"
+    assert variants["servo"]["disturbance_time_constant"] == 0.0
+    assert variants["vehicle"]["prediction_model"] == "dynamic"
+    assert variants["vehicle"]["disturbance_time_constant"] > 0.0
+    # The vehicle's MPC replayed on its own recorded steps gives the closed loop's commands.
+    assert actuated["replay_matches_closed_loop"]
+    kinematic = variants["kinematic"]["step"]["median"]
+    for name, variant in (("servo", "servo"), ("vehicle", "vehicle")):
+        ratio = quick_results[f"ratio_{name}_vs_kinematic"]
+        assert ratio == pytest.approx(variants[variant]["step"]["median"] / kinematic)
+    target = quick_results["targets"]["ratio_servo_vs_kinematic"]
+    assert target["target"] == "<= 1.5"
+    assert target["value"] == quick_results["ratio_servo_vs_kinematic"]
+    assert target["met"] is (target["value"] <= 1.5)
+
+
+def test_recorded_vehicle_problems_carry_the_wheels_and_the_learnt_disturbance():
+    values, problems, commands = benchmark.record_vehicle_problems(resolve({}), 1.0)
+    assert values["plant_model"] == "st" and values["vehicle"] == 2
+    assert len(problems) == len(commands) > 0
+    assert all(p.state.shape == (4,) and p.disturbance.shape == (2,) for p in problems)
+    assert all(p.reference_states.shape == (21, 3) for p in problems)
+    kinematic = benchmark.MpcSettings.from_parameters(
+        dict(values, **benchmark.ACTUATED_VARIANTS["kinematic"]))
+    servo = benchmark.MpcSettings.from_parameters(
+        dict(values, **benchmark.ACTUATED_VARIANTS["servo"]))
+    assert kinematic.actuated is None and servo.actuated is not None
+    assert all(p.state.shape == (3,) and p.disturbance is None
+               for p in benchmark.variant_problems(kinematic, problems))
+    assert all(p.state.shape == (4,) and p.disturbance is None
+               for p in benchmark.variant_problems(servo, problems))
+    # The recording stops with the run: trackers built afterwards use the plain MPC.
+    from mpc_tracker.control import tracker
+
+    assert tracker.LtvMpc is benchmark.LtvMpc
 
 
 def test_cvxpy_rows_are_measured_when_cvxpy_is_installed_else_skipped_with_a_note(quick_results):

@@ -23,6 +23,7 @@ and the heading rate ``w + d_w``: the complex form of :mod:`model` with stage-wi
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ GRAVITY = 9.81  # m/s^2
 # Stage i's heading moves by H_i times stage i-1's heading rate (RK4: 0, dt/2, dt/2, dt).
 _HEADING_STEP = RK4_STAGE_OFFSETS
 _PREVIOUS_STAGE = np.array([0, 0, 1, 2])
+_NO_DISTURBANCE = np.zeros(2)
 
 
 @dataclass(frozen=True)
@@ -94,26 +96,42 @@ def slip_coefficients(wheelbase: float, mass: float, cog_to_rear: float,
 
 
 class _Stages:
-    """One step's four RK4 stages with the steering of each stage (..., 4) given."""
+    """One step's four RK4 stages with the steering of each stage (..., 4) given.
+
+    Few numpy calls on the horizon's arrays (the MPC's hot path): terms that vanish for the
+    model at hand (no understeer, no slip, no disturbance) are not computed.
+    """
 
     def __init__(self, model: ActuatedModel, state: np.ndarray, speed: np.ndarray,
                  stage_steering: np.ndarray, step_time: float, disturbance: np.ndarray
                  ) -> None:
         geometry = model.geometry
-        self.speed = speed
-        self.stage_steering = stage_steering
-        self.yaw = model.yaw_rate(speed[..., None], stage_steering)  # (..., 4)
-        self.rates = self.yaw + disturbance[1]
+        speed_column = speed[..., None]
+        self.speed_squared = speed_column * speed_column
+        # w_i = v shape(delta_i) / (L + K v^2), shape = delta (linear tyres) or tan(delta).
+        self.shape = stage_steering if model.linear_steering else np.tan(stage_steering)
+        self.denominator = (geometry.wheelbase + model.understeer_gradient * self.speed_squared
+                            if model.understeer_gradient else geometry.wheelbase)
+        self.yaw_per_shape = speed_column / self.denominator  # (..., 1)
+        self.yaw = self.yaw_per_shape * self.shape  # (..., 4)
+        self.rates = self.yaw + disturbance[1] if disturbance[1] else self.yaw
         # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
-        self.headings = state[..., 2:3] + (step_time * _HEADING_STEP) * self.rates[
-            ..., _PREVIOUS_STAGE]
-        self.units = np.exp(1j * self.headings)
+        headings = (step_time * _HEADING_STEP) * self.rates[..., _PREVIOUS_STAGE]
+        headings += state[..., 2:3]
         slip = model.rear_slip_coefficient
-        self.offset = (-geometry.gps_offset_left
-                       + 1j * (geometry.gps_offset_forward - slip * np.square(speed)[..., None]))
-        self.gains = speed[..., None] + self.yaw * self.offset + 1j * disturbance[0]
+        self.offset = complex(-geometry.gps_offset_left, geometry.gps_offset_forward)
+        if slip:
+            self.offset = self.offset - (1j * slip) * self.speed_squared
+        gains = self.yaw * self.offset
+        gains += speed_column
+        if disturbance[0]:
+            gains += 1j * disturbance[0]
         self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
-        self.displacement = (self.gains * self.units) @ self.weights
+        # e^(i phi_i) and the antenna velocity g_i e^(i phi_i) of each stage, RK4-weighted.
+        self.weighted_units = np.exp(1j * headings)
+        self.weighted_units *= self.weights
+        self.weighted_moves = gains * self.weighted_units
+        self.displacement = self.weighted_moves.sum(axis=-1)
         self.turn = self.rates @ self.weights
 
 
@@ -133,7 +151,7 @@ def stage_step(model: ActuatedModel, state: np.ndarray, speed: float,
                stage_steering: np.ndarray, step_time: float,
                disturbance: np.ndarray | None = None) -> np.ndarray:
     """Antenna pose (3,) one step on, the steering of the four RK4 stages given (4,)."""
-    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+    d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
     state = np.asarray(state, dtype=float)
     stages = _Stages(model, state, np.asarray(speed, dtype=float), np.asarray(stage_steering),
                      step_time, d)
@@ -150,60 +168,79 @@ def actuated_step(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
 def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
                            step_time: float, disturbance: np.ndarray | None = None
                            ) -> ActuatedLinearization:
-    """Next state and the exact Jacobian entries of the step map (chain rule through stages)."""
+    """Next state and the exact Jacobian entries of the step map (chain rule through stages).
+
+    Speed, actual and commanded steering move the step through the stage yaw rates ``w_i``
+    (the speed also through the gains ``g_i``): a change ``dw_i`` swings the offset,
+    ``k dw_i dt/6 m_i e^(i phi_i)``, and turns the next stage's heading by ``H_i+1 dt dw_i``,
+    ``i H_i+1 dt dt/6 m_i+1 g_i+1 e^(i phi_i+1)``. With these per-stage responses (x, y; and
+    ``dt/6 m_i`` for phi), the three inputs' Jacobian entries are matrix products of their
+    stage yaw-rate changes (..., 3, 4): a few numpy calls for the whole horizon.
+    """
     state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
-    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
+    d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
     speed, command = control[..., 0], control[..., 1]
-    lags, end_lag = model.step_lag(step_time)
-    gap = (state[..., 3] - command)[..., None]
-    stage_steering = command[..., None] + gap * lags
+    lags, shares, end_lag = _servo_shares(model.steering_time_constant, step_time)
+    gap = state[..., 3] - command
+    stage_steering = gap[..., None] * lags
+    stage_steering += command[..., None]
     stages = _Stages(model, state, speed, stage_steering, step_time, d)
+    batch = speed.shape
+    # Stage yaw-rate changes per unit speed, actual steering and commanded steering.
+    yaw_changes = np.empty(batch + (3, 4))
     wheelbase, understeer = model.geometry.wheelbase, model.understeer_gradient
-    denominator = (wheelbase + understeer * speed**2)[..., None]
-    if model.linear_steering:
-        shape, slope = stage_steering, np.ones_like(stage_steering)
+    if understeer:
+        per_speed = ((wheelbase - understeer * stages.speed_squared)
+                     / (stages.denominator * stages.denominator))
     else:
-        shape = np.tan(stage_steering)
-        slope = 1.0 + shape**2
-    speed_col = speed[..., None]
-    yaw_by_speed = shape * (wheelbase - understeer * speed_col**2) / denominator**2
-    yaw_by_steering = speed_col * slope / denominator  # dw_i / d delta_i
-    weights, units, gains = stages.weights, stages.units, stages.gains
-    offset_by_speed = -2j * model.rear_slip_coefficient * speed_col
-    heading_steps = step_time * _HEADING_STEP
+        per_speed = 1.0 / wheelbase
+    np.multiply(stages.shape, per_speed, out=yaw_changes[..., 0, :])
+    by_steering = (stages.yaw_per_shape if model.linear_steering
+                   else stages.yaw_per_shape * (1.0 + stages.shape * stages.shape))
+    np.multiply(by_steering[..., None, :], shares, out=yaw_changes[..., 1:, :])
+    # Per-stage responses of (x + i y) to dw_i: the offset swing and the next stage's turn.
+    swing = stages.offset * stages.weighted_units
+    swing[..., :3] += (1j * step_time) * _HEADING_STEP[1:] * stages.weighted_moves[..., 1:]
+    moved = yaw_changes @ swing[..., None]  # (..., 3, 1) complex
+    turned = yaw_changes @ stages.weights  # (..., 3)
+    # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c v.
+    direct = stages.weighted_units.sum(axis=-1)
+    if model.rear_slip_coefficient:
+        direct -= ((2j * model.rear_slip_coefficient) * speed
+                   * (stages.yaw * stages.weighted_units).sum(axis=-1))
+    moved[..., 0, 0] += direct
 
-    def position_and_turn(yaw_change: np.ndarray, gain_change: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        """d(x + i y) and d phi of the step for stage yaw-rate and gain changes."""
-        heading_change = yaw_change[..., _PREVIOUS_STAGE] * heading_steps
-        position = ((gain_change + 1j * gains * heading_change) * units) @ weights
-        return position, yaw_change @ weights
-
-    by_speed = position_and_turn(
-        yaw_by_speed, 1.0 + yaw_by_speed * stages.offset + stages.yaw * offset_by_speed)
-    yaw_actual = yaw_by_steering * lags
-    by_actual = position_and_turn(yaw_actual, yaw_actual * stages.offset)
-    yaw_command = yaw_by_steering * (1.0 - lags)
-    by_command = position_and_turn(yaw_command, yaw_command * stages.offset)
-
-    shape_out = speed.shape
-    next_states = np.empty(shape_out + (ACTUATED_STATE_SIZE,))
-    next_states[..., 0] = state[..., 0] + stages.displacement.real
-    next_states[..., 1] = state[..., 1] + stages.displacement.imag
-    next_states[..., 2] = state[..., 2] + stages.turn
-    next_states[..., 3] = command + (state[..., 3] - command) * end_lag
-    entries = np.empty(shape_out + (5,))
-    entries[..., 0] = -stages.displacement.imag  # d(x + i y)/d phi = i D
-    entries[..., 1] = stages.displacement.real
-    entries[..., 2] = by_actual[0].real
-    entries[..., 3] = by_actual[0].imag
-    entries[..., 4] = by_actual[1]
-    input_matrix = np.empty(shape_out + (3, 2))
-    for column, (position, turn) in enumerate((by_speed, by_command)):
-        input_matrix[..., 0, column] = position.real
-        input_matrix[..., 1, column] = position.imag
-        input_matrix[..., 2, column] = turn
+    displacement = stages.displacement
+    next_states = np.empty(batch + (ACTUATED_STATE_SIZE,))
+    next_states[..., 0] = displacement.real
+    next_states[..., 1] = displacement.imag
+    next_states[..., 2] = stages.turn
+    next_states[..., :3] += state[..., :3]
+    next_states[..., 3] = command + gap * end_lag
+    entries = np.empty(batch + (5,))
+    entries[..., 0] = -displacement.imag  # d(x + i y)/d phi = i D
+    entries[..., 1] = displacement.real
+    entries[..., 2] = moved[..., 1, 0].real
+    entries[..., 3] = moved[..., 1, 0].imag
+    entries[..., 4] = turned[..., 1]
+    input_matrix = np.empty(batch + (3, 2))
+    input_matrix[..., 0, :] = moved[..., ::2, 0].real
+    input_matrix[..., 1, :] = moved[..., ::2, 0].imag
+    input_matrix[..., 2, :] = turned[..., ::2]
     return ActuatedLinearization(next_states, entries, input_matrix)
+
+
+@functools.lru_cache(maxsize=16)
+def _servo_shares(time_constant: float, step_time: float
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The servo's lags of :meth:`ActuatedModel.step_lag`, once per model and step (read-only).
+
+    Also (2, 4): each stage steering's share of the actual and of the commanded steering.
+    """
+    lags, end_lag = ActuatedModel(steering_time_constant=time_constant).step_lag(step_time)
+    shares = np.stack((lags, 1.0 - lags))
+    lags.flags.writeable = shares.flags.writeable = False
+    return lags, shares, end_lag
 
 
 def actuated_matrices(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
@@ -258,20 +295,29 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
     and the direction of its antenna velocity are the path's. The model here needs the
     steering that gives ``w_r`` (with ``d_w``) and the heading that points its antenna
     velocity along the path; otherwise the cost pulls the heading against the position.
+    Without slip, understeer and disturbance that is the reference as given (returned as is).
     """
+    d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
+    slip = model.rear_slip_coefficient
+    if not (slip or model.understeer_gradient or model.linear_steering or d[0] or d[1]):
+        return states, inputs  # arctan(tan(delta_r)) and no heading shift: the kinematic model
     geometry = model.geometry
-    d = np.zeros(2) if disturbance is None else np.asarray(disturbance, dtype=float)
     speed = inputs[:, 0]
     path_yaw = speed * np.tan(inputs[:, 1]) / geometry.wheelbase
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     along = speed - b * path_yaw
-    kinematic = np.arctan2(a * path_yaw, along)
-    lateral = (a - model.rear_slip_coefficient * speed**2) * path_yaw + d[0]
-    adapted_inputs = inputs.copy()
+    lateral = (a - slip * speed**2) * path_yaw
+    if d[0]:
+        lateral += d[0]
+    steering = model.steering_for(speed, path_yaw - d[1])
+    shift = np.arctan2(a * path_yaw, along)
+    shift -= np.arctan2(lateral, along)
     moving = speed > 1e-3
-    adapted_inputs[:, 1] = np.where(moving, model.steering_for(speed, path_yaw - d[1]),
-                                    inputs[:, 1])
-    shift = np.where(moving, kinematic - np.arctan2(lateral, along), 0.0)
+    if not moving.all():
+        steering = np.where(moving, steering, inputs[:, 1])
+        shift = np.where(moving, shift, 0.0)
+    adapted_inputs = inputs.copy()
+    adapted_inputs[:, 1] = steering
     adapted_states = states.copy()
     adapted_states[:-1, 2] += shift
     adapted_states[-1, 2] += shift[-1]

@@ -211,6 +211,7 @@ class LtvMpc:
         self._osqp_core = core if all(hasattr(core, name) for name in needed) else None
         self._last_plan: np.ndarray | None = None
         self._failures_in_a_row = 0
+        self._actuated_reference = np.zeros((n + 1, self._nx))
 
     # -- QP structure, built once -------------------------------------------------------
     def _input_column(self, k: int) -> int:
@@ -462,8 +463,13 @@ class LtvMpc:
         if actuated is not None:
             ref_states, reference_inputs = adapt_reference(actuated, ref_states,
                                                            reference_inputs, disturbance)
-            steering = np.append(reference_inputs[:, 1], reference_inputs[-1, 1])
-            ref_states = np.column_stack((ref_states, steering))
+            # The wheels at the reference's steering (the last held); a buffer of this
+            # controller's, read only within the step (the prediction below is a new array).
+            full_states = self._actuated_reference
+            full_states[:, :STATE_SIZE] = ref_states
+            full_states[:-1, STATE_SIZE] = reference_inputs[:, 1]
+            full_states[-1, STATE_SIZE] = reference_inputs[-1, 1]
+            ref_states = full_states
         lower_input, upper_input = self._input_lower, self._input_upper
         if previous_command is None:
             previous = _clip(reference_inputs[0], lower_input, upper_input)

@@ -139,3 +139,125 @@ def test_a_measurement_after_a_long_gap_replaces_the_estimate():
     np.testing.assert_array_equal(estimator.estimate(gap + 0.1, measured), measured)
     later = measured + np.array([0.2, 0.0, 0.0])
     assert not np.array_equal(estimator.estimate(gap + 0.2, later), later)
+
+
+# -- the measured twist, the actuators, the disturbance -------------------------------------
+
+def _drive(estimator: StateEstimator, plant, seconds: float, steering, twist: bool,
+           speed: float = 3.0) -> np.ndarray:
+    """Errors (K, 3) of the estimate against the true antenna pose, 10 Hz, given steering(t)."""
+    errors = []
+    for k in range(int(round(seconds / 0.1))):
+        time = 0.1 * k
+        command = np.array([speed, steering(time)])
+        measured_twist = plant.measure_twist() if twist else None
+        estimate = estimator.estimate(time, plant.measure(), measured_twist)
+        error = estimate[:3] - plant.state
+        error[2] = float(np.angle(np.exp(1j * error[2])))
+        errors.append(error)
+        estimator.record(time, command)
+        plant.command(command)
+        plant.advance(0.1)
+    return np.array(errors)
+
+
+def _sinusoid(time: float) -> float:
+    return 0.3 * math.sin(0.5 * time)
+
+
+def test_the_measured_twist_reduces_the_heading_and_position_error_the_model_gets_wrong():
+    """A slower servo and a faster speed loop than the model: the twist carries the motion."""
+    from mpc_tracker.sim.simulation import Plant, PlantOptions
+
+    options = PlantOptions(gps_noise_std=0.02, heading_noise_std=0.02, seed=3,
+                           steering_time_constant=0.4, speed_scale=1.05,
+                           speed_noise_std=0.05, yaw_rate_noise_std=0.01)
+    rms = {}
+    for twist in (False, True):
+        plant = Plant(GEOMETRY, np.zeros(3), options, initial_speed=3.0)
+        estimator = StateEstimator(GEOMETRY, 0.02, filter_time=1.0)
+        estimator.reset(np.array([3.0, 0.0]))
+        errors = _drive(estimator, plant, 40.0, _sinusoid, twist)[50:]
+        rms[twist] = (float(np.sqrt(np.mean(errors[:, 2] ** 2))),
+                      float(np.sqrt(np.mean(np.sum(errors[:, :2] ** 2, axis=1)))))
+    assert rms[True][0] < 0.5 * rms[False][0]  # heading
+    assert rms[True][1] < 0.5 * rms[False][1]  # position
+
+
+@pytest.mark.parametrize("with_model", [False, True])
+def test_biased_twist_sensors_are_learnt_and_leave_no_steady_error(with_model):
+    from mpc_tracker.control.actuated_model import ActuatedModel
+    from mpc_tracker.sim.simulation import Plant, PlantOptions
+
+    options = PlantOptions(gps_noise_std=0.005, heading_noise_std=0.005, seed=4,
+                           speed_bias=0.2, yaw_rate_bias=0.04)
+    plant = Plant(GEOMETRY, np.zeros(3), options, initial_speed=3.0)
+    model = ActuatedModel(GEOMETRY) if with_model else None
+    estimator = StateEstimator(GEOMETRY, 0.02, filter_time=1.0, model=model)
+    estimator.reset(np.array([3.0, 0.0]))
+    errors = _drive(estimator, plant, 60.0, _sinusoid, twist=True)[-200:]
+    np.testing.assert_allclose(estimator.twist_bias, [0.2, 0.04], rtol=0.15)
+    assert abs(float(np.mean(errors[:, 2]))) < 0.004  # rad: 0.04 rad/s x 1 s unlearnt
+    assert float(np.max(np.hypot(errors[:, 0], errors[:, 1]))) < 0.05
+
+
+def test_a_twist_with_nan_or_of_the_wrong_shape_is_ignored():
+    estimator = StateEstimator(GEOMETRY, step_time=0.01, filter_time=0.5)
+    control = np.array([1.0, 0.1])
+    estimator.reset(control)
+    estimator.estimate(0.0, START, np.array([1.0, math.nan]))
+    expected = estimator.estimate(0.2, START + 0.01, np.array([1.0]))
+    plain = StateEstimator(GEOMETRY, step_time=0.01, filter_time=0.5)
+    plain.reset(control)
+    plain.estimate(0.0, START)
+    np.testing.assert_array_equal(expected, plain.estimate(0.2, START + 0.01))
+
+
+def test_a_ramp_of_yaw_under_servo_lag_leaves_the_estimate_and_the_disturbance_unbiased():
+    """The servo modelled: the wheels lag the ramp, the prediction with them, nothing learnt."""
+    from mpc_tracker.control.actuated_model import ActuatedModel
+    from mpc_tracker.sim.simulation import Plant, PlantOptions
+
+    options = PlantOptions(steering_time_constant=0.3, steering_rate_limit=0.5)
+    worst = {}
+    for tau in (0.0, 0.3):
+        model = ActuatedModel(GEOMETRY, steering_time_constant=tau, steering_rate_limit=0.5)
+        plant = Plant(GEOMETRY, np.zeros(3), options, initial_speed=3.0)
+        estimator = StateEstimator(GEOMETRY, 0.02, filter_time=1.0, model=model,
+                                   disturbance_time_constant=2.0)
+        estimator.reset(np.array([3.0, 0.0]))
+        errors = _drive(estimator, plant, 6.0, lambda t: 0.05 * t, twist=False)
+        worst[tau] = (float(np.max(np.abs(errors))),
+                      float(np.max(np.abs(estimator.disturbance_gains))))
+    assert worst[0.3][0] < 1e-4 and worst[0.3][1] < 1e-4
+    assert worst[0.0][0] > 1e-3  # the servo ignored: the ramp's lag biases the pose
+
+
+def test_the_disturbance_grows_with_the_lateral_acceleration_none_on_a_straight_or_at_a_stop():
+    """Learnt in a turn the model gets wrong, it is not predicted where the car runs straight."""
+    from mpc_tracker.control.actuated_model import ActuatedModel
+    from mpc_tracker.sim.simulation import Plant, PlantOptions
+
+    plant_geometry = VehicleGeometry(2.3, 1.25, 0.3)  # turns tighter than the model thinks
+    handed = {}
+    for scaling in ("constant", "lateral_acceleration"):
+        plant = Plant(plant_geometry, np.zeros(3), PlantOptions(), initial_speed=3.0)
+        estimator = StateEstimator(GEOMETRY, 0.02, filter_time=0.5,
+                                   model=ActuatedModel(GEOMETRY), disturbance_time_constant=1.0,
+                                   disturbance_scaling=scaling)
+        estimator.reset(np.array([3.0, 0.2]))
+        _drive(estimator, plant, 20.0, lambda t: 0.2, twist=False)
+        turn = estimator.plan_state(20.0, plant.measure())[1]
+        in_turn = estimator.disturbance.copy()
+        straight = estimator.disturbance_at(3.0, 0.0)
+        stopped = estimator.disturbance_at(0.0, float(turn[3]))
+        handed[scaling] = (in_turn, straight, stopped)
+    in_turn, straight, stopped = handed["lateral_acceleration"]
+    assert abs(in_turn[1]) > 0.01  # rad/s: the tighter turn is learnt
+    assert np.all(straight == 0.0) and np.all(stopped == 0.0)
+    assert abs(handed["constant"][1][1]) > 0.01  # a constant one is a phantom on the straight
+
+
+def test_an_unknown_disturbance_scaling_is_refused():
+    with pytest.raises(ValueError, match="disturbance_scaling 'wind'"):
+        StateEstimator(GEOMETRY, 0.1, disturbance_scaling="wind")

@@ -29,12 +29,22 @@ class StateEstimator:
     fourth entry, predicted through the servo (lag and rate limit) from the commands: the
     prediction then moves as the vehicle does, so blending does not bias the pose while the
     wheels lag. With ``disturbance_time_constant`` > 0 it also learns a slow disturbance
-    [lateral velocity (m/s), yaw rate (rad/s)] from the innovations, as an integrator
-    ``d += (g / T_d) nu`` (``g`` the blend gain, ``nu`` the lateral and heading innovation):
-    what the model keeps missing, in steady state, is what it then predicts.
+    [lateral velocity (m/s), yaw rate (rad/s)] from the innovations: what the model keeps
+    missing, in steady state, is what it then predicts. ``disturbance_scaling`` says what the
+    disturbance grows with, ``d = phi k`` with the regressor ``phi``: ``constant`` (1, the
+    integrator ``d += (g / T_d) nu``, ``g`` the blend gain, ``nu`` the lateral and heading
+    innovation), ``speed`` (|v|: a slip angle and a curvature offset, nothing at a stop) or
+    ``lateral_acceleration`` (``v w``: what a linear-tyre model misses in a turn, nothing on
+    a straight or at a stop). The gains ``k`` learn by normalised steps,
+    ``k += (g / T_d) nu phi / (phi^2 + phi_0^2)``: no learning where ``phi`` is near 0, so a
+    transient at low speed or a straight after a turn leaves no phantom drift behind.
     """
 
     DISTURBANCE_LIMITS = np.array([1.0, 0.3])  # m/s, rad/s: beyond this it is no offset
+    TWIST_BIAS_TIME = 5.0  # s over which the wheel-speed and yaw-rate biases are learnt
+    TWIST_BIAS_LIMITS = np.array([1.0, 0.2])  # m/s, rad/s: beyond this it is a fault
+    # phi_0 of each scaling: below it the regressor learns little (m/s, m/s^2).
+    REGRESSOR_FLOORS = {"constant": 0.0, "speed": 0.5, "lateral_acceleration": 0.5}
 
     RESET_DISTANCE_M = 1.0
     RESET_HEADING = 0.5  # rad
@@ -44,6 +54,7 @@ class StateEstimator:
         self, geometry: VehicleGeometry, step_time: float, delay: float = 0.0,
         filter_time: float = 0.0, model: ActuatedModel | None = None,
         disturbance_time_constant: float = 0.0,
+        disturbance_scaling: str = "lateral_acceleration",
     ) -> None:
         self.geometry = geometry
         self.step_time = step_time
@@ -54,8 +65,16 @@ class StateEstimator:
         self._estimate_time = 0.0
         self.model = model
         self.disturbance_time_constant = max(float(disturbance_time_constant), 0.0)
-        self.disturbance = np.zeros(2)  # [d_y (m/s), d_w (rad/s)]
+        if disturbance_scaling not in self.REGRESSOR_FLOORS:
+            raise ValueError(f"disturbance_scaling {disturbance_scaling!r} is not one of "
+                             f"{', '.join(self.REGRESSOR_FLOORS)}")
+        self.disturbance_scaling = disturbance_scaling
+        self.disturbance_gains = np.zeros(2)  # k: d = phi k
+        self.disturbance = np.zeros(2)  # [d_y (m/s), d_w (rad/s)] at the last plan state
         self._steering = 0.0  # rad, the wheels' angle at the start of the commands kept
+        self.twist_bias = np.zeros(2)  # learnt [wheel speed (m/s), yaw rate (rad/s)] bias
+        self._twist: np.ndarray | None = None  # the previous odometry's measured twist
+        self._dead_reckoned = False  # whether the last prediction used the measured twist
 
     def reset(self, command: np.ndarray | None = None) -> None:
         """Forget commands and estimate; ``command`` is the input acting now, if known."""
@@ -63,8 +82,11 @@ class StateEstimator:
         if command is not None:
             self._sent.append((-math.inf, np.asarray(command, dtype=float)))
         self._estimate = None
+        self.disturbance_gains = np.zeros(2)
         self.disturbance = np.zeros(2)
         self._steering = 0.0 if command is None else float(command[1])
+        self.twist_bias = np.zeros(2)
+        self._twist = None
 
     def record(self, time: float, command: np.ndarray) -> None:
         """A command sent at ``time`` (s)."""
@@ -77,6 +99,19 @@ class StateEstimator:
                 break
             acting = command
         return acting
+
+    def regressor(self, speed: float, steering: float) -> float:
+        """``phi`` of the disturbance at rear-axle ``speed`` (m/s) and wheel angle (rad)."""
+        if self.disturbance_scaling == "speed":
+            return abs(speed)
+        if self.disturbance_scaling == "lateral_acceleration" and self.model is not None:
+            return speed * float(self.model.yaw_rate(np.asarray(speed), np.asarray(steering)))
+        return 1.0
+
+    def disturbance_at(self, speed: float, steering: float) -> np.ndarray:
+        """The disturbance [d_y, d_w] the model predicts at ``speed`` and ``steering``."""
+        return np.clip(self.regressor(speed, steering) * self.disturbance_gains,
+                       -self.DISTURBANCE_LIMITS, self.DISTURBANCE_LIMITS)
 
     def propagate(self, state: np.ndarray, start: float, end: float) -> np.ndarray:
         """The antenna ``state`` at ``start`` carried to ``end`` (s) by the commands acting."""
@@ -111,7 +146,7 @@ class StateEstimator:
                 for duration, stages, end in servo_pieces(model, steering, float(control[1]),
                                                           span):
                     pose = stage_step(model, pose, float(control[0]), stages, duration,
-                                      self.disturbance)
+                                      self.disturbance_at(float(control[0]), steering))
                     steering = end
                 clock += span
             clock = change
@@ -123,32 +158,54 @@ class StateEstimator:
         while len(sent) > 1 and sent[1][0] + self.delay <= time + 1e-9:
             sent.popleft()
 
-    def estimate(self, time: float, measured: np.ndarray) -> np.ndarray:
-        """Filtered antenna state at ``time`` (the measurement itself without filtering)."""
+    def estimate(self, time: float, measured: np.ndarray, twist: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """Filtered antenna state at ``time`` (the measurement itself without filtering).
+
+        ``twist`` is the odometry's measured [wheel speed (m/s, rear axle), yaw rate (rad/s)]
+        when it carries one (ignored unless finite); see :meth:`_predict`.
+        """
         measured = np.asarray(measured, dtype=float)
+        twist = self._usable_twist(twist)
         if self.model is not None:
-            return self._estimate_actuated(time, measured)
+            estimate = self._estimate_actuated(time, measured, twist)
+        else:
+            estimate = self._estimate_kinematic(time, measured, twist)
+        self._twist = twist
+        return estimate
+
+    def _usable_twist(self, twist: np.ndarray | None) -> np.ndarray | None:
+        if twist is None:
+            return None
+        twist = np.asarray(twist, dtype=float)
+        return twist if twist.shape == (2,) and np.all(np.isfinite(twist)) else None
+
+    def _estimate_kinematic(self, time: float, measured: np.ndarray,
+                            twist: np.ndarray | None) -> np.ndarray:
         previous, previous_time = self._estimate, self._estimate_time
         estimate = measured
         if (self.filter_time > 0.0 and previous is not None
                 and previous_time <= time <= previous_time + self.RESET_GAP_S):
-            predicted = self.propagate(previous, previous_time, time)
+            predicted = self._predict(previous, previous_time, time, twist)
             innovation = measured - predicted
             innovation[2] = float(wrap_angle(innovation[2]))
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
                     and abs(innovation[2]) <= self.RESET_HEADING):
                 gain = 1.0 - math.exp(-(time - previous_time) / self.filter_time)
                 estimate = predicted + gain * innovation
+                if self._dead_reckoned:
+                    self._learn_twist_bias(predicted, innovation, gain)
         self._prune(min(time, previous_time) if previous is not None else time)
         self._estimate, self._estimate_time = estimate, time
         return estimate
 
-    def _estimate_actuated(self, time: float, measured: np.ndarray) -> np.ndarray:
+    def _estimate_actuated(self, time: float, measured: np.ndarray,
+                           twist: np.ndarray | None) -> np.ndarray:
         """:meth:`estimate` with the actual steering (4,) and the disturbance learnt."""
         previous, previous_time = self._estimate, self._estimate_time
         estimate = None
         if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
-            predicted = self.propagate(previous, previous_time, time)
+            predicted = self._predict(previous, previous_time, time, twist)
             innovation = measured - predicted[:3]
             innovation[2] = float(wrap_angle(innovation[2]))
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
@@ -159,14 +216,10 @@ class StateEstimator:
                     gain = 1.0 - math.exp(-elapsed / self.filter_time)
                 estimate = predicted.copy()
                 estimate[:3] += gain * innovation
+                if self._dead_reckoned:
+                    self._learn_twist_bias(predicted, innovation, gain)
                 if self.disturbance_time_constant > 0.0 and elapsed > 0.0:
-                    heading = predicted[2]
-                    lateral = (-math.sin(heading) * innovation[0]
-                               + math.cos(heading) * innovation[1])
-                    learnt = self.disturbance + (gain / self.disturbance_time_constant) * np.array(
-                        [lateral, innovation[2]])
-                    self.disturbance = np.clip(learnt, -self.DISTURBANCE_LIMITS,
-                                               self.DISTURBANCE_LIMITS)
+                    self._learn(time, predicted, innovation, gain, elapsed, twist)
         if estimate is None:  # a start or a jump: the pose measured, the wheels predicted
             steering = self._steering
             if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
@@ -178,9 +231,102 @@ class StateEstimator:
         self._estimate, self._estimate_time = estimate, time
         return estimate
 
-    def plan_state(self, time: float, measured: np.ndarray) -> tuple[float, np.ndarray]:
-        """(time, state) to plan from: the estimate carried over the actuation delay."""
-        estimate = self.estimate(time, measured)
-        if self.delay <= 0.0:
-            return time, estimate
-        return time + self.delay, self.propagate(estimate, time, time + self.delay)
+    def _predict(self, previous: np.ndarray, previous_time: float, time: float,
+                 twist: np.ndarray | None) -> np.ndarray:
+        """The state at ``time`` from the estimate at ``previous_time``.
+
+        Without a measured twist: the model through the commands acting (:meth:`propagate`).
+        With one (this and the previous odometry's): the pose by dead reckoning on the
+        measured motion, the mean of the two twists less the learnt sensor biases, so a
+        servo, speed loop or tyre the model has wrong does not move the prediction; the
+        wheels' angle is still the servo model's (the MPC plans from it).
+        """
+        predicted = self.propagate(previous, previous_time, time)
+        self._dead_reckoned = False
+        if twist is None or self._twist is None:
+            return predicted
+        speed, yaw_rate = 0.5 * (twist + self._twist) - self.twist_bias
+        predicted[:3] = self._dead_reckon(previous[:3], time - previous_time, speed, yaw_rate)
+        self._dead_reckoned = True
+        return predicted
+
+    def _dead_reckon(self, pose: np.ndarray, elapsed: float, speed: float, yaw_rate: float
+                     ) -> np.ndarray:
+        """The antenna pose after ``elapsed`` s at rear-axle ``speed`` and ``yaw_rate``.
+
+        The antenna moves at ``v + w k(v) + i d_y`` in vehicle axes (complex, ``k`` the
+        antenna offset with the rear slip of the model); exact for a constant twist.
+        """
+        geometry = self.geometry
+        slip = 0.0 if self.model is None else self.model.rear_slip_coefficient
+        offset = complex(-geometry.gps_offset_left,
+                         geometry.gps_offset_forward - slip * speed * speed)
+        lateral = 0.0
+        if self.model is not None:  # d_y = phi k_y with phi of the measured motion
+            phi = {"speed": abs(speed), "lateral_acceleration": speed * yaw_rate}.get(
+                self.disturbance_scaling, 1.0)
+            limit = self.DISTURBANCE_LIMITS[0]
+            lateral = min(max(phi * float(self.disturbance_gains[0]), -limit), limit)
+        velocity = speed + yaw_rate * offset + 1j * lateral
+        turn = yaw_rate * elapsed
+        # integral of e^(i w t) over [0, elapsed]: elapsed (e^(i turn) - 1) / (i turn)
+        arc = elapsed if abs(turn) < 1e-9 else elapsed * (np.exp(1j * turn) - 1.0) / (1j * turn)
+        moved = velocity * np.exp(1j * pose[2]) * arc
+        return np.array([pose[0] + moved.real, pose[1] + moved.imag, pose[2] + turn])
+
+    def _learn_twist_bias(self, predicted: np.ndarray, innovation: np.ndarray, gain: float
+                          ) -> None:
+        """Integrate the wheel-speed and yaw-rate sensor biases out of the innovation.
+
+        Dead reckoning on a biased sensor drifts by the bias; the filter alone would leave
+        the estimate a bias x filter time behind. The longitudinal and heading innovations,
+        integrated over :attr:`TWIST_BIAS_TIME`, take the bias out (no steady error).
+        """
+        heading = predicted[2]
+        along = math.cos(heading) * innovation[0] + math.sin(heading) * innovation[1]
+        learnt = self.twist_bias - (gain / self.TWIST_BIAS_TIME) * np.array(
+            [along, innovation[2]])
+        self.twist_bias = np.clip(learnt, -self.TWIST_BIAS_LIMITS, self.TWIST_BIAS_LIMITS)
+
+    def _learn(self, time: float, predicted: np.ndarray, innovation: np.ndarray, gain: float,
+               elapsed: float, twist: np.ndarray | None) -> None:
+        """One normalised step of the disturbance gains from the innovation at ``time``.
+
+        Dead-reckoned, the heading innovation is the yaw-rate sensor's (its bias); the yaw
+        disturbance is then what the measured yaw rate (bias taken out) has beyond the
+        model's at the measured speed and the wheels' estimated angle.
+        """
+        heading = predicted[2]
+        lateral = -math.sin(heading) * innovation[0] + math.cos(heading) * innovation[1]
+        speed = float(self._acting(time)[0])
+        yaw_miss = innovation[2]
+        if self._dead_reckoned and twist is not None:
+            speed, measured_rate = twist - self.twist_bias
+            model_rate = float(self.model.yaw_rate(np.asarray(speed),
+                                                   np.asarray(predicted[3])))
+            yaw_miss = (measured_rate - model_rate
+                        - float(self.disturbance_at(speed, float(predicted[3]))[1])
+                        ) * elapsed / gain
+        phi = self.regressor(speed, float(predicted[3]))
+        floor = self.REGRESSOR_FLOORS[self.disturbance_scaling]
+        step = phi / (phi * phi + floor * floor)
+        learnt = self.disturbance_gains + (gain / self.disturbance_time_constant) * step * np.array(
+            [lateral, yaw_miss])
+        self.disturbance_gains = np.clip(learnt, -self.DISTURBANCE_LIMITS,
+                                         self.DISTURBANCE_LIMITS)
+
+    def plan_state(self, time: float, measured: np.ndarray, twist: np.ndarray | None = None
+                   ) -> tuple[float, np.ndarray]:
+        """(time, state) to plan from: the estimate carried over the actuation delay.
+
+        ``twist``: the measured [wheel speed, yaw rate], if the odometry carries one. With
+        the actuated model, :attr:`disturbance` becomes the one at the state planned from.
+        """
+        estimate = self.estimate(time, measured, twist)
+        plan_time, state = time, estimate
+        if self.delay > 0.0:
+            plan_time, state = time + self.delay, self.propagate(estimate, time, time + self.delay)
+        if self.model is not None and state.shape == (4,):
+            self.disturbance = self.disturbance_at(float(self._acting(plan_time)[0]),
+                                                   float(state[3]))
+        return plan_time, state

@@ -84,15 +84,55 @@ def test_switchback_is_followed_round_its_hairpin_with_one_report():
     assert math.sqrt(np.mean(errors**2)) < 1.0
 
 
-@pytest.mark.parametrize(("shape", "seed"), [("circle", 0), ("circle", 1), ("s_curve", 0),
-                                             ("s_curve", 2)])
+@pytest.mark.parametrize("seed", [0, 1, 3])
+@pytest.mark.parametrize("shape", ["circle", "s_curve", "figure_eight", "lane_change"])
 def test_surveyed_tracks_are_followed_to_within_the_noise(shape, seed):
-    """5 cm jitter, 0.1-1.5 m spacing, repeats: cross-track to the true path of that order."""
+    """5 cm jitter, 0.1-1.5 m spacing, repeats: cross-track to the true path of that order.
+
+    Seeds 1 and 3 of the loops were refused (a curvature spike at the seam of the loop read
+    as a turn too tight to drive at its start). The figure eight's tightest turn (4.18 m) is
+    a little tighter than the antenna's (4.51 m): the controller cuts it by centimetres,
+    within these bounds.
+    """
     result = follow_survey(survey(shape, seed))
     assert result["finished"], result
     assert result["cross_track_rms_m"] < 0.08, result
     assert result["cross_track_max_m"] < 0.2, result
     assert 0.02 < result["estimated_noise_m"] < 0.1, result
+
+
+def test_a_conditioned_loop_joins_at_its_seam_without_a_kink():
+    """A spline that is not periodic smoothed the loop's ends a lap apart: 0.2-1.5 1/m at s = 0."""
+    from mpc_tracker.control.path_geometry import build_geometry
+
+    for seed in range(8):
+        path = build_geometry(survey("circle", seed).poses[:, :2], 0.1, condition=True)
+        assert path.closed and 0.02 < path.noise < 0.1
+        assert np.abs(path.curvature).max() < 0.2, (seed, np.abs(path.curvature).max())  # 0.1
+
+
+def test_long_surveys_are_smoothed_in_blocks_without_a_kink_between_them(monkeypatch):
+    """Blocks fitted separately met with a step: up to 0.55 1/m on a path bending 0.002 1/m."""
+    from mpc_tracker.control import path_geometry
+
+    monkeypatch.setattr(path_geometry, "CONDITION_BLOCK", 300)
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        s = np.cumsum(rng.uniform(0.1, 1.5, 1500))
+        xy = np.c_[s, 20.0 * np.sin(s / 100.0)] + rng.normal(0.0, 0.05, (1500, 2))
+        path = path_geometry.build_geometry(xy, 0.1, closed=False, condition=True)
+        assert np.abs(path.curvature).max() < 0.05, (seed, np.abs(path.curvature).max())
+
+
+def test_the_jitter_estimate_is_not_inflated_by_the_bend_of_a_curve():
+    """The chord between two neighbours missed a 10 m circle by its sagitta: 5 cm read 5.8."""
+    from mpc_tracker.control.path_geometry import distinct_points, waypoint_noise
+
+    estimates = []
+    for seed in range(20):
+        xy = survey("circle", seed).poses[:, :2]
+        estimates.append(waypoint_noise(xy[distinct_points(xy)]))
+    assert 0.045 < np.mean(estimates) < 0.055, np.mean(estimates)
 
 
 def test_clean_tracks_are_not_conditioned():

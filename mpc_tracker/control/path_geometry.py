@@ -215,24 +215,45 @@ def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarr
 def waypoint_noise(xy: np.ndarray) -> float:
     """Estimated jitter (m, standard deviation per coordinate) of distinct waypoints.
 
-    Each interior waypoint is compared with the chord-length interpolation of its two
-    neighbours; for independent jitter sigma the residual has variance
-    ``sigma^2 (1 + t^2 + (1 - t)^2)`` per coordinate. The median makes the estimate robust
-    to corners; a smooth curve adds only its sagitta (0.5 mm at 0.1 m spacing on 10 m).
+    Each waypoint is compared with the least-squares parabola (over chord length) through
+    its two neighbours on either side, across the local direction of travel; for
+    independent jitter sigma that residual has variance ``sigma^2 (1 + sum w_j^2)``, with
+    ``w_j`` the parabola's weights of the neighbours at the waypoint. A parabola follows a
+    curve's bend: the straight chord between the two nearest neighbours used before missed
+    it by the sagitta (3 cm at 0.8 m spacing on a 10 m radius), which read 5 cm of jitter
+    as up to 7.5 cm and over-smoothed curves. The median makes it robust to corners.
     """
-    if len(xy) < 5:
+    count = len(xy)
+    if count < 5:
         return 0.0
-    before = np.hypot(*(xy[1:-1] - xy[:-2]).T)
-    after = np.hypot(*(xy[2:] - xy[1:-1]).T)
-    t = before / np.maximum(before + after, 1e-300)
-    chord = xy[2:] - xy[:-2]
-    normal = np.stack((-chord[:, 1], chord[:, 0]), axis=1) / np.maximum(
-        np.hypot(*chord.T), 1e-300)[:, None]
-    # Across the chord only: jitter along it is indistinguishable from uneven spacing.
-    residual = np.einsum("ij,ij->i", xy[1:-1] - xy[:-2], normal)
-    gain = 1.0 + t**2 + (1.0 - t) ** 2
+    u = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
+    centre = np.arange(2, count - 2)
+    neighbours = centre[:, None] + np.array([-2, -1, 1, 2])
+    span = np.maximum(u[centre + 2] - u[centre - 2], 1e-300)
+    tau = (u[neighbours] - u[centre][:, None]) / span[:, None]  # within [-1, 1]
+    design = np.stack((np.ones_like(tau), tau, tau**2), axis=2)  # (n, 4, 3)
+    unit = np.zeros((len(centre), 3, 1))
+    unit[:, 0] = 1.0
+    with np.errstate(all="ignore"):
+        try:
+            # The parabola's value at tau = 0 is w . y with w = X (X'X)^-1 e1.
+            solved = np.linalg.solve(np.einsum("nji,njk->nik", design, design), unit)
+        except np.linalg.LinAlgError:
+            return 0.0
+        weights = np.einsum("nji,ni->nj", design, solved[:, :, 0])
+        chord = xy[centre + 1] - xy[centre - 1]
+        normal = np.stack((-chord[:, 1], chord[:, 0]), axis=1) / np.maximum(
+            np.hypot(*chord.T), 1e-300)[:, None]
+        # Across the travel direction only: jitter along it is indistinguishable from
+        # uneven spacing.
+        residual = np.einsum("nd,nd->n", xy[centre] - np.einsum("nj,njd->nd", weights,
+                                                                  xy[neighbours]), normal)
+        ratio = residual**2 / (1.0 + np.sum(weights**2, axis=1))
+    ratio = ratio[np.isfinite(ratio)]
+    if ratio.size == 0:
+        return 0.0
     # r^2 / (gain sigma^2) is chi-squared with 1 degree of freedom: its median is 0.4549.
-    return float(math.sqrt(np.median(residual**2 / gain) / 0.45494))
+    return float(math.sqrt(np.median(ratio) / 0.45494))
 
 
 def condition_waypoints(
@@ -243,8 +264,12 @@ def condition_waypoints(
     Below ``threshold`` the waypoints come back unchanged (clean paths are not moved).
     Otherwise each coordinate is a smoothing spline over chord length whose residual
     sum of squares is that of the estimated noise (FITPACK's ``s = n sigma^2``), fitted
-    in overlapping blocks so the work grows linearly with the number of waypoints; a loop
-    is padded with its other end so it stays closed.
+    in overlapping blocks so the work grows linearly with the number of waypoints
+    (:func:`_smoothing_fit`). A loop is padded with its other end; a waypoint near the
+    seam then has two smoothed copies, one a lap apart from the other, which a spline that
+    is not periodic puts up to its bias apart (a step of centimetres between the last
+    waypoint and the first, a curvature spike of several 1/m). Blending the copies across
+    the padding, half and half at the seam, joins the loop smoothly.
     """
     noise = waypoint_noise(xy)
     if noise < threshold or len(xy) < 8:
@@ -253,22 +278,55 @@ def condition_waypoints(
     pad = min(count // 2, 50) if closed else 0
     padded = np.vstack((xy[count - pad :], xy, xy[:pad])) if pad else xy
     u = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(padded, axis=0).T))))
-    smoothed = np.empty_like(padded)
-    overlap = 200
-    for begin in range(0, len(padded), CONDITION_BLOCK):
-        end = min(begin + CONDITION_BLOCK, len(padded))
-        low, high = max(begin - overlap, 0), min(end + overlap, len(padded))
-        if high - low < 8:
-            low = max(high - 8, 0)
-        x = u[low:high]
-        for axis in (0, 1):
-            spline = UnivariateSpline(x, padded[low:high, axis], k=3,
-                                      s=(high - low) * noise**2)
-            smoothed[begin:end, axis] = spline(u[begin:end])
-    smoothed = smoothed[pad : pad + count]
+    fitted = _smoothing_fit(u, padded, noise)
+    smoothed = fitted[pad : pad + count].copy()
+    if pad:
+        # Waypoints from the seam: i + 1/2 before the first, count - 1/2 - i after the last.
+        head, tail = np.arange(pad), np.arange(count - pad, count)
+        own_head = 0.5 + 0.5 * (head + 0.5) / pad
+        own_tail = 0.5 + 0.5 * (count - 0.5 - tail) / pad
+        smoothed[head] = (own_head[:, None] * fitted[pad + head]
+                          + (1.0 - own_head[:, None]) * fitted[pad + head + count])
+        smoothed[tail] = (own_tail[:, None] * fitted[pad + tail]
+                          + (1.0 - own_tail[:, None]) * fitted[pad + tail - count])
     if not np.all(np.isfinite(smoothed)):
         return xy, noise
     return smoothed, noise
+
+
+def _smoothing_fit(
+    u: np.ndarray, values: np.ndarray, noise: float, overlap: int = 400
+) -> np.ndarray:
+    """Smoothing splines of ``values`` (N, 2) over ``u`` (N,), residual ``n noise^2``.
+
+    Blocks of ``CONDITION_BLOCK`` waypoints are each fitted with ``overlap`` more on both
+    sides and cross-faded over ``overlap / 2`` waypoints around the block's edge (weights
+    that ramp linearly and sum to one), so no waypoint sits at a step between two blocks'
+    fits (it was a curvature spike of 10-25 times the true one at every block edge), and
+    each fit is weighted only ``overlap * 3/4`` waypoints in from its own ends, where a
+    smoothing spline is least constrained.
+    """
+    count = len(u)
+    index = np.arange(count)
+    total = np.zeros_like(values)
+    weight = np.zeros(count)
+    half = overlap // 4
+    for begin in range(0, count, CONDITION_BLOCK):
+        end = min(begin + CONDITION_BLOCK, count)
+        low, high = max(begin - overlap, 0), min(end + overlap, count)
+        if high - low < 8:
+            low = max(high - 8, 0)
+        rise = (np.clip((index[low:high] - (begin - half)) / (2.0 * half), 0.0, 1.0)
+                if begin > 0 else np.ones(high - low))
+        fall = (np.clip(((end + half) - index[low:high]) / (2.0 * half), 0.0, 1.0)
+                if end < count else np.ones(high - low))
+        share = np.minimum(rise, fall)
+        for axis in (0, 1):
+            spline = UnivariateSpline(u[low:high], values[low:high, axis], k=3,
+                                      s=(high - low) * noise**2)
+            total[low:high, axis] += share * spline(u[low:high])
+        weight[low:high] += share
+    return total / weight[:, None]
 
 
 def build_geometry(

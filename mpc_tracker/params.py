@@ -304,6 +304,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "Time constant (s) of the estimator's learning of a slow lateral-velocity and "
               "yaw-rate disturbance, which the MPC then predicts (offset-free; 0: none)",
               0.0, 1000.0),
+    ParamSpec("use_measured_twist", False,
+              "The estimator dead-reckons between fixes on the odometry's twist (wheel speed, "
+              "yaw rate), learning the sensors' biases; false: on the commands sent only"),
     # ROS nodes, continued.
     ParamSpec("plant_steering_rate_limit", 0.0,
               "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,

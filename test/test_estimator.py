@@ -261,3 +261,54 @@ def test_the_disturbance_grows_with_the_lateral_acceleration_none_on_a_straight_
 def test_an_unknown_disturbance_scaling_is_refused():
     with pytest.raises(ValueError, match="disturbance_scaling 'wind'"):
         StateEstimator(GEOMETRY, 0.1, disturbance_scaling="wind")
+
+
+@pytest.mark.parametrize("use", [False, True])
+def test_offline_runs_hand_the_plants_measured_twist_to_the_estimator_when_asked(use, monkeypatch):
+    """use_measured_twist: the odometry's twist reaches the estimator; off, it does not."""
+    from mpc_tracker.params import resolve
+    from mpc_tracker.sim.experiment import run_track
+
+    received = []
+    estimate = StateEstimator.estimate
+
+    def spy(self, time, measured, twist=None):
+        received.append(None if twist is None else np.array(twist))
+        return estimate(self, time, measured, twist)
+
+    monkeypatch.setattr(StateEstimator, "estimate", spy)
+    values = resolve({"use_measured_twist": use, "plant_yaw_rate_bias": 0.02,
+                      "measurement_filter_time": 0.3})
+    run_track("lane_change", values, "mpc", 1.0, duration=2.0)
+    assert len(received) == 20
+    if not use:
+        assert all(twist is None for twist in received)
+    else:  # [wheel speed, yaw rate]: the plant's, with the yaw-rate sensor's bias
+        assert received[-1][0] == pytest.approx(1.0, abs=0.2)
+        assert received[0][1] == pytest.approx(0.02, abs=1e-6)  # at rest on a straight
+
+
+def test_the_controller_loop_hands_the_odometrys_twist_at_the_rear_axle(monkeypatch):
+    """An antenna twist (v - b w, a w, w) reaches the estimator as [v, w]."""
+    from mpc_tracker.control.loop import ControlLoop, Fix
+    from mpc_tracker.messages import antenna_twist
+    from mpc_tracker.params import resolve
+    from mpc_tracker.sim.scenarios import track
+
+    received = []
+    estimate = StateEstimator.estimate
+
+    def spy(self, time, measured, twist=None):
+        received.append(twist)
+        return estimate(self, time, measured, twist)
+
+    monkeypatch.setattr(StateEstimator, "estimate", spy)
+    loop = ControlLoop(resolve({"use_measured_twist": True, "gps_offset_left": 0.3}))
+    poses = np.asarray(track("circle").poses, dtype=float)
+    assert loop.receive_path(poses, None, "map").accepted
+    twist = antenna_twist(np.array([1.0, 0.2]), loop.settings.geometry)
+    heading = math.atan2(poses[1, 1] - poses[0, 1], poses[1, 0] - poses[0, 0])
+    state = np.array([poses[0, 0], poses[0, 1], heading])
+    assert loop.receive_odometry(Fix(0, "map", "gps_link", state, twist), 0.0).step is not None
+    yaw_rate = math.tan(0.2) / loop.settings.geometry.wheelbase
+    np.testing.assert_allclose(received[-1], [1.0, yaw_rate], atol=1e-12)

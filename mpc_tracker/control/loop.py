@@ -214,7 +214,8 @@ class ControlLoop:
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
-                          measurement_filter_time=self.values["measurement_filter_time"])
+                          measurement_filter_time=self.values["measurement_filter_time"],
+                          use_measured_twist=bool(self.values.get("use_measured_twist", False)))
 
     @property
     def odom_timeout(self) -> float:
@@ -332,7 +333,7 @@ class ControlLoop:
         if not self.started:
             self.tracker.start_from(self._start_command(fix))
             self.started = True
-        step = self.tracker.step(fix.time, fix.state)
+        step = self.tracker.step(fix.time, fix.state, self._wheel_twist(fix))
         self._last_fix = fix
         self._last_horizon = None if step.reference is None else step.reference.states
         if step.mpc is not None and step.mpc.status.is_fallback:
@@ -366,6 +367,12 @@ class ControlLoop:
         if self.initial_command is not None:
             return np.asarray(self.initial_command, dtype=float)
         return self._measured_motion(fix)
+
+    def _wheel_twist(self, fix: Fix) -> np.ndarray:
+        """[rear-axle speed, yaw rate] of the antenna odometry's twist (``v = linear.x + b w``)."""
+        yaw_rate = float(fix.twist[2])
+        return np.array([fix.twist[0] + self.settings.geometry.gps_offset_left * yaw_rate,
+                         yaw_rate])
 
     def _measured_motion(self, fix: Fix) -> np.ndarray:
         """[v, alpha] from the odometry's twist; steering 0 below START_SPEED."""

@@ -57,8 +57,10 @@ class MpcTracker:
         reference: Reference | None = None,
         delay_compensation: float = 0.0,
         measurement_filter_time: float = 0.0,
+        use_measured_twist: bool = False,
     ) -> None:
         self.settings = settings
+        self.use_measured_twist = use_measured_twist  # the estimator reads step()'s twist
         self.mpc = LtvMpc(settings)
         self.reference = reference
         self.estimator = StateEstimator(settings.geometry, settings.step_time,
@@ -103,15 +105,21 @@ class MpcTracker:
         self.mpc.reset()  # a plan from before (e.g. before a stop) must not be replayed
         self.estimator.reset(self.previous_command)
 
-    def step(self, time: float, state: np.ndarray) -> TrackingStep:
-        """Command for the measured antenna ``state`` (3,) at ``time`` (s)."""
+    def step(self, time: float, state: np.ndarray, twist: np.ndarray | None = None
+             ) -> TrackingStep:
+        """Command for the measured antenna ``state`` (3,) at ``time`` (s).
+
+        ``twist``: the odometry's [wheel speed (m/s, rear axle), yaw rate (rad/s)], used by
+        the estimator when ``use_measured_twist``.
+        """
         settings = self.settings
         if self.reference is None:
             return self._hold(time, None, "reference_warning", "no reference to track")
         state = np.asarray(state, dtype=float)
         plan_time, plan_state = time, state
         if state.shape == (3,) and np.all(np.isfinite(state)):
-            plan_time, plan_state = self.estimator.plan_state(time, state)
+            plan_time, plan_state = self.estimator.plan_state(
+                time, state, twist if self.use_measured_twist else None)
         horizon = self.reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )

@@ -273,7 +273,10 @@ def run_closed_loop(
         measured = plant.measure()
         # The rate limits of this step's QP start from the command in force before it.
         previous = getattr(tracker, "previous_command", None)
-        step = tracker.step(time, measured)
+        if getattr(tracker, "use_measured_twist", False):  # odometry with a twist
+            step = tracker.step(time, measured, plant.measure_twist())
+        else:  # the baselines' laws and the MPC by default: the pose only
+            step = tracker.step(time, measured)
         log.times.append(time)
         log.states.append(plant.state.copy())
         log.measured.append(measured)

@@ -82,7 +82,9 @@ class ActuatedModel:
         """The steering angle whose yaw rate at ``speed`` is ``yaw_rate`` (inverse of yaw_rate)."""
         speed = np.asarray(speed, dtype=float)
         safe = np.where(np.abs(speed) > 1e-6, speed, 1e-6)
-        shape = yaw_rate * (self.geometry.wheelbase + self.understeer_gradient * speed**2) / safe
+        length = (self.geometry.wheelbase + self.understeer_gradient * (speed * speed)
+                  if self.understeer_gradient else self.geometry.wheelbase)
+        shape = yaw_rate * length / safe
         return shape if self.linear_steering else np.arctan(shape)
 
 
@@ -201,33 +203,35 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     # Per-stage responses of (x + i y) to dw_i: the offset swing and the next stage's turn.
     swing = stages.offset * stages.weighted_units
     swing[..., :3] += (1j * step_time) * _HEADING_STEP[1:] * stages.weighted_moves[..., 1:]
-    moved = yaw_changes @ swing[..., None]  # (..., 3, 1) complex
-    turned = yaw_changes @ stages.weights  # (..., 3)
+    moved = yaw_changes @ _xy(swing)  # (..., 3 inputs, x and y)
+    turned = yaw_changes @ stages.weights  # (..., 3 inputs)
     # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c v.
     direct = stages.weighted_units.sum(axis=-1)
     if model.rear_slip_coefficient:
         direct -= ((2j * model.rear_slip_coefficient) * speed
                    * (stages.yaw * stages.weighted_units).sum(axis=-1))
-    moved[..., 0, 0] += direct
+    moved[..., 0, :] += _xy(direct)
 
-    displacement = stages.displacement
+    displacement = _xy(stages.displacement)
     next_states = np.empty(batch + (ACTUATED_STATE_SIZE,))
-    next_states[..., 0] = displacement.real
-    next_states[..., 1] = displacement.imag
+    next_states[..., :2] = displacement
     next_states[..., 2] = stages.turn
     next_states[..., :3] += state[..., :3]
     next_states[..., 3] = command + gap * end_lag
     entries = np.empty(batch + (5,))
-    entries[..., 0] = -displacement.imag  # d(x + i y)/d phi = i D
-    entries[..., 1] = displacement.real
-    entries[..., 2] = moved[..., 1, 0].real
-    entries[..., 3] = moved[..., 1, 0].imag
+    entries[..., :2] = displacement[..., ::-1]
+    entries[..., 0] *= -1.0  # d(x + i y)/d phi = i D
+    entries[..., 2:4] = moved[..., 1, :]
     entries[..., 4] = turned[..., 1]
     input_matrix = np.empty(batch + (3, 2))
-    input_matrix[..., 0, :] = moved[..., ::2, 0].real
-    input_matrix[..., 1, :] = moved[..., ::2, 0].imag
+    input_matrix[..., :2, :] = np.swapaxes(moved[..., ::2, :], -1, -2)
     input_matrix[..., 2, :] = turned[..., ::2]
     return ActuatedLinearization(next_states, entries, input_matrix)
+
+
+def _xy(values: np.ndarray) -> np.ndarray:
+    """Complex numbers (...) as (..., 2) real and imaginary parts, a view (no copy)."""
+    return values[..., None].view(np.float64)
 
 
 @functools.lru_cache(maxsize=16)
@@ -304,20 +308,22 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
     geometry = model.geometry
     speed = inputs[:, 0]
     path_yaw = speed * np.tan(inputs[:, 1]) / geometry.wheelbase
+    steering = model.steering_for(speed, path_yaw - d[1] if d[1] else path_yaw)
+    moving = speed > 1e-3
+    everywhere = moving.all()
+    adapted_inputs = inputs.copy()
+    adapted_inputs[:, 1] = steering if everywhere else np.where(moving, steering, inputs[:, 1])
+    if not (slip or d[0]):  # the antenna velocity's direction is the kinematic model's
+        return states, adapted_inputs
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
-    along = speed - b * path_yaw
-    lateral = (a - slip * speed**2) * path_yaw
+    along = speed - b * path_yaw if b else speed
+    lateral = (a - slip * (speed * speed)) * path_yaw if slip else a * path_yaw
     if d[0]:
         lateral += d[0]
-    steering = model.steering_for(speed, path_yaw - d[1])
     shift = np.arctan2(a * path_yaw, along)
     shift -= np.arctan2(lateral, along)
-    moving = speed > 1e-3
-    if not moving.all():
-        steering = np.where(moving, steering, inputs[:, 1])
+    if not everywhere:
         shift = np.where(moving, shift, 0.0)
-    adapted_inputs = inputs.copy()
-    adapted_inputs[:, 1] = steering
     adapted_states = states.copy()
     adapted_states[:-1, 2] += shift
     adapted_states[-1, 2] += shift[-1]

@@ -31,6 +31,8 @@ HEADING_STEP_M = 0.025
 CUSP_ANGLE = math.radians(120.0)
 # Waypoint jitter (m, per coordinate) below which waypoints are taken as they are.
 NOISE_THRESHOLD_M = 0.01
+# The jitter of a path is estimated from at most this many of its waypoints (bounded work).
+NOISE_SAMPLES = 20_000
 # Noisy waypoints are smoothed in overlapping blocks of this many, so the work stays linear.
 CONDITION_BLOCK = 4000
 
@@ -227,20 +229,19 @@ def waypoint_noise(xy: np.ndarray) -> float:
     if count < 5:
         return 0.0
     u = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
-    centre = np.arange(2, count - 2)
+    # At most NOISE_SAMPLES waypoints, spread evenly: a median of more would not change.
+    centre = np.unique(np.linspace(2, count - 3, min(count - 4, NOISE_SAMPLES)).astype(int))
     neighbours = centre[:, None] + np.array([-2, -1, 1, 2])
     span = np.maximum(u[centre + 2] - u[centre - 2], 1e-300)
     tau = (u[neighbours] - u[centre][:, None]) / span[:, None]  # within [-1, 1]
-    design = np.stack((np.ones_like(tau), tau, tau**2), axis=2)  # (n, 4, 3)
-    unit = np.zeros((len(centre), 3, 1))
-    unit[:, 0] = 1.0
+    # The parabola's value at tau = 0 is w . y with w_j = [1, tau_j, tau_j^2] (X'X)^-1 e1;
+    # the first column of the inverse of the 3x3 moment matrix, by cofactors.
+    tau2 = tau * tau
+    s1, s2, s3, s4 = (np.sum(power, axis=1) for power in (tau, tau2, tau2 * tau, tau2 * tau2))
+    c0, c1, c2 = s2 * s4 - s3**2, s2 * s3 - s1 * s4, s1 * s3 - s2**2
     with np.errstate(all="ignore"):
-        try:
-            # The parabola's value at tau = 0 is w . y with w = X (X'X)^-1 e1.
-            solved = np.linalg.solve(np.einsum("nji,njk->nik", design, design), unit)
-        except np.linalg.LinAlgError:
-            return 0.0
-        weights = np.einsum("nji,ni->nj", design, solved[:, :, 0])
+        determinant = 4.0 * c0 + s1 * c1 + s2 * c2
+        weights = (c0[:, None] + c1[:, None] * tau + c2[:, None] * tau2) / determinant[:, None]
         chord = xy[centre + 1] - xy[centre - 1]
         normal = np.stack((-chord[:, 1], chord[:, 0]), axis=1) / np.maximum(
             np.hypot(*chord.T), 1e-300)[:, None]

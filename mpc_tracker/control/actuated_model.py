@@ -118,7 +118,8 @@ class _Stages:
         self.yaw = self.yaw_per_shape * self.shape  # (..., 4)
         self.rates = self.yaw + disturbance[1] if disturbance[1] else self.yaw
         # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
-        headings = (step_time * _HEADING_STEP) * self.rates[..., _PREVIOUS_STAGE]
+        self.weights, heading_steps, self.next_turns = _stage_constants(step_time)
+        headings = heading_steps * self.rates[..., _PREVIOUS_STAGE]
         headings += state[..., 2:3]
         slip = model.rear_slip_coefficient
         self.offset = complex(-geometry.gps_offset_left, geometry.gps_offset_forward)
@@ -128,12 +129,11 @@ class _Stages:
         gains += speed_column
         if disturbance[0]:
             gains += 1j * disturbance[0]
-        self.weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
         # e^(i phi_i) and the antenna velocity g_i e^(i phi_i) of each stage, RK4-weighted.
         self.weighted_units = np.exp(1j * headings)
         self.weighted_units *= self.weights
         self.weighted_moves = gains * self.weighted_units
-        self.displacement = self.weighted_moves.sum(axis=-1)
+        self.displacement = _sum_stages(self.weighted_moves)
         self.turn = self.rates @ self.weights
 
 
@@ -202,14 +202,14 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     np.multiply(by_steering[..., None, :], shares, out=yaw_changes[..., 1:, :])
     # Per-stage responses of (x + i y) to dw_i: the offset swing and the next stage's turn.
     swing = stages.offset * stages.weighted_units
-    swing[..., :3] += (1j * step_time) * _HEADING_STEP[1:] * stages.weighted_moves[..., 1:]
+    swing[..., :3] += stages.next_turns * stages.weighted_moves[..., 1:]
     moved = yaw_changes @ _xy(swing)  # (..., 3 inputs, x and y)
     turned = yaw_changes @ stages.weights  # (..., 3 inputs)
     # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c v.
-    direct = stages.weighted_units.sum(axis=-1)
+    direct = _sum_stages(stages.weighted_units)
     if model.rear_slip_coefficient:
         direct -= ((2j * model.rear_slip_coefficient) * speed
-                   * (stages.yaw * stages.weighted_units).sum(axis=-1))
+                   * _sum_stages(stages.yaw * stages.weighted_units))
     moved[..., 0, :] += _xy(direct)
 
     displacement = _xy(stages.displacement)
@@ -227,6 +227,22 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     input_matrix[..., :2, :] = np.swapaxes(moved[..., ::2, :], -1, -2)
     input_matrix[..., 2, :] = turned[..., ::2]
     return ActuatedLinearization(next_states, entries, input_matrix)
+
+
+@functools.lru_cache(maxsize=16)
+def _stage_constants(step_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RK4 weights ``dt/6 m_i``, heading steps ``H_i dt`` and ``i H_i+1 dt`` (read-only)."""
+    weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
+    heading_steps = step_time * _HEADING_STEP
+    next_turns = 1j * heading_steps[1:]
+    for constant in (weights, heading_steps, next_turns):
+        constant.flags.writeable = False
+    return weights, heading_steps, next_turns
+
+
+def _sum_stages(values: np.ndarray) -> np.ndarray:
+    """Sum over the last (stage) axis, without ndarray.sum's Python wrapper."""
+    return np.add.reduce(values, axis=-1)
 
 
 def _xy(values: np.ndarray) -> np.ndarray:

@@ -1,8 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """Fleet-scale runs on Dask, measured: they depend on the machine and its load.
 
-compare with 1 and 2 workers, tune with held-out rows, and replay-check of a directory of 200
-bags. Not a test: prints (and writes) the measured numbers.
+compare of the full plants grid with 1 and 2 workers (both orders, results identical cell by
+cell), tune with held-out rows, and replay-check of a directory of 200 bags. Not a test: prints
+(and writes) the measured numbers. Run it on a quiet machine: other load takes cores from the
+2-worker run first.
 
     python benchmarks/fleet.py --out runs/fleet [--only scaling,tune,bags]
 """
@@ -19,6 +21,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # mpc_tracker from this tree (cell files are read back)
 
 
 def cli(*arguments: str) -> tuple[float, subprocess.CompletedProcess]:
@@ -29,24 +32,89 @@ def cli(*arguments: str) -> tuple[float, subprocess.CompletedProcess]:
     return time.perf_counter() - started, result
 
 
+# The full plants grid of "On vehicles it was not built on": ST plants of vehicles 1-3 x 3 tracks
+# x 3 speeds x 3 controllers = 81 cells (with the lateral limit the baselines were tuned with).
+SCALING_GRID = ["compare", "--plants", "st", "--vehicles", "1,2,3",
+                "--tracks", "lane_change,s_curve,circle", "--speeds", "4,8,12",
+                "--noise", "0.02", "--delay", "0.1"]
+SCALING_CELLS = 81
+
+
 def scaling(out: Path) -> dict:
-    """The same plants grid with 1 and 2 local workers; identical records."""
-    grid = ["compare", "--plants", "kinematic,ks,st", "--vehicles", "2",
-            "--tracks", "s_curve,lane_change,circle", "--speeds", "4",
-            "--noise", "0.02", "--delay", "0.1"]
-    report: dict = {"cells": 27, "load_average_before": os.getloadavg()}
-    records = {}
-    for workers in (1, 2):
-        target = out / f"compare_{workers}"
-        shutil.rmtree(target, ignore_errors=True)
-        seconds, result = cli(*grid, "--workers", str(workers), "--out", str(target))
-        assert result.returncode == 0, result.stderr[-2000:]
-        report[f"wall_s_{workers}_workers"] = round(seconds, 2)
-        records[workers] = json.loads((target / "compare.json").read_text())
-    report["identical"] = records[1] == records[2]
-    report["speedup"] = round(report["wall_s_1_workers"] / report["wall_s_2_workers"], 2)
-    report["load_average_after"] = os.getloadavg()
+    """The full plants grid with 1 and 2 local workers, both orders (1, 2, then 2, 1).
+
+    Each pair's ratio of wall times: of the whole command (a fresh interpreter: imports,
+    cluster start, cells, figures, tables, cluster close) and of the command without its
+    cluster start (as the command's last stderr line reports it). Every run's cells, records
+    and arrays, and its compare.json and compare.parquet, must equal the first run's.
+    """
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from mpc_tracker.analysis.fleet import read_cell
+
+    params = _lateral4(out)
+    report: dict = {"cells": SCALING_CELLS, "command": " ".join(
+        ["mpc-tracker", *SCALING_GRID, "--params", str(params), "--workers", "N"]), "pairs": []}
+    reference = None
+    identical = True
+    for number, order in enumerate(((1, 2), (2, 1))):
+        pair: dict = {"order": list(order), "load_average_before": os.getloadavg()}
+        for workers in order:
+            target = out / f"compare_{number}_{workers}"
+            shutil.rmtree(target, ignore_errors=True)
+            seconds, result = cli(*SCALING_GRID, "--params", str(params),
+                                  "--workers", str(workers), "--out", str(target))
+            assert result.returncode == 0, result.stderr[-2000:]
+            timing = _timing(result.stderr)
+            pair[f"{workers}_workers"] = {"wall_s": round(seconds, 2), **timing,
+                                          "wall_without_cluster_start_s": round(
+                                              seconds - timing["cluster start"], 2)}
+            cells = {path.name: read_cell(path) for path in (target / "cells").glob("*.npz")}
+            tables = (json.loads((target / "compare.json").read_text()),
+                      pq.read_table(target / "compare.parquet").to_pylist())
+            assert len(cells) == SCALING_CELLS and len(tables[0]) == SCALING_CELLS
+            if reference is None:
+                reference = cells, tables
+            else:
+                identical &= tables == reference[1] and cells.keys() == reference[0].keys()
+                identical &= all(_same_cell(cells[k], reference[0][k], np) for k in cells)
+        pair["load_average_after"] = os.getloadavg()
+        one, two = pair["1_workers"], pair["2_workers"]
+        pair["speedup"] = round(one["wall_s"] / two["wall_s"], 2)
+        pair["speedup_without_cluster_start"] = round(
+            one["wall_without_cluster_start_s"] / two["wall_without_cluster_start_s"], 2)
+        report["pairs"].append(pair)
+        print(f"pair {order}: 1 worker {one['wall_s']:.1f} s, 2 workers {two['wall_s']:.1f} s, "
+              f"x{pair['speedup']:.2f} (without cluster start x"
+              f"{pair['speedup_without_cluster_start']:.2f}); load "
+              f"{pair['load_average_before'][0]:.2f} -> {pair['load_average_after'][0]:.2f}",
+              flush=True)
+    report["identical"] = identical
+    print(f"cells, compare.json and compare.parquet identical in all 4 runs: {identical}")
     return report
+
+
+def _lateral4(out: Path) -> Path:
+    """A parameter file with the lateral limit the baselines were tuned with (4 m/s^2)."""
+    params = out / "lateral4.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    lateral_acceleration_limit: 4.0\n")
+    return params
+
+
+def _timing(stderr: str) -> dict[str, float]:
+    """The command's last stderr line (``cluster start 2.1 s, cells 40.2 s, ...``), by part."""
+    line = [line for line in stderr.splitlines() if line.startswith("cluster start")][-1]
+    parts = [part.rsplit(" ", 2) for part in line.split(", ")]
+    return {what: float(seconds) for what, seconds, _ in parts}
+
+
+def _same_cell(one: tuple | None, other: tuple | None, np) -> bool:
+    """Two cells' records and arrays are equal (arrays bit for bit)."""
+    if one is None or other is None:
+        return False
+    return one[0] == other[0] and one[1].keys() == other[1].keys() and all(
+        np.array_equal(one[1][name], other[1][name]) for name in one[1])
 
 
 def tune(out: Path) -> dict:
@@ -56,8 +124,7 @@ def tune(out: Path) -> dict:
     """
     target = out / "tune"
     shutil.rmtree(target, ignore_errors=True)
-    params = out / "lateral4.yaml"  # the lateral limit the baselines were tuned with
-    params.write_text("/**:\n  ros__parameters:\n    lateral_acceleration_limit: 4.0\n")
+    params = _lateral4(out)
     seconds, result = cli("tune", "--vehicle", "2", "--plant", "st", "--params", str(params),
                           "--tracks", "lane_change,s_curve", "--speeds", "4,8",
                           "--holdout-tracks", "circle", "--holdout-speeds", "6",

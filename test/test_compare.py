@@ -30,6 +30,28 @@ def test_compare_writes_records_a_table_and_a_plot_per_track(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "6/6" in captured.err  # the progress bar
     assert "MPC rms / max (m)" in captured.out
+    timing = captured.err.strip().splitlines()[-1]  # where the time went
+    assert timing.startswith("cluster start ") and ", cells " in timing
+    assert "cluster close" in timing
+
+
+def refusing_figure(*args, **kwargs) -> bytes:
+    """A figure that cannot be drawn (on the worker)."""
+    raise RuntimeError("no backend for this figure")
+
+
+def test_a_figure_that_cannot_be_drawn_is_one_line_and_the_tables_are_written(
+        tmp_path, capsys, monkeypatch):
+    from mpc_tracker.commands import compare
+
+    monkeypatch.setattr(compare, "render_track", refusing_figure)
+    out = tmp_path / "cmp"
+    assert main(["compare", "--tracks", "s_curve", "--speeds", "3", "--duration", "2",
+                 "--controllers", "mpc", "--out", str(out)]) == 0
+    assert len(json.loads((out / "compare.json").read_text())) == 1
+    assert not (out / "xy_s_curve.png").exists()
+    assert ("xy_s_curve.png not drawn: RuntimeError: no backend for this figure"
+            in capsys.readouterr().err)
 
 
 @pytest.mark.parametrize(

@@ -32,6 +32,13 @@ def dying_cell(params: dict[str, Any]) -> dict[str, Any]:
     return {"record": {"value": params["value"]}}
 
 
+def timed_cell(params: dict[str, Any]) -> dict[str, Any]:
+    """Records when it started (the wall clock is the same in every process here)."""
+    started = time.time()
+    time.sleep(0.2)
+    return {"record": {"value": params["value"], "started": started}}
+
+
 def raising_cell(params: dict[str, Any]) -> dict[str, Any]:
     if params["value"] == 2:
         raise ValueError("value 2 is refused")
@@ -50,6 +57,25 @@ def test_the_local_cluster_listens_on_loopback_only(client):
     listening = [c.laddr for pid in set(pids)
                  for c in psutil.Process(pid).net_connections(kind="inet") if c.status == "LISTEN"]
     assert listening and all(address.ip == "127.0.0.1" for address in listening)
+
+
+def test_the_costliest_cells_start_first_and_the_cheapest_last(client):
+    cells = [Cell({"value": v}) for v in (1, 5, 2, 4, 3)]
+    results = run_grid(client, timed_cell, cells, cost=lambda cell: cell.params["value"])
+    started = sorted(results.values(), key=lambda result: result.record["started"])
+    values = [result.record["value"] for result in started]
+    assert set(values[:2]) == {5, 4} and values[-1] == 1  # two workers start two at once
+
+
+def test_workers_of_the_local_cluster_skip_dask_s_own_profiling(client):
+    def settings() -> tuple[Any, ...]:
+        import dask
+
+        return (dask.config.get("distributed.worker.profile.enabled"),
+                dask.config.get("distributed.admin.tick.interval"),
+                os.environ.get("OPENBLAS_NUM_THREADS"), os.environ.get("OMP_NUM_THREADS"))
+
+    assert set(client.run(settings).values()) == {(False, "500ms", "1", "1")}
 
 
 def test_a_cell_that_raises_is_reported_and_the_grid_goes_on(client, tmp_path):

@@ -78,6 +78,7 @@ def test_an_interrupted_compare_resumes_with_the_cells_done(tmp_path, monkeypatc
     assert main(["compare", *GRID, "--out", str(out)]) == 0
     assert {p: p.stat().st_mtime_ns for p in kept} == kept  # read back, not run again
     assert json.loads((out / "compare.json").read_text()) == expected
+    assert (out / "xy_s_curve.png").stat().st_size > 10000  # drawn with the cells read back
 
 
 def scheduler_address(path: Path, timeout: float = 60.0) -> str:

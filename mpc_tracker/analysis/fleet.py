@@ -99,12 +99,25 @@ def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _dask_settings() -> dict[str, Any]:
+    """Dask settings of the grid (the client, and the scheduler and workers of a local cluster).
+
+    Cells are CPU-bound Python, one per core: every CPU-second Dask's own periodic work takes
+    is taken from a cell when the cluster fills the machine. Its defaults (event-loop tick every
+    20 ms, a sampling profiler every 10 ms in each worker, system and memory monitors several
+    times a second) cost 4 % of a core in the client and 3 % in each worker of an idle local
+    cluster on 2 cores; these settings bring that to 1 % and 0.4 %. Workers run with one BLAS /
+    OpenMP thread each (Dask's ``distributed.nanny.pre-spawn-environ``, kept as it is).
+    """
     return {
         "distributed.scheduler.allowed-failures": WORKER_DEATHS_ALLOWED,
         # One task per single-threaded worker: a worker that dies takes only its own cell.
         "distributed.scheduler.worker-saturation": 1.0,
         "distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT_S}s",
         "distributed.admin.system-monitor.gil.enabled": False,
+        "distributed.admin.system-monitor.interval": "2s",  # the dashboard's CPU/memory plots
+        "distributed.admin.tick.interval": "500ms",  # still finds a loop blocked for 3 s
+        "distributed.worker.profile.enabled": False,  # the dashboard's profile page only
+        "distributed.worker.memory.monitor-interval": "500ms",  # memory limits still enforced
     }
 
 
@@ -166,13 +179,17 @@ def run_grid(
     cells: Sequence[Cell],
     results_dir: Path | None = None,
     on_result: Callable[[CellResult, int, int], None] | None = None,
+    cost: Callable[[Cell], Any] | None = None,
 ) -> dict[str, CellResult]:
     """Run every cell on the cluster; results by cell key, as they finish.
 
     With ``results_dir`` each complete cell is written there (``KEY.npz``) as it finishes and
     cells already there are read back instead of run. ``on_result(result, done, total)`` is
-    called for each cell, reused ones first. A KeyboardInterrupt cancels what is still queued;
-    the files written so far stay for the next run.
+    called for each cell, reused ones first. Cells start in the order given, or, with
+    ``cost(cell)`` (an expected run time, or any sortable), the costliest first: the last cells
+    to start are short ones, so no worker is left running a long cell while the others idle.
+    A KeyboardInterrupt cancels what is still queued; the files written so far stay for the
+    next run.
 
     Raises:
         FleetError: a result cannot be written (e.g. the disk is full).
@@ -196,6 +213,8 @@ def run_grid(
             on_result(results[cell.key], len(results), total)
     if not pending:
         return results
+    if cost is not None:
+        pending.sort(key=cost, reverse=True)  # stable: equal costs keep the order given
     run = uuid.uuid4().hex[:8]
     name = getattr(function, "__name__", "cell")
     futures = {client.submit(_run_cell, function, cell.params, key=f"{name}-{cell.key}-{run}",

@@ -37,6 +37,7 @@ from mpc_tracker.analysis.fleet import (
     add_cluster_arguments,
     dask_client,
     run_grid,
+    write_atomically,
     write_parquet,
     write_text,
 )
@@ -241,6 +242,19 @@ def plot_track(path: Path, runs: list[TrackRun | Trace],
 
     A row of panels per plant and vehicle (``grids``, one per run; default: one row).
     """
+    return write_bytes(path, render_track(runs, grids))
+
+
+def write_bytes(path: Path, content: bytes) -> Path:
+    """A binary file (a figure), written atomically."""
+    return write_atomically(path, lambda stream: stream.write(content))
+
+
+def render_track(runs: list[TrackRun | Trace],
+                 grids: list[tuple[str, str]] | None = None) -> bytes:
+    """``plot_track``'s figure as PNG bytes: drawn on a worker, written by the client."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -259,9 +273,10 @@ def plot_track(path: Path, runs: list[TrackRun | Trace],
                         if run.speed == speed and g == grid]
             title = "" if len(rows) == 1 else f"{grid[0]} plant, vehicle {grid[1]}: "
             _plot_panel(axes[row][column], at_speed, title)
-    figure.savefig(path, dpi=100)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
     plt.close(figure)
-    return path
+    return buffer.getvalue()
 
 
 def _plot_panel(panel: Any, at_speed: list[Trace], title: str) -> None:
@@ -322,8 +337,8 @@ def compare(args: argparse.Namespace) -> int:
                           delay=args.delay, seed=args.seed, duration=args.duration)
     out = output_directory(args.out)
     try:
-        results = run_cells(cells, out, args.scheduler, args.workers)
-        return write_outputs(out, cells, results, tracks, controllers, args)
+        results, figures = run_cells(cells, out, args.scheduler, args.workers)
+        return write_outputs(out, cells, results, tracks, controllers, args, figures)
     except FleetError as error:
         raise CommandError(str(error)) from None
 
@@ -398,12 +413,42 @@ def cell_label(cell: Cell) -> str:
     return f"{p['plant']} {p['vehicle']} {p['track']} {p['speed']:g} m/s {p['controller']}"
 
 
+def expected_cost(cells: list[Cell]) -> Any:
+    """A cell's expected run time for ``run_grid``: the track's total, then the cell's own.
+
+    A run's cost is about its simulated time, track length / speed. Tracks go costliest first,
+    and within a track its costliest cells: each track's figure is drawn on a worker while the
+    next track runs, and the last cells are the shortest ones.
+    """
+    lengths = {name: _track_length(name) for name in {cell.params["track"] for cell in cells}}
+
+    def seconds(cell: Cell) -> float:
+        return lengths[cell.params["track"]] / cell.params["speed"]
+
+    by_track: dict[str, float] = {}
+    for cell in cells:
+        by_track[cell.params["track"]] = by_track.get(cell.params["track"], 0.0) + seconds(cell)
+    return lambda cell: (by_track[cell.params["track"]], seconds(cell))
+
+
+def _track_length(name: str) -> float:
+    """Length of a track's waypoint polyline (m)."""
+    xy = np.asarray(load_track(name).poses, dtype=float)[:, :2]
+    return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+
+
+FIGURE_PRIORITY = 1  # a track's figure starts before the cells still queued
+
+
 def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int | None,
-              stream: Any = None) -> dict[str, CellResult]:
+              stream: Any = None) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
     """Run the cells on Dask with a progress bar; finished ones are kept in ``out/cells``.
 
-    Tables of an earlier run are removed first, so none is left that does not describe
-    this grid; on Ctrl-C the cells done so far stay for the next run.
+    Each track's figure is drawn on the cluster as soon as its last cell is done, while
+    the rest of the grid runs. Returns the results and, per track, its PNG bytes (or why it
+    could not be drawn; a track with no complete cell has none). Tables of an earlier run are
+    removed first, so none is left that does not describe this grid; on Ctrl-C the cells done
+    so far stay for the next run. The last line says where the time went.
     """
     stream = stream or sys.stderr
     for name in ("compare.json", "compare.md", "compare.parquet"):
@@ -411,15 +456,39 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
     started = time.perf_counter()
     stream.write(progress_bar(0, len(cells), "starting the cluster", started))
     stream.flush()
+    remaining: dict[str, int] = {}
+    for cell in cells:
+        remaining[cell.params["track"]] = remaining.get(cell.params["track"], 0) + 1
+    finished: dict[str, list[CellResult]] = {name: [] for name in remaining}
+    drawing: dict[str, Any] = {}
+    client: Any = None
 
     def show(result: CellResult, done: int, total: int) -> None:
         label = cell_label(result.cell) + ("" if result.ok else " FAILED")
         stream.write(progress_bar(done, total, label, started))
         stream.flush()
+        name = result.cell.params["track"]
+        finished[name].append(result)
+        remaining[name] -= 1
+        complete = [r for r in finished[name] if r.ok]
+        if remaining[name] == 0 and complete:
+            traces = [Trace.from_cell(r.record, r.arrays) for r in complete]
+            grids = [(r.cell.params["plant"], r.cell.params["vehicle"]) for r in complete]
+            drawing[name] = client.submit(render_track, traces, grids, pure=False,
+                                          priority=FIGURE_PRIORITY)
 
+    timing = {}
     try:
         with dask_client(scheduler, workers) as client:
-            results = run_grid(client, compare_cell, cells, out / CELLS_DIRECTORY, show)
+            timing["cluster start"] = time.perf_counter() - started
+            results = run_grid(client, compare_cell, cells, out / CELLS_DIRECTORY, show,
+                               cost=expected_cost(cells))
+            timing["cells"] = time.perf_counter() - started - timing["cluster start"]
+            figures = {name: _figure(future) for name, future in drawing.items()}
+            timing["figures after the last cell"] = (time.perf_counter() - started
+                                                     - sum(timing.values()))
+            closing = time.perf_counter()
+        timing["cluster close"] = time.perf_counter() - closing
     except KeyboardInterrupt:
         stream.write(f"\ninterrupted: the finished cells are kept in {out / CELLS_DIRECTORY}; "
                      "the same command resumes\n")
@@ -428,13 +497,25 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
         stream.write("\n")
         raise
     stream.write(progress_bar(len(results), len(cells), "done", started) + "\n")
-    return results
+    stream.write(", ".join(f"{what} {seconds:.1f} s" for what, seconds in timing.items())
+                 + "\n")
+    return results, figures
+
+
+def _figure(future: Any) -> bytes | str:
+    """A drawn figure's bytes, or the one-line reason it could not be drawn."""
+    try:
+        return future.result()
+    except Exception as error:  # noqa: BLE001 - a figure that fails leaves the tables whole
+        return f"{type(error).__name__}: {error}".splitlines()[0]
 
 
 def write_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
-                  tracks: list[str], controllers: list[str], args: argparse.Namespace) -> int:
+                  tracks: list[str], controllers: list[str], args: argparse.Namespace,
+                  drawn: Mapping[str, bytes | str]) -> int:
     """compare.json, compare.parquet, compare.md and the plots, from the complete cells.
 
+    ``drawn``: each track's figure (PNG bytes) or why it could not be drawn (a warning).
     Failed cells are reported with their parameters on stderr (exit code 1).
     """
     done = [results[cell.key] for cell in cells if results[cell.key].ok]
@@ -442,12 +523,12 @@ def write_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
     records = [result.record for result in done]
     figures = []
     for name in tracks:
-        at_track = [r for r in done if r.cell.params["track"] == name]
-        if not at_track:
-            continue
-        traces = [Trace.from_cell(r.record, r.arrays) for r in at_track]
-        grids = [(r.cell.params["plant"], r.cell.params["vehicle"]) for r in at_track]
-        figures.append(plot_track(out / f"xy_{_file_name(name)}.png", traces, grids))
+        figure = drawn.get(name)
+        path = out / f"xy_{_file_name(name)}.png"
+        if isinstance(figure, bytes):
+            figures.append(write_bytes(path, figure))
+        elif figure is not None:
+            print(f"mpc-tracker compare: {path.name} not drawn: {figure}", file=sys.stderr)
     write_text(out / "compare.json", json.dumps(records, indent=2, sort_keys=True) + "\n")
     write_parquet(out / "compare.parquet", records)
     table = markdown_table(records, controllers)

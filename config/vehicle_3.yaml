@@ -19,12 +19,13 @@
     # library's parameters: mass m, centre of gravity l_r = p.b ahead of the rear axle, axle
     # cornering stiffness C = mu C_S m g l_other / L (mu = tire.p_dy1, C_S = -p_ky1 / p_dy1,
     # as vehicle_dynamics_st uses them); a steering servo of 0.03 s; a slow disturbance
-    # (lateral velocity, yaw rate) learnt over 2 s. Weights and filter: the sweep in README.md.
+    # (lateral velocity, yaw rate) growing with the lateral acceleration, learnt over 4 s; a
+    # 0.6 s GPS filter (the sweep in README.md, tuned on vehicle 2 at seed 1).
     prediction_model: dynamic
     vehicle_mass: 1478.8979637767998
     cog_to_rear_axle: 1.3211363976000001
     cornering_stiffness_front: 169965.0
     cornering_stiffness_rear: 148050.1
     steering_time_constant: 0.03
-    disturbance_time_constant: 2.0
-    measurement_filter_time: 1.0
+    disturbance_time_constant: 4.0
+    measurement_filter_time: 0.6

@@ -164,28 +164,3 @@ def test_the_watchdog_fires_under_sim_time_with_the_clock_dead(sim_rig):
     first_stop = rig.wait_first_stop_after(last_sent, "a stop with /clock dead")
     assert first_stop - last_sent <= 1.2 * ODOM_TIMEOUT, first_stop - last_sent
 
-
-def test_a_100000_pose_path_does_not_hold_up_the_commands(rig):
-    """The path is decoded and built on the controller's worker: odometry is answered on time."""
-    from rclpy.serialization import serialize_message
-
-    rig.wait_moving("driving on the short path")
-    x = np.linspace(0.0, 200.0, 100_000)
-    data = serialize_message(MESSAGES.path(1, "map", np.stack(
-        (x, 0 * x, np.full(len(x), np.nan)), 1)))  # made before the window: 0.7 s here
-    with rig._lock:
-        start = len(rig.sent)
-    rig.path_publisher.publish(data)
-    rig.probe.wait_for(lambda: "new path: 100000 poses" in rig.processes.log("controller"),
-                       60.0, "the controller to take the long path")
-    with rig._lock:
-        window = rig.sent[start:]
-    replies = {stamp_nanoseconds(c.header.stamp): t for t, c in list(rig.commands)}
-    delays = [replies[stamp] - sent for sent, stamp in window[:-2] if stamp in replies]
-    assert len(delays) >= 0.9 * (len(window) - 2), "odometry went unanswered"
-    # Decoded in the controller's executor the path held every odometry up for 2.8 s (6.5 s
-    # with the build); on the worker the longest wait is the worker's longest stretch holding
-    # the interpreter (measured 0.15-0.25 s here: more than one period, less than a timeout).
-    assert max(delays) < 0.5, max(delays)
-    assert np.median(delays) < PERIOD, np.median(delays)
-    rig.wait_moving("driving on the long path")

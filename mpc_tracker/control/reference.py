@@ -10,7 +10,7 @@ between calls, the caller keeps the :class:`PathProgress`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -351,10 +351,23 @@ class PathReference(_PathBase):
             closed=path.closed,
         )
         self._closed = path.closed
-        # Profile speed (m/s) at an arc length (m); samples are uniform, so no search.
-        spacing = self._length / (len(path.s) - 1)
-        self._speed_at = profile_lookup(self.speed, spacing, self._length, path.closed)
+        self._speed_at = self._speed_lookup()
         self._search = PathSearch(path, heading.heading)
+
+    def _speed_lookup(self) -> Callable[[float], float]:
+        """Profile speed (m/s) at an arc length (m); samples are uniform, so no search."""
+        spacing = self._length / (len(self.path.s) - 1)
+        return profile_lookup(self.speed, spacing, self._length, self._closed)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (a path built in another process) without the lookup, a closure."""
+        state = self.__dict__.copy()
+        del state["_speed_at"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._speed_at = self._speed_lookup()
 
     def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).

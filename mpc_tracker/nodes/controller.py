@@ -20,7 +20,8 @@ from __future__ import annotations
 import json
 import math
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
@@ -31,23 +32,22 @@ from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.bag.messages import typestore
-from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, prepare_path
+from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
     Status,
-    path_arrays,
     planar_twist,
     pose_state,
     rclpy_types,
     stamp_nanoseconds,
 )
 from mpc_tracker.nodes.parameters import NodeParameters
+from mpc_tracker.nodes.path_builder import PathBuilder
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
@@ -91,9 +91,11 @@ class Controller(Node):
         self.parameters = NodeParameters(self, "controller")
         values = self.parameters.values
         self.loop = ControlLoop(values)
-        # Paths are built off the control path: the previous one drives until the new is ready.
-        self._path_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="path")
+        # Paths are built off the control path, in a worker process (started and warmed up
+        # now): the previous one drives until the new is ready.
+        self._path_builder = PathBuilder(dict(values))
         self._pending_path: Future | None = None
+        self._tracked_path: PreparedPath | None = None  # the last path swapped in
         self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
@@ -150,14 +152,17 @@ class Controller(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # -- inputs --------------------------------------------------------------------------
-    def _on_path(self, msg: PathMessage, from_goal: bool = False) -> None:
-        """Build the path's reference on the worker thread; the newest one wins."""
+    def _on_path(self, msg: PathMessage | bytes, from_goal: bool = False) -> None:
+        """Build the path's reference in the worker process; the newest one wins.
+
+        A superseded path is not built at all if its build has not begun, and never taken.
+        """
         if not from_goal and self.follow_path is not None:
             self.follow_path.replaced("a path on reference_path replaced the goal")
-        if self._pending_path is not None:
-            self._pending_path.cancel()  # superseded: not built at all if not begun
-        self._pending_path = self._path_worker.submit(
-            self._prepare_path, msg, dict(self.parameters.values))
+        self._check_path_worker()
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self._pending_path = self._path_builder.build(
+            data, dict(self.parameters.values), self._tracked_path)
         self._pending_from_goal = from_goal
 
     def _on_goal_path(self, msg: PathMessage) -> None:
@@ -170,39 +175,36 @@ class Controller(Node):
         self._answer(self.loop.halt(reason), None)
 
     def _on_path_bytes(self, data: bytes) -> None:
-        """A path, decoded on the worker: a long one must not hold up the odometry."""
-        self._on_path(data)
+        """A path, still serialized: the worker process decodes it.
 
-    def _prepare_path(self, msg: PathMessage | bytes, values: dict[str, Any]
-                      ) -> PreparedPath | None:
-        """Worker thread: the message's reference, or None for the path tracked now.
-
-        Bytes are decoded with rosbags' pure-Python CDR reader, which lets the executor
-        thread run between its steps (rclpy's decoder holds the interpreter for the whole
-        message: 2.8 s for 100,000 poses here); rclpy decodes what rosbags cannot.
+        rclpy's decoder held the executor 2.8 s for 100,000 poses.
         """
-        if isinstance(msg, bytes | bytearray | memoryview):
-            try:
-                msg = typestore().deserialize_cdr(bytes(msg), REFERENCE_PATH.message_type)
-            except Exception:  # an encoding rosbags does not read: rclpy's decoder
-                msg = deserialize_message(bytes(msg), PathMessage)
-        poses, stamps = path_arrays(msg)
-        if self.loop.is_current(poses, stamps, msg.header.frame_id):
-            return None
-        return prepare_path(poses, stamps, msg.header.frame_id, values,
-                            stamp_nanoseconds(msg.header.stamp))
+        self._on_path(bytes(data))
+
+    def _check_path_worker(self) -> None:
+        """A path worker process that died is replaced, with one log line."""
+        replaced = self._path_builder.replace_if_dead()
+        if replaced:
+            self.get_logger().error(replaced)
 
     def _take_prepared_path(self) -> None:
         """Swap in a path the worker finished (between two steps, so never mid-step)."""
+        self._check_path_worker()
         pending = self._pending_path
         if pending is None or not pending.done():
             return
         self._pending_path = None
         try:
             prepared = pending.result()
+        except BrokenProcessPool:  # the worker died building it: said by _check_path_worker
+            if self._pending_from_goal and self.follow_path is not None:
+                self.follow_path.path_refused("the path worker process died building the path")
+            return
         except Exception as error:  # a bug in path handling must not stop the controller
             self._log("path", "error", f"reference path could not be built: {error!r}")
             return
+        if prepared is not None:
+            self._tracked_path = prepared
         outcome = self.loop.unchanged() if prepared is None else self.loop.use_path(prepared)
         if outcome.accepted:
             if outcome.changed:
@@ -375,7 +377,7 @@ class Controller(Node):
         self._send(self.loop.final_stop(), None)
         if self.follow_path is not None:
             self.follow_path.close()
-        self._path_worker.shutdown(wait=False, cancel_futures=True)
+        self._path_builder.close()
         started = time.monotonic()
         acknowledged = all(
             publisher.wait_for_all_acked(Duration(seconds=0.25))

@@ -1,0 +1,221 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Reference paths decoded and built in a worker process, off the controller's interpreter.
+
+On a worker thread the decoding and the numpy and spline work of a 100,000-pose path held the
+interpreter for stretches of 0.15-0.25 s, so odometry waited that long for its command. A
+process shares nothing with the control path but the CPU, and it runs niced, so the control
+path wins that too.
+
+The worker is one process of a ``spawn`` :class:`~concurrent.futures.ProcessPoolExecutor`
+(never a fork of a process whose rclpy/DDS threads exist), started and warmed up (imports,
+typestore, one small path) when the node starts. It gets the raw message bytes, the parameter
+values and the path tracked now, and answers a :class:`~mpc_tracker.control.loop.PreparedPath`
+(its reference pickles as arrays: unpickling 100,000 poses costs about a millisecond), or
+None when the message is the tracked path re-sent (the comparison is
+:meth:`PreparedPath.same_path`, run in the worker, which holds the decoded arrays).
+
+It dies with the node: :meth:`PathBuilder.close` kills it (normal end, SIGINT, SIGTERM); if the
+node is SIGKILLed the kernel kills it (``PR_SET_PDEATHSIG``). It ignores SIGINT, which a
+terminal sends to the whole process group: the node decides when it goes. A worker that dies
+anyway is noticed by :meth:`PathBuilder.replace_if_dead` and replaced.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import multiprocessing
+import os
+import select
+import signal
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from mpc_tracker.control.loop import PreparedPath, prepare_path
+from mpc_tracker.messages import path_arrays, stamp_nanoseconds
+from mpc_tracker.topics import REFERENCE_PATH
+
+WORKER_NICE = 10  # niceness added to the worker: path building yields the CPU to control
+RESTART_INTERVAL = 1.0  # s: the least time between two starts of a worker
+PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h): a signal for when the parent dies
+
+# -- in the worker process ---------------------------------------------------------------------
+_latest_job: Any = None  # the shared number of the newest job (a multiprocessing RawValue)
+
+
+def _start_worker(parent_pid: int, latest_job: Any) -> None:
+    """Initializer of the worker: dies with the node, leaves SIGINT to it, runs niced."""
+    global _latest_job
+    _latest_job = latest_job
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError, AttributeError):  # Linux only; else close() kills it
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:  # the node died before the request was made
+        os._exit(0)
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)
+
+
+def _warm_up(values: dict[str, Any]) -> int:
+    """Pay imports and first-call costs before the first path; returns the worker's pid."""
+    import numpy as np
+
+    from mpc_tracker.bag.messages import typestore
+
+    typestore()
+    x = np.linspace(0.0, 10.0, 21)
+    prepare_path(np.stack((x, 0.0 * x, np.full(len(x), np.nan)), 1), None, "map", values)
+    return os.getpid()
+
+
+def decode_path(data: bytes) -> Any:
+    """A serialized nav_msgs/Path as a message object (rosbags' reader, else rclpy's)."""
+    from mpc_tracker.bag.messages import typestore
+
+    try:
+        return typestore().deserialize_cdr(data, REFERENCE_PATH.message_type)
+    except Exception:  # noqa: BLE001 - an encoding rosbags does not read: rclpy's decoder
+        from nav_msgs.msg import Path as PathMessage
+        from rclpy.serialization import deserialize_message
+
+        return deserialize_message(data, PathMessage)
+
+
+def build_path(data: bytes, values: dict[str, Any], tracked: PreparedPath | None,
+               job: int) -> PreparedPath | None:
+    """The reference of a serialized path; None when it is ``tracked`` re-sent or superseded.
+
+    A job superseded by a newer one (the node only takes the newest) is skipped before its
+    decoding and before its build.
+    """
+    if _superseded(job):
+        return None
+    msg = decode_path(data)
+    poses, stamps = path_arrays(msg)
+    frame_id = msg.header.frame_id
+    if _superseded(job) or (tracked is not None and tracked.same_path(poses, stamps, frame_id)):
+        return None
+    return prepare_path(poses, stamps, frame_id, values, stamp_nanoseconds(msg.header.stamp))
+
+
+def _superseded(job: int) -> bool:
+    return _latest_job is not None and job < _latest_job.value
+
+
+# -- in the node -------------------------------------------------------------------------------
+class PathBuilder:
+    """The worker process that builds the node's paths; the newest submitted path wins."""
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self._values = values
+        self._context = multiprocessing.get_context("spawn")
+        self._latest_job = self._context.RawValue("q", 0)
+        self._jobs = 0
+        self._pending: Future | None = None
+        self._unreported = ""  # a death seen by build(), for the next replace_if_dead()
+        self._start()
+
+    def _start(self) -> None:
+        """A new pool; its process is spawned now, from this thread, and warmed up."""
+        self._pool = pool = ProcessPoolExecutor(
+            max_workers=1, mp_context=self._context, initializer=_start_worker,
+            initargs=(os.getpid(), self._latest_job))
+        self._pid: int | None = None
+        self._pidfd: int | None = None
+        self._started = time.monotonic()
+        self._warm = pool.submit(_warm_up, self._values)
+        self._warm.add_done_callback(lambda warm: self._learn_pid(warm, pool))
+
+    def _learn_pid(self, warm: Future, pool: ProcessPoolExecutor) -> None:
+        """Keep the worker's pid and a pidfd (to see it die and to kill it without a race)."""
+        if warm.cancelled() or warm.exception() is not None or pool is not self._pool:
+            return
+        pid = warm.result()
+        with contextlib.suppress(OSError, AttributeError):
+            self._pidfd = os.pidfd_open(pid)
+        self._pid = pid
+
+    @property
+    def pid(self) -> int | None:
+        """The worker's process id (None until it has warmed up)."""
+        return self._pid
+
+    def wait_started(self, timeout: float | None = None) -> int:
+        """Wait for the worker's warm-up; its process id."""
+        return self._warm.result(timeout)
+
+    def build(self, data: bytes, values: dict[str, Any],
+              tracked: PreparedPath | None) -> Future:
+        """Submit a serialized path; an older one not taken yet is cancelled or skipped.
+
+        Of ``tracked`` only what identifies it goes to the worker, not its reference.
+        """
+        if tracked is not None:
+            tracked = PreparedPath(tracked.poses, tracked.stamps, tracked.frame_id, None)
+        if self._pending is not None:
+            self._pending.cancel()
+        self._jobs += 1
+        self._latest_job.value = self._jobs
+        try:
+            self._pending = self._pool.submit(build_path, data, values, tracked, self._jobs)
+        except BrokenProcessPool:  # died since the last look: a new worker takes it
+            self._unreported = self._death()
+            self.replace()
+            self._pending = self._pool.submit(build_path, data, values, tracked, self._jobs)
+        return self._pending
+
+    def dead(self) -> bool:
+        """Whether the worker process has exited (a cheap poll of its pidfd)."""
+        if self._pidfd is not None:
+            return bool(select.select([self._pidfd], [], [], 0.0)[0])
+        if self._pid is not None:  # no pidfd (not Linux): whether the pid is still there
+            try:
+                os.kill(self._pid, 0)
+            except ProcessLookupError:
+                return True
+            return False
+        return self._warm.done() and self._warm.exception() is not None
+
+    def replace_if_dead(self) -> str:
+        """Replace a worker that died; returns what happened ("" when it is alive).
+
+        One that died before its warm-up ended is replaced at most once per
+        RESTART_INTERVAL: a worker that cannot start is not respawned at every odometry.
+        """
+        unreported, self._unreported = self._unreported, ""
+        if unreported or not self.dead() or (
+                self._pid is None and time.monotonic() - self._started < RESTART_INTERVAL):
+            return unreported
+        message = self._death()
+        self.replace()
+        return message
+
+    def _death(self) -> str:
+        pid = self._pid if self._pid is not None else "(starting)"
+        return (f"the path worker process {pid} died; a new one is started (a path it was "
+                "building, if any, is dropped)")
+
+    def replace(self) -> None:
+        """Kill the worker and start a fresh one."""
+        self._stop()
+        self._start()
+
+    def _stop(self) -> None:
+        """Kill the worker; one still warming up ends after it (the shutdown's sentinel)."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        pidfd, self._pidfd = self._pidfd, None
+        if pidfd is not None:
+            with contextlib.suppress(OSError):  # already gone
+                signal.pidfd_send_signal(pidfd, signal.SIGKILL)
+            os.close(pidfd)
+        elif self._pid is not None:  # no pidfd: not reaped while the pool runs, so still ours
+            with contextlib.suppress(OSError):
+                os.kill(self._pid, signal.SIGKILL)
+
+    def close(self) -> None:
+        """Kill the worker now (the node is going: a build in progress is abandoned)."""
+        if self._pending is not None:
+            self._pending.cancel()
+        self._stop()

@@ -1,0 +1,125 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The controller's path worker process (mpc_tracker.nodes.path_builder), without DDS.
+
+- a built reference crosses the process boundary whole: the same horizons after a pickle;
+- the worker decodes the raw message and builds what prepare_path builds; the tracked path
+  re-sent (new header stamp) is not rebuilt; a superseded job is skipped;
+- close() kills a worker busy with a 100,000-pose path; a killed worker is replaced once.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+import signal
+import time
+
+import numpy as np
+import pytest
+from ros_processes import process_alive
+
+from mpc_tracker.control.loop import prepare_path
+from mpc_tracker.messages import MessageBuilder, rclpy_types
+from mpc_tracker.nodes import path_builder
+from mpc_tracker.nodes.path_builder import PathBuilder, build_path
+from mpc_tracker.params import resolve
+
+serialization = pytest.importorskip("rclpy.serialization")
+MESSAGES = MessageBuilder(rclpy_types)
+VALUES = resolve({})
+
+
+def wave(count: int, length: float = 50.0) -> np.ndarray:
+    x = np.linspace(0.0, length, count)
+    return np.c_[x, np.sin(x / 5.0), np.full(count, np.nan)]
+
+
+def serialized(poses: np.ndarray, stamp_ns: int = 7, frame_id: str = "map",
+               pose_ns: list[int] | None = None) -> bytes:
+    return serialization.serialize_message(MESSAGES.path(stamp_ns, frame_id, poses, pose_ns))
+
+
+@pytest.mark.parametrize("timed", [False, True])
+def test_a_reference_gives_the_same_horizons_after_a_pickle(timed):
+    poses = wave(300)
+    prepared = prepare_path(poses, np.arange(300) * 0.1 if timed else None, "map", VALUES, 3)
+    copy = pickle.loads(pickle.dumps(prepared))
+    state = np.array([1.0, 0.2, 0.1])
+    for time_s in (0.0, 0.5, 7.0):
+        assert copy.reference.horizon(time_s, state, 20, 0.1) == prepared.reference.horizon(
+            time_s, state, 20, 0.1)
+    assert copy.same_path(prepared.poses, prepared.stamps, "map")
+
+
+def test_the_worker_builds_what_prepare_path_builds_and_skips_the_tracked_path():
+    poses = wave(200)
+    built = build_path(serialized(poses), VALUES, None, 1)
+    expected = prepare_path(poses, None, "map", VALUES, 7)
+    assert built.stamp_ns == 7 and built.frame_id == "map"
+    np.testing.assert_array_equal(built.poses, expected.poses)
+    state = np.array([0.5, 0.0, 0.0])
+    assert built.reference.horizon(0.0, state, 20, 0.1) == expected.reference.horizon(
+        0.0, state, 20, 0.1)
+    # Re-sent with a new header stamp (a planner's re-publication): nothing to rebuild.
+    assert build_path(serialized(poses, stamp_ns=99), VALUES, built, 2) is None
+    assert build_path(serialized(poses, frame_id="odom"), VALUES, built, 3) is not None
+    timed = build_path(serialized(poses, pose_ns=[int(k * 1e8) for k in range(200)]),
+                       VALUES, built, 4)
+    assert timed is not None and timed.stamps is not None
+    refused = build_path(serialized(poses[:1]), VALUES, None, 5)
+    assert refused.reference is None and refused.problem
+
+
+def test_a_superseded_job_is_not_built(monkeypatch):
+    latest = multiprocessing.get_context("spawn").RawValue("q", 5)
+    monkeypatch.setattr(path_builder, "_latest_job", latest)
+    assert build_path(serialized(wave(50)), VALUES, None, 4) is None
+    assert build_path(serialized(wave(50)), VALUES, None, 5) is not None
+
+
+@pytest.fixture
+def builder():
+    builder = PathBuilder(VALUES)
+    try:
+        yield builder
+    finally:
+        builder.close()
+
+
+def test_paths_are_built_in_another_process(builder):
+    pid = builder.wait_started(60.0)
+    assert pid != os.getpid() and process_alive(pid)
+    prepared = builder.build(serialized(wave(100)), VALUES, None).result(60.0)
+    assert prepared.reference is not None
+    assert builder.build(serialized(wave(100), 8), VALUES, prepared).result(60.0) is None
+    first = builder.build(serialized(wave(100, 40.0)), VALUES, prepared)
+    newest = builder.build(serialized(wave(100, 30.0)), VALUES, prepared)
+    assert newest.result(60.0).poses[-1, 0] == 30.0
+    assert first.cancelled() or first.result(60.0) is None  # superseded: never built
+
+
+def test_close_kills_a_worker_busy_with_a_big_path(builder):
+    pid = builder.wait_started(60.0)
+    x = np.linspace(0.0, 200.0, 100_000)
+    builder.build(serialized(np.c_[x, 0 * x, np.full(len(x), np.nan)]), VALUES, None)
+    time.sleep(0.5)  # decoding
+    builder.close()
+    deadline = time.monotonic() + 5.0
+    while process_alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not process_alive(pid)
+
+
+def test_a_killed_worker_is_replaced_once(builder):
+    pid = builder.wait_started(60.0)
+    assert builder.replace_if_dead() == ""
+    os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 5.0
+    while not builder.dead() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    message = builder.replace_if_dead()
+    assert f"path worker process {pid} died" in message
+    assert builder.replace_if_dead() == ""
+    assert builder.wait_started(60.0) != pid
+    assert builder.build(serialized(wave(100)), VALUES, None).result(60.0).reference is not None

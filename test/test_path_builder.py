@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import pickle
@@ -54,7 +55,7 @@ def test_a_reference_gives_the_same_horizons_after_a_pickle(timed):
 
 def test_the_worker_builds_what_prepare_path_builds_and_skips_the_tracked_path():
     poses = wave(200)
-    built = build_path(serialized(poses), VALUES, None, 1)
+    built = build_path(serialized(poses), VALUES, None, 1)  # job 1
     expected = prepare_path(poses, None, "map", VALUES, 7)
     assert built.stamp_ns == 7 and built.frame_id == "map"
     np.testing.assert_array_equal(built.poses, expected.poses)
@@ -62,13 +63,15 @@ def test_the_worker_builds_what_prepare_path_builds_and_skips_the_tracked_path()
     assert built.reference.horizon(0.0, state, 20, 0.1) == expected.reference.horizon(
         0.0, state, 20, 0.1)
     # Re-sent with a new header stamp (a planner's re-publication): nothing to rebuild.
-    assert build_path(serialized(poses, stamp_ns=99), VALUES, built, 2) is None
-    assert build_path(serialized(poses, frame_id="odom"), VALUES, built, 3) is not None
+    assert build_path(serialized(poses, stamp_ns=99), VALUES, 1, 2) is None
+    assert build_path(serialized(poses, stamp_ns=99), VALUES, None, 3) is not None
+    assert build_path(serialized(poses, frame_id="odom"), VALUES, 1, 4) is not None
     timed = build_path(serialized(poses, pose_ns=[int(k * 1e8) for k in range(200)]),
-                       VALUES, built, 4)
+                       VALUES, 1, 5)
     assert timed is not None and timed.stamps is not None
-    refused = build_path(serialized(poses[:1]), VALUES, None, 5)
+    refused = build_path(serialized(poses[:1]), VALUES, None, 6)
     assert refused.reference is None and refused.problem
+    assert build_path(serialized(poses[:1]), VALUES, 6, 7) is None  # refused again: the same
 
 
 def test_a_superseded_job_is_not_built(monkeypatch):
@@ -90,19 +93,35 @@ def builder():
 def test_paths_are_built_in_another_process(builder):
     pid = builder.wait_started(60.0)
     assert pid != os.getpid() and process_alive(pid)
-    prepared = builder.build(serialized(wave(100)), VALUES, None).result(60.0)
+    prepared = builder.build(serialized(wave(100)), VALUES).result(60.0)
     assert prepared.reference is not None
-    assert builder.build(serialized(wave(100), 8), VALUES, prepared).result(60.0) is None
-    first = builder.build(serialized(wave(100, 40.0)), VALUES, prepared)
-    newest = builder.build(serialized(wave(100, 30.0)), VALUES, prepared)
+    builder.swapped_in()
+    assert builder.build(serialized(wave(100), 8), VALUES).result(60.0) is None
+    # Behind a long build, a path superseded before its build began is never built.
+    x = np.linspace(0.0, 200.0, 100_000)
+    builder.build(serialized(np.c_[x, 0 * x, np.full(len(x), np.nan)]), VALUES)
+    middle = builder.build(serialized(wave(100, 40.0)), VALUES)
+    newest = builder.build(serialized(wave(100, 30.0)), VALUES)
     assert newest.result(60.0).poses[-1, 0] == 30.0
-    assert first.cancelled() or first.result(60.0) is None  # superseded: never built
+    assert middle.cancelled() or middle.result(60.0) is None
+    # Still the first path tracked (the newest was not swapped in): it is not rebuilt.
+    assert builder.build(serialized(wave(100), 9), VALUES).result(60.0) is None
+    assert not open_memfds()  # every message's memfd closed once its job is done
+
+
+def open_memfds() -> list[str]:
+    found = []
+    for fd in os.listdir("/proc/self/fd"):
+        with contextlib.suppress(OSError):  # the listing's own descriptor, closed by now
+            if "memfd:" in os.readlink(f"/proc/self/fd/{fd}"):
+                found.append(fd)
+    return found
 
 
 def test_close_kills_a_worker_busy_with_a_big_path(builder):
     pid = builder.wait_started(60.0)
     x = np.linspace(0.0, 200.0, 100_000)
-    builder.build(serialized(np.c_[x, 0 * x, np.full(len(x), np.nan)]), VALUES, None)
+    builder.build(serialized(np.c_[x, 0 * x, np.full(len(x), np.nan)]), VALUES)
     time.sleep(0.5)  # decoding
     builder.close()
     deadline = time.monotonic() + 5.0
@@ -122,4 +141,4 @@ def test_a_killed_worker_is_replaced_once(builder):
     assert f"path worker process {pid} died" in message
     assert builder.replace_if_dead() == ""
     assert builder.wait_started(60.0) != pid
-    assert builder.build(serialized(wave(100)), VALUES, None).result(60.0).reference is not None
+    assert builder.build(serialized(wave(100)), VALUES).result(60.0).reference is not None

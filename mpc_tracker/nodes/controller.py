@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath
+from mpc_tracker.control.loop import ControlLoop, Decision, Fix
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
@@ -95,7 +95,6 @@ class Controller(Node):
         # now): the previous one drives until the new is ready.
         self._path_builder = PathBuilder(dict(values))
         self._pending_path: Future | None = None
-        self._tracked_path: PreparedPath | None = None  # the last path swapped in
         self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
@@ -161,8 +160,7 @@ class Controller(Node):
             self.follow_path.replaced("a path on reference_path replaced the goal")
         self._check_path_worker()
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        self._pending_path = self._path_builder.build(
-            data, dict(self.parameters.values), self._tracked_path)
+        self._pending_path = self._path_builder.build(data, dict(self.parameters.values))
         self._pending_from_goal = from_goal
 
     def _on_goal_path(self, msg: PathMessage) -> None:
@@ -204,7 +202,7 @@ class Controller(Node):
             self._log("path", "error", f"reference path could not be built: {error!r}")
             return
         if prepared is not None:
-            self._tracked_path = prepared
+            self._path_builder.swapped_in()
         outcome = self.loop.unchanged() if prepared is None else self.loop.use_path(prepared)
         if outcome.accepted:
             if outcome.changed:

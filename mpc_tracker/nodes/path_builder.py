@@ -8,11 +8,19 @@ path wins that too.
 
 The worker is one process of a ``spawn`` :class:`~concurrent.futures.ProcessPoolExecutor`
 (never a fork of a process whose rclpy/DDS threads exist), started and warmed up (imports,
-typestore, one small path) when the node starts. It gets the raw message bytes, the parameter
-values and the path tracked now, and answers a :class:`~mpc_tracker.control.loop.PreparedPath`
-(its reference pickles as arrays: unpickling 100,000 poses costs about a millisecond), or
-None when the message is the tracked path re-sent (the comparison is
-:meth:`PreparedPath.same_path`, run in the worker, which holds the decoded arrays).
+typestore, one small path) when the node starts. It gets the raw message, the parameter
+values and the job number of the path tracked now, and answers a
+:class:`~mpc_tracker.control.loop.PreparedPath` (its reference pickles as arrays), or None
+when the message is the tracked path re-sent: the comparison is
+:meth:`PreparedPath.same_path`, run in the worker against the arrays of the paths it built
+last (a new worker has none, and builds a re-sent path once more).
+
+What crosses to the worker is small: the message goes through a memfd, written by the kernel
+with the node's interpreter released (pickling 8.5 MB, a 100,000-pose message, held it
+11-58 ms here), and only the job number of the tracked path, not its arrays. What comes back
+is unpickled on the executor's result thread: about 1 ms for 100,000 poses over 300 m, and
+for 100,000 resampled samples (10 km at 0.1 m) 56-313 ms in all but at most 18-41 ms at a
+time (between arrays the interpreter switches threads).
 
 It dies with the node: :meth:`PathBuilder.close` kills it (normal end, SIGINT, SIGTERM); if the
 node is SIGKILLed the kernel kills it (``PR_SET_PDEATHSIG``). It ignores SIGINT, which a
@@ -43,6 +51,8 @@ PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h): a signal for when the pare
 
 # -- in the worker process ---------------------------------------------------------------------
 _latest_job: Any = None  # the shared number of the newest job (a multiprocessing RawValue)
+_built: dict[int, PreparedPath] = {}  # job -> what identifies the path it built, the newest
+BUILT_KEPT = 4  # paths remembered: the tracked one is among them unless 4 newer were built
 
 
 def _start_worker(parent_pid: int, latest_job: Any) -> None:
@@ -83,21 +93,34 @@ def decode_path(data: bytes) -> Any:
         return deserialize_message(data, PathMessage)
 
 
-def build_path(data: bytes, values: dict[str, Any], tracked: PreparedPath | None,
-               job: int) -> PreparedPath | None:
-    """The reference of a serialized path; None when it is ``tracked`` re-sent or superseded.
+def build_path(message: bytes | tuple[int, int, int], values: dict[str, Any],
+               tracked_job: int | None, job: int) -> PreparedPath | None:
+    """The reference of a serialized path; None when it is the tracked path or superseded.
 
-    A job superseded by a newer one (the node only takes the newest) is skipped before its
-    decoding and before its build.
+    ``message`` is the bytes, or (pid, fd, size) of a memfd of the node holding them;
+    ``tracked_job`` the job that built the path tracked now (None: none). A job superseded by
+    a newer one (the node only takes the newest) is skipped before its decoding and before
+    its build.
     """
     if _superseded(job):
         return None
-    msg = decode_path(data)
+    msg = decode_path(message if isinstance(message, bytes) else _read_memfd(*message))
     poses, stamps = path_arrays(msg)
     frame_id = msg.header.frame_id
+    tracked = _built.get(tracked_job) if tracked_job is not None else None
     if _superseded(job) or (tracked is not None and tracked.same_path(poses, stamps, frame_id)):
         return None
-    return prepare_path(poses, stamps, frame_id, values, stamp_nanoseconds(msg.header.stamp))
+    prepared = prepare_path(poses, stamps, frame_id, values, stamp_nanoseconds(msg.header.stamp))
+    _built[job] = PreparedPath(prepared.poses, prepared.stamps, frame_id, None)
+    for old in sorted(_built)[:-BUILT_KEPT]:
+        del _built[old]
+    return prepared
+
+
+def _read_memfd(pid: int, fd: int, size: int) -> bytes:
+    """The bytes the node wrote to its memfd ``fd`` (open while the job runs)."""
+    with open(f"/proc/{pid}/fd/{fd}", "rb") as memfd:
+        return memfd.read(size)
 
 
 def _superseded(job: int) -> bool:
@@ -105,6 +128,22 @@ def _superseded(job: int) -> bool:
 
 
 # -- in the node -------------------------------------------------------------------------------
+def _memfd_message(data: bytes) -> bytes | tuple[int, int, int]:
+    """``data`` in a memfd, as (pid, fd, size) for the worker; the bytes where none exists."""
+    try:
+        fd = os.memfd_create("mpc_tracker_path", os.MFD_CLOEXEC)
+    except (AttributeError, OSError):
+        return data
+    view, written = memoryview(data), 0
+    try:
+        while written < len(data):  # the kernel copies, with the interpreter released
+            written += os.write(fd, view[written:])
+    except OSError:
+        os.close(fd)
+        return data
+    return os.getpid(), fd, len(data)
+
+
 class PathBuilder:
     """The worker process that builds the node's paths; the newest submitted path wins."""
 
@@ -114,6 +153,7 @@ class PathBuilder:
         self._latest_job = self._context.RawValue("q", 0)
         self._jobs = 0
         self._pending: Future | None = None
+        self._pending_job = self._tracked_job = None  # job numbers: the newest, the tracked
         self._unreported = ""  # a death seen by build(), for the next replace_if_dead()
         self._start()
 
@@ -146,25 +186,30 @@ class PathBuilder:
         """Wait for the worker's warm-up; its process id."""
         return self._warm.result(timeout)
 
-    def build(self, data: bytes, values: dict[str, Any],
-              tracked: PreparedPath | None) -> Future:
-        """Submit a serialized path; an older one not taken yet is cancelled or skipped.
-
-        Of ``tracked`` only what identifies it goes to the worker, not its reference.
-        """
-        if tracked is not None:
-            tracked = PreparedPath(tracked.poses, tracked.stamps, tracked.frame_id, None)
+    def build(self, data: bytes, values: dict[str, Any]) -> Future:
+        """Submit a serialized path; an older one not taken yet is cancelled or skipped."""
         if self._pending is not None:
             self._pending.cancel()
         self._jobs += 1
         self._latest_job.value = self._jobs
+        message = _memfd_message(data)
         try:
-            self._pending = self._pool.submit(build_path, data, values, tracked, self._jobs)
+            self._pending = self._submit(message, values)
         except BrokenProcessPool:  # died since the last look: a new worker takes it
             self._unreported = self._death()
             self.replace()
-            self._pending = self._pool.submit(build_path, data, values, tracked, self._jobs)
+            self._pending = self._submit(message, values)
+        if not isinstance(message, bytes):  # the memfd is kept until the worker is done
+            self._pending.add_done_callback(lambda _: os.close(message[1]))
+        self._pending_job = self._jobs
         return self._pending
+
+    def _submit(self, message: bytes | tuple[int, int, int], values: dict[str, Any]) -> Future:
+        return self._pool.submit(build_path, message, values, self._tracked_job, self._jobs)
+
+    def swapped_in(self) -> None:
+        """The pending path is tracked now: later ones re-sending it are not rebuilt."""
+        self._tracked_job = self._pending_job
 
     def dead(self) -> bool:
         """Whether the worker process has exited (a cheap poll of its pidfd)."""

@@ -6,6 +6,11 @@ disturbances of the comparison; its score is the mean cross-track RMS of the ant
 a run that misses its goal counting as 1 m. ``python -m mpc_tracker.sim.tuning --out DIR``
 writes ``DIR/sweep.json`` (every candidate's runs) and ``DIR/baselines.yaml`` (the best
 gains per vehicle and controller, the format of ``config/baselines.yaml``).
+
+``--mpc`` sweeps the MPC's estimator settings instead (:data:`MPC_GRID`) on a few rows
+(:data:`MPC_ROWS`) at a noise seed that is not the comparison's, and writes
+``DIR/mpc_sweep.json``: how ``config/vehicle_N.yaml`` was chosen (README, "On vehicles it
+was not built on").
 """
 
 from __future__ import annotations
@@ -31,6 +36,10 @@ GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
 TRACKS = ("lane_change", "s_curve", "circle")
 SPEEDS = (4.0, 8.0, 12.0)
 MISSED_GOAL_RMS = 1.0  # m, the score of a run that does not reach its goal
+MPC_GRID: dict[str, tuple[float, ...]] = {
+    "disturbance_time_constant": (1.0, 2.0, 4.0), "measurement_filter_time": (0.3, 0.6, 1.0)}
+MPC_ROWS = (("lane_change", 4.0), ("lane_change", 12.0), ("s_curve", 8.0), ("circle", 8.0))
+MPC_SEED = 1  # the MPC is tuned at this noise seed; compare's table is at seed 0
 
 
 def candidates(controller: str) -> list[dict[str, float]]:
@@ -70,6 +79,28 @@ def score(controller: str, gains: Mapping[str, float], values: Mapping[str, Any]
     return sum(scores) / len(scores), runs
 
 
+def mpc_sweep(values: Mapping[str, Any], noise: float, delay: float, seed: int,
+              rows: Sequence[tuple[str, float]] = MPC_ROWS) -> list[dict[str, Any]]:
+    """Mean MPC cross-track RMS (m) of every :data:`MPC_GRID` candidate over ``rows``."""
+    results = []
+    for combination in itertools.product(*MPC_GRID.values()):
+        candidate = dict(zip(MPC_GRID, combination, strict=True))
+        run_values = resolve({**values, **candidate})
+        options = plant_options_from(run_values, gps_noise_std=noise, actuation_delay=delay,
+                                     seed=seed)
+        runs = []
+        for track, speed in rows:
+            metrics = run_track(track, run_values, "mpc", speed, options).metrics
+            runs.append({key: metrics[key] for key in
+                         ("track", "speed", "cross_track_rms_m", "cross_track_max_m",
+                          "goal_reached")})
+        scores = [run["cross_track_rms_m"] if run["goal_reached"] else MISSED_GOAL_RMS
+                  for run in runs]
+        results.append({"settings": candidate, "mean_rms_m": sum(scores) / len(scores),
+                        "runs": runs})
+    return results
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Sweep the grids for each vehicle; write sweep.json and baselines.yaml."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -82,8 +113,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--speeds", default=",".join(f"{s:g}" for s in SPEEDS))
     parser.add_argument("--reuse", type=Path, action="append", default=[],
                         help="sweep.json of an earlier sweep whose candidates are not rerun")
+    parser.add_argument("--mpc", action="store_true",
+                        help="sweep the MPC's estimator settings (MPC_GRID on MPC_ROWS) instead")
+    parser.add_argument("--seed", type=int, default=MPC_SEED, help="noise seed of --mpc")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
+    if args.mpc:
+        return _main_mpc(args)
     earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
                entry for path in args.reuse for entry in json.loads(path.read_text())}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -110,6 +146,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             best[controller][key] = min(results, key=lambda item: item[0])[1]
     (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
     (args.out / "baselines.yaml").write_text(yaml.safe_dump(best, sort_keys=True))
+    return 0
+
+
+def _main_mpc(args: argparse.Namespace) -> int:
+    """``--mpc``: the estimator sweep of each vehicle, to ``mpc_sweep.json``."""
+    args.out.mkdir(parents=True, exist_ok=True)
+    sweep = []
+    for name in args.vehicles.split(","):
+        vehicle = None if name == "default" else int(name)
+        values = sweep_values(vehicle, args.plant, args.lateral_acceleration)
+        for entry in mpc_sweep(values, args.noise, args.delay, args.seed):
+            sweep.append({"vehicle": name, "seed": args.seed, **entry})
+            print(f"vehicle {name} {entry['settings']}: mean rms {entry['mean_rms_m']:.4f} m",
+                  flush=True)
+    (args.out / "mpc_sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
     return 0
 
 

@@ -302,7 +302,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "Cornering stiffness C_r of the rear axle (N/rad)", 1.0, 1e8),
     ParamSpec("disturbance_time_constant", 0.0,
               "Time constant (s) of the estimator's learning of a slow lateral-velocity and "
-              "yaw-rate disturbance, which the MPC then predicts (offset-free; 0: none)",
+              "yaw-rate disturbance growing with the lateral acceleration, which the MPC then "
+              "predicts (offset-free; 0: none)",
               0.0, 1000.0),
     ParamSpec("use_measured_twist", False,
               "The estimator dead-reckons between fixes on the odometry's twist (wheel speed, "

@@ -63,13 +63,18 @@ def scaling(out: Path) -> dict:
         for workers in order:
             target = out / f"compare_{number}_{workers}"
             shutil.rmtree(target, ignore_errors=True)
+            machine, ours = _machine_cpu_s(), _our_cpu_s()
             seconds, result = cli(*SCALING_GRID, "--params", str(params),
                                   "--workers", str(workers), "--out", str(target))
+            ours, machine = _our_cpu_s() - ours, _machine_cpu_s() - machine
             assert result.returncode == 0, result.stderr[-2000:]
             timing = _timing(result.stderr)
-            pair[f"{workers}_workers"] = {"wall_s": round(seconds, 2), **timing,
-                                          "wall_without_cluster_start_s": round(
-                                              seconds - timing["cluster start"], 2)}
+            pair[f"{workers}_workers"] = {
+                "wall_s": round(seconds, 2), **timing,
+                "wall_without_cluster_start_s": round(seconds - timing["cluster start"], 2),
+                # Cores the command got, and cores the rest of the machine used meanwhile.
+                "cores_ours": round(ours / seconds, 2),
+                "cores_others": round(max(machine - ours, 0.0) / seconds, 2)}
             cells = {path.name: read_cell(path) for path in (target / "cells").glob("*.npz")}
             tables = (json.loads((target / "compare.json").read_text()),
                       pq.read_table(target / "compare.parquet").to_pylist())
@@ -88,11 +93,32 @@ def scaling(out: Path) -> dict:
         print(f"pair {order}: 1 worker {one['wall_s']:.1f} s, 2 workers {two['wall_s']:.1f} s, "
               f"x{pair['speedup']:.2f} (without cluster start x"
               f"{pair['speedup_without_cluster_start']:.2f}); load "
-              f"{pair['load_average_before'][0]:.2f} -> {pair['load_average_after'][0]:.2f}",
+              f"{pair['load_average_before'][0]:.2f} -> {pair['load_average_after'][0]:.2f}; "
+              f"cores used by the command {one['cores_ours']:.2f} and {two['cores_ours']:.2f}, "
+              f"by others meanwhile {one['cores_others']:.2f} and {two['cores_others']:.2f}",
               flush=True)
     report["identical"] = identical
     print(f"cells, compare.json and compare.parquet identical in all 4 runs: {identical}")
     return report
+
+
+def _our_cpu_s() -> float:
+    """CPU seconds of this process's finished children and theirs (the command, its workers)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _machine_cpu_s() -> float:
+    """CPU seconds the whole machine has been busy since boot, every core (Linux)."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return float("nan")
+    jiffies = [int(value) for value in fields]
+    idle = jiffies[3] + jiffies[4]  # idle, iowait
+    return (sum(jiffies[:8]) - idle) / os.sysconf("SC_CLK_TCK")
 
 
 def _lateral4(out: Path) -> Path:

@@ -35,6 +35,14 @@ def test_compare_writes_records_a_table_and_a_plot_per_track(tmp_path, capsys):
     assert "cluster close" in timing
 
 
+def test_a_cell_given_twice_runs_once_and_its_track_is_drawn(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--tracks", "s_curve", "--speeds", "3,3", "--duration", "2",
+                 "--controllers", "mpc", "--out", str(out)]) == 0
+    assert len(list((out / "cells").glob("*.npz"))) == 1
+    assert (out / "xy_s_curve.png").stat().st_size > 10000
+
+
 def refusing_figure(*args, **kwargs) -> bytes:
     """A figure that cannot be drawn (on the worker)."""
     raise RuntimeError("no backend for this figure")

@@ -70,6 +70,7 @@ DEFAULT_PLANT = "kinematic"
 DEFAULT_VEHICLE = "params"  # the parameters as given, no vehicle file
 CELL_NAMES = ("plant", "vehicle", "track", "speed", "controller")  # what tells cells apart
 CELLS_DIRECTORY = "cells"
+FIGURE_PRIORITY = 1  # a track's figure starts before the cells still queued (Dask priority)
 
 
 def config_file(name: str) -> Path:
@@ -437,9 +438,6 @@ def _track_length(name: str) -> float:
     return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
 
 
-FIGURE_PRIORITY = 1  # a track's figure starts before the cells still queued
-
-
 def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int | None,
               stream: Any = None) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
     """Run the cells on Dask with a progress bar; finished ones are kept in ``out/cells``.
@@ -456,8 +454,8 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
     started = time.perf_counter()
     stream.write(progress_bar(0, len(cells), "starting the cluster", started))
     stream.flush()
-    remaining: dict[str, int] = {}
-    for cell in cells:
+    remaining: dict[str, int] = {}  # cells of each track not reported yet (as run_grid: once)
+    for cell in {cell.key: cell for cell in cells}.values():
         remaining[cell.params["track"]] = remaining.get(cell.params["track"], 0) + 1
     finished: dict[str, list[CellResult]] = {name: [] for name in remaining}
     drawing: dict[str, Any] = {}
@@ -477,7 +475,7 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
             drawing[name] = client.submit(render_track, traces, grids, pure=False,
                                           priority=FIGURE_PRIORITY)
 
-    timing = {}
+    timing: dict[str, float] = {}
     try:
         with dask_client(scheduler, workers) as client:
             timing["cluster start"] = time.perf_counter() - started

@@ -104,14 +104,20 @@ class StateEstimator:
         """``phi`` of the disturbance at rear-axle ``speed`` (m/s) and wheel angle (rad)."""
         if self.disturbance_scaling == "speed":
             return abs(speed)
-        if self.disturbance_scaling == "lateral_acceleration" and self.model is not None:
-            return speed * float(self.model.yaw_rate(np.asarray(speed), np.asarray(steering)))
+        model = self.model
+        if self.disturbance_scaling == "lateral_acceleration" and model is not None:
+            # model.yaw_rate in scalars: called for every servo piece of every propagation
+            shape = steering if model.linear_steering else math.tan(steering)
+            return speed * (speed * shape / (model.geometry.wheelbase
+                                             + model.understeer_gradient * speed * speed))
         return 1.0
 
     def disturbance_at(self, speed: float, steering: float) -> np.ndarray:
         """The disturbance [d_y, d_w] the model predicts at ``speed`` and ``steering``."""
-        return np.clip(self.regressor(speed, steering) * self.disturbance_gains,
-                       -self.DISTURBANCE_LIMITS, self.DISTURBANCE_LIMITS)
+        phi = self.regressor(speed, steering)
+        (gain_y, gain_w), (limit_y, limit_w) = self.disturbance_gains, self.DISTURBANCE_LIMITS
+        return np.array([min(max(phi * gain_y, -limit_y), limit_y),
+                         min(max(phi * gain_w, -limit_w), limit_w)])
 
     def propagate(self, state: np.ndarray, start: float, end: float) -> np.ndarray:
         """The antenna ``state`` at ``start`` carried to ``end`` (s) by the commands acting."""

@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
+from mpc_tracker.bag.messages import BAG_MESSAGES, typestore
 from mpc_tracker.control.loop import ControlLoop, Decision, Fix
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
@@ -77,8 +78,32 @@ except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
 
 
-def odometry_fix(msg: Odometry) -> Fix:
-    """What the control loop reads from an Odometry."""
+def decode_odometry(data: bytes) -> Any:
+    """An Odometry from its serialized bytes (rclpy's RuntimeError when they are none).
+
+    rosbags' reader takes plain CDR (XCDR1, what the RMWs send by default) in about a third
+    of rclpy's time after the 20 ms wait between messages; it refuses every other
+    encapsulation (XCDR2 among them) and any bytes it cannot read, which rclpy then decodes
+    or refuses as it would alone.
+    """
+    try:
+        return typestore().deserialize_cdr(data, ODOMETRY.message_type)
+    except Exception:  # rosbags' SerdeError: rclpy decides
+        return deserialize_message(data, Odometry)
+
+
+def command_bytes(stamp_ns: int, frame_id: str, command: np.ndarray, wheelbase: float
+                  ) -> bytes:
+    """The command's TwistStamped serialized (plain CDR, the bytes rclpy would publish).
+
+    Built and serialized by rosbags, in less time than rclpy's message and its conversion.
+    """
+    reply = BAG_MESSAGES.command(stamp_ns, frame_id, command, wheelbase)
+    return bytes(typestore().serialize_cdr(reply, COMMAND_VELOCITY.message_type))
+
+
+def odometry_fix(msg: Any) -> Fix:
+    """What the control loop reads from an Odometry (rclpy's or rosbags')."""
     return Fix(stamp_nanoseconds(msg.header.stamp), msg.header.frame_id, msg.child_frame_id,
                pose_state(msg.pose.pose), planar_twist(msg.twist.twist))
 
@@ -238,7 +263,7 @@ class Controller(Node):
         """
         called = time.perf_counter()
         try:
-            fix = odometry_fix(deserialize_message(data, Odometry))
+            fix = odometry_fix(decode_odometry(data))
         except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
             self._answer(self.loop.unreadable(str(error).split(", at ")[0]), None)
             self._record(StepRecord(self.get_clock().now().nanoseconds, None,
@@ -249,13 +274,16 @@ class Controller(Node):
         now_ns = self.get_clock().now().nanoseconds
         decision = self.loop.receive_odometry(fix, now_ns * 1e-9, received=time.monotonic())
         self._answer(decision, fix)
+        published_ns, callback_s = time.time_ns(), time.perf_counter() - called
+        # Everything below happens after the command is out. The loop has just heard the
+        # sensor, so the next watchdog check is due a check period from now: while odometry
+        # comes more often, the watchdog does not wake the executor at all.
+        self._watchdog.reset()
         if decision.repeated:
             return
         if decision.step is None:
             self._record(StepRecord(now_ns, fix, self.loop.path_stamp_ns))
             return
-        published_ns, callback_s = time.time_ns(), time.perf_counter() - called
-        # Everything below happens after the command is out.
         latencies = {"callback_to_publish_ms": 1e3 * callback_s}
         if info.get("received_timestamp", 0) > 0:  # an RMW may leave it unset (0)
             latencies["receive_to_publish_ms"] = 1e-6 * (
@@ -291,7 +319,7 @@ class Controller(Node):
         """The command stamped as the odometry it answers (else now), in base_frame."""
         stamp_ns = fix.stamp_ns if fix is not None else self.get_clock().now().nanoseconds
         if self.command_publisher is not None:
-            self.command_publisher.publish(MESSAGES.command(
+            self.command_publisher.publish(command_bytes(
                 stamp_ns, self.base_frame, command, self.loop.settings.geometry.wheelbase))
         if self.ackermann_publisher is not None:
             self.ackermann_publisher.publish(

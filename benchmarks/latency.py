@@ -26,19 +26,22 @@ probe node in this process:
    The floor run puts benchmarks/echo_node.py in the controller's place: the same executor,
    raw odometry decoded by rclpy, a TwistStamped reply, no work, the same ``node_ms`` report.
 
-   ``missed_cycles`` counts simulation steps that did not apply the reply to the previous
-   odometry (from the simulator's ground-truth log: the reply came too late, or never);
+   ``cpu_ms_per_odometry`` is the responder's CPU time (user + system, all its threads) in
+   the window per odometry answered: waiting for a core, which inflates the latencies on a
+   loaded machine, is not in it. ``missed_cycles`` counts simulation steps that did not apply
+   the reply to the previous odometry (from the simulator's ground-truth log: the reply came
+   too late, or never);
    ``late_replies`` counts replies that reached the probe more than one period after their
    odometry's stamp. The controller's resident memory (VmRSS) is sampled at the start of the
    window, every 10 s and at its end.
 2. Lockstep: the simulator publishes /clock and steps as soon as each command arrives; the
    real-time factor is simulated seconds per wall second over ``--lockstep-duration``
    simulated seconds.
-3. Side by side (``--baseline INSTALL``, instead of 1 and 2): the controller of another
-   checkout's colcon install (e.g. an older commit's, built into its own prefix) against this
-   install's, ``--rounds`` rounds of ``--duration`` seconds each, the two interleaved (their
-   order alternating from round to round), and this install's echo node for
-   ``--floor-duration`` seconds in every round. Only the controller differs: the simulator,
+3. Side by side (``--baseline [LABEL=]INSTALL``, repeatable, instead of 1 and 2): the
+   controller of another checkout's colcon install (e.g. an older commit's, built into its
+   own prefix) against this install's ("now"), ``--rounds`` rounds of ``--duration`` seconds
+   each, interleaved (the order rotating from round to round), and this install's echo node
+   for ``--floor-duration`` seconds in every round. Only the controller differs: the simulator,
    the path publisher, the echo floor and the probe are this install's in every run. Each
    round reports ``node_all_ms`` of both, the floor's and the load average (other jobs on the
    machine show up in the numbers). To rerun the comparison with commit C::
@@ -158,6 +161,15 @@ def resident_mb(pid: int) -> float | None:
     except OSError:
         return None
     return None
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process (all its threads) so far, s (None once gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def stats_ms(values_ms: list[float]) -> dict[str, float]:
@@ -347,11 +359,13 @@ def realtime_run(
               f"{duration:g} s measured", file=sys.stderr, flush=True)
         time.sleep(args.warmup)
         start_ns = time.time_ns()
+        cpu_start = cpu_seconds(answering.pid)
         rss = [(0.0, resident_mb(answering.pid))]
         while (elapsed := (time.time_ns() - start_ns) * 1e-9) < duration:
             time.sleep(min(RSS_SAMPLE_PERIOD, duration - elapsed))
             rss.append(((time.time_ns() - start_ns) * 1e-9, resident_mb(answering.pid)))
         end_ns = time.time_ns()
+        cpu_end = cpu_seconds(answering.pid)
         time.sleep(0.5)  # let the last replies arrive
         probe.recording = False
         alive = {name: p.poll() is None for name, p in processes.processes.items()}
@@ -388,6 +402,8 @@ def realtime_run(
                                          if start_ns <= arrival <= end_ns])
                 for key, samples in probe.reported.items()}
     sizes = [mb for _, mb in rss if mb is not None]
+    cpu_ms = None if cpu_start is None or cpu_end is None or not window else (
+        1e3 * (cpu_end - cpu_start) / len(window))
     return {
         "responder": responder,
         "install": str(package_prefix(controller_install)) if responder == "controller"
@@ -404,6 +420,7 @@ def realtime_run(
         "late_replies": int(late),
         "simulation_steps": steps,
         "missed_cycles": missed,
+        "cpu_ms_per_odometry": cpu_ms,
         "rss_mb": {"start": sizes[0] if sizes else None,
                               "end": sizes[-1] if sizes else None,
                               "samples": [[t, mb] for t, mb in rss]},
@@ -495,6 +512,9 @@ def report(results: dict[str, Any]) -> str:
         unanswered = "n/a" if run["unanswered"] is None else run["unanswered"]
         lines.append(f"  missed cycles {run['missed_cycles']} of {run['simulation_steps']} "
                      f"steps; late replies {run['late_replies']}; unanswered {unanswered}")
+        if run["cpu_ms_per_odometry"] is not None:
+            lines.append(f"  {run['responder']} CPU time {run['cpu_ms_per_odometry']:.3f} ms "
+                         "per odometry (all its threads)")
         rss = run["rss_mb"]
         if rss["start"] is not None:
             lines.append(f"  {run['responder']} memory {rss['start']:.1f} MB -> "
@@ -515,12 +535,13 @@ def report(results: dict[str, Any]) -> str:
 
 
 def side_by_side(args: argparse.Namespace) -> dict[str, Any]:
-    """Rounds of the baseline's controller, this install's and the echo floor, interleaved."""
+    """Rounds of the baselines' controllers, this install's and the echo floor, interleaved."""
     runs: list[dict[str, Any]] = []
+    controllers = [*args.baseline, ("now", None)]
     for round_index in range(1, args.rounds + 1):
-        order = [("before", args.baseline), ("now", None)]
-        if round_index % 2 == 0:
-            order.reverse()  # alternate, so a drift of the machine's load favours neither
+        # Rotated, so a drift of the machine's load favours none of them.
+        shift = (round_index - 1) % len(controllers)
+        order = controllers[shift:] + controllers[:shift]
         for label, install in [*order, ("floor", None)]:
             responder = "echo" if label == "floor" else "controller"
             duration = args.floor_duration if label == "floor" else args.duration
@@ -535,21 +556,25 @@ def side_by_side(args: argparse.Namespace) -> dict[str, Any]:
             print(f"latency: round {round_index} {label}: node_all_ms median "
                   f"{run['node_all_ms']['median']:.3f} (load {load[0]:.2f})",
                   file=sys.stderr, flush=True)
-    return {"rounds": args.rounds, "baseline": str(args.baseline), "runs": runs}
+    return {"rounds": args.rounds, "runs": runs,
+            "baselines": {label: str(install) for label, install in args.baseline}}
 
 
 def side_by_side_report(results: dict[str, Any]) -> str:
     """One row per run: receive -> publish (every step) and the load it ran under."""
-    lines = [f"side by side: before = {results['baseline']}, now = this install; "
+    named = ", ".join(f"{label} = {install}" for label, install in results["baselines"].items())
+    lines = [f"side by side: {named}, now = this install; "
              "odometry received -> command published, every step (ms)",
              f"  {'round':<6}{'run':<8}{'median':>8}{'p99':>8}{'max':>9}{'steps':>7}"
-             f"{'missed':>7}  load (1 min) before/after"]
+             f"{'missed':>7}{'cpu/odom':>9}  load (1 min) before/after"]
     for run in results["runs"]:
         s = run["node_all_ms"]
+        cpu = run["cpu_ms_per_odometry"]
         lines.append(f"  {run['round']:<6}{run['label']:<8}{s['median']:>8.3f}{s['p99']:>8.3f}"
-                     f"{s['max']:>9.2f}{s['count']:>7}{run['missed_cycles']:>7}  "
+                     f"{s['max']:>9.2f}{s['count']:>7}{run['missed_cycles']:>7}"
+                     f"{math.nan if cpu is None else cpu:>9.3f}  "
                      f"{run['load_before'][0]:.2f}/{run['load_after'][0]:.2f}")
-    for label in ("before", "now", "floor"):
+    for label in [*results["baselines"], "now", "floor"]:
         medians = [r["node_all_ms"]["median"] for r in results["runs"] if r["label"] == label]
         if medians:
             lines.append(f"  {label:<14}medians " + ", ".join(f"{m:.3f}" for m in medians))
@@ -573,9 +598,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--probe-odometry", action="store_true",
                         help="the probe also listens to odometry (adds the probe's own rows; "
                              "its deserialization then competes with the controller)")
-    parser.add_argument("--baseline", type=Path,
+    parser.add_argument("--baseline", action="append", default=[], metavar="[LABEL=]INSTALL",
                         help="side by side: a colcon install directory of another checkout "
-                             "whose controller runs against this install's (no lockstep)")
+                             "whose controller runs against this install's (no lockstep); "
+                             "repeatable, labelled 'before' unless given")
     parser.add_argument("--rounds", type=int, default=3,
                         help="side-by-side rounds (default 3)")
     parser.add_argument("--json", type=Path, help="write the results here")
@@ -593,9 +619,17 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {"options": {k: (str(v) if isinstance(v, Path) else v)
                                            for k, v in vars(args).items()},
                                "cores": os.cpu_count()}
-    if args.baseline is not None:
-        args.baseline = args.baseline.resolve()
-        package_prefix(args.baseline)  # a wrong directory fails before any run
+    if args.baseline:
+        baselines = []
+        for number, text in enumerate(args.baseline, 1):
+            label, _, path = text.rpartition("=")
+            label = label or ("before" if len(args.baseline) == 1 else f"before{number}")
+            if label in ("now", "floor") or label in dict(baselines):
+                parser.error(f"--baseline label {label!r} is taken")
+            install = Path(path).resolve()
+            package_prefix(install)  # a wrong directory fails before any run
+            baselines.append((label, install))
+        args.baseline = baselines
         results["side_by_side"] = side_by_side(args)
         text = side_by_side_report(results["side_by_side"])
     else:

@@ -31,8 +31,8 @@ from mpc_tracker.analysis.evaluation import (
     reference_of,
 )
 from mpc_tracker.bag import BagError
-from mpc_tracker.control.loop import ControlLoop, Fix
-from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE
+from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.messages import STANDSTILL_SPEED
 
 
@@ -139,6 +139,9 @@ def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: Contro
         paths.setdefault(path.stamp_ns, path)
     current: int | None = None
     for record in run.step_records:
+        if record.event == PARAMETERS and not run.tracked_reference_robot:
+            current = _apply_parameters(loop, run, paths, record, current)
+            continue
         if record.path_stamp_ns is not None and record.path_stamp_ns != current:
             path = paths.get(record.path_stamp_ns)
             if path is None:
@@ -152,12 +155,36 @@ def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: Contro
             loop.unreadable("replayed")  # a stop stamped with the clock: nothing to compare
         elif record.event == SILENCE:
             loop.silence_stop()
-        elif record.event == PARAMETERS:
+        elif record.event == PARAMETERS:  # an offline run's reference robot: no path built
             loop.set_parameters({**loop.values, **json.loads(record.parameters)})
         else:
             command = loop.receive_odometry(record.fix, record.now_ns * 1e-9).command
             if command is not None:  # none sent (no path yet): the record says so too
                 yield record.fix, command
+
+
+def _apply_parameters(loop: ControlLoop, run: RecordedRun, paths: Mapping[int, PathSample],
+                      record: StepRecord, current: int | None) -> int | None:
+    """A parameter change as the controller applied it; the path stamp tracked after it.
+
+    The record is written when the change took effect: with the tracked path rebuilt with it
+    (by the worker; here at once), or with a new path built with the new values, the two
+    swapped in together (the record names that path).
+    """
+    values = {**loop.values, **json.loads(record.parameters)}
+    stamp = record.path_stamp_ns
+    if stamp is None or stamp == current:
+        loop.set_parameters(values)
+        return current
+    path = paths.get(stamp)
+    if path is None:
+        raise BagError(
+            f"bag {run.directory} lacks the reference_path message stamped {stamp} ns that "
+            "the controller tracked: record the path topic from before the controller gets "
+            "a path")
+    loop.set_parameters(values, prepare_path(path.poses, path.stamps, path.frame_id, values,
+                                             path.stamp_ns))
+    return stamp
 
 
 def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:

@@ -13,7 +13,8 @@ replay-check and the offline equivalence tests cannot disagree:
 - the same odometry re-sent (lockstep start) gets the same answer; a frozen sensor repeating
   an old fix falls through to the age check and gets a stop;
 - the watchdog stops a moving robot once no odometry came for ``odom_timeout``;
-- a parameter change rebuilds the tracker from the last command, and the path with it;
+- a parameter change rebuilds the tracker from the last command, and the path with it only
+  when it changes what the path's reference is built from (:func:`path_rebuild_needed`);
 - odometry whose child frame is not the configured point's (``odometry_point``: the antenna's
   ``antenna_frame`` or the rear axle's ``base_frame``) gets a stop; base_link odometry is moved
   to the antenna before tracking;
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
-from mpc_tracker.control.reference import PathError, Reference, path_reference
+from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
 from mpc_tracker.messages import antenna_motion, antenna_of_base
 
@@ -143,6 +144,17 @@ def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
                             stamp_ns=stamp_ns)
     except PathError as error:
         return PreparedPath(poses, stamps, frame_id, None, str(error), stamp_ns)
+
+
+def path_rebuild_needed(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
+    """Whether a path's reference built with ``old`` values differs from one built with ``new``.
+
+    :func:`prepare_path` reads the values only through :class:`PathSettings` (speeds and
+    limits of the profile, resolution, smoothing, the vehicle's geometry, the size limits):
+    its equality is the one list of the parameters a path depends on. MPC weights, the
+    horizon, solver and timeout settings change the tracker only.
+    """
+    return PathSettings.from_parameters(old) != PathSettings.from_parameters(new)
 
 
 # m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
@@ -285,7 +297,7 @@ class ControlLoop:
         distance = getattr(reference, "cross_track_distance", None)
         if last is None or distance is None:
             return False
-        return bool(np.max(distance(last[:, :2])) <= PLAN_AGREEMENT_M)
+        return bool(np.max(distance(last[:, :2], within=PLAN_AGREEMENT_M)) <= PLAN_AGREEMENT_M)
 
     def track(self, reference: Reference | None, frame_id: str, problem: str = "") -> None:
         """Track ``reference`` given in ``frame_id`` (None with ``problem``: a refused one)."""
@@ -294,8 +306,23 @@ class ControlLoop:
         self.tracker.set_reference(reference)
 
     # -- parameters ------------------------------------------------------------------------
-    def set_parameters(self, values: Mapping[str, Any]) -> None:
-        """New parameter values: a tracker with them, continuing from the last command sent."""
+    def path_rebuild_needed(self, values: Mapping[str, Any]) -> bool:
+        """Whether ``values`` change the reference of the path tracked now (it must be rebuilt).
+
+        See :func:`path_rebuild_needed`; False while no path has come.
+        """
+        return self._path is not None and path_rebuild_needed(self.values, values)
+
+    def set_parameters(self, values: Mapping[str, Any], prepared: PreparedPath | None = None
+                       ) -> PathOutcome | None:
+        """New parameter values: a tracker with them, continuing from the last command sent.
+
+        The path tracked now goes on as a replan: rebuilt with the new values when they change
+        it (:meth:`path_rebuild_needed`), here, or ``prepared``, that path already built with
+        them off the control thread (the node's worker), swapped in with them. The outcome of
+        the path's swap; None while no path has come.
+        """
+        rebuild = self.path_rebuild_needed(values)
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
         self.values = dict(values)
@@ -303,10 +330,15 @@ class ControlLoop:
         self.tracker = self._new_tracker()
         if previous is not None:
             self.tracker.start_from(previous)
-        if self._path is not None:  # the same path, rebuilt with the new values: drive on
-            path = self._path
-            self.use_path(prepare_path(path.poses, path.stamps, path.frame_id, self.values,
-                                       path.stamp_ns), replan=tracking)
+        path = self._path
+        if prepared is None and path is not None and rebuild:
+            prepared = prepare_path(path.poses, path.stamps, path.frame_id, self.values,
+                                    path.stamp_ns)
+        if prepared is None:
+            prepared = path
+        if prepared is None:
+            return None
+        return self.use_path(prepared, replan=tracking)
 
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None

@@ -292,17 +292,42 @@ class _PathBase:
     ) -> ReferenceHorizon:
         raise NotImplementedError
 
-    def cross_track_distance(self, points: np.ndarray) -> np.ndarray:
+    def cross_track_distance(self, points: np.ndarray, within: float = math.inf
+                             ) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere).
 
         Measured to the path's curve densified four times between samples, so the chords do
         not add their sagitta (0.1 mm for 0.1 m samples on a 10 m radius) to the distance.
+        With ``within`` (m) only the part of the path that can be that close is measured (a
+        distance beyond it comes back as inf): on a 1 km path at 0.01 m the whole curve took
+        1 s for a horizon's points, a swap of paths on the control thread.
         """
-        if self._dense_xy is None:
-            path = self.path
-            s = np.linspace(0.0, path.length, 4 * (len(path.s) - 1) + 1)
-            self._dense_xy = np.ascontiguousarray(self._pieces(s)[:2].T)
-        return distance_to_polyline(self._dense_xy, points)
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        path = self.path
+        count = 4 * (len(path.s) - 1) + 1
+        if not math.isfinite(within) or not np.all(np.isfinite(points)):
+            if self._dense_xy is None:
+                s = np.linspace(0.0, path.length, count)
+                self._dense_xy = np.ascontiguousarray(self._pieces(s)[:2].T)
+            return distance_to_polyline(self._dense_xy, points)
+        # A curve point within ``within`` of the points lies in their box grown by it, and
+        # the samples on either side of it within one sample spacing more (arc >= chord).
+        margin = within + float(np.max(np.diff(path.s), initial=0.0))
+        low, high = points.min(axis=0) - margin, points.max(axis=0) + margin
+        near = np.flatnonzero(np.all((path.xy >= low) & (path.xy <= high), axis=1))
+        result = np.full(len(points), math.inf)
+        if near.size == 0:
+            return result
+        dense = np.linspace(0.0, path.length, count)  # the whole curve's densified points
+        breaks = np.flatnonzero(np.diff(near) > 1) + 1
+        for run in np.split(near, breaks):  # each stretch of samples near the points
+            first, last = max(int(run[0]) - 1, 0), min(int(run[-1]) + 1, len(path.s) - 1)
+            lo = max(int(np.searchsorted(dense, path.s[first], "right")) - 1, 0)
+            hi = int(np.searchsorted(dense, path.s[last], "left")) + 1
+            xy = np.ascontiguousarray(self._pieces(dense[lo:hi])[:2].T)
+            if len(xy) >= 2:
+                result = np.minimum(result, distance_to_polyline(xy, points))
+        return result
 
 
 class PathReference(_PathBase):

@@ -26,7 +26,10 @@ STATUS_NAME = "step"
 ODOMETRY = "odometry"  # an odometry decided on (``fix``)
 UNREADABLE = "unreadable"  # odometry bytes that did not decode: a stop
 SILENCE = "silence"  # the watchdog's stop
-PARAMETERS = "parameters"  # parameter changes applied (``parameters``, JSON)
+# Parameter changes applied (``parameters``, JSON), written when they took effect: one the path
+# depends on waits for the path rebuilt with it, swapped in with it (then ``path_stamp_ns``
+# names the path tracked from then on, built with the new values).
+PARAMETERS = "parameters"
 EVENTS = (ODOMETRY, UNREADABLE, SILENCE, PARAMETERS)
 
 

@@ -36,7 +36,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.bag.messages import BAG_MESSAGES, typestore
-from mpc_tracker.control.loop import ControlLoop, Decision, Fix
+from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, path_rebuild_needed
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
@@ -121,6 +121,10 @@ class Controller(Node):
         self._path_builder = PathBuilder(dict(values))
         self._pending_path: Future | None = None
         self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
+        self._pending_data = self._tracked_data = b""  # serialized: the pending, the tracked
+        self._pending_values: dict[str, Any] = {}  # what the pending path is built with
+        # Accepted changes the loop does not have yet: they wait for the path rebuilt with them.
+        self._unapplied: dict[str, Any] = {}
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
@@ -185,7 +189,15 @@ class Controller(Node):
             self.follow_path.replaced("a path on reference_path replaced the goal")
         self._check_path_worker()
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        self._pending_path = self._path_builder.build(data, dict(self.parameters.values))
+        # With changes the tracked path waits for, even the tracked path re-sent is new.
+        self._build_path(data, from_goal,
+                         rebuild=self.loop.path_rebuild_needed(self.parameters.values))
+
+    def _build_path(self, data: bytes, from_goal: bool, rebuild: bool) -> None:
+        """Submit a serialized path to the worker with the node's values (the newest wins)."""
+        values = dict(self.parameters.values)
+        self._pending_path = self._path_builder.build(data, values, rebuild=rebuild)
+        self._pending_data, self._pending_values = data, values
         self._pending_from_goal = from_goal
 
     def _on_goal_path(self, msg: PathMessage) -> None:
@@ -212,6 +224,10 @@ class Controller(Node):
 
     def _take_prepared_path(self) -> None:
         """Swap in a path the worker finished (between two steps, so never mid-step)."""
+        self._swap_prepared_path()
+        self._rebuild_for_parameters()
+
+    def _swap_prepared_path(self) -> None:
         self._check_path_worker()
         pending = self._pending_path
         if pending is None or not pending.done():
@@ -228,7 +244,14 @@ class Controller(Node):
             return
         if prepared is not None:
             self._path_builder.swapped_in()
-        outcome = self.loop.unchanged() if prepared is None else self.loop.use_path(prepared)
+            self._tracked_data = self._pending_data
+        if prepared is not None and self._unapplied and not path_rebuild_needed(
+                self._pending_values, self.parameters.values):
+            outcome = self._apply_parameters(prepared)  # built with them: both swapped in
+        elif prepared is None:
+            outcome = self.loop.unchanged()
+        else:
+            outcome = self.loop.use_path(prepared)
         if outcome.accepted:
             if outcome.changed:
                 self.get_logger().info(outcome.message)
@@ -238,11 +261,46 @@ class Controller(Node):
                 self.follow_path.path_refused(outcome.message)
 
     def _take_parameter_changes(self) -> None:
-        """Apply accepted changes: the loop continues from the last command with them."""
+        """Apply accepted changes; those the path depends on with the path rebuilt with them.
+
+        A change that needs the tracked path rebuilt (ControlLoop.path_rebuild_needed) has it
+        built in the worker like a new path, and the loop drives on meanwhile with the previous
+        path and the previous values: the new values and the rebuilt path are swapped in
+        together between two steps, as a replan (_take_prepared_path). Keeping the old MPC
+        settings until then keeps the reference and the MPC's model and limits from the same
+        values (a new wheelbase or speed limit with a path built for the old one would not),
+        and the change one event, recorded when it took effect, that replays as it was applied.
+        """
         changes = self.parameters.take_changes()
         if not changes:
             return
-        self.loop.set_parameters(self.parameters.values)
+        self._unapplied.update(changes)
+        self._rebuild_for_parameters()
+
+    def _rebuild_for_parameters(self) -> None:
+        """Changes not applied yet: applied now when the tracked path does not depend on them.
+
+        Else the path is submitted to the worker with them, unless a build with them is under
+        way (a path being built for older values is submitted again with these).
+        """
+        if not self._unapplied:
+            return
+        values = self.parameters.values
+        if not self.loop.path_rebuild_needed(values) or not self._tracked_data:
+            self._apply_parameters(None)
+            return
+        if self._pending_path is None:
+            self._build_path(self._tracked_data, False, rebuild=True)
+            self.get_logger().info(
+                "rebuilding the path in the worker for " + ", ".join(sorted(self._unapplied))
+                + ": the previous path and parameters drive until it is ready")
+        elif path_rebuild_needed(self._pending_values, values):  # built for other values
+            self._build_path(self._pending_data, self._pending_from_goal, rebuild=True)
+
+    def _apply_parameters(self, prepared: PreparedPath | None) -> Any:
+        """Give the loop the node's values (with ``prepared``, the path built with them)."""
+        changes, self._unapplied = self._unapplied, {}
+        outcome = self.loop.set_parameters(self.parameters.values, prepared)
         self._record(StepRecord(self.get_clock().now().nanoseconds, None,
                                 self.loop.path_stamp_ns, PARAMETERS,
                                 json.dumps(changes, sort_keys=True)))
@@ -251,9 +309,14 @@ class Controller(Node):
             self._watchdog = self.create_timer(
                 self.parameters.values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog,
                 clock=self._steady)
-        self.get_logger().info(
-            "parameters applied: " + ", ".join(f"{k}={v}" for k, v in sorted(changes.items()))
-        )
+        applied = "parameters applied: " + ", ".join(
+            f"{k}={v}" for k, v in sorted(changes.items()))
+        geometry = getattr(getattr(prepared, "reference", None), "path", None)
+        if geometry is not None:  # swapped in with the path built with them
+            applied += f"; path built with them: {len(geometry.s)} samples over " \
+                       f"{float(geometry.length):.4g} m"
+        self.get_logger().info(applied)
+        return outcome
 
     def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
         """Answer one serialized Odometry; ``info`` is the middleware's message info.

@@ -186,26 +186,31 @@ class PathBuilder:
         """Wait for the worker's warm-up; its process id."""
         return self._warm.result(timeout)
 
-    def build(self, data: bytes, values: dict[str, Any]) -> Future:
-        """Submit a serialized path; an older one not taken yet is cancelled or skipped."""
+    def build(self, data: bytes, values: dict[str, Any], rebuild: bool = False) -> Future:
+        """Submit a serialized path; an older one not taken yet is cancelled or skipped.
+
+        ``rebuild``: built even when it is the tracked path (new parameter values change it).
+        """
         if self._pending is not None:
             self._pending.cancel()
         self._jobs += 1
         self._latest_job.value = self._jobs
         message = _memfd_message(data)
         try:
-            self._pending = self._submit(message, values)
+            self._pending = self._submit(message, values, rebuild)
         except BrokenProcessPool:  # died since the last look: a new worker takes it
             self._unreported = self._death()
             self.replace()
-            self._pending = self._submit(message, values)
+            self._pending = self._submit(message, values, rebuild)
         if not isinstance(message, bytes):  # the memfd is kept until the worker is done
             self._pending.add_done_callback(lambda _: os.close(message[1]))
         self._pending_job = self._jobs
         return self._pending
 
-    def _submit(self, message: bytes | tuple[int, int, int], values: dict[str, Any]) -> Future:
-        return self._pool.submit(build_path, message, values, self._tracked_job, self._jobs)
+    def _submit(self, message: bytes | tuple[int, int, int], values: dict[str, Any],
+                rebuild: bool) -> Future:
+        tracked = None if rebuild else self._tracked_job
+        return self._pool.submit(build_path, message, values, tracked, self._jobs)
 
     def swapped_in(self) -> None:
         """The pending path is tracked now: later ones re-sending it are not rebuilt."""

@@ -102,7 +102,9 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     log = lambda: ros_processes.log("controller")  # noqa: E731
     worker = worker_of(controller.pid)
     start = cpu_seconds(controller.pid), time.monotonic()
+    window_start = time.time_ns()
     time.sleep(DRIVING_WINDOW)
+    floor = np.diff(sorted(r for r, _ in list(commands.values()) if r >= window_start)) * 1e-9
     driving_rate = (cpu_seconds(controller.pid) - start[0]) / (time.monotonic() - start[1])
     cpu = cpu_seconds(controller.pid), cpu_seconds(worker)
     published = time.time_ns()
@@ -132,7 +134,8 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     print(f"rebuild {1e-9 * (built - published):.2f} s, worker CPU {worker_cpu:.2f} s, "
           f"controller extra CPU {extra_cpu:.2f} s, {len(window) - len(answered)} of "
           f"{len(window)} odometry unanswered, command gaps max {gaps.max(initial=0):.3f} s "
-          f"p99 {np.percentile(gaps, 99) if gaps.size else 0:.3f} s")
+          f"p99 {np.percentile(gaps, 99) if gaps.size else 0:.3f} s; without a rebuild max "
+          f"{floor.max(initial=0):.3f} s")
     # The rebuild's CPU is the worker's; the controller only drives meanwhile.
     assert worker_cpu > 0.15, (worker_cpu, extra_cpu)
     assert extra_cpu < 0.5 * worker_cpu, (worker_cpu, extra_cpu)

@@ -1,0 +1,106 @@
+# SPDX-License-Identifier: Apache-2.0
+"""replay-check of parameter changes applied when their rebuilt path was swapped in.
+
+The controller node drives on with the previous path and values while its worker rebuilds
+the path, and records the change when the two are swapped in together (also with a new path
+message built with the new values). replay-check applies the record with the path it names,
+rebuilding at once, and must give the same commands to 1e-9.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_control_loop import circle_poses
+
+from mpc_tracker.analysis.evaluation import PathSample, RecordedRun
+from mpc_tracker.analysis.replay_check import replay_check
+from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.step_record import PARAMETERS, StepRecord
+from mpc_tracker.messages import antenna_twist
+from mpc_tracker.params import resolve
+
+STEP = 0.05  # s
+
+
+@pytest.fixture
+def values() -> dict:
+    """Defaults, with path_max_samples 1.2 x what the circle needs at path_resolution 0.1."""
+    length = prepare_path(circle_poses(), None, "map", resolve({})).reference.path.length
+    return resolve({"path_resolution": 0.1, "path_max_samples": int(1.2 * length / 0.1)})
+
+
+class Node:
+    """The node's side: a loop, its step records and its commands as the topic has them."""
+
+    def __init__(self, values: dict) -> None:
+        self.loop = ControlLoop(values)
+        self.records: list[StepRecord] = []
+        self.commands: dict[int, np.ndarray] = {}
+        self.k = 0
+
+    def step(self) -> None:
+        """One odometry where a robot following the commands would be (a crude integrator)."""
+        loop = self.loop
+        poses = circle_poses()
+        t = self.k * STEP
+        speed = float(loop.command[0])
+        s = 0.5 * speed * t  # roughly along the start of the path, moving
+        heading = math.atan2(poses[1, 1] - poses[0, 1], poses[1, 0] - poses[0, 0])
+        state = np.array([poses[0, 0] + s * math.cos(heading),
+                          poses[0, 1] + s * math.sin(heading), heading])
+        twist = antenna_twist(np.array([speed, loop.command[1]]), loop.settings.geometry)
+        fix = Fix(int(round(t * 1e9)), "map", "gps_link", state, twist)
+        command = loop.receive_odometry(fix, t).command
+        self.records.append(StepRecord(fix.stamp_ns, fix, loop.path_stamp_ns))
+        wheelbase = loop.settings.geometry.wheelbase
+        self.commands[fix.stamp_ns] = np.array(
+            [command[0], command[0] * math.tan(command[1]) / wheelbase])
+        self.k += 1
+
+    def swap(self, changes: dict, prepared) -> None:
+        """Values and their path swapped in together, recorded then."""
+        self.loop.set_parameters({**self.loop.values, **changes}, prepared)
+        self.records.append(StepRecord(int(round(self.k * STEP * 1e9)), None,
+                                       self.loop.path_stamp_ns, PARAMETERS,
+                                       json.dumps(changes, sort_keys=True)))
+
+
+def test_changes_swapped_in_with_their_rebuilt_or_new_path_replay_to_1e_9(values):
+    node = Node(values)
+    first = circle_poses()
+    node.loop.use_path(prepare_path(first, None, "map", values, stamp_ns=1))
+    for _ in range(30):
+        node.step()
+    finer = {"path_resolution": 0.11, "horizon_steps": 15}
+    rebuilt = prepare_path(first, None, "map", {**values, **finer}, stamp_ns=1)  # the worker
+    for _ in range(5):  # meanwhile: the previous path and values
+        node.step()
+    node.swap(finer, rebuilt)
+    for _ in range(20):
+        node.step()
+    # A new path message built with new values: both swapped in together. It is 1.5 times
+    # as long: refused at the previous resolution (path_max_samples), taken at the new one.
+    second = first.copy()
+    second[:, :2] = first[0, :2] + 1.5 * (first[:, :2] - first[0, :2])
+    coarser = {**finer, "path_resolution": 0.2}
+    assert prepare_path(second, None, "map", {**values, **finer}).reference is None
+    node.swap({"path_resolution": 0.2},
+              prepare_path(second, None, "map", {**values, **coarser}, stamp_ns=2))
+    for _ in range(20):
+        node.step()
+    run = RecordedRun(Path("synthetic"), {}, commands=node.commands,
+                      paths=[PathSample(0, "map", first, None, 1),
+                             PathSample(0, "map", second, None, 2)],
+                      step_records=node.records)
+    result = replay_check(run, values, 1e-9)
+    assert result.compared == 75
+    assert result.passed, (result.speed.describe("m/s"), result.steering.describe("rad"))
+    # The records matter: replayed without the changes, the commands differ.
+    plain = RecordedRun(Path("synthetic"), {}, commands=node.commands, paths=run.paths,
+                        step_records=[r for r in node.records if r.event != PARAMETERS])
+    assert not replay_check(plain, values, 1e-9).passed

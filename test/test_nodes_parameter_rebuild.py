@@ -158,3 +158,40 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     result = replay_check(recorded, load_values(PARAMS, "controller"), 1e-9)
     assert result.compared > 100, result.compared
     assert result.passed, (result.speed.describe("m/s"), result.steering.describe("rad"))
+
+
+def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
+        run, ros_probe, ros_processes):  # noqa: F811 - fixtures
+    """The newest wins: the new path, built with the new resolution, swapped in with it."""
+    controller, commands, odometry, bag, alive = run
+    log = lambda: ros_processes.log("controller")  # noqa: E731
+    request = SetParameters.Request(parameters=[
+        Parameter("path_resolution", value=RESOLUTION).to_parameter_msg()])
+    [result] = ros_probe.call(SetParameters, "/controller/set_parameters", request).results
+    assert result.successful, result.reason
+    node = ros_probe.node
+    paths = node.create_publisher(PathMessage, REFERENCE_PATH.name,
+                                  qos_profile(REFERENCE_PATH.qos))
+    ros_probe.wait_for(lambda: paths.get_subscription_count() >= 2, 30.0, "the subscribers")
+    published = time.time_ns()
+    paths.publish(MESSAGES.path(7, "map", line(2002, LENGTH)))
+
+    def taken() -> bool:
+        alive()
+        return "new path: 2002 poses" in log()
+    ros_probe.wait_for(taken, 120.0, "the new path swapped in")
+    time.sleep(2.0)
+    text = log()
+    assert text.count("parameters applied: path_resolution=0.01") == 1, text
+    match = re.search(r"path_resolution=0.01; path built with them: (\d+) samples", text)
+    assert match and abs(int(match.group(1)) - LENGTH / RESOLUTION) <= 10, text
+    # Applied with the new path (logged right before it), or with the rebuilt one before it.
+    window = [s for s, r in odometry.items() if r >= published]
+    assert all(s in commands for s in window[:-3]), "odometry went unanswered"
+    assert "Traceback" not in text, text
+    ros_processes.interrupt("recorder", signal.SIGINT)
+    ros_processes.processes["recorder"].wait(timeout=30.0)
+    recorded = load_run(bag)
+    result = replay_check(recorded, load_values(PARAMS, "controller"), 1e-9)
+    assert result.compared > 100, result.compared
+    assert result.passed, (result.speed.describe("m/s"), result.steering.describe("rad"))

@@ -123,6 +123,7 @@ class Controller(Node):
         self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
         self._pending_data = self._tracked_data = b""  # serialized: the pending, the tracked
         self._pending_values: dict[str, Any] = {}  # what the pending path is built with
+        self._pending_rebuild = False  # whether it is the tracked path, rebuilt for new values
         # Accepted changes the loop does not have yet: they wait for the path rebuilt with them.
         self._unapplied: dict[str, Any] = {}
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
@@ -193,12 +194,16 @@ class Controller(Node):
         self._build_path(data, from_goal,
                          rebuild=self.loop.path_rebuild_needed(self.parameters.values))
 
-    def _build_path(self, data: bytes, from_goal: bool, rebuild: bool) -> None:
-        """Submit a serialized path to the worker with the node's values (the newest wins)."""
+    def _build_path(self, data: bytes, from_goal: bool, rebuild: bool, tracked: bool = False
+                    ) -> None:
+        """Submit a serialized path to the worker with the node's values (the newest wins).
+
+        ``tracked``: it is the tracked path, rebuilt for new parameter values.
+        """
         values = dict(self.parameters.values)
         self._pending_path = self._path_builder.build(data, values, rebuild=rebuild)
         self._pending_data, self._pending_values = data, values
-        self._pending_from_goal = from_goal
+        self._pending_from_goal, self._pending_rebuild = from_goal, tracked
 
     def _on_goal_path(self, msg: PathMessage) -> None:
         """A FollowPath goal's path: the same handling as a reference_path message."""
@@ -280,22 +285,25 @@ class Controller(Node):
     def _rebuild_for_parameters(self) -> None:
         """Changes not applied yet: applied now when the tracked path does not depend on them.
 
-        Else the path is submitted to the worker with them, unless a build with them is under
-        way (a path being built for older values is submitted again with these).
+        Else the tracked path is submitted to the worker with them, unless a build with them
+        is under way. A build under way for other values is dropped (a rebuild) or submitted
+        again with these (a new path).
         """
         if not self._unapplied:
             return
         values = self.parameters.values
+        if self._pending_path is not None and path_rebuild_needed(self._pending_values, values):
+            if self._pending_rebuild:
+                self._pending_path = None  # built below again if these need it
+            else:
+                self._build_path(self._pending_data, self._pending_from_goal, rebuild=True)
         if not self.loop.path_rebuild_needed(values) or not self._tracked_data:
             self._apply_parameters(None)
-            return
-        if self._pending_path is None:
-            self._build_path(self._tracked_data, False, rebuild=True)
+        elif self._pending_path is None:
+            self._build_path(self._tracked_data, False, rebuild=True, tracked=True)
             self.get_logger().info(
                 "rebuilding the path in the worker for " + ", ".join(sorted(self._unapplied))
                 + ": the previous path and parameters drive until it is ready")
-        elif path_rebuild_needed(self._pending_values, values):  # built for other values
-            self._build_path(self._pending_data, self._pending_from_goal, rebuild=True)
 
     def _apply_parameters(self, prepared: PreparedPath | None) -> Any:
         """Give the loop the node's values (with ``prepared``, the path built with them)."""

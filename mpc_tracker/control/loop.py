@@ -27,6 +27,7 @@ offline, the odometry stamps.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -100,6 +101,36 @@ class Decision:
     def stopped(self) -> bool:
         """Whether this is a stop decided by the loop (not by the tracker)."""
         return self.command is not None and self.step is None and not self.repeated
+
+
+class StepDecision(Decision):
+    """The decision of a tracker step: its diagnostics values and planned rates on first read.
+
+    The twist command needs neither, so the node reads them after it is out (about 35 us of
+    the callback after the 20 ms wait between messages).
+    """
+
+    def __init__(self, command: np.ndarray, level: str, message: str, reason: str,
+                 step: TrackingStep, state: np.ndarray, fallback_count: int, step_time: float
+                 ) -> None:
+        for name, value in (("command", command), ("level", level), ("message", message),
+                            ("reason", reason), ("step", step), ("repeated", False),
+                            ("_reported", (state, fallback_count, step_time))):
+            object.__setattr__(self, name, value)
+
+    @functools.cached_property
+    def values(self) -> dict[str, Any]:  # type: ignore[override]
+        """The step's diagnostics key/values (see tracker.step_values)."""
+        state, fallback_count, _ = self._reported
+        return step_values(self.step, state, fallback_count)
+
+    @functools.cached_property
+    def rates(self) -> tuple[float, float, float]:  # type: ignore[override]
+        """The plan's rates of the command; zero for a fallback or no MPC step."""
+        mpc = self.step.mpc
+        if mpc is None or mpc.status.is_fallback:
+            return (0.0, 0.0, 0.0)
+        return planned_rates(mpc.predicted_inputs, self._reported[2])
 
 
 @dataclass(frozen=True)
@@ -371,14 +402,10 @@ class ControlLoop:
         if step.mpc is not None and step.mpc.status.is_fallback:
             self.fallback_count += 1
         self._sent(step.command, key)
-        values = step_values(step, fix.state, self.fallback_count)
         level = STATUS_LEVELS.get(step.status, "warn")
         reason = "" if level == "ok" else step.status
-        message = step.message or "tracking"
-        rates = (0.0, 0.0, 0.0)
-        if step.mpc is not None and not step.mpc.status.is_fallback:
-            rates = planned_rates(step.mpc.predicted_inputs, self.settings.step_time)
-        return Decision(self.command, level, message, values, reason, step, rates=rates)
+        return StepDecision(self.command, level, step.message or "tracking", reason, step,
+                            fix.state, self.fallback_count, self.settings.step_time)
 
     @property
     def odometry_frame(self) -> str:
@@ -415,10 +442,12 @@ class ControlLoop:
 
     def _refusal(self, fix: Fix, now: float) -> tuple[str, str, str] | None:
         """(reason, level, message) when this odometry must not be driven on."""
-        if not np.all(np.isfinite(fix.state)):
+        # Scalar checks: numpy's isfinite on these three numbers took 3x as long after the
+        # 20 ms wait between messages.
+        if not all(map(math.isfinite, fix.state)):
             return "nonfinite", "warn", (
                 f"odometry pose contains NaN or Inf: {format_numbers(fix.state)}")
-        if not np.all(np.isfinite(fix.twist)):
+        if not all(map(math.isfinite, fix.twist)):
             return "nonfinite", "warn", (
                 f"odometry twist contains NaN or Inf: {format_numbers(fix.twist)}")
         age = now - fix.time

@@ -341,7 +341,9 @@ class Controller(Node):
                                     self.loop.path_stamp_ns, UNREADABLE))
             return
         self._take_parameter_changes()
-        self._take_prepared_path()
+        idle_worker = self._pending_path is None and not self._unapplied
+        if not idle_worker:  # a path or a rebuild may be ready: swapped in before this step
+            self._take_prepared_path()
         now_ns = self.get_clock().now().nanoseconds
         decision = self.loop.receive_odometry(fix, now_ns * 1e-9, received=time.monotonic())
         self._answer(decision, fix)
@@ -350,6 +352,8 @@ class Controller(Node):
         # sensor, so the next watchdog check is due a check period from now: while odometry
         # comes more often, the watchdog does not wake the executor at all.
         self._watchdog.reset()
+        if idle_worker:  # nothing to swap in: the worker's liveness check can wait till now
+            self._check_path_worker()
         if decision.repeated:
             return
         if decision.step is None:
@@ -373,7 +377,7 @@ class Controller(Node):
     def _answer(self, decision: Decision, fix: Fix | None) -> None:
         """Send the decision's command (stamped as the odometry, else now); report it."""
         if decision.command is not None:
-            self._send(decision.command, fix, decision.rates)
+            self._send(decision.command, fix, decision)
         if decision.repeated:
             return
         if self.follow_path is not None and self.follow_path.active:
@@ -385,14 +389,18 @@ class Controller(Node):
         if decision.step is None:
             self._report(decision.level, decision.message, decision.values)
 
-    def _send(self, command: np.ndarray, fix: Fix | None,
-              rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
-        """The command stamped as the odometry it answers (else now), in base_frame."""
+    def _send(self, command: np.ndarray, fix: Fix | None, decision: Decision | None = None
+              ) -> None:
+        """The command stamped as the odometry it answers (else now), in base_frame.
+
+        The decision's planned rates (AckermannDrive's) are read only for that message.
+        """
         stamp_ns = fix.stamp_ns if fix is not None else self.get_clock().now().nanoseconds
         if self.command_publisher is not None:
             self.command_publisher.publish(command_bytes(
                 stamp_ns, self.base_frame, command, self.loop.settings.geometry.wheelbase))
         if self.ackermann_publisher is not None:
+            rates = (0.0, 0.0, 0.0) if decision is None else decision.rates
             self.ackermann_publisher.publish(
                 MESSAGES.ackermann(stamp_ns, self.base_frame, command, rates))
 

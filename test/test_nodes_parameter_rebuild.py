@@ -47,6 +47,18 @@ RESOLUTION = 0.01  # m: 100,000 samples over LENGTH (path_max_samples is 1,000,0
 DRIVING_WINDOW = 3.0  # s over which the controller's CPU per second of driving is measured
 
 
+def drive_on(probe, commands, alive, steps: int = 120) -> None:
+    """Wait for ``steps`` more commands (6 s at 20 Hz): the replies in flight land, and the
+    bag holds more than the 100 steps replay-check is asked to compare, however long the
+    builds before took."""
+    target = len(commands) + steps
+
+    def enough() -> bool:
+        alive()
+        return len(commands) >= target
+    probe.wait_for(enough, 60.0, f"{steps} more commands")
+
+
 @pytest.fixture
 def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixtures
     """Recorder, controller and simulator (realtime); the probe sends a 1 km path."""
@@ -121,7 +133,7 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     extra_cpu = (cpu_seconds(controller.pid) - cpu[0]
                  - driving_rate * (built - published) * 1e-9)
     worker_cpu = cpu_seconds(worker) - cpu[1]
-    time.sleep(2.0)  # the last replies, and driving on the rebuilt path
+    drive_on(ros_probe, commands, alive)  # the last replies, and driving on the rebuilt path
     window = [s for s, r in odometry.items() if published <= r <= built]
     answered = [s for s in window if s in commands]
     # Every command from the last before the change to the first after the swap: a callback
@@ -180,7 +192,7 @@ def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
         alive()
         return "new path: 2002 poses" in log()
     ros_probe.wait_for(taken, 120.0, "the new path swapped in")
-    time.sleep(2.0)
+    drive_on(ros_probe, commands, alive)
     text = log()
     assert text.count("parameters applied: path_resolution=0.01") == 1, text
     match = re.search(r"path_resolution=0.01; path built with them: (\d+) samples", text)

@@ -396,7 +396,8 @@ class ControlLoop:
         if not self.started:
             self.tracker.start_from(self._start_command(fix))
             self.started = True
-        step = self.tracker.step(fix.time, fix.state, self._wheel_twist(fix))
+        twist = self._wheel_twist(fix) if self.tracker.use_measured_twist else None
+        step = self.tracker.step(fix.time, fix.state, twist)
         self._last_fix = fix
         self._last_horizon = None if step.reference is None else step.reference.states
         if step.mpc is not None and step.mpc.status.is_fallback:
@@ -428,9 +429,9 @@ class ControlLoop:
         return self._measured_motion(fix)
 
     def _wheel_twist(self, fix: Fix) -> np.ndarray:
-        """[rear-axle speed, yaw rate] of the antenna odometry's twist (``v = linear.x + b w``)."""
+        """[rear-axle speed, yaw rate] of the antenna odometry's twist (see antenna_motion)."""
         yaw_rate = float(fix.twist[2])
-        return np.array([fix.twist[0] + self.settings.geometry.gps_offset_left * yaw_rate,
+        return np.array([antenna_motion(fix.twist[0], yaw_rate, self.settings.geometry)[0],
                          yaw_rate])
 
     def _measured_motion(self, fix: Fix) -> np.ndarray:

@@ -40,7 +40,8 @@ def runs(domain_id, tmp_path_factory) -> dict[float, dict]:  # noqa: F811 - fixt
 def test_a_path_re_sent_over_dds_drives_within_5_percent_of_the_single_path(runs, rate):
     single, replanned = runs[0.0], runs[rate]
     assert single["mean_speed"] > 1.0
-    assert replanned["mean_speed"] == pytest.approx(single["mean_speed"], rel=0.05)
+    assert replanned["mean_speed"] == pytest.approx(single["mean_speed"], rel=0.05), (
+        replanned["controller_log"][-3000:])
     assert replanned["rms"] <= 1.05 * single["rms"] + 1e-4
     # The same path again is not rebuilt: one "new path" line, however often it came.
     assert replanned["controller_log"].count("new path") == 1

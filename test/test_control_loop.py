@@ -93,6 +93,17 @@ def test_odometry_older_than_the_timeout_gets_a_stop(values):
     assert decision.reason == "stale" and decision.command[0] == 0.0
 
 
+def test_odometry_one_tolerance_ahead_of_the_clock_is_taken_and_beyond_it_refused(values):
+    """A sim clock one lockstep step (0.1 s) behind the odometry, late in a run: taken."""
+    loop = started_loop(values)
+    tolerance = values["odom_future_tolerance"]
+    for now in (1.0, 49.5, 1234.5):
+        taken = loop.receive_odometry(on_path_fix(loop, now + tolerance), now)
+        assert taken.reason != "future", taken.message
+        refused = loop.receive_odometry(on_path_fix(loop, now + tolerance + 1e-3), now)
+        assert refused.reason == "future" and refused.command[0] == 0.0
+
+
 def test_a_refused_path_stops_the_robot_and_a_good_path_resumes(values):
     loop = started_loop(values)
     outcome = loop.receive_path(np.zeros((1, 3)), None, "map")

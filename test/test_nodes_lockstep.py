@@ -40,6 +40,10 @@ from mpc_tracker.sim.simulation import Plant, PlantOptions, run_closed_loop
 RATE = 10.0  # Hz: one simulator step per MPC step, as the offline loop runs
 DURATION = 60.0  # s of simulated time
 NOISE = {"plant_gps_noise_std": 0.01, "plant_heading_noise_std": 0.002, "plant_seed": 11}
+# s: the controller's watchdog runs on the steady clock, so on a loaded machine a lockstep step
+# that stalls 0.5 s of wall time (the default) stops the robot and its ramp restarts, which
+# these runs would take for a difference from the offline loop. The watchdog has its own tests.
+LOCKSTEP_ODOM_TIMEOUT = 5.0
 
 
 def ros_args(params_file: Path, overrides: dict[str, Any]) -> list[str]:
@@ -70,7 +74,9 @@ def run_lockstep(
         processes.start("path_publisher", [installed_executable("path_publisher"),
                                            *ros_args(params, {"use_sim_time": True, **path})], env)
         processes.start("controller", [installed_executable("controller"),
-                                       *ros_args(params, {"use_sim_time": True})], env)
+                                       *ros_args(params, {"use_sim_time": True,
+                                                          "odom_timeout": LOCKSTEP_ODOM_TIMEOUT})],
+                       env)
         started = time.monotonic()
         simulator_process = processes.start("simulator", [
             installed_executable("simulator"),

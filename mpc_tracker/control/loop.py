@@ -188,6 +188,10 @@ def path_rebuild_needed(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
     return PathSettings.from_parameters(old) != PathSettings.from_parameters(new)
 
 
+# s: float seconds of stamps lose digits (49.6 - 49.5 is 0.10000000000000142), so an
+# odometry exactly odom_future_tolerance ahead (a sim /clock one lockstep step behind the
+# odometry it precedes, with the default tolerance and step of 0.1 s) is not refused.
+STAMP_ROUNDING = 1e-6
 # m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
 PLAN_AGREEMENT_M = 0.05
 
@@ -456,7 +460,7 @@ class ControlLoop:
             return "stale", "warn", (
                 f"odometry is {age:.3g} s old (odom_timeout {self.odom_timeout:g} s)")
         ahead = float(self.values["odom_future_tolerance"])
-        if -age > ahead:
+        if -age > ahead + STAMP_ROUNDING:
             return "future", "error", (
                 f"odometry is stamped {-age:.3g} s ahead of the clock "
                 f"(odom_future_tolerance {ahead:g} s)")

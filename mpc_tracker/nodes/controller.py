@@ -32,7 +32,7 @@ from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.bag.messages import BAG_MESSAGES, typestore
@@ -48,7 +48,7 @@ from mpc_tracker.messages import (
     stamp_nanoseconds,
 )
 from mpc_tracker.nodes.parameters import NodeParameters
-from mpc_tracker.nodes.path_builder import PathBuilder
+from mpc_tracker.nodes.path_builder import PathBuilder, decode_serialized
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
@@ -81,15 +81,10 @@ except ImportError as error:
 def decode_odometry(data: bytes) -> Any:
     """An Odometry from its serialized bytes (rclpy's RuntimeError when they are none).
 
-    rosbags' reader takes plain CDR (XCDR1, what the RMWs send by default) in about a third
-    of rclpy's time after the 20 ms wait between messages; it refuses every other
-    encapsulation (XCDR2 among them) and any bytes it cannot read, which rclpy then decodes
-    or refuses as it would alone.
+    rosbags' reader took a third of rclpy's time after the 20 ms wait between messages; see
+    decode_serialized for what falls back to rclpy.
     """
-    try:
-        return typestore().deserialize_cdr(data, ODOMETRY.message_type)
-    except Exception:  # rosbags' SerdeError: rclpy decides
-        return deserialize_message(data, Odometry)
+    return decode_serialized(data, ODOMETRY.message_type, lambda: Odometry)
 
 
 def command_bytes(stamp_ns: int, frame_id: str, command: np.ndarray, wheelbase: float

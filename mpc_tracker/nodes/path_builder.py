@@ -37,6 +37,7 @@ import os
 import select
 import signal
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -80,17 +81,33 @@ def _warm_up(values: dict[str, Any]) -> int:
     return os.getpid()
 
 
-def decode_path(data: bytes) -> Any:
-    """A serialized nav_msgs/Path as a message object (rosbags' reader, else rclpy's)."""
+def decode_serialized(data: bytes, message_type: str, rclpy_class: Callable[[], type]) -> Any:
+    """A serialized message as a message object: rosbags' reader, else rclpy's.
+
+    rosbags reads plain CDR (XCDR1, what the RMWs send by default) in a fraction of rclpy's
+    time and refuses every other encapsulation (XCDR2 among them) and any bytes it cannot
+    read; rclpy then decodes them, or refuses them with its RuntimeError, as it would alone.
+    ``rclpy_class`` gives the rclpy message class, imported only when it is needed.
+    """
     from mpc_tracker.bag.messages import typestore
 
     try:
-        return typestore().deserialize_cdr(data, REFERENCE_PATH.message_type)
-    except Exception:  # noqa: BLE001 - an encoding rosbags does not read: rclpy's decoder
-        from nav_msgs.msg import Path as PathMessage
+        return typestore().deserialize_cdr(data, message_type)
+    except Exception:  # noqa: BLE001 - rosbags' SerdeError: rclpy decides
         from rclpy.serialization import deserialize_message
 
-        return deserialize_message(data, PathMessage)
+        return deserialize_message(data, rclpy_class())
+
+
+def _path_class() -> type:
+    from nav_msgs.msg import Path as PathMessage
+
+    return PathMessage
+
+
+def decode_path(data: bytes) -> Any:
+    """A serialized nav_msgs/Path as a message object (see decode_serialized)."""
+    return decode_serialized(data, REFERENCE_PATH.message_type, _path_class)
 
 
 def build_path(message: bytes | tuple[int, int, int], values: dict[str, Any],

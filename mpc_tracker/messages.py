@@ -43,6 +43,17 @@ def stamp_nanoseconds(stamp: Any) -> int:
     return int(stamp.sec) * NANOSECONDS + int(stamp.nanosec)
 
 
+def stamp_parts(nanoseconds: int) -> tuple[int, int]:
+    """(sec, nanosec) of a builtin_interfaces/Time at ``nanoseconds``."""
+    return divmod(int(nanoseconds), NANOSECONDS)
+
+
+def command_twist(command: np.ndarray, wheelbase: float) -> tuple[float, float]:
+    """(linear.x (m/s), angular.z (rad/s)) of [v, alpha]: v and v tan(alpha) / L."""
+    speed, steering = float(command[0]), float(command[1])
+    return speed, speed * math.tan(steering) / wheelbase
+
+
 def stamp_seconds(stamp: Any) -> float:
     """Seconds of a builtin_interfaces/Time."""
     return int(stamp.sec) + 1e-9 * int(stamp.nanosec)
@@ -58,7 +69,12 @@ def yaw_of(quaternion: Any) -> float:
 
     Scale-free, so a quaternion that is not normalised gives the same heading.
     """
-    x, y, z, w = float(quaternion.x), float(quaternion.y), float(quaternion.z), float(quaternion.w)
+    return quaternion_yaw(float(quaternion.x), float(quaternion.y), float(quaternion.z),
+                          float(quaternion.w))
+
+
+def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
+    """Heading (rad) of the rotation (x, y, z, w); NaN for the zero quaternion (see yaw_of)."""
     if x == 0.0 and y == 0.0 and z == 0.0 and w == 0.0:
         return math.nan
     return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
@@ -190,7 +206,7 @@ class MessageBuilder:
 
     def time(self, nanoseconds: int) -> Any:
         """builtin_interfaces/Time."""
-        seconds, rest = divmod(int(nanoseconds), NANOSECONDS)
+        seconds, rest = stamp_parts(nanoseconds)
         return self.type("builtin_interfaces/msg/Time")(sec=seconds, nanosec=rest)
 
     def header(self, nanoseconds: int, frame_id: str) -> Any:
@@ -252,10 +268,8 @@ class MessageBuilder:
 
     def command(self, nanoseconds: int, frame_id: str, command: np.ndarray, wheelbase: float
                 ) -> Any:
-        """geometry_msgs/TwistStamped of [v, alpha]: linear.x = v, angular.z = v tan(alpha) / L."""
-        speed, steering = float(command[0]), float(command[1])
-        return self.twist_stamped(nanoseconds, frame_id, speed,
-                                  speed * math.tan(steering) / wheelbase)
+        """geometry_msgs/TwistStamped of [v, alpha] (see command_twist)."""
+        return self.twist_stamped(nanoseconds, frame_id, *command_twist(command, wheelbase))
 
     def ackermann(self, nanoseconds: int, frame_id: str, command: np.ndarray,
                   rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Any:

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """The controller's wire formats, read and written with rosbags where rclpy is slower.
 
-Odometry: both encapsulations a DDS writer may use reach the same Fix: XCDR1 (``00 01``, what
-rclpy writes) and XCDR2's PLAIN_CDR2 (``00 07``: 8-byte values aligned to 4, so the padding
-after the frame names differs), which rosbags refuses and rclpy reads. Bytes that neither
+Odometry: both encapsulations a DDS writer may use reach the Fix rclpy's own reading gives:
+XCDR1 (``00 01``, what rclpy writes), read by rosbags as the flat odometry fields, and XCDR2's
+PLAIN_CDR2 (``00 07``: 8-byte values aligned to 4, so the padding after the frame names
+differs), which rosbags refuses and rclpy reads. Bytes that neither
 reads raise rclpy's error, which the node answers with a stop ("odometry could not be read").
 Commands: the serialized TwistStamped reads back through rclpy as the message rclpy builds.
 """
@@ -18,9 +19,17 @@ import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
 
-from mpc_tracker.bag.messages import typestore
+from mpc_tracker.bag.messages import (
+    BAG_MESSAGES,
+    ReusedMessage,
+    plain_cdr_reader,
+    serialize,
+    typestore,
+)
 from mpc_tracker.messages import MessageBuilder, rclpy_types
-from mpc_tracker.nodes.controller import command_bytes, decode_odometry, odometry_fix
+from mpc_tracker.nodes import odometry_reader
+from mpc_tracker.nodes.controller import CommandWriter
+from mpc_tracker.nodes.odometry_reader import odometry_fix, read_odometry
 from mpc_tracker.topics import ODOMETRY
 
 MESSAGES = MessageBuilder(rclpy_types)
@@ -66,17 +75,48 @@ def assert_same_fix(a, b) -> None:
     np.testing.assert_array_equal(np.asarray(a.twist), np.asarray(b.twist))
 
 
+def rclpy_odometry() -> type:
+    from nav_msgs.msg import Odometry
+
+    return Odometry
+
+
+def full_type_not_read(monkeypatch) -> None:
+    """Make the fallback (the full type, rosbags or rclpy) fail the test if it is reached."""
+    def refuse(*_args):
+        raise AssertionError("the fallback read it")
+    monkeypatch.setattr(odometry_reader, "decode_serialized", refuse)
+
+
+@pytest.mark.parametrize("child_frame_id", ["", "a", "gps", "gps_link", "antenna", "gps_antenna_1"])
 @pytest.mark.parametrize("yaw", [0.0, 1.0, -2.5, math.pi])
-def test_plain_cdr_is_read_by_rosbags_to_the_fix_rclpy_reads(yaw):
-    msg = odometry(yaw, 2.0, 0.3)
+def test_plain_cdr_is_read_by_the_fields_reader_to_the_fix_rclpy_reads(yaw, child_frame_id,
+                                                                      monkeypatch):
+    # Frame names of 0..13 characters end at every offset modulo 8: every padding before
+    # the pose's float64.
+    msg = odometry(yaw, 2.0, 0.3, child_frame_id)
+    msg.pose.pose.position.z = 7.5  # values the Fix skips, so a shifted read shows
+    msg.pose.covariance[0] = msg.twist.covariance[35] = 99.0
+    msg.twist.twist.linear.z = msg.twist.twist.angular.x = -4.0
     data = bytes(serialize_message(msg))
     assert data[:2] == b"\x00\x01"  # what this RMW writes: XCDR1 little endian
-    decoded = decode_odometry(data)
-    assert type(decoded).__module__.startswith("rosbags")  # the fast reader took it
-    assert_same_fix(odometry_fix(decoded), odometry_fix(msg))
+    full_type_not_read(monkeypatch)
+    assert_same_fix(read_odometry(data, rclpy_odometry),
+                    odometry_fix(deserialize_message(data, rclpy_odometry())))
 
 
-def test_xcdr2_is_read_by_rclpy_to_the_same_fix():
+def test_nan_and_unset_orientation_pass_through_the_fields_reader(monkeypatch):
+    msg = odometry(0.0, math.nan, math.inf)
+    msg.pose.pose.orientation.w = 0.0  # the zero quaternion: heading unknown
+    msg.pose.pose.position.y = math.nan
+    data = bytes(serialize_message(msg))
+    full_type_not_read(monkeypatch)
+    fix = read_odometry(data, rclpy_odometry)
+    assert math.isnan(fix.state[1]) and math.isnan(fix.state[2])
+    assert math.isnan(fix.twist[0]) and fix.twist[2] == math.inf
+
+
+def test_xcdr2_is_read_by_rclpy_to_the_same_fix(monkeypatch):
     # "antenna" ends the names 4 bytes past an 8-byte boundary: XCDR1 pads there, XCDR2 not.
     msg = odometry(0.7, 2.0, -0.2, "antenna")
     pose, twist = msg.pose.pose, msg.twist.twist
@@ -89,21 +129,36 @@ def test_xcdr2_is_read_by_rclpy_to_the_same_fix():
     assert len(data) == len(serialize_message(msg)) - 4  # no padding before the pose
     with pytest.raises(Exception, match="encapsulation"):
         typestore().deserialize_cdr(data, ODOMETRY.message_type)  # rosbags: XCDR1 only
-    decoded = decode_odometry(data)
-    assert type(decoded).__module__.startswith("nav_msgs")  # rclpy's
-    assert_same_fix(odometry_fix(decoded), odometry_fix(msg))
+    read = []
+    real = odometry_reader.decode_serialized
+
+    def spy(*args):
+        read.append(real(*args))
+        return read[-1]
+
+    monkeypatch.setattr(odometry_reader, "decode_serialized", spy)
+    fix = read_odometry(data, rclpy_odometry)
+    assert type(read[0]).__module__.startswith("nav_msgs")  # rclpy's
+    assert_same_fix(fix, odometry_fix(msg))
 
 
 def test_bytes_neither_reads_raise_rclpys_error():
     data = bytes(serialize_message(odometry(0.0, 1.0, 0.0)))
     with pytest.raises(RuntimeError, match="deserialize"):
-        decode_odometry(data[:100])
+        read_odometry(data[:100], rclpy_odometry)
 
 
-@pytest.mark.parametrize("command", [(0.0, 0.0), (2.0, 0.3), (13.5, -0.61), (0.4, math.nan)])
-def test_command_bytes_read_back_through_rclpy_as_rclpys_message(command):
-    built = MESSAGES.command(STAMP_NS, "base_link", np.array(command), 2.5)
-    data = command_bytes(STAMP_NS, "base_link", np.array(command), 2.5)
+COMMANDS = [(0.0, 0.0), (2.0, 0.3), (13.5, -0.61), (0.4, math.nan)]
+WRITER = CommandWriter("base_link")  # one writer for every case: reused, as the node does
+
+
+@pytest.mark.parametrize("stamp_ns", [STAMP_NS, 0, 7])
+@pytest.mark.parametrize("command", COMMANDS)
+def test_command_bytes_read_back_through_rclpy_as_rclpys_message(command, stamp_ns):
+    built = MESSAGES.command(stamp_ns, "base_link", np.array(command), 2.5)
+    data = WRITER.serialize(stamp_ns, np.array(command), 2.5)
+    # rosbags' bytes of a new message (rclpy's differ only in their uninitialised padding)
+    assert data == serialize(BAG_MESSAGES.command(stamp_ns, "base_link", np.array(command), 2.5))
     assert data[:4] == bytes(serialize_message(built))[:4]  # the same encapsulation
     read = deserialize_message(data, TwistStamped)
     assert (read.header.stamp.sec, read.header.stamp.nanosec, read.header.frame_id) == (
@@ -112,3 +167,23 @@ def test_command_bytes_read_back_through_rclpy_as_rclpys_message(command):
         for axis in "xyz":
             np.testing.assert_array_equal(getattr(getattr(read.twist, field), axis),
                                           getattr(getattr(built.twist, field), axis))
+
+
+@pytest.mark.parametrize("frame_id", ["", "base_link_of_the_trailer"])
+def test_a_reused_message_that_changed_size_is_refused(frame_id):
+    reused = ReusedMessage(BAG_MESSAGES.twist_stamped(0, "base_link", 1.0, 0.0))
+    reused.message.header.frame_id = "odom"  # as long, with the padding: still its bytes
+    assert reused.serialize() == serialize(BAG_MESSAGES.twist_stamped(0, "odom", 1.0, 0.0))
+    reused.message.header.frame_id = frame_id  # 8 bytes shorter, 16 longer
+    with pytest.raises(ValueError, match="changed its size"):
+        reused.serialize()
+
+
+def test_the_plain_cdr_reader_refuses_other_encapsulations_and_trailing_bytes():
+    read = plain_cdr_reader(ODOMETRY.message_type)
+    data = bytes(serialize_message(odometry(0.2, 1.0, 0.0)))
+    assert read(data).child_frame_id == "gps_link"
+    with pytest.raises(ValueError, match="plain CDR: 0000"):
+        read(b"\x00\x00" + data[2:])  # big endian
+    with pytest.raises(ValueError, match="8 bytes after"):
+        read(data + bytes(8))

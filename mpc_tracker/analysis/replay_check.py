@@ -33,7 +33,7 @@ from mpc_tracker.analysis.evaluation import (
 from mpc_tracker.bag import BagError
 from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
-from mpc_tracker.messages import STANDSTILL_SPEED
+from mpc_tracker.messages import STANDSTILL_SPEED, command_twist
 
 
 @dataclass(frozen=True)
@@ -208,8 +208,7 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
             continue
         if command is None:
             command = np.array([math.nan, math.nan])
-        speed, steering = float(command[0]), float(command[1])
-        replayed.append((speed, speed * math.tan(steering) / wheelbase))
+        replayed.append(command_twist(command, wheelbase))
         recorded.append(tuple(target))
         times.append(fix.time)
     replayed_array = np.array(replayed, dtype=float).reshape(-1, 2)

@@ -14,7 +14,9 @@ from __future__ import annotations
 import functools
 import json
 import os
+import struct
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -152,6 +154,62 @@ def deserialize(data: bytes | memoryview, type_name: str) -> Any:
         return typestore().deserialize_cdr(data, type_name)
     except Exception as error:  # malformed bytes raise struct/index/value errors
         raise BagError(f"a {type_name} message does not decode: {error}") from None
+
+
+PLAIN_CDR_LITTLE_ENDIAN = b"\x00\x01"  # the encapsulation rclpy writes on x86 and ARM
+
+
+@functools.cache
+def plain_cdr_reader(type_name: str) -> Callable[[bytes], Any]:
+    """The generated rosbags reader of ``type_name`` in little-endian plain CDR, called directly.
+
+    ``typestore().deserialize_cdr`` looks the type up and slices the bytes on every call; on
+    a control path woken from idle at every message that cost 60 us more. The reader raises
+    ValueError for any other encapsulation and for trailing bytes, as rosbags' check does,
+    and rosbags' own errors for bytes it cannot read.
+    """
+    store = typestore()
+    msgdef = store.get_msgdef(type_name)
+    read, message_class = msgdef.deserialize_cdr_le, msgdef.cls
+
+    def read_plain_cdr(data: bytes) -> Any:
+        if data[:2] != PLAIN_CDR_LITTLE_ENDIAN:
+            raise ValueError(f"not little-endian plain CDR: {bytes(data[:2]).hex()}")
+        message, end = read(memoryview(data)[4:], 0, message_class, store)
+        if end + 4 + 3 < len(data):  # at most 3 bytes of final padding
+            raise ValueError(f"{len(data) - end - 4} bytes after the {type_name}")
+        return message
+
+    return read_plain_cdr
+
+
+class ReusedMessage:
+    """One typestore message, changed in place and serialized again into one buffer.
+
+    For a message sent at every control step whose size never changes (its strings fixed):
+    no objects are built and nothing is sized per send, which cost 80 us a command on a
+    loop woken from idle. Little-endian plain CDR, the bytes rclpy's ``serialize_message``
+    gives on x86 and ARM.
+    """
+
+    def __init__(self, message: Any) -> None:
+        store = typestore()
+        msgdef = store.get_msgdef(message.__msgtype__)
+        self.message = message
+        self._store, self._write = store, msgdef.serialize_cdr_le
+        self._buffer = bytearray(4 + msgdef.getsize_cdr(0, message, store))
+        self._buffer[:2] = PLAIN_CDR_LITTLE_ENDIAN
+        self._body = memoryview(self._buffer)[4:]
+
+    def serialize(self) -> bytes:
+        """The bytes of ``message`` as it is now; ValueError if its size changed."""
+        try:
+            end = self._write(self._body, 0, self.message, self._store)
+        except struct.error:  # longer: it no longer fits
+            end = -1
+        if end != len(self._body):
+            raise ValueError(f"a reused {self.message.__msgtype__} changed its size")
+        return bytes(self._buffer)
 
 
 # Builds typestore messages (e.g. ``BAG_MESSAGES.odometry(...)``) for :func:`serialize`.

@@ -31,24 +31,25 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.bag.messages import BAG_MESSAGES, typestore
+from mpc_tracker.bag.messages import BAG_MESSAGES, ReusedMessage
 from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, path_rebuild_needed
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
     Status,
-    planar_twist,
-    pose_state,
+    command_twist,
     rclpy_types,
-    stamp_nanoseconds,
+    stamp_parts,
 )
+from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
-from mpc_tracker.nodes.path_builder import PathBuilder, decode_serialized
+from mpc_tracker.nodes.path_builder import PathBuilder
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
@@ -78,29 +79,23 @@ except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
 
 
-def decode_odometry(data: bytes) -> Any:
-    """An Odometry from its serialized bytes (rclpy's RuntimeError when they are none).
+class CommandWriter:
+    """Serialized TwistStamped commands in one frame (plain CDR, the bytes rclpy would publish).
 
-    rosbags' reader took a third of rclpy's time after the 20 ms wait between messages; see
-    decode_serialized for what falls back to rclpy.
+    One rosbags message changed in place (bag.messages.ReusedMessage): a quarter of the time
+    of a new message per command, a fifth of rclpy's message and its conversion.
     """
-    return decode_serialized(data, ODOMETRY.message_type, lambda: Odometry)
 
+    def __init__(self, frame_id: str) -> None:
+        self._reused = ReusedMessage(BAG_MESSAGES.twist_stamped(0, frame_id, 0.0, 0.0))
+        message = self._reused.message
+        self._stamp, self._twist = message.header.stamp, message.twist
 
-def command_bytes(stamp_ns: int, frame_id: str, command: np.ndarray, wheelbase: float
-                  ) -> bytes:
-    """The command's TwistStamped serialized (plain CDR, the bytes rclpy would publish).
-
-    Built and serialized by rosbags, in less time than rclpy's message and its conversion.
-    """
-    reply = BAG_MESSAGES.command(stamp_ns, frame_id, command, wheelbase)
-    return bytes(typestore().serialize_cdr(reply, COMMAND_VELOCITY.message_type))
-
-
-def odometry_fix(msg: Any) -> Fix:
-    """What the control loop reads from an Odometry (rclpy's or rosbags')."""
-    return Fix(stamp_nanoseconds(msg.header.stamp), msg.header.frame_id, msg.child_frame_id,
-               pose_state(msg.pose.pose), planar_twist(msg.twist.twist))
+    def serialize(self, stamp_ns: int, command: np.ndarray, wheelbase: float) -> bytes:
+        """The command [v, alpha] stamped ``stamp_ns`` (see messages.command_twist)."""
+        self._stamp.sec, self._stamp.nanosec = stamp_parts(stamp_ns)
+        self._twist.linear.x, self._twist.angular.z = command_twist(command, wheelbase)
+        return self._reused.serialize()
 
 
 class Controller(Node):
@@ -138,17 +133,22 @@ class Controller(Node):
             self.ackermann_publisher = self.create_publisher(
                 AckermannDriveStamped, ACKERMANN_COMMAND.name, qos_profile(ACKERMANN_COMMAND.qos))
         self.base_frame = values["base_frame"]
+        self._command_writer = CommandWriter(self.base_frame)
+        # The reports' publishers log no QoS or type mismatch: their subscribers do (rclpy's
+        # and rclcpp's default), and each handler here is two more entities the executor
+        # walks after every wake-up, before the odometry's callback.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self.predicted_publisher = self.create_publisher(
-            PathMessage, PREDICTED_PATH.name, qos_profile(PREDICTED_PATH.qos)
-        )
+            PathMessage, PREDICTED_PATH.name, qos_profile(PREDICTED_PATH.qos),
+            event_callbacks=quiet)
         self.horizon_publisher = self.create_publisher(
-            PathMessage, REFERENCE_HORIZON.name, qos_profile(REFERENCE_HORIZON.qos)
-        )
+            PathMessage, REFERENCE_HORIZON.name, qos_profile(REFERENCE_HORIZON.qos),
+            event_callbacks=quiet)
         self.diagnostics_publisher = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos)
-        )
+            DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos),
+            event_callbacks=quiet)
         self.steps_publisher = self.create_publisher(
-            DiagnosticArray, STEPS.name, qos_profile(STEPS.qos))
+            DiagnosticArray, STEPS.name, qos_profile(STEPS.qos), event_callbacks=quiet)
         latched = values["path_durability"] == "transient_local"
         self.create_subscription(
             PathMessage, REFERENCE_PATH.name, self._on_path_bytes,
@@ -329,7 +329,7 @@ class Controller(Node):
         """
         called = time.perf_counter()
         try:
-            fix = odometry_fix(decode_odometry(data))
+            fix = read_odometry(data, lambda: Odometry)
         except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
             self._answer(self.loop.unreadable(str(error).split(", at ")[0]), None)
             self._record(StepRecord(self.get_clock().now().nanoseconds, None,
@@ -392,8 +392,8 @@ class Controller(Node):
         """
         stamp_ns = fix.stamp_ns if fix is not None else self.get_clock().now().nanoseconds
         if self.command_publisher is not None:
-            self.command_publisher.publish(command_bytes(
-                stamp_ns, self.base_frame, command, self.loop.settings.geometry.wheelbase))
+            self.command_publisher.publish(self._command_writer.serialize(
+                stamp_ns, command, self.loop.settings.geometry.wheelbase))
         if self.ackermann_publisher is not None:
             rates = (0.0, 0.0, 0.0) if decision is None else decision.rates
             self.ackermann_publisher.publish(

@@ -84,16 +84,16 @@ def _warm_up(values: dict[str, Any]) -> int:
 def decode_serialized(data: bytes, message_type: str, rclpy_class: Callable[[], type]) -> Any:
     """A serialized message as a message object: rosbags' reader, else rclpy's.
 
-    rosbags reads plain CDR (XCDR1, what the RMWs send by default) in a fraction of rclpy's
-    time and refuses every other encapsulation (XCDR2 among them) and any bytes it cannot
-    read; rclpy then decodes them, or refuses them with its RuntimeError, as it would alone.
-    ``rclpy_class`` gives the rclpy message class, imported only when it is needed.
+    rosbags reads little-endian plain CDR (XCDR1, what the RMWs send by default) in a
+    fraction of rclpy's time and refuses every other encapsulation (XCDR2 among them) and any
+    bytes it cannot read; rclpy then decodes them, or refuses them with its RuntimeError, as it
+    would alone. ``rclpy_class`` gives the rclpy message class, imported only when needed.
     """
-    from mpc_tracker.bag.messages import typestore
+    from mpc_tracker.bag.messages import plain_cdr_reader
 
     try:
-        return typestore().deserialize_cdr(data, message_type)
-    except Exception:  # noqa: BLE001 - rosbags' SerdeError: rclpy decides
+        return plain_cdr_reader(message_type)(data)
+    except Exception:  # noqa: BLE001 - rosbags' errors and the reader's: rclpy decides
         from rclpy.serialization import deserialize_message
 
         return deserialize_message(data, rclpy_class())

@@ -12,12 +12,14 @@ from typing import Any
 import psutil
 import pytest
 
+from mpc_tracker.analysis import fleet
 from mpc_tracker.analysis.fleet import (
     Cell,
     FleetError,
     dask_client,
     read_cell,
     run_grid,
+    source_digest,
     write_cell,
 )
 from mpc_tracker.cli import main
@@ -105,6 +107,31 @@ def test_cells_already_done_are_read_back_not_run(client, tmp_path):
     assert results[cells[0].key].reused and results[cells[0].key].record == {"value": 99}
     assert not results[cells[1].key].reused and results[cells[1].key].record == {"value": 30}
     assert read_cell(tmp_path / f"{cells[1].key}.npz") == ({"value": 30}, {})
+
+
+def test_cells_of_other_code_are_run_again(client, tmp_path, monkeypatch):
+    monkeypatch.setattr(fleet, "code_fingerprint", lambda: "an older version")
+    older = Cell({"value": 1})
+    write_cell(tmp_path, older.key, {"value": 99}, {})  # what that version left
+    monkeypatch.undo()
+    cell = Cell({"value": 1})
+    assert cell.key != older.key
+    result = run_grid(client, raising_cell, [cell], tmp_path)[cell.key]
+    assert not result.reused and result.record == {"value": 10}
+
+
+def test_the_source_digest_follows_names_and_contents(tmp_path):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "a.py").write_text("x = 1\n")
+    first = source_digest(tmp_path)
+    assert source_digest(tmp_path) == first and len(first) == 16
+    (tmp_path / "pkg" / "a.py").write_text("x = 2\n")
+    changed = source_digest(tmp_path)
+    (tmp_path / "pkg" / "a.py").rename(tmp_path / "pkg" / "b.py")
+    renamed = source_digest(tmp_path)
+    assert len({first, changed, renamed}) == 3
+    (tmp_path / "notes.txt").write_text("not code")
+    assert source_digest(tmp_path) == renamed
 
 
 def test_an_unreachable_scheduler_is_one_line_and_quick(tmp_path, capsys):

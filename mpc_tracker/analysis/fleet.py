@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import functools
 import hashlib
 import json
 import logging
@@ -76,9 +77,29 @@ class CellResult:
 
 
 def cell_key(params: Mapping[str, Any]) -> str:
-    """A digest of the parameters: the cell's file name, the same on every machine."""
-    text = json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
+    """A digest of the parameters and the code: the cell's file name, the same on every machine.
+
+    With :func:`code_fingerprint` in it, a grid resumed into the output of another version of
+    this package runs its cells again instead of mixing that version's results with its own.
+    """
+    text = json.dumps({"code": code_fingerprint(), "params": params}, sort_keys=True,
+                      separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """The :func:`source_digest` of this package."""
+    return source_digest(Path(__file__).resolve().parent.parent)
+
+
+def source_digest(directory: Path) -> str:
+    """A digest of the Python sources under ``directory``: their names and contents."""
+    digest = hashlib.sha256()
+    for source in sorted(directory.rglob("*.py")):
+        digest.update(source.relative_to(directory).as_posix().encode() + b"\0")
+        digest.update(source.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
 
 
 def available_cores() -> int:

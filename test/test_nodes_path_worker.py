@@ -6,13 +6,15 @@
   and no gap between two commands comes near odom_timeout (on a worker thread the build held
   the interpreter 0.15-0.25 s at a time; the one-period target is benchmarks/path_build.py's,
   a wall time this shared machine cannot keep in a test);
-- the worker dies with the controller: SIGINT, SIGTERM (its final stop still goes out) and
-  SIGKILL, also while it builds a big path, leave no process behind;
+- the worker and the FollowPath server die with the controller: SIGINT, SIGTERM (its final
+  stop still goes out) and SIGKILL, also while the worker builds a big path, leave no process
+  behind;
 - a killed worker gives one log line and a new worker, and paths are still taken.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -36,6 +38,8 @@ from ros_processes import (  # noqa: F401 - fixtures
 from test_nodes_lockstep import ros_args
 
 from mpc_tracker.messages import MessageBuilder, rclpy_types, stamp_nanoseconds
+from mpc_tracker.nodes.follow_path import SERVER_NAME
+from mpc_tracker.nodes.path_builder import WORKER_NAME
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COMMAND_VELOCITY, ODOMETRY, REFERENCE_PATH
 
@@ -81,13 +85,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def worker_of(controller: int) -> int:
-    """The path worker: the controller's child running the build (not its resource tracker)."""
+def child_named(controller: int, name: str) -> int:
+    """The controller's child process called ``name`` (its /proc/PID/comm)."""
     for pid in children(controller):
-        if "resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_text():
-            return pid
-    raise AssertionError(f"the controller {controller} has no worker process: "
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/comm").read_text().strip() == name:
+                return pid
+    raise AssertionError(f"the controller {controller} has no {name} process: "
                          f"{children(controller)}")
+
+
+def worker_of(controller: int) -> int:
+    """The path worker (not the FollowPath server, nor multiprocessing's resource tracker)."""
+    return child_named(controller, WORKER_NAME)
 
 
 class Drive:
@@ -141,8 +151,11 @@ class Drive:
         return self.probe.wait_for(self.find_worker, 30.0, "the path worker process")
 
     def find_worker(self) -> int | None:
+        return self.find_child(WORKER_NAME)
+
+    def find_child(self, name: str) -> int | None:
         try:
-            return worker_of(self.controller.pid)
+            return child_named(self.controller.pid, name)
         except (AssertionError, OSError):
             return None
 
@@ -191,8 +204,10 @@ def test_a_100000_pose_path_is_built_in_the_worker_while_every_odometry_is_answe
 def test_the_worker_dies_with_the_controller_also_mid_build(drive, sig):
     drive.wait_driving()
     worker = drive.worker()
+    server = drive.probe.wait_for(lambda: drive.find_child(SERVER_NAME), 30.0,
+                                  "the FollowPath server process")
     family = children(drive.controller.pid)
-    assert worker in family
+    assert {worker, server} <= family
     drive.paths.publish(big_path())
     time.sleep(1.0)  # the worker is decoding or building it
     os.kill(drive.controller.pid, sig)  # the controller alone, not its process group

@@ -200,10 +200,10 @@ class Controller(Node):
         self._pending_data, self._pending_values = data, values
         self._pending_from_goal, self._pending_rebuild = from_goal, tracked
 
-    def _on_goal_path(self, msg: PathMessage) -> None:
-        """A FollowPath goal's path: the same handling as a reference_path message."""
+    def _on_goal_path(self, data: bytes) -> None:
+        """A FollowPath goal's path, serialized: the same handling as a reference_path message."""
         self._goal_started = time.monotonic()
-        self._on_path(msg, from_goal=True)
+        self._on_path(data, from_goal=True)
 
     def _halt(self, reason: str) -> None:
         """Stop now and until a new path (a cancelled goal)."""

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Nav2's FollowPath action (controller_server's interface) on the controller node.
+"""Nav2's FollowPath action (controller_server's interface), served from a process of its own.
 
 A goal's path becomes the reference exactly as a path on ``reference_path`` does; what a
 goal's progress means (feedback, succeeded, aborted and why) is decided by
@@ -7,25 +7,183 @@ goal's progress means (feedback, succeeded, aborted and why) is decided by
 bookkeeping. Nav2 sends a new goal at each replan: a new goal ends the one before (aborted
 with error code NONE and "preempted", as Nav2's simple action server does) and the loop
 continues on the new path from the robot's progress and speed. A cancel stops the robot.
+
+rclpy's action server decodes every goal in the process that serves it, before any callback
+sees it: in the controller a 100,000-pose goal held the executor 4.5 s, and 0.77 s more to
+serialize its path for the path worker, with no command meanwhile. On a second thread it
+still held the interpreter up to 0.2 s at a time. So the server runs in a child process
+(spawned; it dies with the controller, see :mod:`~mpc_tracker.nodes.child_process`) as the
+node ``<controller>_follow_path`` in the controller's namespace, on the action name the
+controller resolves (its remaps apply). The child sends each accepted goal's path serialized
+through a pipe; the controller answers with the feedback and the outcome its loop decides.
+A reader thread on each side takes the pipe's messages and wakes its executor with a guard
+condition, so every rclpy object is used only on its executor's thread.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
+import os
+import queue
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from nav2_msgs.action import FollowPath
+from nav2_msgs.action import FollowPath  # here too: without it the controller has no server
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
 from mpc_tracker.control.loop import SUCCEEDED, GoalReport
+from mpc_tracker.nodes.child_process import bind_to_parent
 
 CANCELED = "canceled"
 PREEMPTED = "preempted"
+SHUTDOWN = "controller shutting down"
+CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
+SERVER_SUFFIX = "_follow_path"  # the child's node name: the controller's and this
+SERVER_NICE = 10  # niceness added to the serving process: decoding a goal yields to control
+SERVER_NAME = "follow_path"  # the process's name (ps, /proc/PID/comm)
 
 
+def _reader(connection: Any, inbox: queue.SimpleQueue, wake: Callable[[], None]) -> None:
+    """A thread: each message of ``connection`` into ``inbox``, then ``wake``; None at its end."""
+    while True:
+        try:
+            message = connection.recv()
+        except (EOFError, OSError):
+            message = None
+        inbox.put(message)
+        try:
+            wake()
+        except Exception:  # noqa: BLE001 - the guard condition is gone: the node is going
+            return
+        if message is None:
+            return
+
+
+# -- in the controller --------------------------------------------------------------------------
+class FollowPathServer:
+    """The controller's side: ``follow(data)`` tracks a serialized path, ``halt(reason)`` stops.
+
+    ``active`` is whether a goal is followed; :meth:`report` sends the loop's feedback and
+    outcome to the serving process.
+    """
+
+    def __init__(self, node: Any, name: str, follow: Callable[[bytes], None],
+                 halt: Callable[[str], None]) -> None:
+        self._node = node
+        self._follow, self._halt = follow, halt
+        self._action_name = node.resolve_topic_name(name)
+        self._active: bytes | None = None  # the goal id followed
+        self._closing = False
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._guard = node.create_guard_condition(self._take_messages)
+        self._start()
+
+    def _start(self) -> None:
+        context = multiprocessing.get_context("spawn")
+        self._connection, child = context.Pipe()
+        node = self._node
+        self._process = context.Process(
+            target=serve, name="follow_path", daemon=True,
+            args=(child, os.getpid(), self._action_name, node.get_name() + SERVER_SUFFIX,
+                  node.get_namespace(), bool(node.get_parameter("use_sim_time").value)))
+        self._process.start()
+        child.close()
+        threading.Thread(target=_reader, args=(self._connection, self._inbox,
+                                               self._guard.trigger), daemon=True).start()
+
+    @property
+    def active(self) -> bool:
+        """Whether a goal is being followed."""
+        return self._active is not None
+
+    @property
+    def pid(self) -> int | None:
+        """The serving process's id."""
+        return self._process.pid
+
+    def _take_messages(self) -> None:
+        """On the executor: the goals and cancels the serving process sent."""
+        while True:
+            try:
+                message = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if message is None:
+                self._server_ended()
+                return
+            kind, goal_id = message[0], message[1]
+            if kind == "goal":
+                self._active = goal_id
+                self._follow(message[2])
+            elif kind == "cancel" and goal_id == self._active:
+                self._active = None
+                self._halt("FollowPath goal canceled")
+
+    def _server_ended(self) -> None:
+        """The serving process ended: expected at close, else it is started again."""
+        if self._closing:
+            return
+        self._process.join(timeout=1.0)
+        self._node.get_logger().error(
+            f"the FollowPath server process ended (exit code {self._process.exitcode}): "
+            "starting a new one; its goal, if any, is lost")
+        self._active = None
+        self._connection.close()
+        self._start()
+
+    def _send(self, *message: Any) -> None:
+        try:
+            self._connection.send(message)
+        except (OSError, ValueError):  # it died: its reader thread reports that
+            pass
+
+    def _finish(self, outcome: str, message: str) -> None:
+        if self._active is not None:
+            self._send("finish", self._active, outcome, message)
+            self._active = None
+
+    def path_refused(self, message: str) -> None:
+        """The goal's path was refused: abort the goal."""
+        self._finish("INVALID_PATH", message)
+
+    def replaced(self, message: str) -> None:
+        """Another path source (the reference_path topic) took over: abort the goal."""
+        self._finish("UNKNOWN", message)
+
+    def report(self, report: GoalReport) -> None:
+        """Feedback for the active goal; end it when the loop says it ended."""
+        if self._active is None:
+            return
+        if report.distance_to_goal == report.distance_to_goal:  # none while it is unknown
+            self._send("feedback", self._active, float(report.distance_to_goal),
+                       _finite(report.speed))
+        if report.outcome:
+            self._finish(report.outcome, report.message)
+
+    def close(self) -> None:
+        """End the goal (the node is going) and the serving process."""
+        self._closing = True
+        self._finish("UNKNOWN", SHUTDOWN)
+        self._send("close", None)
+        self._process.join(timeout=CLOSE_TIMEOUT)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=1.0)
+        self._connection.close()
+        self._node.destroy_guard_condition(self._guard)
+
+
+def _finite(value: float) -> float:
+    """A float32 field's value: NaN (unknown) as 0."""
+    return float(value) if value == value else 0.0
+
+
+# -- in the serving process ---------------------------------------------------------------------
 @dataclass
 class _Goal:
     handle: Any  # rclpy ServerGoalHandle
@@ -36,37 +194,41 @@ class _Goal:
             self.done.set_result((outcome, message))
 
 
-class FollowPathServer:
-    """The action server; ``follow(path)`` tracks a path, ``halt(reason)`` stops the robot."""
+class _ActionHost:
+    """The rclpy action server and its goals, on the serving process's executor."""
 
-    def __init__(self, node: Node, name: str, follow: Callable[[Any], None],
-                 halt: Callable[[str], None]) -> None:
-        self._follow = follow
-        self._halt = halt
+    def __init__(self, node: Any, action_name: str, connection: Any) -> None:
+        self._node, self._connection = node, connection
+        self._goals: dict[bytes, _Goal] = {}
         self._active: _Goal | None = None
-        self._logger = node.get_logger()
+        self.closed = False
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._guard = node.create_guard_condition(self._take_messages)
         self._server = ActionServer(
-            node, FollowPath, name, execute_callback=self._execute,
+            node, FollowPath, action_name, execute_callback=self._execute,
             goal_callback=lambda _request: GoalResponse.ACCEPT,
             cancel_callback=self._cancel)
-
-    @property
-    def active(self) -> bool:
-        """Whether a goal is being followed."""
-        return self._active is not None
+        threading.Thread(target=_reader, args=(connection, self._inbox, self._guard.trigger),
+                         daemon=True).start()
 
     async def _execute(self, handle: Any) -> Any:
-        """Follow the goal's path until the loop says it ended, it is cancelled or preempted."""
+        """Follow the goal's path until the controller ends it, or a cancel or a new goal."""
+        goal_id = bytes(handle.goal_id.uuid)
         goal = _Goal(handle)
         previous, self._active = self._active, goal
+        self._goals[goal_id] = goal
         if previous is not None:
             previous.finish(PREEMPTED, "preempted by a new goal")
         path = handle.request.path
-        self._logger.info(f"FollowPath goal: {len(path.poses)} poses in frame "
-                          f"'{path.header.frame_id}' (controller_id "
-                          f"'{handle.request.controller_id}')")
-        self._follow(path)
+        self._node.get_logger().info(
+            f"FollowPath goal: {len(path.poses)} poses in frame '{path.header.frame_id}' "
+            f"(controller_id '{handle.request.controller_id}')")
+        if self.closed:
+            goal.finish("UNKNOWN", SHUTDOWN)
+        else:
+            self._connection.send(("goal", goal_id, bytes(serialize_message(path))))
         outcome, message = await goal.done
+        self._goals.pop(goal_id, None)
         if self._active is goal:
             self._active = None
         result = FollowPath.Result(error_code=FollowPath.Result.NONE, error_msg=message)
@@ -76,48 +238,73 @@ class FollowPathServer:
             handle.canceled()
         else:
             if outcome not in (PREEMPTED, CANCELED):
-                result.error_code = getattr(FollowPath.Result, outcome, FollowPath.Result.UNKNOWN)
+                result.error_code = getattr(FollowPath.Result, outcome,
+                                            FollowPath.Result.UNKNOWN)
             handle.abort()
-        self._logger.info(f"FollowPath goal {outcome}: {message}")
+        self._node.get_logger().info(f"FollowPath goal {outcome}: {message}")
         return result
 
-    def _cancel(self, handle: Any) -> CancelResponse:
-        """Accept, stop the robot and end the goal."""
+    def _cancel(self, handle: Any) -> Any:
+        """Accept; the active goal's cancel stops the robot and ends the goal."""
         goal = self._active
-        if goal is not None and goal.handle.goal_id.uuid.tobytes() == \
-                handle.goal_id.uuid.tobytes():
-            self._halt("FollowPath goal canceled")
+        if goal is not None and bytes(goal.handle.goal_id.uuid) == bytes(handle.goal_id.uuid):
+            self._connection.send(("cancel", bytes(handle.goal_id.uuid)))
             goal.finish(CANCELED, "canceled: robot stopped")
         return CancelResponse.ACCEPT
 
-    def path_refused(self, message: str) -> None:
-        """The goal's path was refused: abort the goal."""
-        if self._active is not None:
-            self._active.finish("INVALID_PATH", message)
+    def _take_messages(self) -> None:
+        """The controller's feedback, outcomes and close, on the executor."""
+        while True:
+            try:
+                message = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if message is None or message[0] == "close":
+                self.closed = True
+                for goal in list(self._goals.values()):
+                    goal.finish("UNKNOWN", SHUTDOWN)
+                continue
+            kind, goal_id = message[0], message[1]
+            goal = self._goals.get(goal_id)
+            if goal is None:  # ended here already (preempted, canceled)
+                continue
+            if kind == "feedback":
+                goal.handle.publish_feedback(FollowPath.Feedback(
+                    distance_to_goal=message[2], speed=message[3]))
+            elif kind == "finish":
+                goal.finish(message[2], message[3])
 
-    def replaced(self, message: str) -> None:
-        """Another path source (the reference_path topic) took over: abort the goal."""
-        if self._active is not None:
-            self._active.finish("UNKNOWN", message)
-
-    def report(self, report: GoalReport) -> None:
-        """Feedback for the active goal; end it when the loop says it ended."""
-        goal = self._active
-        if goal is None:
-            return
-        if report.distance_to_goal == report.distance_to_goal:  # none while it is unknown
-            goal.handle.publish_feedback(FollowPath.Feedback(
-                distance_to_goal=float(report.distance_to_goal), speed=_finite(report.speed)))
-        if report.outcome:
-            goal.finish(report.outcome, report.message)
-
-    def close(self) -> None:
-        """End the goal (the node is going) and destroy the server."""
-        if self._active is not None:
-            self._active.finish("UNKNOWN", "controller shutting down")
-        self._server.destroy()
+    @property
+    def idle(self) -> bool:
+        """No goal is left to answer."""
+        return not self._goals
 
 
-def _finite(value: float) -> float:
-    """A float32 field's value: NaN (unknown) as 0."""
-    return float(value) if value == value else 0.0
+def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, namespace: str,
+          use_sim_time: bool) -> None:
+    """The serving process: the action server until the controller closes it or goes."""
+    bind_to_parent(parent_pid, SERVER_NAME)
+    with contextlib.suppress(OSError):
+        os.nice(SERVER_NICE)
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
+        Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)])
+    host = _ActionHost(node, action_name, connection)
+    node.get_logger().info(f"FollowPath server on {action_name} (process {os.getpid()})")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not host.closed:
+            executor.spin_once(timeout_sec=1.0)
+        for _ in range(20):  # the goals' results go out before the server does
+            if host.idle:
+                break
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

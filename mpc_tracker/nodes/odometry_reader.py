@@ -14,6 +14,7 @@ rosbags or rclpy, or raises rclpy's RuntimeError as rclpy alone would. No rclpy 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -41,6 +42,7 @@ def odometry_fix(msg: Any) -> Fix:
                pose_state(msg.pose.pose), planar_twist(msg.twist.twist))
 
 
+@functools.cache
 def _fields_reader() -> Callable[[bytes], Any]:
     register_definition(FIELDS_TYPE, FIELDS_TEXT)
     return plain_cdr_reader(FIELDS_TYPE)

@@ -31,7 +31,6 @@ anyway is noticed by :meth:`PathBuilder.replace_if_dead` and replaced.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import multiprocessing
 import os
 import select
@@ -44,11 +43,12 @@ from typing import Any
 
 from mpc_tracker.control.loop import PreparedPath, prepare_path
 from mpc_tracker.messages import path_arrays, stamp_nanoseconds
+from mpc_tracker.nodes.child_process import bind_to_parent
 from mpc_tracker.topics import REFERENCE_PATH
 
 WORKER_NICE = 10  # niceness added to the worker: path building yields the CPU to control
+WORKER_NAME = "path_worker"  # the process's name (ps, /proc/PID/comm)
 RESTART_INTERVAL = 1.0  # s: the least time between two starts of a worker
-PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h): a signal for when the parent dies
 
 # -- in the worker process ---------------------------------------------------------------------
 _latest_job: Any = None  # the shared number of the newest job (a multiprocessing RawValue)
@@ -60,11 +60,7 @@ def _start_worker(parent_pid: int, latest_job: Any) -> None:
     """Initializer of the worker: dies with the node, leaves SIGINT to it, runs niced."""
     global _latest_job
     _latest_job = latest_job
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    with contextlib.suppress(OSError, AttributeError):  # Linux only; else close() kills it
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    if os.getppid() != parent_pid:  # the node died before the request was made
-        os._exit(0)
+    bind_to_parent(parent_pid, WORKER_NAME)
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
 
@@ -272,17 +268,31 @@ class PathBuilder:
     def _stop(self) -> None:
         """Kill the worker; one still warming up ends after it (the shutdown's sentinel)."""
         self._pool.shutdown(wait=False, cancel_futures=True)
+        self._kill()
+
+    def _kill(self) -> bool:
+        """SIGKILL the worker; whether its pid was known (else it is still warming up)."""
         pidfd, self._pidfd = self._pidfd, None
         if pidfd is not None:
             with contextlib.suppress(OSError):  # already gone
                 signal.pidfd_send_signal(pidfd, signal.SIGKILL)
             os.close(pidfd)
-        elif self._pid is not None:  # no pidfd: not reaped while the pool runs, so still ours
+            return True
+        if self._pid is not None:  # no pidfd: not reaped while the pool runs, so still ours
             with contextlib.suppress(OSError):
                 os.kill(self._pid, signal.SIGKILL)
+            return True
+        return False
 
     def close(self) -> None:
-        """Kill the worker now (the node is going: a build in progress is abandoned)."""
+        """Kill the worker now (the node is going: a build in progress is abandoned).
+
+        The pool of a killed worker is then waited for (its manager thread ends at once):
+        exiting while that thread closed its wake-up pipe made Python's exit handler write
+        to the closed pipe and print a traceback (CPython's ``_python_exit`` takes no lock;
+        one run of test_nodes_path_worker in a loaded CI run).
+        """
         if self._pending is not None:
             self._pending.cancel()
-        self._stop()
+        killed = self._kill()
+        self._pool.shutdown(wait=killed, cancel_futures=True)

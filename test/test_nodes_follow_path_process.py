@@ -5,7 +5,8 @@
   goal's decoding the controller spends what driving costs, every odometry is answered and no
   gap between two commands comes near odom_timeout (served by the controller itself, rclpy
   held its executor 4.5 s to decode such a goal and 0.77 s more to serialize its path);
-- a killed server process gives one log line and a new one, whose goals get feedback.
+- a killed server process gives one log line and a new one, whose goals get feedback; one
+  that ends at once after its start is not started again.
 
 Its goals' feedback, results, cancels and preemption are test_nodes_drive_stack.py's; that it
 dies with the controller is test_nodes_path_worker.py's.
@@ -37,7 +38,8 @@ from test_nodes_path_worker import (  # noqa: F401 - fixtures
     line,
 )
 
-from mpc_tracker.nodes.follow_path import SERVER_NAME
+from mpc_tracker.nodes import follow_path
+from mpc_tracker.nodes.follow_path import SERVER_NAME, FollowPathServer
 
 
 def server_of(rig: Drive, other_than: int | None = None) -> int:
@@ -120,3 +122,23 @@ def test_a_killed_server_process_gives_one_line_and_a_new_server(drive):  # noqa
     assert log.count("FollowPath server process ended") == 1, log
     assert "Traceback" not in log, log
     drive.wait_driving()
+
+
+def _end_at_once(*_args) -> None:
+    """A serving process's stand-in that ends at once (in the spawned child)."""
+    os._exit(3)
+
+
+def test_a_server_process_that_ends_at_once_is_not_started_again(ros_probe, monkeypatch):  # noqa: F811
+    monkeypatch.setattr(follow_path, "serve", _end_at_once)
+    starts = []
+    start = FollowPathServer._start
+    monkeypatch.setattr(FollowPathServer, "_start",
+                        lambda self: (starts.append(1), start(self))[1])
+    server = FollowPathServer(ros_probe.node, "follow_path", lambda _data: None,
+                              lambda _reason: None)
+    ros_probe.wait_for(lambda: server._closing, 30.0, "the server to be given up")
+    time.sleep(1.5)  # a restart would come at once
+    assert starts == [1]
+    assert server._process.exitcode == 3 and not server.active
+    server.close()  # still a clean close

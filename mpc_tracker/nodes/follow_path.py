@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +44,7 @@ CANCELED = "canceled"
 PREEMPTED = "preempted"
 SHUTDOWN = "controller shutting down"
 CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
+RESTART_INTERVAL = 1.0  # s: a server that ends sooner after its start is not started again
 SERVER_SUFFIX = "_follow_path"  # the child's node name: the controller's and this
 SERVER_NICE = 10  # niceness added to the serving process: decoding a goal yields to control
 SERVER_NAME = "follow_path"  # the process's name (ps, /proc/PID/comm)
@@ -92,6 +94,7 @@ class FollowPathServer:
             args=(child, os.getpid(), self._action_name, node.get_name() + SERVER_SUFFIX,
                   node.get_namespace(), bool(node.get_parameter("use_sim_time").value)))
         self._process.start()
+        self._started = time.monotonic()
         child.close()
         threading.Thread(target=_reader, args=(self._connection, self._inbox,
                                                self._guard.trigger), daemon=True).start()
@@ -100,11 +103,6 @@ class FollowPathServer:
     def active(self) -> bool:
         """Whether a goal is being followed."""
         return self._active is not None
-
-    @property
-    def pid(self) -> int | None:
-        """The serving process's id."""
-        return self._process.pid
 
     def _take_messages(self) -> None:
         """On the executor: the goals and cancels the serving process sent."""
@@ -125,15 +123,25 @@ class FollowPathServer:
                 self._halt("FollowPath goal canceled")
 
     def _server_ended(self) -> None:
-        """The serving process ended: expected at close, else it is started again."""
+        """The serving process ended: expected at close, else it is started again.
+
+        Not one that ended within RESTART_INTERVAL of its start: it would only end again.
+        """
         if self._closing:
             return
         self._process.join(timeout=1.0)
+        self._active = None
+        self._connection.close()
+        lived = time.monotonic() - self._started
+        if lived < RESTART_INTERVAL:
+            self._closing = True
+            self._node.get_logger().error(
+                f"the FollowPath server process ended {lived:.2g} s after its start (exit "
+                f"code {self._process.exitcode}): no FollowPath server from now on")
+            return
         self._node.get_logger().error(
             f"the FollowPath server process ended (exit code {self._process.exitcode}): "
             "starting a new one; its goal, if any, is lost")
-        self._active = None
-        self._connection.close()
         self._start()
 
     def _send(self, *message: Any) -> None:

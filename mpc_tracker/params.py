@@ -140,7 +140,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               0.01, 60.0),
     ParamSpec("odom_future_tolerance", 0.1,
               "Odometry stamped more than this (s) ahead of the node's clock is refused (a "
-              "clock that jumped or a wrong stamp): the controller stops", 0.0, 60.0),
+              "clock that jumped or a wrong stamp): the controller stops. Under use_sim_time "
+              "with a lockstep simulator, at least its step: its /clock can arrive one step "
+              "after the odometry it precedes", 0.0, 60.0),
     ParamSpec("path_durability", "transient_local",
               "Durability of the reference_path subscription (volatile matches Nav2's planner)",
               choices=("transient_local", "volatile"), read_only=True),

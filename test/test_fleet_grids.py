@@ -17,6 +17,7 @@ import pytest
 
 from mpc_tracker.analysis import fleet
 from mpc_tracker.cli import main
+from mpc_tracker.commands import tune
 from mpc_tracker.commands.compare import config_file, record, vehicle_key
 from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.baselines import load_tuned, tuned_gains
@@ -121,7 +122,7 @@ def test_a_cluster_of_separate_processes_gives_the_same_table(tmp_path, expected
             process.wait(timeout=30)
 
 
-def test_tune_writes_loadable_parameters_and_resumes_its_study(tmp_path, capsys):
+def test_tune_writes_loadable_parameters_and_resumes_its_study(tmp_path, capsys, monkeypatch):
     out = tmp_path / "tune"
     arguments = ["tune", "--vehicle", "params", "--plant", "kinematic", "--tracks", "s_curve",
                  "--speeds", "3", "--holdout-speeds", "2", "--duration", "3", "--batch", "2",
@@ -139,6 +140,11 @@ def test_tune_writes_loadable_parameters_and_resumes_its_study(tmp_path, capsys)
     assert [t["number"] for t in trials] == [0, 1, 2, 3]
     assert all(t["state"] == "COMPLETE" for t in trials)
     capsys.readouterr()
+    with monkeypatch.context() as patch:  # a study of other code is refused, not resumed
+        patch.setattr(tune, "code_fingerprint", lambda: "an older version")
+        assert main([*arguments, "--trials", "5"]) == 2
+    assert "study of another setup" in capsys.readouterr().err
+    assert len(pq.read_table(out / "trials.parquet")) == 4  # left as it was
     assert main(["tune", "--tracks", "oval", "--out", str(out)]) == 2
     assert "unknown track 'oval'" in capsys.readouterr().err
     space = tmp_path / "space.yaml"

@@ -30,6 +30,7 @@ from mpc_tracker.analysis.fleet import (
     FleetError,
     ProgressLine,
     add_cluster_arguments,
+    code_fingerprint,
     dask_client,
     run_grid,
     write_atomically,
@@ -360,7 +361,7 @@ def _open_study(out: Path, args: argparse.Namespace, setup: Setup, rows: list[Ro
 
     signature = json.dumps({"vehicle": setup.vehicle, "plant": setup.plant, "rows": rows,
                             "noise": setup.noise, "delay": setup.delay, "seed": setup.seed,
-                            "duration": setup.duration,
+                            "duration": setup.duration, "code": code_fingerprint(),
                             "space": [d.__dict__ for d in dimensions]}, sort_keys=True)
     sampler = optuna.samplers.TPESampler(seed=args.seed, n_startup_trials=max(2, args.trials // 3))
     try:
@@ -375,7 +376,8 @@ def _open_study(out: Path, args: argparse.Namespace, setup: Setup, rows: list[Ro
         study.enqueue_trial({d.name: d.value_in(setup.values) for d in dimensions})
     elif stored != signature:
         raise CommandError(f"{out / 'study.db'} is a study of another setup (vehicle, plant, "
-                           "rows, disturbances or space): use another --out")
+                           "rows, disturbances, space or this package's code): use another "
+                           "--out")
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         study.tell(trial.number, state=TrialState.FAIL)  # left running by an interrupted run
     return study

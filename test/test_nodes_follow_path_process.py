@@ -18,7 +18,6 @@ import os
 import signal
 import time
 
-import numpy as np
 from nav2_msgs.action import FollowPath
 from rclpy.action import ActionClient
 from ros_processes import (  # noqa: F401 - fixtures
@@ -28,10 +27,7 @@ from ros_processes import (  # noqa: F401 - fixtures
     ros_processes,
 )
 from test_nodes_path_worker import (  # noqa: F401 - fixtures
-    DRIVING_WINDOW,
     MESSAGES,
-    ODOM_TIMEOUT,
-    RATE,
     Drive,
     cpu_seconds,
     drive,
@@ -80,10 +76,7 @@ def test_a_100000_pose_goal_is_decoded_outside_the_controller(drive):  # noqa: F
     client = client_of(drive)
     drive.wait_driving()
     server = server_of(drive)
-    driving = cpu_seconds(drive.controller.pid), time.monotonic()
-    time.sleep(DRIVING_WINDOW)
-    driving_rate = (cpu_seconds(drive.controller.pid) - driving[0]) / (
-        time.monotonic() - driving[1])  # CPU s per s the controller spends on driving
+    driving_rate = drive.driving_cpu_rate()
     cpu = cpu_seconds(drive.controller.pid), cpu_seconds(server)
     published = time.time_ns()
     send(drive, client, 100_000)
@@ -97,13 +90,7 @@ def test_a_100000_pose_goal_is_decoded_outside_the_controller(drive):  # noqa: F
     # path is the server's (about 5 s of CPU here); the controller receives the bytes.
     assert server_cpu > 1.0, (server_cpu, extra_cpu)
     assert extra_cpu < 0.5 * server_cpu, (server_cpu, extra_cpu)
-    window = [s for s, r in drive.odometry.items() if published <= r <= built]
-    assert len(window) >= 0.5 * RATE * (built - published) * 1e-9, "odometry stopped"
-    assert all(s in drive.commands for s in window), "odometry went unanswered"
-    received = np.array(sorted(drive.commands[s][0] for s in window), dtype=float)
-    gaps = np.diff(received) * 1e-9
-    assert gaps.max() < ODOM_TIMEOUT, gaps.max()
-    assert np.median(gaps) < 1.5 / RATE, np.median(gaps)
+    drive.assert_answered(published, built)
     drive.wait_driving()
 
 

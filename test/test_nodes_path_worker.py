@@ -153,6 +153,26 @@ class Drive:
     def find_worker(self) -> int | None:
         return self.find_child(WORKER_NAME)
 
+    def driving_cpu_rate(self) -> float:
+        """CPU s per s the controller spends on driving alone (over DRIVING_WINDOW)."""
+        start = cpu_seconds(self.controller.pid), time.monotonic()
+        time.sleep(DRIVING_WINDOW)
+        return (cpu_seconds(self.controller.pid) - start[0]) / (time.monotonic() - start[1])
+
+    def assert_answered(self, start_ns: int, end_ns: int) -> None:
+        """Every odometry received in [start_ns, end_ns] (wall) answered, no gap near a stop.
+
+        A bound on this loaded machine (2 cores, other suites) that holds without any path
+        work too; the one-period target is benchmarks/path_build.py's.
+        """
+        window = [s for s, r in self.odometry.items() if start_ns <= r <= end_ns]
+        assert len(window) >= 0.5 * RATE * (end_ns - start_ns) * 1e-9, "odometry stopped"
+        assert all(s in self.commands for s in window), "odometry went unanswered"
+        received = np.array(sorted(self.commands[s][0] for s in window), dtype=float)
+        gaps = np.diff(received) * 1e-9
+        assert gaps.max() < ODOM_TIMEOUT, gaps.max()
+        assert np.median(gaps) < 1.5 / RATE, np.median(gaps)
+
     def find_child(self, name: str) -> int | None:
         try:
             return child_named(self.controller.pid, name)
@@ -169,10 +189,7 @@ def test_a_100000_pose_path_is_built_in_the_worker_while_every_odometry_is_answe
     drive.wait_driving()
     data = big_path()
     worker = drive.find_worker()  # None on a controller building on a thread
-    driving = cpu_seconds(drive.controller.pid), time.monotonic()
-    time.sleep(DRIVING_WINDOW)
-    driving_rate = (cpu_seconds(drive.controller.pid) - driving[0]) / (
-        time.monotonic() - driving[1])  # CPU s per s the controller spends on driving
+    driving_rate = drive.driving_cpu_rate()
     cpu = cpu_seconds(drive.controller.pid), cpu_seconds(worker) if worker else 0.0
     published = time.time_ns()
     drive.paths.publish(data)
@@ -187,15 +204,7 @@ def test_a_100000_pose_path_is_built_in_the_worker_while_every_odometry_is_answe
     # drives meanwhile (plus receiving the message): on a thread it paid all of it.
     assert worker_cpu > 1.0, (worker_cpu, extra_cpu)
     assert extra_cpu < 0.5 * worker_cpu, (worker_cpu, extra_cpu)
-    window = [s for s, r in drive.odometry.items() if published <= r <= built]
-    assert len(window) >= 0.5 * RATE * (built - published) * 1e-9, "odometry stopped"
-    assert all(s in drive.commands for s in window), "odometry went unanswered"
-    received = np.array(sorted(drive.commands[s][0] for s in window), dtype=float)
-    gaps = np.diff(received) * 1e-9
-    # No gap that would stop the robot: the build does not block the control path. A bound
-    # on this loaded machine (2 cores, other suites) that holds without any path too.
-    assert gaps.max() < ODOM_TIMEOUT, gaps.max()
-    assert np.median(gaps) < 1.5 / RATE, np.median(gaps)
+    drive.assert_answered(published, built)  # the build does not block the control path
     drive.wait_driving()
 
 

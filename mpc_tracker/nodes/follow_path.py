@@ -28,7 +28,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,6 +66,31 @@ def _reader(connection: Any, inbox: queue.SimpleQueue, wake: Callable[[], None])
             return
 
 
+class _Mailbox:
+    """Messages from pipes for one executor: reader threads queue them and wake it."""
+
+    def __init__(self, node: Any, on_messages: Callable[[], None]) -> None:
+        self._node = node
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._guard = node.create_guard_condition(on_messages)
+
+    def listen(self, connection: Any) -> None:
+        """Read ``connection`` on a thread of its own until it ends (then a None message)."""
+        threading.Thread(target=_reader, args=(connection, self._queue, self._guard.trigger),
+                         daemon=True).start()
+
+    def messages(self) -> Iterator[tuple | None]:
+        """The messages queued so far (on the executor, in ``on_messages``)."""
+        while True:
+            try:
+                yield self._queue.get_nowait()
+            except queue.Empty:
+                return
+
+    def close(self) -> None:
+        self._node.destroy_guard_condition(self._guard)
+
+
 # -- in the controller --------------------------------------------------------------------------
 class FollowPathServer:
     """The controller's side: ``follow(data)`` tracks a serialized path, ``halt(reason)`` stops.
@@ -81,8 +106,7 @@ class FollowPathServer:
         self._action_name = node.resolve_topic_name(name)
         self._active: bytes | None = None  # the goal id followed
         self._closing = False
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self._guard = node.create_guard_condition(self._take_messages)
+        self._mailbox = _Mailbox(node, self._take_messages)
         self._start()
 
     def _start(self) -> None:
@@ -96,8 +120,7 @@ class FollowPathServer:
         self._process.start()
         self._started = time.monotonic()
         child.close()
-        threading.Thread(target=_reader, args=(self._connection, self._inbox,
-                                               self._guard.trigger), daemon=True).start()
+        self._mailbox.listen(self._connection)
 
     @property
     def active(self) -> bool:
@@ -106,11 +129,7 @@ class FollowPathServer:
 
     def _take_messages(self) -> None:
         """On the executor: the goals and cancels the serving process sent."""
-        while True:
-            try:
-                message = self._inbox.get_nowait()
-            except queue.Empty:
-                return
+        for message in self._mailbox.messages():
             if message is None:
                 self._server_ended()
                 return
@@ -183,7 +202,7 @@ class FollowPathServer:
             self._process.kill()
             self._process.join(timeout=1.0)
         self._connection.close()
-        self._node.destroy_guard_condition(self._guard)
+        self._mailbox.close()
 
 
 def _finite(value: float) -> float:
@@ -210,14 +229,12 @@ class _ActionHost:
         self._goals: dict[bytes, _Goal] = {}
         self._active: _Goal | None = None
         self.closed = False
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self._guard = node.create_guard_condition(self._take_messages)
+        self._mailbox = _Mailbox(node, self._take_messages)
         self._server = ActionServer(
             node, FollowPath, action_name, execute_callback=self._execute,
             goal_callback=lambda _request: GoalResponse.ACCEPT,
             cancel_callback=self._cancel)
-        threading.Thread(target=_reader, args=(connection, self._inbox, self._guard.trigger),
-                         daemon=True).start()
+        self._mailbox.listen(connection)
 
     async def _execute(self, handle: Any) -> Any:
         """Follow the goal's path until the controller ends it, or a cancel or a new goal."""
@@ -262,11 +279,7 @@ class _ActionHost:
 
     def _take_messages(self) -> None:
         """The controller's feedback, outcomes and close, on the executor."""
-        while True:
-            try:
-                message = self._inbox.get_nowait()
-            except queue.Empty:
-                return
+        for message in self._mailbox.messages():
             if message is None or message[0] == "close":
                 self.closed = True
                 for goal in list(self._goals.values()):

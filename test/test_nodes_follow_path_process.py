@@ -6,7 +6,7 @@
   gap between two commands comes near odom_timeout (served by the controller itself, rclpy
   held its executor 4.5 s to decode such a goal and 0.77 s more to serialize its path);
 - a killed server process gives one log line and a new one, whose goals get feedback; one
-  that ends at once after its start is not started again.
+  that ends before its server is up is not started again.
 
 Its goals' feedback, results, cancels and preemption are test_nodes_drive_stack.py's; that it
 dies with the controller is test_nodes_path_worker.py's.
@@ -97,6 +97,7 @@ def test_a_100000_pose_goal_is_decoded_outside_the_controller(drive):  # noqa: F
 def test_a_killed_server_process_gives_one_line_and_a_new_server(drive):  # noqa: F811
     drive.wait_driving()
     first = server_of(drive)
+    drive.wait_log("FollowPath server on", 30.0, "the server up")  # else it is not restarted
     os.kill(first, signal.SIGKILL)
     drive.wait_log("FollowPath server process ended", 10.0, "the line about the dead server")
     server_of(drive, other_than=first)
@@ -116,7 +117,8 @@ def _end_at_once(*_args) -> None:
     os._exit(3)
 
 
-def test_a_server_process_that_ends_at_once_is_not_started_again(ros_probe, monkeypatch):  # noqa: F811
+def test_a_server_process_that_ends_before_it_is_up_is_not_started_again(ros_probe,  # noqa: F811
+                                                                         monkeypatch):
     monkeypatch.setattr(follow_path, "serve", _end_at_once)
     starts = []
     start = FollowPathServer._start

@@ -27,7 +27,6 @@ import multiprocessing
 import os
 import queue
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -44,7 +43,6 @@ CANCELED = "canceled"
 PREEMPTED = "preempted"
 SHUTDOWN = "controller shutting down"
 CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
-RESTART_INTERVAL = 1.0  # s: a server that ends sooner after its start is not started again
 SERVER_SUFFIX = "_follow_path"  # the child's node name: the controller's and this
 SERVER_NICE = 10  # niceness added to the serving process: decoding a goal yields to control
 SERVER_NAME = "follow_path"  # the process's name (ps, /proc/PID/comm)
@@ -118,7 +116,7 @@ class FollowPathServer:
             args=(child, os.getpid(), self._action_name, node.get_name() + SERVER_SUFFIX,
                   node.get_namespace(), bool(node.get_parameter("use_sim_time").value)))
         self._process.start()
-        self._started = time.monotonic()
+        self._ready = False  # until it says its action server is up
         child.close()
         self._mailbox.listen(self._connection)
 
@@ -134,7 +132,9 @@ class FollowPathServer:
                 self._server_ended()
                 return
             kind, goal_id = message[0], message[1]
-            if kind == "goal":
+            if kind == "ready":
+                self._ready = True
+            elif kind == "goal":
                 self._active = goal_id
                 self._follow(message[2])
             elif kind == "cancel" and goal_id == self._active:
@@ -144,19 +144,18 @@ class FollowPathServer:
     def _server_ended(self) -> None:
         """The serving process ended: expected at close, else it is started again.
 
-        Not one that ended within RESTART_INTERVAL of its start: it would only end again.
+        Not one that ended before its server was up: a new one would only end the same way.
         """
         if self._closing:
             return
         self._process.join(timeout=1.0)
         self._active = None
         self._connection.close()
-        lived = time.monotonic() - self._started
-        if lived < RESTART_INTERVAL:
+        if not self._ready:
             self._closing = True
             self._node.get_logger().error(
-                f"the FollowPath server process ended {lived:.2g} s after its start (exit "
-                f"code {self._process.exitcode}): no FollowPath server from now on")
+                f"the FollowPath server process ended before its server was up (exit code "
+                f"{self._process.exitcode}): no FollowPath server from now on")
             return
         self._node.get_logger().error(
             f"the FollowPath server process ended (exit code {self._process.exitcode}): "
@@ -317,6 +316,7 @@ def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, na
         Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)])
     host = _ActionHost(node, action_name, connection)
     node.get_logger().info(f"FollowPath server on {action_name} (process {os.getpid()})")
+    connection.send(("ready", None))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -82,8 +82,8 @@ except ImportError as error:
 class CommandWriter:
     """Serialized TwistStamped commands in one frame (plain CDR, the bytes rclpy would publish).
 
-    One rosbags message changed in place (bag.messages.ReusedMessage): a quarter of the time
-    of a new message per command, a fifth of rclpy's message and its conversion.
+    One rosbags message changed in place (bag.messages.ReusedMessage): after a 20 ms sleep
+    0.14 ms against 0.22 for a new rosbags message and 0.43 for rclpy's (microbenchmark).
     """
 
     def __init__(self, frame_id: str) -> None:

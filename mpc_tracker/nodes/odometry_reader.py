@@ -5,9 +5,10 @@ In little-endian plain CDR (XCDR1, what the RMWs send by default) a nav_msgs/Odo
 stamp, its two frame names and then 85 float64 in a row: the pose (7), its covariance (36),
 the twist (6) and its covariance (36), since nested structs of float64 add no padding there.
 rosbags reads those bytes as :data:`FIELDS_TEXT`, a stamp, two strings and one array, where
-the nested type costs 13 objects and two arrays: on a control path woken from idle at every
-message, 120 us less (half). The tests check it against rclpy's reading of the real type for
-frame names ending at every padding. Bytes it refuses (XCDR2, big endian, malformed) go to
+the nested type costs 13 objects and two arrays: after a 20 ms sleep, as on a 50 Hz control
+path, 0.15 ms against 0.28 (microbenchmark); in the node the read and the Fix went from 0.20
+to 0.15 ms. The tests check it against rclpy's reading of the real type for frame names
+ending at every padding. Bytes it refuses (XCDR2, big endian, malformed) go to
 :func:`~mpc_tracker.nodes.path_builder.decode_serialized`, which reads them as Odometry with
 rosbags or rclpy, or raises rclpy's RuntimeError as rclpy alone would. No rclpy at import.
 """

@@ -22,7 +22,6 @@ condition, so every rclpy object is used only on its executor's thread.
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import os
 import queue
@@ -44,7 +43,6 @@ PREEMPTED = "preempted"
 SHUTDOWN = "controller shutting down"
 CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
 SERVER_SUFFIX = "_follow_path"  # the child's node name: the controller's and this
-SERVER_NICE = 10  # niceness added to the serving process: decoding a goal yields to control
 SERVER_NAME = "follow_path"  # the process's name (ps, /proc/PID/comm)
 
 
@@ -303,9 +301,7 @@ class _ActionHost:
 def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, namespace: str,
           use_sim_time: bool) -> None:
     """The serving process: the action server until the controller closes it or goes."""
-    bind_to_parent(parent_pid, SERVER_NAME)
-    with contextlib.suppress(OSError):
-        os.nice(SERVER_NICE)
+    bind_to_parent(parent_pid, SERVER_NAME)  # niced too
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter

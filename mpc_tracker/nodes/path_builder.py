@@ -46,7 +46,6 @@ from mpc_tracker.messages import path_arrays, stamp_nanoseconds
 from mpc_tracker.nodes.child_process import bind_to_parent
 from mpc_tracker.topics import REFERENCE_PATH
 
-WORKER_NICE = 10  # niceness added to the worker: path building yields the CPU to control
 WORKER_NAME = "path_worker"  # the process's name (ps, /proc/PID/comm)
 RESTART_INTERVAL = 1.0  # s: the least time between two starts of a worker
 
@@ -61,8 +60,6 @@ def _start_worker(parent_pid: int, latest_job: Any) -> None:
     global _latest_job
     _latest_job = latest_job
     bind_to_parent(parent_pid, WORKER_NAME)
-    with contextlib.suppress(OSError):
-        os.nice(WORKER_NICE)
 
 
 def _warm_up(values: dict[str, Any]) -> int:

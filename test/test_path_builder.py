@@ -5,6 +5,7 @@
 - the worker decodes the raw message and builds what prepare_path builds; the tracked path
   re-sent (new header stamp) is not rebuilt; a superseded job is skipped;
 - close() kills a worker busy with a 100,000-pose path; a killed worker is replaced once.
+- close() returns when the worker was killed halfway through sending its answer.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import multiprocessing
 import os
 import pickle
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -142,3 +145,54 @@ def test_a_killed_worker_is_replaced_once(builder):
     assert builder.replace_if_dead() == ""
     assert builder.wait_started(60.0) != pid
     assert builder.build(serialized(wave(100)), VALUES).result(60.0).reference is not None
+
+
+# Run in its own interpreter: a hang here would also hang pytest's exit, whose handler joins
+# every process pool's manager thread.
+KILLED_MID_ANSWER = """
+import os, signal, sys, time
+from mpc_tracker.nodes.path_builder import PathBuilder
+from mpc_tracker.params import resolve
+
+def answering(pid):
+    # sending its answer: blocked writing a pipe, or holding the answer's memfd open
+    with open(f"/proc/{pid}/wchan") as wchan:
+        if "pipe_write" in wchan.read():
+            return True
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            if "mpc_tracker_answer" in os.readlink(f"/proc/{pid}/fd/{fd}"):
+                return True
+        except OSError:
+            pass
+    return False
+
+values = resolve({"path_resolution": 0.005})
+builder = PathBuilder(values)
+pid = builder.wait_started(60.0)
+future = builder.build(open(sys.argv[1], "rb").read(), values)
+while not answering(pid) and not future.done():
+    time.sleep(0.0005)
+assert not future.done(), "answered before it could be killed"
+os.kill(pid, signal.SIGKILL)
+started = time.monotonic()
+builder.close()
+print(f"closed {time.monotonic() - started:.3f} s after the kill", flush=True)
+"""
+
+
+def test_close_returns_when_the_worker_died_writing_its_answer(tmp_path):
+    """A worker killed while its answer (here 275 MB) is half sent must not hang close().
+
+    Through the pool's result pipe that half message blocked its manager thread for ever,
+    and with it close() and Python's exit (a controller SIGTERMed mid-build in CI).
+    """
+    path = tmp_path / "path.cdr"
+    path.write_bytes(serialized(np.array([[0.0, 0.0, np.nan], [4000.0, 0.0, np.nan]])))
+    try:
+        done = subprocess.run([sys.executable, "-c", KILLED_MID_ANSWER, str(path)],
+                              capture_output=True, text=True, timeout=60.0)
+    except subprocess.TimeoutExpired as hung:
+        pytest.fail(f"close() or the exit hung after the kill: {hung.stdout}{hung.stderr}")
+    assert done.returncode == 0, done.stderr
+    assert "closed" in done.stdout and "Traceback" not in done.stderr, done.stderr

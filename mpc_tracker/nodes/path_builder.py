@@ -17,10 +17,15 @@ last (a new worker has none, and builds a re-sent path once more).
 
 What crosses to the worker is small: the message goes through a memfd, written by the kernel
 with the node's interpreter released (pickling 8.5 MB, a 100,000-pose message, held it
-11-58 ms here), and only the job number of the tracked path, not its arrays. What comes back
-is unpickled on the executor's result thread: about 1 ms for 100,000 poses over 300 m, and
-for 100,000 resampled samples (10 km at 0.1 m) 56-313 ms in all but at most 18-41 ms at a
-time (between arrays the interpreter switches threads).
+11-58 ms here), and only the job number of the tracked path, not its arrays. The answer
+comes back through a second memfd of the node's, which the worker writes; only its size
+crosses the pool's result pipe. Through that pipe a worker killed halfway through an
+answer (275 MB for 800,000 samples) left a half message that blocked the pool's manager
+thread for ever, and with it :meth:`PathBuilder.close` and Python's exit (a controller
+SIGTERMed mid-build, in CI). The answer is unpickled on the pool's result thread: about
+1 ms for 100,000 poses over 300 m, and for 100,000 resampled samples (10 km at 0.1 m)
+56-313 ms in all but at most 18-41 ms at a time (between arrays the interpreter switches
+threads).
 
 It dies with the node: :meth:`PathBuilder.close` kills it (normal end, SIGINT, SIGTERM); if the
 node is SIGKILLed the kernel kills it (``PR_SET_PDEATHSIG``). It ignores SIGINT, which a
@@ -33,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import pickle
 import select
 import signal
 import time
@@ -127,6 +133,22 @@ def build_path(message: bytes | tuple[int, int, int], values: dict[str, Any],
     return prepared
 
 
+def _build_answer(answer: tuple[int, int] | None, message: bytes | tuple[int, int, int],
+                  values: dict[str, Any], tracked_job: int | None, job: int
+                  ) -> PreparedPath | int | None:
+    """build_path's answer, pickled into the node's memfd ``answer`` (pid, fd): its size.
+
+    Without such a memfd the answer itself (it crosses the pool's pipe).
+    """
+    prepared = build_path(message, values, tracked_job, job)
+    if answer is None or prepared is None:
+        return prepared
+    pid, fd = answer
+    with open(f"/proc/{pid}/fd/{fd}", "wb") as memfd:
+        pickle.dump(prepared, memfd, protocol=pickle.HIGHEST_PROTOCOL)
+        return memfd.tell()
+
+
 def _read_memfd(pid: int, fd: int, size: int) -> bytes:
     """The bytes the node wrote to its memfd ``fd`` (open while the job runs)."""
     with open(f"/proc/{pid}/fd/{fd}", "rb") as memfd:
@@ -138,6 +160,37 @@ def _superseded(job: int) -> bool:
 
 
 # -- in the node -------------------------------------------------------------------------------
+def _answer_memfd() -> int | None:
+    """An empty memfd the worker writes its answer to (None where memfds do not exist)."""
+    try:
+        return os.memfd_create("mpc_tracker_answer", os.MFD_CLOEXEC)
+    except (AttributeError, OSError):
+        return None
+
+
+def _take_answer(built: Future, answer: int | None, message: bytes | tuple[int, int, int],
+                 result: Future) -> None:
+    """The worker's answer, read back from its memfd, as ``result``; closes the memfds."""
+    try:
+        if built.cancelled() or result.cancelled():  # superseded: the node takes the newest
+            result.cancel()
+        elif built.exception() is not None:
+            result.set_exception(built.exception())
+        elif answer is None or built.result() is None:
+            result.set_result(built.result())
+        else:
+            try:
+                with open(answer, "rb", closefd=False) as memfd:
+                    result.set_result(pickle.load(memfd))
+            except Exception as error:  # noqa: BLE001 - said where the result is taken
+                result.set_exception(error)
+    finally:
+        if answer is not None:
+            os.close(answer)
+        if not isinstance(message, bytes):
+            os.close(message[1])
+
+
 def _memfd_message(data: bytes) -> bytes | tuple[int, int, int]:
     """``data`` in a memfd, as (pid, fd, size) for the worker; the bytes where none exists."""
     try:
@@ -205,22 +258,25 @@ class PathBuilder:
             self._pending.cancel()
         self._jobs += 1
         self._latest_job.value = self._jobs
-        message = _memfd_message(data)
+        message, answer = _memfd_message(data), _answer_memfd()
+        where = None if answer is None else (os.getpid(), answer)
         try:
-            self._pending = self._submit(message, values, rebuild)
+            built = self._submit(message, where, values, rebuild)
         except BrokenProcessPool:  # died since the last look: a new worker takes it
             self._unreported = self._death()
             self.replace()
-            self._pending = self._submit(message, values, rebuild)
-        if not isinstance(message, bytes):  # the memfd is kept until the worker is done
-            self._pending.add_done_callback(lambda _: os.close(message[1]))
-        self._pending_job = self._jobs
-        return self._pending
+            built = self._submit(message, where, values, rebuild)
+        result: Future = Future()
+        # The memfds are kept until the worker is done; a cancel of ours cancels its job.
+        built.add_done_callback(lambda _: _take_answer(built, answer, message, result))
+        result.add_done_callback(lambda _: built.cancel())
+        self._pending, self._pending_job = result, self._jobs
+        return result
 
-    def _submit(self, message: bytes | tuple[int, int, int], values: dict[str, Any],
-                rebuild: bool) -> Future:
+    def _submit(self, message: bytes | tuple[int, int, int], answer: tuple[int, int] | None,
+                values: dict[str, Any], rebuild: bool) -> Future:
         tracked = None if rebuild else self._tracked_job
-        return self._pool.submit(build_path, message, values, tracked, self._jobs)
+        return self._pool.submit(_build_answer, answer, message, values, tracked, self._jobs)
 
     def swapped_in(self) -> None:
         """The pending path is tracked now: later ones re-sending it are not rebuilt."""

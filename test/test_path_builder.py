@@ -77,6 +77,24 @@ def test_the_worker_builds_what_prepare_path_builds_and_skips_the_tracked_path()
     assert build_path(serialized(poses[:1]), VALUES, 6, 7) is None  # refused again: the same
 
 
+def test_the_answer_goes_through_the_nodes_memfd_or_else_whole():
+    answer = os.memfd_create("test_answer")
+    try:
+        size = path_builder._build_answer((os.getpid(), answer), serialized(wave(200)),
+                                          VALUES, None, 1)
+        assert isinstance(size, int) and os.fstat(answer).st_size == size
+        with open(answer, "rb", closefd=False) as memfd:
+            built = pickle.load(memfd)
+    finally:
+        os.close(answer)
+    assert built.reference.horizon(0.0, np.zeros(3), 20, 0.1) == prepare_path(
+        wave(200), None, "map", VALUES, 7).reference.horizon(0.0, np.zeros(3), 20, 0.1)
+    # A descriptor the worker cannot open: the answer itself, through the pool's pipe.
+    whole = path_builder._build_answer((os.getpid(), 10**6), serialized(wave(200)),
+                                       VALUES, None, 2)
+    assert whole.reference is not None
+
+
 def test_a_superseded_job_is_not_built(monkeypatch):
     latest = multiprocessing.get_context("spawn").RawValue("q", 5)
     monkeypatch.setattr(path_builder, "_latest_job", latest)

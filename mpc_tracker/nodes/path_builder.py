@@ -138,15 +138,19 @@ def _build_answer(answer: tuple[int, int] | None, message: bytes | tuple[int, in
                   ) -> PreparedPath | int | None:
     """build_path's answer, pickled into the node's memfd ``answer`` (pid, fd): its size.
 
-    Without such a memfd the answer itself (it crosses the pool's pipe).
+    Without such a memfd, or where it cannot be opened, the answer itself (it crosses the
+    pool's pipe).
     """
     prepared = build_path(message, values, tracked_job, job)
     if answer is None or prepared is None:
         return prepared
     pid, fd = answer
-    with open(f"/proc/{pid}/fd/{fd}", "wb") as memfd:
-        pickle.dump(prepared, memfd, protocol=pickle.HIGHEST_PROTOCOL)
-        return memfd.tell()
+    try:
+        with open(f"/proc/{pid}/fd/{fd}", "wb") as memfd:
+            pickle.dump(prepared, memfd, protocol=pickle.HIGHEST_PROTOCOL)
+            return memfd.tell()
+    except OSError:  # e.g. no access to the node's descriptors
+        return prepared
 
 
 def _read_memfd(pid: int, fd: int, size: int) -> bytes:
@@ -176,7 +180,7 @@ def _take_answer(built: Future, answer: int | None, message: bytes | tuple[int, 
             result.cancel()
         elif built.exception() is not None:
             result.set_exception(built.exception())
-        elif answer is None or built.result() is None:
+        elif not isinstance(built.result(), int):  # None, or the answer itself
             result.set_result(built.result())
         else:
             try:

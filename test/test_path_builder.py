@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import Future
 
 import numpy as np
 import pytest
@@ -93,6 +94,38 @@ def test_the_answer_goes_through_the_nodes_memfd_or_else_whole():
     whole = path_builder._build_answer((os.getpid(), 10**6), serialized(wave(200)),
                                        VALUES, None, 2)
     assert whole.reference is not None
+
+
+_READING: list[Future] = []  # the result whose answer is being unpickled
+
+
+def _cancel_while_read() -> str:
+    """Unpickled from an answer: the node supersedes the path in the middle of reading it."""
+    _READING[0].cancel()
+    return "the answer"
+
+
+class _AnswerThatIsCancelledWhileRead:
+    def __reduce__(self):
+        return _cancel_while_read, ()
+
+
+def test_a_path_superseded_while_its_answer_is_read_still_gets_it_and_nothing_raises():
+    answer = os.memfd_create("test_answer")
+    with open(f"/proc/self/fd/{answer}", "wb") as memfd:  # as the worker writes it
+        pickle.dump(_AnswerThatIsCancelledWhileRead(), memfd)
+    built, result = Future(), Future()
+    built.set_result(os.fstat(answer).st_size)
+    _READING[:] = [result]
+    path_builder._take_answer(built, answer, b"", result)  # closes the memfd
+    assert not result.cancelled() and result.result() == "the answer"
+    with pytest.raises(OSError):
+        os.fstat(answer)
+    superseded = Future()
+    superseded.cancel()  # before its answer came: it gets none
+    answer = os.memfd_create("test_answer")
+    path_builder._take_answer(built, answer, b"", superseded)
+    assert superseded.cancelled()
 
 
 def test_a_superseded_job_is_not_built(monkeypatch):

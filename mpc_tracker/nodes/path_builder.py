@@ -174,25 +174,35 @@ def _answer_memfd() -> int | None:
 
 def _take_answer(built: Future, answer: int | None, message: bytes | tuple[int, int, int],
                  result: Future) -> None:
-    """The worker's answer, read back from its memfd, as ``result``; closes the memfds."""
+    """The worker's answer, read back from its memfd, as ``result``; closes the memfds.
+
+    ``result`` is marked running first: a cancel from the node while the answer is read
+    (up to 0.3 s) then fails, as it did for a running job, instead of racing set_result.
+    A result cancelled before (superseded: the node takes the newest) gets nothing.
+    """
     try:
-        if built.cancelled() or result.cancelled():  # superseded: the node takes the newest
+        if built.cancelled():
             result.cancel()
-        elif built.exception() is not None:
-            result.set_exception(built.exception())
-        elif not isinstance(built.result(), int):  # None, or the answer itself
-            result.set_result(built.result())
-        else:
-            try:
-                with open(answer, "rb", closefd=False) as memfd:
-                    result.set_result(pickle.load(memfd))
-            except Exception as error:  # noqa: BLE001 - said where the result is taken
-                result.set_exception(error)
+        elif result.set_running_or_notify_cancel():
+            _settle(built, answer, result)
     finally:
         if answer is not None:
             os.close(answer)
         if not isinstance(message, bytes):
             os.close(message[1])
+
+
+def _settle(built: Future, answer: int | None, result: Future) -> None:
+    if built.exception() is not None:
+        result.set_exception(built.exception())
+    elif not isinstance(built.result(), int):  # None, or the answer itself
+        result.set_result(built.result())
+    else:
+        try:
+            with open(answer, "rb", closefd=False) as memfd:
+                result.set_result(pickle.load(memfd))
+        except Exception as error:  # noqa: BLE001 - said where the result is taken
+            result.set_exception(error)
 
 
 def _memfd_message(data: bytes) -> bytes | tuple[int, int, int]:

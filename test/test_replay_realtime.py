@@ -62,8 +62,13 @@ def test_odometry_the_bag_lacks_does_not_matter(realtime_bag):
                                                                TOLERANCE).compared
 
 
-def test_without_step_records_the_log_order_does_not_reproduce_a_realtime_run(realtime_bag):
-    """Why the records exist: the bag's own order gives other commands."""
+def test_without_step_records_odometry_the_bag_lacks_gives_other_commands(realtime_bag):
+    """Why the records exist: without them the replay sees only the odometry the bag has.
+
+    A realtime bag can lack odometry the controller used (best effort), or hold the path
+    earlier than the controller took it; this run's own bag may have neither (one fresh-clone
+    CI run), so the bag is thinned as in the test above, which passes with the records.
+    """
     run = load_run(realtime_bag)
-    without = dataclasses.replace(run, step_records=[])
-    assert not replay_check(without, values_of(run), TOLERANCE).passed
+    thinned = dataclasses.replace(run, odometry=run.odometry[::3], step_records=[])
+    assert not replay_check(thinned, values_of(run), TOLERANCE).passed

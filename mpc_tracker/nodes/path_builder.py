@@ -193,6 +193,7 @@ def _take_answer(built: Future, answer: int | None, message: bytes | tuple[int, 
 
 
 def _settle(built: Future, answer: int | None, result: Future) -> None:
+    """``result`` from the finished job: its error, its answer whole, or the memfd's."""
     if built.exception() is not None:
         result.set_exception(built.exception())
     elif not isinstance(built.result(), int):  # None, or the answer itself

@@ -144,9 +144,8 @@ def _build_answer(answer: tuple[int, int] | None, message: bytes | tuple[int, in
     prepared = build_path(message, values, tracked_job, job)
     if answer is None or prepared is None:
         return prepared
-    pid, fd = answer
     try:
-        with open(f"/proc/{pid}/fd/{fd}", "wb") as memfd:
+        with open(_node_descriptor(*answer), "wb") as memfd:
             pickle.dump(prepared, memfd, protocol=pickle.HIGHEST_PROTOCOL)
             return memfd.tell()
     except OSError:  # e.g. no access to the node's descriptors
@@ -155,8 +154,13 @@ def _build_answer(answer: tuple[int, int] | None, message: bytes | tuple[int, in
 
 def _read_memfd(pid: int, fd: int, size: int) -> bytes:
     """The bytes the node wrote to its memfd ``fd`` (open while the job runs)."""
-    with open(f"/proc/{pid}/fd/{fd}", "rb") as memfd:
+    with open(_node_descriptor(pid, fd), "rb") as memfd:
         return memfd.read(size)
+
+
+def _node_descriptor(pid: int, fd: int) -> str:
+    """The path through which the worker opens the node's memfd ``fd`` anew."""
+    return f"/proc/{pid}/fd/{fd}"
 
 
 def _superseded(job: int) -> bool:
@@ -164,10 +168,10 @@ def _superseded(job: int) -> bool:
 
 
 # -- in the node -------------------------------------------------------------------------------
-def _answer_memfd() -> int | None:
-    """An empty memfd the worker writes its answer to (None where memfds do not exist)."""
+def _new_memfd(name: str) -> int | None:
+    """An empty memfd, closed on exec (None where memfds do not exist)."""
     try:
-        return os.memfd_create("mpc_tracker_answer", os.MFD_CLOEXEC)
+        return os.memfd_create(name, os.MFD_CLOEXEC)
     except (AttributeError, OSError):
         return None
 
@@ -194,8 +198,9 @@ def _take_answer(built: Future, answer: int | None, message: bytes | tuple[int, 
 
 def _settle(built: Future, answer: int | None, result: Future) -> None:
     """``result`` from the finished job: its error, its answer whole, or the memfd's."""
-    if built.exception() is not None:
-        result.set_exception(built.exception())
+    error = built.exception()
+    if error is not None:
+        result.set_exception(error)
     elif not isinstance(built.result(), int):  # None, or the answer itself
         result.set_result(built.result())
     else:
@@ -208,9 +213,8 @@ def _settle(built: Future, answer: int | None, result: Future) -> None:
 
 def _memfd_message(data: bytes) -> bytes | tuple[int, int, int]:
     """``data`` in a memfd, as (pid, fd, size) for the worker; the bytes where none exists."""
-    try:
-        fd = os.memfd_create("mpc_tracker_path", os.MFD_CLOEXEC)
-    except (AttributeError, OSError):
+    fd = _new_memfd("mpc_tracker_path")
+    if fd is None:
         return data
     view, written = memoryview(data), 0
     try:
@@ -273,7 +277,7 @@ class PathBuilder:
             self._pending.cancel()
         self._jobs += 1
         self._latest_job.value = self._jobs
-        message, answer = _memfd_message(data), _answer_memfd()
+        message, answer = _memfd_message(data), _new_memfd("mpc_tracker_answer")
         where = None if answer is None else (os.getpid(), answer)
         try:
             built = self._submit(message, where, values, rebuild)

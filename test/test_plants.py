@@ -175,3 +175,44 @@ def test_multi_body_plant_drives_off_from_rest_under_the_mpc():
     run = run_track("s_curve", values, "mpc", 8.0, duration=4.0)
     assert run.metrics["top_speed_m_s"] > 3.0
     assert run.metrics["cross_track_max_m"] < 0.05
+
+
+def step_steer_yaw_rates(**scales: float) -> np.ndarray:
+    """Yaw rate (rad/s) every 50 ms of 0.6 s of ST vehicle 2 at 10 m/s after a 0.05 rad step."""
+    values = resolve({"plant_model": "st", "vehicle": 2, "wheelbase": vehicle_wheelbase(2),
+                      **{f"plant_{name}": value for name, value in scales.items()}})
+    plant = plant_from_values(values, VehicleGeometry.from_parameters(values), np.zeros(3),
+                              initial_speed=10.0)
+    plant.command(np.array([10.0, 0.05]))
+    rates = []
+    for _ in range(12):
+        plant.advance(0.05)
+        rates.append(plant.yaw_rate)
+    return np.array(rates)
+
+
+def test_yaw_inertia_and_cornering_stiffness_scales_change_the_st_step_steer():
+    nominal = step_steer_yaw_rates()
+    heavier = step_steer_yaw_rates(yaw_inertia_scale=1.3)
+    softer = step_steer_yaw_rates(cornering_stiffness_scale=0.7)
+    # Each builds the yaw rate up more slowly (0.1 s after the step: 0.092 -> 0.079 and
+    # 0.075 rad/s) towards about the same steady turn (vehicle 2 is nearly neutral).
+    for scaled in (heavier, softer):
+        assert scaled[1] < nominal[1] - 0.01
+        assert scaled[-1] == pytest.approx(nominal[-1], rel=0.01)
+    assert not np.allclose(heavier, softer, atol=1e-3)
+    # Scale 1 is the library's car, exactly.
+    assert np.array_equal(step_steer_yaw_rates(yaw_inertia_scale=1.0,
+                                               cornering_stiffness_scale=1.0), nominal)
+    geometry = VehicleGeometry(vehicle_wheelbase(2), 1.25, 0.0)
+    plant = CommonRoadPlant("st", 2, geometry, np.zeros(3), yaw_inertia_scale=1.0,
+                            cornering_stiffness_scale=1.0)
+    library = vehicle_parameters(2)
+    assert plant.parameters.I_z == library.I_z
+    assert plant.parameters.tire.p_ky1 == library.tire.p_ky1
+    scaled = CommonRoadPlant("st", 2, geometry, np.zeros(3), yaw_inertia_scale=1.3,
+                             cornering_stiffness_scale=0.7)
+    assert scaled.parameters.I_z == pytest.approx(1.3 * library.I_z)
+    assert scaled.parameters.tire.p_ky1 == pytest.approx(0.7 * library.tire.p_ky1)
+    with pytest.raises(ValueError, match="must be positive"):
+        CommonRoadPlant("st", 2, geometry, np.zeros(3), yaw_inertia_scale=0.0)

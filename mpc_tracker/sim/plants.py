@@ -34,6 +34,12 @@ Conventions of ``vehiclemodels`` 3.0.2, checked in its installed source:
 The GPS antenna sits on the body at ``(a, b) = (gps_offset_forward, gps_offset_left)`` from
 the rear axle centre, whatever the model's reference point; the plant reports the antenna
 pose, the rear-axle longitudinal speed (wheel speed) and the yaw rate.
+
+A plant may be another copy of its car: ``yaw_inertia_scale`` multiplies ``p.I_z`` and
+``cornering_stiffness_scale`` multiplies ``p.tire.p_ky1``, the tyre's lateral stiffness (ST's
+cornering stiffness is ``C_S = -p_ky1 / p_dy1`` times ``mu = p_dy1``; MB's ``K_y = F_z p_ky1``).
+Scaling ``p.m`` or ``p.tire.p_dy1`` instead changes nothing in ST (its lateral dynamics see the
+mass only through ``m / I_z``, and ``mu`` cancels).
 """
 
 from __future__ import annotations
@@ -103,7 +109,9 @@ def rk4(function: Callable[[np.ndarray], np.ndarray], state: np.ndarray, dt: flo
 class CommonRoadPlant:
     """A CommonRoad vehicle model behind a steering servo, a speed loop and sensors.
 
-    The servo turns the wheels towards the command as a first-order lag of
+    ``yaw_inertia_scale`` and ``cornering_stiffness_scale`` multiply the car's ``p.I_z`` and
+    ``p.tire.p_ky1`` (1: the library's car). The servo turns the wheels towards the command as
+    a first-order lag of
     ``steering_time_constant`` (s), no faster than the vehicle's steering-rate limit (and
     ``steering_rate_limit`` if lower), within its angle limit; the speed loop accelerates the
     rear axle towards the commanded speed with ``speed_time_constant`` within the vehicle's
@@ -119,10 +127,17 @@ class CommonRoadPlant:
         options: PlantOptions = DEFAULT_OPTIONS,
         initial_steering: float = 0.0,
         initial_speed: float = 0.0,
+        yaw_inertia_scale: float = 1.0,
+        cornering_stiffness_scale: float = 1.0,
     ) -> None:
         self.model = model
         self.vehicle = vehicle
-        self.parameters = p = vehicle_parameters(vehicle)
+        self.parameters = p = vehicle_parameters(vehicle)  # a fresh copy: ours to change
+        if not (yaw_inertia_scale > 0.0 and cornering_stiffness_scale > 0.0):
+            raise ValueError(f"yaw inertia and cornering stiffness scales must be positive, got "
+                             f"{yaw_inertia_scale} and {cornering_stiffness_scale}")
+        p.I_z = float(p.I_z) * yaw_inertia_scale
+        p.tire.p_ky1 = float(p.tire.p_ky1) * cornering_stiffness_scale
         self._function = dynamics_function(model)
         self.wheelbase = float(p.a + p.b)  # m
         # Reference point of the library's state, ahead of the rear axle (m).
@@ -292,10 +307,14 @@ def make_plant(
     options: PlantOptions = DEFAULT_OPTIONS,
     initial_steering: float = 0.0,
     initial_speed: float = 0.0,
+    yaw_inertia_scale: float = 1.0,
+    cornering_stiffness_scale: float = 1.0,
 ) -> SimulatedPlant:
     """The plant ``model`` (kinematic, ks, st, mb) starting with the antenna at ``initial_state``.
 
     ``vehicle`` picks the CommonRoad parameter set; the kinematic plant uses ``geometry``.
+    The scales multiply the car's yaw inertia and tyre cornering stiffness (ST and MB; KS and
+    the kinematic plant have neither and ignore them).
 
     Raises:
         ValueError: unknown model or vehicle, or a geometry whose wheelbase is not the
@@ -312,14 +331,22 @@ def make_plant(
             f"(lf + lr): use config/vehicle_{vehicle}.yaml"
         )
     return CommonRoadPlant(model, vehicle, geometry, initial_state, options, initial_steering,
-                           initial_speed)
+                           initial_speed, yaw_inertia_scale, cornering_stiffness_scale)
 
 
 def plant_from_values(values: Mapping[str, Any], geometry: VehicleGeometry,
                       initial_state: np.ndarray, options: PlantOptions | None = None,
                       initial_steering: float = 0.0, initial_speed: float = 0.0
                       ) -> SimulatedPlant:
-    """The plant schema values name (``plant_model``, ``vehicle``, ``plant_*``)."""
+    """The plant schema values name (``plant_model``, ``vehicle``, ``plant_*``).
+
+    ``options`` replace the values' sensor and actuator options (``plant_options_from``); the
+    car's own scales (``plant_yaw_inertia_scale``, ``plant_cornering_stiffness_scale``) are
+    always the values'.
+    """
     return make_plant(str(values["plant_model"]), int(values["vehicle"]), geometry,
                       initial_state, options or plant_options_from(values), initial_steering,
-                      initial_speed)
+                      initial_speed,
+                      yaw_inertia_scale=float(values.get("plant_yaw_inertia_scale", 1.0)),
+                      cornering_stiffness_scale=float(
+                          values.get("plant_cornering_stiffness_scale", 1.0)))

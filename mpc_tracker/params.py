@@ -40,6 +40,11 @@ class ParamSpec:
     read_only: bool = False
 
     @property
+    def takes_bool(self) -> bool:
+        """A choice of ``auto``/``true``/``false``: YAML's and ROS's true/false read as those."""
+        return {"true", "false"} <= set(self.choices)
+
+    @property
     def kind(self) -> type:
         """Python type of the value: bool, int, float, str or list (of floats)."""
         return type(self.default)
@@ -54,6 +59,8 @@ class ParamSpec:
                 raise ParameterError(f"{self.name}: expected true/false, got {value!r}")
             return value
         if kind is str:
+            if isinstance(value, bool) and self.takes_bool:
+                value = "true" if value else "false"
             if not isinstance(value, str):
                 raise ParameterError(f"{self.name}: expected a string, got {value!r}")
             if self.choices and value not in self.choices:
@@ -290,6 +297,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "Time constant (s) of the steering servo the MPC and the estimator predict with: "
               "the wheels' angle is a state lagging the command (0: the wheels follow at once)",
               0.0, 5.0),
+    ParamSpec("speed_time_constant", 0.0,
+              "Time constant (s) of the vehicle's speed loop the MPC and the estimator predict "
+              "with: the rear-axle speed is a state lagging the commanded speed (0: the speed "
+              "follows the command at once)", 0.0, 5.0),
     ParamSpec("prediction_model", "kinematic",
               "kinematic, or dynamic: the linear-tyre single track (vehicle_mass, "
               "cog_to_rear_axle, cornering_stiffness_*) with its lateral modes settled",
@@ -307,9 +318,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "yaw-rate disturbance growing with the lateral acceleration, which the MPC then "
               "predicts (offset-free; 0: none)",
               0.0, 1000.0),
-    ParamSpec("use_measured_twist", False,
+    ParamSpec("use_measured_twist", "auto",
               "The estimator dead-reckons between fixes on the odometry's twist (wheel speed, "
-              "yaw rate), learning the sensors' biases; false: on the commands sent only"),
+              "yaw rate), learning the sensors' biases; auto: once the odometry carries a twist "
+              "(a non-zero one has arrived), true: always, false: on the commands sent only",
+              choices=("auto", "true", "false")),
     # ROS nodes, continued.
     ParamSpec("plant_steering_rate_limit", 0.0,
               "Simulated steering actuator's largest rate (rad/s; 0: unlimited)", 0.0, 100.0,
@@ -342,6 +355,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               nodes=("simulator",), read_only=True),
     ParamSpec("plant_yaw_rate_noise_std", 0.0, "Simulated IMU yaw-rate noise (rad/s)", 0.0, 10.0,
               nodes=("simulator",), read_only=True),
+    ParamSpec("plant_yaw_inertia_scale", 1.0,
+              "Simulated ST/MB vehicle's yaw inertia I_z as a multiple of the CommonRoad car's",
+              0.1, 10.0, nodes=("simulator",), read_only=True),
+    ParamSpec("plant_cornering_stiffness_scale", 1.0,
+              "Simulated ST/MB vehicle's tyre cornering stiffness (p_ky1) as a multiple of the "
+              "CommonRoad car's", 0.1, 10.0, nodes=("simulator",), read_only=True),
     ParamSpec("plant_yaw_rate_bias", 0.0, "Simulated IMU yaw-rate bias (rad/s)", -1.0, 1.0,
               nodes=("simulator",), read_only=True),
     ParamSpec("track_speed", 0.0,

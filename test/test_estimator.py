@@ -312,3 +312,49 @@ def test_the_controller_loop_hands_the_odometrys_twist_at_the_rear_axle(monkeypa
     assert loop.receive_odometry(Fix(0, "map", "gps_link", state, twist), 0.0).step is not None
     yaw_rate = math.tan(0.2) / loop.settings.geometry.wheelbase
     np.testing.assert_allclose(received[-1], [1.0, yaw_rate], atol=1e-12)
+
+
+def test_use_measured_twist_is_auto_by_default_and_reads_true_false_as_yaml_and_ros_give_them():
+    from mpc_tracker.params import ParameterError, defaults, resolve
+
+    assert defaults()["use_measured_twist"] == "auto"
+    assert resolve({"use_measured_twist": True})["use_measured_twist"] == "true"
+    assert resolve({"use_measured_twist": False})["use_measured_twist"] == "false"
+    with pytest.raises(ParameterError, match="use_measured_twist: 'sometimes' is not one of"):
+        resolve({"use_measured_twist": "sometimes"})
+
+
+def _twists_reaching_the_estimator(mode, twists, monkeypatch):
+    from mpc_tracker.control.mpc import MpcSettings
+    from mpc_tracker.control.reference import path_reference
+    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.params import resolve
+    from mpc_tracker.sim.scenarios import track
+
+    received = []
+    estimate = StateEstimator.estimate
+
+    def spy(self, time, measured, twist=None):
+        received.append(None if twist is None else tuple(twist))
+        return estimate(self, time, measured, twist)
+
+    monkeypatch.setattr(StateEstimator, "estimate", spy)
+    values = resolve({"use_measured_twist": mode, "measurement_filter_time": 0.3})
+    reference = path_reference(np.asarray(track("lane_change").poses, dtype=float), None, values)
+    tracker = MpcTracker(MpcSettings.from_parameters(values), reference,
+                         measurement_filter_time=0.3,
+                         use_measured_twist=values["use_measured_twist"])
+    tracker.start_from(np.zeros(2))
+    for k, twist in enumerate(twists):  # the antenna moves at 1 m/s along the track's start
+        tracker.step(0.1 * k, np.array([0.1 * k, 0.0, 0.0]), np.array(twist))
+    return received
+
+
+def test_auto_ignores_the_zero_twist_of_odometry_without_one_and_takes_a_twist_once_one_arrives(
+        monkeypatch):
+    """A pose-only odometry reads twist 0 while moving: dead reckoning on it would stand still."""
+    twists = [(0.0, 0.0)] * 3 + [(1.0, 0.01), (0.0, 0.0), (1.0, 0.0)]
+    received = _twists_reaching_the_estimator("auto", twists, monkeypatch)
+    assert received == [None, None, None, (1.0, 0.01), (0.0, 0.0), (1.0, 0.0)]
+    assert _twists_reaching_the_estimator("true", twists, monkeypatch)[-6:] == twists
+    assert _twists_reaching_the_estimator("false", twists, monkeypatch)[-6:] == [None] * 6

@@ -316,6 +316,8 @@ INVALID_CHANGES = [
     ("model", "magic", "not one of exact, study"),
     ("step_time", 1, "Wrong parameter type"),
     ("path_durability", "volatile", "read-only"),
+    ("use_measured_twist", "sometimes", "not one of auto, true, false"),
+    ("use_measured_twist", 1.5, "expected a string"),
 ]
 
 
@@ -327,6 +329,17 @@ def test_an_invalid_parameter_change_is_rejected_with_its_reason(rig):
         assert reason in result.reason, (name, value, result.reason)
         assert get_parameter(rig, name) == before
     rig.drive("after the rejected changes")
+
+
+def test_use_measured_twist_takes_the_bools_ros_parses_true_and_false_into(rig):
+    """``-p use_measured_twist:=true`` and ``ros2 param set ... true`` arrive as bools."""
+    assert get_parameter(rig, "use_measured_twist").string_value == "auto"
+    for value, meaning in ((False, "false"), (True, "true"), ("auto", "auto")):
+        [result] = set_parameters(rig, use_measured_twist=value)
+        assert result.successful, (value, result.reason)
+        rig.probe.wait_for(lambda meaning=meaning: f"use_measured_twist={meaning}" in
+                           rig.processes.log("controller"), TIMEOUT, f"{meaning} to apply")
+    rig.drive("after the changes")
 
 
 def test_a_valid_parameter_change_applies_at_the_next_cycle_without_dropping_commands(rig):

@@ -262,7 +262,7 @@ class ControlLoop:
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
                           measurement_filter_time=self.values["measurement_filter_time"],
-                          use_measured_twist=bool(self.values.get("use_measured_twist", False)))
+                          use_measured_twist=self.values["use_measured_twist"])
 
     @property
     def odom_timeout(self) -> float:

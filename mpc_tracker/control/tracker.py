@@ -25,6 +25,8 @@ from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
 
+TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
+
 
 @dataclass(frozen=True)
 class TrackingStep:
@@ -57,10 +59,14 @@ class MpcTracker:
         reference: Reference | None = None,
         delay_compensation: float = 0.0,
         measurement_filter_time: float = 0.0,
-        use_measured_twist: bool = False,
+        use_measured_twist: str = "auto",
     ) -> None:
         self.settings = settings
-        self.use_measured_twist = use_measured_twist  # the estimator reads step()'s twist
+        if use_measured_twist not in TWIST_MODES:
+            raise ValueError(f"use_measured_twist {use_measured_twist!r} is not one of "
+                             f"{', '.join(TWIST_MODES)}")
+        self.twist_mode = use_measured_twist
+        self.twist_seen = False  # auto: whether a non-zero twist has arrived (it carries one)
         self.mpc = LtvMpc(settings)
         self.reference = reference
         self.estimator = StateEstimator(settings.geometry, settings.step_time,
@@ -69,6 +75,26 @@ class MpcTracker:
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
+
+    @property
+    def use_measured_twist(self) -> bool:
+        """Whether :meth:`step` wants the odometry's twist (``auto`` decides on what arrives)."""
+        return self.twist_mode != "false"
+
+    def _estimator_twist(self, twist: np.ndarray | None) -> np.ndarray | None:
+        """The twist the estimator may use: ``auto`` takes it once a non-zero one arrived.
+
+        Odometry without a twist (a GPS receiver's pose alone) fills it with zeros; dead
+        reckoning on those would hold the pose still while the car moves. A twist of all
+        zeros is real only at a standstill, where the commands say the same.
+        """
+        if twist is None or self.twist_mode == "false":
+            return None
+        if self.twist_mode == "auto" and not self.twist_seen:
+            if not (twist[0] or twist[1]):
+                return None
+            self.twist_seen = True
+        return twist
 
     @property
     def delay_compensation(self) -> float:
@@ -110,7 +136,7 @@ class MpcTracker:
         """Command for the measured antenna ``state`` (3,) at ``time`` (s).
 
         ``twist``: the odometry's [wheel speed (m/s, rear axle), yaw rate (rad/s)], used by
-        the estimator when ``use_measured_twist``.
+        the estimator as ``use_measured_twist`` says (see :meth:`_estimator_twist`).
         """
         settings = self.settings
         if self.reference is None:
@@ -119,7 +145,7 @@ class MpcTracker:
         plan_time, plan_state = time, state
         if state.shape == (3,) and np.all(np.isfinite(state)):
             plan_time, plan_state = self.estimator.plan_state(
-                time, state, twist if self.use_measured_twist else None)
+                time, state, self._estimator_twist(twist))
         horizon = self.reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )

@@ -54,6 +54,10 @@ def descriptor(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
         description=described,
         read_only=spec.read_only or read_only,
     )
+    if spec.takes_bool:
+        # -p NAME:=true arrives as a bool: the type is checked by ParamSpec.validate instead.
+        result.type = ParameterType.PARAMETER_NOT_SET
+        result.dynamic_typing = True
     if spec.choices:
         result.additional_constraints = f"one of: {', '.join(spec.choices)}"
     if kind is int and (spec.minimum is not None or spec.maximum is not None):

@@ -71,7 +71,7 @@ def run_study(
     filter_time = float(values["measurement_filter_time"])
     tracker = MpcTracker(settings, reference, delay_compensation=delay,
                          measurement_filter_time=filter_time,
-                         use_measured_twist=bool(values["use_measured_twist"]))
+                         use_measured_twist=values["use_measured_twist"])
     # The reference robot is already moving at t = 0; so is the robot (rate limits start there).
     tracker.start_from(np.array(run.reference_input))
     plant = plant_from_values(values, settings.geometry, np.array(run.initial_state),
@@ -172,7 +172,7 @@ def run_track(
         delay = options.actuation_delay if compensate_delay else values["delay_compensation"]
         tracker = MpcTracker(settings, reference, delay_compensation=delay,
                              measurement_filter_time=values["measurement_filter_time"],
-                             use_measured_twist=bool(values["use_measured_twist"]))
+                             use_measured_twist=values["use_measured_twist"])
     else:
         tracker = BASELINES[controller](settings, reference, **(baseline_gains or {}))
     tracker.start_from(np.array([0.0, start_steering]))

@@ -99,7 +99,8 @@ def follow_survey(
     start_steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
                            .inputs[0, 1])
     tracker = MpcTracker(settings, reference,
-                         measurement_filter_time=values["measurement_filter_time"])
+                         measurement_filter_time=values["measurement_filter_time"],
+                         use_measured_twist=values["use_measured_twist"])
     tracker.start_from(np.array([0.0, start_steering]))
     plant = Plant(settings.geometry, start_state, PlantOptions(), initial_steering=start_steering)
     nominal = float(travel_time(reference.path.s, reference.speed)[-1]) + speed + 10.0

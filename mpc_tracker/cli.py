@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Subcommand modules; each has ``register(subparsers)`` and sets ``func`` on its parser.
-COMMAND_MODULES = ("simulate", "bag", "run", "compare", "tune")
+COMMAND_MODULES = ("simulate", "bag", "run", "compare", "tune", "identify")
 
 
 def build_parser() -> argparse.ArgumentParser:

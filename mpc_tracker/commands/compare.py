@@ -14,6 +14,13 @@ existing scheduler (``--scheduler``). Cells are deterministic (their seed is a p
 the results are the same wherever they run. Each finished cell is kept in ``DIR/cells`` and
 the tables (also ``DIR/compare.parquet``) are assembled from complete cells only: a rerun
 into the same directory runs only the cells not done yet.
+
+With ``--plant-family FILE`` the plants are a sampled family instead (``config/plant_family.yaml``,
+:mod:`mpc_tracker.sim.family`; docs/plant_family.md): ``--family-size`` plants per vehicle, each
+row naming its ``plant_sample`` and the sampled values; ``DIR/family_summary.json`` and the top of
+``DIR/compare.md`` give, per track and speed, the median, p90 and worst of the MPC's RMS over
+the best baseline's; ``DIR/family_ratios.png`` their distribution and
+``DIR/error_along_path_<track>.png`` one sample's cross-track error against arc length.
 """
 
 from __future__ import annotations
@@ -23,13 +30,22 @@ import hashlib
 import json
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mpc_tracker.analysis.family_report import (
+    ErrorLine,
+    along_path,
+    ratios,
+    render_error_along_path,
+    render_ratio_figure,
+    summarise,
+    summary_table,
+)
 from mpc_tracker.analysis.fleet import (
     Cell,
     CellResult,
@@ -44,6 +60,7 @@ from mpc_tracker.analysis.fleet import (
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
+    load_overrides,
     load_values,
     output_directory,
 )
@@ -58,6 +75,13 @@ from mpc_tracker.sim.experiment import (
     run_track,
     track_values,
 )
+from mpc_tracker.sim.family import (
+    FamilyError,
+    PlantFamily,
+    PlantSample,
+    load_family,
+    sample_family,
+)
 from mpc_tracker.sim.plants import PLANT_MODELS, VEHICLES, plant_from_values, plant_options_from
 from mpc_tracker.sim.scenarios import TRACKS, is_track
 from mpc_tracker.sim.scenarios import track as load_track
@@ -65,10 +89,17 @@ from mpc_tracker.sim.scenarios import track as load_track
 RECORD_KEYS = ("plant", "vehicle", "track", "speed", "controller", "cross_track_rms_m",
                "cross_track_max_m", "goal_reached", "constraint_violations", "solver_failures",
                "top_speed_m_s", "duration_s", "stopped_because")
-CONTROLLER_NAMES = {"mpc": "MPC", "pure_pursuit": "pure pursuit", "stanley": "Stanley"}
+IDENTIFIED = "mpc_identified"  # the MPC with what `identify` found from a bag of the plant
+CONTROLLER_NAMES = {"mpc": "MPC", "pure_pursuit": "pure pursuit", "stanley": "Stanley",
+                    IDENTIFIED: "MPC (identified)"}
 DEFAULT_PLANT = "kinematic"
 DEFAULT_VEHICLE = "params"  # the parameters as given, no vehicle file
-CELL_NAMES = ("plant", "vehicle", "track", "speed", "controller")  # what tells cells apart
+DEFAULT_TRACKS = "all"
+DEFAULT_SPEEDS = "1,3,5"
+# What tells cells apart (plant_sample: the family's sample, absent in other grids).
+CELL_NAMES = ("plant", "vehicle", "plant_sample", "track", "speed", "controller")
+FAMILY_FILE = "plant_family.yaml"  # the shipped family (--plant-family default)
+FAMILY_GAINS_PREFIX = "family_"  # baselines.yaml keys of gains swept over the family
 CELLS_DIRECTORY = "cells"
 FIGURE_PRIORITY = 1  # a track's figure starts before the cells still queued (Dask priority)
 
@@ -106,24 +137,42 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "compare", help="MPC against pure pursuit and Stanley on the standard tracks"
     )
-    parser.add_argument("--tracks", default="all",
+    parser.add_argument("--tracks",
                         help=f"comma-separated tracks or 'all' ({', '.join(TRACKS)}); "
-                        "file:PATH.csv works too")
-    parser.add_argument("--speeds", default="1,3,5", help="comma-separated path speeds (m/s)")
+                        "file:PATH.csv works too (default: all; with --plant-family the "
+                        "family's)")
+    parser.add_argument("--speeds", help="comma-separated path speeds (m/s) (default: "
+                        f"{DEFAULT_SPEEDS}; with --plant-family each track's in the family)")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS),
                         help="comma-separated controllers (default: all)")
     parser.add_argument("--noise", type=float, default=0.0, help="GPS noise std (m)")
     parser.add_argument("--delay", type=float, default=0.0, help="actuation delay (s)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the GPS noise")
-    parser.add_argument("--plants", default=DEFAULT_PLANT,
-                        help=f"comma-separated plant models ({', '.join(PLANT_MODELS)})")
-    parser.add_argument("--vehicles", default=DEFAULT_VEHICLE,
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the GPS noise (with --plant-family: of the sampling)")
+    parser.add_argument("--plants",
+                        help=f"comma-separated plant models ({', '.join(PLANT_MODELS)}; "
+                        f"default {DEFAULT_PLANT})")
+    parser.add_argument("--vehicles",
                         help="comma-separated vehicles: params (the parameters as given) or "
-                        "CommonRoad vehicles " + ", ".join(map(str, VEHICLES)))
+                        "CommonRoad vehicles " + ", ".join(map(str, VEHICLES))
+                        + f" (default {DEFAULT_VEHICLE}; with --plant-family the family's)")
     parser.add_argument("--baselines", type=Path,
                         help="YAML of tuned baseline gains (default: config/baselines.yaml)")
     parser.add_argument("--duration", type=float,
                         help="seconds per run (default: to the goal or one lap)")
+    family = parser.add_argument_group("plant family (docs/plant_family.md)")
+    family.add_argument("--plant-family", metavar="FILE",
+                        help="run sampled plants of this family file instead of --plants "
+                        f"('default': the shipped config/{FAMILY_FILE})")
+    family.add_argument("--family-size", type=int, metavar="N",
+                        help="plants per vehicle (default: the family file's size); growing "
+                        "it keeps the samples and results already there")
+    family.add_argument("--figure-sample", type=int, default=0, metavar="I",
+                        help="the sample drawn in the xy and error-along-path figures")
+    family.add_argument("--controller-params-per-sample", type=Path, metavar="DIR",
+                        help="parameter files DIR/vehicle_V/sample_I.yaml (what `mpc-tracker "
+                        "identify` found from a bag of that plant): each adds an MPC run with "
+                        "it over the vehicle's YAML, the 'MPC (identified)' column")
     add_params_argument(parser)
     add_cluster_arguments(parser)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -136,6 +185,26 @@ def parse_list(text: str, what: str) -> list[str]:
     if not items:
         raise CommandError(f"--{what} is empty")
     return items
+
+
+def parse_tracks(text: str) -> list[str]:
+    """Track names, or ``all``; each a standard track or ``file:PATH.csv``."""
+    tracks = list(TRACKS) if text == "all" else parse_list(text, "tracks")
+    for name in tracks:
+        if not is_track(name):
+            raise CommandError(
+                f"unknown track {name!r}: expected {', '.join(TRACKS)}, all or file:PATH.csv"
+            )
+    return tracks
+
+
+def parse_controllers(text: str) -> list[str]:
+    """Controller names, each one of :data:`CONTROLLERS`."""
+    controllers = parse_list(text, "controllers")
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise CommandError(f"unknown controller {name!r}: expected {', '.join(CONTROLLERS)}")
+    return controllers
 
 
 def parse_speeds(text: str) -> list[float]:
@@ -222,19 +291,21 @@ class Trace:
     waypoints: np.ndarray  # (K, 2) the track as given
     path_xy: np.ndarray  # (M, 2) the path followed
     states_xy: np.ndarray  # (S, 2) the true antenna point
+    closed: bool = False  # the path is a loop (its last point joins its first)
 
     @classmethod
     def of(cls, run: TrackRun) -> Trace:
         """The trace of a finished run."""
         return cls(run.track, run.controller, run.speed, run.metrics["cross_track_rms_m"],
-                   run.waypoints, run.reference.path.xy, run.log.array("states")[:, :2])
+                   run.waypoints, run.reference.path.xy, run.log.array("states")[:, :2],
+                   bool(run.reference.closed))
 
     @classmethod
     def from_cell(cls, record: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> Trace:
         """The trace kept with a cell's result."""
         return cls(record["track"], record["controller"], record["speed"],
                    record["cross_track_rms_m"], arrays["waypoints"], arrays["path_xy"],
-                   arrays["states_xy"])
+                   arrays["states_xy"], bool(arrays.get("path_closed", False)))
 
 
 def plot_track(path: Path, runs: list[TrackRun | Trace],
@@ -304,23 +375,20 @@ def _plot_panel(panel: Any, at_speed: list[Trace], title: str) -> None:
 
 def compare(args: argparse.Namespace) -> int:
     """Run the grid, write compare.json, compare.md and the plots."""
+    if args.plant_family is not None:
+        return compare_family(args)
+    for option in ("family_size", "controller_params_per_sample"):
+        if getattr(args, option) is not None:
+            raise CommandError(f"--{option.replace('_', '-')} needs --plant-family")
     values = load_values(args.params)
-    tracks = list(TRACKS) if args.tracks == "all" else parse_list(args.tracks, "tracks")
-    for name in tracks:
-        if not is_track(name):
-            raise CommandError(
-                f"unknown track {name!r}: expected {', '.join(TRACKS)}, all or file:PATH.csv"
-            )
-    speeds = parse_speeds(args.speeds)
-    controllers = parse_list(args.controllers, "controllers")
-    for name in controllers:
-        if name not in CONTROLLERS:
-            raise CommandError(f"unknown controller {name!r}: expected {', '.join(CONTROLLERS)}")
-    plants = parse_list(args.plants, "plants")
+    tracks = parse_tracks(args.tracks or DEFAULT_TRACKS)
+    speeds = parse_speeds(args.speeds or DEFAULT_SPEEDS)
+    controllers = parse_controllers(args.controllers)
+    plants = parse_list(args.plants or DEFAULT_PLANT, "plants")
     for name in plants:
         if name not in PLANT_MODELS:
             raise CommandError(f"unknown plant {name!r}: expected {', '.join(PLANT_MODELS)}")
-    vehicles = parse_list(args.vehicles, "vehicles")
+    vehicles = parse_list(args.vehicles or DEFAULT_VEHICLE, "vehicles")
     for name in vehicles:
         if name != DEFAULT_VEHICLE and name not in map(str, VEHICLES):
             raise CommandError(f"unknown vehicle {name!r}: expected {DEFAULT_VEHICLE} or "
@@ -394,24 +462,38 @@ def _check_plant(values: dict[str, Any], speeds: list[float]) -> None:
 
 
 def compare_cell(params: Mapping[str, Any]) -> dict[str, Any]:
-    """One run of the grid (on a worker): its compare.json record and its plot's arrays."""
+    """One run of the grid (on a worker): its compare.json record and its plot's arrays.
+
+    A family cell (``plant_sample`` in its parameters) tells the MPC the values' delay
+    (``compensate_delay`` false: the sample's estimate, not the plant's delay) and adds the
+    sample's fields to its record; an ``mpc_identified`` cell runs the MPC.
+    """
     values = params["values"]
     options = plant_options_from(values, gps_noise_std=params["noise"],
                                  actuation_delay=params["delay"], seed=params["seed"])
-    run = run_track(params["track"], values, params["controller"], params["speed"], options,
-                    params["duration"], baseline_gains=params["gains"])
+    controller = "mpc" if params["controller"] == IDENTIFIED else params["controller"]
+    run = run_track(params["track"], values, controller, params["speed"], options,
+                    params["duration"], compensate_delay=params.get("compensate_delay", True),
+                    baseline_gains=params["gains"])
     arrays = {}
     if params.get("traces", True):
         trace = Trace.of(run)
         arrays = {"waypoints": trace.waypoints, "path_xy": trace.path_xy,
-                  "states_xy": trace.states_xy}
-    return {"record": record(run, params["plant"], params["vehicle"]), "arrays": arrays}
+                  "states_xy": trace.states_xy, "path_closed": np.array(trace.closed)}
+    row = record(run, params["plant"], params["vehicle"])
+    if "plant_sample" in params:
+        row.update(params["sample"])
+        row["controller"] = params["controller"]
+        row["baseline_gains"] = json.dumps(params["gains"], sort_keys=True)
+    return {"record": row, "arrays": arrays}
 
 
 def cell_label(cell: Cell) -> str:
-    """``st 2 s_curve 4 m/s mpc``: a cell for the progress bar."""
+    """``st 2 s_curve 4 m/s mpc``: a cell for the progress bar (``st 2#5 ...``: sample 5)."""
     p = cell.params
-    return f"{p['plant']} {p['vehicle']} {p['track']} {p['speed']:g} m/s {p['controller']}"
+    sample = f"#{p['plant_sample']}" if "plant_sample" in p else ""
+    return (f"{p['plant']} {p['vehicle']}{sample} {p['track']} {p['speed']:g} m/s "
+            f"{p['controller']}")
 
 
 def expected_cost(cells: list[Cell]) -> Any:
@@ -439,17 +521,19 @@ def _track_length(name: str) -> float:
 
 
 def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int | None,
-              stream: Any = None) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
+              stream: Any = None, drawn: Callable[[Cell], bool] | None = None
+              ) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
     """Run the cells on Dask with a progress bar; finished ones are kept in ``out/cells``.
 
     Each track's figure is drawn on the cluster as soon as its last cell is done, while
-    the rest of the grid runs. Returns the results and, per track, its PNG bytes (or why it
-    could not be drawn; a track with no complete cell has none). Tables of an earlier run are
-    removed first, so none is left that does not describe this grid; on Ctrl-C the cells done
-    so far stay for the next run. The last line says where the time went.
+    the rest of the grid runs; ``drawn(cell)`` (default: every cell) picks the runs it shows.
+    Returns the results and, per track, its PNG bytes (or why it could not be drawn; a track
+    with no complete cell has none). Tables of an earlier run are removed first, so none is
+    left that does not describe this grid; on Ctrl-C the cells done so far stay for the next
+    run. The last line says where the time went.
     """
     stream = stream or sys.stderr
-    for name in ("compare.json", "compare.md", "compare.parquet"):
+    for name in ("compare.json", "compare.md", "compare.parquet", FAMILY_SUMMARY):
         (out / name).unlink(missing_ok=True)
     started = time.perf_counter()
     stream.write(progress_bar(0, len(cells), "starting the cluster", started))
@@ -468,7 +552,7 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
         name = result.cell.params["track"]
         finished[name].append(result)
         remaining[name] -= 1
-        complete = [r for r in finished[name] if r.ok]
+        complete = [r for r in finished[name] if r.ok and (drawn is None or drawn(r.cell))]
         if remaining[name] == 0 and complete:
             traces = [Trace.from_cell(r.record, r.arrays) for r in complete]
             grids = [(r.cell.params["plant"], r.cell.params["vehicle"]) for r in complete]
@@ -547,3 +631,276 @@ def _file_name(track: str) -> str:
     """A file-name-safe form of a track name (``file:a/b.csv`` -> ``file_b``)."""
     stem = Path(track.split(":", 1)[1]).stem if track.startswith("file:") else track
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in stem)
+
+
+# -- the plant family ------------------------------------------------------------------------
+
+FAMILY_SUMMARY = "family_summary.json"
+FAMILY_FIGURE = "family_ratios.png"
+
+
+def compare_family(args: argparse.Namespace) -> int:
+    """``--plant-family``: sampled plants x vehicles x tracks x speeds x controllers."""
+    path = config_file(FAMILY_FILE) if args.plant_family == "default" else Path(args.plant_family)
+    try:
+        family = load_family(path)
+    except FamilyError as error:
+        raise CommandError(str(error)) from None
+    if args.plants is not None:
+        raise CommandError("--plants: the family file names the plant models (models:)")
+    if args.noise or args.delay:
+        raise CommandError("--noise and --delay: the family samples them (plant_gps_noise_std, "
+                           "plant_actuation_delay)")
+    size = family.size if args.family_size is None else args.family_size
+    if size < 1:
+        raise CommandError(f"--family-size must be at least 1, got {size}")
+    if not 0 <= args.figure_sample < size:
+        raise CommandError(f"--figure-sample {args.figure_sample} is not one of the "
+                           f"{size} samples")
+    vehicles = family_vehicles(args.vehicles, family)
+    tracks = family_tracks(args.tracks, args.speeds, family)
+    controllers = parse_controllers(args.controllers)
+    if args.duration is not None and not args.duration > 0.0:
+        raise CommandError(f"--duration must be positive, got {args.duration}")
+    try:
+        base = resolve({**family.params, **load_overrides(args.params)})
+        shipped = {vehicle: vehicle_values(base, str(vehicle)) for vehicle in vehicles}
+        tuned = load_tuned(args.baselines or config_file("baselines.yaml"))
+    except (ValueError, ParameterError) as error:
+        raise CommandError(str(error)) from None
+    samples = sample_family(family, vehicles, size, args.seed)
+    identified = identified_parameters(args.controller_params_per_sample, samples)
+    cells = family_cells(samples, shipped, tracks, controllers, tuned, args.duration,
+                         identified)
+    out = output_directory(args.out)
+    figure_sample = args.figure_sample
+    try:
+        results, figures = run_cells(
+            cells, out, args.scheduler, args.workers,
+            drawn=lambda cell: cell.params["plant_sample"] == figure_sample)
+        return write_family_outputs(out, cells, results, family, path, tracks, controllers,
+                                    args, figures)
+    except FleetError as error:
+        raise CommandError(str(error)) from None
+
+
+def family_vehicles(text: str | None, family: PlantFamily) -> list[int]:
+    """``--vehicles`` (CommonRoad vehicles only), else the family's."""
+    if text is None:
+        return list(family.vehicles)
+    vehicles = []
+    for name in parse_list(text, "vehicles"):
+        if name not in map(str, VEHICLES):
+            raise CommandError(f"unknown vehicle {name!r}: a family's plants are CommonRoad "
+                               f"vehicles {', '.join(map(str, VEHICLES))}")
+        vehicles.append(int(name))
+    return vehicles
+
+
+def family_tracks(tracks_text: str | None, speeds_text: str | None, family: PlantFamily
+                  ) -> dict[str, list[float]]:
+    """Tracks and their speeds: the family's, or ``--tracks`` at ``--speeds`` or the family's."""
+    names = list(family.tracks) if tracks_text is None else parse_tracks(tracks_text)
+    speeds = None if speeds_text is None else parse_speeds(speeds_text)
+    tracks = {}
+    for name in names:
+        if speeds is None and name not in family.tracks:
+            raise CommandError(f"--tracks {name}: the family gives it no speeds; use --speeds")
+        tracks[name] = list(speeds if speeds is not None else family.tracks[name])
+    return tracks
+
+
+def sample_parameter_file(directory: Path, vehicle: int, index: int) -> Path:
+    """Where ``--controller-params-per-sample`` looks for one sample's identified YAML."""
+    return directory / f"vehicle_{vehicle}" / f"sample_{index}.yaml"
+
+
+def identified_parameters(directory: Path | None, samples: list[PlantSample]
+                          ) -> dict[tuple[int, int], dict[str, Any]]:
+    """The controller parameters found by ``identify`` for each sample that has a file.
+
+    Keys ``(vehicle, index)``; values the file's controller parameters (validated). A sample
+    without a file has no identified column.
+
+    Raises:
+        CommandError: no such directory, or a file that is not a valid parameter file.
+    """
+    if directory is None:
+        return {}
+    if not directory.is_dir():
+        raise CommandError(f"--controller-params-per-sample: {directory} is not a directory")
+    found = {}
+    for sample in samples:
+        path = sample_parameter_file(directory, sample.vehicle, sample.index)
+        if path.is_file():
+            try:
+                found[(sample.vehicle, sample.index)] = {
+                    k: v for k, v in load_parameter_file(path, "controller").items()
+                    if not k.startswith("plant_")}
+            except ParameterError as error:
+                raise CommandError(str(error)) from None
+    return found
+
+
+def family_gains(tuned: Mapping[str, Any], controller: str, vehicle: int) -> dict[str, Any]:
+    """A baseline's gains for every sample of ``vehicle``: ``family_vehicle_N``, else ``vehicle_N``.
+
+    One set per vehicle for the whole family, never per sample (config/baselines.yaml).
+    """
+    key = vehicle_key(str(vehicle))
+    if FAMILY_GAINS_PREFIX + key in tuned.get(controller, {}):
+        key = FAMILY_GAINS_PREFIX + key
+    return tuned_gains(tuned, controller, key)
+
+
+def family_cells(samples: list[PlantSample], shipped: Mapping[int, Mapping[str, Any]],
+                 tracks: Mapping[str, list[float]], controllers: list[str],
+                 tuned: Mapping[str, Any], duration: float | None,
+                 identified: Mapping[tuple[int, int], Mapping[str, Any]] | None = None,
+                 traces: bool = True) -> list[Cell]:
+    """The family's cells: track, then vehicle, sample, speed and controller.
+
+    Each sample's MPC runs with the vehicle's shipped values and the sample's estimates
+    (``mpc``), and with its ``identified`` parameters if it has them (``mpc_identified``);
+    the baselines with one set of gains per vehicle (:func:`family_gains`). The plant's noise,
+    delay and noise seed are the sample's. Raises CommandError for values that cannot run.
+    """
+    identified = identified or {}
+    digests = {name: _track_digest(name) for name in tracks}
+    runs: list[tuple[PlantSample, str, dict[str, Any]]] = []
+    for sample in samples:
+        variants = [(name, sample.values(shipped[sample.vehicle])) for name in controllers]
+        extra = identified.get((sample.vehicle, sample.index))
+        if extra is not None and "mpc" in controllers:
+            variants.append((IDENTIFIED, sample.identified_values(shipped[sample.vehicle],
+                                                                  extra)))
+        for name, values in variants:
+            try:
+                runs.append((sample, name, resolve(values)))
+            except ParameterError as error:
+                raise CommandError(f"vehicle {sample.vehicle} sample {sample.index}: "
+                                   f"{error}") from None
+    for model in {sample.model for sample in samples}:
+        for vehicle in {sample.vehicle for sample in samples}:
+            _check_plant(dict(shipped[vehicle], plant_model=model),
+                         [s for speeds in tracks.values() for s in speeds])
+    cells = []
+    for name, speeds in tracks.items():
+        for sample, controller, values in runs:
+            for speed in speeds:
+                gains = ({} if controller in ("mpc", IDENTIFIED)
+                         else family_gains(tuned, controller, sample.vehicle))
+                cells.append(Cell({
+                    "plant": sample.model, "vehicle": str(sample.vehicle),
+                    "plant_sample": sample.index, "track": name, "speed": speed,
+                    "controller": controller, "values": values,
+                    "noise": float(sample.plant.get("plant_gps_noise_std", 0.0)),
+                    "delay": float(sample.plant.get("plant_actuation_delay", 0.0)),
+                    "seed": int(sample.plant["plant_seed"]), "duration": duration,
+                    "gains": gains, "track_digest": digests[name], "traces": traces,
+                    "compensate_delay": False, "sample": sample.record(),
+                }))
+    return cells
+
+
+def family_table(records: list[dict[str, Any]], controllers: list[str]) -> str:
+    """Markdown, every run: vehicle, sample, model, track, speed, each controller's rms / max."""
+    header = ["vehicle", "sample", "plant", "track", "speed (m/s)"]
+    header += [f"{CONTROLLER_NAMES[c]} rms / max (m)" for c in controllers]
+    header += ["goal reached", "constraint violations"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    keyed = {(str(r["vehicle"]), r["plant_sample"], r["track"], r["speed"], r["controller"]): r
+             for r in records}
+    rows = sorted({key[:4] for key in keyed},
+                  key=lambda row: (_track_order(row[2]), row[2], row[3], row[0], row[1]))
+    for vehicle, sample, track, speed in rows:
+        runs = [keyed.get((vehicle, sample, track, speed, c)) for c in controllers]
+        plant = next(r["plant"] for r in runs if r is not None)
+        cells = [vehicle, str(sample), plant, track, f"{speed:g}"]
+        cells += ["—" if r is None else
+                  f"{r['cross_track_rms_m']:.4f} / {r['cross_track_max_m']:.3f}" for r in runs]
+        cells.append(" / ".join("—" if r is None else ("yes" if r["goal_reached"] else "no")
+                                for r in runs))
+        cells.append(" / ".join("—" if r is None else str(r["constraint_violations"])
+                                for r in runs))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def error_lines(results: list[CellResult], sample: int) -> dict[str, list[ErrorLine]]:
+    """Per track, the error-along-path lines of sample ``sample``'s runs (with traces)."""
+    lines: dict[str, list[ErrorLine]] = {}
+    ordered = sorted((r for r in results if r.cell.params["plant_sample"] == sample
+                      and "states_xy" in r.arrays),
+                     key=lambda r: (r.cell.params["vehicle"], r.cell.params["speed"],
+                                    list(CONTROLLER_NAMES).index(r.cell.params["controller"])))
+    for result in ordered:
+        trace = Trace.from_cell(result.record, result.arrays)
+        p = result.cell.params
+        arc, error = along_path(trace.path_xy, trace.states_xy, trace.closed)
+        panel = f"{p['track']}: vehicle {p['vehicle']}, sample {sample} ({p['plant']}), " \
+                f"{p['speed']:g} m/s"
+        label = (f"{CONTROLLER_NAMES[p['controller']]} (rms {trace.cross_track_rms_m * 100:.1f}"
+                 f" cm, max {result.record['cross_track_max_m'] * 100:.1f} cm)")
+        lines.setdefault(p["track"], []).append(ErrorLine(panel, label, arc, error))
+    return lines
+
+
+def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
+                         family: PlantFamily, path: Path, tracks: Mapping[str, list[float]],
+                         controllers: list[str], args: argparse.Namespace,
+                         drawn: Mapping[str, bytes | str]) -> int:
+    """compare.json, .parquet, .md, family_summary.json and the figures of a family grid."""
+    unique = list({cell.key: cell for cell in cells}.values())
+    done = [results[cell.key] for cell in unique if results[cell.key].ok]
+    failed = [results[cell.key] for cell in unique if not results[cell.key].ok]
+    records = [result.record for result in done]
+    columns = [c for c in (*controllers, IDENTIFIED)
+               if c in controllers or any(r["controller"] == c for r in records)]
+    mpc_columns = [c for c in ("mpc", IDENTIFIED) if c in columns]
+    found = ratios(records, mpc_columns)
+    order = list(tracks)
+    summary = summarise(found, order)
+    size = max((cell.params["plant_sample"] for cell in cells), default=-1) + 1
+    samples = sorted({(int(c.params["vehicle"]), c.params["plant_sample"]) for c in cells})
+    write_text(out / "compare.json", json.dumps(records, indent=2, sort_keys=True) + "\n")
+    write_parquet(out / "compare.parquet", records)
+    write_text(out / FAMILY_SUMMARY, json.dumps({
+        "family": str(path), "seed": args.seed, "family_size": size,
+        "vehicles": sorted({v for v, _ in samples}),
+        "summary": summary,
+        "ratios": [{**ratio.__dict__, "ratio": ratio.ratio} for ratio in found],
+    }, indent=2, sort_keys=True) + "\n")
+    figures = []
+    for name in tracks:
+        figure = drawn.get(name)
+        xy = out / f"xy_{_file_name(name)}.png"
+        if isinstance(figure, bytes):
+            figures.append(write_bytes(xy, figure))
+        elif figure is not None:
+            print(f"mpc-tracker compare: {xy.name} not drawn: {figure}", file=sys.stderr)
+    title = (f"{len(samples)} sampled plants ({size} per vehicle), {path.name}, seed {args.seed}")
+    if found:
+        figures.append(write_bytes(out / FAMILY_FIGURE, render_ratio_figure(
+            found, CONTROLLER_NAMES, title, order)))
+    for name, lines in error_lines(done, args.figure_sample).items():
+        figures.append(write_bytes(
+            out / f"error_along_path_{_file_name(name)}.png",
+            render_error_along_path(lines, f"cross-track error of the true antenna point, "
+                                    f"sample {args.figure_sample}")))
+    table = summary_table(summary, CONTROLLER_NAMES)
+    missing = "".join(f"- FAILED {r.cell.describe(CELL_NAMES)}: {r.error}\n" for r in failed)
+    write_text(out / "compare.md",
+               f"Plant family {path.name}: {title}. Each ratio is one sampled plant's MPC "
+               "cross-track RMS (true antenna point) over the lowest baseline RMS on the same "
+               "plant; median, p90 and worst over the samples (vehicle 'all': every vehicle's "
+               "samples together).\n\n" + table
+               + "\nEvery run:\n\n" + family_table(records, columns)
+               + (f"\n{len(failed)} of {len(unique)} runs failed:\n{missing}" if failed else ""))
+    print(table, end="")
+    print(f"wrote {out / 'compare.json'}, {out / 'compare.md'}, {out / FAMILY_SUMMARY} and "
+          f"{len(figures)} figures")
+    for result in failed:
+        print(f"mpc-tracker compare: cell {result.cell.describe(CELL_NAMES)} failed: "
+              f"{result.error}", file=sys.stderr)
+    return 1 if failed else 0

@@ -272,16 +272,35 @@ class _Channel:
         return np.diff(ends) / step
 
 
-def first_order_lag(inputs: np.ndarray, time_constant: float, step: float, initial: float
-                    ) -> np.ndarray:
-    """States ``(n + 1,)`` of ``tau y' = u - y`` from ``initial``, ``inputs`` (n,) held per step."""
+def first_order_lag(inputs: np.ndarray, time_constant: float, step: float, initial: float,
+                    rate_limit: float = math.inf) -> np.ndarray:
+    """States ``(n + 1,)`` of ``tau y' = u - y`` from ``initial``, ``inputs`` (n,) held per step.
+
+    Each step is the exact lag, its change then limited to ``rate_limit * step`` (as the
+    simulated actuators move); where the limit never binds that is the linear filter.
+    """
     from scipy.signal import lfilter
 
     if time_constant <= 1e-9:
-        return np.concatenate(([initial], inputs))
-    decay = math.exp(-step / time_constant)
-    following, _ = lfilter([1.0 - decay], [1.0, -decay], inputs, zi=[decay * initial])
-    return np.concatenate(([initial], following))
+        states = np.concatenate(([initial], inputs))
+        decay = 0.0
+    else:
+        decay = math.exp(-step / time_constant)
+        following, _ = lfilter([1.0 - decay], [1.0, -decay], inputs, zi=[decay * initial])
+        states = np.concatenate(([initial], following))
+    if not math.isfinite(rate_limit):
+        return states
+    turn = rate_limit * step
+    fast = np.flatnonzero(np.abs(np.diff(states)) > turn * (1.0 + 1e-9))
+    if fast.size == 0:
+        return states
+    value = float(states[fast[0]])
+    tail = inputs[fast[0]:].tolist()
+    for k, target in enumerate(tail, start=fast[0] + 1):
+        moved = target + (value - target) * decay
+        value = min(max(moved, value - turn), value + turn)
+        states[k] = value
+    return states
 
 
 @dataclass(frozen=True)
@@ -295,9 +314,13 @@ class Response:
 class ResponseModel:
     """The response of one bag's vehicle to its recorded commands, for given parameters."""
 
-    def __init__(self, series: BagSeries, step: float = GRID_STEP) -> None:
+    def __init__(self, series: BagSeries, step: float = GRID_STEP,
+                 acceleration_limit: float = math.inf,
+                 steering_rate_limit: float = math.inf) -> None:
         self.series = series
         self.step = step
+        self.acceleration_limit = acceleration_limit  # m/s^2 the speed loop reaches at most
+        self.steering_rate_limit = steering_rate_limit  # rad/s the servo turns at most
         count = int(math.ceil((series.times[-1] - series.times[0]) / step))
         self.grid = series.times[0] + step * np.arange(count + 1)
         self.speed_command = _Channel(series.command_times, series.commands[:, 0])
@@ -311,9 +334,10 @@ class ResponseModel:
         speed_inputs = self.speed_command.delayed_averages(grid, delay, step)
         steering_inputs = self.steering_command.delayed_averages(grid, delay, step)
         speed = scale * first_order_lag(speed_inputs, parameters["speed_time_constant"], step,
-                                        series.speeds[0] / scale)
+                                        series.speeds[0] / scale,
+                                        self.acceleration_limit / scale)
         steering = first_order_lag(steering_inputs, parameters["steering_time_constant"], step,
-                                   float(steering_inputs[0]))
+                                   float(steering_inputs[0]), self.steering_rate_limit)
         steering += float(parameters["steering_offset"])
         return Response(np.interp(series.times, self.grid, speed),
                         np.interp(series.times, self.grid, steering))
@@ -401,8 +425,13 @@ def identify(
     wheelbase: float,
     fit: Iterable[str] = PARAMETERS,
     held: Mapping[str, float] | None = None,
+    acceleration_limit: float = math.inf,
+    steering_rate_limit: float = math.inf,
 ) -> Identification:
     """Fit ``fit`` (names of PARAMETERS) to the bags; the others are held at ``held``.
+
+    The vehicle's ``acceleration_limit`` (m/s^2) and ``steering_rate_limit`` (rad/s) bound the
+    modelled speed loop and servo, as a real car's (and the simulated plants') do.
 
     Raises:
         NotIdentifiableError: the bags do not excite some of ``fit`` (each with its reason),
@@ -421,7 +450,8 @@ def identify(
     if problems:
         raise NotIdentifiableError(problems)
     fixed = {**NEUTRAL, **dict(held or {})}
-    models = [ResponseModel(s) for s in series]
+    models = [ResponseModel(s, GRID_STEP, acceleration_limit, steering_rate_limit)
+              for s in series]
 
     def parameters_of(x: np.ndarray) -> dict[str, float]:
         return {**fixed, **{name: float(v) for name, v in zip(fit, x, strict=True)}}

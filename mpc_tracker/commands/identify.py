@@ -138,7 +138,9 @@ def identify_command(args: argparse.Namespace) -> int:
             raise CommandError(str(error)) from None
     held = {name: float(values[name]) for name in CONTROLLER_PARAMETERS}
     try:
-        result = identify(series, geometry.wheelbase, fit, held)
+        result = identify(series, geometry.wheelbase, fit, held,
+                          acceleration_limit=float(values["acceleration_limit"]),
+                          steering_rate_limit=float(values["steering_rate_limit"]))
     except NotIdentifiableError as error:
         rest = [name for name in fit if name not in error.reasons]
         hint = f" (--only {','.join(rest)} fits and writes the others)" if rest else ""

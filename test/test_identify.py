@@ -297,6 +297,38 @@ def test_ackermann_command_bags_are_identified_with_their_steering_offset(plant_
     assert "steering_offset: 0.0200" in out.read_text()
 
 
+def bag_without_twist(source: Path, target: Path) -> Path:
+    """The run's commands, and its odometry with the twist zeroed (a GPS-only odometry)."""
+    with BagReader(source) as reader:
+        with BagWriter(target, flush_period=None) as writer:
+            for topic in (COMMAND_VELOCITY, ODOMETRY):
+                writer.add_topic(f"/{topic.name}", topic.message_type, [qos_from_spec(topic.qos)])
+            for message, msg in reader.decoded(["/cmd_vel", "/odom"]):
+                data = message.data
+                if message.topic == "/odom":
+                    pose = msg.pose.pose
+                    data = serialize(BAG_MESSAGES.odometry(
+                        message.log_time_ns, msg.header.frame_id, msg.child_frame_id,
+                        (pose.position.x, pose.position.y, 2.0 * math.atan2(pose.orientation.z,
+                                                                             pose.orientation.w)),
+                        (0.0, 0.0, 0.0)))
+                writer.write(message.topic, message.log_time_ns, data)
+    return target
+
+
+def test_odometry_without_a_twist_is_identified_from_its_poses(plant_bag, tmp_path, capsys):
+    """Speed and yaw rate differentiated from the poses, the model averaged the same way."""
+    plant = PLANTS["ks_s_curve"]
+    bag = bag_without_twist(plant_bag("ks_s_curve"), tmp_path / "bag")
+    out = tmp_path / "vehicle.yaml"
+    code, printed, err = run_cli(capsys, "identify", bag, "--params", plant.params, "--out", out)
+    assert code == 0, err
+    assert "differentiated from poses" in printed
+    loaded = load_parameter_file(out, "controller")
+    for constant, true in plant.true_constants().items():
+        assert_close(loaded[constant], true, constant)
+
+
 # -- closed loop -------------------------------------------------------------------------------
 def test_a_run_with_the_identified_yaml_is_as_accurate_as_with_the_true_values(
         plant_bag, tmp_path, capsys):

@@ -326,8 +326,8 @@ class ResponseModel:
         self.speed_command = _Channel(series.command_times, series.commands[:, 0])
         self.steering_command = _Channel(series.command_times, series.commands[:, 1])
 
-    def response(self, parameters: Mapping[str, float]) -> Response:
-        """Speed and steering at the odometry times for ``parameters`` (names of PARAMETERS)."""
+    def grid_response(self, parameters: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """Speed (m/s) and steering (rad) on the model's grid for ``parameters``."""
         series, grid, step = self.series, self.grid[:-1], self.step
         delay = float(parameters["delay_compensation"])
         scale = float(parameters["speed_scale"])
@@ -338,14 +338,37 @@ class ResponseModel:
                                         self.acceleration_limit / scale)
         steering = first_order_lag(steering_inputs, parameters["steering_time_constant"], step,
                                    float(steering_inputs[0]), self.steering_rate_limit)
-        steering += float(parameters["steering_offset"])
-        return Response(np.interp(series.times, self.grid, speed),
-                        np.interp(series.times, self.grid, steering))
+        return speed, steering + float(parameters["steering_offset"])
+
+    def response(self, parameters: Mapping[str, float]) -> Response:
+        """Speed and steering at the odometry times for ``parameters`` (names of PARAMETERS)."""
+        speed, steering = self.grid_response(parameters)
+        times = self.series.times
+        return Response(np.interp(times, self.grid, speed), np.interp(times, self.grid, steering))
+
+    def window_means(self, values: np.ndarray) -> np.ndarray:
+        """Means of grid ``values`` over the windows of np.gradient at the odometry times.
+
+        A speed or yaw rate differentiated from poses is the mean over such a window, not the
+        value at its centre: the model is compared with it averaged the same way.
+        """
+        times = self.series.times
+        integral = np.concatenate(([0.0], np.cumsum(0.5 * (values[1:] + values[:-1])
+                                                    * self.step)))
+        low = times[np.maximum(np.arange(len(times)) - 1, 0)]
+        high = times[np.minimum(np.arange(len(times)) + 1, len(times) - 1)]
+        return ((np.interp(high, self.grid, integral) - np.interp(low, self.grid, integral))
+                / (high - low))
 
     def residuals(self, parameters: Mapping[str, float], wheelbase: float
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Speed (m/s) and yaw-rate (rad/s) residuals, model minus measurement."""
         series = self.series
+        if series.twist_source == "poses":
+            speed, steering = self.grid_response(parameters)
+            yaw_rate = speed * np.tan(steering) / wheelbase
+            return (self.window_means(speed) - series.speeds,
+                    self.window_means(yaw_rate) - series.yaw_rates)
         model = self.response(parameters)
         yaw_rate = series.speeds * np.tan(model.steering) / wheelbase
         return model.speeds - series.speeds, yaw_rate - series.yaw_rates

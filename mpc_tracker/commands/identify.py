@@ -239,7 +239,7 @@ def _umask() -> int:
 
 
 def write_outputs(out: Path, text: str, document: Mapping[str, Any]) -> None:
-    """Write the parameter file and the JSON report, both or neither."""
+    """Write the parameter file and the JSON report, each complete or not at all."""
     targets = [(out, text), (report_path(out), json.dumps(document, indent=2, sort_keys=True)
                              + "\n")]
     staged: list[tuple[str, Path]] = []

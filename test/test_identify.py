@@ -340,18 +340,19 @@ def test_a_run_with_the_identified_yaml_is_as_accurate_as_with_the_true_values(
     assert code == 0, err
     identified = load_parameter_file(out, "controller")
 
-    def drive(constants: dict) -> dict:
+    def drive(constants: dict, duration: float | None = None) -> dict:
         values = {**plant.values(), **constants}
-        return run_track("s_curve", values, "mpc", 6.0, compensate_delay=False).metrics
+        return run_track("s_curve", values, "mpc", 6.0, compensate_delay=False,
+                         duration=duration).metrics
 
     true_run, identified_run = drive(plant.true_constants()), drive(identified)
     assert true_run["goal_reached"] and identified_run["goal_reached"]
     with_true, with_identified = true_run["cross_track_rms_m"], identified_run["cross_track_rms_m"]
     shipped = {name: load_values(plant.params)[name] for name in CONSTANTS}
-    shipped_run = drive(shipped)
+    shipped_run = drive(shipped, true_run["duration_s"])  # for comparison, as long
     print(f"cross-track rms: true constants {with_true:.5f} m, identified {with_identified:.5f} "
-          f"m; {plant.params.name}'s {shipped}: {shipped_run['cross_track_rms_m']:.5f} m, goal "
-          f"{'reached' if shipped_run['goal_reached'] else 'not reached'}")
+          f"m; {plant.params.name}'s {shipped}: {shipped_run['cross_track_rms_m']:.5f} m over "
+          "the same time")
     assert with_identified == pytest.approx(with_true, rel=0.10)
 
 

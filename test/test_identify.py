@@ -231,6 +231,23 @@ def test_a_constant_speed_gives_no_speed_constant(plant_bag):
     assert_close(result.value("delay_compensation"), plant.delay, "delay")
 
 
+def test_a_bag_of_a_car_at_rest_identifies_nothing(plant_bag):
+    plant = PLANTS["ks_s_curve"]
+    geometry = VehicleGeometry.from_parameters(plant.values())
+    series = read_bag_series(plant_bag("ks_s_curve"), geometry)
+    first = series.times < 1.0
+    still = dataclasses.replace(series, times=series.times[first],
+                                speeds=series.speeds[first], yaw_rates=series.yaw_rates[first],
+                                poses=series.poses[first])
+    with pytest.raises(NotIdentifiableError) as refused:
+        identify([still], geometry.wheelbase)
+    assert sorted(refused.value.reasons) == sorted(
+        ("speed_time_constant", "steering_time_constant", "delay_compensation",
+         "steering_offset", "speed_scale"))
+    message = str(refused.value)
+    assert message.count("cannot identify") == 1 and "record it driving" in message
+
+
 # -- Ackermann commands -----------------------------------------------------------------------
 def ackermann_types() -> None:
     """ackermann_msgs in the typestore: installed (make test sources it), else from interfaces/."""

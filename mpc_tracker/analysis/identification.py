@@ -89,8 +89,11 @@ class NotIdentifiableError(IdentificationError):
 
     def __init__(self, reasons: Mapping[str, str]) -> None:
         self.reasons = dict(reasons)
-        super().__init__("; ".join(f"cannot identify {name}: {why}"
-                                   for name, why in self.reasons.items()))
+        grouped: dict[str, list[str]] = {}
+        for name, why in self.reasons.items():
+            grouped.setdefault(why, []).append(name)
+        super().__init__("; ".join(f"cannot identify {', '.join(names)}: {why}"
+                                   for why, names in grouped.items()))
 
 
 # -- reading a bag ------------------------------------------------------------------------------

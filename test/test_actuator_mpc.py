@@ -23,13 +23,17 @@ MODELS = {
     "servo": ActuatedModel(GEOMETRY, steering_time_constant=0.08),
     "servo and slip": ActuatedModel(GEOMETRY, 0.08, 0.01, 0.0046, linear_steering=True),
     "slip, no servo": ActuatedModel(GEOMETRY, 0.0, -0.002, 0.005, linear_steering=True),
+    "speed loop": ActuatedModel(GEOMETRY, 0.08, speed_time_constant=0.3),
+    "speed loop, slip": ActuatedModel(GEOMETRY, 0.08, 0.01, 0.0046, linear_steering=True,
+                                      speed_time_constant=0.4),
+    "speed loop, no servo": ActuatedModel(GEOMETRY, 0.0, 0.01, 0.0046, speed_time_constant=0.2),
 }
 
 
 @pytest.mark.parametrize("name", MODELS)
 def test_jacobians_of_the_actuated_step_match_finite_differences(name):
     model = MODELS[name]
-    state, control = np.array([1.0, 2.0, 0.7, 0.1]), np.array([7.0, 0.2])
+    state, control = np.array([1.0, 2.0, 0.7, 0.1, 6.1])[:model.state_size], np.array([7.0, 0.2])
     disturbance, dt, eps = np.array([0.03, -0.02]), 0.1, 1e-6
     _, a_matrix, b_matrix = actuated_matrices(model, state, control, dt, disturbance)
 
@@ -37,7 +41,7 @@ def test_jacobians_of_the_actuated_step_match_finite_differences(name):
         return actuated_step(model, x, u, dt, disturbance)
 
     a_numeric = np.column_stack([(step(state + eps * e, control) - step(state - eps * e, control))
-                                 / (2 * eps) for e in np.eye(4)])
+                                 / (2 * eps) for e in np.eye(model.state_size)])
     b_numeric = np.column_stack([(step(state, control + eps * e) - step(state, control - eps * e))
                                  / (2 * eps) for e in np.eye(2)])
     assert np.abs(a_matrix - a_numeric).max() < 1e-7
@@ -59,6 +63,16 @@ def test_the_servo_state_lags_the_command_by_its_time_constant():
     model = ActuatedModel(GEOMETRY, steering_time_constant=0.2)
     state = actuated_step(model, np.array([0.0, 0.0, 0.0, 0.0]), np.array([2.0, 0.1]), 0.2)
     assert state[3] == pytest.approx(0.1 * (1.0 - np.exp(-1.0)))
+
+
+def test_the_speed_state_lags_the_commanded_speed_and_the_pose_moves_with_the_actual_speed():
+    model = ActuatedModel(GEOMETRY, speed_time_constant=0.4)
+    state = actuated_step(model, np.array([0.0, 0.0, 0.0, 0.0, 2.0]), np.array([4.0, 0.0]), 0.4)
+    assert state[4] == pytest.approx(4.0 - 2.0 * np.exp(-1.0))
+    # On a straight the antenna moves by the integral of the lagging speed, not 4 m/s x 0.4 s.
+    moved = 4.0 * 0.4 - 2.0 * 0.4 * (1.0 - np.exp(-1.0))
+    assert state[0] == pytest.approx(moved, rel=1e-3)  # RK4 quadrature of the lag, one step
+    assert state[1] == state[2] == 0.0
 
 
 def test_a_neutral_steer_car_has_no_understeer_and_slides_at_the_rear():

@@ -1,12 +1,16 @@
 # SPDX-License-Identifier: Apache-2.0
 """The antenna model with what the vehicle adds: a steering servo, tyre slip, a disturbance.
 
-State ``[x, y, phi, delta]``: antenna position (m), heading (rad) and the wheels' actual
-steering angle (rad); input ``[v, delta_c]``: rear-axle speed (m/s) and commanded steering.
+State ``[x, y, phi, delta]``, or ``[x, y, phi, delta, v]`` with a speed loop: antenna
+position (m), heading (rad), the wheels' actual steering angle (rad) and the rear axle's actual
+speed (m/s); input ``[v_c, delta_c]``: commanded rear-axle speed (m/s) and steering (rad).
 
 - Steering servo: ``delta`` follows ``delta_c`` as a first-order lag of time constant
   ``tau`` (0: at once, the kinematic model of :mod:`model`). Within a step the lag is solved
   exactly, so each RK4 stage sees the steering of its own time.
+- Speed loop (``speed_time_constant`` > 0): the rear axle's speed ``v`` follows ``v_c`` as a
+  first-order lag too (engine, brakes and the drive's own controller take 0.2-0.6 s on a
+  car), solved exactly within the step in the same way; the speed is then a state.
 - Tyre slip (``prediction_model: dynamic``): the linear-tyre single track with its lateral
   and yaw modes settled. Those modes take m v / (C_f + C_r), a few hundredths of a second on
   a car, well inside a 0.1 s step (and stiff for RK4 at that step at low speed), so the
@@ -33,7 +37,8 @@ import numpy as np
 
 from mpc_tracker.control.model import RK4_STAGE_OFFSETS, RK4_STAGE_WEIGHTS, VehicleGeometry
 
-ACTUATED_STATE_SIZE = 4
+ACTUATED_STATE_SIZE = 4  # pose and the wheels' angle; a speed loop adds the speed
+SPEED_STATE_SIZE = 5
 GRAVITY = 9.81  # m/s^2
 # Stage i's heading moves by H_i times stage i-1's heading rate (RK4: 0, dt/2, dt/2, dt).
 _HEADING_STEP = RK4_STAGE_OFFSETS
@@ -51,6 +56,7 @@ class ActuatedModel:
     rear_slip_coefficient: float = 0.0  # c (s^2/m): rear axle slides at -c v^2 w
     linear_steering: bool = False  # linear tyres: delta; kinematic: tan(delta)
     steering_rate_limit: float = math.inf  # rad/s of the servo (estimator only)
+    speed_time_constant: float = 0.0  # s of the speed loop (0: the speed follows at once)
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> ActuatedModel:
@@ -63,8 +69,19 @@ class ActuatedModel:
                 geometry.wheelbase, float(values["vehicle_mass"]),
                 float(values["cog_to_rear_axle"]), float(values["cornering_stiffness_front"]),
                 float(values["cornering_stiffness_rear"]))
-        return cls(geometry, float(values.get("steering_time_constant", 0.0)), understeer,
-                   slip, dynamic, float(values["steering_rate_limit"]))
+        return cls(geometry, float(values["steering_time_constant"]), understeer,
+                   slip, dynamic, float(values["steering_rate_limit"]),
+                   float(values["speed_time_constant"]))
+
+    @property
+    def has_speed_state(self) -> bool:
+        """Whether the actual speed is a state (a speed loop with a lag)."""
+        return self.speed_time_constant > 0.0
+
+    @property
+    def state_size(self) -> int:
+        """4 (pose, wheels' angle), or 5 with the speed loop's actual speed."""
+        return SPEED_STATE_SIZE if self.has_speed_state else ACTUATED_STATE_SIZE
 
     def step_lag(self, step_time: float) -> tuple[np.ndarray, float]:
         """(share of ``delta - delta_c`` left at the four stage times, and at the step's end)."""
@@ -104,17 +121,17 @@ class _Stages:
     model at hand (no understeer, no slip, no disturbance) are not computed.
     """
 
-    def __init__(self, model: ActuatedModel, state: np.ndarray, speed: np.ndarray,
+    def __init__(self, model: ActuatedModel, state: np.ndarray, speed_column: np.ndarray,
                  stage_steering: np.ndarray, step_time: float, disturbance: np.ndarray
                  ) -> None:
+        """``speed_column``: (..., 1) a speed held over the step, or (..., 4) each stage's."""
         geometry = model.geometry
-        speed_column = speed[..., None]
         self.speed_squared = speed_column * speed_column
         # w_i = v shape(delta_i) / (L + K v^2), shape = delta (linear tyres) or tan(delta).
         self.shape = stage_steering if model.linear_steering else np.tan(stage_steering)
         self.denominator = (geometry.wheelbase + model.understeer_gradient * self.speed_squared
                             if model.understeer_gradient else geometry.wheelbase)
-        self.yaw_per_shape = speed_column / self.denominator  # (..., 1)
+        self.yaw_per_shape = speed_column / self.denominator  # (..., 1) or (..., 4)
         self.yaw = self.yaw_per_shape * self.shape  # (..., 4)
         self.rates = self.yaw + disturbance[1] if disturbance[1] else self.yaw
         # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
@@ -141,29 +158,31 @@ class ActuatedLinearization(NamedTuple):
     """The step map around ``(x, u)`` and the Jacobian entries that vary.
 
     ``A`` is the identity with ``A[:2, 2]``, ``A[:3, 3]`` varying and ``A[3, 3] = E``;
-    ``B[:3]`` varies and ``B[3] = (0, 1 - E)``, with ``E`` the lag left after a step.
+    ``B[:3]`` varies and ``B[3] = (0, 1 - E)``, with ``E`` the lag left after a step. With a
+    speed loop also ``A[:3, 4]`` varies, ``A[4, 4] = E_v`` and ``B[4] = (1 - E_v, 0)``.
     """
 
-    next_states: np.ndarray  # (..., 4)
-    state_entries: np.ndarray  # (..., 5): A[0, 2], A[1, 2], A[0, 3], A[1, 3], A[2, 3]
+    next_states: np.ndarray  # (..., 4 or 5)
+    # (..., 5): A[0, 2], A[1, 2], A[0, 3], A[1, 3], A[2, 3]; (..., 8) with A[0:3, 4] after
+    state_entries: np.ndarray
     input_matrix: np.ndarray  # (..., 3, 2): B[:3]
 
 
-def stage_step(model: ActuatedModel, state: np.ndarray, speed: float,
+def stage_step(model: ActuatedModel, state: np.ndarray, speed: float | np.ndarray,
                stage_steering: np.ndarray, step_time: float,
                disturbance: np.ndarray | None = None) -> np.ndarray:
-    """Antenna pose (3,) one step on, the steering of the four RK4 stages given (4,)."""
+    """Antenna pose (3,) one step on, the steering (and speed, or one speed) of the stages (4,)."""
     d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
     state = np.asarray(state, dtype=float)
-    stages = _Stages(model, state, np.asarray(speed, dtype=float), np.asarray(stage_steering),
-                     step_time, d)
+    stages = _Stages(model, state, np.atleast_1d(np.asarray(speed, dtype=float)),
+                     np.asarray(stage_steering), step_time, d)
     return np.array([state[0] + stages.displacement.real, state[1] + stages.displacement.imag,
                      state[2] + stages.turn])
 
 
 def actuated_step(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
                   step_time: float, disturbance: np.ndarray | None = None) -> np.ndarray:
-    """The state (..., 4) one step on with the input (..., 2) held (servo lag, no rate limit)."""
+    """The state (..., 4 or 5) one step on with the input (..., 2) held (lags, no rate limit)."""
     return actuated_linearization(model, state, control, step_time, disturbance).next_states
 
 
@@ -173,7 +192,8 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     """Next state and the exact Jacobian entries of the step map (chain rule through stages).
 
     Speed, actual and commanded steering move the step through the stage yaw rates ``w_i``
-    (the speed also through the gains ``g_i``): a change ``dw_i`` swings the offset,
+    (the speed also through the gains ``g_i``; with a speed loop, the stage speeds are shares
+    of the actual and the commanded speed, as the steering is): a change ``dw_i`` swings the offset,
     ``k dw_i dt/6 m_i e^(i phi_i)``, and turns the next stage's heading by ``H_i+1 dt dw_i``,
     ``i H_i+1 dt dt/6 m_i+1 g_i+1 e^(i phi_i+1)``. With these per-stage responses (x, y; and
     ``dt/6 m_i`` for phi), the three inputs' Jacobian entries are matrix products of their
@@ -182,14 +202,24 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
     d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
     speed, command = control[..., 0], control[..., 1]
-    lags, shares, end_lag = _servo_shares(model.steering_time_constant, step_time)
+    lags, shares, end_lag = _lag_shares(model.steering_time_constant, step_time)
     gap = state[..., 3] - command
     stage_steering = gap[..., None] * lags
     stage_steering += command[..., None]
-    stages = _Stages(model, state, speed, stage_steering, step_time, d)
+    speed_state = model.has_speed_state
+    if speed_state:  # stage speeds: the lag from the actual toward the commanded speed
+        speed_lags, speed_shares, speed_end_lag = _lag_shares(model.speed_time_constant,
+                                                                step_time)
+        speed_gap = state[..., 4] - speed
+        speed_column = speed_gap[..., None] * speed_lags
+        speed_column += speed[..., None]
+    else:
+        speed_column = speed[..., None]
+    stages = _Stages(model, state, speed_column, stage_steering, step_time, d)
     batch = speed.shape
-    # Stage yaw-rate changes per unit speed, actual steering and commanded steering.
-    yaw_changes = np.empty(batch + (3, 4))
+    # Stage yaw-rate changes per unit commanded speed, actual and commanded steering (and
+    # actual speed).
+    yaw_changes = np.empty(batch + (4 if speed_state else 3, 4))
     wheelbase, understeer = model.geometry.wheelbase, model.understeer_gradient
     if understeer:
         per_speed = ((wheelbase - understeer * stages.speed_squared)
@@ -197,32 +227,43 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     else:
         per_speed = 1.0 / wheelbase
     np.multiply(stages.shape, per_speed, out=yaw_changes[..., 0, :])
+    if speed_state:
+        np.multiply(yaw_changes[..., 0, :], speed_lags, out=yaw_changes[..., 3, :])
+        yaw_changes[..., 0, :] *= speed_shares[1]
     by_steering = (stages.yaw_per_shape if model.linear_steering
                    else stages.yaw_per_shape * (1.0 + stages.shape * stages.shape))
-    np.multiply(by_steering[..., None, :], shares, out=yaw_changes[..., 1:, :])
+    np.multiply(by_steering[..., None, :], shares, out=yaw_changes[..., 1:3, :])
     # Per-stage responses of (x + i y) to dw_i: the offset swing and the next stage's turn.
     swing = stages.offset * stages.weighted_units
     swing[..., :3] += stages.next_turns * stages.weighted_moves[..., 1:]
     moved = yaw_changes @ _xy(swing)  # (..., 3 inputs, x and y)
     turned = yaw_changes @ stages.weights  # (..., 3 inputs)
     # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c v.
-    direct = _sum_stages(stages.weighted_units)
+    direct = stages.weighted_units
     if model.rear_slip_coefficient:
-        direct -= ((2j * model.rear_slip_coefficient) * speed
-                   * _sum_stages(stages.yaw * stages.weighted_units))
-    moved[..., 0, :] += _xy(direct)
+        direct = direct - ((2j * model.rear_slip_coefficient) * speed_column
+                           * stages.yaw * stages.weighted_units)
+    if speed_state:
+        moved[..., 0, :] += _xy(direct @ speed_shares[1])
+        moved[..., 3, :] += _xy(direct @ speed_lags)
+    else:
+        moved[..., 0, :] += _xy(_sum_stages(direct))
 
     displacement = _xy(stages.displacement)
-    next_states = np.empty(batch + (ACTUATED_STATE_SIZE,))
+    next_states = np.empty(batch + (model.state_size,))
     next_states[..., :2] = displacement
     next_states[..., 2] = stages.turn
     next_states[..., :3] += state[..., :3]
     next_states[..., 3] = command + gap * end_lag
-    entries = np.empty(batch + (5,))
+    entries = np.empty(batch + (8 if speed_state else 5,))
     entries[..., :2] = displacement[..., ::-1]
     entries[..., 0] *= -1.0  # d(x + i y)/d phi = i D
     entries[..., 2:4] = moved[..., 1, :]
     entries[..., 4] = turned[..., 1]
+    if speed_state:
+        next_states[..., 4] = speed + speed_gap * speed_end_lag
+        entries[..., 5:7] = moved[..., 3, :]
+        entries[..., 7] = turned[..., 3]
     input_matrix = np.empty(batch + (3, 2))
     input_matrix[..., :2, :] = np.swapaxes(moved[..., ::2, :], -1, -2)
     input_matrix[..., 2, :] = turned[..., ::2]
@@ -251,11 +292,12 @@ def _xy(values: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _servo_shares(time_constant: float, step_time: float
+def _lag_shares(time_constant: float, step_time: float
                   ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The servo's lags of :meth:`ActuatedModel.step_lag`, once per model and step (read-only).
+    """A first-order lag's shares (:meth:`ActuatedModel.step_lag`), once per constant and step.
 
-    Also (2, 4): each stage steering's share of the actual and of the commanded steering.
+    The servo's and the speed loop's, read-only. Also (2, 4): each stage value's share of the
+    actual and of the commanded value.
     """
     lags, end_lag = ActuatedModel(steering_time_constant=time_constant).step_lag(step_time)
     shares = np.stack((lags, 1.0 - lags))
@@ -266,18 +308,23 @@ def _servo_shares(time_constant: float, step_time: float
 def actuated_matrices(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
                       step_time: float, disturbance: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Next state and the full ``(A, B)`` (..., 4, 4), (..., 4, 2) of the step map."""
+    """Next state and the full ``(A, B)`` (..., n, n), (..., n, 2) of the step map (n = 4, 5)."""
     lin = actuated_linearization(model, state, control, step_time, disturbance)
     _, end_lag = model.step_lag(step_time)
-    shape = lin.next_states.shape[:-1]
-    a_matrix = np.zeros(shape + (4, 4))
-    a_matrix[..., :, :] = np.eye(4)
+    shape, size = lin.next_states.shape[:-1], model.state_size
+    a_matrix = np.zeros(shape + (size, size))
+    a_matrix[..., :, :] = np.eye(size)
     a_matrix[..., 3, 3] = end_lag
     a_matrix[..., 0, 2], a_matrix[..., 1, 2] = lin.state_entries[..., 0], lin.state_entries[..., 1]
-    a_matrix[..., :3, 3] = lin.state_entries[..., 2:]
-    b_matrix = np.zeros(shape + (4, 2))
+    a_matrix[..., :3, 3] = lin.state_entries[..., 2:5]
+    b_matrix = np.zeros(shape + (size, 2))
     b_matrix[..., :3, :] = lin.input_matrix
     b_matrix[..., 3, 1] = 1.0 - end_lag
+    if model.has_speed_state:
+        speed_end_lag = math.exp(-step_time / model.speed_time_constant)
+        a_matrix[..., 4, 4] = speed_end_lag
+        a_matrix[..., :3, 4] = lin.state_entries[..., 5:]
+        b_matrix[..., 4, 0] = 1.0 - speed_end_lag
     return lin.next_states, a_matrix, b_matrix
 
 
@@ -305,6 +352,15 @@ def servo_pieces(model: ActuatedModel, steering: float, command: float, span: fl
         pieces.append((rest, command + (steering - command) * lags,
                        command + (steering - command) * end_lag))
     return pieces
+
+
+def speed_piece(model: ActuatedModel, speed: float, command: float, span: float
+                ) -> tuple[np.ndarray, float]:
+    """The speed loop over ``span`` s: (stage speeds (4,), end speed), the exact lag."""
+    if not model.has_speed_state:
+        return np.full(4, command), command
+    lags = np.exp(-RK4_STAGE_OFFSETS * span / model.speed_time_constant)  # the last: the end's
+    return command + (speed - command) * lags, command + (speed - command) * float(lags[3])
 
 
 def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray,

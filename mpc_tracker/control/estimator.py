@@ -8,7 +8,12 @@ from collections import deque
 
 import numpy as np
 
-from mpc_tracker.control.actuated_model import ActuatedModel, servo_pieces, stage_step
+from mpc_tracker.control.actuated_model import (
+    ActuatedModel,
+    servo_pieces,
+    speed_piece,
+    stage_step,
+)
 from mpc_tracker.control.model import VehicleGeometry, rk4_step, wrap_angle
 
 
@@ -38,6 +43,15 @@ class StateEstimator:
     a straight or at a stop). The gains ``k`` learn by normalised steps,
     ``k += (g / T_d) nu phi / (phi^2 + phi_0^2)``: no learning where ``phi`` is near 0, so a
     transient at low speed or a straight after a turn leaves no phantom drift behind.
+
+    Longitudinal errors stay longitudinal. With a speed loop (``speed_time_constant``) the
+    state carries the actual speed as a fifth entry, predicted through the lag and, with a
+    measured twist, blended with the wheel speed. Without a measured twist, the innovation
+    along the heading (the car is behind or ahead of where the commands put it) teaches a
+    :attr:`speed_scale` (actual / modelled speed, over :attr:`SPEED_SCALE_TIME`), which the
+    prediction then drives with: a speed loop the model has wrong, a speed scale or wheel slip
+    is not left to show up as a heading miss in a turn, which the lateral disturbance would
+    learn as a yaw-rate offset.
     """
 
     DISTURBANCE_LIMITS = np.array([1.0, 0.3])  # m/s, rad/s: beyond this it is no offset
@@ -45,6 +59,9 @@ class StateEstimator:
     TWIST_BIAS_LIMITS = np.array([1.0, 0.2])  # m/s, rad/s: beyond this it is a fault
     # phi_0 of each scaling: below it the regressor learns little (m/s, m/s^2).
     REGRESSOR_FLOORS = {"constant": 0.0, "speed": 0.5, "lateral_acceleration": 0.5}
+    SPEED_SCALE_TIME = 3.0  # s over which the speed scale is learnt from GPS alone
+    SPEED_SCALE_LIMITS = (0.5, 1.5)  # beyond this it is a fault, not a scale
+    SPEED_SCALE_FLOOR = 0.5  # m/s: below it the along-track innovation is noise
 
     RESET_DISTANCE_M = 1.0
     RESET_HEADING = 0.5  # rad
@@ -72,6 +89,8 @@ class StateEstimator:
         self.disturbance_gains = np.zeros(2)  # k: d = phi k
         self.disturbance = np.zeros(2)  # [d_y (m/s), d_w (rad/s)] at the last plan state
         self._steering = 0.0  # rad, the wheels' angle at the start of the commands kept
+        self._speed = 0.0  # m/s, the actual speed there (with a speed loop)
+        self.speed_scale = 1.0  # learnt actual / modelled speed (GPS alone)
         self.twist_bias = np.zeros(2)  # learnt [wheel speed (m/s), yaw rate (rad/s)] bias
         self._twist: np.ndarray | None = None  # the previous odometry's measured twist
         self._dead_reckoned = False  # whether the last prediction used the measured twist
@@ -85,6 +104,8 @@ class StateEstimator:
         self.disturbance_gains = np.zeros(2)
         self.disturbance = np.zeros(2)
         self._steering = 0.0 if command is None else float(command[1])
+        self._speed = 0.0 if command is None else float(command[0])
+        self.speed_scale = 1.0
         self.twist_bias = np.zeros(2)
         self._twist = None
 
@@ -139,24 +160,29 @@ class StateEstimator:
 
     def _propagate_actuated(self, state: np.ndarray, start: float, until: list[float]
                             ) -> np.ndarray:
-        """:meth:`propagate` with the servo: pose and actual steering (4,), disturbance on."""
+        """:meth:`propagate` with the lags: pose, actual steering (and speed), disturbance on."""
         model = self.model
         assert model is not None
         predicted = np.asarray(state, dtype=float).copy()
         pose, steering = predicted[:3], float(predicted[3])
+        speed = float(predicted[4]) if model.has_speed_state else 0.0
         clock = start
         for change in until:
             control = self._acting(clock)
+            target = self.speed_scale * float(control[0])
+            if not model.has_speed_state:
+                speed = target
             while change - clock > 1e-12:
                 span = min(self.step_time, change - clock)
                 for duration, stages, end in servo_pieces(model, steering, float(control[1]),
                                                           span):
-                    pose = stage_step(model, pose, float(control[0]), stages, duration,
-                                      self.disturbance_at(float(control[0]), steering))
-                    steering = end
+                    stage_speeds, end_speed = speed_piece(model, speed, target, duration)
+                    pose = stage_step(model, pose, stage_speeds, stages, duration,
+                                      self.disturbance_at(speed, steering))
+                    steering, speed = end, end_speed
                 clock += span
             clock = change
-        return np.array([*pose, steering])
+        return np.array([*pose, steering, speed][: model.state_size])
 
     def _prune(self, time: float) -> None:
         """Drop commands that stopped acting before ``time``."""
@@ -207,7 +233,7 @@ class StateEstimator:
 
     def _estimate_actuated(self, time: float, measured: np.ndarray,
                            twist: np.ndarray | None) -> np.ndarray:
-        """:meth:`estimate` with the actual steering (4,) and the disturbance learnt."""
+        """:meth:`estimate` with the actual steering (and speed) and the disturbance learnt."""
         previous, previous_time = self._estimate, self._estimate_time
         estimate = None
         if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
@@ -224,15 +250,22 @@ class StateEstimator:
                 estimate[:3] += gain * innovation
                 if self._dead_reckoned:
                     self._learn_twist_bias(predicted, innovation, gain)
+                    if self.model.has_speed_state:  # the wheel speed measures the state
+                        estimate[4] += gain * (twist[0] - self.twist_bias[0] - predicted[4])
+                else:
+                    self._learn_speed_scale(time, predicted, innovation, gain)
                 if self.disturbance_time_constant > 0.0 and elapsed > 0.0:
                     self._learn(time, predicted, innovation, gain, elapsed, twist)
-        if estimate is None:  # a start or a jump: the pose measured, the wheels predicted
-            steering = self._steering
+        if estimate is None:  # a start or a jump: the pose measured, the actuators predicted
+            actuators = np.array([self._steering, self._speed])
             if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
-                steering = float(self.propagate(previous, previous_time, time)[3])
-            elif previous is not None:  # long since: the servo has reached the command
-                steering = float(self._acting(time)[1])
-            estimate = np.array([*measured, steering])
+                actuators[: len(previous) - 3] = self.propagate(previous, previous_time, time)[3:]
+            elif previous is not None:  # long since: the lags have reached the command
+                speed, steering = self._acting(time)
+                actuators = np.array([steering, self.speed_scale * speed])
+            if twist is not None:
+                actuators[1] = twist[0] - self.twist_bias[0]
+            estimate = np.array([*measured, *actuators[: self.model.state_size - 3]])
         self._prune(min(time, previous_time) if previous is not None else time)
         self._estimate, self._estimate_time = estimate, time
         return estimate
@@ -294,6 +327,28 @@ class StateEstimator:
             [along, innovation[2]])
         self.twist_bias = np.clip(learnt, -self.TWIST_BIAS_LIMITS, self.TWIST_BIAS_LIMITS)
 
+    def _learn_speed_scale(self, time: float, predicted: np.ndarray, innovation: np.ndarray,
+                           gain: float) -> None:
+        """Integrate the speed scale out of the innovation along the heading (GPS alone).
+
+        In steady state the filter leaves an innovation of ``(v - v_model) dt / gain`` per
+        fix; ``s += (gain / T_s) nu / v_model s`` takes it to zero over ``T_s`` (no steady
+        error), and never at a crawl, where that innovation is the GPS noise.
+        """
+        speed = self._modelled_speed(time, predicted)
+        if abs(speed) < self.SPEED_SCALE_FLOOR:
+            return
+        heading = predicted[2]
+        along = math.cos(heading) * innovation[0] + math.sin(heading) * innovation[1]
+        learnt = self.speed_scale * (1.0 + (gain / self.SPEED_SCALE_TIME) * along / speed)
+        self.speed_scale = min(max(learnt, self.SPEED_SCALE_LIMITS[0]), self.SPEED_SCALE_LIMITS[1])
+
+    def _modelled_speed(self, time: float, state: np.ndarray) -> float:
+        """The actual rear-axle speed (m/s) the model has at ``time`` in ``state``."""
+        if self.model is not None and self.model.has_speed_state and len(state) == 5:
+            return float(state[4])
+        return self.speed_scale * float(self._acting(time)[0])
+
     def _learn(self, time: float, predicted: np.ndarray, innovation: np.ndarray, gain: float,
                elapsed: float, twist: np.ndarray | None) -> None:
         """One normalised step of the disturbance gains from the innovation at ``time``.
@@ -304,7 +359,7 @@ class StateEstimator:
         """
         heading = predicted[2]
         lateral = -math.sin(heading) * innovation[0] + math.cos(heading) * innovation[1]
-        speed = float(self._acting(time)[0])
+        speed = self._modelled_speed(time, predicted)
         yaw_miss = innovation[2]
         if self._dead_reckoned and twist is not None:
             speed, measured_rate = twist - self.twist_bias
@@ -332,7 +387,7 @@ class StateEstimator:
         plan_time, state = time, estimate
         if self.delay > 0.0:
             plan_time, state = time + self.delay, self.propagate(estimate, time, time + self.delay)
-        if self.model is not None and state.shape == (4,):
-            self.disturbance = self.disturbance_at(float(self._acting(plan_time)[0]),
+        if self.model is not None and state.shape == (self.model.state_size,):
+            self.disturbance = self.disturbance_at(self._modelled_speed(plan_time, state),
                                                    float(state[3]))
         return plan_time, state

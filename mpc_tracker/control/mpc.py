@@ -24,6 +24,7 @@ from scipy import sparse
 
 from mpc_tracker.control.actuated_model import (
     ACTUATED_STATE_SIZE,
+    SPEED_STATE_SIZE,
     ActuatedModel,
     actuated_linearization,
     adapt_reference,
@@ -117,8 +118,9 @@ class MpcSettings:
 
 
 def uses_actuated_model(values: Mapping[str, Any]) -> bool:
-    """Whether the values ask for more than the kinematic model (servo, slip, disturbance)."""
+    """Whether the values ask for more than the kinematic model (lags, slip, disturbance)."""
     return (float(values.get("steering_time_constant", 0.0)) > 0.0
+            or float(values.get("speed_time_constant", 0.0)) > 0.0
             or values.get("prediction_model", "kinematic") != "kinematic"
             or float(values.get("disturbance_time_constant", 0.0)) > 0.0)
 
@@ -167,8 +169,8 @@ class LtvMpc:
     def __init__(self, settings: MpcSettings) -> None:
         self.settings = settings
         n = settings.horizon_steps
-        # The actuated model adds the wheels' actual steering angle to the state.
-        self._nx = STATE_SIZE if settings.actuated is None else ACTUATED_STATE_SIZE
+        # The actuated model adds the wheels' actual steering angle (and speed) to the state.
+        self._nx = STATE_SIZE if settings.actuated is None else settings.actuated.state_size
         self._state_count = self._nx * (n + 1)
         self._variable_count = self._state_count + INPUT_SIZE * n
         self._input_lower = settings.input_lower
@@ -235,9 +237,10 @@ class LtvMpc:
         nx = self._nx
         k = np.arange(n)
         dyn_row = nx * (k + 1)
-        # Varying A_k entries (row, column): the heading column, and the steering column.
-        varying = ((0, 2), (1, 2)) if nx == STATE_SIZE else ((0, 2), (1, 2), (0, 3), (1, 3),
-                                                               (2, 3))
+        # Varying A_k entries (row, column): the heading column, the steering column and the
+        # speed column (in the order of ActuatedLinearization.state_entries).
+        varying = ((0, 2), (1, 2), (0, 3), (1, 3), (2, 3), (0, 4), (1, 4), (2, 4))[
+            : {STATE_SIZE: 2, ACTUATED_STATE_SIZE: 5, SPEED_STATE_SIZE: 8}[nx]]
         a_rows, a_cols = np.array(varying).T
         add(dyn_row[:, None] + a_rows, nx * k[:, None] + a_cols, np.ones((n, len(varying))))
         b_rows = dyn_row[:, None, None] + np.arange(STATE_SIZE)[None, :, None]
@@ -250,12 +253,17 @@ class LtvMpc:
         add(diag[:nx], diag[:nx], np.ones(nx))
         block = (nx * k[:, None] + np.arange(nx)).ravel()
         diagonal = np.ones((n, nx))
-        if nx == ACTUATED_STATE_SIZE:
+        if nx >= ACTUATED_STATE_SIZE:
             # The servo: delta_k+1 = E delta_k + (1 - E) delta_c,k (E may be 0: kept stored).
-            _, end_lag = self.settings.actuated.step_lag(self.settings.step_time)
+            actuated = self.settings.actuated
+            _, end_lag = actuated.step_lag(self.settings.step_time)
             diagonal[:, 3] = end_lag
             add(dyn_row + 3, self._state_count + INPUT_SIZE * k + 1,
                 np.full(n, 1.0 - end_lag))
+        if nx == SPEED_STATE_SIZE:  # the speed loop: v_k+1 = E_v v_k + (1 - E_v) v_c,k
+            speed_end_lag = math.exp(-self.settings.step_time / actuated.speed_time_constant)
+            diagonal[:, 4] = speed_end_lag
+            add(dyn_row + 4, self._state_count + INPUT_SIZE * k, np.full(n, 1.0 - speed_end_lag))
         add(block + nx, block, diagonal.ravel())
         add(block + nx, block + nx, -np.ones(block.size))
         # Input bounds on w_k and rate rows w_k - w_{k-1} (w_0 alone: previous command).
@@ -287,7 +295,8 @@ class LtvMpc:
         self._upper = np.zeros(row_count)
         # Representative numbers for OSQP's scaling at setup.
         settings = self.settings
-        sample_state = np.array([0.0, 0.0, math.pi / 4.0, settings.steering_limit / 2.0])[:nx]
+        sample_state = np.array([0.0, 0.0, math.pi / 4.0, settings.steering_limit / 2.0,
+                                 settings.speed_limit / 2.0])[:nx]
         sample_input = np.array([settings.speed_limit / 2.0, settings.steering_limit / 2.0])
         _, heading_column, input_matrix = self._linearize(
             np.tile(sample_state, (n + 1, 1)), np.tile(sample_input, (n, 1))
@@ -298,7 +307,7 @@ class LtvMpc:
         """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
         settings = self.settings
         n = settings.horizon_steps
-        weights = np.zeros(self._nx)  # the actual steering angle is not weighted
+        weights = np.zeros(self._nx)  # the actual steering angle and speed are not weighted
         weights[:STATE_SIZE] = settings.state_weights
         state_weights = np.tile(weights, n + 1)
         state_weights[-self._nx : len(state_weights) - self._nx + STATE_SIZE] = (
@@ -439,7 +448,8 @@ class LtvMpc:
         ``previous_command`` is the input applied now; the rate limits apply to the change
         from it over ``elapsed_since_previous`` seconds (default: one step). Never raises:
         bad numbers or a failed solve give a fallback result with a status and message.
-        With the actuated model the state is (4,), the wheels' actual steering last, the
+        With the actuated model the state is (4,), the wheels' actual steering last (and (5,),
+        the actual speed last, with a speed loop), the
         reference is made consistent with slip and ``disturbance`` (2,) [d_y, d_w], and the
         disturbance enters the prediction.
         """
@@ -469,6 +479,9 @@ class LtvMpc:
             full_states[:, :STATE_SIZE] = ref_states
             full_states[:-1, STATE_SIZE] = reference_inputs[:, 1]
             full_states[-1, STATE_SIZE] = reference_inputs[-1, 1]
+            if actuated.has_speed_state:  # and the speed at the reference's
+                full_states[:-1, STATE_SIZE + 1] = reference_inputs[:, 0]
+                full_states[-1, STATE_SIZE + 1] = reference_inputs[-1, 0]
             ref_states = full_states
         lower_input, upper_input = self._input_lower, self._input_upper
         if previous_command is None:

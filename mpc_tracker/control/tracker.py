@@ -158,7 +158,9 @@ class MpcTracker:
         disturbance = None
         if settings.actuated is not None:
             if plan_state.shape == (3,):  # a state the estimator refused: wheels unknown
-                plan_state = np.append(plan_state, self._commanded_steering())
+                speed, steering = self._commanded()  # taken to be where they were told
+                plan_state = np.append(plan_state, [steering, speed][
+                    : settings.actuated.state_size - 3])
             if settings.disturbance_time_constant > 0.0:
                 disturbance = self.estimator.disturbance
         result = self.mpc.solve(
@@ -168,8 +170,9 @@ class MpcTracker:
         return self._commit(time, result.command, result, horizon, result.status.value,
                             result.message, plan_state[:3])
 
-    def _commanded_steering(self) -> float:
-        return 0.0 if self.previous_command is None else float(self.previous_command[1])
+    def _commanded(self) -> np.ndarray:
+        """The last command [v, alpha], zero before any."""
+        return np.zeros(2) if self.previous_command is None else self.previous_command
 
     def _hold(
         self, time: float, horizon: ReferenceHorizon | None, status: str, message: str

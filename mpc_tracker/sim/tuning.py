@@ -7,6 +7,13 @@ a run that misses its goal counting as 1 m. ``python -m mpc_tracker.sim.tuning -
 writes ``DIR/sweep.json`` (every candidate's runs) and ``DIR/baselines.yaml`` (the best
 gains per vehicle and controller, the format of ``config/baselines.yaml``).
 
+``--family FILE`` sweeps the same grids over a plant family instead (:mod:`mpc_tracker.sim.family`,
+``config/plant_family.yaml``): each candidate runs on ``--family-size`` sampled plants of the
+vehicle, drawn at ``--seed`` (default 1; ``compare`` measures at seed 0, other plants), on the
+family's tracks and speeds (or ``--speeds``); the best gains per vehicle go to ``baselines.yaml``
+as ``family_vehicle_N``, the one set ``compare --plant-family`` gives every sample of that
+vehicle.
+
 ``--mpc`` sweeps the MPC's estimator settings instead (:data:`MPC_GRID`) on a few rows
 (:data:`MPC_ROWS`) at a noise seed that is not the comparison's, and writes
 ``DIR/mpc_sweep.json``: how ``config/vehicle_N.yaml`` was chosen (README, "On vehicles it
@@ -26,6 +33,7 @@ import yaml
 
 from mpc_tracker.params import SCHEMA_BY_NAME, load_parameter_file, resolve
 from mpc_tracker.sim.experiment import run_track
+from mpc_tracker.sim.family import PlantFamily, load_family, sample_family
 from mpc_tracker.sim.plants import plant_options_from
 
 GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
@@ -79,6 +87,39 @@ def score(controller: str, gains: Mapping[str, float], values: Mapping[str, Any]
     return sum(scores) / len(scores), runs
 
 
+def family_score(controller: str, gains: Mapping[str, float], family: PlantFamily,
+                 vehicle: int, size: int, seed: int, rows: Sequence[tuple[str, float]]
+                 ) -> tuple[float, list[dict[str, Any]]]:
+    """Mean cross-track RMS (m) of ``gains`` over ``size`` sampled plants of ``vehicle`` x rows.
+
+    Each sample runs with its own plant (lags, delay, car, noise and its seed) under the
+    vehicle's YAML and the family's parameters, as ``compare --plant-family`` runs it.
+    """
+    shipped = family_values(family, vehicle)
+    runs = []
+    for sample in sample_family(family, [vehicle], size, seed):
+        values = resolve(sample.values(shipped))
+        options = plant_options_from(values)
+        for track, speed in rows:
+            metrics = run_track(track, values, controller, speed, options,
+                                compensate_delay=False, baseline_gains=gains).metrics
+            runs.append({"plant_sample": sample.index, "plant": sample.model,
+                         **{key: metrics[key] for key in
+                            ("track", "speed", "cross_track_rms_m", "cross_track_max_m",
+                             "goal_reached")}})
+    scores = [run["cross_track_rms_m"] if run["goal_reached"] else MISSED_GOAL_RMS
+              for run in runs]
+    return sum(scores) / len(scores), runs
+
+
+def family_values(family: PlantFamily, vehicle: int) -> dict[str, Any]:
+    """The family's parameters under vehicle ``vehicle``'s YAML (as compare applies them)."""
+    config = Path(__file__).resolve().parents[2] / "config" / f"vehicle_{vehicle}.yaml"
+    overrides = {k: v for k, v in load_parameter_file(config, "controller").items()
+                 if k in SCHEMA_BY_NAME}
+    return resolve({**family.params, **overrides})
+
+
 def mpc_sweep(values: Mapping[str, Any], noise: float, delay: float, seed: int,
               rows: Sequence[tuple[str, float]] = MPC_ROWS) -> list[dict[str, Any]]:
     """Mean MPC cross-track RMS (m) of every :data:`MPC_GRID` candidate over ``rows``."""
@@ -110,20 +151,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=0.02)
     parser.add_argument("--delay", type=float, default=0.1)
     parser.add_argument("--lateral-acceleration", type=float, default=4.0)
-    parser.add_argument("--speeds", default=",".join(f"{s:g}" for s in SPEEDS))
+    parser.add_argument("--speeds", help="comma-separated speeds (default: "
+                        f"{','.join(f'{s:g}' for s in SPEEDS)}; with --family the family's)")
     parser.add_argument("--reuse", type=Path, action="append", default=[],
                         help="sweep.json of an earlier sweep whose candidates are not rerun")
     parser.add_argument("--mpc", action="store_true",
                         help="sweep the MPC's estimator settings (MPC_GRID on MPC_ROWS) instead")
-    parser.add_argument("--seed", type=int, default=MPC_SEED, help="noise seed of --mpc")
+    parser.add_argument("--seed", type=int, default=MPC_SEED,
+                        help="noise seed of --mpc; sampling seed of --family")
+    parser.add_argument("--family", type=Path,
+                        help="sweep over this plant family's samples (family_vehicle_N gains)")
+    parser.add_argument("--family-size", type=int, default=4,
+                        help="samples per vehicle of --family")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     if args.mpc:
         return _main_mpc(args)
+    if args.family is not None:
+        return _main_family(args)
     earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
                entry for path in args.reuse for entry in json.loads(path.read_text())}
     args.out.mkdir(parents=True, exist_ok=True)
-    speeds = [float(s) for s in args.speeds.split(",")]
+    speeds = [float(s) for s in args.speeds.split(",")] if args.speeds else list(SPEEDS)
     sweep: list[dict[str, Any]] = []
     best: dict[str, dict[str, dict[str, float]]] = {name: {} for name in GRIDS}
     for name in args.vehicles.split(","):
@@ -142,6 +191,41 @@ def main(argv: Sequence[str] | None = None) -> int:
                 results.append((mean, gains))
                 sweep.append({"vehicle": key, "controller": controller, "gains": gains,
                               "mean_rms_m": mean, "runs": runs})
+                print(f"{key} {controller} {gains}: mean rms {mean:.4f} m", flush=True)
+            best[controller][key] = min(results, key=lambda item: item[0])[1]
+    (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
+    (args.out / "baselines.yaml").write_text(yaml.safe_dump(best, sort_keys=True))
+    return 0
+
+
+def _main_family(args: argparse.Namespace) -> int:
+    """``--family``: every baseline candidate on sampled plants of each vehicle."""
+    family = load_family(args.family)
+    vehicles = [int(v) for v in args.vehicles.split(",")]
+    speeds = [float(s) for s in args.speeds.split(",")] if args.speeds else None
+    rows = [(track, speed) for track, track_speeds in family.tracks.items()
+            for speed in (speeds or track_speeds)]
+    earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
+               entry for path in args.reuse for entry in json.loads(path.read_text())}
+    args.out.mkdir(parents=True, exist_ok=True)
+    sweep: list[dict[str, Any]] = []
+    best: dict[str, dict[str, dict[str, float]]] = {name: {} for name in GRIDS}
+    for vehicle in vehicles:
+        key = f"family_vehicle_{vehicle}"
+        for controller in GRIDS:
+            results = []
+            for gains in candidates(controller):
+                known = earlier.get((key, controller, json.dumps(gains, sort_keys=True)))
+                if known is not None:
+                    mean, runs = known["mean_rms_m"], known["runs"]
+                else:
+                    mean, runs = family_score(controller, gains, family, vehicle,
+                                              args.family_size, args.seed, rows)
+                results.append((mean, gains))
+                sweep.append({"vehicle": key, "controller": controller, "gains": gains,
+                              "mean_rms_m": mean, "family": str(args.family),
+                              "family_size": args.family_size, "seed": args.seed,
+                              "runs": runs})
                 print(f"{key} {controller} {gains}: mean rms {mean:.4f} m", flush=True)
             best[controller][key] = min(results, key=lambda item: item[0])[1]
     (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")

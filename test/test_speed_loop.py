@@ -95,3 +95,30 @@ def _circle_rms(**controller) -> float:
 def test_on_gps_alone_the_known_speed_loop_keeps_a_lagging_car_on_the_circle():
     told = _circle_rms(speed_time_constant=0.33, steering_time_constant=0.05)
     assert told <= 0.01  # pure pursuit: 0.032 m on this row
+
+
+def _track_rms(track: str, **controller) -> float:
+    """RMS cross-track error (m) of the MPC on ST vehicle 3 with a 0.33 s speed loop at 8 m/s."""
+    values = resolve(dict(vehicle_values(resolve({}), "3"), plant_model="st",
+                          lateral_acceleration_limit=4.0, plant_speed_time_constant=0.33,
+                          plant_steering_time_constant=0.05, speed_time_constant=0.33,
+                          steering_time_constant=0.05, **controller))
+    run = run_track(track, values, "mpc", 8.0, plant_options_from(values, gps_noise_std=0.02))
+    assert not any(run.log.plan_violations)
+    return float(np.sqrt(np.mean(run.cross_track_errors ** 2)))
+
+
+def test_a_biased_noisy_twist_is_on_the_whole_no_worse_than_gps_alone():
+    """The issue's sensor: bias 0.2 m/s and 0.02 rad/s, noise 0.05 m/s and 0.01 rad/s.
+
+    Measured: circle 0.0090 m against 0.0058 on GPS alone (the one row it loses), lane
+    change 0.0089 against 0.0126, S-curve 0.0095 against 0.0113.
+    """
+    bad_twist = dict(use_measured_twist="auto", plant_speed_bias=0.2, plant_yaw_rate_bias=0.02,
+                     plant_speed_noise_std=0.05, plant_yaw_rate_noise_std=0.01)
+    tracks = ("circle", "lane_change", "s_curve")
+    with_twist = np.array([_track_rms(track, **bad_twist) for track in tracks])
+    gps_alone = np.array([_track_rms(track, use_measured_twist="false") for track in tracks])
+    assert with_twist.mean() <= gps_alone.mean()
+    assert np.all(with_twist <= 1.6 * gps_alone), (with_twist, gps_alone)
+    assert np.all(with_twist <= 0.012)

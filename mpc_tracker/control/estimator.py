@@ -55,7 +55,10 @@ class StateEstimator:
     """
 
     DISTURBANCE_LIMITS = np.array([1.0, 0.3])  # m/s, rad/s: beyond this it is no offset
-    TWIST_BIAS_TIME = 5.0  # s over which the wheel-speed and yaw-rate biases are learnt
+    # s over which the wheel-speed and yaw-rate biases are learnt: at 5 s a 0.02 rad/s gyro
+    # bias cost 1-2 cm RMS on 8 m/s tracks before it was learnt (ST, vehicle 3); 1 s keeps the
+    # filter and the bias loop near critical damping for filter times of 0.3-0.6 s.
+    TWIST_BIAS_TIME = 1.0
     TWIST_BIAS_LIMITS = np.array([1.0, 0.2])  # m/s, rad/s: beyond this it is a fault
     # phi_0 of each scaling: below it the regressor learns little (m/s, m/s^2).
     REGRESSOR_FLOORS = {"constant": 0.0, "speed": 0.5, "lateral_acceleration": 0.5}
@@ -285,6 +288,10 @@ class StateEstimator:
         if twist is None or self._twist is None:
             return predicted
         speed, yaw_rate = 0.5 * (twist + self._twist) - self.twist_bias
+        if self.model is not None and self.model.has_speed_state:
+            # The speed state, which the wheel speed corrects with the filter's gain: a noisy
+            # wheel speed dead-reckoned raw added 2 mm RMS on an 8 m/s circle (0.05 m/s noise).
+            speed = 0.5 * (float(previous[4]) + float(predicted[4]))
         predicted[:3] = self._dead_reckon(previous[:3], time - previous_time, speed, yaw_rate)
         self._dead_reckoned = True
         return predicted
@@ -363,6 +370,8 @@ class StateEstimator:
         yaw_miss = innovation[2]
         if self._dead_reckoned and twist is not None:
             speed, measured_rate = twist - self.twist_bias
+            if self.model.has_speed_state:  # the speed state: the wheel speed, filtered
+                speed = float(predicted[4])
             model_rate = float(self.model.yaw_rate(np.asarray(speed),
                                                    np.asarray(predicted[3])))
             yaw_miss = (measured_rate - model_rate

@@ -118,7 +118,7 @@ demo: setup
 	# Loopback only; `run` locks a free ROS_DOMAIN_ID unless one is set.
 	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 	# The study's run 3 through the installed ROS nodes (lockstep): bag, metrics and plots.
-	$(VENV_PY) -m mpc_tracker run --scenario study3 --out runs/demo
+	$(VENV_PY) -m mpc_tracker run --scenario study3 --out runs/demo --replace
 
 test: setup
 	source $(VENV)/bin/activate

@@ -70,3 +70,63 @@ def mcap_summary(mcap_file: Path) -> Any:
 def normalized(records: list[tuple[str, int, Any]]) -> list[tuple[str, int, Any]]:
     """Records sorted by (log time, topic), stable, for comparing readers' orders."""
     return sorted(records, key=lambda r: (r[1], r[0]))
+
+
+CHUNK_DATA = 53  # a chunk record's compressed bytes start here (opcode, length, fields)
+
+
+def chunks(mcap_file: Path) -> list:
+    """The chunk indexes of an MCAP file, in file order."""
+    from mcap.reader import make_reader
+
+    with mcap_file.open("rb") as stream:
+        return sorted(make_reader(stream).get_summary().chunk_indexes,
+                      key=lambda c: c.chunk_start_offset)
+
+
+def middle_chunk(mcap_file: Path) -> Any:
+    """A chunk with chunks with messages after it too (the last but one)."""
+    return chunks(mcap_file)[-2]
+
+
+def damaged_copy(source: Path, copy: Path, kind: str = "zstd") -> tuple[Path, int]:
+    """A copy of the bag with one chunk damaged: its zstd frame header, or bytes in its data.
+
+    Returns the copy and the damaged chunk's offset.
+    """
+    import shutil
+
+    shutil.copytree(source, copy)
+    mcap_file = next(copy.glob("*.mcap"))
+    index = middle_chunk(mcap_file)
+    data = bytearray(mcap_file.read_bytes())
+    start = index.chunk_start_offset + CHUNK_DATA + (0 if kind == "zstd" else 1000)
+    for i in range(start, start + 8):
+        data[i] ^= 0xFF
+    mcap_file.write_bytes(bytes(data))
+    return copy, index.chunk_start_offset
+
+
+def copy_bag(source: Path, copy: Path, skipped: Any = (), keep: Any = None,
+             custom_data: dict[str, str] | None = None) -> Path:
+    """``source`` rewritten by our writer without the topics ``skipped``.
+
+    ``keep(message, index)`` (index: the message's number on its topic) drops messages it
+    answers False for; ``custom_data`` replaces the bag's.
+    """
+    from mpc_tracker.bag import BagReader, BagWriter
+    from mpc_tracker.bag.messages import definition
+
+    with BagReader(source) as reader:
+        custom = dict(reader.metadata.custom_data or {}) if custom_data is None else custom_data
+        with BagWriter(copy, flush_period=None, custom_data=custom) as writer:
+            names = {topic.name: writer.add_topic(topic.name, topic.message_type,
+                                                  list(topic.offered_qos_profiles),
+                                                  definition(topic.message_type))
+                     for topic in reader.metadata.topics if topic.name not in skipped}
+            counts: dict[str, int] = {}
+            for message in reader.messages(list(names)):
+                index = counts[message.topic] = counts.get(message.topic, -1) + 1
+                if keep is None or keep(message, index):
+                    writer.write(names[message.topic], message.log_time_ns, message.data)
+    return copy

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from bag_helpers import chunks
+from bag_helpers import damaged_copy as damaged_bag
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader, breakup_chunk
 from ros_processes import (  # noqa: F401 - fixtures
@@ -28,19 +30,6 @@ from mpc_tracker.cli import main
 
 DATA = Path(__file__).resolve().parent / "data"
 SOURCE = DATA / "study3_lockstep" / "bag"
-CHUNK_DATA = 53  # a chunk record's compressed bytes start here (opcode, length, fields)
-
-
-def chunks(mcap_file: Path) -> list:
-    with mcap_file.open("rb") as stream:
-        return sorted(make_reader(stream).get_summary().chunk_indexes,
-                      key=lambda c: c.chunk_start_offset)
-
-
-def middle_chunk(mcap_file: Path):
-    """The chunk with most messages that has chunks with messages after it too."""
-    indexes = chunks(mcap_file)
-    return indexes[-2]
 
 
 def chunk_messages(mcap_file: Path, offset: int) -> list:
@@ -51,17 +40,8 @@ def chunk_messages(mcap_file: Path, offset: int) -> list:
 
 
 def damaged_copy(tmp_path: Path, kind: str = "zstd") -> tuple[Path, int]:
-    """A copy of the bag with one chunk damaged: its zstd frame header, or bytes in its data."""
-    bag = tmp_path / f"bag_{kind}"
-    shutil.copytree(SOURCE, bag)
-    mcap_file = bag / "bag_0.mcap"
-    index = middle_chunk(mcap_file)
-    data = bytearray(mcap_file.read_bytes())
-    start = index.chunk_start_offset + CHUNK_DATA + (0 if kind == "zstd" else 1000)
-    for i in range(start, start + 8):
-        data[i] ^= 0xFF
-    mcap_file.write_bytes(bytes(data))
-    return bag, index.chunk_start_offset
+    """A copy of the golden bag with one chunk damaged (see bag_helpers.damaged_copy)."""
+    return damaged_bag(SOURCE, tmp_path / f"bag_{kind}", kind)
 
 
 def run_cli(capsys, *args: str) -> tuple[int, str, str]:

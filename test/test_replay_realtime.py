@@ -16,10 +16,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from bag_helpers import copy_bag
 from ros_processes import acquire_domain_id, ros_environment
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.analysis.replay_check import replay_check
+from mpc_tracker.cli import main
 from mpc_tracker.params import resolve
 
 TOLERANCE = 1e-9
@@ -72,3 +74,18 @@ def test_without_step_records_odometry_the_bag_lacks_gives_other_commands(realti
     run = load_run(realtime_bag)
     thinned = dataclasses.replace(run, odometry=run.odometry[::3], step_records=[])
     assert not replay_check(thinned, values_of(run), TOLERANCE).passed
+
+
+def test_a_realtime_bag_without_step_records_says_it_cannot_be_replayed_exactly(
+        realtime_bag, tmp_path, capsys):
+    """As ``ros2 bag record /odom /cmd_vel /reference_path ...`` leaves it (and best effort
+    drops some odometry): not "FAILED" but why, and which topic to record."""
+    bag = copy_bag(realtime_bag, tmp_path / "plain", skipped={"/controller/steps"},
+                   keep=lambda message, index: message.topic != "/odom" or index % 3 == 0)
+    code = main(["replay-check", str(bag)])
+    captured = capsys.readouterr()
+    assert code == 2, captured.out + captured.err
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    assert "cannot be replayed exactly" in lines[0] and "record /controller/steps" in lines[0]
+    assert "FAILED" not in captured.out

@@ -2,9 +2,11 @@
 """A run read back from its bag: the controller's inputs and outputs, metrics, references.
 
 Works on any bag with a run's topics (:data:`mpc_tracker.bag.run_bag.RUN_TOPICS`), recorded from
-ROS or written by the offline ``simulate``. One control step is one odometry message (the
-simulator re-sends a lockstep step's odometry while it waits; repeats are one step) and the
-command stamped with its time. Metrics are
+ROS or written by the offline ``simulate``, its commands TwistStamped on cmd_vel or
+AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else the one the
+bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one odometry
+message (the simulator re-sends a lockstep step's odometry while it waits; repeats are one
+step) and the command stamped with its time. Metrics are
 :func:`~mpc_tracker.analysis.metrics.tracking_metrics` on the true antenna states
 (``simulator/ground_truth``, else the odometry) against a reference robot or a timed path, or
 :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track distance, goal) along a
@@ -26,12 +28,13 @@ from mpc_tracker import topics
 from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.run_bag import (
+    ALL_RUN_TOPICS,
     CONTROLLER_KEY,
     INITIAL_COMMAND_KEY,
     PARAMETERS_KEY,
     REFERENCE_KEY,
-    RUN_TOPICS,
     TRACKED_KEY,
+    command_source,
 )
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
@@ -41,7 +44,9 @@ from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord
 from mpc_tracker.messages import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
 from mpc_tracker.messages import (
+    ackermann_input,
     antenna_motion,
+    command_twist,
     diagnostic_values,
     path_arrays,
     planar_twist,
@@ -104,10 +109,14 @@ class RecordedRun:
     custom_data: dict[str, str]
     odometry: list[OdometrySample] = field(default_factory=list)  # every message, repeats too
     ground_truth: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> state
-    commands: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> [v, w], first
+    # stamp ns -> the first command as its topic carries it: [v, w] (linear.x, angular.z) of a
+    # TwistStamped, or [v, alpha] (speed, steering_angle) of an AckermannDriveStamped
+    commands: dict[int, np.ndarray] = field(default_factory=dict)
     paths: list[PathSample] = field(default_factory=list)
     diagnostics: list[DiagnosticsSample] = field(default_factory=list)
     step_records: list[StepRecord] = field(default_factory=list)  # the controller's ~/steps
+    ackermann: bool = False  # whether ``commands`` are Ackermann [v, alpha]
+    command_topic: str = ""  # the topic they came from, e.g. /cmd_vel
 
     def steps(self) -> list[OdometrySample]:
         """The control steps: each distinct odometry once, in order."""
@@ -141,6 +150,33 @@ class RecordedRun:
             return resolve(merged)
         except ParameterError as error:
             raise BagError(f"{self.directory}: parameters: {error}") from None
+
+    def command_inputs(self, stamps: list[int], wheelbase: float,
+                       initial_steering: float = 0.0) -> np.ndarray:
+        """[v, alpha] ``(K, 2)`` of the commands stamped ``stamps``.
+
+        An Ackermann command carries both; a twist's steering is atan(w L / v), held from the
+        command before at standstill (see :func:`steering_from_commands`).
+        """
+        commands = np.array([self.commands[stamp] for stamp in stamps], dtype=float)
+        if self.ackermann:
+            return commands.reshape(-1, 2)
+        return steering_from_commands(commands, wheelbase, initial_steering)
+
+    def command_twists(self, stamps: list[int], wheelbase: float) -> np.ndarray:
+        """[v, w] ``(K, 2)`` (linear.x, angular.z) of the commands stamped ``stamps``."""
+        commands = [self.commands[stamp] for stamp in stamps]
+        if self.ackermann:
+            commands = [command_twist(command, wheelbase) for command in commands]
+        return np.array(commands, dtype=float).reshape(-1, 2)
+
+    @property
+    def realtime(self) -> bool:
+        """Whether the odometry is stamped with wall-clock time (a realtime run or a robot).
+
+        A lockstep run's simulated time starts at 0; no simulated time reaches 2001.
+        """
+        return bool(self.odometry) and self.odometry[0].stamp_ns >= WALL_CLOCK_NS
 
     def has_stored_parameters(self) -> bool:
         """Whether the bag says which parameters the run used."""
@@ -185,9 +221,12 @@ class RecordedRun:
                            ) from None
 
 
+WALL_CLOCK_NS = 1_000_000_000 * 1_000_000_000  # 2001-09-09: stamps beyond are wall-clock time
+
+
 def topic_names(namespace: str = "/") -> dict[str, str]:
     """Full names of the run's topics by their spec name (``odom`` -> ``/ns/odom``)."""
-    return {topic.spec.name: topic.name(namespace) for topic in RUN_TOPICS}
+    return {topic.spec.name: topic.name(namespace) for topic in ALL_RUN_TOPICS}
 
 
 def _path_sample(log_time: int, msg: Any) -> PathSample:
@@ -199,23 +238,26 @@ def _path_sample(log_time: int, msg: Any) -> PathSample:
 def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
     """Read the control loop of a run from its bag; BagError without odometry or commands."""
     names = topic_names(namespace)
-    wanted = {
-        names[topics.ODOMETRY.name]: "odometry",
-        names[topics.GROUND_TRUTH.name]: "ground_truth",
-        names[topics.COMMAND_VELOCITY.name]: "command",
-        names[topics.REFERENCE_PATH.name]: "path",
-        names[topics.DIAGNOSTICS.name]: "diagnostics",
-        names[topics.STEPS.name]: "steps",
-    }
     with BagReader(path) as reader:
         run = RecordedRun(reader.directory, dict(reader.metadata.custom_data or {}))
         present = reader.topics
-        for required in (names[topics.ODOMETRY.name], names[topics.COMMAND_VELOCITY.name]):
-            if required not in present:
-                raise BagError(f"bag {reader.directory} has no {required} topic (namespace "
-                               f"{namespace!r}): not the bag of a run")
+        odometry = names[topics.ODOMETRY.name]
+        if odometry not in present:
+            raise BagError(f"bag {reader.directory} has no {odometry} topic (namespace "
+                           f"{namespace!r}): not the bag of a run")
+        source = command_source(run.custom_data, present, namespace, f"bag {reader.directory}")
+        run.ackermann, run.command_topic = source.ackermann, source.name
+        wanted = {
+            odometry: "odometry",
+            names[topics.GROUND_TRUTH.name]: "ground_truth",
+            source.name: "command",
+            names[topics.REFERENCE_PATH.name]: "path",
+            names[topics.DIAGNOSTICS.name]: "diagnostics",
+            names[topics.STEPS.name]: "steps",
+        }
         for name in wanted:
-            expected = next(t.spec.message_type for t in RUN_TOPICS if names[t.spec.name] == name)
+            expected = next(t.spec.message_type for t in ALL_RUN_TOPICS
+                            if names[t.spec.name] == name)
             if name in present and present[name].message_type != expected:
                 raise BagError(f"bag {reader.directory}: {name} has type "
                                f"{present[name].message_type}, expected {expected}")
@@ -232,9 +274,12 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                 else:
                     run.ground_truth.setdefault(sample.stamp_ns, sample.state)
             elif kind == "command":
-                speed, _, yaw_rate = planar_twist(msg.twist)
-                run.commands.setdefault(stamp_nanoseconds(msg.header.stamp),
-                                        np.array([speed, yaw_rate], dtype=float))
+                if run.ackermann:
+                    command = ackermann_input(msg.drive)
+                else:
+                    speed, _, yaw_rate = planar_twist(msg.twist)
+                    command = np.array([speed, yaw_rate], dtype=float)
+                run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
             elif kind == "steps":
@@ -336,9 +381,8 @@ def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeri
     settings = MpcSettings.from_parameters(values)
     times = np.array([s.time for s in steps])
     states = np.array([run.ground_truth.get(s.stamp_ns, s.state) for s in steps])
-    twists = np.array([run.commands[s.stamp_ns] for s in steps])
-    commands = steering_from_commands(
-        twists, settings.geometry.wheelbase,
+    commands = run.command_inputs(
+        [s.stamp_ns for s in steps], settings.geometry.wheelbase,
         initial_steering=_twist_steering(steps[0].twist, settings.geometry),
     )
     reference = reference_of(run, values)

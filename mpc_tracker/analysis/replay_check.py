@@ -4,9 +4,14 @@
 Each odometry of the bag goes, in log-time order with the paths received before it, through
 :class:`~mpc_tracker.control.loop.ControlLoop`, the class that makes the controller node's
 decisions; an offline run's loop starts its rate limits from the command the bag says it
-started from. The resulting commands are compared with the recorded ones (same stamp) as the
-topic carries them, speed ``linear.x`` and yaw rate ``angular.z``, and as steering angle where
-the speed is not zero.
+started from. The resulting commands are compared with the recorded ones (same stamp) as speed,
+yaw rate and steering angle: a TwistStamped carries speed ``linear.x`` and yaw rate
+``angular.z``, its steering angle is compared where the speed is not zero; an
+AckermannDriveStamped carries speed and steering angle, its yaw rate follows from them.
+
+A realtime controller's decisions depend on when each message reached it, which only its step
+records (``controller/steps``) keep: without them a realtime bag replays in log-time order,
+which is exact only by luck, and the result says so (:attr:`ReplayCheck.inexact`).
 
 The odometry's age is taken against its own stamp: a run that stopped for old odometry shows
 up as a difference. The controller never commands without a path, so a first path logged
@@ -31,9 +36,13 @@ from mpc_tracker.analysis.evaluation import (
     reference_of,
 )
 from mpc_tracker.bag import BagError
+from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
 from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.messages import STANDSTILL_SPEED, command_twist
+from mpc_tracker.topics import STEPS
+
+STEPS_TOPIC = RunTopic(STEPS, CONTROLLER_NODE).name()  # /controller/steps
 
 
 @dataclass(frozen=True)
@@ -62,8 +71,9 @@ class ReplayCheck:
     steering: Difference  # rad (where both speeds are non-zero)
     tolerance: float
     replayed: np.ndarray  # (compared, 2) [v, w] of the core
-    recorded: np.ndarray  # (compared, 2) [v, w] from the bag
+    recorded: np.ndarray  # (compared, 2) [v, w] from the bag (of an Ackermann command's [v, alpha])
     times: np.ndarray  # (compared,) s
+    inexact: str = ""  # why this bag cannot be replayed exactly ("" when it can)
 
     @property
     def largest(self) -> float:
@@ -198,21 +208,24 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     loop = _loop_for(run, values)
     wheelbase = loop.settings.geometry.wheelbase
     steps_in = _from_step_records if run.step_records else _from_log_order
-    replayed, recorded, times = [], [], []
+    replayed, stamps, times = [], [], []
     steps = unanswered = 0
     for fix, command in steps_in(run, values, loop):
         steps += 1
-        target = run.commands.get(fix.stamp_ns)
-        if target is None:
+        if fix.stamp_ns not in run.commands:
             unanswered += 1
             continue
         if command is None:
             command = np.array([math.nan, math.nan])
-        replayed.append(command_twist(command, wheelbase))
-        recorded.append(tuple(target))
+        replayed.append(np.asarray(command, dtype=float))
+        stamps.append(fix.stamp_ns)
         times.append(fix.time)
-    replayed_array = np.array(replayed, dtype=float).reshape(-1, 2)
-    recorded_array = np.array(recorded, dtype=float).reshape(-1, 2)
+    replayed_inputs = np.array(replayed, dtype=float).reshape(-1, 2)
+    if run.ackermann:  # as the topic carries them: AckermannDrive's fields are float32
+        replayed_inputs = replayed_inputs.astype(np.float32).astype(float)
+    replayed_array = np.array([command_twist(c, wheelbase) for c in replayed_inputs],
+                              dtype=float).reshape(-1, 2)
+    recorded_array = run.command_twists(stamps, wheelbase)
     times_array = np.array(times, dtype=float)
     difference = np.abs(replayed_array - recorded_array)
     difference[~np.isfinite(difference)] = math.inf  # an expected command was not produced
@@ -227,7 +240,11 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
         np.abs(recorded_array[:, 0]) >= STANDSTILL_SPEED
     )
     steering_difference = np.zeros(len(times_array))
-    if np.any(moving):
+    if run.ackermann:  # the recorded steering angle itself, at standstill too
+        steering_difference = np.abs(replayed_inputs[:, 1]
+                                     - run.command_inputs(stamps, wheelbase)[:, 1])
+        steering_difference[~np.isfinite(steering_difference)] = math.inf
+    elif np.any(moving):
         replayed_steering = np.arctan(replayed_array[moving, 1] * wheelbase
                                       / replayed_array[moving, 0])
         recorded_steering = np.arctan(recorded_array[moving, 1] * wheelbase
@@ -244,4 +261,15 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
         replayed=replayed_array,
         recorded=recorded_array,
         times=times_array,
+        inexact=inexact_reason(run),
     )
+
+
+def inexact_reason(run: RecordedRun) -> str:
+    """Why ``run`` cannot be replayed exactly, or "": a realtime bag without step records."""
+    if run.step_records or not run.realtime:
+        return ""
+    return (f"bag {run.directory} is of a realtime run (its odometry is stamped with wall-clock "
+            f"time) and has no {STEPS_TOPIC} messages, so it cannot be replayed exactly: when "
+            "each message reached the controller is only in its step records; record "
+            f"{STEPS_TOPIC} with the run's topics")

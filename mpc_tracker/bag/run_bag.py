@@ -2,15 +2,17 @@
 """The bag of a run: which topics a run has, and an offline run written as those messages.
 
 A ROS run in the root namespace, with nodes named ``controller`` and ``simulator``, has the
-topics of :data:`RUN_TOPICS` (names, types and QoS from :mod:`mpc_tracker.topics`). The offline
-``simulate`` writes the same topics with the same types, QoS and CDR encoding, so every tool
-that reads bags treats offline and ROS runs alike.
+topics of :data:`RUN_TOPICS` (names, types and QoS from :mod:`mpc_tracker.topics`), its commands
+on the topics of its ``command_type`` (:func:`run_topics`: TwistStamped on cmd_vel, or
+AckermannDriveStamped on ackermann_cmd, or both). The offline ``simulate`` writes the same
+topics with the same types, QoS and CDR encoding, so every tool that reads bags treats offline
+and ROS runs alike; :func:`command_source` says which topic of a bag holds its commands.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,7 +23,7 @@ from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagMetadata, BagWriter
 from mpc_tracker.bag.messages import BAG_MESSAGES, serialize
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.control.loop import STATUS_LEVELS
+from mpc_tracker.control.loop import STATUS_LEVELS, planned_rates
 from mpc_tracker.control.tracker import step_values
 from mpc_tracker.messages import Status, to_nanoseconds
 from mpc_tracker.topics import TopicSpec
@@ -58,17 +60,101 @@ class RunTopic:
             "/") else self.spec.name
 
 
+TWIST_COMMANDS = RunTopic(topics.COMMAND_VELOCITY, CONTROLLER_NODE)
+ACKERMANN_COMMANDS = RunTopic(topics.ACKERMANN_COMMAND, CONTROLLER_NODE)
+
+# The topics of a run with the default command_type (twist: commands on cmd_vel).
 RUN_TOPICS: tuple[RunTopic, ...] = (
     RunTopic(topics.CLOCK, SIMULATOR_NODE),
     RunTopic(topics.REFERENCE_PATH, "path_publisher"),
     RunTopic(topics.ODOMETRY, SIMULATOR_NODE),
     RunTopic(topics.GROUND_TRUTH, SIMULATOR_NODE),
-    RunTopic(topics.COMMAND_VELOCITY, CONTROLLER_NODE),
+    TWIST_COMMANDS,
     RunTopic(topics.PREDICTED_PATH, CONTROLLER_NODE),
     RunTopic(topics.REFERENCE_HORIZON, CONTROLLER_NODE),
     RunTopic(topics.DIAGNOSTICS, CONTROLLER_NODE),
     RunTopic(topics.STEPS, CONTROLLER_NODE),
 )
+# Every topic a run can have, whatever its command_type.
+ALL_RUN_TOPICS: tuple[RunTopic, ...] = (*RUN_TOPICS, ACKERMANN_COMMANDS)
+
+
+def command_topics(command_type: str) -> tuple[RunTopic, ...]:
+    """The command topics a controller with ``command_type`` publishes on.
+
+    ``ackermann``: AckermannDriveStamped on ackermann_cmd; ``both``: that and cmd_vel; any
+    other (``twist``, ``twist_stamped``): TwistStamped on cmd_vel.
+    """
+    if command_type == "ackermann":
+        return (ACKERMANN_COMMANDS,)
+    if command_type == "both":
+        return (TWIST_COMMANDS, ACKERMANN_COMMANDS)
+    return (TWIST_COMMANDS,)
+
+
+def run_topics(command_type: str = "twist") -> tuple[RunTopic, ...]:
+    """The topics of a run whose controller has ``command_type`` (its commands for cmd_vel)."""
+    commands = command_topics(command_type)
+    return tuple(t for topic in RUN_TOPICS
+                 for t in (commands if topic == TWIST_COMMANDS else (topic,)))
+
+
+@dataclass(frozen=True)
+class CommandSource:
+    """The topic a bag's commands are read from, and why that one."""
+
+    topic: RunTopic
+    name: str  # full name in the bag
+    reason: str  # e.g. "command_type ackermann in the run's parameters"
+
+    @property
+    def ackermann(self) -> bool:
+        """Whether the commands are AckermannDriveStamped (speed, steering angle)."""
+        return self.topic == ACKERMANN_COMMANDS
+
+
+def stored_command_type(custom_data: Mapping[str, str], where: str = "the bag") -> str | None:
+    """The command_type in a bag's stored parameters (``PARAMETERS_KEY``), if it has one."""
+    text = custom_data.get(PARAMETERS_KEY)
+    if not text:
+        return None
+    try:
+        stored = json.loads(text)
+    except ValueError:
+        raise BagError(f"{where}: custom_data {PARAMETERS_KEY} is not JSON") from None
+    value = stored.get("command_type") if isinstance(stored, dict) else None
+    return value if isinstance(value, str) else None
+
+
+def command_source(custom_data: Mapping[str, str], present: Collection[str],
+                   namespace: str = "/", where: str = "the bag") -> CommandSource:
+    """Which topic of a bag holds the run's commands; BagError if it has none of them.
+
+    The one the run's stored parameters name (``command_type``; with ``both`` the Ackermann
+    topic if recorded, as it carries the steering angle itself), else whichever of cmd_vel
+    and ackermann_cmd the bag has (cmd_vel if both).
+    """
+    command_type = stored_command_type(custom_data, where)
+    if command_type is not None:
+        candidates = command_topics(command_type)
+        if command_type == "both":
+            candidates = candidates[::-1]
+        for topic in candidates:
+            if topic.name(namespace) in present:
+                return CommandSource(topic, topic.name(namespace),
+                                     f"command_type {command_type} in the run's parameters")
+        names = " or ".join(t.name(namespace) for t in candidates)
+        raise BagError(f"{where} has no {names} topic (namespace {namespace!r}), where the "
+                       f"run's parameters (command_type {command_type}) send its commands: "
+                       f"record {' or '.join(t.relative_name() for t in candidates)}")
+    found = [t for t in (TWIST_COMMANDS, ACKERMANN_COMMANDS) if t.name(namespace) in present]
+    if found:
+        reason = ("the bag's only command topic" if len(found) == 1
+                  else "of the bag's two command topics, no parameters say which")
+        return CommandSource(found[0], found[0].name(namespace), reason)
+    raise BagError(f"{where} has no {TWIST_COMMANDS.name(namespace)} or "
+                   f"{ACKERMANN_COMMANDS.name(namespace)} topic (namespace {namespace!r}): "
+                   "not the bag of a run")
 
 
 # -- an offline run as the messages of a ROS run -----------------------------------------
@@ -96,6 +182,7 @@ class RunRecording:
     path_stamps: np.ndarray | None  # (K,) s, for a timed trajectory
     initial_motion: np.ndarray  # [v, alpha] the vehicle applies at t = 0
     frame_id: str = FRAME_ID
+    command_type: str = "twist"  # the controller's: which command topics (command_topics)
     diagnostics_period: float = DIAGNOSTICS_PERIOD
 
 
@@ -110,9 +197,18 @@ def _plan_path(stamp: int, start: float, states: np.ndarray, dt: float, frame: s
     return serialize(BAG_MESSAGES.path(stamp, frame, states, pose_stamps))
 
 
+def _planned_rates(step: Any, step_time: float) -> tuple[float, float, float]:
+    """An AckermannDrive's rates of a step's command, as the controller node sends them."""
+    mpc = step.mpc
+    if mpc is None or mpc.status.is_fallback:
+        return (0.0, 0.0, 0.0)
+    return planned_rates(mpc.predicted_inputs, step_time)
+
+
 def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tuple[str, int, bytes]]:
     """``(topic, log time ns, CDR bytes)`` in the order a lockstep ROS run publishes them."""
-    names = {topic.spec: topic.name(namespace) for topic in RUN_TOPICS}
+    names = {topic.spec: topic.name(namespace) for topic in ALL_RUN_TOPICS}
+    commands = command_topics(recording.command_type)
     log, settings = recording.log, recording.settings
     geometry, dt, frame = settings.geometry, settings.step_time, recording.frame_id
     path_stamps = (None if recording.path_stamps is None
@@ -133,9 +229,12 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
         yield names[topics.GROUND_TRUTH], stamp, _odometry(
             stamp, np.asarray(log.states[k], dtype=float), motion, geometry, frame
         )
-        yield names[topics.COMMAND_VELOCITY], stamp, serialize(
-            BAG_MESSAGES.command(stamp, topics.ANTENNA_FRAME, step.command, geometry.wheelbase)
-        )
+        if TWIST_COMMANDS in commands:
+            yield names[topics.COMMAND_VELOCITY], stamp, serialize(BAG_MESSAGES.command(
+                stamp, topics.ANTENNA_FRAME, step.command, geometry.wheelbase))
+        if ACKERMANN_COMMANDS in commands:
+            yield names[topics.ACKERMANN_COMMAND], stamp, serialize(BAG_MESSAGES.ackermann(
+                stamp, topics.ANTENNA_FRAME, step.command, _planned_rates(step, dt)))
         if step.mpc is not None and np.all(np.isfinite(step.mpc.predicted_states)):
             yield names[topics.PREDICTED_PATH], stamp, _plan_path(
                 stamp, time, step.mpc.predicted_states, dt, frame
@@ -168,7 +267,7 @@ def write_run_bag(
     custom = {SOURCE_KEY: "simulate", **(custom_data or {})}
     with BagWriter(path, compression=compression, flush_period=None, custom_data=custom,
                    storage_file=storage_file) as writer:
-        for topic in RUN_TOPICS:
+        for topic in run_topics(recording.command_type):
             writer.add_topic(topic.name(), topic.spec.message_type,
                              [qos_from_spec(topic.spec.qos)])
         for name, stamp, data in run_messages(recording):
@@ -214,7 +313,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
         duration = float(run.log.times[-1]) + settings.step_time
         poses, stamps = study_path(scenario, settings.geometry, duration + horizon + 1.0)
         start = np.array(scenario.reference_input, dtype=float)
-        recording = RunRecording(run.log, settings, poses, stamps, start)
+        recording = RunRecording(run.log, settings, poses, stamps, start,
+                                 command_type=str(values["command_type"]))
         custom = {
             PARAMETERS_KEY: _parameters_data(
                 values, delay_compensation=run.delay_compensation,
@@ -232,7 +332,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
         steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
                          .inputs[0, 1])
         start = np.array([0.0, steering])
-        recording = RunRecording(run.log, settings, track(run.track).poses, None, start)
+        recording = RunRecording(run.log, settings, track(run.track).poses, None, start,
+                                 command_type=str(run.values["command_type"]))
         delay = 0.0 if plant_options is None else float(plant_options.actuation_delay)
         custom = {PARAMETERS_KEY: _parameters_data(run.values, delay_compensation=delay),
                   CONTROLLER_KEY: run.controller}

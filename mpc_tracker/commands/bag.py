@@ -39,6 +39,7 @@ from mpc_tracker.commands.common import (
     add_params_argument,
     load_overrides,
     write_json,
+    writing,
 )
 
 DEFAULT_TOLERANCE = 1e-6
@@ -145,10 +146,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     if not run.has_stored_parameters() and args.params is None:
         print("(the bag stores no parameters: limits from the defaults; use --params)")
     if args.json is not None:
-        try:
-            write_json(args.json, metrics)
-        except OSError as error:
-            raise CommandError(f"cannot write {args.json}: {error.strerror}") from None
+        write_json(args.json, metrics)
     return 0
 
 
@@ -157,10 +155,8 @@ def plot_command(args: argparse.Namespace) -> int:
     """Write the figure of a recorded run."""
     from mpc_tracker.analysis.plotting import plot_bag
 
-    try:
+    with writing(args.out):
         plot_bag(args.bag, args.out, _overrides(args), args.namespace)
-    except OSError as error:
-        raise CommandError(f"cannot write {args.out}: {error.strerror}") from None
     print(f"wrote {args.out}")
     return 0
 
@@ -175,7 +171,7 @@ def replay_check_command(args: argparse.Namespace) -> int:
     bags = bag_tree(args.bag)
     if bags is not None:
         return _tree_command(args, bags, replay_check_cell, REPLAY_COLUMNS,
-                             failing=("FAILED", "corrupt", "error"))
+                             failing=("FAILED", "not replayable", "corrupt", "error"))
     run, values = _load(args)
     result = replay_check(run, values, args.tolerance)
     print(f"replayed {result.steps} steps, compared {result.compared} commands"
@@ -187,6 +183,8 @@ def replay_check_command(args: argparse.Namespace) -> int:
     if result.compared == 0:
         print("FAILED: no recorded command to compare with")
         return 1
+    if result.inexact and not result.passed:
+        raise CommandError(result.inexact)
     verdict = "ok" if result.passed else "FAILED"
     print(f"{verdict}: largest {result.largest:.3g} against tolerance {result.tolerance:g}")
     return 0 if result.passed else 1
@@ -239,13 +237,14 @@ def replay_check_cell(params: Mapping[str, Any]) -> dict[str, Any]:
     except BagError as error:
         return {"record": dict(record, status="corrupt", detail=str(error))}
     passed = result.passed and result.compared > 0
-    record.update(status="ok" if passed else "FAILED", steps=result.steps,
+    status = "ok" if passed else ("not replayable" if result.inexact else "FAILED")
+    record.update(status=status, steps=result.steps,
                   compared=result.compared, largest=float(result.largest),
                   speed=float(result.speed.value), yaw_rate=float(result.yaw_rate.value),
                   steering=float(result.steering.value),
-                  detail="" if passed else ("no recorded command to compare with"
-                                            if result.compared == 0 else
-                                            f"beyond tolerance {result.tolerance:g}"))
+                  detail="" if passed else (result.inexact or (
+                      "no recorded command to compare with" if result.compared == 0 else
+                      f"beyond tolerance {result.tolerance:g}")))
     return {"record": record}
 
 
@@ -308,8 +307,6 @@ def _tree_command(args: argparse.Namespace, bags: list[Path], function: Any,
             write_json(args.json, records)
     except FleetError as error:
         raise CommandError(str(error)) from None
-    except OSError as error:
-        raise CommandError(f"cannot write {args.json}: {error.strerror}") from None
     return 1 if any(r["status"] in failing for r in records) else 0
 
 
@@ -339,7 +336,8 @@ def plot_run_bag(out: Path) -> Path:
     from mpc_tracker.analysis.plotting import plot_bag
 
     try:
-        return plot_bag(out / "bag", out / "plot.png")
+        with writing(out / "plot.png"):
+            return plot_bag(out / "bag", out / "plot.png")
     except BagError as error:
         raise CommandError(f"the run's bag: {error}") from None
 
@@ -380,13 +378,30 @@ def info_command(args: argparse.Namespace) -> int:
         print(f"Messages:     {metadata.message_count}")
         print("Topics:")
         width = max((len(t.name) for t in metadata.topics), default=0)
+        type_width = max((len(t.message_type) for t in metadata.topics), default=0)
         for topic in metadata.topics:
-            print(f"  {topic.name:<{width}}  {topic.message_type:<36}  "
+            print(f"  {topic.name:<{width}}  {topic.message_type:<{max(36, type_width)}}  "
                   f"{topic.message_count:>7}  {topic.serialization_format}  "
                   f"QoS: {_qos_text(topic.offered_qos_profiles)}")
+        commands = _commands_text(reader.directory, metadata)
+        if commands:
+            print(f"Commands:     {commands}")
         if metadata.custom_data:
             print("Custom data:  " + ", ".join(sorted(metadata.custom_data)))
     return 0
+
+
+def _commands_text(directory: Path, metadata: Any) -> str:
+    """Which topic holds the run's commands and why; "" for a bag that is not of a run."""
+    from mpc_tracker import topics
+    from mpc_tracker.bag.run_bag import command_source
+
+    names = {topic.name for topic in metadata.topics}
+    try:
+        source = command_source(metadata.custom_data or {}, names, where=f"bag {directory}")
+    except BagError as error:
+        return f"none: {error}" if f"/{topics.ODOMETRY.name}" in names else ""
+    return f"{source.name} ({source.topic.spec.message_type}: {source.reason})"
 
 
 @_bag_errors

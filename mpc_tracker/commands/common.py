@@ -4,7 +4,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -41,15 +45,37 @@ def load_values(params_file: Path | None, node: str = "controller",
         raise CommandError(str(error)) from None
 
 
+@contextlib.contextmanager
+def writing(path: Path) -> Iterator[None]:
+    """Turn an OSError of the block (which writes ``path``) into the one-line CommandError."""
+    try:
+        yield
+    except OSError as error:
+        raise CommandError(f"cannot write {path}: {error.strerror or error}") from None
+
+
 def write_json(path: Path, document: Any) -> None:
-    """Pretty JSON with a trailing newline."""
-    path.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n")
+    """Pretty JSON with a trailing newline, complete or not at all (CommandError if it fails)."""
+    text = json.dumps(document, indent=2, sort_keys=True) + "\n"
+    staging = path.with_name(f".{path.name}.tmp")
+    with writing(path):
+        try:
+            staging.write_text(text)
+            os.replace(staging, path)
+        finally:
+            staging.unlink(missing_ok=True)
 
 
 def output_directory(path: Path) -> Path:
-    """Create the output directory or fail with a clear reason."""
+    """Create the output directory, or fail with a clear reason if it cannot be written."""
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise CommandError(f"cannot create output directory {path}: {error.strerror}") from None
+    try:  # an existing directory may refuse files (permissions, a read-only file system)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".mpc-tracker-write-check-"):
+            pass
+    except OSError as error:
+        raise CommandError(f"cannot write into output directory {path}: "
+                           f"{error.strerror or error}") from None
     return path

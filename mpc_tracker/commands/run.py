@@ -41,8 +41,10 @@ from mpc_tracker.commands.common import (
     load_values,
     output_directory,
     write_json,
+    writing,
 )
 from mpc_tracker.commands.ros_domain import DomainIdError, acquire_domain_id
+from mpc_tracker.commands.simulate import check_plant
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathError, PathReference, path_reference
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
@@ -73,6 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="simulator rate in Hz (default: 1/step_time in lockstep, as "
                         "`simulate` steps; the parameter file's rate in realtime)")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--replace", action="store_true",
+                        help="replace the bag an earlier run left in the output directory "
+                        "(without it such a bag is kept and the run refused)")
     parser.set_defaults(func=run)
 
 
@@ -101,7 +106,7 @@ def installed_prefix() -> Path:
 # s: how long to listen for other participants before starting; beyond the first second
 # Fast DDS re-announces a participant every few seconds, so a lost first exchange costs that.
 GRAPH_CHECK_WAIT = 3.5
-GRAPH_TOPICS = ("/odom", "/cmd_vel", "/reference_path", "/clock")
+GRAPH_TOPICS = ("/odom", "/cmd_vel", "/ackermann_cmd", "/reference_path", "/clock")
 
 
 def foreign_publishers(domain_id: int, wait: float = GRAPH_CHECK_WAIT) -> list[str]:
@@ -274,37 +279,69 @@ def _yaml_strings(items: list[str]) -> str:
     return "[" + ", ".join("'" + item.replace("'", "''") + "'" for item in items) + "]"
 
 
+def earlier_bag(out: Path, replace: bool = False) -> Path | None:
+    """A bag at ``out/bag`` that the run may remove (with ``replace``), or None if there is none.
+
+    The recorder never overwrites a bag: one there is an error, unless ``replace`` is given and
+    it is the bag of an earlier ``run``.
+    """
+    from mpc_tracker.bag import BagError
+    from mpc_tracker.bag.metadata import read_metadata_file
+    from mpc_tracker.bag.run_bag import SOURCE_KEY
+
+    bag = out / "bag"
+    if not bag.exists():
+        return None
+    try:
+        own = (read_metadata_file(bag).custom_data or {}).get(SOURCE_KEY) == RUN_SOURCE
+    except BagError:
+        own = False
+    if not own:
+        raise CommandError(f"{bag} exists and is not the bag of an earlier run: not "
+                           "overwriting it")
+    if not replace:
+        raise CommandError(f"{bag} holds the bag of an earlier run and a bag is never "
+                           "overwritten: move it, use another --out, or pass --replace")
+    return bag
+
+
+def remove_earlier_bag(bag: Path) -> None:
+    """Remove the earlier run's bag (``--replace``), saying so."""
+    try:
+        shutil.rmtree(bag)
+    except OSError as error:
+        raise CommandError(f"cannot remove the earlier run's bag {bag}: "
+                           f"{error.strerror}") from None
+    print(f"removed the earlier run's bag {bag} (--replace)")
+
+
 def start_run_recorder(prefix: Path, out: Path, mode: str, values: dict[str, Any],
                        scenario: str, env: dict[str, str], logs: Path) -> Any:
     """Start the recorder of ``mpc-tracker run`` into ``out/bag`` and wait until it listens.
 
-    The bag stores the controller's parameters and, for a study run, the reference robot the
-    run is judged against. A bag an earlier ``run`` left in ``out`` is replaced.
+    It records the run's topics with the commands of the controller's ``command_type``
+    (cmd_vel, ackermann_cmd or both). The bag stores the controller's parameters and, for a
+    study run, the reference robot the run is judged against. ``out/bag`` must not exist
+    (:func:`clear_bag_path`).
     """
-    from mpc_tracker.bag import BagError
-    from mpc_tracker.bag.metadata import read_metadata_file
     from mpc_tracker.bag.run_bag import (
         PARAMETERS_KEY,
         REFERENCE_KEY,
         SOURCE_KEY,
         reference_robot_data,
+        run_topics,
     )
     bag = out / "bag"
     if bag.exists():
-        try:
-            own = (read_metadata_file(bag).custom_data or {}).get(SOURCE_KEY) == RUN_SOURCE
-        except BagError:
-            own = False
-        if not own:
-            raise CommandError(f"{bag} exists and is not the bag of an earlier run: not "
-                               "overwriting it")
-        shutil.rmtree(bag)
+        raise CommandError(f"{bag} exists: a bag is never overwritten")
     custom = [f"{SOURCE_KEY}={RUN_SOURCE}", f"{PARAMETERS_KEY}={json.dumps(values)}"]
     if scenario in STUDY_RUNS:
         custom.append(f"{REFERENCE_KEY}={reference_robot_data(STUDY_RUNS[scenario])}")
+    recorded = [topic.relative_name() for topic in run_topics(values["command_type"])]
     command = [str(prefix / "lib" / PACKAGE / "recorder"), "--ros-args",
                "-p", f"bag_path:={bag}", "-p", "compression:=zstd",
                "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}",
+               "-p", f"topics:={_yaml_strings(recorded)}",
                "-p", f"custom_data:={_yaml_strings(custom)}"]
     logs.mkdir(parents=True, exist_ok=True)
     log = logs / "recorder.log"
@@ -417,6 +454,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--duration must be positive, got {duration}")
     values = load_values(args.params, "controller")  # also checks the file
     simulator_values = load_values(args.params, "simulator")
+    check_plant(simulator_values)  # the simulator's plant, before anything starts
     prefix = installed_prefix()
     params_file = args.params or prefix / "share" / PACKAGE / "config" / "params.yaml"
     if args.rate is not None:
@@ -428,6 +466,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(rate) and 0.1 <= rate <= 1000.0):
         raise CommandError(f"--rate must be within 0.1..1000 Hz, got {rate}")
     out = output_directory(args.out).resolve()
+    stale = earlier_bag(out, args.replace)  # refused before anything starts
 
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -448,9 +487,12 @@ def run(args: argparse.Namespace) -> int:
             f"ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']} is in use: {', '.join(others)}; a run "
             "there would mix with them: set another ROS_DOMAIN_ID (or unset it) or stop them")
     overrides, start = node_overrides(scenario, args.mode, duration, rate, out, values)
+    if stale is not None:
+        remove_earlier_bag(stale)
     (out / "ground_truth.csv").unlink(missing_ok=True)
     began = time.monotonic()
     nodes: list[NodeProcess] = []
+    record_error: CommandError | None = None
     try:
         nodes = [start_run_recorder(prefix, out, args.mode, values, scenario, env, out / "logs")]
         if args.mode == "lockstep":  # the path starts the run once the recorder hears the rest
@@ -469,20 +511,26 @@ def run(args: argparse.Namespace) -> int:
         stop_nodes(nodes)
         if lease is not None:
             lease.release()
-        write_json(out / "run.json", {
-            "scenario": scenario, "mode": args.mode, "duration_s": duration, "rate_hz": rate,
-            "ros_domain_id": int(env["ROS_DOMAIN_ID"]),
-            "wall_time_s": time.monotonic() - began,
-            "processes": [{"name": n.name, "pid": n.process.pid, "command": n.command,
-                           "exit_code": n.process.returncode} for n in nodes],
-        })
+        try:
+            write_json(out / "run.json", {
+                "scenario": scenario, "mode": args.mode, "duration_s": duration,
+                "rate_hz": rate, "ros_domain_id": int(env["ROS_DOMAIN_ID"]),
+                "wall_time_s": time.monotonic() - began,
+                "processes": [{"name": n.name, "pid": n.process.pid, "command": n.command,
+                               "exit_code": n.process.returncode} for n in nodes],
+            })
+        except OSError as error:  # not raised here: it would hide the run's own failure
+            record_error = CommandError(f"cannot write {out / 'run.json'}: {error.strerror}")
+    if record_error is not None:
+        raise record_error
     metrics, series = run_metrics(scenario, values, out / "ground_truth.csv", start)
     write_json(out / "metrics.json", metrics)
     from mpc_tracker.analysis.plotting import plot_run
 
-    plot_run(out / "figure.png", series["times"], series["states"], series["reference"],
-             series["commands"], title=f"{scenario} through ROS ({args.mode})",
-             reference_path_xy=series["path_xy"])
+    with writing(out / "figure.png"):
+        plot_run(out / "figure.png", series["times"], series["states"], series["reference"],
+                 series["commands"], title=f"{scenario} through ROS ({args.mode})",
+                 reference_path_xy=series["path_xy"])
     plot_run_bag(out)
     if "settling_time_s" in metrics:
         settling = metrics["settling_time_s"]

@@ -20,10 +20,13 @@ from mpc_tracker.commands.common import (
     load_values,
     output_directory,
     write_json,
+    writing,
 )
+from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import ParameterError
 from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_study, run_track
+from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track
 from mpc_tracker.sim.simulation import PlantOptions
 
@@ -58,6 +61,28 @@ def plant_options(noise: float, delay: float, seed: int) -> PlantOptions:
     return PlantOptions(gps_noise_std=noise, actuation_delay=delay, seed=seed)
 
 
+def check_plant(values: dict) -> None:
+    """Fail in one line, before anything runs, for a plant the parameters cannot build.
+
+    E.g. a CommonRoad ``vehicle`` whose wheelbase is not the parameters' ``wheelbase``.
+    """
+    try:
+        plant_from_values(values, VehicleGeometry.from_parameters(values), np.zeros(3))
+    except (ValueError, ParameterError) as error:
+        raise CommandError(str(error)) from None
+
+
+def output_for_bag(path: Path) -> Path:
+    """The output directory, checked before the run: writable, and no other bag in ``bag``."""
+    from mpc_tracker.bag.run_bag import written_by_simulate
+
+    out = output_directory(path)
+    if (out / "bag").exists() and not written_by_simulate(out / "bag"):
+        raise CommandError(f"{out / 'bag'} exists already and is not a bag of simulate; "
+                           "bags are never overwritten")
+    return out
+
+
 def simulate(args: argparse.Namespace) -> int:
     """Run, write metrics.json and figure.png, print a summary."""
     values = load_values(args.params)
@@ -65,6 +90,7 @@ def simulate(args: argparse.Namespace) -> int:
         values["model"] = args.model
     if args.duration is not None and not args.duration > 0.0:
         raise CommandError(f"--duration must be positive, got {args.duration}")
+    check_plant(values)
     if args.scenario in STUDY_RUNS:
         return simulate_study(args, values)
     if is_track(args.scenario):
@@ -84,19 +110,20 @@ def simulate_study(args: argparse.Namespace, values: dict) -> int:
     options = None
     if args.noise or args.delay:
         options = plant_options(args.noise, args.delay, args.seed)
-    out = output_directory(args.out)
+    out = output_for_bag(args.out)
     run = run_study(args.scenario, values, args.duration, options)
     write_json(out / "metrics.json", run.metrics)
     write_simulate_bag(out, run, values, options)
     log = run.log
-    plot_run(
-        out / "figure.png",
-        log.array("times"),
-        log.array("states"),
-        run.reference_states,
-        log.array("commands"),
-        title=f"{args.scenario}, model {values['model']}",
-    )
+    with writing(out / "figure.png"):
+        plot_run(
+            out / "figure.png",
+            log.array("times"),
+            log.array("states"),
+            run.reference_states,
+            log.array("commands"),
+            title=f"{args.scenario}, model {values['model']}",
+        )
     metrics = run.metrics
     settling = metrics["settling_time_s"]
     print(
@@ -117,15 +144,16 @@ def simulate_track(args: argparse.Namespace, values: dict) -> int:
     if args.speed is not None and not args.speed > 0.0:
         raise CommandError(f"--speed must be positive, got {args.speed}")
     options = plant_options(args.noise, args.delay, args.seed)
-    out = output_directory(args.out)
+    out = output_for_bag(args.out)
     try:
         run = run_track(args.scenario, values, args.controller, args.speed, options,
                         args.duration)
-    except (PathError, ParameterError) as error:
+    except (PathError, ParameterError, ValueError) as error:  # run_track's documented errors
         raise CommandError(str(error)) from None
     write_json(out / "metrics.json", run.metrics)
     write_simulate_bag(out, run, values, options)
-    plot_track_run(out / "figure.png", run)
+    with writing(out / "figure.png"):
+        plot_track_run(out / "figure.png", run)
     metrics = run.metrics
     ending = "goal reached" if metrics["goal_reached"] else "goal NOT reached"
     if run.reference.end_warning:

@@ -32,7 +32,7 @@ from rclpy.validate_topic_name import validate_topic_name
 from mpc_tracker.bag import BagError, BagWriter
 from mpc_tracker.bag.messages import definition
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.bag.run_bag import RUN_TOPICS
+from mpc_tracker.bag.run_bag import ALL_RUN_TOPICS, RUN_TOPICS
 from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
     message_class,
@@ -64,9 +64,10 @@ def parse_custom_data(items: list[str]) -> dict[str, str]:
 class Recorder(Node):
     """Subscribes to the requested topics and records them.
 
-    A topic of a run (:data:`~mpc_tracker.bag.run_bag.RUN_TOPICS`) is subscribed at once with the
-    type and QoS the nodes use, so nothing is missed when a lockstep run starts right away;
-    any other topic as soon as the graph shows a publisher of it. The offered QoS written to
+    A topic of a run (:data:`~mpc_tracker.bag.run_bag.ALL_RUN_TOPICS`: the default topics and
+    ackermann_cmd) is subscribed at once with the type and QoS the nodes use, so nothing is
+    missed when a lockstep run starts right away; any other topic as soon as the graph shows a
+    publisher of it. The offered QoS written to
     the bag is what the graph reports for the publishers when the first message arrives.
     """
 
@@ -105,7 +106,7 @@ class Recorder(Node):
             flush_period=flush_period,
             custom_data=parse_custom_data([c for c in custom if c]),
         ).open()
-        known = {topic.name(self.get_namespace()): topic.spec for topic in RUN_TOPICS}
+        known = {topic.name(self.get_namespace()): topic.spec for topic in ALL_RUN_TOPICS}
         self._known: dict[str, TopicSpec] = {n: known[n] for n in self.wanted if n in known}
         self._subscribed: dict[str, str] = {}  # topic -> type
         self._taps: list[Any] = []

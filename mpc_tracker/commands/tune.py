@@ -168,8 +168,30 @@ def load_space(path: Path) -> list[Dimension]:
         if not dimension.low < dimension.high or (dimension.log and dimension.low <= 0.0):
             raise CommandError(f"{path}: {dimension.name}: bad range "
                                f"[{dimension.low:g}, {dimension.high:g}]")
+        _check_in_schema(path, dimension, spec)
         dimensions.append(dimension)
     return dimensions
+
+
+def _check_in_schema(path: Path, dimension: Dimension, spec: Any) -> None:
+    """A searched parameter must be a number whose schema accepts the whole range."""
+    if spec.kind not in (int, float, list):
+        raise CommandError(f"{path}: {dimension.name}: {dimension.parameter} is a "
+                           f"{spec.kind.__name__} parameter"
+                           + (f" ({', '.join(spec.choices)})" if spec.choices else "")
+                           + ": tune searches numbers only")
+    if spec.kind is int and not dimension.integer:
+        raise CommandError(f"{path}: {dimension.name}: {dimension.parameter} is an integer: "
+                           "give the entry type: int")
+    for end in (dimension.low, dimension.high):
+        values = resolve()
+        dimension.apply(values, end)
+        try:
+            spec.validate(values[dimension.parameter])
+        except ParameterError as error:
+            raise CommandError(f"{path}: {dimension.name}: the range [{dimension.low:g}, "
+                               f"{dimension.high:g}] is outside what the schema accepts: "
+                               f"{error}") from None
 
 
 def tuned_values(values: Mapping[str, Any], dimensions: Sequence[Dimension],

@@ -122,6 +122,9 @@ def test_the_summary_takes_the_best_baseline_of_each_plant():
     assert overall["p90"] == pytest.approx(0.5 + 0.8 * 2.5)  # numpy's linear interpolation
     assert overall["worst"] == pytest.approx(3.0) and overall["mpc_wins"] == 2
     assert overall["mpc_max_m"] == pytest.approx(0.06)
+    assert overall["baseline_goals_missed"] == 0
+    records[1]["goal_reached"] = False  # sample 0's best baseline left the path
+    assert summarise(ratios(records))[0]["baseline_goals_missed"] == 1
     assert Ratio("1", 0, "st", "c", 1.0, "mpc", 0.0, 0.0, 0, True, "stanley", 0.0).ratio == 1.0
 
 
@@ -151,7 +154,8 @@ def test_a_tiny_family_runs_end_to_end_and_resumes_without_running_again(tmp_pat
     assert overall["samples"] == 2
     assert 0.0 < overall["median"] <= overall["p90"] <= overall["worst"]
     table = (out / "compare.md").read_text()
-    assert "| median | p90 | worst |" in table and "| MPC | s_curve | 6 | all | 2 |" in table
+    assert "| median | p90 | worst |" in table and "best baseline missed goal" in table
+    assert "| MPC | s_curve | 6 | all | 2 |" in table
     assert "| 1 | 1 | mb | s_curve | 6 |" in table  # every run below the summary
     for figure in ("family_ratios.png", "error_along_path_s_curve.png", "xy_s_curve.png"):
         assert (out / figure).stat().st_size > 10000

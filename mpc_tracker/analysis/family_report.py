@@ -43,6 +43,7 @@ class Ratio:
     mpc_goal_reached: bool
     baseline: str  # the best baseline on this plant
     baseline_rms_m: float
+    baseline_goal_reached: bool = True  # False: even the best baseline left the path
 
     @property
     def ratio(self) -> float:
@@ -67,6 +68,7 @@ def ratios(records: Iterable[Mapping[str, Any]], mpc_columns: Sequence[str] = ("
         if not baselines:
             continue
         baseline_rms, baseline = min(baselines)
+        baseline_goal = bool(by_controller[baseline]["goal_reached"])
         for column in mpc_columns:
             run = by_controller.get(column)
             if run is None:
@@ -75,7 +77,7 @@ def ratios(records: Iterable[Mapping[str, Any]], mpc_columns: Sequence[str] = ("
                                float(run["cross_track_rms_m"]),
                                float(run["cross_track_max_m"]),
                                int(run["constraint_violations"]), bool(run["goal_reached"]),
-                               baseline, float(baseline_rms)))
+                               baseline, float(baseline_rms), baseline_goal))
     return sorted(found, key=lambda r: (r.mpc, r.track, r.speed, r.vehicle, r.plant_sample))
 
 
@@ -85,7 +87,9 @@ def summarise(found: Sequence[Ratio], track_order: Sequence[str] = ()) -> list[d
     Each row: ``mpc``, ``track``, ``speed``, ``vehicle``, ``samples``, ``median``, ``p90``,
     ``worst`` (of MPC RMS / best baseline RMS), ``mpc_wins`` (samples with a ratio below 1),
     ``mpc_max_m`` (the MPC's largest cross-track error), ``violations`` (summed) and
-    ``goals_missed`` (MPC runs that did not reach the goal or finish the lap).
+    ``goals_missed`` (MPC runs that did not reach the goal or finish the lap) and
+    ``baseline_goals_missed`` (samples whose best baseline did not: both baselines failed
+    there, and the ratio says only that the MPC did better than a failure).
     """
     order = {name: i for i, name in enumerate(track_order)}
     groups: dict[tuple[str, str, float, str], list[Ratio]] = {}
@@ -105,6 +109,7 @@ def summarise(found: Sequence[Ratio], track_order: Sequence[str] = ()) -> list[d
             "mpc_max_m": max(m.mpc_max_m for m in members),
             "violations": sum(m.mpc_violations for m in members),
             "goals_missed": sum(not m.mpc_goal_reached for m in members),
+            "baseline_goals_missed": sum(not m.baseline_goal_reached for m in members),
         })
     return sorted(rows, key=lambda r: (r["mpc"], order.get(r["track"], len(order)), r["track"],
                                        r["speed"], r["vehicle"] != ALL_VEHICLES,
@@ -116,7 +121,8 @@ def summary_table(rows: Sequence[Mapping[str, Any]], names: Mapping[str, str] | 
     """Markdown: one line per row of :func:`summarise`."""
     names = names or {}
     header = ["MPC", "track", "speed (m/s)", "vehicle", "samples", "median", "p90", "worst",
-              "MPC better", "MPC max (m)", "violations", "goal missed"]
+              "MPC better", "MPC max (m)", "violations", "goal missed",
+              "best baseline missed goal"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         lines.append("| " + " | ".join([
@@ -124,6 +130,7 @@ def summary_table(rows: Sequence[Mapping[str, Any]], names: Mapping[str, str] | 
             str(row["vehicle"]), str(row["samples"]), f"{row['median']:.2f}",
             f"{row['p90']:.2f}", f"{row['worst']:.2f}", f"{row['mpc_wins']}/{row['samples']}",
             f"{row['mpc_max_m']:.3f}", str(row["violations"]), str(row["goals_missed"]),
+            str(row["baseline_goals_missed"]),
         ]) + " |")
     return "\n".join(lines) + "\n"
 

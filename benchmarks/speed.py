@@ -56,6 +56,8 @@ ACTUATED_VARIANTS = {
     "kinematic": {"prediction_model": "kinematic", "steering_time_constant": 0.0,
                   "disturbance_time_constant": 0.0},
     "servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0},
+    "speed_servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0,
+                    "speed_time_constant": 0.3},
     "vehicle": {},
 }
 
@@ -67,6 +69,7 @@ TARGETS = {
     "ratio_horizon_100_vs_10": ("<=", 10.0),
     "offline_realtime_factor": (">=", 100.0),
     "ratio_servo_vs_kinematic": ("<=", 1.5),
+    "ratio_speed_servo_vs_kinematic": ("<=", 1.5),
 }
 
 
@@ -320,13 +323,24 @@ def variant_problems(
 ) -> list[ControlProblem]:
     """The recorded problems as an MPC of ``settings`` takes them, as the tracker gives them.
 
-    The kinematic MPC plans from the antenna state alone; the disturbance goes only to an
-    MPC that learns one.
+    The kinematic MPC plans from the antenna state alone; one with a speed loop from the
+    state and the speed it was told last (the recording has no speed state); the disturbance
+    goes only to an MPC that learns one.
     """
-    actuated = settings.actuated is not None
-    learns = actuated and settings.disturbance_time_constant > 0.0
-    return [replace(p, state=p.state if actuated else p.state[:3],
-                    disturbance=p.disturbance if learns else None) for p in problems]
+    actuated = settings.actuated
+    learns = actuated is not None and settings.disturbance_time_constant > 0.0
+
+    def state(problem: ControlProblem) -> np.ndarray:
+        if actuated is None:
+            return problem.state[:3]
+        if actuated.has_speed_state:
+            told = (problem.reference_inputs[0] if problem.previous_command is None
+                    else problem.previous_command)
+            return np.append(problem.state[:4], told[0])
+        return problem.state[:4]
+
+    return [replace(p, state=state(p), disturbance=p.disturbance if learns else None)
+            for p in problems]
 
 
 def measure_actuated(
@@ -367,7 +381,8 @@ def measure_actuated(
         name: {
             "state_size": int(problems[name][0].state.size) if problems[name] else None,
             **{key: variant_values[name][key] for key in (
-                "prediction_model", "steering_time_constant", "disturbance_time_constant")},
+                "prediction_model", "steering_time_constant", "speed_time_constant",
+                "disturbance_time_constant")},
             "step": timing_stats(samples[name]["step_s"]),
             "osqp_run": timing_stats(samples[name]["solve_s"]),
             "iterations_median": float(np.median(iterations[name])),
@@ -387,6 +402,8 @@ def measure_actuated(
         "variants": variants,
         "replay_matches_closed_loop": replay_matches,
         "ratio_servo_vs_kinematic": variants["servo"]["step"]["median"] / kinematic_step,
+        "ratio_speed_servo_vs_kinematic": (variants["speed_servo"]["step"]["median"]
+                                           / kinematic_step),
         "ratio_vehicle_vs_kinematic": variants["vehicle"]["step"]["median"] / kinematic_step,
     }
 
@@ -542,6 +559,7 @@ def evaluate_targets(results: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         "ratio_horizon_100_vs_10": results["ratio_horizon_100_vs_10"],
         "offline_realtime_factor": results["offline_realtime_factor"],
         "ratio_servo_vs_kinematic": results["ratio_servo_vs_kinematic"],
+        "ratio_speed_servo_vs_kinematic": results["ratio_speed_servo_vs_kinematic"],
     }
     evaluated = {}
     for name, (relation, bound) in TARGETS.items():
@@ -599,7 +617,8 @@ def run_benchmark(
 
     results["actuated"] = measure_actuated(values, options.actuated_duration, options.passes,
                                            progress)
-    for name in ("ratio_servo_vs_kinematic", "ratio_vehicle_vs_kinematic"):
+    for name in ("ratio_servo_vs_kinematic", "ratio_speed_servo_vs_kinematic",
+                 "ratio_vehicle_vs_kinematic"):
         results[name] = results["actuated"][name]
 
     progress(f"offline closed loop: {options.offline_runs} x 60 s of {SCENARIO}")
@@ -659,6 +678,7 @@ def format_report(results: Mapping[str, Any]) -> str:
             pursuit["mpc_tracker_step"])
     actuated = results["actuated"]
     labels = {"kinematic": "kinematic MPC", "servo": "with servo state",
+              "speed_servo": "with speed and servo states",
               "vehicle": f"vehicle {ACTUATED_VEHICLE}: dynamic+servo+dist."}
     for name, label in labels.items():
         row(f"step N={actuated['horizon']}, {label}", actuated["variants"][name]["step"])

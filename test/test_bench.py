@@ -48,6 +48,7 @@ def test_quick_bench_writes_the_documented_json(quick_results):
     assert positive(results["offline_realtime_factor"])
     assert positive(results["ratio_horizon_100_vs_10"])
     assert positive(results["ratio_servo_vs_kinematic"])
+    assert positive(results["ratio_speed_servo_vs_kinematic"])
     assert positive(results["ratio_vehicle_vs_kinematic"])
     assert set(results["targets"]) == set(benchmark.TARGETS)
 
@@ -58,11 +59,11 @@ def test_replayed_steps_are_the_closed_loop_and_bare_osqp_repeats_its_iterations
         assert measured["bare_osqp_iterations_match"], horizon
 
 
-def test_actuated_rows_time_the_three_mpcs_at_horizon_20_on_the_same_problems(quick_results):
+def test_actuated_rows_time_the_four_mpcs_at_horizon_20_on_the_same_problems(quick_results):
     actuated = quick_results["actuated"]
     assert actuated["measured"] and actuated["horizon"] == 20 and actuated["steps"] > 0
     variants = actuated["variants"]
-    assert set(variants) == {"kinematic", "servo", "vehicle"}
+    assert set(variants) == {"kinematic", "servo", "speed_servo", "vehicle"}
     for name, variant in variants.items():
         assert positive(variant["step"]["median"]), name
         assert variant["step"]["count"] == 2 * actuated["steps"], name  # two quick passes
@@ -74,12 +75,16 @@ def test_actuated_rows_time_the_three_mpcs_at_horizon_20_on_the_same_problems(qu
     assert variants["servo"]["steering_time_constant"] > 0.0
     assert variants["servo"]["prediction_model"] == "kinematic"
     assert variants["servo"]["disturbance_time_constant"] == 0.0
+    assert variants["speed_servo"]["state_size"] == 5  # and the speed
+    assert variants["speed_servo"]["speed_time_constant"] > 0.0 == variants["servo"][
+        "speed_time_constant"]
     assert variants["vehicle"]["prediction_model"] == "dynamic"
     assert variants["vehicle"]["disturbance_time_constant"] > 0.0
     # The vehicle's MPC replayed on its own recorded steps gives the closed loop's commands.
     assert actuated["replay_matches_closed_loop"]
     kinematic = variants["kinematic"]["step"]["median"]
-    for name, variant in (("servo", "servo"), ("vehicle", "vehicle")):
+    for name in ("servo", "speed_servo", "vehicle"):
+        variant = name
         ratio = quick_results[f"ratio_{name}_vs_kinematic"]
         assert ratio == pytest.approx(variants[variant]["step"]["median"] / kinematic)
     target = quick_results["targets"]["ratio_servo_vs_kinematic"]

@@ -116,7 +116,16 @@ def antenna_motion(forward_speed: float, yaw_rate: float, geometry: VehicleGeome
 def antenna_twist(motion: np.ndarray, geometry: VehicleGeometry) -> tuple[float, float, float]:
     """(linear.x, linear.y, angular.z) of the antenna frame for the input [v, alpha]."""
     speed, steering = float(motion[0]), float(motion[1])
-    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
+    return antenna_frame_twist(speed, speed * math.tan(steering) / geometry.wheelbase, geometry)
+
+
+def antenna_frame_twist(speed: float, yaw_rate: float, geometry: VehicleGeometry
+                        ) -> tuple[float, float, float]:
+    """(linear.x, linear.y, angular.z) of the antenna frame at rear-axle speed and yaw rate.
+
+    ``speed`` in m/s, ``yaw_rate`` in rad/s: the antenna moves at ``(v - b w, a w)`` in
+    vehicle axes.
+    """
     return (speed - geometry.gps_offset_left * yaw_rate, geometry.gps_offset_forward * yaw_rate,
             yaw_rate)
 

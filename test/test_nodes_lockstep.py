@@ -25,7 +25,7 @@ from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.tracker import TrackingStep
 from mpc_tracker.messages import (
     MessageBuilder,
-    antenna_twist,
+    antenna_frame_twist,
     path_arrays,
     rclpy_types,
     to_nanoseconds,
@@ -128,18 +128,23 @@ class LoopController:
     """The controller node's ControlLoop as the offline loop's controller.
 
     Each measurement becomes the odometry the simulator would publish (stamped with the
-    step's time, moving with ``start_motion``: only the first one's twist is read), answered
-    on the stamp's clock, as the node answers it under sim time.
+    step's time, with the antenna twist of the plant's wheel-speed and yaw-rate sensors, which
+    the estimator dead-reckons on), answered on the stamp's clock, as the node answers it under
+    sim time.
     """
 
-    def __init__(self, loop: ControlLoop, frame_id: str, start_motion: np.ndarray) -> None:
+    def __init__(self, loop: ControlLoop, frame_id: str, plant: Plant) -> None:
         self.loop = loop
         self.settings = loop.settings
         self.frame_id = frame_id
-        self.twist = antenna_twist(start_motion, loop.settings.geometry)
+        self.plant = plant
+
+    def _twist(self) -> tuple[float, float, float]:
+        speed, yaw_rate = (float(v) for v in self.plant.measure_twist())
+        return antenna_frame_twist(speed, yaw_rate, self.settings.geometry)
 
     def step(self, time: float, state: np.ndarray) -> TrackingStep:
-        fix = Fix(to_nanoseconds(time), self.frame_id, "gps_link", state, self.twist)
+        fix = Fix(to_nanoseconds(time), self.frame_id, "gps_link", state, self._twist())
         decision = self.loop.receive_odometry(fix, fix.time)
         assert decision.step is not None, decision.message
         return decision.step
@@ -156,8 +161,9 @@ def offline_with_the_same_path(
     poses, stamps = path_arrays(MessageBuilder(rclpy_types).path(0, "map", poses, pose_stamps))
     loop = ControlLoop(values)
     assert loop.receive_path(poses, stamps, "map").accepted
-    plant = Plant(loop.settings.geometry, start, options, initial_steering=start_steering)
-    controller = LoopController(loop, "map", start_motion)
+    plant = Plant(loop.settings.geometry, start, options, initial_steering=start_steering,
+                  initial_speed=float(start_motion[0]))
+    controller = LoopController(loop, "map", plant)
     return run_closed_loop(controller, plant, duration).array("states")
 
 

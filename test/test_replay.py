@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 from bag_helpers import DATA, REPO
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from ros_processes import (  # noqa: F401 - fixtures
     installed_executable,
     ros_domain,
@@ -64,8 +66,20 @@ def test_replayed_odometry_and_path_make_a_controller_send_the_recorded_commands
     replay = ros_processes.start("replay", [
         installed_executable("replay"), "--ros-args", "-p", f"bag_path:={GOLDEN}",
         "-p", f"topics:={ros_list(['/odom', '/reference_path'])}", "-p", "clock:=true",
-        "-p", "wait_for_subscribers:=30.0",  # real time: odometry is best-effort, as recorded
+        "-p", "wait_for_subscribers:=30.0", "-p", "paused:=true",
     ], ros_local_env)
+    # Real time, and odometry is best-effort, as recorded: the replay sees the controller's
+    # subscription before the controller takes its messages (a loaded CI run lost the first
+    # three), and the first odometry came while the path was still being built. Paused, the
+    # replay sends the latched path; play once the controller has taken it and says its side
+    # of the odometry is connected, as the lockstep run had both before its first step.
+    ros_probe.wait_for(lambda: "new timed trajectory" in ros_processes.log("controller"),
+                       30.0, "the controller to take the replayed path")
+    ros_probe.wait_for(lambda: "odom: 1 publisher connected" in ros_processes.log("controller"),
+                       30.0, "the controller to connect to the replay's odometry")
+    [resumed] = ros_probe.call(SetParameters, "/replay/set_parameters", SetParameters.Request(
+        parameters=[Parameter("paused", value=False).to_parameter_msg()])).results
+    assert resumed.successful
     assert replay.wait(timeout=120) == 0, ros_processes.log("replay")
     ros_processes.interrupt("controller")
     assert ros_processes.processes["controller"].wait(timeout=30) == 0

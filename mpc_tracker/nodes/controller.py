@@ -17,6 +17,7 @@ nav2_msgs are optional: without them the node logs why and runs without that int
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -31,7 +32,7 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
@@ -109,6 +110,7 @@ class Controller(Node):
         # Paths are built off the control path, in a worker process (started and warmed up
         # now): the previous one drives until the new is ready.
         self._path_builder = PathBuilder(dict(values))
+        self._path_built = self.create_guard_condition(self._on_path_built)
         self._pending_path: Future | None = None
         self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
         self._pending_data = self._tracked_data = b""  # serialized: the pending, the tracked
@@ -155,8 +157,9 @@ class Controller(Node):
             qos_profile(REFERENCE_PATH.qos, transient_local=latched), raw=True,
         )
         # Raw, decoded here: bytes that do not decode get a stop instead of an executor error.
-        self.create_subscription(Odometry, ODOMETRY.name, self._on_odometry,
-                                 qos_profile(ODOMETRY.qos), raw=True)
+        self.create_subscription(
+            Odometry, ODOMETRY.name, self._on_odometry, qos_profile(ODOMETRY.qos), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(matched=self._on_odometry_matched))
         # The watchdog runs on the steady clock: a stopped /clock (use_sim_time) or a clock
         # jump cannot silence it.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -197,6 +200,7 @@ class Controller(Node):
         """
         values = dict(self.parameters.values)
         self._pending_path = self._path_builder.build(data, values, rebuild=rebuild)
+        self._pending_path.add_done_callback(self._wake_for_built_path)
         self._pending_data, self._pending_values = data, values
         self._pending_from_goal, self._pending_rebuild = from_goal, tracked
 
@@ -221,6 +225,21 @@ class Controller(Node):
         replaced = self._path_builder.replace_if_dead()
         if replaced:
             self.get_logger().error(replaced)
+
+    def _wake_for_built_path(self, _: Future) -> None:
+        """A build ended (on the pool's thread): the executor swaps it in (_on_path_built)."""
+        with contextlib.suppress(Exception):  # the node is being destroyed: nothing to swap
+            self._path_built.trigger()
+
+    def _on_path_built(self) -> None:
+        """Swap in a path as soon as it is built, between two steps, as an odometry would.
+
+        The first odometry after the build then drives on it; before, a path was taken only
+        by the next odometry, so the one that came during its build was answered "waiting".
+        """
+        if self._pending_path is not None and self._pending_path.done():
+            self._take_parameter_changes()
+            self._take_prepared_path()
 
     def _take_prepared_path(self) -> None:
         """Swap in a path the worker finished (between two steps, so never mid-step)."""
@@ -320,6 +339,17 @@ class Controller(Node):
                        f"{float(geometry.length):.4g} m"
         self.get_logger().info(applied)
         return outcome
+
+    def _on_odometry_matched(self, status: Any) -> None:
+        """Log each change of the odometry publishers this subscription is connected to.
+
+        DDS connects each side on its own: a publisher can see this subscription before this
+        subscription takes the publisher's messages. The line says when it does (a replay
+        or a test can start then), and a QoS that never matches shows as no line at all.
+        """
+        count = int(status.current_count)
+        self.get_logger().info(
+            f"odom: {count} publisher{'' if count == 1 else 's'} connected")
 
     def _on_odometry(self, data: bytes, info: dict[str, int]) -> None:
         """Answer one serialized Odometry; ``info`` is the middleware's message info.

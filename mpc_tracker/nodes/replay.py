@@ -9,7 +9,11 @@ Parameters: ``bag_path``; ``rate`` (speed factor, default 1); ``start_offset`` (
 skipped at the start). A latched topic's state at the start is sent first: its latest message
 before the start offset, else its first message (a recorder that discovered the publisher
 late logged it late; the subscribers of the run had it from the start).
-``loop``; ``topics`` (default: all); ``remappings`` (``FROM:=TO`` bag topic names, on top of
+``paused`` (send the latched topics' state, then wait until the parameter is set false, as
+``ros2 bag play --start-paused`` waits for its resume: resume once the subscribers have
+connected on their side, which DDS does on its own after the publisher sees them, and have
+taken the latched state); ``loop``; ``topics``
+(default: all); ``remappings`` (``FROM:=TO`` bag topic names, on top of
 ROS's own ``--ros-args -r``); ``clock`` (publish ``/clock`` with each message's log time, and
 leave a recorded ``/clock`` out); ``wait_for_subscribers`` (s to wait, before starting, for
 every non-latched topic, ``/clock`` included, to have a subscriber; 0: start at once). The
@@ -23,8 +27,9 @@ import threading
 import time
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 from mpc_tracker.bag import BagError, BagReader
@@ -71,6 +76,12 @@ class Replay(Node):
         self.wait_for_subscribers = float(self.declare_parameter(
             "wait_for_subscribers", 0.0,
             describe(description="Seconds to wait for subscribers before playing")).value)
+        self._resumed = threading.Event()
+        if not self.declare_parameter(
+                "paused", False,
+                describe(description="Wait to play until this is set false")).value:
+            self._resumed.set()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         if not path:
             raise BagError("parameter bag_path is empty: which bag should be played?")
         if not self.rate > 0.0:
@@ -123,6 +134,13 @@ class Replay(Node):
         ):
             self.latched.add(name)
 
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == "paused" and parameter.value is False:
+                self.get_logger().info("resumed")
+                self._resumed.set()
+        return SetParametersResult(successful=True)
+
     # -- playing (own thread; publishing is thread-safe) ------------------------------------
     def _sleep_until(self, deadline: float) -> bool:
         """Wait until ``deadline`` (monotonic); False if a stop was requested."""
@@ -157,8 +175,12 @@ class Replay(Node):
     def _play(self) -> None:
         try:
             self._wait_for_subscribers()
+            latched = self._send_latched_state()
+            while not self._resumed.is_set() and not self._stop.is_set():
+                self._resumed.wait(POLL)
             while not self._stop.is_set():
-                self._play_once()
+                self._play_once(latched)
+                latched = None
                 if not self.loop:
                     break
         except BagError as error:
@@ -168,24 +190,38 @@ class Replay(Node):
         finally:
             self.done = True
 
-    def _play_once(self) -> None:
-        first = self.reader.metadata.starting_time_ns
-        begin = first + int(round(self.start_offset * 1e9))
+    @property
+    def _begin_ns(self) -> int:
+        """Bag time (ns) the play starts at."""
+        return self.reader.metadata.starting_time_ns + int(round(self.start_offset * 1e9))
+
+    def _send_latched_state(self) -> dict[str, Any]:
+        """Send the latched topics' state at the start; returns the messages sent, by topic.
+
+        The latest message before the start offset, else the first one (which a late-joining
+        recorder logged late). Starts a pass: its counts begin here.
+        """
+        begin = self._begin_ns
         topics = self.reader.topics
         self.expected = sum(topics[name].message_count for name in self.outputs)
         self.pass_played = 0
-        # Latched topics: their state at the start goes out first (the latest message before
-        # the start offset, else the first one, which a late-joining recorder logged late).
         initial: dict[str, Any] = {}
         for message in self.reader.messages(sorted(self.latched)):
             if message.log_time_ns < begin or message.topic not in initial:
                 initial[message.topic] = message
             elif len(initial) == len(self.latched):
                 break
-        started = time.monotonic()
         for message in initial.values():
             self._send(message.topic, max(message.log_time_ns, begin), message.data)
-        sent_first = {message.topic: message for message in initial.values()}
+        return {message.topic: message for message in initial.values()}
+
+    def _play_once(self, sent_first: dict[str, Any] | None = None) -> None:
+        """One pass over the bag; ``sent_first``: its latched state, if sent already."""
+        begin = self._begin_ns
+        started = time.monotonic()
+        if sent_first is None:
+            sent_first = self._send_latched_state()
+        sent_first = dict(sent_first)
         for message in self.reader.messages(list(self.outputs)):
             if message == sent_first.get(message.topic):
                 del sent_first[message.topic]  # sent already, counted once

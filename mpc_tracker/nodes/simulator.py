@@ -39,6 +39,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 
 from mpc_tracker.messages import (
     ackermann_input,
+    antenna_frame_twist,
     base_of_antenna,
     command_input,
     stamp_nanoseconds,
@@ -166,8 +167,7 @@ class Simulator(Node):
     def _measured_twist(self) -> tuple[float, float, float]:
         """The antenna frame's twist from the plant's wheel speed and yaw rate sensors."""
         speed, yaw_rate = (float(v) for v in self.plant.measure_twist())
-        a, b = self.geometry.gps_offset_forward, self.geometry.gps_offset_left
-        return (speed - b * yaw_rate, a * yaw_rate, yaw_rate)
+        return antenna_frame_twist(speed, yaw_rate, self.geometry)
 
     def _publish_state(self, measured: np.ndarray, nanoseconds: int) -> None:
         """Measured and true odometry (antenna or base_link), stamped ``nanoseconds``; /tf."""

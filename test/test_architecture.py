@@ -66,14 +66,24 @@ def test_rclpy_is_imported_in_nodes_only():
 
 
 @pytest.mark.parametrize("name", __import__("mpc_tracker").__all__)
-def test_every_public_name_resolves(name):
+def test_every_public_name_resolves_to_the_object_its_module_defines(name):
+    import importlib
+
     import mpc_tracker
 
-    assert getattr(mpc_tracker, name) is not None
+    if name == "__version__":
+        assert mpc_tracker.__version__ == importlib.metadata.version("mpc_tracker")
+        return
+    module = mpc_tracker._EXPORTS[name]
+    assert getattr(mpc_tracker, name) is getattr(importlib.import_module(module), name)
+    assert name in dir(mpc_tracker)
 
 
-def test_the_readme_example_runs():
-    """The public API as the README shows it: a loop, a path, one odometry, a command."""
+def test_the_public_api_example_runs():
+    """The public API as docs/design.md shows it: a loop, a path, one odometry, a command.
+
+    test_docs.py runs the example itself; this spells it out and checks the path is accepted.
+    """
     import numpy as np
 
     from mpc_tracker import ControlLoop, Fix, resolve

@@ -71,8 +71,11 @@ def test_every_public_name_resolves_to_the_object_its_module_defines(name):
 
     import mpc_tracker
 
-    if name == "__version__":
-        assert mpc_tracker.__version__ == importlib.metadata.version("mpc_tracker")
+    if name == "__version__":  # the package's, as package.xml declares it
+        import xml.etree.ElementTree as ElementTree
+
+        declared = ElementTree.parse(PACKAGE.parent / "package.xml").getroot().findtext("version")
+        assert mpc_tracker.__version__ == declared
         return
     module = mpc_tracker._EXPORTS[name]
     assert getattr(mpc_tracker, name) is getattr(importlib.import_module(module), name)

@@ -46,7 +46,8 @@ COMPARISON_HORIZON = 10  # where cvxpy and pure pursuit are compared
 PATH_TRACK = "circle"  # where pure pursuit is compared
 CVXPY_BASELINE = Path(__file__).resolve().parent / "cvxpy_baseline.py"
 # The MPC with actuator states against the kinematic MPC (the controller before them): the
-# closed loop the problems are recorded from, as docs/evaluation.md's ideal-actuator vehicle table runs it.
+# closed loop the problems are recorded from, as the ideal-actuator vehicle table of
+# docs/evaluation.md runs it.
 ACTUATED_HORIZON = 20
 ACTUATED_VEHICLE = "2"  # config/vehicle_2.yaml: dynamic prediction, 0.03 s servo, disturbance
 ACTUATED_RUN = {"track": "lane_change", "speed": 8.0, "plant_model": "st", "noise": 0.02,

@@ -25,7 +25,7 @@ from mpc_tracker.bag.messages import BAG_MESSAGES, serialize
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.control.loop import STATUS_LEVELS, planned_rates
 from mpc_tracker.control.tracker import step_values
-from mpc_tracker.messages import Status, to_nanoseconds
+from mpc_tracker.messages import Status, antenna_frame_twist, to_nanoseconds
 from mpc_tracker.topics import TopicSpec
 
 CONTROLLER_NODE = "controller"
@@ -184,6 +184,10 @@ class RunRecording:
     frame_id: str = FRAME_ID
     command_type: str = "twist"  # the controller's: which command topics (command_topics)
     diagnostics_period: float = DIAGNOSTICS_PERIOD
+    # (N, 2) [wheel speed (m/s, rear axle), yaw rate (rad/s)] the plant's sensors measured at
+    # each step: the odometry's twist, as the simulator node publishes it (noise, bias and the
+    # body's own yaw rate). None: the twist of the motion applied at the wheels, noise-free.
+    sensor_twists: np.ndarray | None = None
 
 
 def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: Any, frame: str
@@ -225,7 +229,15 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
         stamp = to_nanoseconds(time)
         yield names[topics.CLOCK], stamp, serialize(BAG_MESSAGES.clock(stamp))
         measured = np.asarray(log.measured[k], dtype=float)
-        yield names[topics.ODOMETRY], stamp, _odometry(stamp, measured, motion, geometry, frame)
+        if recording.sensor_twists is None:
+            odometry = _odometry(stamp, measured, motion, geometry, frame)
+        else:
+            speed, yaw_rate = (float(v) for v in recording.sensor_twists[k])
+            odometry = serialize(BAG_MESSAGES.odometry(
+                stamp, frame, topics.ANTENNA_FRAME, (float(measured[0]), float(measured[1]),
+                                                     float(measured[2])),
+                antenna_frame_twist(speed, yaw_rate, geometry)))
+        yield names[topics.ODOMETRY], stamp, odometry
         yield names[topics.GROUND_TRUTH], stamp, _odometry(
             stamp, np.asarray(log.states[k], dtype=float), motion, geometry, frame
         )
@@ -295,14 +307,26 @@ def _parameters_data(values: Mapping[str, Any], **used: Any) -> str:
     return json.dumps({**dict(values), **used}, sort_keys=True)
 
 
-def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = None
-                      ) -> tuple[RunRecording, dict[str, str]]:
+def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = None,
+                      sensor_twist: bool = False) -> tuple[RunRecording, dict[str, str]]:
     """The recording and custom data of a finished ``simulate`` run (study run or track).
 
     Records what the offline controller actually did: the study runs track their reference
     robot with the delay compensation and filter their values give; a track run's MPC
-    compensates the plant's actuation delay; both start their rate limits from a known command.
+    the delay it was told (the plant's, unless run with ``compensate_delay`` false); both
+    start their rate limits from a known command. With ``sensor_twist`` the odometry carries
+    the twist the plant's sensors measured (the run must have logged one every step,
+    ``run_track(..., record_twist=True)``), else that of the motion applied at the wheels.
+
+    Raises:
+        ValueError: ``sensor_twist`` for a run that did not log a twist every step.
     """
+    twists = None
+    if sensor_twist:
+        twists = np.asarray(run.log.twists, dtype=float)
+        if twists.shape != (len(run.log.steps), 2):
+            raise ValueError(f"the run logged {len(twists)} twists for {len(run.log.steps)} "
+                             "steps: run it with record_twist")
     from mpc_tracker.sim.experiment import OfflineRun
     from mpc_tracker.sim.scenarios import STUDY_RUNS, track
 
@@ -314,7 +338,8 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
         poses, stamps = study_path(scenario, settings.geometry, duration + horizon + 1.0)
         start = np.array(scenario.reference_input, dtype=float)
         recording = RunRecording(run.log, settings, poses, stamps, start,
-                                 command_type=str(values["command_type"]))
+                                 command_type=str(values["command_type"]),
+                                 sensor_twists=twists)
         custom = {
             PARAMETERS_KEY: _parameters_data(
                 values, delay_compensation=run.delay_compensation,
@@ -333,8 +358,11 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
                          .inputs[0, 1])
         start = np.array([0.0, steering])
         recording = RunRecording(run.log, settings, track(run.track).poses, None, start,
-                                 command_type=str(run.values["command_type"]))
+                                 command_type=str(run.values["command_type"]),
+                                 sensor_twists=twists)
         delay = 0.0 if plant_options is None else float(plant_options.actuation_delay)
+        if getattr(run, "delay_compensation", None) is not None:
+            delay = float(run.delay_compensation)
         custom = {PARAMETERS_KEY: _parameters_data(run.values, delay_compensation=delay),
                   CONTROLLER_KEY: run.controller}
     custom[INITIAL_COMMAND_KEY] = json.dumps([float(v) for v in start])
@@ -352,7 +380,8 @@ def written_by_simulate(path: Path) -> bool:
 
 
 def write_offline_bag(path: str | Path, run: Any, values: Mapping[str, Any],
-                      plant_options: Any = None, compression: str = "zstd") -> BagMetadata:
+                      plant_options: Any = None, compression: str = "zstd",
+                      sensor_twist: bool = False) -> BagMetadata:
     """Write the bag of a ``simulate`` run (``DIR/bag``); see :func:`offline_recording`.
 
     A bag that an earlier ``simulate`` left at ``path`` is replaced (the new one is complete
@@ -363,7 +392,7 @@ def write_offline_bag(path: str | Path, run: Any, values: Mapping[str, Any],
     from mpc_tracker.bag.metadata import read_metadata_file
 
     path = Path(path)
-    recording, custom = offline_recording(run, values, plant_options)
+    recording, custom = offline_recording(run, values, plant_options, sensor_twist)
     if not (path.exists() and written_by_simulate(path)):
         return write_run_bag(path, recording, custom, compression)
     staging = path.with_name(f".{path.name}.new")

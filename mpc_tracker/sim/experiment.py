@@ -114,6 +114,7 @@ class TrackRun:
     reference: PathReference
     metrics: dict[str, Any]
     waypoints: np.ndarray  # (K, 2) the track as given (the reference may end before it)
+    delay_compensation: float | None = None  # s the MPC was told (None: a baseline)
 
     @property
     def cross_track_errors(self) -> np.ndarray:
@@ -143,12 +144,15 @@ def run_track(
     duration: float | None = None,
     compensate_delay: bool = True,
     baseline_gains: Mapping[str, float] | None = None,
+    record_twist: bool = False,
 ) -> TrackRun:
     """Drive a standard track (or ``file:PATH.csv``) from its start, at rest, on the path.
 
     Open paths run until the goal is reached (or twice the nominal time plus 30 s); closed
     paths for one lap. With ``compensate_delay`` the MPC knows the plant's actuation delay.
-    ``baseline_gains`` are keyword arguments of a baseline (its tuned gains).
+    ``baseline_gains`` are keyword arguments of a baseline (its tuned gains). With
+    ``record_twist`` the sensors' twist is logged every step (``log.twists``) even when the
+    controller does not take it, e.g. for a bag whose odometry carries it.
     The plant is the one the values name (``plant_model``, ``vehicle``); its options are
     ``plant_options``, or the values' ``plant_*``.
 
@@ -168,6 +172,7 @@ def run_track(
     start_state = np.array([*reference.path.xy[0], reference.heading.heading[0]])
     start_steering = float(reference.horizon(0.0, start_state, 1, settings.step_time)
                            .inputs[0, 1])
+    delay = None
     if controller == "mpc":
         delay = options.actuation_delay if compensate_delay else values["delay_compensation"]
         tracker = MpcTracker(settings, reference, delay_compensation=delay,
@@ -198,7 +203,8 @@ def run_track(
         stopped_for_good = bool(reference.end_warning) and step.message == reference.end_warning
         return step.status == "goal_reached" or stopped_for_good
 
-    log = run_closed_loop(tracker, plant, limit, until=None if duration else finished)
+    log = run_closed_loop(tracker, plant, limit, until=None if duration else finished,
+                          record_twist=record_twist)
     goal = any(step.status == "goal_reached" for step in log.steps)
     if reference.closed:
         first_progress.clear()
@@ -220,4 +226,5 @@ def run_track(
         "closed": bool(reference.closed),
     })
     return TrackRun(track_name, controller, float(values["path_speed"]), values, log,
-                    reference, metrics, path.poses[:, :2].copy())
+                    reference, metrics, path.poses[:, :2].copy(),
+                    None if delay is None else float(delay))

@@ -227,6 +227,9 @@ class SimulationLog:
     commands: list[np.ndarray] = field(default_factory=list)  # [v, alpha] sent
     applied: list[np.ndarray] = field(default_factory=list)  # [v, alpha] at the wheels
     steps: list[TrackingStep] = field(default_factory=list)
+    # [wheel speed (m/s, rear axle), yaw rate (rad/s)] the sensors measured at each step: every
+    # step of a run that measured the twist (the tracker wanted it, or record_twist), else none.
+    twists: list[np.ndarray] = field(default_factory=list)
     # True where the step's QP solution (before clipping) broke a bound or rate limit.
     plan_violations: list[bool] = field(default_factory=list)
 
@@ -260,10 +263,13 @@ def run_closed_loop(
     duration: float,
     control_period: float | None = None,
     until: Callable[[TrackingStep], bool] | None = None,
+    record_twist: bool = False,
 ) -> SimulationLog:
     """Run ``duration`` seconds; the tracker decides every ``control_period`` (default dt).
 
     ``until(step)`` true ends the run early, after that step's period has been simulated.
+    The sensors' twist is measured (and logged, ``log.twists``) when the tracker takes it, or
+    with ``record_twist`` also when it does not (as a car's odometry has it anyway).
     """
     period = tracker.settings.step_time if control_period is None else control_period
     log = SimulationLog()
@@ -273,10 +279,14 @@ def run_closed_loop(
         measured = plant.measure()
         # The rate limits of this step's QP start from the command in force before it.
         previous = getattr(tracker, "previous_command", None)
-        if getattr(tracker, "use_measured_twist", False):  # odometry with a twist
-            step = tracker.step(time, measured, plant.measure_twist())
+        uses_twist = bool(getattr(tracker, "use_measured_twist", False))
+        twist = plant.measure_twist() if uses_twist or record_twist else None
+        if uses_twist:  # odometry with a twist
+            step = tracker.step(time, measured, twist)
         else:  # the baselines' laws and the MPC by default: the pose only
             step = tracker.step(time, measured)
+        if twist is not None:
+            log.twists.append(twist)
         log.times.append(time)
         log.states.append(plant.state.copy())
         log.measured.append(measured)

@@ -21,6 +21,8 @@ row naming its ``plant_sample`` and the sampled values; ``DIR/family_summary.jso
 ``DIR/compare.md`` give, per track and speed, the median, p90 and worst of the MPC's RMS over
 the best baseline's; ``DIR/family_ratios.png`` their distribution and
 ``DIR/error_along_path_<track>.png`` one sample's cross-track error against arc length.
+``--identify`` first identifies each sample from one drive of its own
+(:mod:`mpc_tracker.commands.family_identify`) and runs the MPC with what it found as well.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import json
 import sys
 import time
 from collections.abc import Callable, Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,6 +66,13 @@ from mpc_tracker.commands.common import (
     load_overrides,
     load_values,
     output_directory,
+)
+from mpc_tracker.commands.family_identify import (
+    IDENTIFICATION_TRACK,
+    IDENTIFIED_DIRECTORY,
+    identification_cells,
+    identification_table,
+    identify_samples,
 )
 from mpc_tracker.commands.simulate import plant_options
 from mpc_tracker.control.reference import PathError
@@ -173,6 +183,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="parameter files DIR/vehicle_V/sample_I.yaml (what `mpc-tracker "
                         "identify` found from a bag of that plant): each adds an MPC run with "
                         "it over the vehicle's YAML, the 'MPC (identified)' column")
+    family.add_argument("--identify", action="store_true",
+                        help="make those files: per sample, one drive of that plant by the MPC "
+                        "with the shipped YAML, its bag identified (OUT/identified/vehicle_V/"
+                        "sample_I.yaml); refused samples are reported and get no identified run")
     add_params_argument(parser)
     add_cluster_arguments(parser)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -380,6 +394,8 @@ def compare(args: argparse.Namespace) -> int:
     for option in ("family_size", "controller_params_per_sample"):
         if getattr(args, option) is not None:
             raise CommandError(f"--{option.replace('_', '-')} needs --plant-family")
+    if args.identify:
+        raise CommandError("--identify needs --plant-family")
     values = load_values(args.params)
     tracks = parse_tracks(args.tracks or DEFAULT_TRACKS)
     speeds = parse_speeds(args.speeds or DEFAULT_SPEEDS)
@@ -521,8 +537,8 @@ def _track_length(name: str) -> float:
 
 
 def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int | None,
-              stream: Any = None, drawn: Callable[[Cell], bool] | None = None
-              ) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
+              stream: Any = None, drawn: Callable[[Cell], bool] | None = None,
+              client: Any = None) -> tuple[dict[str, CellResult], dict[str, bytes | str]]:
     """Run the cells on Dask with a progress bar; finished ones are kept in ``out/cells``.
 
     Each track's figure is drawn on the cluster as soon as its last cell is done, while
@@ -530,7 +546,8 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
     Returns the results and, per track, its PNG bytes (or why it could not be drawn; a track
     with no complete cell has none). Tables of an earlier run are removed first, so none is
     left that does not describe this grid; on Ctrl-C the cells done so far stay for the next
-    run. The last line says where the time went.
+    run. The last line says where the time went. ``client``: a Dask client to run on (the
+    caller's cluster, kept open), else one on ``scheduler`` or a local cluster of ``workers``.
     """
     stream = stream or sys.stderr
     for name in ("compare.json", "compare.md", "compare.parquet", FAMILY_SUMMARY):
@@ -543,7 +560,7 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
         remaining[cell.params["track"]] = remaining.get(cell.params["track"], 0) + 1
     finished: dict[str, list[CellResult]] = {name: [] for name in remaining}
     drawing: dict[str, Any] = {}
-    client: Any = None
+    given = client
 
     def show(result: CellResult, done: int, total: int) -> None:
         label = cell_label(result.cell) + ("" if result.ok else " FAILED")
@@ -561,7 +578,8 @@ def run_cells(cells: list[Cell], out: Path, scheduler: str | None, workers: int 
 
     timing: dict[str, float] = {}
     try:
-        with dask_client(scheduler, workers) as client:
+        with (nullcontext(given) if given is not None
+              else dask_client(scheduler, workers)) as client:
             timing["cluster start"] = time.perf_counter() - started
             results = run_grid(client, compare_cell, cells, out / CELLS_DIRECTORY, show,
                                cost=expected_cost(cells))
@@ -668,18 +686,32 @@ def compare_family(args: argparse.Namespace) -> int:
         tuned = load_tuned(args.baselines or config_file("baselines.yaml"))
     except (ValueError, ParameterError) as error:
         raise CommandError(str(error)) from None
+    if args.identify and args.controller_params_per_sample is not None:
+        raise CommandError("--identify writes the per-sample files itself (OUT/"
+                           f"{IDENTIFIED_DIRECTORY}): drop --controller-params-per-sample")
+    if args.identify and "mpc" not in controllers:
+        raise CommandError("--identify adds identified MPC runs: --controllers needs mpc")
     samples = sample_family(family, vehicles, size, args.seed)
-    identified = identified_parameters(args.controller_params_per_sample, samples)
-    cells = family_cells(samples, shipped, tracks, controllers, tuned, args.duration,
-                         identified)
+    identifying = (identification_cells(samples, shipped, _track_digest(IDENTIFICATION_TRACK))
+                   if args.identify else [])
+    # Checked before any cluster starts (with --identify: all but the identified runs).
+    family_cells(samples, shipped, tracks, controllers, tuned, args.duration,
+                 identified_parameters(args.controller_params_per_sample, samples))
     out = output_directory(args.out)
     figure_sample = args.figure_sample
     try:
-        results, figures = run_cells(
-            cells, out, args.scheduler, args.workers,
-            drawn=lambda cell: cell.params["plant_sample"] == figure_sample)
+        with dask_client(args.scheduler, args.workers) as client:
+            entries = (identify_samples(client, identifying, out, sys.stderr)
+                       if identifying else None)
+            directory = out / IDENTIFIED_DIRECTORY if args.identify \
+                else args.controller_params_per_sample
+            cells = family_cells(samples, shipped, tracks, controllers, tuned, args.duration,
+                                 identified_parameters(directory, samples))
+            results, figures = run_cells(
+                cells, out, args.scheduler, args.workers,
+                drawn=lambda cell: cell.params["plant_sample"] == figure_sample, client=client)
         return write_family_outputs(out, cells, results, family, path, tracks, controllers,
-                                    args, figures)
+                                    args, figures, entries)
     except FleetError as error:
         raise CommandError(str(error)) from None
 
@@ -849,8 +881,12 @@ def error_lines(results: list[CellResult], sample: int) -> dict[str, list[ErrorL
 def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
                          family: PlantFamily, path: Path, tracks: Mapping[str, list[float]],
                          controllers: list[str], args: argparse.Namespace,
-                         drawn: Mapping[str, bytes | str]) -> int:
-    """compare.json, .parquet, .md, family_summary.json and the figures of a family grid."""
+                         drawn: Mapping[str, bytes | str],
+                         identification: list[dict[str, Any]] | None = None) -> int:
+    """compare.json, .parquet, .md, family_summary.json and the figures of a family grid.
+
+    ``identification``: with ``--identify``, each sample's identification (summary, table).
+    """
     unique = list({cell.key: cell for cell in cells}.values())
     done = [results[cell.key] for cell in unique if results[cell.key].ok]
     failed = [results[cell.key] for cell in unique if not results[cell.key].ok]
@@ -870,6 +906,7 @@ def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellRe
         "vehicles": sorted({v for v, _ in samples}),
         "summary": summary,
         "ratios": [{**ratio.__dict__, "ratio": ratio.ratio} for ratio in found],
+        **({} if identification is None else {"identification": identification}),
     }, indent=2, sort_keys=True) + "\n")
     figures = []
     for name in tracks:
@@ -889,15 +926,23 @@ def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellRe
             render_error_along_path(lines, f"cross-track error of the true antenna point, "
                                     f"sample {args.figure_sample}")))
     table = summary_table(summary, CONTROLLER_NAMES)
+    identified_text = ""
+    if identification is not None:
+        count = sum(entry["status"] == "identified" for entry in identification)
+        identified_text = (
+            f"\nIdentification (--identify): {count} of {len(identification)} samples "
+            "identified from one drive each by the MPC with the shipped YAML "
+            f"({IDENTIFICATION_TRACK} from rest); the others have no MPC (identified) run.\n\n"
+            + identification_table(identification))
     missing = "".join(f"- FAILED {r.cell.describe(CELL_NAMES)}: {r.error}\n" for r in failed)
     write_text(out / "compare.md",
                f"Plant family {path.name}: {title}. Each ratio is one sampled plant's MPC "
                "cross-track RMS (true antenna point) over the lowest baseline RMS on the same "
                "plant; median, p90 and worst over the samples (vehicle 'all': every vehicle's "
-               "samples together).\n\n" + table
+               "samples together).\n\n" + table + identified_text
                + "\nEvery run:\n\n" + family_table(records, columns)
                + (f"\n{len(failed)} of {len(unique)} runs failed:\n{missing}" if failed else ""))
-    print(table, end="")
+    print(table + identified_text, end="")
     print(f"wrote {out / 'compare.json'}, {out / 'compare.md'}, {out / FAMILY_SUMMARY} and "
           f"{len(figures)} figures")
     for result in failed:

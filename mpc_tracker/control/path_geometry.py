@@ -127,32 +127,64 @@ def find_outlier(xy: np.ndarray, factor: float = 20.0, minimum_m: float = 50.0) 
     return None if hits.size == 0 else int(hits[0]) + 1
 
 
+def pose_headings(yaw: np.ndarray) -> np.ndarray:
+    """The pose yaws ``(K,)`` (rad) that are headings: NaN for a path without orientations.
+
+    Grid planners (Nav2's NavFn, its default, and Theta*) leave every pose's orientation at
+    the identity quaternion (yaw exactly 0) and put the goal's orientation on the last pose
+    only. Identity on every pose but the last therefore means "no orientation", not "facing
+    +x": all yaws, the last one included (the goal's orientation is no direction of travel),
+    are unknown and the geometry says which way the path goes. Read as headings, such a path
+    heading more than 90 degrees away from +x looked like one that starts by reversing.
+    Planners that give each pose the vehicle's heading (Smac Hybrid-A*, State Lattice; their
+    reverse segments face against the travel) keep their yaws; a yaw exactly 0 is a heading
+    due +x, so only a path whose poses but the last all face exactly +x is read as unset.
+    """
+    yaw = np.asarray(yaw, dtype=float)
+    if len(yaw) >= 2 and np.all(yaw[:-1] == 0.0):
+        return np.full(len(yaw), np.nan)
+    return yaw
+
+
 def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
     """Index of the first waypoint where the path reverses (a cusp), or None.
 
     Geometric: the direction of travel turns by more than 120 degrees at one waypoint, each
     direction measured over at least 0.3 m. From the poses: a known yaw points backwards
     (more than 90 degrees) against the travel direction, which is how planners mark reverse
-    segments. Yaws that are all equal on a path that turns are taken as unset (a publisher
-    that left the identity quaternion) and ignored.
+    segments. The earlier of the two: a path that starts with a reverse segment facing
+    backwards starts by reversing, however it goes on (before, its first geometric cusp won
+    and the reverse segment was driven forwards). Yaws that are all equal on a path that
+    turns are taken as unset (a publisher that left the identity quaternion) and ignored.
     """
+    if len(xy) < 2:
+        return None
+    found = [index for index in (_geometric_cusp(xy), _backward_pose(xy, yaw))
+             if index is not None]
+    return min(found) if found else None
+
+
+def _geometric_cusp(xy: np.ndarray) -> int | None:
+    """The first waypoint where the direction of travel turns by more than CUSP_ANGLE."""
     count = len(xy)
-    if count < 2:
+    if count <= 2:
         return None
     cumulative = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
-    if count > 2:
-        inner = np.arange(1, count - 1)
-        back = np.searchsorted(cumulative, cumulative[inner] - CUSP_SPAN_M, side="right") - 1
-        ahead = np.searchsorted(cumulative, cumulative[inner] + CUSP_SPAN_M, side="left")
-        back, ahead = np.maximum(back, 0), np.minimum(ahead, count - 1)
-        incoming, outgoing = xy[inner] - xy[back], xy[ahead] - xy[inner]
-        norms = np.hypot(*incoming.T) * np.hypot(*outgoing.T)
-        dots = np.einsum("ij,ij->i", incoming, outgoing)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            reverses = (norms > 0.0) & (dots < math.cos(CUSP_ANGLE) * norms)
-        hits = np.nonzero(reverses)[0]
-        if hits.size:
-            return int(inner[hits[0]])
+    inner = np.arange(1, count - 1)
+    back = np.searchsorted(cumulative, cumulative[inner] - CUSP_SPAN_M, side="right") - 1
+    ahead = np.searchsorted(cumulative, cumulative[inner] + CUSP_SPAN_M, side="left")
+    back, ahead = np.maximum(back, 0), np.minimum(ahead, count - 1)
+    incoming, outgoing = xy[inner] - xy[back], xy[ahead] - xy[inner]
+    norms = np.hypot(*incoming.T) * np.hypot(*outgoing.T)
+    dots = np.einsum("ij,ij->i", incoming, outgoing)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reverses = (norms > 0.0) & (dots < math.cos(CUSP_ANGLE) * norms)
+    hits = np.nonzero(reverses)[0]
+    return int(inner[hits[0]]) if hits.size else None
+
+
+def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
+    """The first waypoint whose known yaw points against its direction of travel."""
     if yaw is None:
         return None
     yaw = np.asarray(yaw, dtype=float)
@@ -166,9 +198,7 @@ def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
         return None
     backwards = known & (np.cos(yaw - travel) < 0.0)
     hits = np.nonzero(backwards)[0]
-    if hits.size == 0:
-        return None
-    return int(hits[0])
+    return int(hits[0]) if hits.size else None
 
 
 def is_closed(xy: np.ndarray) -> bool:

@@ -28,6 +28,7 @@ from mpc_tracker.control.path_geometry import (
     find_cusp,
     find_outlier,
     heading_along,
+    pose_headings,
     undrivable_turn,
 )
 from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints, profile_lookup
@@ -555,8 +556,9 @@ def path_reference(
 
     The reference heading is not the pose yaw: it is the heading a forward-driving vehicle
     needs for its antenna to move along the path (see :func:`heading_along`). Known yaws
-    only mark reverse segments. The path ends at its first cusp (where it would need
-    reversing); the robot stops there with a warning.
+    only mark reverse segments; a grid planner's identity orientations are unknown yaws
+    (:func:`~mpc_tracker.control.path_geometry.pose_headings`). The path ends at its first
+    cusp (where it would need reversing); the robot stops there with a warning.
 
     Raises:
         PathError: empty path, one pose, all poses identical, NaN/Inf positions or stamps
@@ -592,7 +594,7 @@ def _path_reference(
     if poses.ndim != 2 or poses.shape[1] not in (2, 3):
         raise PathError(f"poses must have shape (K, 3) [x, y, yaw], got {poses.shape}")
     xy = check_waypoints(poses[:, :2])
-    yaw = poses[:, 2] if poses.shape[1] == 3 else np.full(len(poses), np.nan)
+    yaw = pose_headings(poses[:, 2]) if poses.shape[1] == 3 else np.full(len(poses), np.nan)
     spike = find_outlier(xy)
     if spike is not None:
         raise PathError(

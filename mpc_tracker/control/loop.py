@@ -18,8 +18,13 @@ replay-check and the offline equivalence tests cannot disagree:
 - odometry whose child frame is not the configured point's (``odometry_point``: the antenna's
   ``antenna_frame`` or the rear axle's ``base_frame``) gets a stop; base_link odometry is moved
   to the antenna before tracking;
-- a halt (a cancelled FollowPath goal) stops the robot until a new path arrives;
-- where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`).
+- a halt (a cancelled FollowPath goal) stops the robot until a new path arrives (or a goal
+  sends the tracked one again);
+- a replan continues from the newest measured speed, also when the odometry before it only
+  got stops (a halt, a refused path);
+- where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
+  :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
+  another path (nor the silence of the odometry) is that goal's outcome.
 
 Times are seconds on the caller's clock: the node's (sim time under ``use_sim_time``) or,
 offline, the odometry stamps.
@@ -255,9 +260,14 @@ class ControlLoop:
         self._path: PreparedPath | None = None  # the path tracked (or refused) now
         self._answered: tuple[tuple, np.ndarray] | None = None  # last odometry key, command
         self._last_fix: Fix | None = None  # the last odometry driven on
+        # The newest odometry readable as the antenna's (finite, fresh, its child frame), also
+        # one answered with a stop: what a replan continues from.
+        self._measured: Fix | None = None
         self._last_horizon: np.ndarray | None = None  # (N+1, 3) reference states used last
         self.last_received: float | None = None  # s, watchdog clock, last odometry received
         self.halted = ""  # why the robot is held stopped until a new path ("" if it is not)
+        # A FollowPath goal came and its path is not the tracked one yet (being built).
+        self.goal_waiting = False
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
@@ -271,15 +281,27 @@ class ControlLoop:
 
     # -- paths -----------------------------------------------------------------------------
     def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
-                     stamp_ns: int = 0) -> PathOutcome:
+                     stamp_ns: int = 0, goal: bool = False) -> PathOutcome:
         """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given).
 
-        ``stamp_ns`` is the path message's header stamp, which names it in step records.
+        ``stamp_ns`` is the path message's header stamp, which names it in step records;
+        ``goal``: it is the path of the FollowPath goal that came last.
         """
         poses = np.asarray(poses, dtype=float)
         if self.is_current(poses, stamps, frame_id):
-            return self.unchanged()
-        return self.use_path(prepare_path(poses, stamps, frame_id, self.values, stamp_ns))
+            return self.unchanged(goal)
+        return self.use_path(prepare_path(poses, stamps, frame_id, self.values, stamp_ns),
+                             goal=goal)
+
+    def goal_started(self) -> None:
+        """A FollowPath goal came; its path is on its way (built off the control thread).
+
+        Until that path is swapped in (:meth:`use_path` or :meth:`unchanged` with ``goal``),
+        the loop drives on the previous path, and what it decides there (the goal reached, a
+        robot too far from it, a refused path) or the odometry's silence is not this goal's
+        outcome: :meth:`goal_report` reports the goal as running, without a distance.
+        """
+        self.goal_waiting = True
 
     @property
     def path_stamp_ns(self) -> int | None:
@@ -290,20 +312,31 @@ class ControlLoop:
         """Whether this is the path tracked now, re-sent (nothing to rebuild)."""
         return self._path is not None and self._path.same_path(poses, stamps, frame_id)
 
-    def unchanged(self) -> PathOutcome:
-        """The outcome of a path re-sent unchanged."""
+    def unchanged(self, goal: bool = False) -> PathOutcome:
+        """The outcome of a path re-sent unchanged.
+
+        ``goal``: a FollowPath goal's path, which is then the tracked one; it ends a halt (a
+        new goal is a request to drive, also on the path of the goal canceled before).
+        """
+        if goal:
+            self.goal_waiting = False
+            self.halted = ""
         path = self._path
         if path is not None and path.reference is None:
             return PathOutcome(False, f"reference path refused, not driving: {path.problem}",
                                changed=False)
         return PathOutcome(True, "the same path again: nothing to rebuild", changed=False)
 
-    def use_path(self, prepared: PreparedPath, replan: bool | None = None) -> PathOutcome:
+    def use_path(self, prepared: PreparedPath, replan: bool | None = None, goal: bool = False
+                 ) -> PathOutcome:
         """Swap in a prepared path: a replan continues from the robot's progress and speed.
 
-        ``replan`` None: whether a path is being tracked decides.
+        ``replan`` None: whether a path is being tracked decides. ``goal``: the path of the
+        FollowPath goal that came last (see :meth:`goal_started`).
         """
         self.halted = ""
+        if goal:
+            self.goal_waiting = False
         if prepared.reference is None:
             self._path = prepared
             self.track(None, prepared.frame_id, prepared.problem)
@@ -316,11 +349,14 @@ class ControlLoop:
         notes = getattr(prepared.reference, "notes", ())
         if notes:  # said once per path: a detour around an undrivable turn, smoothed jitter
             message += "; " + "; ".join(notes)
-        fix = self._last_fix
+        fix = self._measured
         replan = previous is not None if replan is None else replan
         if not replan or fix is None or not self.started:
             self.tracker.set_reference(prepared.reference)
             return PathOutcome(True, message)
+        # The newest measurement, not the last odometry driven on: after a cancel the robot
+        # stopped while its odometry got stops (the goal after it said "continuing at 2 m/s"
+        # at rest and its commands ramped at the 2 m/s^2 hard limit, not the profile's).
         speed = float(self._measured_motion(fix)[0])
         self.tracker.continue_on(prepared.reference, fix.time, speed,
                                  keep_plan=self._plan_agrees(prepared.reference))
@@ -348,16 +384,18 @@ class ControlLoop:
         """
         return self._path is not None and path_rebuild_needed(self.values, values)
 
-    def set_parameters(self, values: Mapping[str, Any], prepared: PreparedPath | None = None
-                       ) -> PathOutcome | None:
+    def set_parameters(self, values: Mapping[str, Any], prepared: PreparedPath | None = None,
+                       goal: bool = False) -> PathOutcome | None:
         """New parameter values: a tracker with them, continuing from the last command sent.
 
         The path tracked now goes on as a replan: rebuilt with the new values when they change
         it (:meth:`path_rebuild_needed`), here, or ``prepared``, that path already built with
-        them off the control thread (the node's worker), swapped in with them. The outcome of
-        the path's swap; None while no path has come.
+        them off the control thread (the node's worker), swapped in with them (``goal``: the
+        path of the FollowPath goal that came last). The outcome of the path's swap; None while
+        no path has come.
         """
         rebuild = self.path_rebuild_needed(values)
+        goal = goal and prepared is not None  # else the tracked path goes on
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
         self.values = dict(values)
@@ -373,7 +411,7 @@ class ControlLoop:
             prepared = path
         if prepared is None:
             return None
-        return self.use_path(prepared, replan=tracking)
+        return self.use_path(prepared, replan=tracking, goal=goal)
 
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None
@@ -393,10 +431,14 @@ class ControlLoop:
         if self.path_frame is None:
             return Decision(None, "warn", "waiting for reference_path: not commanding",
                             reason="waiting")
-        refusal = self._refusal(fix, now)
+        refusal = self._odometry_refusal(fix, now)
         if refusal is not None:
             return self._stop(key, *refusal)
         fix = self.antenna_fix(fix)
+        self._measured = fix
+        refusal = self._tracking_refusal(fix)
+        if refusal is not None:
+            return self._stop(key, *refusal)
         if not self.started:
             self.tracker.start_from(self._start_command(fix))
             self.started = True
@@ -445,8 +487,8 @@ class ControlLoop:
             motion[1] = 0.0
         return motion
 
-    def _refusal(self, fix: Fix, now: float) -> tuple[str, str, str] | None:
-        """(reason, level, message) when this odometry must not be driven on."""
+    def _odometry_refusal(self, fix: Fix, now: float) -> tuple[str, str, str] | None:
+        """(reason, level, message) when this odometry cannot be read as the antenna's."""
         # Scalar checks: numpy's isfinite on these three numbers took 3x as long after the
         # 20 ms wait between messages.
         if not all(map(math.isfinite, fix.state)):
@@ -469,6 +511,10 @@ class ControlLoop:
             return "child_frame", "error", (
                 f"odometry child_frame_id '{fix.child_frame_id}' is not '{expected}' "
                 f"(odometry_point {self.values.get('odometry_point', 'antenna')}): refusing it")
+        return None
+
+    def _tracking_refusal(self, fix: Fix) -> tuple[str, str, str] | None:
+        """(reason, level, message) when this (readable) odometry must not be driven on."""
         if self.path_frame != fix.frame_id:
             return "frame", "error", (
                 f"path frame '{self.path_frame}' differs from odometry frame '{fix.frame_id}' "
@@ -498,9 +544,13 @@ class ControlLoop:
         Succeeded at the goal; aborted when the path is refused or ends short of the goal (a
         cusp, an undrivable turn), the robot is too far from it, the odometry is in the wrong
         frame, or it stopped coming. A single unreadable or non-finite odometry only stops.
+        While the goal's path is not the tracked one yet (:meth:`goal_started`): running, at
+        an unknown distance.
         """
-        fix = self._last_fix
+        fix = self._measured
         speed = math.nan if fix is None else float(self._measured_motion(fix)[0])
+        if self.goal_waiting:
+            return GoalReport(math.nan, speed)
         distance = self._distance_to_goal()
         error = GOAL_ERRORS.get(decision.reason, "")
         if error:

@@ -205,8 +205,12 @@ class Controller(Node):
         self._pending_from_goal, self._pending_rebuild = from_goal, tracked
 
     def _on_goal_path(self, data: bytes) -> None:
-        """A FollowPath goal's path, serialized: the same handling as a reference_path message."""
+        """A FollowPath goal's path, serialized: the same handling as a reference_path message.
+
+        The loop reports on this goal only once its path is swapped in (goal_started).
+        """
         self._goal_started = time.monotonic()
+        self.loop.goal_started()
         self._on_path(data, from_goal=True)
 
     def _halt(self, reason: str) -> None:
@@ -264,13 +268,14 @@ class Controller(Node):
         if prepared is not None:
             self._path_builder.swapped_in()
             self._tracked_data = self._pending_data
+        goal = self._pending_from_goal
         if prepared is not None and self._unapplied and not path_rebuild_needed(
                 self._pending_values, self.parameters.values):
-            outcome = self._apply_parameters(prepared)  # built with them: both swapped in
+            outcome = self._apply_parameters(prepared, goal)  # built with them: both swapped in
         elif prepared is None:
-            outcome = self.loop.unchanged()
+            outcome = self.loop.unchanged(goal)
         else:
-            outcome = self.loop.use_path(prepared)
+            outcome = self.loop.use_path(prepared, goal=goal)
         if outcome.accepted:
             if outcome.changed:
                 self.get_logger().info(outcome.message)
@@ -319,10 +324,13 @@ class Controller(Node):
                 "rebuilding the path in the worker for " + ", ".join(sorted(self._unapplied))
                 + ": the previous path and parameters drive until it is ready")
 
-    def _apply_parameters(self, prepared: PreparedPath | None) -> Any:
-        """Give the loop the node's values (with ``prepared``, the path built with them)."""
+    def _apply_parameters(self, prepared: PreparedPath | None, goal: bool = False) -> Any:
+        """Give the loop the node's values (with ``prepared``, the path built with them).
+
+        ``goal``: ``prepared`` is the path of the FollowPath goal that came last.
+        """
         changes, self._unapplied = self._unapplied, {}
-        outcome = self.loop.set_parameters(self.parameters.values, prepared)
+        outcome = self.loop.set_parameters(self.parameters.values, prepared, goal)
         self._record(StepRecord(self.get_clock().now().nanoseconds, None,
                                 self.loop.path_stamp_ns, PARAMETERS,
                                 json.dumps(changes, sort_keys=True)))

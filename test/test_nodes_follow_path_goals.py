@@ -1,0 +1,134 @@
+# SPDX-License-Identifier: Apache-2.0
+"""FollowPath goals that end truthfully, over DDS (real controller and simulator processes).
+
+The races of issue 20, through the nodes: a goal's path is built in the controller's worker
+process while odometry keeps coming, and each odometry answered on the previous path used to
+end the new goal with the previous path's outcome. The goals here have paths of thousands of
+poses, so that many odometry messages arrive during the build (before: the next goal came
+back SUCCEEDED "goal reached" at the old goal, or ABORTED "robot is 50.00 m from the path").
+Also: an empty path with no odometry is INVALID_PATH, and a goal after a cancel ramps up
+from the measured speed at the path profile's acceleration.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from ros_processes import (  # noqa: F401 - fixtures
+    RosProbe,
+    installed_executable,
+    ros_domain,
+    ros_environment,
+    ros_processes,
+)
+from test_nodes_drive_stack import MESSAGES, PARAMS, Nav2Side, start_realtime
+from test_nodes_lockstep import ros_args
+
+pytest.importorskip("nav2_msgs.action")
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+from nav2_msgs.action import FollowPath  # noqa: E402
+from nav_msgs.msg import Path as PathMessage  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+
+DENSE = 0.005  # m between poses: a 30 m path has 6,001 (the issue's 4,001-pose paths)
+
+
+def line(x0: float, x1: float, y: float = 0.0, spacing: float = DENSE) -> Any:
+    xs = np.arange(x0, x1 + 1e-9, spacing)
+    return MESSAGES.path(0, "map", np.column_stack([xs, np.full_like(xs, y), np.zeros_like(xs)]))
+
+
+def position(side: Nav2Side) -> tuple[float, float]:
+    pose = side.odometry[-1].pose.pose.position
+    return pose.x, pose.y
+
+
+@pytest.fixture
+def rig(ros_domain, ros_processes, request) -> Any:  # noqa: F811 - fixtures
+    controller = getattr(request, "param", {})
+    start_realtime(ros_processes, ros_environment(ros_domain), controller=controller)
+    probe = RosProbe(ros_domain, "nav2_side")
+    try:
+        yield Nav2Side(probe), ros_processes
+    finally:
+        probe.close()
+
+
+def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
+    side, processes = rig
+    first, _ = side.send(line(0.0, 6.0))
+    assert side.result(first, 60.0).status == GoalStatus.STATUS_SUCCEEDED
+    stopped_at = position(side)[0]
+    assert stopped_at == pytest.approx(6.0, abs=0.3)
+    # At rest at the first goal: every odometry answered on the old path says goal_reached.
+    second, feedback = side.send(line(0.0, 16.0))
+    response = side.result(second, 60.0)
+    log = processes.log("controller")
+    assert response.status == GoalStatus.STATUS_SUCCEEDED, log
+    assert position(side)[0] == pytest.approx(16.0, abs=0.3), (response.result.error_msg, log)
+    assert feedback and feedback[0].feedback.distance_to_goal > 9.0
+    side.probe.wait_for(lambda: side.speed() < 1e-3, 5.0, "the robot stopped at its goal")
+
+
+def test_a_goal_after_an_aborted_goal_ends_on_its_own_path(rig):
+    side, processes = rig
+    far, _ = side.send(line(0.0, 20.0, y=50.0, spacing=0.5))
+    response = side.result(far, 30.0)
+    assert response.status == GoalStatus.STATUS_ABORTED
+    assert response.result.error_code == FollowPath.Result.NO_VALID_CONTROL
+    assert "50.00 m from the path" in response.result.error_msg
+    good, _ = side.send(line(0.0, 8.0))
+    response = side.result(good, 60.0)
+    assert response.status == GoalStatus.STATUS_SUCCEEDED, (
+        response.result.error_msg, processes.log("controller"))
+    assert position(side)[0] == pytest.approx(8.0, abs=0.3)
+
+
+def test_a_goal_after_a_cancel_ramps_up_from_the_measured_speed(rig):
+    side, processes = rig
+    first, _ = side.send(line(0.0, 60.0, spacing=0.5))
+    side.probe.wait_for(lambda: side.speed() > 1.9, 30.0, "cruise speed")
+    side.cancel(first)
+    assert side.result(first, 10.0).status == GoalStatus.STATUS_CANCELED
+    side.probe.wait_for(lambda: side.speed() < 1e-6, 10.0, "the robot stopped")
+    x = position(side)[0]
+    mark = len(side.ackermann)
+    second, _ = side.send(line(x, x + 40.0, spacing=0.5))
+    side.probe.wait_for(lambda: any(m.drive.speed > 1.5 for m in side.ackermann[mark:]), 30.0,
+                        "the robot moving again")
+    log = processes.log("controller")
+    assert "continuing at 0 m/s" in log, log  # was "continuing at 2 m/s" at rest
+    sent = [m for m in side.ackermann[mark:] if m.drive.speed > 0.0]
+    times = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in sent])
+    speeds = np.array([m.drive.speed for m in sent])
+    # From rest to 1.5 m/s at the path profile's 1 m/s^2 (before: the 2 m/s^2 hard limit).
+    reached = int(np.argmax(speeds > 1.5))
+    assert times[reached] - times[0] > 1.2, (times[reached] - times[0], log)
+    side.cancel(second)
+
+
+def test_an_empty_path_without_odometry_is_an_invalid_path(ros_domain,  # noqa: F811
+                                                          ros_processes):  # noqa: F811
+    # No simulator: no odometry ever. The smallest odom_timeout, so a time-out would come
+    # long before the worker's answer (before: CONTROLLER_TIMED_OUT, 107).
+    ros_processes.start("controller", [installed_executable("controller"), *ros_args(
+        PARAMS, {"odom_timeout": 0.01})], ros_environment(ros_domain))
+    probe = RosProbe(ros_domain, "nav2_side")
+    try:
+        client = ActionClient(probe.node, FollowPath, "follow_path")
+        probe.wait_for(lambda: client.wait_for_server(timeout_sec=0.1), 30.0,
+                       "the follow_path action server")
+        sent = client.send_goal_async(FollowPath.Goal(path=PathMessage()))
+        probe.wait_for(sent.done, 10.0, "goal acceptance")
+        result = sent.result().get_result_async()
+        probe.wait_for(result.done, 20.0, "the FollowPath result")
+        response = result.result()
+        assert response.status == GoalStatus.STATUS_ABORTED
+        assert response.result.error_code == FollowPath.Result.INVALID_PATH, (
+            response.result.error_msg, ros_processes.log("controller"))
+        assert "path is empty" in response.result.error_msg
+    finally:
+        probe.close()

@@ -36,6 +36,8 @@
     antenna_frame: gps_link
     base_frame: base_link
     follow_path_action: follow_path
+    # A reference_path message during a FollowPath goal: replace (aborts the goal) or ignore.
+    reference_path_during_goal: replace
     publish_tf: true
     # Simulator: realtime at 50 Hz, or lockstep (publishes /clock, deterministic).
     mode: realtime

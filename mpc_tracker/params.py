@@ -180,6 +180,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("follow_path_action", "follow_path",
               "Name of the nav2_msgs/action/FollowPath server (Nav2's controller_server's)",
               read_only=True),
+    ParamSpec("reference_path_during_goal", "replace",
+              "A path on reference_path while a FollowPath goal runs: replace (the newest path "
+              "wins, the goal is aborted with UNKNOWN, 100) or ignore (the goal holds, the "
+              "message is dropped with a warning)", choices=("replace", "ignore")),
     ParamSpec("publish_tf", True,
               "Publish /tf (frame_id -> base_frame) and /tf_static (base_frame -> antenna_frame)",
               nodes=("simulator",), read_only=True),

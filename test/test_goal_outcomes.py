@@ -155,3 +155,9 @@ def test_a_goal_after_a_cancel_starts_from_the_measured_speed():
     # the first, 2.0 m/s after 1 s; now 0.06, 0.15, ... 1.05 m/s after 1.1 s).
     assert speeds[10] < 1.1, speeds
     assert max(np.diff(speeds)) < 0.12, speeds
+
+
+def test_a_reference_path_replaces_a_goal_unless_told_to_ignore_it():
+    assert ControlLoop(resolve()).topic_path_replaces_goal  # one "newest wins" slot
+    assert not ControlLoop(resolve({"reference_path_during_goal": "ignore"})
+                           ).topic_path_replaces_goal

@@ -6,8 +6,9 @@ process while odometry keeps coming, and each odometry answered on the previous 
 end the new goal with the previous path's outcome. The goals here have paths of thousands of
 poses, so that many odometry messages arrive during the build (before: the next goal came
 back SUCCEEDED "goal reached" at the old goal, or ABORTED "robot is 50.00 m from the path").
-Also: an empty path with no odometry is INVALID_PATH, and a goal after a cancel ramps up
-from the measured speed at the path profile's acceleration.
+Also: an empty path with no odometry is INVALID_PATH, a goal after a cancel ramps up from
+the measured speed at the path profile's acceleration, and a reference_path message during a
+goal replaces it or is ignored as ``reference_path_during_goal`` says, with a WARN line.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from action_msgs.msg import GoalStatus  # noqa: E402
 from nav2_msgs.action import FollowPath  # noqa: E402
 from nav_msgs.msg import Path as PathMessage  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 DENSE = 0.005  # m between poses: a 30 m path has 6,001 (the issue's 4,001-pose paths)
 
@@ -132,3 +134,46 @@ def test_an_empty_path_without_odometry_is_an_invalid_path(ros_domain,  # noqa: 
         assert "path is empty" in response.result.error_msg
     finally:
         probe.close()
+
+
+def publish_reference_path(side: Nav2Side, path: Any) -> None:
+    """A path on reference_path, latched as path_publisher sends it."""
+    publisher = side.probe.node.create_publisher(PathMessage, "reference_path", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    side.probe.wait_for(lambda: publisher.get_subscription_count() > 0, 10.0,
+                        "the controller's reference_path subscription")
+    publisher.publish(path)
+
+
+def test_a_reference_path_message_replaces_the_goal_with_a_warning(rig):
+    side, processes = rig
+    goal, _ = side.send(line(0.0, 40.0, spacing=0.5))
+    side.probe.wait_for(lambda: side.speed() > 0.5, 30.0, "the robot moving")
+    x = position(side)[0]
+    publish_reference_path(side, line(x, x + 5.0, spacing=0.5))
+    response = side.result(goal, 10.0)
+    assert response.status == GoalStatus.STATUS_ABORTED
+    assert response.result.error_code == FollowPath.Result.UNKNOWN  # 100
+    assert response.result.error_msg == "a path on reference_path replaced the goal"
+    log = processes.log("controller")
+    assert "[WARN]" in next(entry for entry in log.splitlines()
+                            if "replaced the goal" in entry), log
+    side.probe.wait_for(lambda: "new path: 11 poses" in processes.log("controller"), 10.0,
+                        "the topic's path tracked")
+
+
+@pytest.mark.parametrize("rig", [{"reference_path_during_goal": "ignore"}], indirect=True)
+def test_with_ignore_a_reference_path_message_leaves_the_goal_running(rig):
+    side, processes = rig
+    goal, _ = side.send(line(0.0, 10.0, spacing=0.5))
+    side.probe.wait_for(lambda: side.speed() > 0.5, 30.0, "the robot moving")
+    publish_reference_path(side, line(0.0, 3.0, y=2.0, spacing=0.5))
+    side.probe.wait_for(lambda: "goal holds" in processes.log("controller"), 10.0,
+                        "the line saying the topic's path is ignored")
+    response = side.result(goal, 60.0)
+    assert response.status == GoalStatus.STATUS_SUCCEEDED, processes.log("controller")
+    assert position(side) == pytest.approx((10.0, 0.0), abs=0.3)
+    log = processes.log("controller")
+    assert "[WARN]" in next(entry for entry in log.splitlines() if "goal holds" in entry)
+    assert "new path: 7 poses" not in log

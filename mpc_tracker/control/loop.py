@@ -275,6 +275,15 @@ class ControlLoop:
                           use_measured_twist=self.values["use_measured_twist"])
 
     @property
+    def topic_path_replaces_goal(self) -> bool:
+        """Whether a path on reference_path ends a running FollowPath goal and is tracked.
+
+        One "newest wins" slot by default (``reference_path_during_goal: replace``); with
+        ``ignore`` the goal holds and the topic's path is dropped.
+        """
+        return self.values.get("reference_path_during_goal", "replace") == "replace"
+
+    @property
     def odom_timeout(self) -> float:
         """Oldest odometry (s) still driven on."""
         return float(self.values["odom_timeout"])

@@ -67,6 +67,7 @@ from mpc_tracker.topics import (
 LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
 WATCHDOG_CHECKS = 10  # watchdog checks per odom_timeout: a stop within 10 % of it
+REPLACED = "a path on reference_path replaced the goal"  # the goal's error_msg
 
 MESSAGES = MessageBuilder(rclpy_types)
 
@@ -183,9 +184,18 @@ class Controller(Node):
         """Build the path's reference in the worker process; the newest one wins.
 
         A superseded path is not built at all if its build has not begun, and never taken.
+        A path on reference_path while a FollowPath goal runs ends the goal or is dropped
+        (``reference_path_during_goal``), said at WARN either way.
         """
-        if not from_goal and self.follow_path is not None:
-            self.follow_path.replaced("a path on reference_path replaced the goal")
+        if not from_goal and self.follow_path is not None and self.follow_path.active:
+            if not self.loop.topic_path_replaces_goal:
+                self._log("topic_path", "warn", "a path on reference_path during a FollowPath "
+                          "goal: ignored, the goal holds (reference_path_during_goal: ignore)")
+                return
+            self.get_logger().warning(
+                f"{REPLACED}: the goal is aborted (reference_path_during_goal: replace; "
+                "ignore keeps the goal)")
+            self.follow_path.replaced(REPLACED)
         self._check_path_worker()
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
         # With changes the tracked path waits for, even the tracked path re-sent is new.

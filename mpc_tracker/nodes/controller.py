@@ -67,6 +67,7 @@ from mpc_tracker.topics import (
 LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
 WATCHDOG_CHECKS = 10  # watchdog checks per odom_timeout: a stop within 10 % of it
+REPLACED = "a path on reference_path replaced the goal"  # the goal's error_msg
 
 MESSAGES = MessageBuilder(rclpy_types)
 
@@ -183,9 +184,18 @@ class Controller(Node):
         """Build the path's reference in the worker process; the newest one wins.
 
         A superseded path is not built at all if its build has not begun, and never taken.
+        A path on reference_path while a FollowPath goal runs ends the goal or is dropped
+        (``reference_path_during_goal``), said at WARN either way.
         """
-        if not from_goal and self.follow_path is not None:
-            self.follow_path.replaced("a path on reference_path replaced the goal")
+        if not from_goal and self.follow_path is not None and self.follow_path.active:
+            if not self.loop.topic_path_replaces_goal:
+                self._log("topic_path", "warn", "a path on reference_path during a FollowPath "
+                          "goal: ignored, the goal holds (reference_path_during_goal: ignore)")
+                return
+            self.get_logger().warning(
+                f"{REPLACED}: the goal is aborted (reference_path_during_goal: replace; "
+                "ignore keeps the goal)")
+            self.follow_path.replaced(REPLACED)
         self._check_path_worker()
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
         # With changes the tracked path waits for, even the tracked path re-sent is new.
@@ -205,8 +215,12 @@ class Controller(Node):
         self._pending_from_goal, self._pending_rebuild = from_goal, tracked
 
     def _on_goal_path(self, data: bytes) -> None:
-        """A FollowPath goal's path, serialized: the same handling as a reference_path message."""
+        """A FollowPath goal's path, serialized: the same handling as a reference_path message.
+
+        The loop reports on this goal only once its path is swapped in (goal_started).
+        """
         self._goal_started = time.monotonic()
+        self.loop.goal_started()
         self._on_path(data, from_goal=True)
 
     def _halt(self, reason: str) -> None:
@@ -264,13 +278,14 @@ class Controller(Node):
         if prepared is not None:
             self._path_builder.swapped_in()
             self._tracked_data = self._pending_data
+        goal = self._pending_from_goal
         if prepared is not None and self._unapplied and not path_rebuild_needed(
                 self._pending_values, self.parameters.values):
-            outcome = self._apply_parameters(prepared)  # built with them: both swapped in
+            outcome = self._apply_parameters(prepared, goal)  # built with them: both swapped in
         elif prepared is None:
-            outcome = self.loop.unchanged()
+            outcome = self.loop.unchanged(goal)
         else:
-            outcome = self.loop.use_path(prepared)
+            outcome = self.loop.use_path(prepared, goal=goal)
         if outcome.accepted:
             if outcome.changed:
                 self.get_logger().info(outcome.message)
@@ -319,10 +334,13 @@ class Controller(Node):
                 "rebuilding the path in the worker for " + ", ".join(sorted(self._unapplied))
                 + ": the previous path and parameters drive until it is ready")
 
-    def _apply_parameters(self, prepared: PreparedPath | None) -> Any:
-        """Give the loop the node's values (with ``prepared``, the path built with them)."""
+    def _apply_parameters(self, prepared: PreparedPath | None, goal: bool = False) -> Any:
+        """Give the loop the node's values (with ``prepared``, the path built with them).
+
+        ``goal``: ``prepared`` is the path of the FollowPath goal that came last.
+        """
         changes, self._unapplied = self._unapplied, {}
-        outcome = self.loop.set_parameters(self.parameters.values, prepared)
+        outcome = self.loop.set_parameters(self.parameters.values, prepared, goal)
         self._record(StepRecord(self.get_clock().now().nanoseconds, None,
                                 self.loop.path_stamp_ns, PARAMETERS,
                                 json.dumps(changes, sort_keys=True)))

@@ -20,12 +20,18 @@
     # cornering stiffness C = mu C_S m g l_other / L (mu = tire.p_dy1, C_S = -p_ky1 / p_dy1,
     # as vehicle_dynamics_st uses them); a steering servo of 0.03 s; a slow disturbance
     # (lateral velocity, yaw rate) growing with the lateral acceleration, learnt over 4 s; a
-    # 0.6 s GPS filter (the sweep in README.md, tuned on vehicle 2 at seed 1).
+    # 0.6 s GPS filter (the sweep in docs/evaluation.md, tuned on vehicle 2 at seed 1).
     prediction_model: dynamic
     vehicle_mass: 1478.8979637767998
     cog_to_rear_axle: 1.3211363976000001
     cornering_stiffness_front: 169965.0
     cornering_stiffness_rear: 148050.1
     steering_time_constant: 0.03
+    # The rest of the actuators: CommonRoad's cars have no speed loop or delay. Measure
+    # yours with `mpc-tracker identify` (docs/identify.md) and set them here; at 0 the MPC
+    # takes the speed to follow the command at once, and the odometry's twist
+    # (use_measured_twist: auto) covers what that misses (docs/evaluation.md).
+    speed_time_constant: 0.0
+    delay_compensation: 0.0
     disturbance_time_constant: 4.0
     measurement_filter_time: 0.6

@@ -16,8 +16,8 @@ vehicle.
 
 ``--mpc`` sweeps the MPC's estimator settings instead (:data:`MPC_GRID`) on a few rows
 (:data:`MPC_ROWS`) at a noise seed that is not the comparison's, and writes
-``DIR/mpc_sweep.json``: how ``config/vehicle_N.yaml`` was chosen (README, "On vehicles it
-was not built on").
+``DIR/mpc_sweep.json``: how ``config/vehicle_N.yaml`` was chosen (docs/evaluation.md,
+"Vehicle table: ideal actuators").
 """
 
 from __future__ import annotations

@@ -27,11 +27,10 @@
     cornering_stiffness_front: 166224.8
     cornering_stiffness_rear: 97384.2
     steering_time_constant: 0.03
-    # The rest of the actuators: CommonRoad's cars have no speed loop or delay. Measure
-    # yours with `mpc-tracker identify` (docs/identify.md) and set them here; at 0 the MPC
-    # takes the speed to follow the command at once, and the odometry's twist
-    # (use_measured_twist: auto) covers what that misses (docs/evaluation.md).
-    speed_time_constant: 0.0
-    delay_compensation: 0.0
+    # The rest of the actuators: CommonRoad's cars have no speed loop or delay, so this file
+    # sets neither (speed_time_constant and delay_compensation stay as given, 0 by default:
+    # the speed follows at once, no delay). Measure yours with `mpc-tracker identify`
+    # (docs/identify.md) and add them; the odometry's twist (use_measured_twist: auto)
+    # covers much of what 0 misses (docs/evaluation.md).
     disturbance_time_constant: 4.0
     measurement_filter_time: 0.6

@@ -621,14 +621,7 @@ def write_outputs(out: Path, cells: list[Cell], results: dict[str, CellResult],
     done = [results[cell.key] for cell in cells if results[cell.key].ok]
     failed = [results[cell.key] for cell in cells if not results[cell.key].ok]
     records = [result.record for result in done]
-    figures = []
-    for name in tracks:
-        figure = drawn.get(name)
-        path = out / f"xy_{_file_name(name)}.png"
-        if isinstance(figure, bytes):
-            figures.append(write_bytes(path, figure))
-        elif figure is not None:
-            print(f"mpc-tracker compare: {path.name} not drawn: {figure}", file=sys.stderr)
+    figures = _write_track_figures(drawn, tracks, out)
     write_text(out / "compare.json", json.dumps(records, indent=2, sort_keys=True) + "\n")
     write_parquet(out / "compare.parquet", records)
     table = markdown_table(records, controllers)
@@ -649,6 +642,22 @@ def _file_name(track: str) -> str:
     """A file-name-safe form of a track name (``file:a/b.csv`` -> ``file_b``)."""
     stem = Path(track.split(":", 1)[1]).stem if track.startswith("file:") else track
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in stem)
+
+
+def _write_track_figures(drawn: dict[str, Any], tracks: list[str], out: Path) -> list[Path]:
+    """Each track's xy figure (PNG bytes) written as ``xy_TRACK.png``; why one is not, said.
+
+    Returns the paths written.
+    """
+    figures = []
+    for name in tracks:
+        figure = drawn.get(name)
+        path = out / f"xy_{_file_name(name)}.png"
+        if isinstance(figure, bytes):
+            figures.append(write_bytes(path, figure))
+        elif figure is not None:
+            print(f"mpc-tracker compare: {path.name} not drawn: {figure}", file=sys.stderr)
+    return figures
 
 
 # -- the plant family ------------------------------------------------------------------------
@@ -908,14 +917,7 @@ def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellRe
         "ratios": [{**ratio.__dict__, "ratio": ratio.ratio} for ratio in found],
         **({} if identification is None else {"identification": identification}),
     }, indent=2, sort_keys=True) + "\n")
-    figures = []
-    for name in tracks:
-        figure = drawn.get(name)
-        xy = out / f"xy_{_file_name(name)}.png"
-        if isinstance(figure, bytes):
-            figures.append(write_bytes(xy, figure))
-        elif figure is not None:
-            print(f"mpc-tracker compare: {xy.name} not drawn: {figure}", file=sys.stderr)
+    figures = _write_track_figures(drawn, tracks, out)
     title = (f"{len(samples)} sampled plants ({size} per vehicle), {path.name}, seed {args.seed}")
     if found:
         figures.append(write_bytes(out / FAMILY_FIGURE, render_ratio_figure(

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -169,49 +169,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _main_mpc(args)
     if args.family is not None:
         return _main_family(args)
-    earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
-               entry for path in args.reuse for entry in json.loads(path.read_text())}
-    args.out.mkdir(parents=True, exist_ok=True)
     speeds = [float(s) for s in args.speeds.split(",")] if args.speeds else list(SPEEDS)
-    sweep: list[dict[str, Any]] = []
-    best: dict[str, dict[str, dict[str, float]]] = {name: {} for name in GRIDS}
+    scorers = {}
     for name in args.vehicles.split(","):
         vehicle = None if name == "default" else int(name)
-        key = "default" if vehicle is None else f"vehicle_{vehicle}"
         values = sweep_values(vehicle, args.plant, args.lateral_acceleration)
-        for controller in GRIDS:
-            results = []
-            for gains in candidates(controller):
-                known = earlier.get((key, controller, json.dumps(gains, sort_keys=True)))
-                if known is not None:
-                    mean, runs = known["mean_rms_m"], known["runs"]
-                else:
-                    mean, runs = score(controller, gains, values, args.noise, args.delay,
-                                       TRACKS, speeds)
-                results.append((mean, gains))
-                sweep.append({"vehicle": key, "controller": controller, "gains": gains,
-                              "mean_rms_m": mean, "runs": runs})
-                print(f"{key} {controller} {gains}: mean rms {mean:.4f} m", flush=True)
-            best[controller][key] = min(results, key=lambda item: item[0])[1]
-    (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
-    (args.out / "baselines.yaml").write_text(yaml.safe_dump(best, sort_keys=True))
+        scorers["default" if vehicle is None else f"vehicle_{vehicle}"] = (
+            lambda controller, gains, values=values: score(
+                controller, gains, values, args.noise, args.delay, TRACKS, speeds))
+    _sweep(args, scorers, {})
     return 0
 
 
 def _main_family(args: argparse.Namespace) -> int:
     """``--family``: every baseline candidate on sampled plants of each vehicle."""
     family = load_family(args.family)
-    vehicles = [int(v) for v in args.vehicles.split(",")]
     speeds = [float(s) for s in args.speeds.split(",")] if args.speeds else None
     rows = [(track, speed) for track, track_speeds in family.tracks.items()
             for speed in (speeds or track_speeds)]
+    scorers = {
+        f"family_vehicle_{vehicle}": (
+            lambda controller, gains, vehicle=vehicle: family_score(
+                controller, gains, family, vehicle, args.family_size, args.seed, rows))
+        for vehicle in (int(v) for v in args.vehicles.split(","))
+    }
+    _sweep(args, scorers, {"family": str(args.family), "family_size": args.family_size,
+                           "seed": args.seed})
+    return 0
+
+
+def _sweep(args: argparse.Namespace,
+           scorers: dict[str, Callable[[str, dict[str, float]], tuple[float, Any]]],
+           noted: dict[str, Any]) -> None:
+    """Every candidate of every grid for each key of ``scorers``; the best to baselines.yaml.
+
+    ``scorers[key](controller, gains)`` gives (mean RMS, runs); candidates of ``--reuse``
+    files are not scored again. ``noted`` goes into each sweep.json entry.
+    """
     earlier = {(entry["vehicle"], entry["controller"], json.dumps(entry["gains"], sort_keys=True)):
                entry for path in args.reuse for entry in json.loads(path.read_text())}
     args.out.mkdir(parents=True, exist_ok=True)
     sweep: list[dict[str, Any]] = []
     best: dict[str, dict[str, dict[str, float]]] = {name: {} for name in GRIDS}
-    for vehicle in vehicles:
-        key = f"family_vehicle_{vehicle}"
+    for key, scorer in scorers.items():
         for controller in GRIDS:
             results = []
             for gains in candidates(controller):
@@ -219,18 +219,14 @@ def _main_family(args: argparse.Namespace) -> int:
                 if known is not None:
                     mean, runs = known["mean_rms_m"], known["runs"]
                 else:
-                    mean, runs = family_score(controller, gains, family, vehicle,
-                                              args.family_size, args.seed, rows)
+                    mean, runs = scorer(controller, gains)
                 results.append((mean, gains))
                 sweep.append({"vehicle": key, "controller": controller, "gains": gains,
-                              "mean_rms_m": mean, "family": str(args.family),
-                              "family_size": args.family_size, "seed": args.seed,
-                              "runs": runs})
+                              "mean_rms_m": mean, **noted, "runs": runs})
                 print(f"{key} {controller} {gains}: mean rms {mean:.4f} m", flush=True)
             best[controller][key] = min(results, key=lambda item: item[0])[1]
     (args.out / "sweep.json").write_text(json.dumps(sweep, indent=2) + "\n")
     (args.out / "baselines.yaml").write_text(yaml.safe_dump(best, sort_keys=True))
-    return 0
 
 
 def _main_mpc(args: argparse.Namespace) -> int:

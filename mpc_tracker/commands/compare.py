@@ -273,15 +273,19 @@ def markdown_table(records: list[dict[str, Any]], controllers: list[str]) -> str
     for plant, vehicle, track, speed in rows:
         cells = ([plant, vehicle] if with_grid else []) + [track, f"{speed:g}"]
         runs = [keyed.get((plant, vehicle, track, speed, c)) for c in controllers]
-        for run in runs:
-            cells.append("—" if run is None else
-                         f"{run['cross_track_rms_m']:.4f} / {run['cross_track_max_m']:.3f}")
-        cells.append(" / ".join("—" if r is None else ("yes" if r["goal_reached"] else "no")
-                                for r in runs))
-        cells.append(" / ".join("—" if r is None else str(r["constraint_violations"])
-                                for r in runs))
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(cells + _run_cells(runs)) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _run_cells(runs: list[dict[str, Any] | None]) -> list[str]:
+    """A table row's cells of its controllers' runs: rms / max each, goals, violations."""
+    cells = ["—" if r is None else f"{r['cross_track_rms_m']:.4f} / {r['cross_track_max_m']:.3f}"
+             for r in runs]
+    cells.append(" / ".join("—" if r is None else ("yes" if r["goal_reached"] else "no")
+                            for r in runs))
+    cells.append(" / ".join("—" if r is None else str(r["constraint_violations"])
+                            for r in runs))
+    return cells
 
 
 def _grid_order(grid: tuple[str, str]) -> tuple[int, str]:
@@ -858,13 +862,7 @@ def family_table(records: list[dict[str, Any]], controllers: list[str]) -> str:
         runs = [keyed.get((vehicle, sample, track, speed, c)) for c in controllers]
         plant = next(r["plant"] for r in runs if r is not None)
         cells = [vehicle, str(sample), plant, track, f"{speed:g}"]
-        cells += ["—" if r is None else
-                  f"{r['cross_track_rms_m']:.4f} / {r['cross_track_max_m']:.3f}" for r in runs]
-        cells.append(" / ".join("—" if r is None else ("yes" if r["goal_reached"] else "no")
-                                for r in runs))
-        cells.append(" / ".join("—" if r is None else str(r["constraint_violations"])
-                                for r in runs))
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(cells + _run_cells(runs)) + " |")
     return "\n".join(lines) + "\n"
 
 

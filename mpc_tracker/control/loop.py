@@ -281,7 +281,7 @@ class ControlLoop:
         One "newest wins" slot by default (``reference_path_during_goal: replace``); with
         ``ignore`` the goal holds and the topic's path is dropped.
         """
-        return self.values.get("reference_path_during_goal", "replace") == "replace"
+        return self.values["reference_path_during_goal"] == "replace"
 
     @property
     def odom_timeout(self) -> float:

@@ -102,7 +102,9 @@ def test_bag_info_piped_into_head_ends_quietly():
     _, err = process.communicate(timeout=60)
     assert first.startswith(b"Bag:")
     assert err == b"", err.decode()
-    assert process.returncode != 0  # as a tool killed by SIGPIPE
+    # 141, as a tool killed by SIGPIPE, when it was still writing; 0 when all its output was
+    # in the pipe before the reader closed it (a loaded machine ran it so): no traceback either way.
+    assert process.returncode in (0, 141)
 
 
 # -- a CommonRoad car without its geometry ------------------------------------------------------

@@ -146,6 +146,9 @@ def publish_reference_path(side: Nav2Side, path: Any) -> None:
     publisher.publish(path)
 
 
+# A loaded machine (every core busy) held the realtime simulator's odometry back more than the
+# default 0.5 s odom_timeout once, and the goal ended with 107 before the topic's path came.
+@pytest.mark.parametrize("rig", [{"odom_timeout": 3.0}], indirect=True)
 def test_a_reference_path_message_replaces_the_goal_with_a_warning(rig):
     side, processes = rig
     goal, _ = side.send(line(0.0, 40.0, spacing=0.5))

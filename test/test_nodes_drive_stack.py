@@ -132,6 +132,14 @@ class Nav2Side:
         feedback: list = []
         goal = FollowPath.Goal(path=path, controller_id="FollowPath")
         future = self.client.send_goal_async(goal, feedback_callback=feedback.append)
+        # DDS connects each side of the action's services on its own: a goal sent right after
+        # wait_for_server can be lost before the server takes this client's requests (a fresh
+        # clone's CI run timed out here once). Unanswered after 10 s, it is sent once more.
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if not future.done():
+            future = self.client.send_goal_async(goal, feedback_callback=feedback.append)
         self.probe.wait_for(future.done, 10.0, "goal acceptance")
         handle = future.result()
         assert handle.accepted

@@ -35,8 +35,13 @@ class TopicSpec:
     description: str
 
 
-ODOMETRY = TopicSpec("odom", "nav_msgs/msg/Odometry", SENSOR,
+# Odometry is offered reliable, as robot_localization and Gazebo's drive plugins offer it: a
+# reliable subscriber (Nav2's controller_server, a recorder that must not lose a step) matches
+# it, and a best-effort one still does. The controller subscribes with SENSOR, which accepts a
+# best-effort GPS driver too.
+ODOMETRY = TopicSpec("odom", "nav_msgs/msg/Odometry", COMMAND,
                      "GPS antenna pose (frame map) and twist (frame gps_link)")
+ODOMETRY_SUBSCRIPTION = SENSOR
 COMMAND_VELOCITY = TopicSpec("cmd_vel", "geometry_msgs/msg/TwistStamped", COMMAND,
                              "linear.x = v (m/s, rear axle), angular.z = v tan(alpha) / L")
 REFERENCE_PATH = TopicSpec("reference_path", "nav_msgs/msg/Path", LATCHED,

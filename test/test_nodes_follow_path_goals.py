@@ -169,14 +169,17 @@ def test_a_reference_path_message_replaces_the_goal_with_a_warning(rig):
 @pytest.mark.parametrize("rig", [{"reference_path_during_goal": "ignore"}], indirect=True)
 def test_with_ignore_a_reference_path_message_leaves_the_goal_running(rig):
     side, processes = rig
-    goal, _ = side.send(line(0.0, 10.0, spacing=0.5))
+    # 30 m: the goal must still run when the topic's path arrives (a 10 m goal once ended
+    # before a loaded machine matched the probe's publisher, and the path was then tracked).
+    goal, _ = side.send(line(0.0, 30.0, spacing=0.5))
     side.probe.wait_for(lambda: side.speed() > 0.5, 30.0, "the robot moving")
     publish_reference_path(side, line(0.0, 3.0, y=2.0, spacing=0.5))
+    assert position(side)[0] < 25.0, "the goal ended before the topic's path was sent"
     side.probe.wait_for(lambda: "goal holds" in processes.log("controller"), 10.0,
                         "the line saying the topic's path is ignored")
     response = side.result(goal, 60.0)
     assert response.status == GoalStatus.STATUS_SUCCEEDED, processes.log("controller")
-    assert position(side) == pytest.approx((10.0, 0.0), abs=0.3)
+    assert position(side) == pytest.approx((30.0, 0.0), abs=0.3)
     log = processes.log("controller")
     assert "[WARN]" in next(entry for entry in log.splitlines() if "goal holds" in entry)
     assert "new path: 7 poses" not in log

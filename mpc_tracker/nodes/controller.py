@@ -58,6 +58,7 @@ from mpc_tracker.topics import (
     COMMAND_VELOCITY,
     DIAGNOSTICS,
     ODOMETRY,
+    ODOMETRY_SUBSCRIPTION,
     PREDICTED_PATH,
     REFERENCE_HORIZON,
     REFERENCE_PATH,
@@ -159,7 +160,8 @@ class Controller(Node):
         )
         # Raw, decoded here: bytes that do not decode get a stop instead of an executor error.
         self.create_subscription(
-            Odometry, ODOMETRY.name, self._on_odometry, qos_profile(ODOMETRY.qos), raw=True,
+            Odometry, ODOMETRY.name, self._on_odometry, qos_profile(ODOMETRY_SUBSCRIPTION),
+            raw=True,
             event_callbacks=SubscriptionEventCallbacks(matched=self._on_odometry_matched))
         # The watchdog runs on the steady clock: a stopped /clock (use_sim_time) or a clock
         # jump cannot silence it.

@@ -195,6 +195,19 @@ class RosProbe:
             time.sleep(0.02)
         pytest.fail(f"timed out after {timeout} s waiting for {what}")
 
+    def in_spin_thread(self, call: Callable[[], Any], timeout: float = 10.0) -> Any:
+        """Run ``call`` on the executor's thread and return what it returned.
+
+        rclpy's ActionClient records a request's future after sending it, without a lock
+        (Jazzy's rclpy/action/client.py, send_goal_async and the cancel and result requests):
+        called from the test's thread while this probe spins, the response can be taken first
+        and dropped ("Ignoring unexpected goal response"), and the future never completes.
+        On the spinning thread nothing runs in between.
+        """
+        task = self.executor.create_task(call)
+        self.wait_for(task.done, timeout, "the executor's thread")
+        return task.result()
+
     def call(self, service_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
         """Call a service and return its response."""
         client = self.node.create_client(service_type, name)

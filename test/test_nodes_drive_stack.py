@@ -131,16 +131,9 @@ class Nav2Side:
     def send(self, path: Any) -> tuple[Any, list]:
         feedback: list = []
         goal = FollowPath.Goal(path=path, controller_id="FollowPath")
-        future = self.client.send_goal_async(goal, feedback_callback=feedback.append)
-        # DDS connects each side of the action's services on its own: a goal sent right after
-        # wait_for_server can be lost before the server takes this client's requests (a fresh
-        # clone's CI run timed out here once). Unanswered after 10 s, it is sent once more.
-        deadline = time.monotonic() + 10.0
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.02)
-        if not future.done():
-            future = self.client.send_goal_async(goal, feedback_callback=feedback.append)
-        self.probe.wait_for(future.done, 10.0, "goal acceptance")
+        future = self.probe.in_spin_thread(
+            lambda: self.client.send_goal_async(goal, feedback_callback=feedback.append))
+        self.probe.wait_for(future.done, 20.0, "goal acceptance")
         handle = future.result()
         assert handle.accepted
         return handle, feedback
@@ -152,23 +145,10 @@ class Nav2Side:
         return self._request(handle.cancel_goal_async, 10.0, "the cancel response")
 
     def _request(self, send: Any, timeout: float, what: str) -> Any:
-        """A service request of the action client, asked again if its response was dropped.
-
-        The probe spins in its own thread while the test calls the client: rclpy's client can
-        then see the response before it has recorded the request ("Ignoring unexpected cancel
-        response") and drop it. The server answers a repeated cancel or result request alike.
-        """
-        deadline = time.monotonic() + timeout
-        while True:
-            future = send()
-            wait = min(3.0, max(deadline - time.monotonic(), 0.1))
-            end = time.monotonic() + wait
-            while time.monotonic() < end and not future.done():
-                time.sleep(0.02)
-            if future.done():
-                return future.result()
-            if time.monotonic() >= deadline:
-                pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        """A request of the action client, sent from the probe's spinning thread."""
+        future = self.probe.in_spin_thread(send)
+        self.probe.wait_for(future.done, timeout, what)
+        return future.result()
 
     def speed(self) -> float:
         twist = self.odometry[-1].twist.twist

@@ -123,9 +123,10 @@ def test_an_empty_path_without_odometry_is_an_invalid_path(ros_domain,  # noqa: 
         client = ActionClient(probe.node, FollowPath, "follow_path")
         probe.wait_for(lambda: client.wait_for_server(timeout_sec=0.1), 30.0,
                        "the follow_path action server")
-        sent = client.send_goal_async(FollowPath.Goal(path=PathMessage()))
-        probe.wait_for(sent.done, 10.0, "goal acceptance")
-        result = sent.result().get_result_async()
+        sent = probe.in_spin_thread(
+            lambda: client.send_goal_async(FollowPath.Goal(path=PathMessage())))
+        probe.wait_for(sent.done, 20.0, "goal acceptance")
+        result = probe.in_spin_thread(sent.result().get_result_async)
         probe.wait_for(result.done, 20.0, "the FollowPath result")
         response = result.result()
         assert response.status == GoalStatus.STATUS_ABORTED

@@ -44,6 +44,7 @@
     rate: 50.0
     command_timeout: 0.5
     lockstep_timeout: 5.0
+    lockstep_start_timeout: 60.0
     stop_after: 0.0
     initial_x: 0.0
     initial_y: 0.0

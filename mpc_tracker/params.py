@@ -200,6 +200,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("lockstep_timeout", 5.0,
               "Lockstep: wall seconds to wait for the command of a step before stopping for it",
               0.1, 600.0, nodes=("simulator",)),
+    ParamSpec("lockstep_start_timeout", 60.0,
+              "Lockstep: wall seconds to wait for the first command (a controller still "
+              "starting, building its path) before stopping for that step; simulated time "
+              "does not run meanwhile", 0.1, 3600.0, nodes=("simulator",)),
     ParamSpec("stop_after", 0.0,
               "Simulated seconds after which the simulator stops and exits (0: never)",
               0.0, 1e6, nodes=("simulator",), read_only=True),

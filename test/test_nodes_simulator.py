@@ -93,17 +93,17 @@ def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
     ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
 ):
     start_simulator(ros_processes, ros_local_env, mode="lockstep", rate=10.0,
-                    lockstep_timeout=2.0, initial_speed=1.0)
+                    lockstep_timeout=2.0, lockstep_start_timeout=1.0, initial_speed=1.0)
     node = ros_probe.node
     clock = ros_probe.collect(Clock, CLOCK.name, qos_profile(CLOCK.qos))
     odometry = ros_probe.collect(Odometry, ODOMETRY.name, qos_profile(ODOMETRY.qos))
     commands = node.create_publisher(TwistStamped, COMMAND_VELOCITY.name,
                                      qos_profile(COMMAND_VELOCITY.qos))
-    # Step 0 is re-sent until its command comes; here none comes: after the timeout the step
-    # is taken with a stop and simulated time moves on.
+    # Step 0 is re-sent until its command comes; here none comes: after the start timeout
+    # (the first command's) the step is taken with a stop and simulated time moves on.
     ros_probe.wait_for(lambda: any(stamp_seconds(c.clock) > 0.0 for c in list(clock)),
                        TIMEOUT, "a timed-out step")
-    assert "no command for t = 0.000 s within 2 s: stopping" in ros_processes.log("simulator")
+    assert "no command for t = 0.000 s within 1 s: stopping" in ros_processes.log("simulator")
     # A command for the current step advances it at once, one period.
     # The step after the timed-out one (a late re-send of step 0 may still arrive after it).
     current = ros_probe.wait_for(

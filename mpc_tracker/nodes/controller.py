@@ -18,11 +18,9 @@ nav2_msgs are optional: without them the node logs why and runs without that int
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import time
 from concurrent.futures import Future
-from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
@@ -38,8 +36,10 @@ from rclpy.serialization import serialize_message
 
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.bag.messages import BAG_MESSAGES, ReusedMessage
-from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, path_rebuild_needed
-from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
+from mpc_tracker.control.loop import ControlLoop, Decision, Fix
+from mpc_tracker.control.path_updates import Answer as PathAnswer
+from mpc_tracker.control.path_updates import PathUpdates
+from mpc_tracker.control.step_record import SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
@@ -112,14 +112,9 @@ class Controller(Node):
         # Paths are built off the control path, in a worker process (started and warmed up
         # now): the previous one drives until the new is ready.
         self._path_builder = PathBuilder(dict(values))
+        self.path_updates = PathUpdates(self.loop, self._path_builder)
         self._path_built = self.create_guard_condition(self._on_path_built)
-        self._pending_path: Future | None = None
-        self._pending_from_goal = False  # whether the pending path is a FollowPath goal's
-        self._pending_data = self._tracked_data = b""  # serialized: the pending, the tracked
-        self._pending_values: dict[str, Any] = {}  # what the pending path is built with
-        self._pending_rebuild = False  # whether it is the tracked path, rebuilt for new values
-        # Accepted changes the loop does not have yet: they wait for the path rebuilt with them.
-        self._unapplied: dict[str, Any] = {}
+        self._watched: Future | None = None  # the build whose end wakes the executor
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
@@ -185,7 +180,6 @@ class Controller(Node):
     def _on_path(self, msg: PathMessage | bytes, from_goal: bool = False) -> None:
         """Build the path's reference in the worker process; the newest one wins.
 
-        A superseded path is not built at all if its build has not begun, and never taken.
         A path on reference_path while a FollowPath goal runs ends the goal or is dropped
         (``reference_path_during_goal``), said at WARN either way.
         """
@@ -198,23 +192,9 @@ class Controller(Node):
                 f"{REPLACED}: the goal is aborted (reference_path_during_goal: replace; "
                 "ignore keeps the goal)")
             self.follow_path.replaced(REPLACED)
-        self._check_path_worker()
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        # With changes the tracked path waits for, even the tracked path re-sent is new.
-        self._build_path(data, from_goal,
-                         rebuild=self.loop.path_rebuild_needed(self.parameters.values))
-
-    def _build_path(self, data: bytes, from_goal: bool, rebuild: bool, tracked: bool = False
-                    ) -> None:
-        """Submit a serialized path to the worker with the node's values (the newest wins).
-
-        ``tracked``: it is the tracked path, rebuilt for new parameter values.
-        """
-        values = dict(self.parameters.values)
-        self._pending_path = self._path_builder.build(data, values, rebuild=rebuild)
-        self._pending_path.add_done_callback(self._wake_for_built_path)
-        self._pending_data, self._pending_values = data, values
-        self._pending_from_goal, self._pending_rebuild = from_goal, tracked
+        self._carry_out(self.path_updates.path_arrived(data, from_goal, self.parameters.values))
+        self._watch_pending()
 
     def _on_goal_path(self, data: bytes) -> None:
         """A FollowPath goal's path, serialized: the same handling as a reference_path message.
@@ -226,8 +206,10 @@ class Controller(Node):
         self._on_path(data, from_goal=True)
 
     def _halt(self, reason: str) -> None:
-        """Stop now and until a new path (a cancelled goal)."""
+        """Stop now and until a new path (a cancelled goal); its path is never driven."""
         self._answer(self.loop.halt(reason), None)
+        self._carry_out(self.path_updates.goal_cancelled(self.parameters.values, self._now_ns()))
+        self._watch_pending()
 
     def _on_path_bytes(self, data: bytes) -> None:
         """A path, still serialized: the worker process decodes it.
@@ -236,11 +218,15 @@ class Controller(Node):
         """
         self._on_path(bytes(data))
 
-    def _check_path_worker(self) -> None:
-        """A path worker process that died is replaced, with one log line."""
-        replaced = self._path_builder.replace_if_dead()
-        if replaced:
-            self.get_logger().error(replaced)
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _watch_pending(self) -> None:
+        """The build under way wakes the executor when it ends (_on_path_built)."""
+        pending = self.path_updates.pending
+        if pending is not None and pending is not self._watched:
+            self._watched = pending
+            pending.add_done_callback(self._wake_for_built_path)
 
     def _wake_for_built_path(self, _: Future) -> None:
         """A build ended (on the pool's thread): the executor swaps it in (_on_path_built)."""
@@ -253,112 +239,38 @@ class Controller(Node):
         The first odometry after the build then drives on it; before, a path was taken only
         by the next odometry, so the one that came during its build was answered "waiting".
         """
-        if self._pending_path is not None and self._pending_path.done():
-            self._take_parameter_changes()
-            self._take_prepared_path()
+        pending = self.path_updates.pending
+        if pending is not None and pending.done():
+            self._take_path_updates()
 
-    def _take_prepared_path(self) -> None:
-        """Swap in a path the worker finished (between two steps, so never mid-step)."""
-        self._swap_prepared_path()
-        self._rebuild_for_parameters()
+    def _take_path_updates(self) -> None:
+        """Accepted parameter changes, then a finished build: both between two steps."""
+        values, now_ns = self.parameters.values, self._now_ns()
+        self._carry_out(self.path_updates.parameters_changed(
+            self.parameters.take_changes(), values, now_ns))
+        self._carry_out(self.path_updates.take_ready(values, now_ns))
+        self._watch_pending()
 
-    def _swap_prepared_path(self) -> None:
-        self._check_path_worker()
-        pending = self._pending_path
-        if pending is None or not pending.done():
-            return
-        self._pending_path = None
-        try:
-            prepared = pending.result()
-        except BrokenProcessPool:  # the worker died building it: said by _check_path_worker
-            if self._pending_from_goal and self.follow_path is not None:
-                self.follow_path.path_refused("the path worker process died building the path")
-            return
-        except Exception as error:  # a bug in path handling must not stop the controller
-            self._log("path", "error", f"reference path could not be built: {error!r}")
-            return
-        if prepared is not None:
-            self._path_builder.swapped_in()
-            self._tracked_data = self._pending_data
-        goal = self._pending_from_goal
-        if prepared is not None and self._unapplied and not path_rebuild_needed(
-                self._pending_values, self.parameters.values):
-            outcome = self._apply_parameters(prepared, goal)  # built with them: both swapped in
-        elif prepared is None:
-            outcome = self.loop.unchanged(goal)
-        else:
-            outcome = self.loop.use_path(prepared, goal=goal)
-        if outcome.accepted:
-            if outcome.changed:
-                self.get_logger().info(outcome.message)
-        else:
-            self._log("path", "warn", outcome.message)
-            if self._pending_from_goal and self.follow_path is not None:
-                self.follow_path.path_refused(outcome.message)
-
-    def _take_parameter_changes(self) -> None:
-        """Apply accepted changes; those the path depends on with the path rebuilt with them.
-
-        A change that needs the tracked path rebuilt (ControlLoop.path_rebuild_needed) has it
-        built in the worker like a new path, and the loop drives on meanwhile with the previous
-        path and the previous values: the new values and the rebuilt path are swapped in
-        together between two steps, as a replan (_take_prepared_path). Keeping the old MPC
-        settings until then keeps the reference and the MPC's model and limits from the same
-        values (a new wheelbase or speed limit with a path built for the old one would not),
-        and the change one event, recorded when it took effect, that replays as it was applied.
-        """
-        changes = self.parameters.take_changes()
-        if not changes:
-            return
-        self._unapplied.update(changes)
-        self._rebuild_for_parameters()
-
-    def _rebuild_for_parameters(self) -> None:
-        """Changes not applied yet: applied now when the tracked path does not depend on them.
-
-        Else the tracked path is submitted to the worker with them, unless a build with them
-        is under way. A build under way for other values is dropped (a rebuild) or submitted
-        again with these (a new path).
-        """
-        if not self._unapplied:
-            return
-        values = self.parameters.values
-        if self._pending_path is not None and path_rebuild_needed(self._pending_values, values):
-            if self._pending_rebuild:
-                self._pending_path = None  # built below again if these need it
+    def _carry_out(self, answer: PathAnswer) -> None:
+        """The path updates' answer: log lines, a goal's refusal, step records, timers."""
+        for notice in answer.notices:
+            if notice.throttle:
+                self._log(notice.throttle, notice.level, notice.text)
+            elif notice.level == "error":
+                self.get_logger().error(notice.text)
+            elif notice.level == "warn":
+                self.get_logger().warning(notice.text)
             else:
-                self._build_path(self._pending_data, self._pending_from_goal, rebuild=True)
-        if not self.loop.path_rebuild_needed(values) or not self._tracked_data:
-            self._apply_parameters(None)
-        elif self._pending_path is None:
-            self._build_path(self._tracked_data, False, rebuild=True, tracked=True)
-            self.get_logger().info(
-                "rebuilding the path in the worker for " + ", ".join(sorted(self._unapplied))
-                + ": the previous path and parameters drive until it is ready")
-
-    def _apply_parameters(self, prepared: PreparedPath | None, goal: bool = False) -> Any:
-        """Give the loop the node's values (with ``prepared``, the path built with them).
-
-        ``goal``: ``prepared`` is the path of the FollowPath goal that came last.
-        """
-        changes, self._unapplied = self._unapplied, {}
-        outcome = self.loop.set_parameters(self.parameters.values, prepared, goal)
-        self._record(StepRecord(self.get_clock().now().nanoseconds, None,
-                                self.loop.path_stamp_ns, PARAMETERS,
-                                json.dumps(changes, sort_keys=True)))
-        if "odom_timeout" in changes:
+                self.get_logger().info(notice.text)
+        if answer.refused_goal and self.follow_path is not None:
+            self.follow_path.path_refused(answer.refused_goal)
+        for record in answer.records:
+            self._record(record)
+        if "odom_timeout" in answer.applied:
             self._watchdog.cancel()
             self._watchdog = self.create_timer(
                 self.parameters.values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog,
                 clock=self._steady)
-        applied = "parameters applied: " + ", ".join(
-            f"{k}={v}" for k, v in sorted(changes.items()))
-        geometry = getattr(getattr(prepared, "reference", None), "path", None)
-        if geometry is not None:  # swapped in with the path built with them
-            applied += f"; path built with them: {len(geometry.s)} samples over " \
-                       f"{float(geometry.length):.4g} m"
-        self.get_logger().info(applied)
-        return outcome
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.
@@ -385,10 +297,13 @@ class Controller(Node):
             self._record(StepRecord(self.get_clock().now().nanoseconds, None,
                                     self.loop.path_stamp_ns, UNREADABLE))
             return
-        self._take_parameter_changes()
-        idle_worker = self._pending_path is None and not self._unapplied
+        changes = self.parameters.take_changes()
+        idle_worker = self.path_updates.idle and not changes
         if not idle_worker:  # a path or a rebuild may be ready: swapped in before this step
-            self._take_prepared_path()
+            values, now_ns = self.parameters.values, self._now_ns()
+            self._carry_out(self.path_updates.parameters_changed(changes, values, now_ns))
+            self._carry_out(self.path_updates.take_ready(values, now_ns))
+            self._watch_pending()
         now_ns = self.get_clock().now().nanoseconds
         decision = self.loop.receive_odometry(fix, now_ns * 1e-9, received=time.monotonic())
         self._answer(decision, fix)
@@ -398,7 +313,7 @@ class Controller(Node):
         # comes more often, the watchdog does not wake the executor at all.
         self._watchdog.reset()
         if idle_worker:  # nothing to swap in: the worker's liveness check can wait till now
-            self._check_path_worker()
+            self._carry_out(self.path_updates.check_builder())
         if decision.repeated:
             return
         if decision.step is None:

@@ -18,7 +18,8 @@ for one period of ``1/rate`` seconds, exactly as the offline loop does:
 - ``lockstep``: publishes ``/clock`` (simulated time from 0) and advances only when the
   command stamped with the current step's time has arrived, so a run is deterministic and as
   fast as the controller answers. The odometry of a step is re-sent every 0.2 s while waiting
-  (it is best-effort); after ``lockstep_timeout`` wall seconds the step is taken with a stop.
+  (it is best-effort); after ``lockstep_timeout`` wall seconds the step is taken with a stop
+  (``lockstep_start_timeout`` for the first command, while the controller starts).
 
 Commands come as TwistStamped on ``cmd_vel`` or AckermannDriveStamped on ``ackermann_cmd``
 (when ackermann_msgs is installed); the newest wins. With ``publish_tf`` it publishes /tf
@@ -96,6 +97,7 @@ class Simulator(Node):
         self.frame_id = values["frame_id"]
         self.command_timeout = values["command_timeout"]
         self.lockstep_timeout = values["lockstep_timeout"]
+        self.lockstep_start_timeout = values["lockstep_start_timeout"]
         self.lockstep = values["mode"] == "lockstep"
         stop_after = values["stop_after"]
         self.step_limit = None if stop_after <= 0.0 else int(round(stop_after / self.period))
@@ -284,9 +286,13 @@ class Simulator(Node):
             self._lockstep_publish()
             return
         now = time.monotonic()
-        if now - self._waiting_since > self.lockstep_timeout:
+        # Before the first command the controller may still be starting (its path worker,
+        # its FollowPath process, the path's build): a loaded machine took over 5 s.
+        timeout = self.lockstep_start_timeout if self._first_answer is None \
+            else self.lockstep_timeout
+        if now - self._waiting_since > timeout:
             self.get_logger().warning(
-                f"no command for t = {self._time():.3f} s within {self.lockstep_timeout:g} s: "
+                f"no command for t = {self._time():.3f} s within {timeout:g} s: "
                 "stopping for this step"
             )
             self._lockstep_advance(self._stop_command())

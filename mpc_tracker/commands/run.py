@@ -23,6 +23,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -361,6 +362,28 @@ def start_run_recorder(prefix: Path, out: Path, mode: str, values: dict[str, Any
 
 
 RECORDER_GATE_LIMIT = 30.0  # s
+CONTROLLER_PATH_LIMIT = 60.0  # s: a controller starting and building the run's path
+TAKEN_PATH = re.compile(r"\[controller\]: new (path|timed trajectory): ")
+
+
+def wait_for_controller_path(nodes: list[Any]) -> None:
+    """Until the controller's log says it took the run's path.
+
+    A realtime run lasts ``--duration`` of wall time from the simulator's start: on a loaded
+    machine the controller's start (its path worker, its FollowPath process) and the path's
+    build took longer than a 6 s run, which then had no command at all.
+    """
+    controller = next(node for node in nodes if node.name == "controller")
+    deadline = time.monotonic() + CONTROLLER_PATH_LIMIT
+    while not TAKEN_PATH.search(controller.log.read_text(errors="replace")):
+        for node in nodes:
+            if node.process.poll() is not None:
+                raise CommandError(f"{node.name} exited with {node.process.returncode}: "
+                                   f"{node.tail()}")
+        if time.monotonic() > deadline:
+            raise CommandError(f"the controller took no path within {CONTROLLER_PATH_LIMIT:g} s "
+                               "(see logs/controller.log)")
+        time.sleep(0.05)
 
 
 def wait_for_recorder(nodes: list[Any], gate: tuple[str, ...] = ("simulator", "controller")
@@ -502,8 +525,12 @@ def run(args: argparse.Namespace) -> int:
             wait_for_recorder(nodes)
             nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs",
                                  ("path_publisher",))
-        else:
-            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs")
+        else:  # realtime: the simulator's wall-clock run starts once the controller has a path
+            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs",
+                                 ("path_publisher", "controller"))
+            wait_for_controller_path(nodes)
+            nodes += start_nodes(prefix, Path(params_file), overrides, env, out / "logs",
+                                 ("simulator",))
         limit = 60.0 + (2.0 * duration if args.mode == "lockstep" else duration + 10.0)
         wait_for_simulator(nodes, limit)
         wait_for_recorder(nodes, ("path",))

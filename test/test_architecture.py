@@ -105,3 +105,15 @@ def test_unknown_public_names_are_an_attribute_error():
 
     with pytest.raises(AttributeError):
         mpc_tracker.not_a_public_name  # noqa: B018
+
+
+def test_the_layers_of_the_import_graph_hold():
+    """``.importlinter``'s layers: each folder imports only the ones below it (no arrow up).
+
+    Lazy imports inside functions count: an arrow up hidden in a function is still one.
+    """
+    result = subprocess.run(
+        [sys.executable, "-c", "import sys; from importlinter.cli import lint_imports; "
+         "sys.exit(lint_imports(config_filename='.importlinter', no_cache=True, no_logo=True))"],
+        capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr

@@ -29,9 +29,10 @@ from mpc_tracker.bag import (
 from mpc_tracker.bag import messages as m
 from mpc_tracker.bag.metadata import normalize_qos_profiles
 from mpc_tracker.bag.repair import scan_mcap
-from mpc_tracker.bag.run_bag import RUN_TOPICS, offline_recording, write_offline_bag
+from mpc_tracker.bag.run_bag import RUN_TOPICS
 from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.experiment import run_study
+from mpc_tracker.sim.offline_bag import offline_recording, write_offline_bag
 from mpc_tracker.sim.scenarios import STUDY_RUNS
 
 DURATION = 5.0  # s of study run 3: 50 steps
@@ -143,7 +144,8 @@ def test_simulate_bag_messages_hold_the_runs_steps_as_the_nodes_read_them(simula
     from rclpy.serialization import deserialize_message
 
     from mpc_tracker.control.model import wrap_angle
-    from mpc_tracker.messages import antenna_motion, command_input, pose_state, stamp_nanoseconds
+    from mpc_tracker.control.vehicle_frame import antenna_motion
+    from mpc_tracker.messages import command_input, pose_state, stamp_nanoseconds
 
     values = params()
     run, _ = offline_recording(run_study("study3", values, DURATION), values)

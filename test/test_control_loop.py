@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from mpc_tracker.control.loop import START_SPEED, ControlLoop, Fix
-from mpc_tracker.messages import antenna_twist
+from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.scenarios import track
 

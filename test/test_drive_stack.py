@@ -11,14 +11,8 @@ import pytest
 
 from mpc_tracker.control.loop import SUCCEEDED, ControlLoop, Fix, planned_rates
 from mpc_tracker.control.model import VehicleGeometry, dynamics
-from mpc_tracker.messages import (
-    MessageBuilder,
-    ackermann_input,
-    antenna_of_base,
-    antenna_twist,
-    base_of_antenna,
-    rclpy_types,
-)
+from mpc_tracker.control.vehicle_frame import antenna_of_base, antenna_twist, base_of_antenna
+from mpc_tracker.messages import MessageBuilder, ackermann_input, rclpy_types
 from mpc_tracker.params import resolve
 
 GEOMETRY = VehicleGeometry(2.5, 1.25, 0.4)

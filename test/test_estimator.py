@@ -291,7 +291,7 @@ def test_offline_runs_hand_the_plants_measured_twist_to_the_estimator_when_asked
 def test_the_controller_loop_hands_the_odometrys_twist_at_the_rear_axle(monkeypatch):
     """An antenna twist (v - b w, a w, w) reaches the estimator as [v, w]."""
     from mpc_tracker.control.loop import ControlLoop, Fix
-    from mpc_tracker.messages import antenna_twist
+    from mpc_tracker.control.vehicle_frame import antenna_twist
     from mpc_tracker.params import resolve
     from mpc_tracker.sim.scenarios import track
 

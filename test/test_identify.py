@@ -28,12 +28,12 @@ from mpc_tracker.analysis.identification import (
 from mpc_tracker.bag import BagError, BagReader, BagWriter
 from mpc_tracker.bag.messages import BAG_MESSAGES, definition, serialize, typestore
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.bag.run_bag import write_offline_bag
 from mpc_tracker.cli import main
 from mpc_tracker.commands.common import load_values
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.experiment import run_track
+from mpc_tracker.sim.offline_bag import write_offline_bag
 from mpc_tracker.sim.plants import plant_options_from
 from mpc_tracker.topics import ACKERMANN_COMMAND, ANTENNA_FRAME, COMMAND_VELOCITY, ODOMETRY
 

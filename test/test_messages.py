@@ -19,11 +19,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.bag.messages import BAG_MESSAGES, deserialize, serialize
 from mpc_tracker.control.model import VehicleGeometry, dynamics, heading_rate
+from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_twist
 from mpc_tracker.messages import (
     MessageBuilder,
     Status,
-    antenna_motion,
-    antenna_twist,
     command_input,
     diagnostic_values,
     path_arrays,

@@ -23,13 +23,8 @@ from ros_processes import ProcessGroup, acquire_domain_id, installed_executable,
 from mpc_tracker.commands.run import track_reference, track_start
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.tracker import TrackingStep
-from mpc_tracker.messages import (
-    MessageBuilder,
-    antenna_frame_twist,
-    path_arrays,
-    rclpy_types,
-    to_nanoseconds,
-)
+from mpc_tracker.control.vehicle_frame import antenna_frame_twist
+from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, to_nanoseconds
 from mpc_tracker.nodes.path_publisher import path_poses
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.params import load_parameter_file, resolve, ros_value

@@ -20,7 +20,8 @@ from ros_processes import (  # noqa: F401 - fixtures
 from rosgraph_msgs.msg import Clock
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.messages import antenna_motion, pose_state, stamp_nanoseconds, stamp_seconds
+from mpc_tracker.control.vehicle_frame import antenna_motion
+from mpc_tracker.messages import pose_state, stamp_nanoseconds, stamp_seconds
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import read_ground_truth
 from mpc_tracker.topics import CLOCK, COMMAND_VELOCITY, GROUND_TRUTH, ODOMETRY

@@ -21,7 +21,7 @@ import pytest
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step, wrap_angle
 from mpc_tracker.control.reference import PathError, path_reference
-from mpc_tracker.messages import antenna_twist
+from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve
 
 DIRECTIONS = {"east": 0.0, "north": 0.5 * math.pi, "west": math.pi, "south": -0.5 * math.pi}

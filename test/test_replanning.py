@@ -14,7 +14,8 @@ import pytest
 
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.reference import path_reference
-from mpc_tracker.messages import antenna_twist, to_nanoseconds
+from mpc_tracker.control.vehicle_frame import antenna_twist
+from mpc_tracker.messages import to_nanoseconds
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.scenarios import track
 from mpc_tracker.sim.simulation import Plant

@@ -87,7 +87,8 @@ def test_large_headings_are_compared_modulo_two_pi(heading, monkeypatch):
 
 
 def test_study_runs_use_the_delay_compensation_and_filter_of_their_values():
-    from mpc_tracker.bag.run_bag import PARAMETERS_KEY, offline_recording
+    from mpc_tracker.bag.run_bag import PARAMETERS_KEY
+    from mpc_tracker.sim.offline_bag import offline_recording
     from mpc_tracker.sim.simulation import PlantOptions
 
     delayed = PlantOptions(actuation_delay=0.2)

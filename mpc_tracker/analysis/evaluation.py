@@ -42,17 +42,16 @@ from mpc_tracker.control.path_geometry import PathError
 from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord
-from mpc_tracker.messages import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
+from mpc_tracker.control.vehicle_frame import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
+from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
 from mpc_tracker.messages import (
     ackermann_input,
-    antenna_motion,
     command_twist,
     diagnostic_values,
     path_arrays,
     planar_twist,
     pose_state,
     stamp_nanoseconds,
-    steering_of,
 )
 from mpc_tracker.params import ParameterError, resolve
 

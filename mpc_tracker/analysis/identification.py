@@ -34,14 +34,8 @@ import numpy as np
 
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.messages import (
-    ackermann_input,
-    antenna_motion,
-    planar_twist,
-    pose_state,
-    stamp_nanoseconds,
-    steering_of,
-)
+from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
+from mpc_tracker.messages import ackermann_input, planar_twist, pose_state, stamp_nanoseconds
 
 TWIST_COMMAND_TYPE = "geometry_msgs/msg/TwistStamped"
 ACKERMANN_COMMAND_TYPE = "ackermann_msgs/msg/AckermannDriveStamped"

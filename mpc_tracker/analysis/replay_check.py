@@ -39,7 +39,8 @@ from mpc_tracker.bag import BagError
 from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
 from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
 from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
-from mpc_tracker.messages import STANDSTILL_SPEED, command_twist
+from mpc_tracker.control.vehicle_frame import STANDSTILL_SPEED
+from mpc_tracker.messages import command_twist
 from mpc_tracker.topics import STEPS
 
 STEPS_TOPIC = RunTopic(STEPS, CONTROLLER_NODE).name()  # /controller/steps

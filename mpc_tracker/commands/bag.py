@@ -321,7 +321,7 @@ def _cell_text(value: Any) -> str:
 def write_simulate_bag(out: Path, run: Any, values: dict[str, Any],
                        plant_options: Any = None) -> Path:
     """``simulate``'s bag of its run in ``out/bag``, and its figure ``out/plot.png``."""
-    from mpc_tracker.bag.run_bag import write_offline_bag
+    from mpc_tracker.sim.offline_bag import write_offline_bag
 
     try:
         write_offline_bag(out / "bag", run, values, plant_options)

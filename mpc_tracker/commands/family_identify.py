@@ -49,7 +49,6 @@ from mpc_tracker.analysis.identification import (
     identify,
     read_bag_series,
 )
-from mpc_tracker.bag.run_bag import write_offline_bag
 from mpc_tracker.commands.common import CommandError
 from mpc_tracker.commands.identify import (
     CONTROLLER_PARAMETERS,
@@ -62,6 +61,7 @@ from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.params import ParameterError, resolve
 from mpc_tracker.sim.experiment import run_track
 from mpc_tracker.sim.family import PlantSample
+from mpc_tracker.sim.offline_bag import write_offline_bag
 from mpc_tracker.sim.plants import plant_options_from
 
 IDENTIFICATION_TRACK = "lane_change"

@@ -43,7 +43,7 @@ import numpy as np
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
-from mpc_tracker.messages import antenna_motion, antenna_of_base
+from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05

@@ -38,14 +38,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
-from mpc_tracker.messages import (
-    ackermann_input,
-    antenna_frame_twist,
-    base_of_antenna,
-    command_input,
-    stamp_nanoseconds,
-    to_nanoseconds,
-)
+from mpc_tracker.control.vehicle_frame import antenna_frame_twist, base_of_antenna
+from mpc_tracker.messages import ackermann_input, command_input, stamp_nanoseconds, to_nanoseconds
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter

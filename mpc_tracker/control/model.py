@@ -38,6 +38,36 @@ class VehicleGeometry:
         return cls(float(values["wheelbase"]), float(values["gps_offset_forward"]),
                    float(values["gps_offset_left"]))
 
+    def rear_axle(self, x: Any, y: Any, phi: Any) -> tuple[Any, Any]:
+        """Rear-axle centre (m) of antenna positions (m) at headings ``phi`` (rad).
+
+        Floats or arrays alike: the antenna sits at (a, b) in the body frame, so the rear
+        axle is ``p - R(phi) (a, b)``; the only place this transform is written (with
+        :meth:`antenna`).
+        """
+        a, b = self.gps_offset_forward, self.gps_offset_left
+        cos_phi, sin_phi = _cos_sin(phi)
+        return x - a * cos_phi + b * sin_phi, y - a * sin_phi - b * cos_phi
+
+    def yaw_rate(self, speed: Any, steering: Any) -> Any:
+        """Yaw rate ``w = v tan(alpha) / L`` (rad/s); speeds (m/s), steering (rad), any shape."""
+        if isinstance(steering, float | int):
+            return speed * math.tan(steering) / self.wheelbase
+        return speed * np.tan(steering) / self.wheelbase
+
+    def antenna(self, rear_x: Any, rear_y: Any, phi: Any) -> tuple[Any, Any]:
+        """Antenna position (m) of rear-axle centres (m) at headings ``phi`` (rad)."""
+        a, b = self.gps_offset_forward, self.gps_offset_left
+        cos_phi, sin_phi = _cos_sin(phi)
+        return rear_x + a * cos_phi - b * sin_phi, rear_y + a * sin_phi + b * cos_phi
+
+
+def _cos_sin(angle: Any) -> tuple[Any, Any]:
+    """Cos and sin of a float (math's, 20x cheaper than numpy's on one value) or an array."""
+    if isinstance(angle, float | int):
+        return math.cos(angle), math.sin(angle)
+    return np.cos(angle), np.sin(angle)
+
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Map angles (rad) into [-pi, pi): headings are compared modulo 2 pi everywhere."""
@@ -48,7 +78,7 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
 
 def heading_rate(control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
     """Yaw rate ``w = v tan(alpha) / L`` (rad/s) of inputs ``(..., 2)``; no state enters it."""
-    return control[..., 0] * np.tan(control[..., 1]) / geometry.wheelbase
+    return geometry.yaw_rate(control[..., 0], control[..., 1])
 
 
 def dynamics(state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
@@ -275,10 +305,8 @@ def constant_input_trajectory(
     times = np.asarray(times, dtype=float)
     x0, y0, phi0 = np.asarray(initial_state, dtype=float)
     speed, steering = float(control[0]), float(control[1])
-    a, b = geometry.gps_offset_forward, geometry.gps_offset_left
-    rear_x = x0 - a * np.cos(phi0) + b * np.sin(phi0)
-    rear_y = y0 - a * np.sin(phi0) - b * np.cos(phi0)
-    yaw_rate = speed * math.tan(steering) / geometry.wheelbase
+    rear_x, rear_y = geometry.rear_axle(float(x0), float(y0), float(phi0))
+    yaw_rate = geometry.yaw_rate(speed, steering)
     phi = phi0 + yaw_rate * times
     if abs(yaw_rate) < 1e-12:
         rear_x = rear_x + speed * times * np.cos(phi0)
@@ -287,11 +315,4 @@ def constant_input_trajectory(
         radius = speed / yaw_rate
         rear_x = rear_x + radius * (np.sin(phi) - np.sin(phi0))
         rear_y = rear_y - radius * (np.cos(phi) - np.cos(phi0))
-    return np.stack(
-        (
-            rear_x + a * np.cos(phi) - b * np.sin(phi),
-            rear_y + a * np.sin(phi) + b * np.cos(phi),
-            phi,
-        ),
-        axis=-1,
-    )
+    return np.stack((*geometry.antenna(rear_x, rear_y, phi), phi), axis=-1)

@@ -45,12 +45,8 @@ def secant_speed_steering(
     arithmetic: one-dimensional columns, masked ufuncs (``where=``) instead of boolean-index
     copies, and differences by slicing (np.diff's own overhead is most of its cost here).
     """
-    a, b, wheelbase = geometry.gps_offset_forward, geometry.gps_offset_left, geometry.wheelbase
-    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-    rear_x, rear_y = x - a * cos_phi, y - a * sin_phi
-    if b != 0.0:  # an antenna off the centre line; the same sums, left out when b = 0
-        rear_x += b * sin_phi
-        rear_y -= b * cos_phi
+    wheelbase = geometry.wheelbase
+    rear_x, rear_y = geometry.rear_axle(x, y, phi)
     chord_x, chord_y = rear_x[1:] - rear_x[:-1], rear_y[1:] - rear_y[:-1]
     turn = phi[1:] - phi[:-1]
     half = 0.5 * turn

@@ -40,7 +40,7 @@ def antenna_motion(forward_speed: float, yaw_rate: float, geometry: VehicleGeome
 def antenna_twist(motion: np.ndarray, geometry: VehicleGeometry) -> tuple[float, float, float]:
     """(linear.x, linear.y, angular.z) of the antenna frame for the input [v, alpha]."""
     speed, steering = float(motion[0]), float(motion[1])
-    return antenna_frame_twist(speed, speed * math.tan(steering) / geometry.wheelbase, geometry)
+    return antenna_frame_twist(speed, geometry.yaw_rate(speed, steering), geometry)
 
 
 def antenna_frame_twist(speed: float, yaw_rate: float, geometry: VehicleGeometry
@@ -64,9 +64,8 @@ def antenna_of_base(state: np.ndarray, twist: tuple[float, float, float],
     """
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     x, y, phi = (float(value) for value in state)
-    cos, sin = math.cos(phi), math.sin(phi)
     vx, vy, yaw_rate = (float(value) for value in twist)
-    return (np.array([x + a * cos - b * sin, y + a * sin + b * cos, phi]),
+    return (np.array([*geometry.antenna(x, y, phi), phi]),
             (vx - b * yaw_rate, vy + a * yaw_rate, yaw_rate))
 
 
@@ -75,7 +74,6 @@ def base_of_antenna(state: np.ndarray, twist: tuple[float, float, float],
     """The rear-axle centre's pose and twist from the antenna's (inverse of antenna_of_base)."""
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     x, y, phi = (float(value) for value in state)
-    cos, sin = math.cos(phi), math.sin(phi)
     vx, vy, yaw_rate = (float(value) for value in twist)
-    return (np.array([x - a * cos + b * sin, y - a * sin - b * cos, phi]),
+    return (np.array([*geometry.rear_axle(x, y, phi), phi]),
             (vx + b * yaw_rate, vy - a * yaw_rate, yaw_rate))

@@ -161,11 +161,9 @@ class CommonRoadPlant:
     def _initial_library_state(self, antenna: np.ndarray, steering: float, speed: float
                                ) -> np.ndarray:
         """Library state at rest or in steady motion with the antenna at ``antenna``."""
-        x, y, psi = antenna
-        a, b = self.geometry.gps_offset_forward, self.geometry.gps_offset_left
-        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
-        rear = np.array([x - a * cos_psi + b * sin_psi, y - a * sin_psi - b * cos_psi])
-        point = rear + self.reference_offset * np.array([cos_psi, sin_psi])
+        x, y, psi = (float(value) for value in antenna)
+        rear = np.array(self.geometry.rear_axle(x, y, psi))
+        point = rear + self.reference_offset * np.array([math.cos(psi), math.sin(psi)])
         if self.model == "ks":
             return np.array([point[0], point[1], steering, speed, psi])
         # Steady kinematic motion at the centre of gravity: slip angle and yaw rate.
@@ -194,11 +192,8 @@ class CommonRoadPlant:
     def state(self) -> np.ndarray:
         """True antenna pose (3,): the body point (a, b) from the rear axle, and the yaw."""
         psi = self.heading
-        a, b = self.geometry.gps_offset_forward, self.geometry.gps_offset_left
-        cos_psi, sin_psi = math.cos(psi), math.sin(psi)
         rear = self.rear_axle
-        return np.array([rear[0] + a * cos_psi - b * sin_psi,
-                         rear[1] + a * sin_psi + b * cos_psi, psi])
+        return np.array([*self.geometry.antenna(float(rear[0]), float(rear[1]), psi), psi])
 
     @property
     def steering(self) -> float:

@@ -183,7 +183,7 @@ class Plant:
 
     def measure_twist(self) -> np.ndarray:
         """Wheel speed (rear axle) and yaw rate ``v tan(alpha) / L`` as sensors report them."""
-        yaw_rate = self.speed * math.tan(self.steering) / self.geometry.wheelbase
+        yaw_rate = self.geometry.yaw_rate(self.speed, self.steering)
         return self._sensors.twist(self.speed, yaw_rate)
 
     def command(self, command: np.ndarray) -> None:

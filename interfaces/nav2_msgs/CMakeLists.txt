@@ -1,6 +1,7 @@
 # Upstream: github.com/ros-navigation/navigation2, tag 1.3.13, nav2_msgs. Reduced to
-# action/FollowPath.action (Nav2's controller_server interface), which needs only packages the
-# ROS wheels have: geographic_msgs and nav2_common's nav2_package() are not needed for it.
+# action/FollowPath.action and msg/SpeedLimit.msg (Nav2's controller_server interfaces), which
+# need only packages the ROS wheels have: geographic_msgs and nav2_common's nav2_package() are
+# not needed for them.
 cmake_minimum_required(VERSION 3.5)
 project(nav2_msgs)
 
@@ -13,6 +14,7 @@ find_package(std_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/SpeedLimit.msg"
   "action/FollowPath.action"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs action_msgs nav_msgs
 )

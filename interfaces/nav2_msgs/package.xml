@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <!-- Upstream: github.com/ros-navigation/navigation2, tag 1.3.13, nav2_msgs/package.xml;
-     reduced to FollowPath (see CMakeLists.txt): rclcpp (unused by upstream's CMake),
-     nav2_common and geographic_msgs dropped. -->
+     reduced to FollowPath and SpeedLimit (see CMakeLists.txt): rclcpp (unused by upstream's
+     CMake), nav2_common and geographic_msgs dropped. -->
 <package format="3">
   <name>nav2_msgs</name>
   <version>1.3.13</version>

@@ -63,6 +63,13 @@ STEPS = TopicSpec("~/steps", "diagnostic_msgs/msg/DiagnosticArray",
 CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, depth=1),
                   "simulated time in lockstep mode")
 
+# Nav2's speed limit topic (its controller_server's default ``speed_limit_topic``), with the QoS
+# its controller_server subscribes and its costmap SpeedFilter publishes: rclcpp::QoS(10),
+# reliable, volatile, depth 10. Volatile: a limit published before the controller came is not
+# received (the filter publishes on a change only).
+SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit", COMMAND,
+                        "the stack's speed limit: percent of speed_limit or m/s, 0 none")
+
 MAP_FRAME = "map"
 ANTENNA_FRAME = "gps_link"
 

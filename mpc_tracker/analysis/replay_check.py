@@ -38,7 +38,13 @@ from mpc_tracker.analysis.evaluation import (
 from mpc_tracker.bag import BagError
 from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
 from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
-from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
+from mpc_tracker.control.step_record import (
+    PARAMETERS,
+    SILENCE,
+    SPEED_LIMIT,
+    UNREADABLE,
+    StepRecord,
+)
 from mpc_tracker.messages import STANDSTILL_SPEED, command_twist
 from mpc_tracker.topics import STEPS
 
@@ -165,6 +171,9 @@ def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: Contro
             loop.unreadable("replayed")  # a stop stamped with the clock: nothing to compare
         elif record.event == SILENCE:
             loop.silence_stop()
+        elif record.event == SPEED_LIMIT:  # the limit as the controller took it, then
+            loop.receive_speed_limit(record.speed_limit, record.percentage,
+                                     record.now_ns * 1e-9)
         elif record.event == PARAMETERS:  # an offline run's reference robot: no path built
             loop.set_parameters({**loop.values, **json.loads(record.parameters)})
         else:

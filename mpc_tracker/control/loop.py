@@ -22,6 +22,10 @@ replay-check and the offline equivalence tests cannot disagree:
   sends the tracked one again);
 - a replan continues from the newest measured speed, also when the odometry before it only
   got stops (a halt, a refused path);
+- a speed limit of the stack (Nav2's SpeedLimit: percent of ``speed_limit`` or m/s, 0 none)
+  bounds the reference and the MPC from the next step, ramped at the path's deceleration and
+  acceleration (:mod:`~mpc_tracker.control.speed_limit`); one that means nothing is refused
+  and the previous limit holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
   another path (nor the silence of the odometry) is that goal's outcome.
@@ -42,6 +46,7 @@ import numpy as np
 
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
+from mpc_tracker.control.speed_limit import SpeedCap, SpeedLimitError, limit_speed
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
 from mpc_tracker.messages import antenna_motion, antenna_of_base
 
@@ -145,6 +150,14 @@ class PathOutcome:
     accepted: bool
     message: str
     changed: bool = True  # False: the same path again (a planner re-sending it)
+
+
+@dataclass(frozen=True)
+class LimitOutcome:
+    """Whether a speed limit was taken, and what it does (or why it was refused)."""
+
+    accepted: bool
+    message: str
 
 
 @dataclass(frozen=True)
@@ -268,6 +281,9 @@ class ControlLoop:
         self.halted = ""  # why the robot is held stopped until a new path ("" if it is not)
         # A FollowPath goal came and its path is not the tracked one yet (being built).
         self.goal_waiting = False
+        # The stack's speed limit as received (value, percentage); None: none came.
+        self.speed_limit_request: tuple[float, bool] | None = None
+        self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
@@ -407,11 +423,15 @@ class ControlLoop:
         goal = goal and prepared is not None  # else the tracked path goes on
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
+        cap = self.tracker.speed_cap
         self.values = dict(values)
         self.settings = MpcSettings.from_parameters(self.values)
         self.tracker = self._new_tracker()
         if previous is not None:
             self.tracker.start_from(previous)
+        self.tracker.speed_cap = cap
+        if self.speed_limit_request is not None:  # a percentage of a new speed_limit, new ramps
+            self._limit_toward(limit_speed(*self.speed_limit_request, self.settings.speed_limit))
         path = self._path
         if prepared is None and path is not None and rebuild:
             prepared = prepare_path(path.poses, path.stamps, path.frame_id, self.values,
@@ -422,6 +442,55 @@ class ControlLoop:
             return None
         return self.use_path(prepared, replan=tracking, goal=goal)
 
+    # -- speed limits ----------------------------------------------------------------------
+    def receive_speed_limit(self, value: float, percentage: bool, now: float) -> LimitOutcome:
+        """A speed limit of the stack at ``now`` (s): bounds the next steps' speeds.
+
+        ``value`` is percent of ``speed_limit`` (``percentage``) or m/s, 0 for no limit. A
+        value that is no limit (negative, NaN, above 100 % or any vehicle's speed) is refused
+        and the previous limit holds: lifting it could speed the robot up in a slow zone on a
+        garbled message, and a stop would halt it on a message that asks for no stop.
+        """
+        speed_limit = self.settings.speed_limit
+        try:
+            target = limit_speed(value, percentage, speed_limit)
+        except SpeedLimitError as error:
+            return LimitOutcome(False, f"{error}: ignored, the previous limit holds ("
+                                       f"{self._describe_limit()})")
+        self._now = now
+        self.speed_limit_request = (float(value), bool(percentage))
+        cap = self._limit_toward(target)
+        unit = " %" if percentage else " m/s"
+        if math.isinf(target):
+            what = "speed limit lifted (0: no limit)"
+        elif target >= speed_limit:
+            what = f"speed limit {value:g}{unit}: not below speed_limit {speed_limit:g} m/s"
+        else:
+            what = f"speed limit {target:.4g} m/s" + (f" ({value:g} %)" if percentage else "")
+        if cap.start_time == now and cap.start_speed != cap.target:
+            way = "braking" if cap.start_speed > cap.target else "speeding up"
+            what += f": {way} from {cap.start_speed:.3g} m/s at {cap.rate:g} m/s^2"
+        return LimitOutcome(True, what)
+
+    def _limit_toward(self, target: float) -> SpeedCap:
+        """The tracker's speed cap toward ``target`` (m/s), from now and the last command."""
+        values = self.values
+        hard = float(values["acceleration_limit"])  # a ramp the MPC's rate limit can follow
+        cap = self.tracker.speed_cap.toward(
+            target, self._now, float(self.command[0]),
+            min(float(values["path_deceleration_limit"]), hard),
+            min(float(values["path_acceleration_limit"]), hard))
+        self.tracker.speed_cap = cap
+        return cap
+
+    def _describe_limit(self) -> str:
+        """The limit in force, for a person."""
+        request = self.speed_limit_request
+        target = self.tracker.speed_cap.target
+        if request is None or math.isinf(target):
+            return "none"
+        return f"{target:.4g} m/s" + (f", {request[0]:g} %" if request[1] else "")
+
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None
                          ) -> Decision:
@@ -431,6 +500,7 @@ class ControlLoop:
         runs on when a sim clock stops); default ``now``.
         """
         key = fix.key
+        self._now = now
         # Any odometry shows the sensor is alive (a frozen one fails the age check instead).
         self.last_received = now if received is None else received
         if self._answered is not None and self._answered[0] == key and (

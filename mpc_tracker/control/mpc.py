@@ -442,6 +442,7 @@ class LtvMpc:
         previous_command: np.ndarray | None = None,
         elapsed_since_previous: float | None = None,
         disturbance: np.ndarray | None = None,
+        speed_bounds: np.ndarray | None = None,
     ) -> MpcResult:
         """Command for ``state`` (3,) tracking ``reference_states`` (N+1, 3), inputs (N, 2).
 
@@ -451,7 +452,8 @@ class LtvMpc:
         With the actuated model the state is (4,), the wheels' actual steering last (and (5,),
         the actual speed last, with a speed loop), the
         reference is made consistent with slip and ``disturbance`` (2,) [d_y, d_w], and the
-        disturbance enters the prediction.
+        disturbance enters the prediction. ``speed_bounds`` (N,) (m/s), a speed limit of the
+        stack, bound each planned speed below ``speed_limit``; None: ``speed_limit`` alone.
         """
         started = time.perf_counter()
         settings = self.settings
@@ -517,17 +519,23 @@ class LtvMpc:
         upper[self._state_count :] = numbers[2 * inputs : 4 * inputs]
         linear_cost = self._linear_cost
         linear_cost[self._state_count :] = numbers[4 * inputs :]
+        if speed_bounds is not None:  # the speed rows' upper ends: v_k - v_r,k <= bound_k - v_r,k
+            speed_rows = upper[self._state_count : self._state_count + inputs : INPUT_SIZE]
+            np.minimum(speed_rows, speed_bounds - reference_inputs[:, 0], out=speed_rows)
 
         info, solution = self._run_osqp(linear_cost, lower, upper)
         status_text = info.status
         status = _ACCEPTED_STATUS.get(status_text)
         if status is None or solution is None or not math.isfinite(np.add.reduce(solution)):
-            return self._fallback(previous, first_window, status_text, info, started)
+            return self._fallback(previous, first_window, status_text, info, started,
+                                  speed_bounds)
 
         errors = solution[: self._state_count].reshape(n + 1, nx)
         deviations = solution[self._state_count :].reshape(n, INPUT_SIZE)
         raw_inputs = reference_inputs + deviations
         plan = _clip(raw_inputs, lower_input, upper_input)
+        if speed_bounds is not None:
+            np.minimum(plan[:, 0], speed_bounds, out=plan[:, 0])
         if previous_command is not None:
             plan[0] = _clip(plan[0], previous - first_window, previous + first_window)
         self._last_plan = plan
@@ -612,8 +620,12 @@ class LtvMpc:
         solver_status: str,
         info: Any,
         started: float,
+        speed_bounds: np.ndarray | None = None,
     ) -> MpcResult:
-        """Previous plan shifted by one step per failure (within the rate limits), else a stop."""
+        """Previous plan shifted by one step per failure (within the rate limits), else a stop.
+
+        The shifted speeds stay within ``speed_bounds`` (N,), a limit that came since the plan.
+        """
         self._failures_in_a_row += 1
         message = f"OSQP returned '{solver_status}'"
         plan = self._last_plan
@@ -621,6 +633,8 @@ class LtvMpc:
             return self._stop(previous, MpcStatus.FALLBACK_STOP, message, started, solver_status)
         shifted = np.vstack((plan[self._failures_in_a_row :],
                              np.repeat(plan[-1:], self._failures_in_a_row, axis=0)))
+        if speed_bounds is not None:
+            np.minimum(shifted[:, 0], speed_bounds, out=shifted[:, 0])
         shifted[0] = np.clip(shifted[0], previous - first_window, previous + first_window)
         return MpcResult(
             command=shifted[0].copy(),

@@ -35,6 +35,7 @@ from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints,
 from mpc_tracker.control.path_progress import START, PathProgress, locate, ramped_positions
 from mpc_tracker.control.path_search import PathSearch
 from mpc_tracker.control.secant import secant_speed_steering
+from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
 from mpc_tracker.params import defaults
 
@@ -85,11 +86,13 @@ class Reference(Protocol):
         steps: int,
         step_time: float,
         progress: PathProgress = START,
+        speed_cap: SpeedCap | None = None,
     ) -> ReferenceHorizon:
         """Reference for ``steps`` steps of ``step_time`` seconds, starting at ``time``.
 
         ``progress`` is the previous horizon's :attr:`ReferenceHorizon.progress` (START for
-        the first); equal arguments give equal answers.
+        the first); ``speed_cap`` a speed limit over time (rear axle), None: none binds. Equal
+        arguments give equal answers.
         """
         ...
 
@@ -117,10 +120,12 @@ class ReferenceRobot:
         steps: int,
         step_time: float,
         progress: PathProgress = START,
+        speed_cap: SpeedCap | None = None,
     ) -> ReferenceHorizon:
         """The reference robot's next ``steps`` steps; state and progress do not matter.
 
-        ``progress`` comes back unchanged: the reference robot's time says where it is.
+        ``progress`` comes back unchanged: the reference robot's time says where it is, and
+        a speed cap does not move it (the MPC's speed bound holds the robot back instead).
         """
         times = time + step_time * np.arange(steps + 1)
         inputs = np.empty((steps, 2))
@@ -274,22 +279,24 @@ class _PathBase:
         steps: int,
         step_time: float,
         progress: PathProgress = START,
+        speed_cap: SpeedCap | None = None,
     ) -> ReferenceHorizon:
         """Reference over the next ``steps`` steps; never raises (a failure is a stop).
 
         ``progress`` is the previous horizon's :attr:`ReferenceHorizon.progress` (START for
-        the first); the answer carries the progress to pass next time.
+        the first); the answer carries the progress to pass next time. ``speed_cap``: the
+        stack's speed limit (rear axle) over time, None when it does not bind.
         """
         try:
             return self._horizon(float(time), np.asarray(state, dtype=float), steps, step_time,
-                                 progress)
+                                 progress, speed_cap)
         except Exception as error:  # noqa: BLE001 - the control loop must get an answer
             return _stopped(np.zeros(3), steps, progress=progress,
                             warning=f"path reference failed: {type(error).__name__}: {error}")
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress,
+        progress: PathProgress, speed_cap: SpeedCap | None,
     ) -> ReferenceHorizon:
         raise NotImplementedError
 
@@ -422,7 +429,7 @@ class PathReference(_PathBase):
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress,
+        progress: PathProgress, speed_cap: SpeedCap | None,
     ) -> ReferenceHorizon:
         settings = self.settings
         if state.shape != (3,) or not np.isfinite(state).all():
@@ -447,11 +454,23 @@ class PathReference(_PathBase):
                                 warning=self.end_warning)
             return _stopped(end_state[0], steps, progress_m=arc, progress=reached,
                             goal_reached=True)
+        cap = None
+        if speed_cap is not None:  # the rear-axle limit as the antenna's, at the robot
+            ratio = self._speed_ratio_at(arc)
+            cap = lambda t: speed_cap.at(t) / ratio  # noqa: E731 - a closure over ratio
         s = np.array(ramped_positions(
             self._speed_at, arc, time, ramp_start, settings.path_acceleration_limit,
-            None if self._closed else length, steps, step_time))
+            None if self._closed else length, steps, step_time, cap))
         states, inputs = self._horizon_at(s, step_time)
+        if speed_cap is not None:  # the secant speeds within it too
+            caps = [speed_cap.at(time + k * step_time) for k in range(steps)]
+            np.minimum(inputs[:, 0], caps, out=inputs[:, 0])
         return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc, progress=reached)
+
+    def _speed_ratio_at(self, arc: float) -> float:
+        """Rear-axle speed per antenna speed, v/w, at arc length ``arc`` (m, laps unrolled)."""
+        local = arc % self._length if self._closed else min(max(arc, 0.0), self._length)
+        return max(float(np.interp(local, self.path.s, self.heading.speed_ratio)), 1e-3)
 
     def state_at(self, times: np.ndarray) -> np.ndarray:
         """Where a robot driving the profile exactly from the start at t = 0 would be."""
@@ -510,8 +529,10 @@ class TimedPathReference(_PathBase):
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress,
+        progress: PathProgress, speed_cap: SpeedCap | None,
     ) -> ReferenceHorizon:
+        # The stamps say where the reference is: a speed cap does not move it (the MPC's
+        # speed bound holds the robot back, behind the trajectory).
         return replace(self._timed_horizon(time, state, steps, step_time), progress=progress)
 
     def _timed_horizon(

@@ -5,9 +5,9 @@ A recorded run replays exactly only if the replay feeds the control loop what th
 saw: the odometry (a recorder may drop some of a best-effort topic), the clock it judged the
 odometry's age by, which path it tracked (paths arrive on another topic, so a bag's receive
 order is not the controller's), and the events that change the loop without an odometry
-(a watchdog stop, unreadable bytes, parameter changes). The controller publishes one record
-per event, and replay-check drives the loop from them. Floats are written with ``repr``,
-which reads back to the same float.
+(a watchdog stop, unreadable bytes, parameter changes, speed limits). The controller publishes
+one record per event, and replay-check drives the loop from them. Floats are written with
+``repr``, which reads back to the same float.
 """
 
 from __future__ import annotations
@@ -30,7 +30,10 @@ SILENCE = "silence"  # the watchdog's stop
 # depends on waits for the path rebuilt with it, swapped in with it (then ``path_stamp_ns``
 # names the path tracked from then on, built with the new values).
 PARAMETERS = "parameters"
-EVENTS = (ODOMETRY, UNREADABLE, SILENCE, PARAMETERS)
+# A speed limit of the stack taken (``speed_limit``, ``percentage``: the message's fields, the
+# loop resolves them against its speed_limit then); refused ones change nothing.
+SPEED_LIMIT = "speed_limit"
+EVENTS = (ODOMETRY, UNREADABLE, SILENCE, PARAMETERS, SPEED_LIMIT)
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,8 @@ class StepRecord:
     path_stamp_ns: int | None  # header stamp of the path message in use; None: no path
     event: str = ODOMETRY
     parameters: str = ""  # JSON object of the changed parameters (event PARAMETERS)
+    speed_limit: float = 0.0  # percent or m/s (event SPEED_LIMIT)
+    percentage: bool = False  # whether speed_limit is percent (event SPEED_LIMIT)
 
     def values(self) -> dict[str, str]:
         """The record as DiagnosticStatus key/values."""
@@ -49,6 +54,9 @@ class StepRecord:
                   "path_stamp_ns": "" if self.path_stamp_ns is None else str(self.path_stamp_ns)}
         if self.parameters:
             values["parameters"] = self.parameters
+        if self.event == SPEED_LIMIT:
+            values["speed_limit"] = repr(float(self.speed_limit))
+            values["percentage"] = "true" if self.percentage else "false"
         fix = self.fix
         if fix is not None:
             values.update(
@@ -73,5 +81,8 @@ class StepRecord:
             fix = Fix(int(values["stamp_ns"]), values["frame_id"], values["child_frame_id"],
                       np.array([float(values["x"]), float(values["y"]), float(values["yaw"])]),
                       (float(values["vx"]), float(values["vy"]), float(values["wz"])))
+        limit, percentage = 0.0, False
+        if event == SPEED_LIMIT:
+            limit, percentage = float(values["speed_limit"]), values["percentage"] == "true"
         return cls(int(values["now_ns"]), fix, int(path) if path else None, event,
-                   values.get("parameters", ""))
+                   values.get("parameters", ""), limit, percentage)

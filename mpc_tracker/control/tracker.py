@@ -24,6 +24,7 @@ from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
+from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 
@@ -50,7 +51,9 @@ class MpcTracker:
 
     The tracker keeps the reference's :attr:`progress` along the path (the reference itself
     is a pure query): a new reference starts from :data:`START`; a restart after a stop
-    (:meth:`start_from`) keeps it, so the robot is searched for where it stopped.
+    (:meth:`start_from`) keeps it, so the robot is searched for where it stopped. It also
+    keeps the stack's :attr:`speed_cap`, which bounds the reference's speed and the MPC's
+    planned speeds (set by the control loop; no new path or restart lifts it).
     """
 
     def __init__(
@@ -75,6 +78,7 @@ class MpcTracker:
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
+        self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
 
     @property
     def use_measured_twist(self) -> bool:
@@ -146,8 +150,12 @@ class MpcTracker:
         if state.shape == (3,) and np.all(np.isfinite(state)):
             plan_time, plan_state = self.estimator.plan_state(
                 time, state, self._estimator_twist(twist))
+        # The speed limit from the time the command acts (plan_time: after the delay).
+        bounds = self.speed_cap.bounds(plan_time, settings.horizon_steps, settings.step_time,
+                                       settings.speed_limit)
         horizon = self.reference.horizon(
-            plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
+            plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
+            None if bounds is None else self.speed_cap,
         )
         self.progress = horizon.progress
         if horizon.warning:
@@ -165,7 +173,7 @@ class MpcTracker:
                 disturbance = self.estimator.disturbance
         result = self.mpc.solve(
             plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed,
-            disturbance,
+            disturbance, bounds,
         )
         return self._commit(time, result.command, result, horizon, result.status.value,
                             result.message, plan_state[:3])

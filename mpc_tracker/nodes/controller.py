@@ -11,8 +11,9 @@ SIGINT/SIGTERM send a final stop command.
 
 Commands go out as TwistStamped on ``cmd_vel``, AckermannDriveStamped on ``ackermann_cmd``, or
 both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as
-goals of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`). ackermann_msgs and
-nav2_msgs are optional: without them the node logs why and runs without that interface.
+goals of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits on
+``speed_limit`` (nav2_msgs/SpeedLimit, as Nav2's controller_server takes them). ackermann_msgs
+and nav2_msgs are optional: without them the node logs why and runs without that interface.
 """
 
 from __future__ import annotations
@@ -39,7 +40,13 @@ from rclpy.serialization import serialize_message
 from mpc_tracker.analysis.latency_stats import LatencyHistogram
 from mpc_tracker.bag.messages import BAG_MESSAGES, ReusedMessage
 from mpc_tracker.control.loop import ControlLoop, Decision, Fix, PreparedPath, path_rebuild_needed
-from mpc_tracker.control.step_record import PARAMETERS, SILENCE, UNREADABLE, StepRecord
+from mpc_tracker.control.step_record import (
+    PARAMETERS,
+    SILENCE,
+    SPEED_LIMIT,
+    UNREADABLE,
+    StepRecord,
+)
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
@@ -64,6 +71,7 @@ from mpc_tracker.topics import (
     REFERENCE_PATH,
     STEPS,
 )
+from mpc_tracker.topics import SPEED_LIMIT as SPEED_LIMIT_TOPIC
 
 LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
@@ -80,6 +88,10 @@ try:
     from mpc_tracker.nodes.follow_path import FollowPathServer
 except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
+try:
+    from nav2_msgs.msg import SpeedLimit
+except ImportError as error:
+    SpeedLimit, SPEED_LIMIT_MISSING = None, str(error)
 
 
 class CommandWriter:
@@ -177,6 +189,12 @@ class Controller(Node):
         else:
             self.follow_path = FollowPathServer(self, values["follow_path_action"],
                                                 self._on_goal_path, self._halt)
+        if SpeedLimit is None:
+            self.get_logger().warning(f"nav2_msgs is not installed ({SPEED_LIMIT_MISSING}): "
+                                      "no speed_limit subscription")
+        else:
+            self.create_subscription(SpeedLimit, SPEED_LIMIT_TOPIC.name, self._on_speed_limit,
+                                     qos_profile(SPEED_LIMIT_TOPIC.qos))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -359,6 +377,18 @@ class Controller(Node):
                        f"{float(geometry.length):.4g} m"
         self.get_logger().info(applied)
         return outcome
+
+    def _on_speed_limit(self, msg: Any) -> None:
+        """A SpeedLimit: the loop takes it from the next step (a record), or refuses it."""
+        now_ns = self.get_clock().now().nanoseconds
+        outcome = self.loop.receive_speed_limit(msg.speed_limit, msg.percentage, now_ns * 1e-9)
+        if not outcome.accepted:
+            self._log("speed_limit", "warn", outcome.message)
+            return
+        self._record(StepRecord(now_ns, None, self.loop.path_stamp_ns, SPEED_LIMIT,
+                                speed_limit=float(msg.speed_limit),
+                                percentage=bool(msg.percentage)))
+        self.get_logger().info(outcome.message)
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.

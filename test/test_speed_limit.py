@@ -63,6 +63,9 @@ def test_the_cap_ramps_toward_its_target_and_stays():
     assert NO_CAP.toward(1.0, 10.0, 0.3, 0.5, 1.0) == SpeedCap(1.0)
     # Before any step (no time): at once.
     assert NO_CAP.toward(1.0, -math.inf, 2.0, 0.5, 1.0) == SpeedCap(1.0)
+    times = np.linspace(8.0, 24.0, 33)
+    for cap in (down, up, SpeedCap(1.0), NO_CAP):
+        assert cap.at_times(times).tolist() == [cap.at(t) for t in times]
     assert down.bounds(20.0, 5, 0.1, 2.0) == pytest.approx([1.0] * 5)
     assert NO_CAP.bounds(0.0, 5, 0.1, 2.0) is None
     assert SpeedCap(3.0).bounds(0.0, 5, 0.1, 2.0) is None  # speed_limit binds anyway

@@ -91,15 +91,15 @@ def ramped_positions(
     end: float | None,
     steps: int,
     step_time: float,
-    cap: Callable[[float], float] | None = None,
+    caps: list[float] | None = None,
 ) -> list[float]:
     """Arc lengths (m) of a horizon's ``steps + 1`` states from ``arc`` at ``time`` (s).
 
     Each step is the midpoint rule through the profile speed ``speed_at(s)`` (m/s), capped
     by the ramp from rest: ``ramp_rate`` (m/s^2) times the time since ``ramp_start``, and by
-    ``cap(t)`` (m/s at time t, a speed limit; None: none). Positions stop at ``end`` (m, an
-    open path's length; None: no end). Plain floats and comparisons instead of min(): the
-    loop does two profile look-ups per step.
+    ``caps`` (m/s, a speed limit at each half step: ``2 steps`` values; None: none). Positions
+    stop at ``end`` (m, an open path's length; None: no end). Plain floats and comparisons
+    instead of min(): the loop does two profile look-ups per step.
     """
     clamp, length = end is not None, end if end is not None else 0.0
     position, positions = arc, [arc]
@@ -107,15 +107,15 @@ def ramped_positions(
         elapsed = time + k * step_time - ramp_start
         speed = speed_at(position)
         ramp_speed = ramp_rate * elapsed
-        if cap is not None:
-            ramp_speed = min(ramp_speed, cap(time + k * step_time))
+        if caps is not None and caps[2 * k] < ramp_speed:
+            ramp_speed = caps[2 * k]
         if ramp_speed < speed:
             speed = ramp_speed
         middle = position + 0.5 * step_time * speed
         speed = speed_at(middle)
         ramp_speed = ramp_rate * (elapsed + 0.5 * step_time)
-        if cap is not None:
-            ramp_speed = min(ramp_speed, cap(time + (k + 0.5) * step_time))
+        if caps is not None and caps[2 * k + 1] < ramp_speed:
+            ramp_speed = caps[2 * k + 1]
         if ramp_speed < speed:
             speed = ramp_speed
         position += step_time * speed

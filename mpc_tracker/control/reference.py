@@ -454,17 +454,16 @@ class PathReference(_PathBase):
                                 warning=self.end_warning)
             return _stopped(end_state[0], steps, progress_m=arc, progress=reached,
                             goal_reached=True)
-        cap = None
-        if speed_cap is not None:  # the rear-axle limit as the antenna's, at the robot
-            ratio = self._speed_ratio_at(arc)
-            cap = lambda t: speed_cap.at(t) / ratio  # noqa: E731 - a closure over ratio
+        caps = antenna_caps = None
+        if speed_cap is not None:  # at each half step; as the antenna's speed at the robot
+            caps = speed_cap.at_times(time + 0.5 * step_time * np.arange(2 * steps))
+            antenna_caps = (caps / self._speed_ratio_at(arc)).tolist()
         s = np.array(ramped_positions(
             self._speed_at, arc, time, ramp_start, settings.path_acceleration_limit,
-            None if self._closed else length, steps, step_time, cap))
+            None if self._closed else length, steps, step_time, antenna_caps))
         states, inputs = self._horizon_at(s, step_time)
-        if speed_cap is not None:  # the secant speeds within it too
-            caps = [speed_cap.at(time + k * step_time) for k in range(steps)]
-            np.minimum(inputs[:, 0], caps, out=inputs[:, 0])
+        if caps is not None:  # the secant speeds within it too
+            np.minimum(inputs[:, 0], caps[::2], out=inputs[:, 0])
         return ReferenceHorizon(states=states, inputs=inputs, progress_m=arc, progress=reached)
 
     def _speed_ratio_at(self, arc: float) -> float:

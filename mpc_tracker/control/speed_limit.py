@@ -65,10 +65,21 @@ class SpeedCap:
 
     def at(self, time: float) -> float:
         """The bound (m/s) at ``time`` (s); inf where there is none."""
+        if math.isinf(self.start_speed):  # no ramp: the target from the start
+            return self.target
         change = self.rate * max(time - self.start_time, 0.0)
         if self.start_speed > self.target:
             return max(self.target, self.start_speed - change)
         return min(self.target, self.start_speed + change)
+
+    def at_times(self, times: np.ndarray) -> np.ndarray:
+        """The bound (m/s) at each of ``times`` (s): :meth:`at`, vectorised."""
+        if math.isinf(self.start_speed):
+            return np.full(np.shape(times), self.target)
+        change = self.rate * np.maximum(np.asarray(times, dtype=float) - self.start_time, 0.0)
+        if self.start_speed > self.target:
+            return np.maximum(self.target, self.start_speed - change)
+        return np.minimum(self.target, self.start_speed + change)
 
     def toward(self, target: float, time: float, speed: float, deceleration: float,
                acceleration: float) -> SpeedCap:
@@ -100,7 +111,7 @@ class SpeedCap:
         end = time + (steps - 1) * step_time
         if self.at(time) >= ceiling and self.at(end) >= ceiling:
             return None
-        return np.array([min(ceiling, self.at(time + k * step_time)) for k in range(steps)])
+        return np.minimum(self.at_times(time + step_time * np.arange(steps)), ceiling)
 
 
 NO_CAP = SpeedCap()

@@ -500,13 +500,13 @@ class ControlLoop:
         runs on when a sim clock stops); default ``now``.
         """
         key = fix.key
-        self._now = now
         # Any odometry shows the sensor is alive (a frozen one fails the age check instead).
         self.last_received = now if received is None else received
         if self._answered is not None and self._answered[0] == key and (
             now - fix.time <= self.odom_timeout
         ):
             return Decision(self._answered[1], "ok", "repeated odometry", repeated=True)
+        self._now = now  # a decision's clock (a repeat is none, and no step record has it)
         if self.path_frame is None:
             return Decision(None, "warn", "waiting for reference_path: not commanding",
                             reason="waiting")

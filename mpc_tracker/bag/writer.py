@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
 
@@ -119,6 +119,22 @@ class McapStorage:
         self._stream.close()
 
 
+def use_storage(bag: Writer, make_storage: Callable[[Path, CompressionMode], McapStorage]
+                ) -> None:
+    """Have ``bag`` open its MCAP file through ``make_storage(path, compression)``.
+
+    rosbags' Writer takes no storage instance: it builds one at open() from its
+    ``STORAGE_PLUGINS`` table, with its own file name and chunk size. This instance's table
+    is replaced, so the file is ours (name, chunk size, time-based flushing). Checked against
+    rosbags 0.11.9; test_bag_writer_storage.py fails if a later rosbags drops the table.
+    """
+    plugins = getattr(type(bag), "STORAGE_PLUGINS", None)
+    if not isinstance(plugins, dict) or StoragePlugin.MCAP not in plugins:
+        raise BagError("rosbags' Writer.STORAGE_PLUGINS is gone: this rosbags is newer than "
+                       "0.11 and mpc_tracker's bag writer needs updating")
+    bag.STORAGE_PLUGINS = {StoragePlugin.MCAP: make_storage}  # type: ignore[misc]
+
+
 class BagWriter:
     """Writes one new bag at ``path`` (a directory that must not exist yet).
 
@@ -166,7 +182,7 @@ class BagWriter:
             bag = Writer(self.path, version=METADATA_VERSION, storage_plugin=StoragePlugin.MCAP)
         except WriterError as error:
             raise BagError(str(error)) from None
-        bag.STORAGE_PLUGINS = {StoragePlugin.MCAP: self._make_storage}  # type: ignore[dict-item]
+        use_storage(bag, self._make_storage)
         bag.set_compression(COMPRESSIONS[self.compression], CompressionFormat.ZSTD)
         for key, value in self.custom_data.items():
             bag.set_custom_data(key, value)

@@ -80,7 +80,11 @@ def _plain(value: Any) -> Any:
 
 
 def params_files(argv: list[str]) -> list[str]:
-    """The ``--params-file FILE`` arguments inside the ``--ros-args`` parts of ``argv``."""
+    """The ``--params-file FILE`` arguments inside the ``--ros-args`` parts of ``argv``.
+
+    Read from the command line by the ROS 2 argument syntax (``--ros-args ... --``, which
+    rcl documents), since rclpy does not expose the files it loaded.
+    """
     files = []
     in_ros_args = False
     for index, item in enumerate(argv):
@@ -106,9 +110,23 @@ def check_parameter_files(node: Node, node_name: str, files: list[str]) -> None:
                             require_section=False)
 
 
+def parameter_override_names(node: Node) -> set[str]:
+    """Names the node's ``-p`` arguments and parameter files set, declared or not.
+
+    rclpy has no public accessor for them: this reads ``Node._parameter_overrides``, which
+    rclpy fills from the node's ROS arguments at construction (checked against rclpy 7.1.6,
+    ROS 2 Jazzy). test_node_parameters.py fails if a later rclpy renames or drops it.
+    """
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        raise RuntimeError("rclpy.node.Node._parameter_overrides is gone: this rclpy is newer "
+                           "than 7.1 and mpc_tracker's parameter checks need updating")
+    return set(overrides)
+
+
 def check_overrides(node: Node) -> None:
     """Refuse a ``-p NAME:=VALUE`` (or file value) that no node of this package declares."""
-    overrides = getattr(node, "_parameter_overrides", {})
+    overrides = parameter_override_names(node)
     unknown = sorted(name for name in overrides
                      if name not in SCHEMA_BY_NAME and not is_ros_parameter(name))
     if unknown:

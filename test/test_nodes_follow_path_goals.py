@@ -79,14 +79,16 @@ def test_a_goal_after_an_aborted_goal_ends_on_its_own_path(rig):
     side, processes = rig
     far, _ = side.send(line(0.0, 20.0, y=50.0, spacing=0.5))
     response = side.result(far, 30.0)
-    assert response.status == GoalStatus.STATUS_ABORTED
-    assert response.result.error_code == FollowPath.Result.NO_VALID_CONTROL
-    assert "50.00 m from the path" in response.result.error_msg
+    said = (response.status, response.result.error_code, response.result.error_msg,
+            processes.log("controller"))
+    assert response.status == GoalStatus.STATUS_ABORTED, said
+    assert response.result.error_code == FollowPath.Result.NO_VALID_CONTROL, said
+    assert "50.00 m from the path" in response.result.error_msg, said
     good, _ = side.send(line(0.0, 8.0))
     response = side.result(good, 60.0)
     assert response.status == GoalStatus.STATUS_SUCCEEDED, (
         response.result.error_msg, processes.log("controller"))
-    assert position(side)[0] == pytest.approx(8.0, abs=0.3)
+    assert position(side)[0] == pytest.approx(8.0, abs=0.3), processes.log("controller")
 
 
 def test_a_goal_after_a_cancel_ramps_up_from_the_measured_speed(rig):

@@ -21,7 +21,12 @@ class QosSpec:
 
 
 SENSOR = QosSpec(reliable=False, transient_local=False, depth=5)  # accepts any publisher
-COMMAND = QosSpec(reliable=True, transient_local=False, depth=10)  # reaches any subscriber
+# Reliable reaches any subscriber. Depth 100, not 10: a reliable writer drops the samples a
+# slow reader has not acknowledged once they fall out of its history, and a recorder busy
+# writing a lockstep run (some 800 messages a second) fell 10 behind with both cores loaded:
+# the bag then lacked commands and ground truth the run's metrics had. Depth costs only memory
+# and plays no part in QoS matching.
+COMMAND = QosSpec(reliable=True, transient_local=False, depth=100)
 LATCHED = QosSpec(reliable=True, transient_local=True, depth=1)  # late joiners get it
 
 
@@ -67,7 +72,8 @@ CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, de
 # its controller_server subscribes and its costmap SpeedFilter publishes: rclcpp::QoS(10),
 # reliable, volatile, depth 10. Volatile: a limit published before the controller came is not
 # received (the filter publishes on a change only).
-SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit", COMMAND,
+SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit",
+                        QosSpec(reliable=True, transient_local=False, depth=10),  # Nav2's QoS(10)
                         "the stack's speed limit: percent of speed_limit or m/s, 0 none")
 
 MAP_FRAME = "map"

@@ -75,6 +75,11 @@
     goal_tolerance: 0.1
     path_resolution: 0.1
     path_smoothing: 0.0
+    # Cusps: drive reverse segments (off by default, as Nav2's RPP), their speed limit (m/s),
+    # how near a cusp (m along the path) the robot must stop before it changes direction.
+    allow_reversing: false
+    reverse_speed_limit: 1.0
+    cusp_tolerance: 0.1
     # Controller: known actuation delay to compensate (s); GPS filter time constant (s).
     delay_compensation: 0.0
     measurement_filter_time: 0.3

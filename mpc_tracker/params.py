@@ -115,7 +115,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "Antenna offset b left of the rear-axle centre (m)", -10.0, 10.0, nodes=_VEHICLE),
     ParamSpec("steering_limit", math.radians(30.0), "Largest front steering angle |alpha| (rad)",
               0.01, 1.5, nodes=_VEHICLE),
-    ParamSpec("speed_limit", 2.0, "Largest rear-axle speed v (m/s); the robot drives forward only",
+    ParamSpec("speed_limit", 2.0,
+              "Largest forward rear-axle speed v (m/s); reversing: reverse_speed_limit",
               0.01, 50.0, nodes=_VEHICLE),
     ParamSpec("steering_rate_limit", 1.0, "Largest steering rate |d alpha/dt| (rad/s)",
               0.01, 100.0, nodes=_VEHICLE),
@@ -284,6 +285,17 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "A turn tighter than the vehicle can drive: follow a drivable curve near it "
               "(reported once with where and how far off), or stop before it",
               choices=("follow", "stop")),
+    ParamSpec("allow_reversing", False,
+              "Drive paths with cusps: reverse segments (poses facing against the travel, or "
+              "the path folding back) are driven backwards, stopping at each cusp; false (as "
+              "Nav2's Regulated Pure Pursuit): the path ends at its first cusp"),
+    ParamSpec("reverse_speed_limit", 1.0,
+              "Largest rear-axle speed |v| when reversing (m/s): half the default speed_limit, "
+              "as a driver backs up slower than forward with the antenna trailing; 0 refuses "
+              "paths that need reversing", 0.0, 50.0),
+    ParamSpec("cusp_tolerance", 0.1,
+              "Distance before a cusp (m along the path) within which the robot, once stopped, "
+              "switches to the next direction segment", 0.001, 10.0),
     ParamSpec("path_max_poses", 200_000,
               "Paths with more poses than this are refused (bounds the work per path)",
               2, 100_000_000),

@@ -31,8 +31,11 @@ def plan_violates_limits(
     previous: np.ndarray | None,
     elapsed: float | None = None,
     tolerance: float | None = None,
+    direction: int = 1,
 ) -> bool:
     """True when a raw QP plan (N, 2) leaves the input bounds or the rate limits.
+
+    The bounds are those of a segment driven forward (``direction`` +1) or in reverse (-1).
 
     The rate limits are the MPC's: the first input may move from ``previous`` (the command
     applied, clipped to the bounds; None: no limit) by ``elapsed`` seconds' worth (default
@@ -44,7 +47,7 @@ def plan_violates_limits(
     if tolerance is None:
         tolerance = 10.0 * settings.solver_tolerance
     plan = np.asarray(plan, dtype=float)
-    lower, upper = settings.input_lower, settings.input_upper
+    lower, upper = settings.input_bounds(direction)
     if np.any((plan < lower - tolerance) | (plan > upper + tolerance)):
         return True
     step_window = settings.input_rate_limit * settings.step_time

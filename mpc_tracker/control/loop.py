@@ -42,7 +42,12 @@ import numpy as np
 
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
+from mpc_tracker.control.tracker import (
+    STEERING_AT_CUSP,
+    MpcTracker,
+    TrackingStep,
+    step_values,
+)
 from mpc_tracker.messages import antenna_motion, antenna_of_base
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
@@ -62,6 +67,7 @@ STATUS_LEVELS = {
     MpcStatus.INVALID_INPUT.value: "error",
     "reference_warning": "warn",
     "goal_reached": "ok",
+    STEERING_AT_CUSP: "ok",
 }
 
 
@@ -581,6 +587,9 @@ class ControlLoop:
         path = self._path
         if path is None or path.reference is None or len(path.poses) == 0:
             return math.nan
+        remaining = getattr(path.reference, "distance_to_goal", None)  # a path with cusps
+        if remaining is not None and math.isfinite(remaining(self.tracker.progress)):
+            return float(remaining(self.tracker.progress))
         geometry = getattr(path.reference, "path", None)
         arc = getattr(self.tracker.progress, "arc_m", None)
         progress = math.nan if arc is None else float(arc)

@@ -69,6 +69,7 @@ class MpcSettings:
     horizon_steps: int = 20
     step_time: float = 0.1
     speed_limit: float = 2.0
+    reverse_speed_limit: float = 1.0  # m/s, the largest |v| on a reverse segment
     steering_limit: float = math.radians(30.0)
     steering_rate_limit: float = 1.0
     acceleration_limit: float = 2.0
@@ -110,6 +111,16 @@ class MpcSettings:
     def input_upper(self) -> np.ndarray:
         """Largest applied input [v (m/s), alpha (rad)]."""
         return np.array([self.speed_limit, self.steering_limit])
+
+    def input_bounds(self, direction: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) applied input on a segment driven forward (+1) or in reverse (-1).
+
+        Forward ``0 <= v <= speed_limit``, reverse ``-reverse_speed_limit <= v <= 0``.
+        """
+        if direction >= 0:
+            return self.input_lower, self.input_upper
+        return (np.array([-self.reverse_speed_limit, -self.steering_limit]),
+                np.array([0.0, self.steering_limit]))
 
     @property
     def input_rate_limit(self) -> np.ndarray:
@@ -175,6 +186,7 @@ class LtvMpc:
         self._variable_count = self._state_count + INPUT_SIZE * n
         self._input_lower = settings.input_lower
         self._input_upper = settings.input_upper
+        self._direction = 1  # forward bounds; see set_direction
         self._input_rate_limit = settings.input_rate_limit
         # Rate-limit half-widths of steps 1..N-1 (one step's worth); step 0's depends on the
         # time since the previous command.
@@ -375,10 +387,14 @@ class LtvMpc:
         columns = [self.input_numbers(unit, *no_constants) for unit in np.eye(size)]
         dense = np.column_stack(columns)
         self._input_map = dense if n <= 30 else sparse.csr_matrix(dense)
-        self._input_offsets = self.input_numbers(
-            np.zeros(size), self._later_windows, self._input_lower, self._input_upper
-        )
+        self._input_offsets = self._constant_numbers()
         self._step_data = np.zeros(size)
+
+    def _constant_numbers(self) -> np.ndarray:
+        """The offsets of the input map: :meth:`input_numbers` of the bounds and windows."""
+        size = INPUT_SIZE * (self.settings.horizon_steps + 2)
+        return self.input_numbers(np.zeros(size), self._later_windows, self._input_lower,
+                                  self._input_upper)
 
     # -- per step ----------------------------------------------------------------------
     def _linearize(
@@ -428,6 +444,20 @@ class LtvMpc:
             self._lower.copy(),
             self._upper.copy(),
         )
+
+    def set_direction(self, direction: int) -> None:
+        """Bound the speed for driving forward (+1) or in reverse (-1) from the next solve.
+
+        The input bounds enter the QP only through the offsets of the input map, so a change
+        rewrites those (one call of :meth:`input_numbers`) and forgets the plan.
+        """
+        direction = 1 if direction >= 0 else -1
+        if direction == self._direction:
+            return
+        self._direction = direction
+        self._input_lower, self._input_upper = self.settings.input_bounds(direction)
+        self._input_offsets = self._constant_numbers()
+        self.reset()
 
     def reset(self) -> None:
         """Forget the previous plan (e.g. after a new path or a long pause)."""

@@ -166,9 +166,15 @@ def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
 
 def _geometric_cusp(xy: np.ndarray) -> int | None:
     """The first waypoint where the direction of travel turns by more than CUSP_ANGLE."""
+    hits = _reversal_hits(xy)
+    return int(hits[0]) if hits.size else None
+
+
+def _reversal_hits(xy: np.ndarray) -> np.ndarray:
+    """Indices of the waypoints where the direction of travel turns by more than CUSP_ANGLE."""
     count = len(xy)
     if count <= 2:
-        return None
+        return np.zeros(0, dtype=int)
     cumulative = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
     inner = np.arange(1, count - 1)
     back = np.searchsorted(cumulative, cumulative[inner] - CUSP_SPAN_M, side="right") - 1
@@ -179,13 +185,26 @@ def _geometric_cusp(xy: np.ndarray) -> int | None:
     dots = np.einsum("ij,ij->i", incoming, outgoing)
     with np.errstate(invalid="ignore", divide="ignore"):
         reverses = (norms > 0.0) & (dots < math.cos(CUSP_ANGLE) * norms)
-    hits = np.nonzero(reverses)[0]
-    return int(inner[hits[0]]) if hits.size else None
+    return inner[np.nonzero(reverses)[0]]
 
 
 def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
     """The first waypoint whose known yaw points against its direction of travel."""
-    if yaw is None:
+    facing = pose_facing(xy, yaw)
+    if facing is None:
+        return None
+    hits = np.nonzero(facing < 0)[0]
+    return int(hits[0]) if hits.size else None
+
+
+def pose_facing(xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray | None:
+    """Per waypoint +1 where its known yaw faces along the travel, -1 against it, 0 unknown.
+
+    The travel at a waypoint is the chord to the next (the last takes the one before).
+    None when the path has no headings: no yaws, all NaN (see :func:`pose_headings`), or all
+    equal on a path that turns (a publisher that left the identity quaternion).
+    """
+    if yaw is None or len(xy) < 2:
         return None
     yaw = np.asarray(yaw, dtype=float)
     known = np.isfinite(yaw)
@@ -196,9 +215,63 @@ def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
     turning = np.ptp(np.unwrap(travel)) > math.radians(10.0)
     if turning and np.ptp(yaw[known]) < 1e-9:
         return None
-    backwards = known & (np.cos(yaw - travel) < 0.0)
-    hits = np.nonzero(backwards)[0]
-    return int(hits[0]) if hits.size else None
+    with np.errstate(invalid="ignore"):
+        backwards = np.cos(yaw - travel) < 0.0
+    return np.where(known, np.where(backwards, -1, 1), 0)
+
+
+@dataclass(frozen=True)
+class DirectionSegment:
+    """A stretch of a path driven in one direction: waypoint indices ``first..last``."""
+
+    first: int  # index of its first waypoint (the previous segment's cusp)
+    last: int  # index of its last waypoint (a cusp, or the path's end)
+    direction: int  # +1 forward, -1 reverse
+
+
+def direction_segments(xy: np.ndarray, yaw: np.ndarray | None = None
+                       ) -> tuple[DirectionSegment, ...]:
+    """The path's direction segments, split where the travel direction flips (at cusps).
+
+    A cusp is where the travel turns by more than CUSP_ANGLE over CUSP_SPAN_M either side
+    (the test :func:`find_cusp` uses, so both find the same places); the cusp waypoint is
+    the tip of the fold, the one farthest along the travel before it. Each segment's
+    direction comes from its poses' yaws when the path has headings (Nav2's Smac
+    convention: a reverse segment's poses face against its travel; the majority of the
+    segment's known yaws decide), else the first segment is forward and the direction
+    alternates at each cusp (a path without orientations that folds back).
+    """
+    xy = np.asarray(xy, dtype=float)
+    cuts = [0, *_cusp_tips(xy), len(xy) - 1]
+    facing = pose_facing(xy, yaw)
+    segments = []
+    for number, (first, last) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
+        direction = 1 if number % 2 == 0 else -1
+        if facing is not None:
+            # The cusp pose belongs to both segments; its yaw is the one before it.
+            vote = int(np.sum(facing[first:last])) if last > first else 0
+            direction = -1 if vote < 0 else 1 if vote > 0 else direction
+        segments.append(DirectionSegment(first, last, direction))
+    return tuple(segments)
+
+
+def _cusp_tips(xy: np.ndarray) -> list[int]:
+    """Indices of every cusp's tip, in order (see :func:`direction_segments`)."""
+    hits = _reversal_hits(xy)
+    tips: list[int] = []
+    if hits.size == 0:
+        return tips
+    # Waypoints that see the same fold come in runs; each run's tip is its cusp.
+    runs = np.split(hits, np.flatnonzero(np.diff(hits) > 1) + 1)
+    for run in runs:
+        start = int(run[0])
+        before = max(start - 1, 0)
+        incoming = xy[start] - xy[before]
+        along = (xy[run] - xy[start]) @ incoming
+        tip = int(run[int(np.argmax(along))])
+        if 0 < tip < len(xy) - 1 and (not tips or tip > tips[-1]):
+            tips.append(tip)
+    return tips
 
 
 def is_closed(xy: np.ndarray) -> bool:

@@ -38,6 +38,8 @@ class PathProgress:
     # Time (s) at which the speed ramp from rest began; None while stopped (the next
     # horizon that drives starts the ramp).
     ramp_start: float | None = None
+    # Direction segment tracked (a path with cusps, driven forward and in reverse); 0 else.
+    segment: int = 0
 
     @property
     def progress_m(self) -> float:

@@ -12,16 +12,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.path_geometry import (
+    CUSP_SPAN_M,
+    DirectionSegment,
     PathError,
     PathGeometry,
     build_geometry,
     check_waypoints,
+    direction_segments,
     distance_to_polyline,
     distinct_points,
     drivable_path,
@@ -37,6 +40,9 @@ from mpc_tracker.control.path_search import PathSearch
 from mpc_tracker.control.secant import secant_speed_steering
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
 from mpc_tracker.params import defaults
+
+if TYPE_CHECKING:
+    from mpc_tracker.control.reversing import SegmentedReference
 
 __all__ = [
     "START",
@@ -62,6 +68,9 @@ class ReferenceHorizon:
     goal_reached: bool = False
     warning: str = ""  # why the robot should not be driven (off path, cusp, bad path)
     progress: PathProgress = START  # to pass to the next horizon
+    # Within cusp_tolerance of a cusp: stop there, then the next direction segment.
+    cusp: bool = False
+    direction: int = 1  # +1 forward (0 <= v), -1 reverse (v <= 0)
 
     def __eq__(self, other: object) -> bool:
         """Equal values: the same arrays and fields (a NaN progress equals a NaN)."""
@@ -72,7 +81,8 @@ class ReferenceHorizon:
                 and (self.progress_m == other.progress_m
                      or (math.isnan(self.progress_m) and math.isnan(other.progress_m)))
                 and self.goal_reached == other.goal_reached and self.warning == other.warning
-                and self.progress == other.progress)
+                and self.progress == other.progress and self.cusp == other.cusp
+                and self.direction == other.direction)
 
 
 class Reference(Protocol):
@@ -150,17 +160,22 @@ class PathSettings:
     undrivable_turn: str = "follow"  # follow a drivable curve nearby, or stop before the turn
     path_max_poses: int = 200_000
     path_max_samples: int = 1_000_000
+    allow_reversing: bool = False  # drive reverse segments (else the path ends at a cusp)
+    reverse_speed_limit: float = 1.0  # m/s, rear axle, reversing
+    cusp_tolerance: float = 0.1  # m along the path before a cusp
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:
         """From schema values (missing names take the schema defaults)."""
         merged = {**defaults(), **values}
         geometry = VehicleGeometry.from_parameters(merged)
-        special = {"geometry", "undrivable_turn", "path_max_poses", "path_max_samples"}
+        special = {"geometry", "undrivable_turn", "path_max_poses", "path_max_samples",
+                   "allow_reversing"}
         names = [name for name in cls.__dataclass_fields__ if name not in special]
         return cls(geometry=geometry, undrivable_turn=str(merged["undrivable_turn"]),
                    path_max_poses=int(merged["path_max_poses"]),
                    path_max_samples=int(merged["path_max_samples"]),
+                   allow_reversing=bool(merged["allow_reversing"]),
                    **{name: float(merged[name]) for name in names})
 
 
@@ -545,7 +560,7 @@ def path_reference(
     stamps: np.ndarray | None,
     values: Mapping[str, Any],
     speeds: np.ndarray | None = None,
-) -> PathReference | TimedPathReference:
+) -> PathReference | TimedPathReference | SegmentedReference:
     """The reference for a path of antenna poses, as a nav_msgs/Path carries them.
 
     ``poses`` (K, 3) are [x (m), y (m), yaw (rad)] with yaw NaN where unknown; ``stamps``
@@ -558,7 +573,9 @@ def path_reference(
     needs for its antenna to move along the path (see :func:`heading_along`). Known yaws
     only mark reverse segments; a grid planner's identity orientations are unknown yaws
     (:func:`~mpc_tracker.control.path_geometry.pose_headings`). The path ends at its first
-    cusp (where it would need reversing); the robot stops there with a warning.
+    cusp (where it would need reversing); the robot stops there with a warning. With
+    ``allow_reversing`` a geometric path with cusps (or starting in reverse) becomes a
+    :class:`~mpc_tracker.control.reversing.SegmentedReference` of its direction segments.
 
     Raises:
         PathError: empty path, one pose, all poses identical, NaN/Inf positions or stamps
@@ -581,7 +598,7 @@ def _path_reference(
     stamps: np.ndarray | None,
     values: Mapping[str, Any],
     speeds: np.ndarray | None,
-) -> PathReference | TimedPathReference:
+) -> PathReference | TimedPathReference | SegmentedReference:
     settings = PathSettings.from_parameters(values)
     poses = np.asarray(poses)
     if poses.ndim == 2 and len(poses) > settings.path_max_poses:
@@ -609,6 +626,11 @@ def _path_reference(
         timed = bool(np.all(np.isfinite(stamps)) and np.all(np.diff(stamps) > 0.0))
     keep = distinct_points(xy)
     notes: list[str] = []
+    if settings.allow_reversing and not timed:
+        segments = direction_segments(xy[keep], yaw[keep])
+        if len(segments) > 1 or segments[0].direction < 0:
+            return _segmented_reference(xy[keep], segments, settings,
+                                        None if speeds is None else speeds[keep])
     cusp_index = find_cusp(xy[keep], yaw[keep])
     cusp = None
     if cusp_index is not None:
@@ -639,6 +661,58 @@ def _path_reference(
             raise PathError("path speeds must be one finite, non-negative number per pose")
         speed_caps = np.interp(path.s, arc_length_of_waypoints(xy, path), speeds)
     return PathReference(path, settings, speed_caps, cusp, tuple(notes))
+
+
+def _segmented_reference(
+    xy: np.ndarray, segments: tuple[DirectionSegment, ...], settings: PathSettings,
+    speeds: np.ndarray | None,
+) -> Reference:
+    """One reference per direction segment of distinct waypoints ``xy`` (allow_reversing).
+
+    Refused in one line: reversing with reverse_speed_limit 0, or a segment too short to
+    stop and start on (shorter than twice cusp_tolerance or the cusp test's span).
+    """
+    # reversing builds on this module's references; it is imported here, not at the top.
+    from mpc_tracker.control.reversing import (
+        ReversedReference,
+        SegmentedReference,
+        segment_settings,
+    )
+
+    if settings.reverse_speed_limit <= 0.0 and any(seg.direction < 0 for seg in segments):
+        first = next(seg for seg in segments if seg.direction < 0)
+        x, y = xy[first.first]
+        raise PathError(f"path needs reversing at ({x:.2f}, {y:.2f}) m but "
+                        "reverse_speed_limit is 0: refusing the path")
+    shortest = max(2.0 * settings.cusp_tolerance, CUSP_SPAN_M)
+    built: list[Any] = []
+    notes: list[str] = []
+    for number, segment in enumerate(segments):
+        points = xy[segment.first: segment.last + 1]
+        length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+        if length < shortest:
+            kind = "reverse" if segment.direction < 0 else "forward"
+            raise PathError(
+                f"path segment {number} ({kind}, from pose {segment.first}) is {length:.3g} m "
+                f"long, shorter than {shortest:.3g} m (2 x cusp_tolerance, at least "
+                f"{CUSP_SPAN_M:g} m): cusps this close are jitter, not a manoeuvre; refusing")
+        own = segment_settings(settings, segment, number == len(segments) - 1)
+        path = build_geometry(points, own.path_resolution, own.path_smoothing, closed=False,
+                              condition=True, max_samples=own.path_max_samples)
+        path = _drivable(path, own, notes)
+        caps = None
+        if speeds is not None:
+            part = np.asarray(speeds[segment.first: segment.last + 1], dtype=float)
+            if not np.all(np.isfinite(part)) or np.any(part < 0):
+                raise PathError("path speeds must be one finite, non-negative number per pose")
+            caps = np.interp(path.s, arc_length_of_waypoints(points, path), part)
+        reference = PathReference(path, own, caps, None, ())
+        notes.extend(reference.notes)
+        built.append(reference if segment.direction > 0 else ReversedReference(reference))
+    directions = "".join("F" if segment.direction > 0 else "R" for segment in segments)
+    notes.insert(0, f"{len(segments)} direction segments ({directions}), "
+                    f"{len(segments) - 1} cusps")
+    return SegmentedReference(tuple(built), settings, settings.cusp_tolerance, tuple(notes))
 
 
 def _drivable(path: PathGeometry, settings: PathSettings, notes: list[str]) -> PathGeometry:

@@ -14,7 +14,7 @@ the same model) and plans from the predicted state at ``time + delay``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,14 @@ from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
+# m/s: at a cusp the next segment starts once the rear axle is slower than this. The same
+# level the control loop takes a measured twist as noise below; at it, a 0.6 s speed loop
+# (the slow end of real cars) rolls on by 0.03 m, within the default cusp_tolerance.
+CUSP_STOP_SPEED = 0.05
+# rad: after a cusp the car moves once its wheels are this close to the new segment's first
+# steering angle: a curvature error of 0.02 1/m on a 2.5 m wheelbase, 1 cm off over 1 m.
+CUSP_STEERING_TOLERANCE = 0.05
+STEERING_AT_CUSP = "steering_at_cusp"  # the status of a step that steers at rest
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,7 @@ class MpcTracker:
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
+        self.aligning = False  # after a cusp: steering at rest until the wheels are there
 
     @property
     def use_measured_twist(self) -> bool:
@@ -105,6 +114,7 @@ class MpcTracker:
         """Track a new reference from the next step on, from no progress along it."""
         self.reference = reference
         self.progress = START
+        self.aligning = False
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
@@ -115,12 +125,15 @@ class MpcTracker:
         (m/s, measured at ``time`` s) instead of from rest; the previous plan stays the
         fallback when ``keep_plan`` (the new path agrees with it).
         """
-        self.reference = reference
+        previous, self.reference = self.reference, reference
         ramp_start = None
         rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)
         if rate and speed > 0.0 and math.isfinite(speed) and math.isfinite(time):
             ramp_start = time - speed / rate
-        self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start)
+        # A path with as many direction segments goes on in the segment tracked now.
+        same = len(getattr(reference, "segments", ())) == len(getattr(previous, "segments", ()))
+        self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start,
+                                     segment=self.progress.segment if same else 0)
         if not keep_plan:
             self.mpc.reset()
 
@@ -143,13 +156,34 @@ class MpcTracker:
             return self._hold(time, None, "reference_warning", "no reference to track")
         state = np.asarray(state, dtype=float)
         plan_time, plan_state = time, state
+        measured_twist = None
         if state.shape == (3,) and np.all(np.isfinite(state)):
-            plan_time, plan_state = self.estimator.plan_state(
-                time, state, self._estimator_twist(twist))
+            measured_twist = self._estimator_twist(twist)
+            plan_time, plan_state = self.estimator.plan_state(time, state, measured_twist)
         horizon = self.reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )
         self.progress = horizon.progress
+        switched = ""
+        if horizon.cusp and abs(self._speed_now(plan_state, measured_twist)) < CUSP_STOP_SPEED:
+            # Stopped at the cusp: the next direction segment, from rest, this very step.
+            self.progress = self.reference.next_segment(self.progress)
+            self.mpc.reset()
+            horizon = self.reference.horizon(plan_time, plan_state[:3], settings.horizon_steps,
+                                             settings.step_time, self.progress)
+            self.progress = horizon.progress
+            switched = (f"cusp: now direction segment {self.progress.segment}, "
+                        f"{'reverse' if horizon.direction < 0 else 'forward'}")
+            self.aligning = True
+        if self.aligning and not (horizon.warning or horizon.goal_reached or horizon.cusp):
+            # At rest after a cusp the wheels turn to the new segment's steering first (as
+            # Autoware's keep_steer_control_until_converged): a slow servo turning while
+            # the car already moves steers the first metres the wrong way.
+            target = float(horizon.inputs[0, 1])
+            if abs(self._steering_now(plan_state) - target) > CUSP_STEERING_TOLERANCE:
+                self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
+                return self._steer_at_rest(time, horizon, target, switched)
+            self.aligning = False
         if horizon.warning:
             return self._hold(time, horizon, "reference_warning", horizon.warning)
         if horizon.goal_reached:
@@ -163,12 +197,44 @@ class MpcTracker:
                     : settings.actuated.state_size - 3])
             if settings.disturbance_time_constant > 0.0:
                 disturbance = self.estimator.disturbance
+        self.mpc.set_direction(horizon.direction)
         result = self.mpc.solve(
             plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed,
             disturbance,
         )
         return self._commit(time, result.command, result, horizon, result.status.value,
-                            result.message, plan_state[:3])
+                            result.message or switched, plan_state[:3])
+
+    def _steering_now(self, plan_state: np.ndarray) -> float:
+        """The wheels' angle (rad): the actuated model's estimate, else the last command."""
+        if plan_state.shape[0] >= 4:
+            return float(plan_state[3])
+        return float(self._commanded()[1])
+
+    def _steer_at_rest(self, time: float, horizon: ReferenceHorizon, target: float,
+                       message: str) -> TrackingStep:
+        """Speed 0, the steering command moving to ``target`` (rad) at the steering-rate limit."""
+        elapsed = (self.settings.step_time if self._previous_time is None
+                   else max(time - self._previous_time, 0.0))
+        now = float(self._commanded()[1])
+        turn = self.settings.steering_rate_limit * elapsed
+        command = np.array([0.0, now + min(max(target - now, -turn), turn)])
+        self.mpc.reset()
+        return self._commit(time, command, None, horizon, STEERING_AT_CUSP,
+                            message or "at the cusp: steering to the next segment at rest")
+
+    def _speed_now(self, plan_state: np.ndarray, twist: np.ndarray | None) -> float:
+        """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
+
+        The odometry's wheel speed when the tracker takes it; else the speed-loop state of
+        the actuated model; else the last command (exact with an ideal speed loop). All come
+        from the odometry and the commands, so replay-check decides a cusp the same way.
+        """
+        if twist is not None:
+            return float(twist[0])
+        if plan_state.shape == (5,):
+            return float(plan_state[4])
+        return float(self._commanded()[0])
 
     def _commanded(self) -> np.ndarray:
         """The last command [v, alpha], zero before any."""

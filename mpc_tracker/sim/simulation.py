@@ -254,7 +254,9 @@ def _plan_violated(
 ) -> bool:
     """Whether the QP solution behind ``step`` broke a limit; False when there was none."""
     raw = None if step.mpc is None else step.mpc.raw_inputs
-    return raw is not None and plan_violates_limits(raw, settings, previous, elapsed)
+    direction = 1 if step.reference is None else step.reference.direction
+    return raw is not None and plan_violates_limits(raw, settings, previous, elapsed,
+                                                    direction=direction)
 
 
 def run_closed_loop(

@@ -239,11 +239,14 @@ def direction_segments(xy: np.ndarray, yaw: np.ndarray | None = None
     direction comes from its poses' yaws when the path has headings (Nav2's Smac
     convention: a reverse segment's poses face against its travel; the majority of the
     segment's known yaws decide), else the first segment is forward and the direction
-    alternates at each cusp (a path without orientations that folds back).
+    alternates at each cusp (a path without orientations that folds back). Where the known
+    yaws flip from facing along the travel to against it (or back) farther than CUSP_SPAN_M
+    from a geometric cusp, the path is cut too: a fold shorter than the span the geometry
+    looks over is still a cusp when the poses say so.
     """
     xy = np.asarray(xy, dtype=float)
-    cuts = [0, *_cusp_tips(xy), len(xy) - 1]
     facing = pose_facing(xy, yaw)
+    cuts = [0, *_cusps(xy, facing), len(xy) - 1]
     segments = []
     for number, (first, last) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
         direction = 1 if number % 2 == 0 else -1
@@ -253,6 +256,21 @@ def direction_segments(xy: np.ndarray, yaw: np.ndarray | None = None
             direction = -1 if vote < 0 else 1 if vote > 0 else direction
         segments.append(DirectionSegment(first, last, direction))
     return tuple(segments)
+
+
+def _cusps(xy: np.ndarray, facing: np.ndarray | None) -> list[int]:
+    """Cusp indices: the geometric tips, and where known yaws flip away from those."""
+    tips = _cusp_tips(xy)
+    if facing is None:
+        return tips
+    known = np.flatnonzero(facing)
+    flips = known[1:][facing[known[1:]] != facing[known[:-1]]]
+    if flips.size == 0:
+        return tips
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
+    far = [int(flip) for flip in flips if 0 < flip < len(xy) - 1
+           and (not tips or np.min(np.abs(arc[tips] - arc[flip])) > CUSP_SPAN_M)]
+    return sorted(set(tips) | set(far))
 
 
 def _cusp_tips(xy: np.ndarray) -> list[int]:

@@ -122,7 +122,7 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
     first = reference.segments[0]
     start = first.states_along(np.array([0.0]))[0]
     tracker = MpcTracker(settings, reference,
-                         delay_compensation=values["plant_actuation_delay"],
+                         delay_compensation=values["delay_compensation"],
                          measurement_filter_time=values["measurement_filter_time"],
                          use_measured_twist=values["use_measured_twist"])
     steering = float(reference.horizon(0.0, start, 1, settings.step_time).inputs[0, 1])

@@ -1,0 +1,229 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Paths with cusps (issue 21): direction segments, reverse tracking, the switch at a cusp.
+
+Every path here is what the vehicle's antenna traces driving a list of moves (the model's
+exact arcs, sim/manoeuvres.py), with Smac-style orientations or NavFn-style identity ones;
+nothing is tuned to the controller.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.mpc import LtvMpc, MpcSettings
+from mpc_tracker.control.path_geometry import (
+    direction_segments,
+    distinct_points,
+    pose_headings,
+)
+from mpc_tracker.control.reference import PathReference, path_reference
+from mpc_tracker.control.reversing import SegmentedReference
+from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.messages import antenna_twist
+from mpc_tracker.params import defaults, load_parameter_file, resolve
+from mpc_tracker.sim.manoeuvres import MANOEUVRES, Move, manoeuvre_poses, run_manoeuvre
+from mpc_tracker.sim.plants import plant_from_values
+from mpc_tracker.sim.simulation import run_closed_loop
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+GEOMETRY = VehicleGeometry()
+# CommonRoad's KS model of vehicle 2, its YAML, a 0.3 s speed loop and a 0.1 s servo the
+# controller is told of (the actuator issue's settings).
+KS_VEHICLE_2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+                "plant_model": "ks", "plant_speed_time_constant": 0.3,
+                "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
+                "steering_time_constant": 0.1}
+
+
+def _poses(name: str, orientations: bool = True, wheelbase: float = 2.5) -> np.ndarray:
+    geometry = VehicleGeometry(wheelbase, GEOMETRY.gps_offset_forward, 0.0)
+    return manoeuvre_poses(MANOEUVRES[name], geometry, heading=0.3, orientations=orientations)
+
+
+def test_the_reversing_parameters_are_off_by_default_in_the_one_schema():
+    values = defaults()
+    assert values["allow_reversing"] is False
+    assert values["reverse_speed_limit"] == 1.0
+    assert values["cusp_tolerance"] == 0.1
+
+
+@pytest.mark.parametrize("orientations", [True, False])
+def test_a_three_point_turn_splits_at_its_two_cusps_forward_reverse_forward(orientations):
+    poses = _poses("three_point_turn", orientations)
+    keep = distinct_points(poses[:, :2])
+    segments = direction_segments(poses[keep, :2], pose_headings(poses[keep, 2]))
+    assert [segment.direction for segment in segments] == [1, -1, 1]
+    # Each move is 7 m at 0.05 m spacing: the cusps are poses 140 and 280.
+    assert [segment.last for segment in segments[:2]] == [140, 280]
+
+
+def test_a_straight_reverse_path_is_one_reverse_segment_from_its_orientations():
+    poses = _poses("straight_reverse")
+    reference = path_reference(poses, None, resolve({"allow_reversing": True}))
+    assert isinstance(reference, SegmentedReference)
+    assert reference.directions == (-1,)
+    horizon = reference.horizon(0.0, reference.segments[0].states_along(np.array([0.0]))[0],
+                                10, 0.1)
+    assert np.all(horizon.inputs[:, 0] <= 0.0) and np.any(horizon.inputs[:, 0] < 0.0)
+    # The vehicle heading is the pose yaw, not the travel direction (which is opposite).
+    assert math.cos(horizon.states[0, 2] - 0.3) == pytest.approx(1.0)
+
+
+def test_without_allow_reversing_the_path_still_ends_at_its_first_cusp():
+    poses = _poses("three_point_turn")
+    values = resolve({})
+    reference = path_reference(poses, None, values)
+    assert isinstance(reference, PathReference)
+    assert "stopped at the cusp" in reference.end_warning
+    settings = MpcSettings.from_parameters(values)
+    start = reference.states_along(np.array([0.0]))[0]
+    tracker = MpcTracker(settings, reference)
+    tracker.start_from(np.array([0.0, reference.horizon(0.0, start, 1, 0.1).inputs[0, 1]]))
+    plant = plant_from_values(values, settings.geometry, start)
+    log = run_closed_loop(tracker, plant, 30.0,
+                          until=lambda step: step.message == reference.end_warning)
+    assert log.steps[-1].message == reference.end_warning
+    assert np.all(log.array("commands")[:, 0] >= 0.0)
+    cusp = poses[140, :2]
+    assert np.hypot(*(log.states[-1][:2] - cusp)) < 0.2
+
+
+def _check(run, tolerance: float = 0.1) -> None:
+    metrics = run.metrics
+    assert metrics["goal_reached"]
+    assert metrics["goal_position_error_m"] <= 0.1 + 0.02  # goal_tolerance, as forward
+    for row in metrics["segments"]:
+        assert row["steps"] > 0
+        assert row["wrong_sign_commands"] == 0, row
+    for distance in metrics["cusp_stop_distance_m"]:
+        assert distance <= tolerance
+
+
+@pytest.mark.parametrize("orientations", [True, False])
+def test_a_three_point_turn_is_driven_forward_reverse_forward_to_the_goal(orientations):
+    run = run_manoeuvre(_poses("three_point_turn", orientations), {})
+    _check(run)
+    assert len(run.metrics["cusp_stop_distance_m"]) == 2
+    for row in run.metrics["segments"]:
+        assert row["rms_m"] < 0.005 and row["max_m"] < 0.01, row
+
+
+def test_forward_then_reverse_without_orientations_reverses_over_its_own_line():
+    run = run_manoeuvre(_poses("forward_then_reverse", orientations=False), {})
+    _check(run)
+    assert [row["direction"] for row in run.metrics["segments"]] == [1, -1]
+
+
+def test_a_three_point_turn_on_commonroad_ks_with_lags_stops_at_each_cusp():
+    run = run_manoeuvre(_poses("three_point_turn", wheelbase=KS_VEHICLE_2["wheelbase"]),
+                        KS_VEHICLE_2)
+    _check(run)
+    reverse = run.metrics["segments"][1]
+    assert reverse["rms_m"] < 0.05 and reverse["max_m"] < 0.1, reverse
+
+
+def test_a_straight_reverse_on_commonroad_ks_with_gps_noise_reaches_the_goal():
+    values = {**KS_VEHICLE_2, "plant_gps_noise_std": 0.02}
+    run = run_manoeuvre(_poses("straight_reverse", wheelbase=KS_VEHICLE_2["wheelbase"]),
+                        values)
+    _check(run)
+    assert run.metrics["segments"][0]["rms_m"] < 0.05
+
+
+def test_reverse_speeds_stay_within_reverse_speed_limit():
+    run = run_manoeuvre(_poses("straight_reverse"), {"reverse_speed_limit": 0.6})
+    _check(run)
+    speeds = run.log.array("commands")[:, 0]
+    assert speeds.min() >= -0.6 - 1e-9 and speeds.min() < -0.5
+
+
+def test_delay_compensation_predicts_backwards_when_reversing():
+    # A sign error in the prediction through the commands in flight would make it worse.
+    poses = _poses("three_point_turn")
+    delayed = {"plant_actuation_delay": 0.2}
+    told = run_manoeuvre(poses, {**delayed, "delay_compensation": 0.2}).metrics["segments"]
+    blind = run_manoeuvre(poses, delayed).metrics["segments"]
+    assert told[1]["rms_m"] < 0.5 * blind[1]["rms_m"], (told[1], blind[1])
+    assert told[1]["rms_m"] < 0.01
+
+
+def test_the_mpc_speed_bounds_follow_the_segment_direction():
+    reference = path_reference(_poses("straight_reverse"), None, resolve({"allow_reversing":
+                                                                          True}))
+    settings = MpcSettings()
+    state = reference.segments[0].states_along(np.array([1.0]))[0]
+    horizon = reference.horizon(5.0, state, settings.horizon_steps, settings.step_time)
+    mpc = LtvMpc(settings)
+    mpc.set_direction(-1)
+    reverse = mpc.solve(state, horizon.states, horizon.inputs, np.array([-0.9, 0.0]))
+    assert -settings.reverse_speed_limit <= reverse.command[0] < 0.0
+    mpc.set_direction(1)
+    forward = mpc.solve(state, horizon.states, horizon.inputs, np.array([-0.9, 0.0]))
+    assert forward.command[0] >= 0.0
+
+
+@pytest.mark.parametrize(
+    ("moves", "extra", "words"),
+    [
+        ((Move(5.0, 0.1), Move(0.15, 0.1, -1), Move(5.0, 0.1)), {}, "shorter than 0.3 m"),
+        ((Move(5.0, 0.0), Move(5.0, 0.0, -1)), {"reverse_speed_limit": 0.0},
+         "reverse_speed_limit is 0"),
+    ],
+)
+def test_an_undrivable_cusp_path_is_refused_in_one_line(moves, extra, words):
+    poses = manoeuvre_poses(moves, GEOMETRY, heading=0.3)
+    loop = ControlLoop(resolve({"allow_reversing": True, **extra}))
+    outcome = loop.receive_path(poses, None, "map")
+    assert not outcome.accepted
+    assert words in outcome.message and "\n" not in outcome.message
+    assert "Traceback" not in outcome.message
+
+
+def test_cusps_every_5_cm_are_jitter_and_refused_in_one_line():
+    x = np.cumsum(np.tile([0.05, -0.05, 0.05], 100))
+    poses = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.3)])
+    outcome = ControlLoop(resolve({"allow_reversing": True})).receive_path(poses, None, "map")
+    assert not outcome.accepted and "jitter" in outcome.message
+    assert "\n" not in outcome.message
+
+
+def _loop_run(poses: np.ndarray, values: dict, steps: int) -> tuple[list[Fix], list[np.ndarray],
+                                                                     list[int]]:
+    """Drive a ControlLoop with odometry of the kinematic plant; fixes, commands, segments."""
+    loop = ControlLoop(values)
+    assert loop.receive_path(poses, None, "map").accepted
+    reference = loop.tracker.reference
+    start = reference.segments[0].states_along(np.array([0.0]))[0]
+    settings = loop.settings
+    plant = plant_from_values(values, settings.geometry, start)
+    fixes, commands, segments = [], [], []
+    for k in range(steps):
+        stamp_ns = k * 100_000_000
+        twist = antenna_twist(np.array([plant.speed, plant.steering]), settings.geometry)
+        fix = Fix(stamp_ns, "map", "gps_link", plant.measure(), twist)
+        decision = loop.receive_odometry(fix, k * 0.1)
+        fixes.append(fix)
+        commands.append(decision.command)
+        segments.append(loop.tracker.progress.segment)
+        plant.command(decision.command)
+        plant.advance(0.1)
+    return fixes, commands, segments
+
+
+def test_the_control_loop_switches_at_cusps_the_same_way_when_its_odometry_is_replayed():
+    values = resolve({"allow_reversing": True})
+    poses = _poses("three_point_turn")
+    fixes, commands, segments = _loop_run(poses, values, 260)
+    assert max(segments) == 2  # both cusps passed through the control loop
+    replay = ControlLoop(values)
+    replay.receive_path(poses, None, "map")
+    for k, fix in enumerate(fixes):
+        decision = replay.receive_odometry(fix, k * 0.1)
+        assert np.array_equal(decision.command, commands[k])
+        assert replay.tracker.progress.segment == segments[k]

@@ -227,3 +227,22 @@ def test_the_control_loop_switches_at_cusps_the_same_way_when_its_odometry_is_re
         decision = replay.receive_odometry(fix, k * 0.1)
         assert np.array_equal(decision.command, commands[k])
         assert replay.tracker.progress.segment == segments[k]
+
+
+def test_pure_pursuit_reverses_through_a_three_point_turn_as_nav2_rpp_does():
+    gains = {"lookahead_time": 0.25, "min_lookahead": 3.0, "max_lookahead": 20.0}
+    run = run_manoeuvre(_poses("three_point_turn"), {}, controller="pure_pursuit", gains=gains)
+    assert run.metrics["goal_reached"]
+    for row in run.metrics["segments"]:
+        assert row["steps"] > 0 and row["wrong_sign_commands"] == 0, row
+        assert row["max_m"] < 0.3, row
+    assert max(run.metrics["cusp_stop_distance_m"]) <= 0.1
+    assert run.log.array("commands")[:, 0].min() < -0.5  # it did reverse
+
+
+def test_stanley_stops_at_a_reverse_segment_with_one_line():
+    run = run_manoeuvre(_poses("three_point_turn"), {}, controller="stanley")
+    assert not run.metrics["goal_reached"]
+    assert run.log.steps[-1].message == ("Stanley drives forward only: stopped at the reverse "
+                                         "segment")
+    assert np.all(run.log.array("commands")[:, 0] >= 0.0)

@@ -14,6 +14,7 @@ the same model) and plans from the predicted state at ``time + delay``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -34,6 +35,55 @@ CUSP_STOP_SPEED = 0.05
 # steering angle: a curvature error of 0.02 1/m on a 2.5 m wheelbase, 1 cm off over 1 m.
 CUSP_STEERING_TOLERANCE = 0.05
 STEERING_AT_CUSP = "steering_at_cusp"  # the status of a step that steers at rest
+STEERING_AT_CUSP_MESSAGE = "at the cusp: steering to the next segment at rest"
+
+
+class CuspProcedure:
+    """What happens at a cusp, for the MPC tracker and the baselines alike.
+
+    Once a horizon says ``cusp`` and the rear axle is slower than CUSP_STOP_SPEED, the next
+    direction segment begins (:meth:`advance`). Then, still at rest, the wheels turn to the
+    new segment's first steering angle (:meth:`steering_first`, as Autoware's
+    keep_steer_control_until_converged): a slow servo turning while the car already moves
+    steers the first metres the wrong way (a 0.4 rad/s servo on a three-point turn: reverse
+    RMS 19.8 cm without, 0.9 mm with).
+    """
+
+    def __init__(self) -> None:
+        self.aligning = False  # after a cusp: steering at rest until the wheels are there
+
+    def advance(self, reference: Any, horizon: ReferenceHorizon, speed: float,
+                query: Callable[[PathProgress], ReferenceHorizon]
+                ) -> tuple[ReferenceHorizon, str]:
+        """The horizon to drive on and what changed ("" if nothing).
+
+        ``speed`` (m/s) is the rear axle's as known now; ``query(progress)`` the horizon of
+        the reference for another progress (the same time and state).
+        """
+        if not horizon.cusp or abs(speed) >= CUSP_STOP_SPEED:
+            return horizon, ""
+        horizon = query(reference.next_segment(horizon.progress))
+        self.aligning = True
+        kind = "reverse" if horizon.direction < 0 else "forward"
+        return horizon, f"cusp: now direction segment {horizon.progress.segment}, {kind}"
+
+    def steering_first(self, horizon: ReferenceHorizon, steering: float, target: float
+                       ) -> bool:
+        """Whether to stay at rest turning the wheels (at ``steering``) to ``target`` (rad)."""
+        if not self.aligning or horizon.warning or horizon.goal_reached or horizon.cusp:
+            return False
+        if abs(steering - target) > CUSP_STEERING_TOLERANCE:
+            return True
+        self.aligning = False
+        return False
+
+
+def steering_at_rest(command: np.ndarray, target: float, rate_limit: float, elapsed: float
+                     ) -> np.ndarray:
+    """[0, alpha]: the last ``command``'s steering moved to ``target`` within ``rate_limit``."""
+    now = float(command[1])
+    turn = rate_limit * elapsed
+    return np.array([0.0, now + min(max(target - now, -turn), turn)])
 
 
 @dataclass(frozen=True)
@@ -83,7 +133,7 @@ class MpcTracker:
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
-        self.aligning = False  # after a cusp: steering at rest until the wheels are there
+        self.cusp = CuspProcedure()  # the stop and steering at rest at a cusp
 
     @property
     def use_measured_twist(self) -> bool:
@@ -114,7 +164,7 @@ class MpcTracker:
         """Track a new reference from the next step on, from no progress along it."""
         self.reference = reference
         self.progress = START
-        self.aligning = False
+        self.cusp = CuspProcedure()
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
@@ -164,26 +214,24 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )
         self.progress = horizon.progress
-        switched = ""
-        if horizon.cusp and abs(self._speed_now(plan_state, measured_twist)) < CUSP_STOP_SPEED:
-            # Stopped at the cusp: the next direction segment, from rest, this very step.
-            self.progress = self.reference.next_segment(self.progress)
+        horizon, switched = self.cusp.advance(
+            self.reference, horizon, self._speed_now(plan_state, measured_twist),
+            lambda progress: self.reference.horizon(plan_time, plan_state[:3],
+                                                    settings.horizon_steps,
+                                                    settings.step_time, progress))
+        if switched:
             self.mpc.reset()
-            horizon = self.reference.horizon(plan_time, plan_state[:3], settings.horizon_steps,
-                                             settings.step_time, self.progress)
-            self.progress = horizon.progress
-            switched = (f"cusp: now direction segment {self.progress.segment}, "
-                        f"{'reverse' if horizon.direction < 0 else 'forward'}")
-            self.aligning = True
-        if self.aligning and not (horizon.warning or horizon.goal_reached or horizon.cusp):
-            # At rest after a cusp the wheels turn to the new segment's steering first (as
-            # Autoware's keep_steer_control_until_converged): a slow servo turning while
-            # the car already moves steers the first metres the wrong way.
-            target = float(horizon.inputs[0, 1])
-            if abs(self._steering_now(plan_state) - target) > CUSP_STEERING_TOLERANCE:
-                self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
-                return self._steer_at_rest(time, horizon, target, switched)
-            self.aligning = False
+        self.progress = horizon.progress
+        target = float(horizon.inputs[0, 1])
+        if self.cusp.steering_first(horizon, self._steering_now(plan_state), target):
+            self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
+            elapsed = (settings.step_time if self._previous_time is None
+                       else max(time - self._previous_time, 0.0))
+            self.mpc.reset()
+            command = steering_at_rest(self._commanded(), target,
+                                       settings.steering_rate_limit, elapsed)
+            return self._commit(time, command, None, horizon, STEERING_AT_CUSP,
+                                switched or STEERING_AT_CUSP_MESSAGE)
         if horizon.warning:
             return self._hold(time, horizon, "reference_warning", horizon.warning)
         if horizon.goal_reached:
@@ -210,18 +258,6 @@ class MpcTracker:
         if plan_state.shape[0] >= 4:
             return float(plan_state[3])
         return float(self._commanded()[1])
-
-    def _steer_at_rest(self, time: float, horizon: ReferenceHorizon, target: float,
-                       message: str) -> TrackingStep:
-        """Speed 0, the steering command moving to ``target`` (rad) at the steering-rate limit."""
-        elapsed = (self.settings.step_time if self._previous_time is None
-                   else max(time - self._previous_time, 0.0))
-        now = float(self._commanded()[1])
-        turn = self.settings.steering_rate_limit * elapsed
-        command = np.array([0.0, now + min(max(target - now, -turn), turn)])
-        self.mpc.reset()
-        return self._commit(time, command, None, horizon, STEERING_AT_CUSP,
-                            message or "at the cusp: steering to the next segment at rest")
 
     def _speed_now(self, plan_state: np.ndarray, twist: np.ndarray | None) -> float:
         """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.

@@ -21,6 +21,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,19 +33,42 @@ from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_geometry import nearest_segment
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
-from mpc_tracker.control.tracker import TrackingStep
+from mpc_tracker.control.tracker import (
+    STEERING_AT_CUSP,
+    STEERING_AT_CUSP_MESSAGE,
+    CuspProcedure,
+    TrackingStep,
+    steering_at_rest,
+)
 
 SAMPLE_SPACING = 0.05  # m of antenna arc between the samples of the axle paths
 
 
 class _Baseline:
-    """Speed from the path reference, steering from a geometric law (subclasses)."""
+    """Speed from the path reference, steering from a geometric law (subclasses).
+
+    On a path with cusps (a :class:`~mpc_tracker.control.reversing.SegmentedReference`) the
+    law works on the tracked segment and the cusps go as for the MPC
+    (:class:`~mpc_tracker.control.tracker.CuspProcedure`, on the commanded speed); a law
+    that cannot reverse (``reverses`` false) stops at a reverse segment.
+    """
+
+    reverses = False
 
     def __init__(self, settings: MpcSettings, reference: PathReference) -> None:
         self.settings = settings
         self.reference = reference
         self.previous_command: np.ndarray | None = None
         self.progress: PathProgress = START  # along the reference, as MpcTracker keeps it
+        self.cusp = CuspProcedure()
+
+    @property
+    def segment(self) -> Any:
+        """The reference of the direction segment tracked (the whole path without cusps)."""
+        segments = getattr(self.reference, "segments", None)
+        if segments is None:
+            return self.reference
+        return segments[min(self.progress.segment, len(segments) - 1)]
 
     def start_from(self, command: np.ndarray | None) -> None:
         """Declare the input the vehicle applies now (the steering rate starts from it).
@@ -66,9 +90,10 @@ class _Baseline:
         """
         count = max(int(math.ceil((high - low) / SAMPLE_SPACING)), 1) + 1
         s = np.linspace(low, high, count)
-        if not self.reference.closed:
-            s = np.clip(s, 0.0, self.reference.path.length)
-        states = self.reference.states_along(s)
+        segment = self.segment
+        if not segment.closed:
+            s = np.clip(s, 0.0, segment.path.length)
+        states = segment.states_along(s)
         points = _rear_of(states, self.settings)
         if forward:
             points += forward * np.column_stack((np.cos(states[:, 2]), np.sin(states[:, 2])))
@@ -79,14 +104,28 @@ class _Baseline:
         settings = self.settings
         state = np.asarray(state, dtype=float)
         horizon = self.reference.horizon(time, state, 2, settings.step_time, self.progress)
-        self.progress = horizon.progress
         steering_now = 0.0 if self.previous_command is None else float(self.previous_command[1])
+        speed_now = 0.0 if self.previous_command is None else float(self.previous_command[0])
+        horizon, switched = self.cusp.advance(
+            self.reference, horizon, speed_now,
+            lambda progress: self.reference.horizon(time, state, 2, settings.step_time,
+                                                    progress))
+        self.progress = horizon.progress
+        if horizon.direction < 0 and not self.reverses:
+            horizon = replace(horizon, warning=f"{type(self).__name__} drives forward only: "
+                              "stopped at the reverse segment")
         if horizon.warning or horizon.goal_reached:
             status = "reference_warning" if horizon.warning else "goal_reached"
             return self._commit(time, 0.0, steering_now, horizon, status,
                                 horizon.warning or "goal reached")
         speed = float(horizon.inputs[0, 0])
         steering = self.steering(state, horizon.progress_m, speed)
+        if self.cusp.steering_first(horizon, steering_now, steering):
+            self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
+            command = steering_at_rest(np.array([0.0, steering_now]), steering,
+                                       settings.steering_rate_limit, settings.step_time)
+            return self._commit(time, 0.0, float(command[1]), horizon, STEERING_AT_CUSP,
+                                switched or STEERING_AT_CUSP_MESSAGE)
         limit = settings.steering_limit
         steering = min(max(steering, -limit), limit)
         if self.previous_command is not None:
@@ -122,10 +161,16 @@ def _nearest_on_polyline(points: np.ndarray, point: np.ndarray) -> tuple[int, fl
 class PurePursuit(_Baseline):
     """Pure pursuit of the rear axle on the rear-axle path, Nav2's lookahead law.
 
-    ``lookahead = clamp(v * lookahead_time, min_lookahead, max_lookahead)`` (m) with ``v``
+    ``lookahead = clamp(|v| * lookahead_time, min_lookahead, max_lookahead)`` (m) with ``v``
     the path reference's speed command; curvature ``2 y / d^2`` to the lookahead point at
-    lateral offset ``y`` and distance ``d``; steering ``atan(L kappa)``.
+    lateral offset ``y`` and distance ``d``; steering ``atan(L kappa)``. Reversing (as Nav2's
+    RPP with allow_reversing), the lookahead point lies behind on the segment's rear-axle
+    path and the same law holds: the arc tangent to the heading at the rear axle through
+    that point has the same curvature, and the steering angle fixes the arc whichever way
+    the car drives it.
     """
+
+    reverses = True
 
     def __init__(self, settings: MpcSettings, reference: PathReference,
                  lookahead_time: float = 1.5, min_lookahead: float = 2.0,

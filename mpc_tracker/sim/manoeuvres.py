@@ -24,6 +24,7 @@ from mpc_tracker.control.reference import PathError, path_reference
 from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
+from mpc_tracker.sim.baselines import BASELINES
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.simulation import SimulationLog, run_closed_loop
 
@@ -50,6 +51,8 @@ MANOEUVRES: dict[str, tuple[Move, ...]] = {
                          Move(4.0, 0.0)),
     # Backwards along a straight line.
     "straight_reverse": (Move(10.0, 0.0, -1),),
+    # A short run forward, then a long reverse S (left, then right, backwards).
+    "reverse_s": (Move(4.0, 0.0), Move(9.0, 0.3, -1), Move(9.0, -0.3, -1)),
     # Forward, then back over the same line and beyond.
     "forward_then_reverse": (Move(6.0, 0.0), Move(10.0, 0.0, -1)),
 }
@@ -101,9 +104,13 @@ def _segment_of(step: TrackingStep) -> int:
     return -1 if step.reference is None else int(step.reference.progress.segment)
 
 
-def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float = 120.0
+def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float = 120.0,
+                  controller: str = "mpc", gains: Mapping[str, float] | None = None
                   ) -> ManoeuvreRun:
-    """Drive the path of ``poses`` with the MPC from rest at its start, until the goal.
+    """Drive the path of ``poses`` from rest at its start, until the goal.
+
+    ``controller``: the MPC, or a baseline of :data:`~mpc_tracker.sim.baselines.BASELINES`
+    with keyword ``gains``.
 
     ``values`` are schema overrides (``allow_reversing`` is set); the plant is the one they
     name. Metrics per direction segment: RMS and max distance of the true antenna point to
@@ -121,10 +128,16 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
     settings = MpcSettings.from_parameters(values)
     first = reference.segments[0]
     start = first.states_along(np.array([0.0]))[0]
-    tracker = MpcTracker(settings, reference,
-                         delay_compensation=values["delay_compensation"],
-                         measurement_filter_time=values["measurement_filter_time"],
-                         use_measured_twist=values["use_measured_twist"])
+    if controller == "mpc":
+        tracker: Any = MpcTracker(settings, reference,
+                                  delay_compensation=values["delay_compensation"],
+                                  measurement_filter_time=values["measurement_filter_time"],
+                                  use_measured_twist=values["use_measured_twist"])
+    elif controller in BASELINES:
+        tracker = BASELINES[controller](settings, reference, **(gains or {}))
+    else:
+        raise ValueError(f"controller {controller!r} is not mpc or one of "
+                         f"{', '.join(BASELINES)}")
     steering = float(reference.horizon(0.0, start, 1, settings.step_time).inputs[0, 1])
     tracker.start_from(np.array([0.0, steering]))
     plant = plant_from_values(values, settings.geometry, start, initial_steering=steering)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpc_tracker.control.actuated_model import ActuatedModel, adapt_reference
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
@@ -246,3 +247,20 @@ def test_stanley_stops_at_a_reverse_segment_with_one_line():
     assert run.log.steps[-1].message == ("Stanley drives forward only: stopped at the reverse "
                                          "segment")
     assert np.all(run.log.array("commands")[:, 0] >= 0.0)
+
+
+def test_the_slip_adapted_reference_is_the_same_circle_driven_backwards():
+    # The dynamic prediction model adapts the reference's steering (understeer) and heading
+    # (rear slip) to the same circle; driven backwards the circle needs the same steering and
+    # the same heading shift. It checked speed > 0 for "moving", so in reverse it adapted
+    # nothing (the sign error Autoware's PR #6578 fixed in its own MPC).
+    model = ActuatedModel(GEOMETRY, understeer_gradient=0.002, rear_slip_coefficient=0.01,
+                          linear_steering=False)
+    states = np.tile([0.0, 0.0, 0.3], (5, 1))
+    forward_inputs = np.tile([3.0, 0.2], (4, 1))
+    reverse_inputs = forward_inputs * np.array([-1.0, 1.0])
+    forward_states, forward = adapt_reference(model, states, forward_inputs)
+    reverse_states, reverse = adapt_reference(model, states, reverse_inputs)
+    assert not np.allclose(forward[:, 1], 0.2)  # the model does adapt
+    np.testing.assert_allclose(reverse[:, 1], forward[:, 1], atol=1e-12)
+    np.testing.assert_allclose(reverse_states[:, 2], forward_states[:, 2], atol=1e-12)

@@ -381,7 +381,7 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
     speed = inputs[:, 0]
     path_yaw = speed * np.tan(inputs[:, 1]) / geometry.wheelbase
     steering = model.steering_for(speed, path_yaw - d[1] if d[1] else path_yaw)
-    moving = speed > 1e-3
+    moving = np.abs(speed) > 1e-3  # either way: reversing is moving (speed > 0 was not)
     everywhere = moving.all()
     adapted_inputs = inputs.copy()
     adapted_inputs[:, 1] = steering if everywhere else np.where(moving, steering, inputs[:, 1])
@@ -394,6 +394,8 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
         lateral += d[0]
     shift = np.arctan2(a * path_yaw, along)
     shift -= np.arctan2(lateral, along)
+    if np.any(along < 0.0):  # reversing: both directions near +-pi, their difference wrapped
+        shift = (shift + np.pi) % (2.0 * np.pi) - np.pi
     if not everywhere:
         shift = np.where(moving, shift, 0.0)
     adapted_states = states.copy()

@@ -26,14 +26,19 @@ from mpc_tracker.sim.baselines import load_tuned, tuned_gains
 from mpc_tracker.sim.manoeuvres import MANOEUVRES, manoeuvre_poses, run_manoeuvre
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
+# CommonRoad KS of vehicle 2 with its YAML (as shipped: the dynamic prediction model), a
+# 0.3 s speed loop and 0.1 s servo (told), 2 cm GPS noise; and the same with the kinematic
+# prediction model, the model KS is (no tyre slip). CommonRoad's ST and MB diverge when
+# v < 0 (their tyre slip angle -u / v), so no plant with slip can drive these backwards.
+KS_V2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+         "plant_model": "ks", "plant_speed_time_constant": 0.3,
+         "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
+         "steering_time_constant": 0.1, "plant_gps_noise_std": 0.02}
 PLANTS: dict[str, dict[str, Any]] = {
     "kinematic": {},
-    # CommonRoad KS of vehicle 2 with its YAML, a 0.3 s speed loop and 0.1 s servo (told),
-    # 2 cm GPS noise.
-    "ks_v2_lags_noise": {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
-                         "plant_model": "ks", "plant_speed_time_constant": 0.3,
-                         "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
-                         "steering_time_constant": 0.1, "plant_gps_noise_std": 0.02},
+    "ks_v2_lags_noise": KS_V2,
+    "ks_v2_lags_noise, kinematic model": {**KS_V2, "prediction_model": "kinematic",
+                                          "disturbance_time_constant": 0.0},
 }
 VARIANTS: dict[str, dict[str, Any]] = {
     "default (N 20, Q 10/10/20)": {},
@@ -45,7 +50,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 # The reversing pure pursuit with config/baselines.yaml's gains for that plant's car.
 PURE_PURSUIT = "pure pursuit (tuned gains)"
-GAIN_KEYS = {"kinematic": "default", "ks_v2_lags_noise": "vehicle_2"}
+GAIN_KEYS = {"kinematic": "default", "ks_v2_lags_noise": "vehicle_2",
+             "ks_v2_lags_noise, kinematic model": "vehicle_2"}
 SCENARIOS = ("three_point_turn", "reverse_s", "straight_reverse")
 SPEEDS = (1.0, 2.0)  # m/s, reverse_speed_limit (and path_speed 2 m/s forward)
 
@@ -80,7 +86,8 @@ def row(scenario: str, plant: str, speed: float, variant: str) -> dict[str, Any]
     return {"scenario": scenario, "plant": plant, "speed": speed, "variant": variant,
             "forward": forward, "reverse": reverse,
             "cusp_max": max(cusps) if cusps else math.nan,
-            "goal": metrics["goal_reached"], "goal_error": metrics["goal_position_error_m"]}
+            "goal": metrics["goal_reached"], "goal_error": metrics["goal_position_error_m"],
+            "wrong_sign": sum(row["wrong_sign_commands"] for row in metrics["segments"])}
 
 
 def _mm(value: float) -> str:
@@ -94,8 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     plants = ("kinematic",) if args.quick else tuple(PLANTS)
     print("| scenario | plant | reverse m/s | variant | fwd RMS mm | fwd max mm | rev RMS mm "
-          "| rev max mm | cusp stop max mm | goal | goal error mm |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| rev max mm | cusp stop max mm | goal | goal error mm | wrong-sign v |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for scenario in SCENARIOS:
         for plant in plants:
             for speed in SPEEDS:
@@ -105,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{_mm(r['forward'][0])} | {_mm(r['forward'][1])} | "
                           f"{_mm(r['reverse'][0])} | {_mm(r['reverse'][1])} | "
                           f"{_mm(r['cusp_max'])} | {'yes' if r['goal'] else 'NO'} | "
-                          f"{_mm(r['goal_error'])} |", flush=True)
+                          f"{_mm(r['goal_error'])} | {r['wrong_sign']} |", flush=True)
     return 0
 
 

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mpc_tracker.control.actuated_model import ActuatedModel, adapt_reference
+from mpc_tracker.control.actuated_model import (
+    ActuatedModel,
+    actuated_matrices,
+    actuated_step,
+    adapt_reference,
+)
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
@@ -249,18 +254,61 @@ def test_stanley_stops_at_a_reverse_segment_with_one_line():
     assert np.all(run.log.array("commands")[:, 0] >= 0.0)
 
 
-def test_the_slip_adapted_reference_is_the_same_circle_driven_backwards():
-    # The dynamic prediction model adapts the reference's steering (understeer) and heading
-    # (rear slip) to the same circle; driven backwards the circle needs the same steering and
-    # the same heading shift. It checked speed > 0 for "moving", so in reverse it adapted
-    # nothing (the sign error Autoware's PR #6578 fixed in its own MPC).
-    model = ActuatedModel(GEOMETRY, understeer_gradient=0.002, rear_slip_coefficient=0.01,
-                          linear_steering=False)
+def test_the_dynamic_model_reverses_with_tyre_forces_that_oppose_the_sliding():
+    # A tyre's force opposes its sliding (F = -C u / |v|), so the single track's v^2 is
+    # v |v|: driving the same circle backwards the rear axle still slides outwards and the
+    # car oversteers (L - K v^2). The adapted reference needs the less steering for it, and
+    # its heading shift turns sign. It took "moving" as speed > 0, so before it adapted
+    # nothing in reverse (the kind of sign error Autoware's PR #6578 fixed).
+    wheelbase, understeer, slip, speed, steering = 2.5, 0.02, 0.01, 3.0, 0.2
+    model = ActuatedModel(GEOMETRY, understeer_gradient=understeer,
+                          rear_slip_coefficient=slip, linear_steering=False)
+    backwards = float(model.yaw_rate(np.array([-speed]), np.array([steering]))[0])
+    assert backwards == pytest.approx(-speed * math.tan(steering)
+                                      / (wheelbase - understeer * speed**2))
     states = np.tile([0.0, 0.0, 0.3], (5, 1))
-    forward_inputs = np.tile([3.0, 0.2], (4, 1))
-    reverse_inputs = forward_inputs * np.array([-1.0, 1.0])
+    forward_inputs = np.tile([speed, steering], (4, 1))
     forward_states, forward = adapt_reference(model, states, forward_inputs)
-    reverse_states, reverse = adapt_reference(model, states, reverse_inputs)
-    assert not np.allclose(forward[:, 1], 0.2)  # the model does adapt
-    np.testing.assert_allclose(reverse[:, 1], forward[:, 1], atol=1e-12)
-    np.testing.assert_allclose(reverse_states[:, 2], forward_states[:, 2], atol=1e-12)
+    reverse_states, reverse = adapt_reference(model, states, forward_inputs * [-1.0, 1.0])
+    ratio = math.tan(steering) / wheelbase
+    assert forward[0, 1] == pytest.approx(math.atan(ratio * (wheelbase
+                                                             + understeer * speed**2)))
+    assert reverse[0, 1] == pytest.approx(math.atan(ratio * (wheelbase
+                                                             - understeer * speed**2)))
+    forward_shift, reverse_shift = forward_states[0, 2] - 0.3, reverse_states[0, 2] - 0.3
+    assert forward_shift > 1e-3
+    assert reverse_shift == pytest.approx(-forward_shift, rel=0.05)
+
+
+def test_a_path_with_cusps_survives_the_path_workers_pickling():
+    # The controller node builds paths in a spawned process and sends the reference back.
+    import pickle
+
+    reference = path_reference(_poses("three_point_turn"), None,
+                               resolve({"allow_reversing": True}))
+    copy = pickle.loads(pickle.dumps(reference))
+    state = reference.segments[1].states_along(np.array([1.0]))[0]
+    progress = reference.next_segment(reference.horizon(0.0, state, 2, 0.1).progress)
+    assert copy.horizon(3.0, state, 20, 0.1, progress) == reference.horizon(
+        3.0, state, 20, 0.1, progress)
+    assert copy.horizon(3.0, state, 20, 0.1, progress).direction == -1
+
+
+@pytest.mark.parametrize("speed_loop", [0.0, 0.3])
+def test_the_dynamic_models_jacobians_hold_in_reverse(speed_loop):
+    # d(v |v|)/dv is 2 |v|: the linearisation the MPC plans with, checked backwards.
+    model = ActuatedModel(VehicleGeometry(2.58, 1.25, 0.2), 0.08, 0.01, 0.0046,
+                          linear_steering=True, speed_time_constant=speed_loop)
+    state = np.array([1.0, 2.0, 0.7, 0.1, -2.5])[:model.state_size]
+    control, disturbance, dt, eps = np.array([-3.0, 0.2]), np.array([0.03, -0.02]), 0.1, 1e-6
+    _, a_matrix, b_matrix = actuated_matrices(model, state, control, dt, disturbance)
+
+    def step(x, u):
+        return actuated_step(model, x, u, dt, disturbance)
+
+    a_numeric = np.column_stack([(step(state + eps * e, control) - step(state - eps * e, control))
+                                 / (2 * eps) for e in np.eye(model.state_size)])
+    b_numeric = np.column_stack([(step(state, control + eps * e) - step(state, control - eps * e))
+                                 / (2 * eps) for e in np.eye(2)])
+    assert np.abs(a_matrix - a_numeric).max() < 1e-7
+    assert np.abs(b_matrix - b_numeric).max() < 1e-7

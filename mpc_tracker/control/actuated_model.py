@@ -14,14 +14,18 @@ speed (m/s); input ``[v_c, delta_c]``: commanded rear-axle speed (m/s) and steer
 - Tyre slip (``prediction_model: dynamic``): the linear-tyre single track with its lateral
   and yaw modes settled. Those modes take m v / (C_f + C_r), a few hundredths of a second on
   a car, well inside a 0.1 s step (and stiff for RK4 at that step at low speed), so the
-  steady-state solution is what a step sees: yaw rate ``w = v delta / (L + K v^2)`` with the
+  steady-state solution is what a step sees: yaw rate ``w = v delta / (L + K v |v|)`` with the
   understeer gradient ``K = (m / L)(l_r / C_f - l_f / C_r)`` and the rear axle sliding
-  outwards at ``-c v^2 w``, ``c = m l_f / (C_r L)``. The lag the settling adds looks like a
-  steering lag and is left to ``tau``.
+  outwards at ``-c v |v| w``, ``c = m l_f / (C_r L)``. A tyre's force opposes its sliding,
+  ``F = -C u / |v|`` (u its lateral velocity), so ``v |v|``, not ``v^2``: reversing, the
+  same circle needs the rear axle to slide outwards too, and a car that understeers forwards
+  oversteers backwards (``L - K v^2``). The textbook ``alpha = -u / v`` (CommonRoad's ST
+  model) pushes the tyres along their sliding when v < 0 and diverges. The lag the settling
+  adds looks like a steering lag and is left to ``tau``.
 - Disturbance ``d = [d_y, d_w]``: a slow lateral velocity of the antenna (m/s, body frame)
   and a yaw-rate offset (rad/s) that the estimator learns (offset-free tracking).
 
-The antenna velocity is ``(v + w k(v) + i d_y) e^(i phi)`` with ``k(v) = -b + i (a - c v^2)``
+The antenna velocity is ``(v + w k(v) + i d_y) e^(i phi)`` with ``k(v) = -b + i (a - c v |v|)``
 and the heading rate ``w + d_w``: the complex form of :mod:`model` with stage-wise yaw rates.
 """
 
@@ -52,8 +56,8 @@ class ActuatedModel:
 
     geometry: VehicleGeometry = VehicleGeometry()
     steering_time_constant: float = 0.0  # s
-    understeer_gradient: float = 0.0  # K (s^2/m): w = v delta / (L + K v^2)
-    rear_slip_coefficient: float = 0.0  # c (s^2/m): rear axle slides at -c v^2 w
+    understeer_gradient: float = 0.0  # K (s^2/m): w = v delta / (L + K v |v|)
+    rear_slip_coefficient: float = 0.0  # c (s^2/m): rear axle slides at -c v |v| w
     linear_steering: bool = False  # linear tyres: delta; kinematic: tan(delta)
     steering_rate_limit: float = math.inf  # rad/s of the servo (estimator only)
     speed_time_constant: float = 0.0  # s of the speed loop (0: the speed follows at once)
@@ -93,13 +97,14 @@ class ActuatedModel:
     def yaw_rate(self, speed: np.ndarray, steering: np.ndarray) -> np.ndarray:
         """``w(v, delta)`` (rad/s) without the disturbance."""
         shape = steering if self.linear_steering else np.tan(steering)
-        return speed * shape / (self.geometry.wheelbase + self.understeer_gradient * speed**2)
+        return speed * shape / (self.geometry.wheelbase
+                                + self.understeer_gradient * speed * np.abs(speed))
 
     def steering_for(self, speed: np.ndarray, yaw_rate: np.ndarray) -> np.ndarray:
         """The steering angle whose yaw rate at ``speed`` is ``yaw_rate`` (inverse of yaw_rate)."""
         speed = np.asarray(speed, dtype=float)
         safe = np.where(np.abs(speed) > 1e-6, speed, 1e-6)
-        length = (self.geometry.wheelbase + self.understeer_gradient * (speed * speed)
+        length = (self.geometry.wheelbase + self.understeer_gradient * (speed * np.abs(speed))
                   if self.understeer_gradient else self.geometry.wheelbase)
         shape = yaw_rate * length / safe
         return shape if self.linear_steering else np.arctan(shape)
@@ -126,7 +131,8 @@ class _Stages:
                  ) -> None:
         """``speed_column``: (..., 1) a speed held over the step, or (..., 4) each stage's."""
         geometry = model.geometry
-        self.speed_squared = speed_column * speed_column
+        # v |v|, which is v^2 driving forward: see the module docstring on reversing.
+        self.speed_squared = speed_column * np.abs(speed_column)
         # w_i = v shape(delta_i) / (L + K v^2), shape = delta (linear tyres) or tan(delta).
         self.shape = stage_steering if model.linear_steering else np.tan(stage_steering)
         self.denominator = (geometry.wheelbase + model.understeer_gradient * self.speed_squared
@@ -238,10 +244,10 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     swing[..., :3] += stages.next_turns * stages.weighted_moves[..., 1:]
     moved = yaw_changes @ _xy(swing)  # (..., 3 inputs, x and y)
     turned = yaw_changes @ stages.weights  # (..., 3 inputs)
-    # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c v.
+    # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c |v|.
     direct = stages.weighted_units
     if model.rear_slip_coefficient:
-        direct = direct - ((2j * model.rear_slip_coefficient) * speed_column
+        direct = direct - ((2j * model.rear_slip_coefficient) * np.abs(speed_column)
                            * stages.yaw * stages.weighted_units)
     if speed_state:
         moved[..., 0, :] += _xy(direct @ speed_shares[1])
@@ -389,7 +395,7 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
         return states, adapted_inputs
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     along = speed - b * path_yaw if b else speed
-    lateral = (a - slip * (speed * speed)) * path_yaw if slip else a * path_yaw
+    lateral = (a - slip * (speed * np.abs(speed))) * path_yaw if slip else a * path_yaw
     if d[0]:
         lateral += d[0]
     shift = np.arctan2(a * path_yaw, along)

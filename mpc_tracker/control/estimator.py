@@ -133,7 +133,7 @@ class StateEstimator:
             # model.yaw_rate in scalars: called for every servo piece of every propagation
             shape = steering if model.linear_steering else math.tan(steering)
             return speed * (speed * shape / (model.geometry.wheelbase
-                                             + model.understeer_gradient * speed * speed))
+                                             + model.understeer_gradient * speed * abs(speed)))
         return 1.0
 
     def disturbance_at(self, speed: float, steering: float) -> np.ndarray:
@@ -306,7 +306,7 @@ class StateEstimator:
         geometry = self.geometry
         slip = 0.0 if self.model is None else self.model.rear_slip_coefficient
         offset = complex(-geometry.gps_offset_left,
-                         geometry.gps_offset_forward - slip * speed * speed)
+                         geometry.gps_offset_forward - slip * speed * abs(speed))
         lateral = 0.0
         if self.model is not None:  # d_y = phi k_y with phi of the measured motion
             phi = {"speed": abs(speed), "lateral_acceleration": speed * yaw_rate}.get(

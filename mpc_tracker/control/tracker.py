@@ -213,7 +213,6 @@ class MpcTracker:
         horizon = self.reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress
         )
-        self.progress = horizon.progress
         horizon, switched = self.cusp.advance(
             self.reference, horizon, self._speed_now(plan_state, measured_twist),
             lambda progress: self.reference.horizon(plan_time, plan_state[:3],
@@ -222,8 +221,9 @@ class MpcTracker:
         if switched:
             self.mpc.reset()
         self.progress = horizon.progress
-        target = float(horizon.inputs[0, 1])
-        if self.cusp.steering_first(horizon, self._steering_now(plan_state), target):
+        target = float(horizon.inputs[0, 1]) if self.cusp.aligning else 0.0
+        if self.cusp.aligning and self.cusp.steering_first(
+                horizon, self._steering_now(plan_state), target):
             self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
             elapsed = (settings.step_time if self._previous_time is None
                        else max(time - self._previous_time, 0.0))
@@ -255,7 +255,7 @@ class MpcTracker:
 
     def _steering_now(self, plan_state: np.ndarray) -> float:
         """The wheels' angle (rad): the actuated model's estimate, else the last command."""
-        if plan_state.shape[0] >= 4:
+        if plan_state.ndim == 1 and len(plan_state) >= 4:
             return float(plan_state[3])
         return float(self._commanded()[1])
 

@@ -30,10 +30,12 @@ MODELS = {
 }
 
 
+@pytest.mark.parametrize("direction", [1.0, -1.0])  # reversing: d(v |v|)/dv = 2 |v|
 @pytest.mark.parametrize("name", MODELS)
-def test_jacobians_of_the_actuated_step_match_finite_differences(name):
+def test_jacobians_of_the_actuated_step_match_finite_differences(name, direction):
     model = MODELS[name]
-    state, control = np.array([1.0, 2.0, 0.7, 0.1, 6.1])[:model.state_size], np.array([7.0, 0.2])
+    state = np.array([1.0, 2.0, 0.7, 0.1, 6.1 * direction])[:model.state_size]
+    control = np.array([7.0 * direction, 0.2])
     disturbance, dt, eps = np.array([0.03, -0.02]), 0.1, 1e-6
     _, a_matrix, b_matrix = actuated_matrices(model, state, control, dt, disturbance)
 

@@ -16,8 +16,6 @@ import pytest
 
 from mpc_tracker.control.actuated_model import (
     ActuatedModel,
-    actuated_matrices,
-    actuated_step,
     adapt_reference,
 )
 from mpc_tracker.control.loop import ControlLoop, Fix
@@ -293,22 +291,3 @@ def test_a_path_with_cusps_survives_the_path_workers_pickling():
         3.0, state, 20, 0.1, progress)
     assert copy.horizon(3.0, state, 20, 0.1, progress).direction == -1
 
-
-@pytest.mark.parametrize("speed_loop", [0.0, 0.3])
-def test_the_dynamic_models_jacobians_hold_in_reverse(speed_loop):
-    # d(v |v|)/dv is 2 |v|: the linearisation the MPC plans with, checked backwards.
-    model = ActuatedModel(VehicleGeometry(2.58, 1.25, 0.2), 0.08, 0.01, 0.0046,
-                          linear_steering=True, speed_time_constant=speed_loop)
-    state = np.array([1.0, 2.0, 0.7, 0.1, -2.5])[:model.state_size]
-    control, disturbance, dt, eps = np.array([-3.0, 0.2]), np.array([0.03, -0.02]), 0.1, 1e-6
-    _, a_matrix, b_matrix = actuated_matrices(model, state, control, dt, disturbance)
-
-    def step(x, u):
-        return actuated_step(model, x, u, dt, disturbance)
-
-    a_numeric = np.column_stack([(step(state + eps * e, control) - step(state - eps * e, control))
-                                 / (2 * eps) for e in np.eye(model.state_size)])
-    b_numeric = np.column_stack([(step(state, control + eps * e) - step(state, control - eps * e))
-                                 / (2 * eps) for e in np.eye(2)])
-    assert np.abs(a_matrix - a_numeric).max() < 1e-7
-    assert np.abs(b_matrix - b_numeric).max() < 1e-7

@@ -47,7 +47,12 @@ import numpy as np
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.speed_limit import SpeedCap, SpeedLimitError, limit_speed
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
+from mpc_tracker.control.tracker import (
+    STEERING_AT_CUSP,
+    MpcTracker,
+    TrackingStep,
+    step_values,
+)
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
@@ -67,6 +72,7 @@ STATUS_LEVELS = {
     MpcStatus.INVALID_INPUT.value: "error",
     "reference_warning": "warn",
     "goal_reached": "ok",
+    STEERING_AT_CUSP: "ok",
 }
 
 
@@ -651,6 +657,9 @@ class ControlLoop:
         path = self._path
         if path is None or path.reference is None or len(path.poses) == 0:
             return math.nan
+        remaining = getattr(path.reference, "distance_to_goal", None)  # a path with cusps
+        if remaining is not None and math.isfinite(remaining(self.tracker.progress)):
+            return float(remaining(self.tracker.progress))
         geometry = getattr(path.reference, "path", None)
         arc = getattr(self.tracker.progress, "arc_m", None)
         progress = math.nan if arc is None else float(arc)

@@ -14,7 +14,8 @@ the same model) and plans from the predicted state at ``time + delay``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,63 @@ from mpc_tracker.control.reference import Reference, ReferenceHorizon
 from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
+# m/s: at a cusp the next segment starts once the rear axle is slower than this. The same
+# level the control loop takes a measured twist as noise below; at it, a 0.6 s speed loop
+# (the slow end of real cars) rolls on by 0.03 m, within the default cusp_tolerance.
+CUSP_STOP_SPEED = 0.05
+# rad: after a cusp the car moves once its wheels are this close to the new segment's first
+# steering angle: a curvature error of 0.02 1/m on a 2.5 m wheelbase, 1 cm off over 1 m.
+CUSP_STEERING_TOLERANCE = 0.05
+STEERING_AT_CUSP = "steering_at_cusp"  # the status of a step that steers at rest
+STEERING_AT_CUSP_MESSAGE = "at the cusp: steering to the next segment at rest"
+
+
+class CuspProcedure:
+    """What happens at a cusp, for the MPC tracker and the baselines alike.
+
+    Once a horizon says ``cusp`` and the rear axle is slower than CUSP_STOP_SPEED, the next
+    direction segment begins (:meth:`advance`). Then, still at rest, the wheels turn to the
+    new segment's first steering angle (:meth:`steering_first`, as Autoware's
+    keep_steer_control_until_converged): a slow servo turning while the car already moves
+    steers the first metres the wrong way (a 0.4 rad/s servo on a three-point turn: reverse
+    RMS 19.8 cm without, 0.9 mm with).
+    """
+
+    def __init__(self) -> None:
+        self.aligning = False  # after a cusp: steering at rest until the wheels are there
+
+    def advance(self, reference: Any, horizon: ReferenceHorizon, speed: float,
+                query: Callable[[PathProgress], ReferenceHorizon]
+                ) -> tuple[ReferenceHorizon, str]:
+        """The horizon to drive on and what changed ("" if nothing).
+
+        ``speed`` (m/s) is the rear axle's as known now; ``query(progress)`` the horizon of
+        the reference for another progress (the same time and state).
+        """
+        if not horizon.cusp or abs(speed) >= CUSP_STOP_SPEED:
+            return horizon, ""
+        horizon = query(reference.next_segment(horizon.progress))
+        self.aligning = True
+        kind = "reverse" if horizon.direction < 0 else "forward"
+        return horizon, f"cusp: now direction segment {horizon.progress.segment}, {kind}"
+
+    def steering_first(self, horizon: ReferenceHorizon, steering: float, target: float
+                       ) -> bool:
+        """Whether to stay at rest turning the wheels (at ``steering``) to ``target`` (rad)."""
+        if not self.aligning or horizon.warning or horizon.goal_reached or horizon.cusp:
+            return False
+        if abs(steering - target) > CUSP_STEERING_TOLERANCE:
+            return True
+        self.aligning = False
+        return False
+
+
+def steering_at_rest(command: np.ndarray, target: float, rate_limit: float, elapsed: float
+                     ) -> np.ndarray:
+    """[0, alpha]: the last ``command``'s steering moved to ``target`` within ``rate_limit``."""
+    now = float(command[1])
+    turn = rate_limit * elapsed
+    return np.array([0.0, now + min(max(target - now, -turn), turn)])
 
 
 @dataclass(frozen=True)
@@ -79,6 +137,7 @@ class MpcTracker:
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
+        self.cusp = CuspProcedure()  # the stop and steering at rest at a cusp
 
     @property
     def use_measured_twist(self) -> bool:
@@ -109,6 +168,7 @@ class MpcTracker:
         """Track a new reference from the next step on, from no progress along it."""
         self.reference = reference
         self.progress = START
+        self.cusp = CuspProcedure()
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
@@ -119,12 +179,15 @@ class MpcTracker:
         (m/s, measured at ``time`` s) instead of from rest; the previous plan stays the
         fallback when ``keep_plan`` (the new path agrees with it).
         """
-        self.reference = reference
+        previous, self.reference = self.reference, reference
         ramp_start = None
         rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)
         if rate and speed > 0.0 and math.isfinite(speed) and math.isfinite(time):
             ramp_start = time - speed / rate
-        self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start)
+        # A path with as many direction segments goes on in the segment tracked now.
+        same = len(getattr(reference, "segments", ())) == len(getattr(previous, "segments", ()))
+        self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start,
+                                     segment=self.progress.segment if same else 0)
         if not keep_plan:
             self.mpc.reset()
 
@@ -147,9 +210,10 @@ class MpcTracker:
             return self._hold(time, None, "reference_warning", "no reference to track")
         state = np.asarray(state, dtype=float)
         plan_time, plan_state = time, state
+        measured_twist = None
         if state.shape == (3,) and np.all(np.isfinite(state)):
-            plan_time, plan_state = self.estimator.plan_state(
-                time, state, self._estimator_twist(twist))
+            measured_twist = self._estimator_twist(twist)
+            plan_time, plan_state = self.estimator.plan_state(time, state, measured_twist)
         # The speed limit from the time the command acts (plan_time: after the delay).
         bounds = self.speed_cap.bounds(plan_time, settings.horizon_steps, settings.step_time,
                                        settings.speed_limit)
@@ -157,7 +221,26 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
             None if bounds is None else self.speed_cap,
         )
+        horizon, switched = self.cusp.advance(
+            self.reference, horizon, self._speed_now(plan_state, measured_twist),
+            lambda progress: self.reference.horizon(plan_time, plan_state[:3],
+                                                    settings.horizon_steps,
+                                                    settings.step_time, progress,
+                                                    None if bounds is None else self.speed_cap))
+        if switched:
+            self.mpc.reset()
         self.progress = horizon.progress
+        target = float(horizon.inputs[0, 1]) if self.cusp.aligning else 0.0
+        if self.cusp.aligning and self.cusp.steering_first(
+                horizon, self._steering_now(plan_state), target):
+            self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
+            elapsed = (settings.step_time if self._previous_time is None
+                       else max(time - self._previous_time, 0.0))
+            self.mpc.reset()
+            command = steering_at_rest(self._commanded(), target,
+                                       settings.steering_rate_limit, elapsed)
+            return self._commit(time, command, None, horizon, STEERING_AT_CUSP,
+                                switched or STEERING_AT_CUSP_MESSAGE)
         if horizon.warning:
             return self._hold(time, horizon, "reference_warning", horizon.warning)
         if horizon.goal_reached:
@@ -171,12 +254,32 @@ class MpcTracker:
                     : settings.actuated.state_size - 3])
             if settings.disturbance_time_constant > 0.0:
                 disturbance = self.estimator.disturbance
+        self.mpc.set_direction(horizon.direction)
         result = self.mpc.solve(
             plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed,
             disturbance, bounds,
         )
         return self._commit(time, result.command, result, horizon, result.status.value,
-                            result.message, plan_state[:3])
+                            result.message or switched, plan_state[:3])
+
+    def _steering_now(self, plan_state: np.ndarray) -> float:
+        """The wheels' angle (rad): the actuated model's estimate, else the last command."""
+        if plan_state.ndim == 1 and len(plan_state) >= 4:
+            return float(plan_state[3])
+        return float(self._commanded()[1])
+
+    def _speed_now(self, plan_state: np.ndarray, twist: np.ndarray | None) -> float:
+        """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
+
+        The odometry's wheel speed when the tracker takes it; else the speed-loop state of
+        the actuated model; else the last command (exact with an ideal speed loop). All come
+        from the odometry and the commands, so replay-check decides a cusp the same way.
+        """
+        if twist is not None:
+            return float(twist[0])
+        if plan_state.shape == (5,):
+            return float(plan_state[4])
+        return float(self._commanded()[0])
 
     def _commanded(self) -> np.ndarray:
         """The last command [v, alpha], zero before any."""

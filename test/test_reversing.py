@@ -291,3 +291,23 @@ def test_a_path_with_cusps_survives_the_path_workers_pickling():
         3.0, state, 20, 0.1, progress)
     assert copy.horizon(3.0, state, 20, 0.1, progress).direction == -1
 
+
+
+def test_a_speed_limit_bounds_the_reverse_speed_too():
+    """The stack's limit bounds |v|: in reverse the speed rows' lower ends, not their upper."""
+    settings = MpcSettings()
+    mpc = LtvMpc(settings)
+    mpc.set_direction(-1)
+    n = settings.horizon_steps
+    speeds = np.full(n, -0.9)
+    states = np.column_stack([np.cumsum(np.r_[0.0, speeds]) * settings.step_time,
+                              np.zeros(n + 1), np.zeros(n + 1)])
+    inputs = np.column_stack([speeds, np.zeros(n)])
+    bounds = np.linspace(0.8, 0.4, n)
+    free = mpc.solve(states[0], states, inputs, np.array([-0.9, 0.0]))
+    mpc.reset()
+    bounded = mpc.solve(states[0], states, inputs, np.array([-0.9, 0.0]), speed_bounds=bounds)
+    assert free.predicted_inputs[:, 0].max() < -0.85
+    assert np.all(bounded.predicted_inputs[:, 0] >= -bounds - 1e-9)
+    assert np.all(bounded.raw_inputs[:, 0] >= -bounds - 1e-4)  # the QP's own bound
+    assert np.all(bounded.predicted_inputs[:, 0] <= 0.0)

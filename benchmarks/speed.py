@@ -270,7 +270,10 @@ def _recording_tracker_mpc() -> Iterator[list[ControlProblem]]:
         def solve(self, state: np.ndarray, reference_states: np.ndarray,
                   reference_inputs: np.ndarray, previous_command: np.ndarray | None = None,
                   elapsed_since_previous: float | None = None,
-                  disturbance: np.ndarray | None = None) -> MpcResult:
+                  disturbance: np.ndarray | None = None,
+                  speed_bounds: np.ndarray | None = None) -> MpcResult:
+            # The recorded runs have no speed limit of the stack: no bounds to replay.
+            assert speed_bounds is None, "a recorded bench run with a speed limit"
             recorded.append(ControlProblem(
                 copy(state), copy(reference_states), copy(reference_inputs),
                 copy(previous_command), elapsed_since_previous, copy(disturbance)))

@@ -10,6 +10,10 @@
     speed_limit: 2.0
     steering_rate_limit: 1.0
     acceleration_limit: 2.0
+    # Body around the rear axle: the default footprint (footprint: [x1, y1, ...] replaces it).
+    vehicle_front_overhang: 0.9
+    vehicle_rear_overhang: 0.9
+    vehicle_width: 1.8
     # Controller: 2 s horizon, exact Jacobians of the RK4 map.
     horizon_steps: 20
     step_time: 0.1
@@ -27,6 +31,11 @@
     odom_future_tolerance: 0.1
     path_durability: transient_local
     diagnostics_period: 0.1
+    # Collision check of the plan on local_costmap/costmap (off: today's behaviour).
+    use_costmap: false
+    collision_cost_threshold: 100
+    costmap_timeout: 1.0
+    collision_timeout: 10.0
     # Controller and simulator: hold a PM QoS CPU wake-up latency request (us; -1: none).
     cpu_wakeup_latency_us: -1
     # Drive stack: commands (twist, ackermann, both), odometry of the antenna or base_link,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,8 @@ class ParamSpec:
     length: int | None = None  # for float arrays
     nodes: tuple[str, ...] = ("controller",)
     read_only: bool = False
+    # A check of the whole (validated) value: the problem in a few words, "" when none.
+    check: Callable[[Any], str] | None = None
 
     @property
     def takes_bool(self) -> bool:
@@ -53,7 +55,11 @@ class ParamSpec:
         """Return ``value`` coerced to this parameter's type, or raise ParameterError."""
         kind = self.kind
         if kind is list:
-            return self._validate_array(value)
+            numbers = self._validate_array(value)
+            problem = self.check(numbers) if self.check is not None else ""
+            if problem:
+                raise ParameterError(f"{self.name}: {problem}")
+            return numbers
         if kind is bool:
             if not isinstance(value, bool):
                 raise ParameterError(f"{self.name}: expected true/false, got {value!r}")
@@ -103,6 +109,60 @@ class ParamSpec:
             raise ParameterError(f"{self.name}: {number} is above the maximum {self.maximum}")
 
 
+def _segments_cross(p: tuple[float, float], q: tuple[float, float], r: tuple[float, float],
+                    s: tuple[float, float]) -> bool:
+    """Whether segments pq and rs share a point (touching and collinear overlap included)."""
+    def side(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    def within(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> bool:
+        return (min(a[0], b[0]) <= c[0] <= max(a[0], b[0])
+                and min(a[1], b[1]) <= c[1] <= max(a[1], b[1]))
+
+    d1, d2, d3, d4 = side(r, s, p), side(r, s, q), side(p, q, r), side(p, q, s)
+    if ((d1 > 0) != (d2 > 0) and d1 != 0 and d2 != 0
+            and (d3 > 0) != (d4 > 0) and d3 != 0 and d4 != 0):
+        return True
+    return ((d1 == 0 and within(r, s, p)) or (d2 == 0 and within(r, s, q))
+            or (d3 == 0 and within(p, q, r)) or (d4 == 0 and within(p, q, s)))
+
+
+def polygon_problem(numbers: list[float]) -> str:
+    """What makes a flat [x1, y1, x2, y2, ...] list no simple polygon; "" for none or a good one.
+
+    An empty list is "not given" (the car's rectangle is used). Otherwise at least three
+    points, no repeated point, no two edges crossing or touching except neighbours at their
+    shared corner (a simple segment test, O(n^2) for the few corners of a footprint), and an
+    area: a self-intersecting footprint has no inside to check the costmap against.
+    """
+    if not numbers:
+        return ""
+    if len(numbers) % 2:
+        return f"{len(numbers)} numbers are no list of x, y pairs"
+    points = list(zip(numbers[0::2], numbers[1::2], strict=True))
+    count = len(points)
+    if count < 3:
+        return f"{count} points are no polygon (at least 3 needed)"
+    edges = [(points[i], points[(i + 1) % count]) for i in range(count)]
+    for i, (start, end) in enumerate(edges):
+        if start == end:
+            return f"points {i + 1} and {(i + 1) % count + 1} are the same"
+        after = edges[(i + 1) % count][1]  # an edge folding back along this one: a spike
+        ux, uy, vx, vy = end[0] - start[0], end[1] - start[1], after[0] - end[0], after[1] - end[1]
+        if ux * vy - uy * vx == 0.0 and ux * vx + uy * vy < 0.0:
+            return f"edges {i + 1} and {(i + 1) % count + 1} fold back on each other"
+    for i in range(count):
+        for j in range(i + 2, count):
+            if i == 0 and j == count - 1:
+                continue  # neighbours: they share a corner
+            if _segments_cross(*edges[i], *edges[j]):
+                return f"edges {i + 1} and {j + 1} intersect: the polygon crosses itself"
+    area = 0.5 * sum(p[0] * q[1] - q[0] * p[1] for p, q in edges)
+    if area == 0.0:
+        return "the polygon has no area"
+    return ""
+
+
 _VEHICLE = ("controller", "simulator", "path_publisher")
 
 SCHEMA: tuple[ParamSpec, ...] = (
@@ -121,6 +181,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               0.01, 100.0, nodes=_VEHICLE),
     ParamSpec("acceleration_limit", 2.0, "Largest |dv/dt| of the commanded speed (m/s^2)",
               0.01, 100.0, nodes=_VEHICLE),
+    ParamSpec("vehicle_front_overhang", 0.9,
+              "Body ahead of the front axle (m): the default footprint's front is at "
+              "wheelbase + this from the rear-axle centre", 0.0, 20.0),
+    ParamSpec("vehicle_rear_overhang", 0.9,
+              "Body behind the rear axle (m): the default footprint's back", 0.0, 20.0),
+    ParamSpec("vehicle_width", 1.8, "Body width (m): the default footprint's", 0.01, 20.0),
     # Controller.
     ParamSpec("horizon_steps", 20, "Prediction horizon N (steps)", 2, 200),
     ParamSpec("step_time", 0.1, "Prediction step dt of the MPC (s)", 0.001, 1.0),
@@ -141,6 +207,26 @@ SCHEMA: tuple[ParamSpec, ...] = (
               choices=("euler", "rk4")),
     ParamSpec("solver_max_iterations", 4000, "OSQP iteration limit per step", 10, 100000),
     ParamSpec("solver_tolerance", 1e-5, "OSQP absolute and relative tolerance", 1e-9, 1e-1),
+    # Collision checking of the plan against a costmap (Nav2's local costmap).
+    ParamSpec("use_costmap", False,
+              "Check the MPC's planned footprints against the costmap on local_costmap/costmap "
+              "each step and brake to stop before an obstacle; without a fresh costmap in the "
+              "path's frame the robot stops", read_only=True),
+    ParamSpec("footprint", [],
+              "Footprint polygon [x1, y1, x2, y2, ...] (m) in base_frame (rear-axle centre, x "
+              "ahead, y left), at least 3 points, not self-intersecting; empty: the rectangle "
+              "from wheelbase, vehicle_front_overhang, vehicle_rear_overhang and vehicle_width",
+              -50.0, 50.0, check=polygon_problem),
+    ParamSpec("collision_cost_threshold", 100,
+              "Occupancy value at or above which a costmap cell is an obstacle (Nav2's "
+              "OccupancyGrid: 100 lethal, 99 inscribed, -1 unknown: free)", 1, 100),
+    ParamSpec("costmap_timeout", 1.0,
+              "A costmap older than this (s, by its stamp and the node's clock) stops the robot "
+              "(Nav2's local costmap publishes at 2 Hz by default); 0: no age check",
+              0.0, 3600.0),
+    ParamSpec("collision_timeout", 10.0,
+              "A FollowPath goal whose path stays blocked by an obstacle this long (s) aborts "
+              "with NO_VALID_CONTROL (106)", 0.0, 3600.0),
     # ROS nodes: controller.
     ParamSpec("odom_timeout", 0.5,
               "Odometry older than this (s, by the node's clock) makes the controller stop",

@@ -26,6 +26,12 @@ replay-check and the offline equivalence tests cannot disagree:
   bounds the reference and the MPC from the next step, ramped at the path's deceleration and
   acceleration (:mod:`~mpc_tracker.control.speed_limit`); one that means nothing is refused
   and the previous limit holds;
+- with ``use_costmap``, the MPC's planned footprints are checked against the costmap each
+  step (:mod:`~mpc_tracker.control.collision`); an obstacle on the plan brakes the car to
+  stop before it from the next step (a stop cap beside the speed limit's), held while that
+  pose stays blocked; a path blocked for ``collision_timeout`` ends a FollowPath goal
+  (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout`` or one in another frame
+  than the path's is a stop; a costmap that describes none is refused and the previous holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
   another path (nor the silence of the odometry) is that goal's outcome.
@@ -44,9 +50,18 @@ from typing import Any
 
 import numpy as np
 
+from mpc_tracker.control.collision import (
+    Costmap,
+    CostmapError,
+    colliding_poses,
+    footprint_polygon,
+    path_lengths,
+    remaining_distance,
+    stop_cap,
+)
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
-from mpc_tracker.control.speed_limit import SpeedCap, SpeedLimitError, limit_speed
+from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap, SpeedLimitError, limit_speed
 from mpc_tracker.control.tracker import MpcTracker, TrackingStep, step_values
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
 
@@ -121,18 +136,18 @@ class StepDecision(Decision):
     """
 
     def __init__(self, command: np.ndarray, level: str, message: str, reason: str,
-                 step: TrackingStep, state: np.ndarray, fallback_count: int, step_time: float
-                 ) -> None:
+                 step: TrackingStep, state: np.ndarray, fallback_count: int, step_time: float,
+                 extra: dict[str, Any] | None = None) -> None:
         for name, value in (("command", command), ("level", level), ("message", message),
                             ("reason", reason), ("step", step), ("repeated", False),
-                            ("_reported", (state, fallback_count, step_time))):
+                            ("_reported", (state, fallback_count, step_time, extra))):
             object.__setattr__(self, name, value)
 
     @functools.cached_property
     def values(self) -> dict[str, Any]:  # type: ignore[override]
-        """The step's diagnostics key/values (see tracker.step_values)."""
-        state, fallback_count, _ = self._reported
-        return step_values(self.step, state, fallback_count)
+        """The step's diagnostics key/values (see tracker.step_values), the collision check's."""
+        state, fallback_count, _, extra = self._reported
+        return {**step_values(self.step, state, fallback_count), **(extra or {})}
 
     @functools.cached_property
     def rates(self) -> tuple[float, float, float]:  # type: ignore[override]
@@ -158,6 +173,32 @@ class LimitOutcome:
 
     accepted: bool
     message: str
+
+
+@dataclass(frozen=True)
+class CostmapOutcome:
+    """Whether a costmap was taken, and what it holds (or why it was refused)."""
+
+    accepted: bool
+    message: str
+
+
+@dataclass(frozen=True)
+class Blocked:
+    """The plan's pose an obstacle blocks (rear axle, costmap frame) and since when (s)."""
+
+    pose: np.ndarray  # (3,) [x (m), y (m), yaw (rad)]
+    since: float
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """What the collision check of one plan adds to its step's decision."""
+
+    level: str
+    message: str
+    reason: str
+    values: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -222,6 +263,7 @@ GOAL_ERRORS = {
     "path": "INVALID_PATH",
     "stale": "CONTROLLER_TIMED_OUT",
     "silence": "CONTROLLER_TIMED_OUT",
+    "blocked": "NO_VALID_CONTROL",
 }
 
 
@@ -283,6 +325,10 @@ class ControlLoop:
         self.goal_waiting = False
         # The stack's speed limit as received (value, percentage); None: none came.
         self.speed_limit_request: tuple[float, bool] | None = None
+        self.costmap: Costmap | None = None  # the newest costmap taken (use_costmap)
+        self.footprint = footprint_polygon(self.values)  # (P, 2) m, rear-axle frame
+        self.blocked: Blocked | None = None  # the obstacle the robot stops for
+        self._blocked_since: float | None = None  # s: kept across a new path's first check
         self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
 
     def _new_tracker(self) -> MpcTracker:
@@ -298,6 +344,11 @@ class ControlLoop:
         ``ignore`` the goal holds and the topic's path is dropped.
         """
         return self.values["reference_path_during_goal"] == "replace"
+
+    @property
+    def use_costmap(self) -> bool:
+        """Whether plans are checked against a costmap (and one is needed to drive)."""
+        return bool(self.values.get("use_costmap", False))
 
     @property
     def odom_timeout(self) -> float:
@@ -362,6 +413,12 @@ class ControlLoop:
         self.halted = ""
         if goal:
             self.goal_waiting = False
+        if self.blocked is not None and not (self._path is not None and self._path.same_path(
+                prepared.poses, prepared.stamps, prepared.frame_id)):
+            # Another path may go around the obstacle: its plans are checked afresh, and a
+            # path still blocked keeps counting toward collision_timeout from the first block.
+            self._blocked_since, self.blocked = self.blocked.since, None
+            self.tracker.stop_cap = NO_CAP
         if prepared.reference is None:
             self._path = prepared
             self.track(None, prepared.frame_id, prepared.problem)
@@ -423,13 +480,14 @@ class ControlLoop:
         goal = goal and prepared is not None  # else the tracked path goes on
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
-        cap = self.tracker.speed_cap
+        cap, stop = self.tracker.speed_cap, self.tracker.stop_cap
         self.values = dict(values)
         self.settings = MpcSettings.from_parameters(self.values)
+        self.footprint = footprint_polygon(self.values)
         self.tracker = self._new_tracker()
         if previous is not None:
             self.tracker.start_from(previous)
-        self.tracker.speed_cap = cap
+        self.tracker.speed_cap, self.tracker.stop_cap = cap, stop
         if self.speed_limit_request is not None:  # a percentage of a new speed_limit, new ramps
             self._limit_toward(limit_speed(*self.speed_limit_request, self.settings.speed_limit))
         path = self._path
@@ -491,6 +549,122 @@ class ControlLoop:
             return "none"
         return f"{target:.4g} m/s" + (f", {request[0]:g} %" if request[1] else "")
 
+    # -- costmaps --------------------------------------------------------------------------
+    def receive_costmap(self, frame_id: str, stamp: float, resolution: float, width: int,
+                        height: int, origin: tuple[float, float, float], data: Any
+                        ) -> CostmapOutcome:
+        """An OccupancyGrid's fields: the costmap later plans are checked against.
+
+        One that describes no costmap (NaN or zero resolution, no cells, data not width x
+        height) or is in another frame than the path's is refused: the previous one holds
+        (with its age, so a costmap that stops coming still stops the robot).
+        """
+        try:
+            costmap = Costmap.from_grid(frame_id, stamp, resolution, width, height, origin,
+                                        data, int(self.values["collision_cost_threshold"]))
+        except CostmapError as error:
+            return CostmapOutcome(False, f"{error}: refused, {self._describe_costmap()}")
+        if self.path_frame is not None and frame_id != self.path_frame:
+            return CostmapOutcome(False, f"costmap frame '{frame_id}' is not the path frame "
+                                         f"'{self.path_frame}' (no TF here): refused, "
+                                         f"{self._describe_costmap()}")
+        first = self.costmap is None
+        self.costmap = costmap
+        return CostmapOutcome(True, f"costmap {width} x {height} cells of {resolution:g} m in "
+                                    f"'{frame_id}', {len(costmap.obstacles)} obstacle cells"
+                              if first else "")
+
+    def _describe_costmap(self) -> str:
+        """The costmap in force, for a person."""
+        if self.costmap is None:
+            return "no costmap yet"
+        return f"the previous costmap (stamped {self.costmap.stamp:.3f} s) holds"
+
+    def _costmap_refusal(self, now: float) -> tuple[str, str, str] | None:
+        """(reason, level, message) when plans cannot be checked: no fresh costmap to check."""
+        costmap = self.costmap
+        if costmap is None:
+            return "costmap", "warn", "no costmap on local_costmap/costmap yet: stopped"
+        if costmap.frame_id != self.path_frame:
+            return "costmap", "error", (
+                f"costmap frame '{costmap.frame_id}' is not the path frame "
+                f"'{self.path_frame}' (no TF here): stopped")
+        timeout = float(self.values["costmap_timeout"])
+        age = now - costmap.stamp
+        if timeout > 0.0 and age > timeout:
+            return "costmap", "warn", (
+                f"costmap is {age:.3g} s old (costmap_timeout {timeout:g} s): stopped")
+        return None
+
+    def _check_plan(self, step: TrackingStep, time: float, now: float) -> PlanCheck | None:
+        """The collision check of a step's plan at ``time`` (s, odometry), ``now`` (s, clock).
+
+        The first colliding pose's arc from the plan's start, less one plan step (the last
+        free pose), is the distance to stop in: a stop cap from the plan's time (after the
+        delay), from the next step on. It holds while the blocked pose stays blocked (the
+        capped plans stop short of it, so they cannot tell); then the speed ramps up again.
+        """
+        mpc = step.mpc
+        costmap = self.costmap
+        if mpc is None or costmap is None or not np.all(np.isfinite(mpc.predicted_states)):
+            return None
+        states = mpc.predicted_states
+        rear_x, rear_y = self.settings.geometry.rear_axle(states[:, 0], states[:, 1],
+                                                          states[:, 2])
+        poses = np.column_stack((rear_x, rear_y, states[:, 2]))
+        hits = colliding_poses(costmap, self.footprint, poses)
+        tracker, values = self.tracker, self.values
+        delay = tracker.delay_compensation
+        plan_time = time + delay
+        blocked = self.blocked
+        still = blocked is not None and bool(
+            colliding_poses(costmap, self.footprint, blocked.pose[None])[0])
+        if not hits.any():
+            self._blocked_since = None
+            if blocked is None:
+                return PlanCheck("ok", "", "", {"collision": "clear"})
+            if not still:  # the obstacle went: speed up again as after a speed limit
+                hard = float(values["acceleration_limit"])
+                tracker.stop_cap = tracker.stop_cap.toward(
+                    math.inf, plan_time, float(step.command[0]),
+                    min(float(values["path_deceleration_limit"]), hard),
+                    min(float(values["path_acceleration_limit"]), hard))
+                self.blocked = None
+                return PlanCheck("ok", "the obstacle on the plan is gone: driving on", "",
+                                 {"collision": "clear"})
+        first = int(np.argmax(hits)) if hits.any() else -1
+        if blocked is None:
+            since = now if self._blocked_since is None else self._blocked_since
+            blocked = self.blocked = Blocked(poses[first], since)
+            self._blocked_since = None
+        report: dict[str, Any] = {"collision": "blocked", "blocked_s": now - blocked.since}
+        level, reason = "warn", "collision"
+        if first >= 0:
+            distance = float(path_lengths(poses)[max(first - 1, 0)])
+            hard = float(values["acceleration_limit"])
+            brake = stop_cap(distance, plan_time, float(step.command[0]),
+                             min(float(values["path_deceleration_limit"]), hard), hard)
+            if remaining_distance(tracker.stop_cap, plan_time) > distance:
+                tracker.stop_cap = brake.cap
+            time_to_collision = first * self.settings.step_time + delay
+            report.update(time_to_collision_s=time_to_collision, obstacle_distance_m=distance,
+                          braking_mps2=brake.deceleration, overshoot_m=brake.overshoot)
+            message = (f"obstacle on the plan in {time_to_collision:.3g} s (pose {first}, "
+                       f"stop within {distance:.3g} m): braking at {brake.deceleration:.3g} "
+                       "m/s^2")
+            if brake.overshoot > 0.0:
+                level = "error"
+                message += f", cannot stop before it: {brake.overshoot:.3g} m past it"
+        else:
+            message = (f"path blocked by an obstacle for {now - blocked.since:.3g} s: "
+                       "stopping before it")
+        timeout = float(values["collision_timeout"])
+        if now - blocked.since >= timeout:
+            reason = "blocked"
+            message = (f"path blocked by an obstacle for {now - blocked.since:.3g} s "
+                       f"(collision_timeout {timeout:g} s): stopped before it")
+        return PlanCheck(level, message, reason, report)
+
     # -- odometry --------------------------------------------------------------------------
     def receive_odometry(self, fix: Fix, now: float, received: float | None = None
                          ) -> Decision:
@@ -516,6 +690,8 @@ class ControlLoop:
         fix = self.antenna_fix(fix)
         self._measured = fix
         refusal = self._tracking_refusal(fix)
+        if refusal is None and self.use_costmap:
+            refusal = self._costmap_refusal(now)
         if refusal is not None:
             return self._stop(key, *refusal)
         if not self.started:
@@ -530,8 +706,13 @@ class ControlLoop:
         self._sent(step.command, key)
         level = STATUS_LEVELS.get(step.status, "warn")
         reason = "" if level == "ok" else step.status
-        return StepDecision(self.command, level, step.message or "tracking", reason, step,
-                            fix.state, self.fallback_count, self.settings.step_time)
+        message = step.message or "tracking"
+        check = self._check_plan(step, fix.time, now) if self.use_costmap else None
+        if check is not None and check.reason and level != "error":
+            level, message, reason = check.level, check.message, check.reason
+        return StepDecision(self.command, level, message, reason, step, fix.state,
+                            self.fallback_count, self.settings.step_time,
+                            None if check is None else check.values)
 
     @property
     def odometry_frame(self) -> str:

@@ -115,3 +115,31 @@ class SpeedCap:
 
 
 NO_CAP = SpeedCap()
+
+
+@dataclass(frozen=True)
+class LowerCap:
+    """The lower of two caps at each time: the stack's speed limit and the collision stop.
+
+    Reads as a :class:`SpeedCap` does for the reference and the MPC's bounds.
+    """
+
+    first: SpeedCap
+    second: SpeedCap
+
+    def at(self, time: float) -> float:
+        """The bound (m/s) at ``time`` (s)."""
+        return min(self.first.at(time), self.second.at(time))
+
+    def at_times(self, times: np.ndarray) -> np.ndarray:
+        """The bound (m/s) at each of ``times`` (s)."""
+        return np.minimum(self.first.at_times(times), self.second.at_times(times))
+
+    def bounds(self, time: float, steps: int, step_time: float, ceiling: float
+               ) -> np.ndarray | None:
+        """Bounds (steps,) (m/s) of a horizon from ``time`` (s); None: neither binds."""
+        first = self.first.bounds(time, steps, step_time, ceiling)
+        second = self.second.bounds(time, steps, step_time, ceiling)
+        if first is None or second is None:
+            return second if first is None else first
+        return np.minimum(first, second)

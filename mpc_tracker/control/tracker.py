@@ -24,7 +24,7 @@ from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
-from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap
+from mpc_tracker.control.speed_limit import NO_CAP, LowerCap, SpeedCap
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 
@@ -53,7 +53,8 @@ class MpcTracker:
     is a pure query): a new reference starts from :data:`START`; a restart after a stop
     (:meth:`start_from`) keeps it, so the robot is searched for where it stopped. It also
     keeps the stack's :attr:`speed_cap`, which bounds the reference's speed and the MPC's
-    planned speeds (set by the control loop; no new path or restart lifts it).
+    planned speeds (set by the control loop; no new path or restart lifts it), and the
+    collision check's :attr:`stop_cap`, which bounds them as well.
     """
 
     def __init__(
@@ -79,6 +80,7 @@ class MpcTracker:
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
+        self.stop_cap: SpeedCap = NO_CAP  # the collision check's stop (rear axle), beside it
 
     @property
     def use_measured_twist(self) -> bool:
@@ -151,11 +153,14 @@ class MpcTracker:
             plan_time, plan_state = self.estimator.plan_state(
                 time, state, self._estimator_twist(twist))
         # The speed limit from the time the command acts (plan_time: after the delay).
-        bounds = self.speed_cap.bounds(plan_time, settings.horizon_steps, settings.step_time,
-                                       settings.speed_limit)
+        cap: SpeedCap | LowerCap = self.speed_cap
+        if self.stop_cap is not NO_CAP:
+            cap = LowerCap(self.speed_cap, self.stop_cap)
+        bounds = cap.bounds(plan_time, settings.horizon_steps, settings.step_time,
+                            settings.speed_limit)
         horizon = self.reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
-            None if bounds is None else self.speed_cap,
+            None if bounds is None else cap,  # type: ignore[arg-type]
         )
         self.progress = horizon.progress
         if horizon.warning:

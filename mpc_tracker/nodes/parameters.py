@@ -54,8 +54,9 @@ def descriptor(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
         description=described,
         read_only=spec.read_only or read_only,
     )
-    if spec.takes_bool:
-        # -p NAME:=true arrives as a bool: the type is checked by ParamSpec.validate instead.
+    if spec.takes_bool or (kind is list and not spec.default):
+        # -p NAME:=true arrives as a bool, and rclpy types an empty list default as a byte
+        # array (then refusing any list of numbers): ParamSpec.validate checks the type.
         result.type = ParameterType.PARAMETER_NOT_SET
         result.dynamic_typing = True
     if spec.choices:

@@ -1,0 +1,288 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Collision checking of the plan (issue 20): the footprint against a costmap, in the core.
+
+A perfect plant (the model itself) at 50 Hz drives a straight path along +x in ``map``; the
+costmap is a 40 m x 40 m grid of 0.1 m cells with a square blob of lethal cells. The car's
+footprint is the default rectangle: rear-axle centre to front bumper wheelbase + front overhang
+(2.5 + 0.9 m), half width 0.9 m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mpc_tracker.control.collision import (
+    Costmap,
+    colliding_poses,
+    footprint_polygon,
+    stop_cap,
+)
+from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.model import rk4_step
+from mpc_tracker.control.speed_limit import LowerCap, SpeedCap
+from mpc_tracker.control.vehicle_frame import antenna_twist
+from mpc_tracker.params import ParameterError, resolve
+
+STEP = 0.02  # s, the odometry period
+EPS = 1e-9
+FRONT = 2.5 + 0.9  # m, rear axle to the default footprint's front
+COSTMAP = {"use_costmap": True, "costmap_timeout": 0.0}
+
+
+def grid(blob_x: float, blob_y: float = 0.0, half: float = 0.5, frame_id: str = "map",
+         resolution: float = 0.1) -> dict:
+    """OccupancyGrid fields: 400 x 400 cells from (-5, -20), lethal within ``half`` of the blob."""
+    size, x0, y0 = 400, -5.0, -20.0
+    centres = (np.arange(size) + 0.5) * resolution
+    x, y = np.meshgrid(x0 + centres, y0 + centres)
+    data = np.zeros((size, size), dtype=np.int8)
+    data[(np.abs(x - blob_x) <= half) & (np.abs(y - blob_y) <= half)] = 100
+    return {"frame_id": frame_id, "resolution": resolution, "width": size, "height": size,
+            "origin": (x0, y0, 0.0), "data": data.ravel()}
+
+
+def blob_start(blob_x: float, half: float = 0.5, resolution: float = 0.1) -> float:
+    """x (m) of the blob's near edge: the first lethal cell's near side."""
+    centres = -5.0 + (np.arange(400) + 0.5) * resolution
+    return float(centres[np.abs(centres - blob_x) <= half].min() - 0.5 * resolution)
+
+
+def straight(length: float = 200.0) -> np.ndarray:
+    x = np.arange(0.0, length + 1e-9, 0.5)
+    return np.column_stack([x, np.zeros_like(x), np.full_like(x, math.nan)])
+
+
+def loop_with(values: dict | None = None, costmap: dict | None = None) -> ControlLoop:
+    loop = ControlLoop(resolve({**COSTMAP, **(values or {})}))
+    assert loop.receive_path(straight(), None, "map").accepted
+    if costmap is not None:
+        assert loop.receive_costmap(stamp=0.0, **costmap).accepted
+    return loop
+
+
+def drive(loop: ControlLoop, duration: float, costmaps: dict[float, dict] | None = None,
+          start: float = 0.0) -> dict:
+    """Run the loop; ``costmaps`` {time: grid fields} arrive (stamped then) before that step."""
+    state = np.zeros(3)
+    command = loop.command.copy()
+    pending = sorted((costmaps or {}).items(), key=lambda item: item[0])
+    times, speeds, decisions, rears = [], [], [], []
+    t = start
+    while t < start + duration - EPS:
+        while pending and pending[0][0] <= t + EPS:
+            when, fields = pending.pop(0)
+            assert loop.receive_costmap(stamp=when, **fields).accepted
+        twist = antenna_twist(command, loop.settings.geometry)
+        fix = Fix(int(round(t * 1e9)), "map", "gps_link", state.copy(), tuple(twist))
+        decision = loop.receive_odometry(fix, t)
+        command = decision.command
+        times.append(t)
+        speeds.append(command[0])
+        decisions.append(decision)
+        rears.append(loop.settings.geometry.rear_axle(*state)[0])
+        state = rk4_step(state, command, loop.settings.geometry, STEP)
+        t = round(t + STEP, 9)
+    rear_x = float(loop.settings.geometry.rear_axle(*state)[0])
+    return {"time": np.array(times), "speed": np.array(speeds), "decisions": decisions,
+            "front": rear_x + FRONT, "fronts": np.array(rears) + FRONT}
+
+
+def first(run: dict, reason: str):
+    return next(d for d in run["decisions"] if d.reason == reason)
+
+
+# -- the check itself ----------------------------------------------------------------------
+def test_the_footprint_covers_cells_it_touches_and_turns_with_the_pose():
+    costmap = Costmap.from_grid(**grid(10.0, 0.0, half=0.05), stamp=0.0, threshold=100)
+    assert len(costmap.obstacles) == 1  # one cell, centre (10.05, 0.05)
+    footprint = footprint_polygon(resolve({}))
+    poses = np.array([[10.0 - FRONT - 0.2, 0.0, 0.0],  # front 0.15 m short of the cell
+                      [10.0 - FRONT + 0.05, 0.0, 0.0],  # front in the cell
+                      [10.0, 0.0, 0.0],  # the cell under the rear axle
+                      [10.0, -2.0, 0.0],  # beside it
+                      [10.05, -2.0, math.pi / 2]])  # turned left: the car reaches over it
+    assert colliding_poses(costmap, footprint, poses).tolist() == [False, True, True, False, True]
+
+
+def test_unknown_and_inscribed_cells_are_free_at_the_default_threshold():
+    fields = grid(10.0)
+    data = fields["data"].copy()
+    data[data == 100] = -1
+    assert len(Costmap.from_grid(**{**fields, "data": data}, stamp=0.0, threshold=100)
+               .obstacles) == 0
+    data[data == -1] = 99
+    assert len(Costmap.from_grid(**{**fields, "data": data}, stamp=0.0, threshold=100)
+               .obstacles) == 0
+    assert len(Costmap.from_grid(**{**fields, "data": data}, stamp=0.0, threshold=99)
+               .obstacles) == 100
+
+
+def test_the_stop_cap_brakes_gently_when_it_can_and_at_the_hard_limit_when_it_must():
+    gentle = stop_cap(4.0, 1.0, 2.0, 1.0, 2.0)
+    assert gentle.deceleration == 1.0 and gentle.overshoot == 0.0
+    assert gentle.cap.at(1.0) == pytest.approx(math.sqrt(8.0))  # above the speed: no jump
+    assert gentle.cap.at(1.0 + math.sqrt(8.0)) == 0.0  # stopped: 8 / 2 = 4 m driven at most
+    harder = stop_cap(1.5, 0.0, 2.0, 1.0, 2.0)
+    assert harder.deceleration == pytest.approx(4.0 / 3.0) and harder.overshoot == 0.0
+    late = stop_cap(0.5, 0.0, 2.0, 1.0, 2.0)
+    assert late.deceleration == 2.0 and late.overshoot == pytest.approx(0.5)
+    assert late.cap.at(0.0) == 2.0 and late.cap.at(0.5) == pytest.approx(1.0)
+
+
+def test_the_lower_of_two_caps_binds():
+    both = LowerCap(SpeedCap(1.5), SpeedCap(0.0, 0.0, 2.0, 1.0))
+    assert both.at(0.0) == 1.5 and both.at(1.0) == 1.0
+    assert both.bounds(0.0, 3, 1.0, 2.0).tolist() == [1.5, 1.0, 0.0]
+    assert LowerCap(SpeedCap(), SpeedCap()).bounds(0.0, 3, 1.0, 2.0) is None
+
+
+# -- through the control loop ----------------------------------------------------------------
+def test_an_obstacle_on_the_path_ahead_stops_the_car_before_it_with_margin():
+    loop = loop_with(costmap=grid(20.0))
+    run = drive(loop, 20.0)
+    edge = blob_start(20.0)
+    margin = edge - run["front"]
+    assert 0.0 < margin < 1.0, margin  # before it, and not far before it
+    assert run["speed"][-50:].max() == 0.0  # standing
+    warned = first(run, "collision")
+    assert warned.level == "warn" and "obstacle on the plan in 2 s" in warned.message
+    values = warned.values
+    assert values["collision"] == "blocked"
+    assert values["time_to_collision_s"] == pytest.approx(2.0)  # the horizon's end, 20 x 0.1 s
+    assert values["overshoot_m"] == 0.0
+    rates = np.diff(run["speed"]) / STEP
+    assert rates.min() >= -loop.settings.acceleration_limit - 1e-6  # within the physics
+
+
+def test_an_obstacle_beside_the_path_does_not_slow_the_car():
+    beside = drive(loop_with(costmap=grid(20.0, blob_y=1.6)), 14.0)  # 0.5 m from the side
+    free_loop = ControlLoop(resolve({}))
+    assert free_loop.receive_path(straight(), None, "map").accepted
+    free = drive(free_loop, 14.0)
+    assert np.array_equal(beside["speed"], free["speed"])
+    assert all(d.values["collision"] == "clear" for d in beside["decisions"])
+    assert beside["front"] > 25.0  # past the blob
+
+
+def test_an_obstacle_appearing_late_is_stopped_for_within_the_physics_and_reported():
+    # Cruising at 2 m/s from about 3 s; at 10 s the blob appears 1.5 m ahead of the bumper:
+    # more than the 1 m the hard limit (2 m/s^2) needs, less than the path deceleration's 2 m.
+    cruise = drive(loop_with(costmap=grid(-3.0)), 10.0)  # a blob behind the car: clear
+    front_at_10 = cruise["fronts"][-1] + 2.0 * STEP
+    loop = loop_with(costmap=grid(-3.0))
+    near = front_at_10 + 1.5 + 0.5  # the blob's centre: its edge 1.5 m ahead
+    run = drive(loop, 16.0, {10.0: grid(near)})
+    warned = first(run, "collision")
+    assert warned.level == "warn"
+    assert 1.0 < warned.values["braking_mps2"] <= 2.0  # harder than the path's, within limits
+    assert warned.values["overshoot_m"] == 0.0
+    assert run["front"] < blob_start(near)
+    rates = np.diff(run["speed"]) / STEP
+    assert rates.min() >= -loop.settings.acceleration_limit - 1e-6
+
+
+def test_an_obstacle_too_close_to_stop_for_brakes_at_the_limit_and_says_so():
+    cruise = drive(loop_with(costmap=grid(-3.0)), 10.0)
+    front_at_10 = cruise["fronts"][-1] + 2.0 * STEP
+    near = front_at_10 + 0.3 + 0.5  # 0.3 m ahead at 2 m/s: 1 m needed
+    run = drive(loop_with(costmap=grid(-3.0)), 13.0, {10.0: grid(near)})
+    warned = first(run, "collision")
+    assert warned.level == "error" and "cannot stop before it" in warned.message
+    assert warned.values["overshoot_m"] > 0.0
+    after = run["time"] > 10.05
+    rates = np.diff(run["speed"])[after[1:]] / STEP
+    assert rates.min() == pytest.approx(-2.0, abs=1e-3)  # the hard limit at once
+    assert run["speed"][-1] == 0.0
+
+
+def test_the_car_drives_on_once_the_obstacle_is_gone():
+    run = drive(loop_with(costmap=grid(20.0)), 30.0, {15.0: grid(-3.0)})
+    assert run["speed"][(run["time"] > 13.0) & (run["time"] < 15.0)].max() == 0.0
+    assert run["speed"][-1] == pytest.approx(2.0)
+    assert run["front"] > 25.0
+
+
+def test_a_goal_blocked_for_collision_timeout_aborts_with_no_valid_control():
+    loop = loop_with({"collision_timeout": 3.0}, grid(20.0))
+    run = drive(loop, 14.0)
+    blocked = first(run, "blocked")
+    assert blocked.values["blocked_s"] >= 3.0
+    report = loop.goal_report(blocked)
+    assert report.outcome == "NO_VALID_CONTROL" and "collision_timeout 3 s" in report.message
+    earlier = first(run, "collision")
+    assert loop.goal_report(earlier).outcome == ""
+
+
+def test_no_costmap_or_a_stale_one_is_a_stop():
+    loop = loop_with({"costmap_timeout": 0.5})
+    run = drive(loop, 0.2)
+    assert run["speed"].max() == 0.0
+    assert run["decisions"][0].reason == "costmap"
+    assert "no costmap" in run["decisions"][0].message
+    loop = loop_with({"costmap_timeout": 0.5}, grid(-3.0))  # stamped 0 s
+    run = drive(loop, 2.0)
+    moving = run["time"] <= 0.5 + EPS
+    assert run["speed"][moving][-1] > 0.0
+    stale = first(run, "costmap")
+    assert stale.level == "warn" and "costmap_timeout 0.5 s" in stale.message
+    assert run["speed"][run["time"] > 0.52].max() == 0.0
+    assert drive(loop_with({"use_costmap": False}), 1.0)["speed"][-1] > 0.0  # off: no need
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"resolution": math.nan}, "costmap resolution nan m is not a cell size"),
+    ({"resolution": 0.0}, "costmap resolution 0 m is not a cell size"),
+    ({"width": 0, "data": np.zeros(0, dtype=np.int8)}, "costmap of 0 x 400 cells is empty"),
+    ({"data": np.zeros(10, dtype=np.int8)}, "costmap data has 10 values, not width x height"),
+])
+def test_a_costmap_that_is_none_is_refused_in_one_line_and_the_previous_holds(change, words):
+    loop = loop_with(costmap=grid(20.0))
+    previous = loop.costmap
+    outcome = loop.receive_costmap(stamp=1.0, **{**grid(20.0), **change})
+    assert not outcome.accepted and words in outcome.message
+    assert "\n" not in outcome.message and "the previous costmap" in outcome.message
+    assert loop.costmap is previous
+    fresh = loop_with()
+    outcome = fresh.receive_costmap(stamp=1.0, **{**grid(20.0), **change})
+    assert not outcome.accepted and "no costmap yet" in outcome.message
+    assert fresh.costmap is None
+
+
+def test_a_costmap_in_another_frame_is_refused_naming_both():
+    loop = loop_with(costmap=grid(20.0))
+    outcome = loop.receive_costmap(stamp=1.0, **grid(20.0, frame_id="odom"))
+    assert not outcome.accepted
+    assert "costmap frame 'odom' is not the path frame 'map'" in outcome.message
+    # A costmap taken before the path, then a path in another frame: a stop.
+    early = ControlLoop(resolve(COSTMAP))
+    assert early.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
+    assert early.receive_path(straight(), None, "map").accepted
+    decision = drive(early, 0.1)["decisions"][0]
+    assert decision.reason == "costmap" and "'odom'" in decision.message
+    assert decision.command[0] == 0.0
+
+
+@pytest.mark.parametrize("footprint, words", [
+    ([1.0, 0.0, 0.0, 1.0], "2 points are no polygon"),
+    ([1.0, 0.0, 0.0, 1.0, 0.0], "5 numbers are no list of x, y pairs"),
+    ([0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0], "edges 1 and 3 intersect"),  # a bow tie
+    ([0.0, 0.0, 1.0, 0.0, 2.0, 0.0], "edges 2 and 3 fold back"),  # a line
+    ([0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 1.0], "edges 1 and 2 fold back"),
+    ([0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0], "points 2 and 3 are the same"),
+    ([0.0, 0.0, 1.0, 0.0, math.nan, 1.0], "not finite"),
+])
+def test_a_footprint_that_is_no_polygon_is_refused_when_set(footprint, words):
+    with pytest.raises(ParameterError, match="footprint: .*" + words.split(" ")[0]) as error:
+        resolve({"footprint": footprint})
+    assert words in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_footprint_parameter_replaces_the_rectangle():
+    values = resolve({"footprint": [4.0, 1.0, -1.0, 1.0, -1.0, -1.0, 4.0, -1.0]})
+    assert footprint_polygon(values).tolist() == [[4.0, 1.0], [-1.0, 1.0], [-1.0, -1.0],
+                                                  [4.0, -1.0]]
+    assert footprint_polygon(resolve({"wheelbase": 3.0, "vehicle_width": 2.0})).tolist() == [
+        [3.9, 1.0], [-0.9, 1.0], [-0.9, -1.0], [3.9, -1.0]]

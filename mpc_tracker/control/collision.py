@@ -8,9 +8,11 @@ footprint is a polygon in the rear-axle frame (``footprint``, or the car's recta
 ``wheelbase``, the overhangs and ``vehicle_width``). :func:`colliding_poses` tells for each
 planned rear-axle pose whether the footprint there covers an obstacle cell: a cell collides
 when its centre is inside the polygon or within half a cell diagonal of its edges, so any cell
-the footprint touches counts (conservative by at most that half diagonal). Only obstacle
-cells near the plan are transformed, so the cost grows with the obstacles near the robot, not
-with the costmap's size.
+the footprint touches counts (conservative by at most that half diagonal; for a convex
+footprint, whose edges' half-planes are moved out by it, a little more at its corners). A summed-area
+table of the obstacle cells, built once per message, skips the poses whose footprint box
+holds none; only the obstacle cells in the other boxes are transformed, so the cost grows
+with the obstacles under the plan, not with the costmap's size.
 
 :func:`stop_cap` turns the first colliding pose into a speed bound over time (a
 :class:`~mpc_tracker.control.speed_limit.SpeedCap` towards 0) that stops the car before it.
@@ -33,21 +35,47 @@ class CostmapError(ValueError):
     """An OccupancyGrid that describes no costmap (its message says why)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Costmap:
-    """The obstacles of one costmap message, in its frame; lengths in metres."""
+    """The obstacle cells of one costmap message, in its frame; lengths in metres."""
 
     frame_id: str
     stamp: float  # s, the header stamp
     resolution: float  # m per cell
     width: int  # cells along the grid's x
     height: int  # cells along the grid's y
-    obstacles: np.ndarray  # (M, 2) centres of the obstacle cells, in frame_id
+    origin: tuple[float, float, float]  # (x, y, yaw) of cell (0, 0)'s corner
+    blocked: np.ndarray  # (height, width) bool: the obstacle cells
+    # (height + 1, width + 1) obstacle counts of the cells below and left of each corner: a
+    # box's count in four look-ups, so poses far from every obstacle cost nothing more.
+    counts: np.ndarray
 
     @property
     def half_diagonal(self) -> float:
         """Half a cell's diagonal (m): how far from its centre a cell reaches."""
         return self.resolution * math.sqrt(0.5)
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """(M, 2) centres of the obstacle cells (m), in frame_id."""
+        rows, columns = np.nonzero(self.blocked)
+        return self.to_frame(columns, rows)
+
+    def to_frame(self, columns: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """(M, 2) centres (m, frame_id) of the cells at ``columns``, ``rows``."""
+        x0, y0, yaw = self.origin
+        gx, gy = (columns + 0.5) * self.resolution, (rows + 0.5) * self.resolution
+        cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+        return np.column_stack((x0 + cos_yaw * gx - sin_yaw * gy,
+                                y0 + sin_yaw * gx + cos_yaw * gy))
+
+    def to_grid(self, points: np.ndarray) -> np.ndarray:
+        """(..., 2) grid coordinates in cells (x along a row) of points (..., 2) (m)."""
+        x0, y0, yaw = self.origin
+        dx, dy = points[..., 0] - x0, points[..., 1] - y0
+        cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+        return np.stack((cos_yaw * dx + sin_yaw * dy, -sin_yaw * dx + cos_yaw * dy),
+                        axis=-1) / self.resolution
 
     @classmethod
     def from_grid(cls, frame_id: str, stamp: float, resolution: float, width: int,
@@ -71,12 +99,11 @@ class Costmap:
             raise CostmapError(f"costmap origin ({x0:g}, {y0:g}, yaw {yaw:g}) is not finite")
         if not frame_id:
             raise CostmapError("costmap has no frame_id")
-        rows, columns = np.divmod(np.flatnonzero(cells >= threshold), width)
-        gx, gy = (columns + 0.5) * resolution, (rows + 0.5) * resolution
-        cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
-        obstacles = np.column_stack((x0 + cos_yaw * gx - sin_yaw * gy,
-                                     y0 + sin_yaw * gx + cos_yaw * gy))
-        return cls(frame_id, float(stamp), resolution, int(width), int(height), obstacles)
+        blocked = (cells >= threshold).reshape(height, width)
+        counts = np.zeros((height + 1, width + 1), dtype=np.int32)
+        np.cumsum(np.cumsum(blocked, axis=0, dtype=np.int32), axis=1, out=counts[1:, 1:])
+        return cls(frame_id, float(stamp), resolution, int(width), int(height),
+                   (x0, y0, yaw), blocked, counts)
 
 
 def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:
@@ -100,31 +127,74 @@ def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:
 def colliding_poses(costmap: Costmap, footprint: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """(K,) bool: whether the footprint (P, 2) at each rear-axle pose (K, 3) covers an obstacle.
 
-    Poses are [x (m), y (m), yaw (rad)] in the costmap's frame.
+    Poses are [x (m), y (m), yaw (rad)] in the costmap's frame. Each pose's footprint box
+    (in cells, a cell wider) is counted in :attr:`Costmap.counts`; the obstacle cells in the
+    boxes that hold any are tested against the footprint at those poses, all in one array.
+    A convex footprint is tested by its edges' half-planes moved out by half a cell diagonal
+    (a few multiplications per cell and pose), any other one by crossings and distances.
     """
     poses = np.asarray(poses, dtype=float)
     hits = np.zeros(len(poses), dtype=bool)
-    obstacles = costmap.obstacles
-    if not len(obstacles) or not len(poses):
+    if not len(poses):
         return hits
+    cos_yaw, sin_yaw = np.cos(poses[:, 2]), np.sin(poses[:, 2])  # (K,)
+    corners = np.stack(
+        (poses[:, 0:1] + cos_yaw[:, None] * footprint[:, 0] - sin_yaw[:, None] * footprint[:, 1],
+         poses[:, 1:2] + sin_yaw[:, None] * footprint[:, 0] + cos_yaw[:, None] * footprint[:, 1]),
+        axis=-1)  # (K, P, 2) in the costmap's frame
+    cells = costmap.to_grid(corners)
+    low = np.clip(np.floor(cells.min(axis=1)).astype(int) - 1, 0, None)  # (K, 2) x, y
+    high = np.floor(cells.max(axis=1)).astype(int) + 2  # exclusive
+    high[:, 0] = np.minimum(high[:, 0], costmap.width)
+    high[:, 1] = np.minimum(high[:, 1], costmap.height)
+    low = np.minimum(low, high)
+    counts = costmap.counts
+    inside = (counts[high[:, 1], high[:, 0]] - counts[low[:, 1], high[:, 0]]
+              - counts[high[:, 1], low[:, 0]] + counts[low[:, 1], low[:, 0]])
+    near = np.flatnonzero(inside > 0)
+    if not near.size:
+        return hits
+    (x0, y0), (x1, y1) = low[near].min(axis=0), high[near].max(axis=0)
+    rows, columns = np.nonzero(costmap.blocked[y0:y1, x0:x1])  # cells of the boxes' union
+    centres = costmap.to_frame(columns + x0, rows + y0)  # (M, 2)
     margin = costmap.half_diagonal
-    reach = float(np.max(np.hypot(footprint[:, 0], footprint[:, 1]))) + margin
-    low, high = poses[:, :2].min(axis=0) - reach, poses[:, :2].max(axis=0) + reach
-    near = obstacles[np.all((obstacles >= low) & (obstacles <= high), axis=1)]
-    if not len(near):
-        return hits
-    dx = near[None, :, 0] - poses[:, None, 0]  # (K, M)
-    dy = near[None, :, 1] - poses[:, None, 1]
-    pose_index, cell_index = np.nonzero(dx * dx + dy * dy <= reach * reach)
-    if not pose_index.size:
-        return hits
-    yaw = poses[pose_index, 2]
-    cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
-    ox, oy = dx[pose_index, cell_index], dy[pose_index, cell_index]
-    local = np.column_stack((cos_yaw * ox + sin_yaw * oy, -sin_yaw * ox + cos_yaw * oy))
-    hit = inside_polygon(local, footprint) | near_edges(local, footprint, margin)
-    hits[pose_index[hit]] = True
+    planes = half_planes(footprint)
+    if planes is not None:
+        # The edges' lines at each pose, in the costmap's frame: one product for all cells.
+        normals, offsets = planes
+        cos_k, sin_k = cos_yaw[near, None], sin_yaw[near, None]  # (Kn, 1)
+        world = np.stack((cos_k * normals[:, 0] - sin_k * normals[:, 1],
+                          sin_k * normals[:, 0] + cos_k * normals[:, 1]), axis=-1)  # (Kn, P, 2)
+        limits = offsets + margin + np.einsum("kpi,ki->kp", world, poses[near, :2])
+        reach = centres @ world.reshape(-1, 2).T  # (M, Kn P)
+        covered = np.all((reach <= limits.ravel()).reshape(len(centres), len(near), -1),
+                         axis=2).T  # (Kn, M)
+    else:
+        ox = centres[None, :, 0] - poses[near, 0:1]  # (Kn, M)
+        oy = centres[None, :, 1] - poses[near, 1:2]
+        cos_k, sin_k = cos_yaw[near, None], sin_yaw[near, None]
+        local = np.column_stack(((cos_k * ox + sin_k * oy).ravel(),
+                                 (-sin_k * ox + cos_k * oy).ravel()))
+        covered = (inside_polygon(local, footprint)
+                   | near_edges(local, footprint, margin)).reshape(ox.shape)
+    hits[near] = np.any(covered, axis=1)
     return hits
+
+
+def half_planes(polygon: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(outward unit normals (P, 2), offsets (P,)) of a convex ``polygon``; None if not convex.
+
+    A point p is inside when ``normals @ p <= offsets`` for every edge.
+    """
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(
+        edges, -1, axis=0)[:, 0]
+    if not (np.all(turns >= 0.0) or np.all(turns <= 0.0)):
+        return None
+    sign = 1.0 if turns.sum() > 0.0 else -1.0  # counter-clockwise: outward is to the right
+    normals = sign * np.column_stack((edges[:, 1], -edges[:, 0]))
+    normals /= np.hypot(normals[:, 0], normals[:, 1])[:, None]
+    return normals, np.einsum("ij,ij->i", normals, polygon)
 
 
 def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:

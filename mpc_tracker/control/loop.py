@@ -571,7 +571,7 @@ class ControlLoop:
         first = self.costmap is None
         self.costmap = costmap
         return CostmapOutcome(True, f"costmap {width} x {height} cells of {resolution:g} m in "
-                                    f"'{frame_id}', {len(costmap.obstacles)} obstacle cells"
+                                    f"'{frame_id}', {int(costmap.counts[-1, -1])} obstacle cells"
                               if first else "")
 
     def _describe_costmap(self) -> str:

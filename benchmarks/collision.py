@@ -5,12 +5,11 @@
 
 Prints the median (and 90th percentile) of :func:`colliding_poses` (the default rectangle, and a
 non-convex footprint of six corners, which takes the slower exact test) for a 21-pose plan at
-2 m/s (0.2 m apart, the default footprint) on a 200 x 200 costmap of 0.05 m cells centred on
-it, with no obstacle near the plan, a 1 m x 1 m blob on it, and 10 % of all cells lethal at
-random, and
-a wall 0.3 m beside the footprints of a plan heading 45 deg (their boxes hold the wall, none
-collides: the slowest case); of reading one such OccupancyGrid (:meth:`Costmap.from_grid`, once per message); and of
-a whole control-loop step on a straight with and without ``use_costmap``.
+2 m/s (0.2 m apart) on a 200 x 200 costmap of 0.05 m cells around it: no obstacle near the
+plan, a 1 m x 1 m blob on it, 10 % of all cells lethal at random, and a wall 0.3 m beside the
+footprints of a plan heading 45 deg (their boxes hold the wall, none collides); of reading one
+such OccupancyGrid (:meth:`Costmap.from_grid`, once per message); and of a whole control-loop
+step on a straight with and without ``use_costmap``.
 """
 
 from __future__ import annotations
@@ -80,6 +79,7 @@ def loop_steps(use_costmap: bool, steps: int) -> np.ndarray:
 
 
 def main() -> None:
+    """Time each case and print the medians."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=2000)
     repeats = parser.parse_args().repeats
@@ -99,8 +99,8 @@ def main() -> None:
         costmap = Costmap.from_grid("map", 0.0, RESOLUTION, SIZE, SIZE, ORIGIN, data, 100)
         hits = colliding_poses(costmap, footprint, plan)
         hits = colliding_poses(costmap, footprint, plan)
-        median, p90 = timed(lambda c=costmap: colliding_poses(c, footprint, plan), repeats)
-        crossed = timed(lambda c=costmap: colliding_poses(c, bow, plan), repeats)
+        median, p90 = timed(lambda c=costmap, p=plan: colliding_poses(c, footprint, p), repeats)
+        crossed = timed(lambda c=costmap, p=plan: colliding_poses(c, bow, p), repeats)
         print(f"  {kind:13s} {len(costmap.obstacles):5d} obstacle cells, {int(hits.sum()):2d} "
               f"poses colliding: {median:.3f} / {p90:.3f} (non-convex footprint: "
               f"{crossed[0]:.3f} / {crossed[1]:.3f})")

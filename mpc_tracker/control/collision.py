@@ -9,10 +9,10 @@ footprint is a polygon in the rear-axle frame (``footprint``, or the car's recta
 planned rear-axle pose whether the footprint there covers an obstacle cell: a cell collides
 when its centre is inside the polygon or within half a cell diagonal of its edges, so any cell
 the footprint touches counts (conservative by at most that half diagonal; for a convex
-footprint, whose edges' half-planes are moved out by it, a little more at its corners). A summed-area
-table of the obstacle cells, built once per message, skips the poses whose footprint box
-holds none; only the obstacle cells in the other boxes are transformed, so the cost grows
-with the obstacles under the plan, not with the costmap's size.
+footprint, whose edges' half-planes are moved out by it, a little more at its corners). A
+summed-area table of the obstacle cells, built once per message, skips the poses whose
+footprint box holds none; only the obstacle cells in the other boxes are transformed, so the
+cost grows with the obstacles under the plan, not with the costmap's size.
 
 :func:`stop_cap` turns the first colliding pose into a speed bound over time (a
 :class:`~mpc_tracker.control.speed_limit.SpeedCap` towards 0) that stops the car before it.

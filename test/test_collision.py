@@ -97,14 +97,21 @@ def first(run: dict, reason: str):
 # -- the check itself ----------------------------------------------------------------------
 def test_the_footprint_covers_cells_it_touches_and_turns_with_the_pose():
     costmap = Costmap.from_grid(**grid(10.0, 0.0, half=0.05), stamp=0.0, threshold=100)
-    assert len(costmap.obstacles) == 1  # one cell, centre (10.05, 0.05)
+    assert costmap.obstacles.tolist() == [[pytest.approx(9.95), pytest.approx(-0.05)]]
     footprint = footprint_polygon(resolve({}))
-    poses = np.array([[10.0 - FRONT - 0.2, 0.0, 0.0],  # front 0.15 m short of the cell
-                      [10.0 - FRONT + 0.05, 0.0, 0.0],  # front in the cell
+    poses = np.array([[10.0 - FRONT - 0.2, 0.0, 0.0],  # front 0.1 m short of the cell
+                      [10.0 - FRONT + 0.05, 0.0, 0.0],  # front past it
                       [10.0, 0.0, 0.0],  # the cell under the rear axle
                       [10.0, -2.0, 0.0],  # beside it
-                      [10.05, -2.0, math.pi / 2]])  # turned left: the car reaches over it
-    assert colliding_poses(costmap, footprint, poses).tolist() == [False, True, True, False, True]
+                      [10.05, -2.0, math.pi / 2],  # turned left: the car reaches over it
+                      [9.91 - FRONT, 0.0, 0.0],  # front 0.01 m into the cell (9.9-10.0 m)
+                      [9.87 - FRONT, 0.0, 0.0],  # front 0.08 m from its centre: > half diagonal
+                      [9.99 + 0.9, 0.0, 0.0]])  # the back 0.01 m into it
+    assert colliding_poses(costmap, footprint, poses).tolist() == [
+        False, True, True, False, True, True, False, True]
+    bent = np.array([[3.4, 0.9], [-0.9, 0.9], [-0.9, -0.9], [3.4, -0.9], [3.0, 0.0]])
+    assert colliding_poses(costmap, bent, poses).tolist() == [  # not convex: the exact test
+        False, False, True, False, True, False, False, True]  # a notch in the front misses
 
 
 def test_unknown_and_inscribed_cells_are_free_at_the_default_threshold():

@@ -82,6 +82,17 @@ def pose_state(pose: Any) -> np.ndarray:
     return np.array([float(pose.position.x), float(pose.position.y), yaw_of(pose.orientation)])
 
 
+def grid_fields(grid: Any) -> dict[str, Any]:
+    """A nav_msgs/OccupancyGrid as ControlLoop.receive_costmap takes it (data not copied)."""
+    info = grid.info
+    return {"frame_id": grid.header.frame_id, "stamp": stamp_seconds(grid.header.stamp),
+            "resolution": float(info.resolution), "width": int(info.width),
+            "height": int(info.height),
+            "origin": (float(info.origin.position.x), float(info.origin.position.y),
+                       yaw_of(info.origin.orientation)),
+            "data": np.frombuffer(grid.data, dtype=np.int8)}
+
+
 def planar_twist(twist: Any) -> tuple[float, float, float]:
     """(linear.x (m/s), linear.y (m/s), angular.z (rad/s)) of a geometry_msgs/Twist."""
     return float(twist.linear.x), float(twist.linear.y), float(twist.angular.z)

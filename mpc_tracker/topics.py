@@ -70,6 +70,12 @@ CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QosSpec(reliable=True, de
 SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit", COMMAND,
                         "the stack's speed limit: percent of speed_limit or m/s, 0 none")
 
+# Nav2's local costmap (its controller_server's ``local_costmap/costmap``), with the QoS its
+# costmap_2d publisher offers: rclcpp::QoS(1).transient_local().reliable().
+COSTMAP = TopicSpec("local_costmap/costmap", "nav_msgs/msg/OccupancyGrid", LATCHED,
+                    "the costmap the plan is checked against (use_costmap): 100 lethal, "
+                    "-1 unknown")
+
 MAP_FRAME = "map"
 ANTENNA_FRAME = "gps_link"
 

@@ -13,7 +13,11 @@ import math
 
 import numpy as np
 import pytest
+from bag_helpers import DATA
 
+from mpc_tracker.analysis.evaluation import load_run
+from mpc_tracker.analysis.replay_check import replay_check
+from mpc_tracker.bag import BagError
 from mpc_tracker.control.collision import (
     Costmap,
     colliding_poses,
@@ -293,3 +297,11 @@ def test_a_footprint_parameter_replaces_the_rectangle():
                                                   [4.0, -1.0]]
     assert footprint_polygon(resolve({"wheelbase": 3.0, "vehicle_width": 2.0})).tolist() == [
         [3.9, 1.0], [-0.9, 1.0], [-0.9, -1.0], [3.9, -1.0]]
+
+
+def test_replay_check_refuses_a_run_with_use_costmap_in_one_line():
+    run = load_run(DATA / "study3_lockstep" / "bag")
+    with pytest.raises(BagError, match="use_costmap") as error:
+        replay_check(run, resolve({"use_costmap": True}), 0.0)
+    assert "cannot be replay-checked exactly" in str(error.value)
+    assert "\n" not in str(error.value)

@@ -11,7 +11,8 @@ AckermannDriveStamped carries speed and steering angle, its yaw rate follows fro
 
 A realtime controller's decisions depend on when each message reached it, which only its step
 records (``controller/steps``) keep: without them a realtime bag replays in log-time order,
-which is exact only by luck, and the result says so (:attr:`ReplayCheck.inexact`).
+which is exact only by luck, and the result says so (:attr:`ReplayCheck.inexact`). A run with
+``use_costmap`` is refused: its costmaps are not in the step records.
 
 The odometry's age is taken against its own stamp: a run that stopped for old odometry shows
 up as a difference. The controller never commands without a path, so a first path logged
@@ -207,6 +208,14 @@ def _apply_parameters(loop: ControlLoop, run: RecordedRun, paths: Mapping[int, P
     return stamp
 
 
+# The costmaps a run with use_costmap checked its plans against are not step records (a
+# 200 x 200 grid at 2 Hz is 40 kB a message, as text in ~/steps several times that), and which
+# of them a step saw depends on when each reached the controller: such a run is refused.
+COSTMAP_NOT_REPLAYED = (
+    "bag {directory}: the run checked its plans against a costmap (use_costmap), which its "
+    "step records do not keep: it cannot be replay-checked exactly")
+
+
 def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
     """Replay ``run`` through the core with parameters ``values``; compare the commands.
 
@@ -215,6 +224,8 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     if run.controller != "mpc":
         raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
                        "replay-check replays the MPC controller")
+    if values.get("use_costmap", False):
+        raise BagError(COSTMAP_NOT_REPLAYED.format(directory=run.directory))
     loop = _loop_for(run, values)
     wheelbase = loop.settings.geometry.wheelbase
     steps_in = _from_step_records if run.step_records else _from_log_order

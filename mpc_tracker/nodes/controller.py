@@ -12,7 +12,9 @@ SIGINT/SIGTERM send a final stop command.
 Commands go out as TwistStamped on ``cmd_vel``, AckermannDriveStamped on ``ackermann_cmd``, or
 both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as
 goals of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits on
-``speed_limit`` (nav2_msgs/SpeedLimit, as Nav2's controller_server takes them). ackermann_msgs
+``speed_limit`` (nav2_msgs/SpeedLimit, as Nav2's controller_server takes them), and with
+``use_costmap`` the costmap the plan is checked against on ``local_costmap/costmap``
+(nav_msgs/OccupancyGrid, in the path's frame). ackermann_msgs
 and nav2_msgs are optional: without them the node logs why and runs without that interface.
 """
 
@@ -27,7 +29,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -46,6 +48,7 @@ from mpc_tracker.messages import (
     MessageBuilder,
     Status,
     command_twist,
+    grid_fields,
     rclpy_types,
     stamp_parts,
 )
@@ -57,6 +60,7 @@ from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     COMMAND_VELOCITY,
+    COSTMAP,
     DIAGNOSTICS,
     ODOMETRY,
     ODOMETRY_SUBSCRIPTION,
@@ -184,6 +188,9 @@ class Controller(Node):
         else:
             self.create_subscription(SpeedLimit, SPEED_LIMIT_TOPIC.name, self._on_speed_limit,
                                      qos_profile(SPEED_LIMIT_TOPIC.qos))
+        if values["use_costmap"]:
+            self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
+                                     qos_profile(COSTMAP.qos))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -295,6 +302,14 @@ class Controller(Node):
                                 speed_limit=float(msg.speed_limit),
                                 percentage=bool(msg.percentage)))
         self.get_logger().info(outcome.message)
+
+    def _on_costmap(self, msg: Any) -> None:
+        """An OccupancyGrid: the costmap the next plans are checked against, or a refusal."""
+        outcome = self.loop.receive_costmap(**grid_fields(msg))
+        if not outcome.accepted:
+            self._log("costmap_refused", "warn", outcome.message)
+        elif outcome.message:
+            self.get_logger().info(outcome.message)
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.

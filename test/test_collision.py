@@ -68,9 +68,9 @@ def loop_with(values: dict | None = None, costmap: dict | None = None) -> Contro
 
 
 def drive(loop: ControlLoop, duration: float, costmaps: dict[float, dict] | None = None,
-          start: float = 0.0) -> dict:
+          start: float = 0.0, state: np.ndarray | None = None) -> dict:
     """Run the loop; ``costmaps`` {time: grid fields} arrive (stamped then) before that step."""
-    state = np.zeros(3)
+    state = np.zeros(3) if state is None else state.copy()
     command = loop.command.copy()
     pending = sorted((costmaps or {}).items(), key=lambda item: item[0])
     times, speeds, decisions, rears = [], [], [], []
@@ -91,7 +91,13 @@ def drive(loop: ControlLoop, duration: float, costmaps: dict[float, dict] | None
         t = round(t + STEP, 9)
     rear_x = float(loop.settings.geometry.rear_axle(*state)[0])
     return {"time": np.array(times), "speed": np.array(speeds), "decisions": decisions,
-            "front": rear_x + FRONT, "fronts": np.array(rears) + FRONT}
+            "front": rear_x + FRONT, "fronts": np.array(rears) + FRONT, "state": state,
+            "end": t}
+
+
+def drive_on(loop: ControlLoop, run: dict, duration: float) -> dict:
+    """Go on driving from where ``run`` ended."""
+    return drive(loop, duration, start=run["end"], state=run["state"])
 
 
 def first(run: dict, reason: str):
@@ -305,3 +311,26 @@ def test_replay_check_refuses_a_run_with_use_costmap_in_one_line():
         replay_check(run, resolve({"use_costmap": True}), 0.0)
     assert "cannot be replay-checked exactly" in str(error.value)
     assert "\n" not in str(error.value)
+
+
+def test_a_replan_along_the_same_route_keeps_the_stop_and_another_is_checked_afresh():
+    loop = loop_with({"collision_timeout": 100.0}, grid(20.0))
+    run = drive(loop, 14.0)
+    stopped_at = run["front"]
+    shifted = straight() + np.array([0.0, 0.05, 0.0])  # Nav2's replan: the route again
+    assert loop.receive_path(shifted, None, "map").accepted
+    assert loop.blocked is not None
+    again = drive_on(loop, run, 6.0)
+    assert again["front"] == pytest.approx(stopped_at, abs=0.01)  # no creeping up to it
+    assert again["decisions"][-1].values["blocked_s"] > 10.0  # counted from the first block
+    x = np.arange(0.0, 200.0, 0.5)
+    around = np.column_stack([x, 3.0 / (1.0 + np.exp(-(x - 17.0))), np.full_like(x, math.nan)])
+    assert loop.receive_path(around, None, "map").accepted  # a detour 3 m to the left
+    assert loop.blocked is None  # released: the new path's plans decide
+    detour = drive_on(loop, again, 6.0)
+    # Too late to turn away (no reversing): its plans hit the blob too and stop the car
+    # again before it, the time blocked counting on from the first block.
+    assert loop.blocked is not None
+    assert detour["front"] < blob_start(20.0)
+    assert detour["speed"][-1] == 0.0
+    assert detour["decisions"][-1].values["blocked_s"] > 16.0

@@ -253,6 +253,8 @@ def path_rebuild_needed(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
 STAMP_ROUNDING = 1e-6
 # m: a new path within this of the previous horizon's reference states keeps the MPC's plan.
 PLAN_AGREEMENT_M = 0.05
+# m: a new path within this of the pose an obstacle blocks is the same route through it.
+SAME_ROUTE_M = 0.2
 
 # Outcomes of a FollowPath goal: "succeeded", or the name of a nav2_msgs FollowPath result
 # error code (the node looks the number up in the message class).
@@ -413,10 +415,9 @@ class ControlLoop:
         self.halted = ""
         if goal:
             self.goal_waiting = False
-        if self.blocked is not None and not (self._path is not None and self._path.same_path(
-                prepared.poses, prepared.stamps, prepared.frame_id)):
-            # Another path may go around the obstacle: its plans are checked afresh, and a
-            # path still blocked keeps counting toward collision_timeout from the first block.
+        if self.blocked is not None and not self._same_route(prepared):
+            # A path around the obstacle: its plans are checked afresh, and a path still
+            # blocked keeps counting toward collision_timeout from the first block.
             self._blocked_since, self.blocked = self.blocked.since, None
             self.tracker.stop_cap = NO_CAP
         if prepared.reference is None:
@@ -443,6 +444,23 @@ class ControlLoop:
         self.tracker.continue_on(prepared.reference, fix.time, speed,
                                  keep_plan=self._plan_agrees(prepared.reference))
         return PathOutcome(True, message + f", continuing at {speed:.3g} m/s")
+
+    def _same_route(self, prepared: PreparedPath) -> bool:
+        """Whether ``prepared`` passes within SAME_ROUTE_M of the blocked pose (or is the path).
+
+        A planner re-sending its route (Nav2 replans at 1 Hz) keeps the stop before the
+        obstacle: checked afresh, each replan would let the car creep up to it.
+        """
+        path = self._path
+        if path is not None and path.same_path(prepared.poses, prepared.stamps,
+                                               prepared.frame_id):
+            return True
+        distance = getattr(prepared.reference, "cross_track_distance", None)
+        if self.blocked is None or distance is None:
+            return False
+        x, y, yaw = (float(value) for value in self.blocked.pose)
+        antenna = np.array(self.settings.geometry.antenna(x, y, yaw))
+        return bool(distance(antenna[None], within=SAME_ROUTE_M)[0] <= SAME_ROUTE_M)
 
     def _plan_agrees(self, reference: Reference) -> bool:
         """Whether ``reference`` passes within PLAN_AGREEMENT_M of the last horizon's states."""

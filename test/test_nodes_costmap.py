@@ -57,8 +57,10 @@ def costmap() -> tuple[OccupancyGrid, float]:
 
 def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
         ros_domain, ros_processes):  # noqa: F811 - fixtures
+    # The default rectangle given as -p footprint:=[...] (a list parameter declared empty).
     start_realtime(ros_processes, ros_environment(ros_domain), controller={
-        "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT})
+        "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT,
+        "footprint": [FRONT, 0.9, -0.9, 0.9, -0.9, -0.9, FRONT, -0.9]})
     probe = RosProbe(ros_domain, "nav2_side")
     try:
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -74,6 +74,9 @@ def test_launch_and_config_files_are_installed_in_share():
         ("simulator", "rate:=-5.0", "out of range"),
         ("simulator", "mode:=fast", "mode: 'fast' is not one of realtime, lockstep"),
         ("controller", "horizon_steps:=2.5", "expecting type 'INTEGER'"),
+        ("controller", "footprint:=[0.0,0.0,1.0,1.0,1.0,0.0,0.0,1.0]",
+         "footprint: edges 1 and 3 intersect: the polygon crosses itself"),
+        ("controller", "footprint:=[1.0,0.0,0.0,1.0]", "footprint: 2 points are no polygon"),
         ("path_publisher", "scenario:=nowhere", "scenario 'nowhere' is not one of"),
     ],
 )

@@ -382,7 +382,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("reverse_speed_limit", 1.0,
               "Largest rear-axle speed |v| when reversing (m/s): half the default speed_limit, "
               "as a driver backs up slower than forward with the antenna trailing; 0 refuses "
-              "paths that need reversing", 0.0, 50.0),
+              "paths that need reversing. Simulator: how fast its vehicle can reverse "
+              "(kinematic and ks plants; st and mb drive forward only)", 0.0, 50.0,
+              nodes=("controller", "simulator")),
     ParamSpec("cusp_tolerance", 0.1,
               "Distance before a cusp (m along the path) within which the robot, once stopped, "
               "switches to the next direction segment", 0.001, 10.0),

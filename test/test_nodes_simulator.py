@@ -168,7 +168,7 @@ def test_realtime_logs_every_published_step_once_also_the_last(
 
 
 @pytest.mark.parametrize(("sent", "applied", "warning"), [
-    ([-2.0, 0.1], [0.0, 0.1], "backwards"),
+    ([-2.0, 0.1], [-1.0, 0.1], "backwards beyond reverse_speed_limit 1 m/s"),
     ([1e6, 0.1], [2.0, 0.1], "above speed_limit"),
     ([1.0, math.radians(89.0)], [1.0, math.radians(30.0)], "beyond steering_limit"),
 ])
@@ -197,7 +197,7 @@ def test_commands_beyond_the_vehicle_are_clamped_with_a_warning(
     ros_probe.wait_for(lambda: len(truth) > 20, TIMEOUT, "steps")
     timer.cancel()
     motion = odometry_motion(list(truth)[-1])
-    if applied[0] > 0.0:
+    if applied[0] != 0.0:
         np.testing.assert_allclose(motion, applied, atol=1e-9)
     else:  # standing: the twist carries no steering; the vehicle did not move back
         assert motion[0] == 0.0

@@ -87,6 +87,11 @@ class Simulator(Node):
         except ValueError as error:  # a CommonRoad vehicle with another wheelbase
             raise ParameterError(str(error)) from None
         self.speed_limit, self.steering_limit = values["speed_limit"], values["steering_limit"]
+        # Reversing: our kinematic model and CommonRoad's ks hold for v < 0; CommonRoad's st and
+        # mb do not (the single track's slip angle -u/v diverges: 4e85 rad/s yaw rate after
+        # 10 s at -4 m/s), so those vehicles drive forward only.
+        self.reverse_speed_limit = (values["reverse_speed_limit"]
+                                    if values["plant_model"] in ("kinematic", "ks") else 0.0)
         self.period = 1.0 / values["rate"]
         self.frame_id = values["frame_id"]
         self.command_timeout = values["command_timeout"]
@@ -210,7 +215,8 @@ class Simulator(Node):
                 f"{topic} contains NaN or Inf: ignored", throttle_duration_sec=2.0
             )
             return
-        command, problem = clamp_command(command, self.speed_limit, self.steering_limit)
+        command, problem = clamp_command(command, self.speed_limit, self.steering_limit,
+                                         self.reverse_speed_limit)
         if problem:
             self.get_logger().warning(f"{topic}: {problem}: clamped to the vehicle's limits",
                                       throttle_duration_sec=2.0)

@@ -97,19 +97,23 @@ class Sensors:
         return measured
 
 
-def clamp_command(command: np.ndarray, speed_limit: float, steering_limit: float
-                  ) -> tuple[np.ndarray, str]:
+def clamp_command(command: np.ndarray, speed_limit: float, steering_limit: float,
+                  reverse_speed_limit: float = 0.0) -> tuple[np.ndarray, str]:
     """``command`` [v, alpha] within the vehicle's limits, and what was wrong ("" if nothing).
 
-    The vehicle drives forward only, at most ``speed_limit`` (m/s), with |alpha| at most
-    ``steering_limit`` (rad): a real drive would refuse or saturate anything else.
+    The vehicle drives at most ``speed_limit`` (m/s) forward and ``reverse_speed_limit``
+    backwards (0: forward only), with |alpha| at most ``steering_limit`` (rad): a real drive
+    would refuse or saturate anything else.
     """
     speed, steering = float(command[0]), float(command[1])
-    clamped = np.array([min(max(speed, 0.0), speed_limit),
+    clamped = np.array([min(max(speed, -reverse_speed_limit), speed_limit),
                         min(max(steering, -steering_limit), steering_limit)])
     problems = []
-    if speed < 0.0:
+    if speed < 0.0 and reverse_speed_limit <= 0.0:
         problems.append(f"speed {speed:.4g} m/s is backwards (the vehicle drives forward only)")
+    elif speed < -reverse_speed_limit:
+        problems.append(f"speed {speed:.4g} m/s is backwards beyond reverse_speed_limit "
+                        f"{reverse_speed_limit:.4g} m/s")
     elif speed > speed_limit:
         problems.append(f"speed {speed:.4g} m/s is above speed_limit {speed_limit:.4g} m/s")
     if abs(steering) > steering_limit:

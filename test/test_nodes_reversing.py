@@ -1,0 +1,78 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Reversing through the nodes: a FollowPath goal with cusps, as Smac's planners send one.
+
+Real controller and simulator processes over DDS (loopback, own ROS_DOMAIN_ID): a three-point
+turn whose poses face the vehicle's heading (a reverse segment's against its travel) is
+driven forward, backwards and forward again with ``allow_reversing``, and the goal succeeds
+at its end; without it the path ends at its first cusp.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from ros_processes import (  # noqa: F401 - fixtures
+    RosProbe,
+    ros_domain,
+    ros_environment,
+    ros_processes,
+)
+from test_nodes_drive_stack import MESSAGES, Nav2Side, start_realtime
+
+pytest.importorskip("nav2_msgs.action")
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+
+from mpc_tracker.control.model import VehicleGeometry  # noqa: E402
+from mpc_tracker.sim.manoeuvres import MANOEUVRES, manoeuvre_poses  # noqa: E402
+
+POSES = manoeuvre_poses(MANOEUVRES["three_point_turn"], VehicleGeometry(), heading=0.0,
+                        spacing=0.1)
+
+
+@pytest.fixture
+def rig(ros_domain, ros_processes, request) -> Any:  # noqa: F811 - fixtures
+    start = {"initial_x": float(POSES[0, 0]), "initial_y": float(POSES[0, 1]),
+             "initial_yaw": float(POSES[0, 2])}
+    start_realtime(ros_processes, ros_environment(ros_domain), controller=request.param,
+                   simulator=start)
+    probe = RosProbe(ros_domain, "nav2_side")
+    try:
+        yield Nav2Side(probe), ros_processes
+    finally:
+        probe.close()
+
+
+def final_position(side: Nav2Side) -> np.ndarray:
+    pose = side.odometry[-1].pose.pose.position
+    return np.array([pose.x, pose.y])
+
+
+@pytest.mark.parametrize("rig", [{"allow_reversing": True}], indirect=True)
+def test_a_three_point_turn_goal_is_driven_forward_backwards_forward_to_its_end(rig):
+    side, processes = rig
+    handle, feedback = side.send(MESSAGES.path(0, "map", POSES))
+    response = side.result(handle, 120.0)
+    log = processes.log("controller")
+    assert response.status == GoalStatus.STATUS_SUCCEEDED, (response.result.error_msg, log)
+    speeds = np.array([m.drive.speed for m in side.ackermann])
+    assert speeds.min() < -0.5 and speeds.max() > 0.5, (speeds.min(), speeds.max())
+    assert speeds.min() >= -1.0 - 1e-9  # reverse_speed_limit
+    moving = np.sign(speeds[np.abs(speeds) > 0.05])
+    runs = moving[np.r_[True, moving[1:] != moving[:-1]]]
+    assert runs.tolist() == [1.0, -1.0, 1.0], runs  # forward, backwards, forward: two cusps
+    assert "3 direction segments (FRF), 2 cusps" in log, log
+    assert np.hypot(*(final_position(side) - POSES[-1, :2])) < 0.3
+    assert feedback and feedback[0].feedback.distance_to_goal > 20.0  # across the segments
+
+
+@pytest.mark.parametrize("rig", [{}], indirect=True)
+def test_without_allow_reversing_the_goal_ends_at_the_first_cusp(rig):
+    side, processes = rig
+    handle, _ = side.send(MESSAGES.path(0, "map", POSES))
+    response = side.result(handle, 60.0)
+    assert response.status == GoalStatus.STATUS_ABORTED, processes.log("controller")
+    assert "cusp" in response.result.error_msg
+    assert min(m.drive.speed for m in side.ackermann) >= 0.0

@@ -117,3 +117,36 @@ def test_the_layers_of_the_import_graph_hold():
          "sys.exit(lint_imports(config_filename='.importlinter', no_cache=True, no_logo=True))"],
         capture_output=True, text=True, cwd=REPO, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def _schema_names() -> set[str]:
+    from mpc_tracker.params import SCHEMA
+
+    return {spec.name for spec in SCHEMA}
+
+
+def test_a_parameter_default_is_written_only_in_the_schema():
+    """No ``values.get("name", literal)`` for a schema name and no ``*Settings`` field default
+    for one: each would be a second home of that default, free to drift from params.py."""
+    names = _schema_names()
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "params.py":
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == "get" and len(node.args) == 2
+                    and isinstance(node.args[0], ast.Constant)
+                    and node.args[0].value in names
+                    and isinstance(node.args[1], ast.Constant | ast.List | ast.Tuple)):
+                found.append(f"{path.relative_to(REPO)}:{node.lineno} .get({node.args[0].value!r})")
+            if isinstance(node, ast.ClassDef) and any(
+                    isinstance(d, ast.Name) and d.id == "dataclass"
+                    or isinstance(d, ast.Call) and getattr(d.func, "id", "") == "dataclass"
+                    for d in node.decorator_list) and node.name.endswith("Settings"):
+                found += [f"{path.relative_to(REPO)}:{item.lineno} {node.name}.{item.target.id}"
+                          for item in node.body
+                          if isinstance(item, ast.AnnAssign) and item.value is not None
+                          and isinstance(item.target, ast.Name) and item.target.id in names]
+    assert not found, "defaults written outside params.py:\n" + "\n".join(found)

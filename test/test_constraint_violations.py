@@ -12,7 +12,8 @@ from mpc_tracker.control.tracker import MpcTracker, TrackingStep
 from mpc_tracker.sim.scenarios import STUDY_RUNS
 from mpc_tracker.sim.simulation import Plant, run_closed_loop
 
-SETTINGS = MpcSettings(horizon_steps=5)  # rate limits per step: 0.2 m/s, 0.1 rad
+# Rate limits per step: 0.2 m/s, 0.1 rad.
+SETTINGS = MpcSettings.from_parameters(dict(horizon_steps=5))
 PREVIOUS = np.array([1.2, 0.1])
 # Within every limit: speed and steering ramps no faster than one step allows.
 INSIDE = ((1.4, 0.15), (1.6, 0.25), (1.8, 0.35), (1.95, 0.45), (2.0, 0.5))
@@ -92,7 +93,7 @@ def test_the_offline_loop_records_plans_that_broke_a_limit_even_when_the_command
 
 def run_study3(mpc_change=None, duration: float = 4.0):
     run = STUDY_RUNS["study3"]
-    settings = MpcSettings()
+    settings = MpcSettings.from_parameters({})
     tracker = MpcTracker(settings, run.reference(settings.geometry))
     if mpc_change is not None:
         mpc_change(tracker.mpc)

@@ -16,8 +16,9 @@ from mpc_tracker.control.model import (
 )
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings, MpcStatus
 from mpc_tracker.control.reference import ReferenceRobot
+from mpc_tracker.params import defaults
 
-SETTINGS = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+SETTINGS = MpcSettings.from_parameters(dict(horizon_steps=10, solver_tolerance=1e-9))
 REFERENCE = ReferenceRobot(np.array([-1.0, -1.0, 5.0]), np.array([0.5, math.pi / 9]),
                            VehicleGeometry())
 
@@ -134,7 +135,7 @@ def test_zero_error_gives_the_reference_input_and_the_reference_prediction():
 
 @pytest.mark.parametrize("heading", [0.0, 3.0, -3.1, 12.0, -40.0])
 def test_applied_inputs_stay_within_bounds_and_rates_for_large_errors(heading):
-    settings = MpcSettings(horizon_steps=15)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=15))
     mpc = LtvMpc(settings)
     ref = REFERENCE.horizon(0.0, None, 15, settings.step_time)
     state = ref.states[0] + np.array([1.0, 1.0, 0.0])
@@ -152,7 +153,8 @@ def test_applied_inputs_stay_within_bounds_and_rates_for_large_errors(heading):
 
 def test_bounds_are_on_the_applied_input_not_on_the_deviation():
     """The study bounded u - u_r; then the steering could reach u_r + 30 deg."""
-    settings = MpcSettings(horizon_steps=10, steering_rate_limit=100.0, solver_tolerance=1e-9)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=10, steering_rate_limit=100.0,
+                                                solver_tolerance=1e-9))
     mpc = LtvMpc(settings)
     ref = horizon(settings)
     # Far to the right of a left-turning reference: wants far more than 30 deg.
@@ -167,7 +169,7 @@ def test_bounds_are_on_the_applied_input_not_on_the_deviation():
 
 
 def test_the_qp_solution_keeps_every_rate_limit_from_the_previous_command():
-    settings = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=10, solver_tolerance=1e-9))
     mpc = LtvMpc(settings)
     ref = horizon(settings)
     state = ref.states[0] + np.array([0.5, -0.8, 0.3])
@@ -186,8 +188,9 @@ def test_the_qp_solution_keeps_every_rate_limit_from_the_previous_command():
 def test_the_constrained_plan_is_optimal_for_an_independently_built_condensed_qp(
     horizon_steps, with_previous
 ):
-    settings = MpcSettings(horizon_steps=horizon_steps, input_rate_weights=(0.3, 1.7),
-                           solver_tolerance=1e-10, solver_max_iterations=100000)
+    settings = MpcSettings.from_parameters(dict(
+        horizon_steps=horizon_steps, input_rate_weights=(0.3, 1.7), solver_tolerance=1e-10,
+        solver_max_iterations=100000))
     mpc = LtvMpc(settings)
     ref = horizon(settings, time=1.0)
     state = ref.states[0] + np.array([0.4, -0.6, 0.25])
@@ -255,7 +258,8 @@ def test_solver_failure_shifts_the_previous_plan_then_stops():
 
 
 def test_first_failure_without_a_plan_stops():
-    settings = MpcSettings(horizon_steps=10, solver_max_iterations=10, solver_tolerance=1e-9)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=10, solver_max_iterations=10,
+                                                solver_tolerance=1e-9))
     mpc = LtvMpc(settings)
     ref = horizon(settings)
     result = mpc.solve(ref.states[0] + 0.5, ref.states, ref.inputs, np.array([0.5, 0.1]))
@@ -268,8 +272,9 @@ def test_first_failure_without_a_plan_stops():
 )
 def test_each_steps_prediction_obeys_that_steps_linearised_model(model, discretization):
     """What OSQP solved with: the dynamics it holds after every update are this step's."""
-    settings = MpcSettings(horizon_steps=8, model=model, discretization=discretization,
-                           solver_tolerance=1e-10)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=8, model=model,
+                                                discretization=discretization,
+                                                solver_tolerance=1e-10))
     mpc = LtvMpc(settings)
     dt = settings.step_time
     for time, offset in [(0.0, [0.3, -0.2, 0.1]), (7.0, [-0.5, 0.4, -0.3]),
@@ -343,7 +348,7 @@ def test_a_bad_time_since_the_previous_command_stops_with_a_reason(elapsed):
 
 def test_the_qp_bounds_and_linear_cost_are_the_formulas_of_the_rate_and_input_limits():
     """Independent of input_numbers: the numbers solve() gave OSQP, from the formulas."""
-    settings = MpcSettings(horizon_steps=6, input_rate_weights=(0.3, 1.7))
+    settings = MpcSettings.from_parameters(dict(horizon_steps=6, input_rate_weights=(0.3, 1.7)))
     controller = LtvMpc(settings)
     reference = horizon(settings)
     previous, elapsed = np.array([0.4, 0.05]), 0.07
@@ -462,7 +467,7 @@ def test_a_reference_whose_headings_wrap_at_pi_gives_the_plan_of_the_unwrapped_o
 
 
 def test_no_time_since_the_previous_command_still_allows_a_millisecond_of_change():
-    settings = MpcSettings(horizon_steps=10, solver_tolerance=1e-9)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=10, solver_tolerance=1e-9))
     ref = horizon(settings)
     state = ref.states[0] + np.array([0.5, -0.8, 0.3])
     previous = np.array([1.2, -0.1])
@@ -479,7 +484,8 @@ def test_settings_from_parameters_take_the_geometry_lists_as_tuples_and_ignore_o
     settings = MpcSettings.from_parameters(values)
     assert settings.geometry == VehicleGeometry(2.7, 1.0, 0.2)
     assert settings.horizon_steps == 7 and settings.state_weights == (1.0, 2.0, 3.0)
-    assert settings.terminal_weights == MpcSettings().terminal_weights  # default kept
+    # The schema's default kept.
+    assert settings.terminal_weights == tuple(defaults()["terminal_weights"])
     hash(settings)  # frozen and hashable: lists would not be
 
 

@@ -160,7 +160,7 @@ def test_delay_compensation_predicts_backwards_when_reversing():
 def test_the_mpc_speed_bounds_follow_the_segment_direction():
     reference = path_reference(_poses("straight_reverse"), None, resolve({"allow_reversing":
                                                                           True}))
-    settings = MpcSettings()
+    settings = MpcSettings.from_parameters({})
     state = reference.segments[0].states_along(np.array([1.0]))[0]
     horizon = reference.horizon(5.0, state, settings.horizon_steps, settings.step_time)
     mpc = LtvMpc(settings)
@@ -295,7 +295,7 @@ def test_a_path_with_cusps_survives_the_path_workers_pickling():
 
 def test_a_speed_limit_bounds_the_reverse_speed_too():
     """The stack's limit bounds |v|: in reverse the speed rows' lower ends, not their upper."""
-    settings = MpcSettings()
+    settings = MpcSettings.from_parameters({})
     mpc = LtvMpc(settings)
     mpc.set_direction(-1)
     n = settings.horizon_steps

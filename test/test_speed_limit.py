@@ -194,7 +194,7 @@ def test_the_reference_robot_is_held_back_by_the_mpc_bound():
 
 
 def test_the_mpc_plans_within_the_bounds():
-    settings = MpcSettings()
+    settings = MpcSettings.from_parameters({})
     mpc = LtvMpc(settings)
     n = settings.horizon_steps
     speeds = np.full(n, 2.0)

@@ -12,7 +12,7 @@ from mpc_tracker.control.tracker import MpcTracker
 
 
 def test_start_from_drops_the_previous_plan():
-    settings = MpcSettings(horizon_steps=10)
+    settings = MpcSettings.from_parameters(dict(horizon_steps=10))
     reference = ReferenceRobot(np.array([0.0, 0.0, 0.0]), np.array([1.0, math.pi / 12]),
                                VehicleGeometry())
     tracker = MpcTracker(settings, reference)

@@ -224,7 +224,7 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     if run.controller != "mpc":
         raise BagError(f"bag {run.directory}: its commands come from {run.controller}; "
                        "replay-check replays the MPC controller")
-    if values.get("use_costmap", False):
+    if values["use_costmap"]:
         raise BagError(COSTMAP_NOT_REPLAYED.format(directory=run.directory))
     loop = _loop_for(run, values)
     wheelbase = loop.settings.geometry.wheelbase

@@ -121,7 +121,7 @@ def identification_cell(params: Mapping[str, Any]) -> dict[str, Any]:
         write_offline_bag(bag, run, run.values, plant_options_from(run.values),
                           sensor_twist=True)
         series = read_bag_series(bag, geometry,
-                                 odometry_point=str(values.get("odometry_point", "antenna")))
+                                 odometry_point=str(values["odometry_point"]))
         names = sorted(path.name for path in bag.iterdir())
         arrays = {f"{BAG_FILE_PREFIX}{k}": np.frombuffer((bag / name).read_bytes(), np.uint8)
                   for k, name in enumerate(names)}

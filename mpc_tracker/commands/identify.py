@@ -132,7 +132,7 @@ def identify_command(args: argparse.Namespace) -> int:
     for bag in args.bags:
         try:
             series.append(read_bag_series(
-                bag, geometry, odometry_point=str(values.get("odometry_point", "antenna")),
+                bag, geometry, odometry_point=str(values["odometry_point"]),
                 command_topic=args.command_topic, odometry_topic=args.odom_topic))
         except IdentificationError as error:
             raise CommandError(str(error)) from None

@@ -67,7 +67,7 @@ class ActuatedModel:
         """The model the schema values name (``prediction_model``, ``steering_time_constant``)."""
         geometry = VehicleGeometry.from_parameters(values)
         understeer = slip = 0.0
-        dynamic = values.get("prediction_model", "kinematic") == "dynamic"
+        dynamic = values["prediction_model"] == "dynamic"
         if dynamic:
             understeer, slip = slip_coefficients(
                 geometry.wheelbase, float(values["vehicle_mass"]),

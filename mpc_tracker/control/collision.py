@@ -112,7 +112,7 @@ def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:
     ``footprint`` when given (checked by the schema, again here for values from elsewhere:
     ParameterError), else the car's rectangle from the axle to the bumpers and its width.
     """
-    numbers = [float(value) for value in values.get("footprint", [])]
+    numbers = [float(value) for value in values["footprint"]]
     problem = polygon_problem(numbers)
     if problem:
         raise ParameterError(f"footprint: {problem}")

@@ -69,6 +69,7 @@ from mpc_tracker.control.tracker import (
     step_values,
 )
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
+from mpc_tracker.params import defaults
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
@@ -311,7 +312,7 @@ class ControlLoop:
 
     def __init__(self, values: Mapping[str, Any], initial_command: np.ndarray | None = None
                  ) -> None:
-        self.values = dict(values)
+        self.values = {**defaults(), **values}  # the schema: the defaults' one home
         self.settings = MpcSettings.from_parameters(self.values)
         self.tracker = self._new_tracker()
         self.initial_command = initial_command
@@ -356,7 +357,7 @@ class ControlLoop:
     @property
     def use_costmap(self) -> bool:
         """Whether plans are checked against a costmap (and one is needed to drive)."""
-        return bool(self.values.get("use_costmap", False))
+        return bool(self.values["use_costmap"])
 
     @property
     def odom_timeout(self) -> float:
@@ -505,7 +506,7 @@ class ControlLoop:
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
         cap, stop = self.tracker.speed_cap, self.tracker.stop_cap
-        self.values = dict(values)
+        self.values = {**defaults(), **values}  # the schema: the defaults' one home
         self.settings = MpcSettings.from_parameters(self.values)
         self.footprint = footprint_polygon(self.values)
         self.tracker = self._new_tracker()
@@ -741,13 +742,13 @@ class ControlLoop:
     @property
     def odometry_frame(self) -> str:
         """The child frame odometry must have: the antenna's or base_link's."""
-        if self.values.get("odometry_point", "antenna") == "base_link":
-            return str(self.values.get("base_frame", "base_link"))
-        return str(self.values.get("antenna_frame", "gps_link"))
+        if self.values["odometry_point"] == "base_link":
+            return str(self.values["base_frame"])
+        return str(self.values["antenna_frame"])
 
     def antenna_fix(self, fix: Fix) -> Fix:
         """The odometry as the antenna's: base_link odometry moved through (a, b)."""
-        if self.values.get("odometry_point", "antenna") != "base_link":
+        if self.values["odometry_point"] != "base_link":
             return fix
         state, twist = antenna_of_base(fix.state, fix.twist, self.settings.geometry)
         return Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id, state, twist)
@@ -794,7 +795,7 @@ class ControlLoop:
         if fix.child_frame_id != expected:
             return "child_frame", "error", (
                 f"odometry child_frame_id '{fix.child_frame_id}' is not '{expected}' "
-                f"(odometry_point {self.values.get('odometry_point', 'antenna')}): refusing it")
+                f"(odometry_point {self.values['odometry_point']}): refusing it")
         return None
 
     def _tracking_refusal(self, fix: Fix) -> tuple[str, str, str] | None:

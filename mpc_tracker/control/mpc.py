@@ -38,6 +38,7 @@ from mpc_tracker.control.model import (
     study_linearization,
     wrap_angle,
 )
+from mpc_tracker.params import defaults
 
 # OSQP treats bounds at or beyond this as infinite.
 OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
@@ -65,37 +66,40 @@ _ACCEPTED_STATUS = {"solved": MpcStatus.SOLVED, "solved inaccurate": MpcStatus.S
 class MpcSettings:
     """Everything the QP depends on; built from the parameter schema."""
 
-    geometry: VehicleGeometry = VehicleGeometry()
-    horizon_steps: int = 20
-    step_time: float = 0.1
-    speed_limit: float = 2.0
-    reverse_speed_limit: float = 1.0  # m/s, the largest |v| on a reverse segment
-    steering_limit: float = math.radians(30.0)
-    steering_rate_limit: float = 1.0
-    acceleration_limit: float = 2.0
-    state_weights: tuple[float, float, float] = (10.0, 10.0, 20.0)
-    terminal_weights: tuple[float, float, float] = (300.0, 300.0, 600.0)
-    input_weights: tuple[float, float] = (0.01, 0.01)
-    input_rate_weights: tuple[float, float] = (0.1, 1.0)
-    model: str = "exact"
-    discretization: str = "rk4"
-    solver_max_iterations: int = 4000
-    solver_tolerance: float = 1e-5
+    geometry: VehicleGeometry
+    horizon_steps: int
+    step_time: float
+    speed_limit: float
+    reverse_speed_limit: float
+    steering_limit: float
+    steering_rate_limit: float
+    acceleration_limit: float
+    state_weights: tuple[float, float, float]
+    terminal_weights: tuple[float, float, float]
+    input_weights: tuple[float, float]
+    input_rate_weights: tuple[float, float]
+    model: str
+    discretization: str
+    solver_max_iterations: int
+    solver_tolerance: float
     # The vehicle beyond the kinematic model (servo lag, slip); None: the kinematic model.
-    actuated: ActuatedModel | None = None
+    actuated: ActuatedModel | None
     # s, how fast the estimator learns the disturbance the MPC predicts (0: none).
-    disturbance_time_constant: float = 0.0
+    disturbance_time_constant: float
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:
-        """Build from (validated) schema values; names the MPC does not use are ignored."""
+        """Build from schema values; missing names take the schema's defaults.
+
+        The defaults live in params.py only; names the MPC does not use are ignored.
+        """
+        values = {**defaults(), **values}
         geometry = VehicleGeometry.from_parameters(values)
         names = [name for name in cls.__dataclass_fields__
                  if name not in ("geometry", "actuated")]
         kwargs = {
             name: tuple(values[name]) if isinstance(values[name], list) else values[name]
             for name in names
-            if name in values
         }
         actuated = None
         if uses_actuated_model(values):
@@ -130,10 +134,11 @@ class MpcSettings:
 
 def uses_actuated_model(values: Mapping[str, Any]) -> bool:
     """Whether the values ask for more than the kinematic model (lags, slip, disturbance)."""
-    return (float(values.get("steering_time_constant", 0.0)) > 0.0
-            or float(values.get("speed_time_constant", 0.0)) > 0.0
-            or values.get("prediction_model", "kinematic") != "kinematic"
-            or float(values.get("disturbance_time_constant", 0.0)) > 0.0)
+    values = {**defaults(), **values}
+    return (float(values["steering_time_constant"]) > 0.0
+            or float(values["speed_time_constant"]) > 0.0
+            or values["prediction_model"] != "kinematic"
+            or float(values["disturbance_time_constant"]) > 0.0)
 
 
 @dataclass(frozen=True)

@@ -151,23 +151,23 @@ class PathSettings:
     """What a path reference needs from the parameter schema."""
 
     geometry: VehicleGeometry
-    path_speed: float = 2.0  # m/s, antenna cruise speed
-    speed_limit: float = 2.0  # m/s, rear axle
-    steering_limit: float = math.radians(30.0)  # rad
-    steering_rate_limit: float = 1.0  # rad/s
-    lateral_acceleration_limit: float = 2.0  # m/s^2
-    path_acceleration_limit: float = 1.0  # m/s^2
-    path_deceleration_limit: float = 1.0  # m/s^2
-    max_path_distance: float = 5.0  # m
-    goal_tolerance: float = 0.1  # m
-    path_resolution: float = 0.1  # m
-    path_smoothing: float = 0.0  # m
-    undrivable_turn: str = "follow"  # follow a drivable curve nearby, or stop before the turn
-    path_max_poses: int = 200_000
-    path_max_samples: int = 1_000_000
-    allow_reversing: bool = False  # drive reverse segments (else the path ends at a cusp)
-    reverse_speed_limit: float = 1.0  # m/s, rear axle, reversing
-    cusp_tolerance: float = 0.1  # m along the path before a cusp
+    path_speed: float  # m/s, antenna cruise speed
+    speed_limit: float  # m/s, rear axle
+    steering_limit: float  # rad
+    steering_rate_limit: float  # rad/s
+    lateral_acceleration_limit: float  # m/s^2
+    path_acceleration_limit: float  # m/s^2
+    path_deceleration_limit: float  # m/s^2
+    max_path_distance: float  # m
+    goal_tolerance: float  # m
+    path_resolution: float  # m
+    path_smoothing: float  # m
+    undrivable_turn: str  # follow a drivable curve nearby, or stop before the turn
+    path_max_poses: int
+    path_max_samples: int
+    allow_reversing: bool  # drive reverse segments (else the path ends at a cusp)
+    reverse_speed_limit: float  # m/s, rear axle, reversing
+    cusp_tolerance: float  # m along the path before a cusp
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:

@@ -342,6 +342,5 @@ def plant_from_values(values: Mapping[str, Any], geometry: VehicleGeometry,
     return make_plant(str(values["plant_model"]), int(values["vehicle"]), geometry,
                       initial_state, options or plant_options_from(values), initial_steering,
                       initial_speed,
-                      yaw_inertia_scale=float(values.get("plant_yaw_inertia_scale", 1.0)),
-                      cornering_stiffness_scale=float(
-                          values.get("plant_cornering_stiffness_scale", 1.0)))
+                      yaw_inertia_scale=float(values["plant_yaw_inertia_scale"]),
+                      cornering_stiffness_scale=float(values["plant_cornering_stiffness_scale"]))

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.control.path_geometry import (
+from mpc_tracker.control.path_waypoints import (
     CUSP_ANGLE,
     CUSP_SPAN_M,
     DUPLICATE_TOLERANCE_M,

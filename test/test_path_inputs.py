@@ -60,7 +60,7 @@ def _wave(count: int, length: float) -> np.ndarray:
 
 def test_dense_paths_are_checked_without_per_waypoint_loops():
     """Was 0.55 s of 0.75 s for 20,000 poses: Python loops in the cusp and duplicate checks."""
-    from mpc_tracker.control.path_geometry import distinct_points, find_cusp
+    from mpc_tracker.control.path_waypoints import distinct_points, find_cusp
 
     xy = _wave(20_000, 2000.0)[:, :2]
     start = time.perf_counter()
@@ -77,7 +77,8 @@ def test_switchback_is_followed_round_its_hairpin_with_one_report():
     original = path_reference(run.waypoints, None, resolve({"undrivable_turn": "stop"}))
     assert "stopped before the turn" in original.end_warning
     # Cross-track to the original course: within the antenna's tightest radius (4.51 m).
-    from mpc_tracker.control.path_geometry import build_geometry, distance_to_polyline
+    from mpc_tracker.control.path_geometry import build_geometry
+    from mpc_tracker.control.path_search import distance_to_polyline
     course = build_geometry(run.waypoints, 0.1)
     errors = distance_to_polyline(course.xy, run.log.array("states")[:, :2])
     assert errors.max() < 4.51
@@ -113,9 +114,9 @@ def test_a_conditioned_loop_joins_at_its_seam_without_a_kink():
 
 def test_long_surveys_are_smoothed_in_blocks_without_a_kink_between_them(monkeypatch):
     """Blocks fitted separately met with a step: up to 0.55 1/m on a path bending 0.002 1/m."""
-    from mpc_tracker.control import path_geometry
+    from mpc_tracker.control import path_geometry, path_waypoints
 
-    monkeypatch.setattr(path_geometry, "CONDITION_BLOCK", 300)
+    monkeypatch.setattr(path_waypoints, "CONDITION_BLOCK", 300)
     for seed in range(4):
         rng = np.random.default_rng(seed)
         s = np.cumsum(rng.uniform(0.1, 1.5, 1500))
@@ -126,7 +127,7 @@ def test_long_surveys_are_smoothed_in_blocks_without_a_kink_between_them(monkeyp
 
 def test_the_jitter_estimate_is_not_inflated_by_the_bend_of_a_curve():
     """The chord between two neighbours missed a 10 m circle by its sagitta: 5 cm read 5.8."""
-    from mpc_tracker.control.path_geometry import distinct_points, waypoint_noise
+    from mpc_tracker.control.path_waypoints import distinct_points, waypoint_noise
 
     estimates = []
     for seed in range(20):

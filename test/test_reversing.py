@@ -21,11 +21,7 @@ from mpc_tracker.control.actuated_model import (
 from mpc_tracker.control.loop import ControlLoop, Fix
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
-from mpc_tracker.control.path_geometry import (
-    direction_segments,
-    distinct_points,
-    pose_headings,
-)
+from mpc_tracker.control.path_waypoints import direction_segments, distinct_points, pose_headings
 from mpc_tracker.control.reference import PathReference, path_reference
 from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.tracker import MpcTracker

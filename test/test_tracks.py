@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.path_geometry import tightest_turns
+from mpc_tracker.control.path_detours import tightest_turns
 from mpc_tracker.control.reference import PathError, path_reference
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.experiment import run_track

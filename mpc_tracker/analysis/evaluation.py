@@ -38,7 +38,7 @@ from mpc_tracker.bag.run_bag import (
 )
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
-from mpc_tracker.control.path_geometry import PathError
+from mpc_tracker.control.path_waypoints import PathError
 from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpc_tracker.control.path_geometry import PathError
+from mpc_tracker.control.path_waypoints import PathError
 
 __all__ = ["load_path_csv"]
 

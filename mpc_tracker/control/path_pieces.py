@@ -7,7 +7,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mpc_tracker.control.path_geometry import PathGeometry, project
+from mpc_tracker.control.path_geometry import PathGeometry
+from mpc_tracker.control.path_search import project
 
 __all__ = ["PathPieces", "arc_length_of_waypoints", "profile_lookup"]
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from mpc_tracker.control.path_geometry import PathGeometry
 
-__all__ = ["PathSearch"]
+__all__ = ["PathSearch", "distance_to_polyline", "nearest_segment", "project"]
 
 
 class PathSearch:
@@ -91,3 +91,49 @@ class PathSearch:
         if path.closed and arc >= path.length - behind:
             arc -= path.length
         return arc, float(distance[best])
+
+
+def project(
+    xy: np.ndarray, s: np.ndarray, point: np.ndarray, first: int, last: int
+) -> tuple[float, float, int]:
+    """Nearest point to ``point`` on segments ``first .. last-1`` of a polyline.
+
+    Returns (arc length of the foot, distance, segment index). Indices may run past the end
+    of a closed path's samples; they are taken modulo the segment count by the caller.
+    """
+    segment, fraction, distance = nearest_segment(xy, point, first, last)
+    arc = s[segment] + fraction * (s[segment + 1] - s[segment])
+    return float(arc), distance, segment
+
+
+def nearest_segment(xy: np.ndarray, point: np.ndarray, first: int, last: int
+                    ) -> tuple[int, float, float]:
+    """Segment, fraction along it and distance (m) of the point nearest ``point``.
+
+    Searched on segments ``first .. last-1`` of the polyline ``xy``.
+    """
+    segments = np.arange(first, last)
+    start, end = xy[segments], xy[segments + 1]
+    direction = end - start
+    length_sq = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-18)
+    fraction = np.clip(np.einsum("ij,ij->i", point - start, direction) / length_sq, 0.0, 1.0)
+    foot = start + fraction[:, None] * direction
+    distance = np.hypot(*(point - foot).T)
+    best = int(np.argmin(distance))
+    return int(segments[best]), float(fraction[best]), float(distance[best])
+
+
+def distance_to_polyline(xy: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Distance (m) of each of ``points`` (P, 2) to the polyline ``xy`` (M, 2)."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    start, direction = xy[:-1], np.diff(xy, axis=0)
+    length_sq = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-18)
+    result = np.empty(len(points))
+    for begin in range(0, len(points), chunk):
+        block = points[begin : begin + chunk]
+        relative = block[:, None, :] - start[None, :, :]
+        fraction = np.clip(np.einsum("pij,ij->pi", relative, direction) / length_sq, 0.0, 1.0)
+        offset = relative - fraction[:, :, None] * direction[None, :, :]
+        result[begin : begin + chunk] = np.sqrt(np.min(np.einsum("pij,pij->pi", offset, offset),
+                                                       axis=1))
+    return result

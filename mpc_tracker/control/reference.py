@@ -17,26 +17,22 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
-from mpc_tracker.control.path_geometry import (
+from mpc_tracker.control.path_detours import drivable_path, undrivable_turn
+from mpc_tracker.control.path_geometry import PathGeometry, build_geometry, heading_along
+from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints, profile_lookup
+from mpc_tracker.control.path_progress import START, PathProgress, locate, ramped_positions
+from mpc_tracker.control.path_search import PathSearch, distance_to_polyline
+from mpc_tracker.control.path_waypoints import (
     CUSP_SPAN_M,
     DirectionSegment,
     PathError,
-    PathGeometry,
-    build_geometry,
     check_waypoints,
     direction_segments,
-    distance_to_polyline,
     distinct_points,
-    drivable_path,
     find_cusp,
     find_outlier,
-    heading_along,
     pose_headings,
-    undrivable_turn,
 )
-from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints, profile_lookup
-from mpc_tracker.control.path_progress import START, PathProgress, locate, ramped_positions
-from mpc_tracker.control.path_search import PathSearch
 from mpc_tracker.control.secant import secant_speed_steering
 from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
@@ -592,7 +588,7 @@ def path_reference(
     The reference heading is not the pose yaw: it is the heading a forward-driving vehicle
     needs for its antenna to move along the path (see :func:`heading_along`). Known yaws
     only mark reverse segments; a grid planner's identity orientations are unknown yaws
-    (:func:`~mpc_tracker.control.path_geometry.pose_headings`). The path ends at its first
+    (:func:`~mpc_tracker.control.path_waypoints.pose_headings`). The path ends at its first
     cusp (where it would need reversing); the robot stops there with a warning. With
     ``allow_reversing`` a geometric path with cusps (or starting in reverse) becomes a
     :class:`~mpc_tracker.control.reversing.SegmentedReference` of its direction segments.

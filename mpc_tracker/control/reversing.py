@@ -23,8 +23,8 @@ from dataclasses import replace
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.control.path_geometry import DirectionSegment, PathError
 from mpc_tracker.control.path_progress import START, PathProgress
+from mpc_tracker.control.path_waypoints import DirectionSegment, PathError
 from mpc_tracker.control.reference import PathReference, PathSettings, ReferenceHorizon
 from mpc_tracker.control.speed_limit import SpeedCap
 

@@ -30,8 +30,8 @@ import yaml
 
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import MpcSettings
-from mpc_tracker.control.path_geometry import nearest_segment
 from mpc_tracker.control.path_progress import START, PathProgress
+from mpc_tracker.control.path_search import nearest_segment
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
 from mpc_tracker.control.tracker import (
     STEERING_AT_CUSP,

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.control.path_geometry import distance_to_polyline
+from mpc_tracker.control.path_search import distance_to_polyline
 from mpc_tracker.control.reference import PathError, PathReference, path_reference
 from mpc_tracker.sim.scenarios import (
     circle_track,

@@ -36,7 +36,8 @@ import numpy as np
 import osqp
 
 from mpc_tracker.control import tracker as tracker_module
-from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings, QuadraticProgram
+from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
+from mpc_tracker.control.qp_solver import QuadraticProgram
 from mpc_tracker.sim.experiment import run_study
 from mpc_tracker.sim.scenarios import STUDY_RUNS
 

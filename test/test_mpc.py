@@ -305,7 +305,7 @@ def test_public_osqp_calls_give_the_same_plan_as_the_extension_calls():
     ref = horizon()
     state = ref.states[0] + np.array([0.3, -0.2, 0.1])
     fast, public = LtvMpc(SETTINGS), LtvMpc(SETTINGS)
-    public._osqp_core = None
+    public._solver.core = None
     for _ in range(3):
         expected = fast.solve(state, ref.states, ref.inputs, ref.inputs[0])
         result = public.solve(state, ref.states, ref.inputs, ref.inputs[0])

@@ -1,12 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Linear time-varying MPC on the error model around a reference, solved with OSQP.
+"""Linear time-varying MPC on the error model around a reference: the QP's layout.
 
 The QP is the sparse (non-condensed) form: decision ``z = [e_0 .. e_N, w_0 .. w_{N-1}]`` with
 state errors ``e_k = x_k - x_r,k`` (heading wrapped) and input deviations
 ``w_k = u_k - u_r,k``. Its sparsity never changes: each step writes new numbers into the
 equality blocks and the bounds and warm-starts, so the per-step cost is a few vectorised
-numpy calls plus OSQP's own solve. Bounds are on the applied input ``u = w + u_r`` (the
-study bounded ``w``, which lets the robot exceed its steering limit).
+numpy calls plus the solver's own solve (:mod:`~mpc_tracker.control.qp_solver`: OSQP behind
+a small interface). Bounds are on the applied input ``u = w + u_r`` (the study bounded
+``w``, which lets the robot exceed its steering limit).
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from enum import StrEnum
 from typing import Any
 
 import numpy as np
-import osqp
 from scipy import sparse
 
 from mpc_tracker.control.actuated_model import (
@@ -38,10 +38,14 @@ from mpc_tracker.control.model import (
     study_linearization,
     wrap_angle,
 )
+from mpc_tracker.control.qp_solver import (
+    INFINITY,
+    OsqpSolver,
+    QpAnswer,
+    QpSolver,
+    QuadraticProgram,
+)
 from mpc_tracker.params import defaults
-
-# OSQP treats bounds at or beyond this as infinite.
-OSQP_INFINITY = float(osqp.constant("OSQP_INFTY"))
 
 
 class MpcStatus(StrEnum):
@@ -159,20 +163,6 @@ class MpcResult:
     raw_inputs: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
-class QuadraticProgram:
-    """``min 1/2 z'Pz + q'z`` subject to ``l <= Az <= u``, as OSQP is given it.
-
-    ``cost_matrix`` holds the upper triangle of P, as OSQP expects.
-    """
-
-    cost_matrix: sparse.csc_matrix
-    linear_cost: np.ndarray
-    constraint_matrix: sparse.csc_matrix
-    lower: np.ndarray
-    upper: np.ndarray
-
-
 def _clip(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """``np.clip`` (a new array) without its Python wrapper, which costs 1-2 us a call here."""
     clipped = np.maximum(values, lower)
@@ -196,7 +186,7 @@ class LtvMpc:
         # Rate-limit half-widths of steps 1..N-1 (one step's worth); step 0's depends on the
         # time since the previous command.
         self._later_windows = np.tile(self._input_rate_limit * settings.step_time, (n - 1, 1))
-        self._no_rate_window = np.full(INPUT_SIZE, OSQP_INFINITY)
+        self._no_rate_window = np.full(INPUT_SIZE, INFINITY)
         self._build_constraints()
         self._build_cost()
         self._build_input_map()
@@ -210,24 +200,7 @@ class LtvMpc:
             "polishing": False,
             "warm_starting": True,
         }
-        initial = self.current_qp()
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            initial.cost_matrix,
-            initial.linear_cost,
-            initial.constraint_matrix,
-            initial.lower,
-            initial.upper,
-            **self.solver_options,
-        )
-        # The extension object behind osqp.OSQP (osqp 1.x). Its update and solve are the
-        # wrapper's calls without the wrapper's per-call Python (bounds clipped to
-        # +-OSQP_INFTY, caches for derivatives, an info namespace built from every field):
-        # about 30 us of a 0.2 ms step. The bounds written here stay within +-OSQP_INFINITY,
-        # as the wrapper ensures. Other osqp versions get the public calls.
-        core = getattr(self._solver, "_solver", None)
-        needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
-        self._osqp_core = core if all(hasattr(core, name) for name in needed) else None
+        self._solver: QpSolver = OsqpSolver(self.current_qp(), self.solver_options)
         self._last_plan: np.ndarray | None = None
         self._failures_in_a_row = 0
         self._actuated_reference = np.zeros((n + 1, self._nx))
@@ -569,11 +542,11 @@ class LtvMpc:
             else:
                 np.maximum(lower[rows], -speed_bounds - reference_inputs[:, 0], out=lower[rows])
 
-        info, solution = self._run_osqp(linear_cost, lower, upper)
-        status_text = info.status
+        answer = self._solver.solve(linear_cost, lower, upper, self._constraint_matrix.data)
+        status_text, solution = answer.status, answer.solution
         status = _ACCEPTED_STATUS.get(status_text)
         if status is None or solution is None or not math.isfinite(np.add.reduce(solution)):
-            return self._fallback(previous, first_window, status_text, info, started,
+            return self._fallback(previous, first_window, status_text, answer, started,
                                   speed_bounds)
 
         errors = solution[: self._state_count].reshape(n + 1, nx)
@@ -595,25 +568,11 @@ class LtvMpc:
             predicted_inputs=plan,
             status=status,
             solver_status=status_text,
-            iterations=int(info.iter),
-            solve_time_s=float(info.run_time),
+            iterations=answer.iterations,
+            solve_time_s=answer.solve_time_s,
             compute_time_s=time.perf_counter() - started,
             raw_inputs=raw_inputs,
         )
-
-    def _run_osqp(
-        self, linear_cost: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> tuple[Any, np.ndarray | None]:
-        """Write this step's numbers into OSQP and solve; returns (info, primal solution)."""
-        core = self._osqp_core
-        if core is None:
-            self._solver.update(q=linear_cost, l=lower, u=upper, Ax=self._constraint_matrix.data)
-            result = self._solver.solve(raise_error=False)
-            return result.info, result.x
-        core.update_data_vec(q=linear_cost, l=lower, u=upper)
-        core.update_data_mat(P_x=None, P_i=None, A_x=self._constraint_matrix.data, A_i=None)
-        core.solve()
-        return core.info, core.solution.x
 
     def _check_inputs(
         self,
@@ -664,7 +623,7 @@ class LtvMpc:
         previous: np.ndarray,
         first_window: np.ndarray,
         solver_status: str,
-        info: Any,
+        answer: QpAnswer,
         started: float,
         speed_bounds: np.ndarray | None = None,
     ) -> MpcResult:
@@ -688,8 +647,8 @@ class LtvMpc:
             predicted_inputs=shifted,
             status=MpcStatus.FALLBACK_SHIFTED,
             solver_status=solver_status,
-            iterations=int(info.iter),
-            solve_time_s=float(info.run_time),
+            iterations=answer.iterations,
+            solve_time_s=answer.solve_time_s,
             compute_time_s=time.perf_counter() - started,
             message=message + f"; using the previous plan shifted by {self._failures_in_a_row}",
         )

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from mpc_tracker.control.collision import Costmap, colliding_poses, footprint_polygon
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve

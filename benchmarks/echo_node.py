@@ -20,7 +20,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from mpc_tracker.analysis.latency_stats import LatencyHistogram
+from mpc_tracker.analysis.latency_histogram import LatencyHistogram
 from mpc_tracker.messages import Status, stamp_nanoseconds
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.runner import run_node

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import osqp
 
-from mpc_tracker.control import tracker as tracker_module
+from mpc_tracker.control import tracking_step as tracker_module
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.qp_solver import QuadraticProgram
 from mpc_tracker.sim.experiment import run_study
@@ -485,7 +485,7 @@ def measure_pure_pursuit(
     Both include their query of the path reference (the MPC's at horizon 10); the states are
     those of a pure-pursuit closed-loop run around the circle track.
     """
-    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.control.tracking_step import MpcTracker
     from mpc_tracker.sim.baselines import PurePursuit
     from mpc_tracker.sim.experiment import run_track
 

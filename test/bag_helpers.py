@@ -115,7 +115,7 @@ def copy_bag(source: Path, copy: Path, skipped: Any = (), keep: Any = None,
     answers False for; ``custom_data`` replaces the bag's.
     """
     from mpc_tracker.bag import BagReader, BagWriter
-    from mpc_tracker.bag.messages import definition
+    from mpc_tracker.bag.serialization import definition
 
     with BagReader(source) as reader:
         custom = dict(reader.metadata.custom_data or {}) if custom_data is None else custom_data

@@ -25,7 +25,7 @@ from ros_processes import (  # noqa: F401 - fixtures
 )
 
 from mpc_tracker.bag import BagReader, BagWriter, repair_bag
-from mpc_tracker.bag.messages import definition
+from mpc_tracker.bag.serialization import definition
 from mpc_tracker.cli import main
 
 DATA = Path(__file__).resolve().parent / "data"

@@ -26,7 +26,7 @@ from mpc_tracker.bag import (
     qos_profile,
     repair_bag,
 )
-from mpc_tracker.bag import messages as m
+from mpc_tracker.bag import serialization as m
 from mpc_tracker.bag.metadata import normalize_qos_profiles
 from mpc_tracker.bag.repair import scan_mcap
 from mpc_tracker.bag.run_bag import RUN_TOPICS

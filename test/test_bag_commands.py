@@ -14,7 +14,7 @@ import yaml
 from bag_helpers import DATA, REPO
 
 from mpc_tracker.bag import BagWriter, qos_profile
-from mpc_tracker.bag import messages as m
+from mpc_tracker.bag import serialization as m
 
 GOLDEN = ["study3_lockstep", "figure_eight_lockstep"]
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 from bag_helpers import read_with_rosbags
 
 from mpc_tracker.bag import BagWriter, qos_profile, repair_bag
-from mpc_tracker.bag import messages as m
+from mpc_tracker.bag import serialization as m
 
 
 def mcap_messages(path):

@@ -109,9 +109,9 @@ def test_recorded_vehicle_problems_carry_the_wheels_and_the_learnt_disturbance()
     assert all(p.state.shape == (4,) and p.disturbance is None
                for p in benchmark.variant_problems(servo, problems))
     # The recording stops with the run: trackers built afterwards use the plain MPC.
-    from mpc_tracker.control import tracker
+    from mpc_tracker.control import tracking_step
 
-    assert tracker.LtvMpc is benchmark.LtvMpc
+    assert tracking_step.LtvMpc is benchmark.LtvMpc
 
 
 def test_cvxpy_rows_are_measured_when_cvxpy_is_installed_else_skipped_with_a_note(quick_results):

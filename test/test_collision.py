@@ -24,7 +24,7 @@ from mpc_tracker.control.collision import (
     footprint_polygon,
     stop_cap,
 )
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step
 from mpc_tracker.control.speed_limit import LowerCap, SpeedCap
 from mpc_tracker.control.vehicle_frame import antenna_twist

@@ -8,7 +8,7 @@ import pytest
 
 from mpc_tracker.analysis.metrics import count_violations, plan_violates_limits, tracking_metrics
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings, MpcStatus
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep
+from mpc_tracker.control.tracking_step import MpcTracker, TrackingStep
 from mpc_tracker.sim.scenarios import STUDY_RUNS
 from mpc_tracker.sim.simulation import Plant, run_closed_loop
 

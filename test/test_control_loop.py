@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import START_SPEED, ControlLoop, Fix
+from mpc_tracker.control.control_loop import START_SPEED, ControlLoop, Fix
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.scenarios import track

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from test_control_loop import STEP, on_path_fix, started_loop
 
-import mpc_tracker.control.loop as loop_module
-from mpc_tracker.control.loop import ControlLoop, path_rebuild_needed, prepare_path
+import mpc_tracker.control.control_loop as loop_module
+from mpc_tracker.control.control_loop import ControlLoop, path_rebuild_needed, prepare_path
 from mpc_tracker.params import resolve
 
 

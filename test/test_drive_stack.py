@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import SUCCEEDED, ControlLoop, Fix, planned_rates
+from mpc_tracker.control.control_loop import SUCCEEDED, ControlLoop, Fix, planned_rates
 from mpc_tracker.control.model import VehicleGeometry, dynamics
 from mpc_tracker.control.vehicle_frame import antenna_of_base, antenna_twist, base_of_antenna
 from mpc_tracker.messages import MessageBuilder, ackermann_input, rclpy_types

@@ -290,7 +290,7 @@ def test_offline_runs_hand_the_plants_measured_twist_to_the_estimator_when_asked
 
 def test_the_controller_loop_hands_the_odometrys_twist_at_the_rear_axle(monkeypatch):
     """An antenna twist (v - b w, a w, w) reaches the estimator as [v, w]."""
-    from mpc_tracker.control.loop import ControlLoop, Fix
+    from mpc_tracker.control.control_loop import ControlLoop, Fix
     from mpc_tracker.control.vehicle_frame import antenna_twist
     from mpc_tracker.params import resolve
     from mpc_tracker.sim.scenarios import track
@@ -327,7 +327,7 @@ def test_use_measured_twist_is_auto_by_default_and_reads_true_false_as_yaml_and_
 def _twists_reaching_the_estimator(mode, twists, monkeypatch):
     from mpc_tracker.control.mpc import MpcSettings
     from mpc_tracker.control.reference import path_reference
-    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.control.tracking_step import MpcTracker
     from mpc_tracker.params import resolve
     from mpc_tracker.sim.scenarios import track
 

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import SUCCEEDED, ControlLoop, Fix
+from mpc_tracker.control.control_loop import SUCCEEDED, ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve

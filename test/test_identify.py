@@ -26,8 +26,8 @@ from mpc_tracker.analysis.identification import (
     read_bag_series,
 )
 from mpc_tracker.bag import BagError, BagReader, BagWriter
-from mpc_tracker.bag.messages import BAG_MESSAGES, definition, serialize, typestore
 from mpc_tracker.bag.metadata import qos_from_spec
+from mpc_tracker.bag.serialization import BAG_MESSAGES, definition, serialize, typestore
 from mpc_tracker.cli import main
 from mpc_tracker.commands.common import load_values
 from mpc_tracker.control.model import VehicleGeometry

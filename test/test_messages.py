@@ -17,7 +17,7 @@ import pytest
 from bag_helpers import plain
 from rclpy.serialization import deserialize_message, serialize_message
 
-from mpc_tracker.bag.messages import BAG_MESSAGES, deserialize, serialize
+from mpc_tracker.bag.serialization import BAG_MESSAGES, deserialize, serialize
 from mpc_tracker.control.model import VehicleGeometry, dynamics, heading_rate
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_twist
 from mpc_tracker.messages import (

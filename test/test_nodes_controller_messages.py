@@ -19,7 +19,7 @@ import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
 
-from mpc_tracker.bag.messages import (
+from mpc_tracker.bag.serialization import (
     BAG_MESSAGES,
     ReusedMessage,
     plain_cdr_reader,

@@ -21,8 +21,8 @@ from ament_index_python.packages import get_package_share_path
 from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
 
 from mpc_tracker.commands.run import track_reference, track_start
-from mpc_tracker.control.loop import ControlLoop, Fix
-from mpc_tracker.control.tracker import TrackingStep
+from mpc_tracker.control.control_loop import ControlLoop, Fix
+from mpc_tracker.control.tracking_step import TrackingStep
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, to_nanoseconds
 from mpc_tracker.nodes.path_publisher import path_poses

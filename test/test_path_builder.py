@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from ros_processes import process_alive
 
-from mpc_tracker.control.loop import prepare_path
+from mpc_tracker.control.control_loop import prepare_path
 from mpc_tracker.messages import MessageBuilder, rclpy_types
 from mpc_tracker.nodes import path_builder
 from mpc_tracker.nodes.path_builder import PathBuilder, build_path

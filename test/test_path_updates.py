@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import ControlLoop, prepare_path
+from mpc_tracker.control.control_loop import ControlLoop, prepare_path
 from mpc_tracker.control.path_updates import PathUpdates
 from mpc_tracker.control.step_record import PARAMETERS
 from mpc_tracker.params import resolve

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step, wrap_angle
 from mpc_tracker.control.reference import PathError, path_reference
 from mpc_tracker.control.vehicle_frame import antenna_twist

@@ -14,7 +14,7 @@ from mpc_tracker.control.reference import (
     TimedPathReference,
     path_reference,
 )
-from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.control.tracking_step import MpcTracker
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.simulation import Plant, run_closed_loop
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.reference import path_reference
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.messages import to_nanoseconds

@@ -29,7 +29,7 @@ from ros_processes import (  # noqa: F401 - fixtures
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.bag import BagReader, BagWriter, qos_profile
-from mpc_tracker.bag import messages as m
+from mpc_tracker.bag import serialization as m
 from mpc_tracker.commands.bag import DEFAULT_TOLERANCE
 from mpc_tracker.messages import stamp_nanoseconds
 

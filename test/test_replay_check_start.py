@@ -27,7 +27,7 @@ from mpc_tracker.commands.run import (
     wait_for_recorder,
     wait_for_simulator,
 )
-from mpc_tracker.control.loop import START_SPEED
+from mpc_tracker.control.control_loop import START_SPEED
 from mpc_tracker.params import load_parameter_file, resolve
 
 DURATION = 8.0  # s of simulated time

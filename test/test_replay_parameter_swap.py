@@ -19,7 +19,7 @@ from test_control_loop import circle_poses
 
 from mpc_tracker.analysis.evaluation import PathSample, RecordedRun
 from mpc_tracker.analysis.replay_check import replay_check
-from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.control_loop import ControlLoop, Fix, prepare_path
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve

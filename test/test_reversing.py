@@ -18,13 +18,13 @@ from mpc_tracker.control.actuated_model import (
     ActuatedModel,
     adapt_reference,
 )
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
 from mpc_tracker.control.path_waypoints import direction_segments, distinct_points, pose_headings
 from mpc_tracker.control.reference import PathReference, path_reference
 from mpc_tracker.control.reversing import SegmentedReference
-from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.control.tracking_step import MpcTracker
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import defaults, load_parameter_file, resolve
 from mpc_tracker.sim.manoeuvres import MANOEUVRES, Move, manoeuvre_poses, run_manoeuvre

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_tracker.control.loop import ControlLoop, Fix
+from mpc_tracker.control.control_loop import ControlLoop, Fix
 from mpc_tracker.control.model import rk4_step
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
 from mpc_tracker.control.speed_limit import (

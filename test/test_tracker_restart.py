@@ -8,7 +8,7 @@ import numpy as np
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import ReferenceRobot
-from mpc_tracker.control.tracker import MpcTracker
+from mpc_tracker.control.tracking_step import MpcTracker
 
 
 def test_start_from_drops_the_previous_plan():

@@ -87,7 +87,7 @@ def test_figure_eight_closed_loop_progress_is_continuous_over_two_laps():
     values = resolve()
     reference = path_reference(track("figure_eight").poses, None, values)
     from mpc_tracker.control.mpc import MpcSettings
-    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.control.tracking_step import MpcTracker
 
     settings = MpcSettings.from_parameters(values)
     start = reference.states_along(np.array([0.0]))[0]

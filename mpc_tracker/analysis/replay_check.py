@@ -2,7 +2,7 @@
 """Regression against a recorded run: the controller's control loop fed the bag's inputs.
 
 Each odometry of the bag goes, in log-time order with the paths received before it, through
-:class:`~mpc_tracker.control.loop.ControlLoop`, the class that makes the controller node's
+:class:`~mpc_tracker.control.control_loop.ControlLoop`, the class that makes the controller node's
 decisions; an offline run's loop starts its rate limits from the command the bag says it
 started from. The resulting commands are compared with the recorded ones (same stamp) as speed,
 yaw rate and steering angle: a TwistStamped carries speed ``linear.x`` and yaw rate
@@ -38,7 +38,7 @@ from mpc_tracker.analysis.evaluation import (
 )
 from mpc_tracker.bag import BagError
 from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
-from mpc_tracker.control.loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.control_loop import ControlLoop, Fix, prepare_path
 from mpc_tracker.control.step_record import (
     PARAMETERS,
     SILENCE,

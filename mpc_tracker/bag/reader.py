@@ -25,8 +25,8 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
-from mpc_tracker.bag.messages import deserialize, register_definition, typestore
 from mpc_tracker.bag.metadata import METADATA_FILE, BagMetadata, TopicMetadata, read_metadata_file
+from mpc_tracker.bag.serialization import deserialize, register_definition, typestore
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What the mcap library raises for damaged files (CRC mismatches are ValueErrors, undecodable

@@ -27,7 +27,6 @@ from mcap.records import Channel, Chunk, Footer, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from mpc_tracker.bag.errors import BagError, BagExistsError
-from mpc_tracker.bag.messages import MessageDefinition
 from mpc_tracker.bag.metadata import METADATA_FILE, read_metadata_file
 from mpc_tracker.bag.reader import (
     MCAP_MAGIC,
@@ -37,6 +36,7 @@ from mpc_tracker.bag.reader import (
     error_reason,
     storage_files,
 )
+from mpc_tracker.bag.serialization import MessageDefinition
 from mpc_tracker.bag.writer import BagWriter
 
 

@@ -21,10 +21,10 @@ import numpy as np
 
 from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagMetadata, BagWriter
-from mpc_tracker.bag.messages import BAG_MESSAGES, serialize
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.control.loop import STATUS_LEVELS, planned_rates
-from mpc_tracker.control.tracker import step_values
+from mpc_tracker.bag.serialization import BAG_MESSAGES, serialize
+from mpc_tracker.control.control_loop import STATUS_LEVELS, planned_rates
+from mpc_tracker.control.tracking_step import step_values
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import Status, to_nanoseconds
 from mpc_tracker.topics import TopicSpec

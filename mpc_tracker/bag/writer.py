@@ -27,7 +27,6 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 
 from mpc_tracker import __version__
 from mpc_tracker.bag.errors import BagError, BagExistsError
-from mpc_tracker.bag.messages import MessageDefinition, definition, register_definition, typestore
 from mpc_tracker.bag.metadata import (
     METADATA_FILE,
     METADATA_VERSION,
@@ -36,6 +35,12 @@ from mpc_tracker.bag.metadata import (
     TopicMetadata,
     parse_qos_profiles,
     read_metadata_file,
+)
+from mpc_tracker.bag.serialization import (
+    MessageDefinition,
+    definition,
+    register_definition,
+    typestore,
 )
 
 PROFILE = "ros2"

@@ -1,15 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """Which path drives with which parameter values, and when: the controller's path updates.
 
-Paths are built off the control path (the controller's worker process); the previous path
-drives until the new one is ready. A parameter change that changes the tracked path's
-reference (:func:`~mpc_tracker.control.loop.path_rebuild_needed`) has the tracked path rebuilt
-with it, and the new values and the rebuilt path are swapped in together between two steps.
-This class holds what is pending (the build under way, the tracked path's bytes, the changes
-not applied yet) and decides, on each event, what is built, dropped or swapped in. The node
-hands it events (a path arrived, a build finished, parameters changed, a goal was cancelled)
-and carries out what it answers (log lines, a goal's refusal, the step records); nothing here
-imports ROS, so the decisions are unit-tested without DDS.
+Paths are built off the control path (the controller's worker process); the previous path drives
+until the new one is ready. A parameter change that changes the tracked path's reference
+(:func:`~mpc_tracker.control.control_loop.path_rebuild_needed`) has the tracked path rebuilt
+with it, and the new values and the rebuilt path are swapped in together between two steps. This
+class holds what is pending (the build under way, the tracked path's bytes, the changes not
+applied yet) and decides, on each event, what is built, dropped or swapped in. The node hands it
+events (a path arrived, a build finished, parameters changed, a goal was cancelled) and carries
+out what it answers (log lines, a goal's refusal, the step records); nothing here imports ROS,
+so the decisions are unit-tested without DDS.
 """
 
 from __future__ import annotations
@@ -21,7 +21,12 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from mpc_tracker.control.loop import ControlLoop, PathOutcome, PreparedPath, path_rebuild_needed
+from mpc_tracker.control.control_loop import (
+    ControlLoop,
+    PathOutcome,
+    PreparedPath,
+    path_rebuild_needed,
+)
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 
 

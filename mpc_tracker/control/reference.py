@@ -19,9 +19,9 @@ import numpy as np
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.path_detours import drivable_path, undrivable_turn
 from mpc_tracker.control.path_geometry import PathGeometry, build_geometry, heading_along
-from mpc_tracker.control.path_pieces import PathPieces, arc_length_of_waypoints, profile_lookup
 from mpc_tracker.control.path_progress import START, PathProgress, locate, ramped_positions
 from mpc_tracker.control.path_search import PathSearch, distance_to_polyline
+from mpc_tracker.control.path_values import PathPieces, arc_length_of_waypoints, profile_lookup
 from mpc_tracker.control.path_waypoints import (
     CUSP_SPAN_M,
     DirectionSegment,
@@ -33,7 +33,7 @@ from mpc_tracker.control.path_waypoints import (
     find_outlier,
     pose_headings,
 )
-from mpc_tracker.control.secant import secant_speed_steering
+from mpc_tracker.control.reference_inputs import secant_speed_steering
 from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
 from mpc_tracker.params import defaults

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc_tracker.control.loop import Fix
+from mpc_tracker.control.control_loop import Fix
 
 STATUS_NAME = "step"
 

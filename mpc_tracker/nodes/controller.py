@@ -1,21 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
 """The controller node: odometry and a reference path in, one command per odometry out.
 
-A page of glue around :class:`~mpc_tracker.control.loop.ControlLoop`, which decides what each
-message gets (refusals, start, stop, repeats, the watchdog): this node converts messages with
-:mod:`mpc_tracker.messages`, keeps the timers and publishes. Time is the node clock (sim time
-under ``use_sim_time``) against the odometry's stamp, so the decisions are the offline loop's.
-Every refusal sends a stop command (speed 0, steering held), a throttled log line and
+A page of glue around :class:`~mpc_tracker.control.control_loop.ControlLoop`, which decides what
+each message gets (refusals, start, stop, repeats, the watchdog): this node converts messages
+with :mod:`mpc_tracker.messages`, keeps the timers and publishes. Time is the node clock (sim
+time under ``use_sim_time``) against the odometry's stamp, so the decisions are the offline
+loop's. Every refusal sends a stop command (speed 0, steering held), a throttled log line and
 diagnostics. Parameter changes are validated when set and take effect at the next odometry;
 SIGINT/SIGTERM send a final stop command.
 
 Commands go out as TwistStamped on ``cmd_vel``, AckermannDriveStamped on ``ackermann_cmd``, or
-both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as
-goals of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits on
+both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as goals
+of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits on
 ``speed_limit`` (nav2_msgs/SpeedLimit, as Nav2's controller_server takes them), and with
 ``use_costmap`` the costmap the plan is checked against on ``local_costmap/costmap``
-(nav_msgs/OccupancyGrid, in the path's frame). ackermann_msgs
-and nav2_msgs are optional: without them the node logs why and runs without that interface.
+(nav_msgs/OccupancyGrid, in the path's frame). ackermann_msgs and nav2_msgs are optional:
+without them the node logs why and runs without that interface.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
-from mpc_tracker.analysis.latency_stats import LatencyHistogram
-from mpc_tracker.bag.messages import BAG_MESSAGES, ReusedMessage
-from mpc_tracker.control.loop import ControlLoop, Decision, Fix
+from mpc_tracker.analysis.latency_histogram import LatencyHistogram
+from mpc_tracker.bag.serialization import BAG_MESSAGES, ReusedMessage
+from mpc_tracker.control.control_loop import ControlLoop, Decision, Fix
 from mpc_tracker.control.path_updates import Answer as PathAnswer
 from mpc_tracker.control.path_updates import PathUpdates
 from mpc_tracker.control.step_record import SILENCE, SPEED_LIMIT, UNREADABLE, StepRecord

@@ -3,7 +3,7 @@
 
 A goal's path becomes the reference exactly as a path on ``reference_path`` does; what a
 goal's progress means (feedback, succeeded, aborted and why) is decided by
-:meth:`~mpc_tracker.control.loop.ControlLoop.goal_report`, so this is only the action
+:meth:`~mpc_tracker.control.control_loop.ControlLoop.goal_report`, so this is only the action
 bookkeeping. Nav2 sends a new goal at each replan: a new goal ends the one before (aborted
 with error code NONE and "preempted", as Nav2's simple action server does) and the loop
 continues on the new path from the robot's progress and speed. A cancel stops the robot.
@@ -35,7 +35,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
-from mpc_tracker.control.loop import SUCCEEDED, GoalReport
+from mpc_tracker.control.control_loop import SUCCEEDED, GoalReport
 from mpc_tracker.nodes.child_process import bind_to_parent
 
 CANCELED = "canceled"

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.bag.messages import plain_cdr_reader, register_definition
-from mpc_tracker.control.loop import Fix
+from mpc_tracker.bag.serialization import plain_cdr_reader, register_definition
+from mpc_tracker.control.control_loop import Fix
 from mpc_tracker.messages import planar_twist, pose_state, quaternion_yaw, stamp_nanoseconds
 from mpc_tracker.nodes.path_builder import decode_serialized
 from mpc_tracker.topics import ODOMETRY

@@ -10,7 +10,7 @@ The worker is one process of a ``spawn`` :class:`~concurrent.futures.ProcessPool
 (never a fork of a process whose rclpy/DDS threads exist), started and warmed up (imports,
 typestore, one small path) when the node starts. It gets the raw message, the parameter
 values and the job number of the path tracked now, and answers a
-:class:`~mpc_tracker.control.loop.PreparedPath` (its reference pickles as arrays), or None
+:class:`~mpc_tracker.control.control_loop.PreparedPath` (its reference pickles as arrays), or None
 when the message is the tracked path re-sent: the comparison is
 :meth:`PreparedPath.same_path`, run in the worker against the arrays of the paths it built
 last (a new worker has none, and builds a re-sent path once more).
@@ -47,7 +47,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from mpc_tracker.control.loop import PreparedPath, prepare_path
+from mpc_tracker.control.control_loop import PreparedPath, prepare_path
 from mpc_tracker.messages import path_arrays, stamp_nanoseconds
 from mpc_tracker.nodes.child_process import bind_to_parent
 from mpc_tracker.topics import REFERENCE_PATH
@@ -72,7 +72,7 @@ def _warm_up(values: dict[str, Any]) -> int:
     """Pay imports and first-call costs before the first path; returns the worker's pid."""
     import numpy as np
 
-    from mpc_tracker.bag.messages import typestore
+    from mpc_tracker.bag.serialization import typestore
 
     typestore()
     x = np.linspace(0.0, 10.0, 21)
@@ -88,7 +88,7 @@ def decode_serialized(data: bytes, message_type: str, rclpy_class: Callable[[], 
     bytes it cannot read; rclpy then decodes them, or refuses them with its RuntimeError, as it
     would alone. ``rclpy_class`` gives the rclpy message class, imported only when needed.
     """
-    from mpc_tracker.bag.messages import plain_cdr_reader
+    from mpc_tracker.bag.serialization import plain_cdr_reader
 
     try:
         return plain_cdr_reader(message_type)(data)

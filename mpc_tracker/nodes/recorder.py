@@ -30,9 +30,9 @@ from rclpy.qos import QoSProfile
 from rclpy.validate_topic_name import validate_topic_name
 
 from mpc_tracker.bag import BagError, BagWriter
-from mpc_tracker.bag.messages import definition
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.bag.run_bag import ALL_RUN_TOPICS, RUN_TOPICS
+from mpc_tracker.bag.serialization import definition
 from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
     message_class,

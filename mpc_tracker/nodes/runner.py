@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from mpc_tracker.nodes.cpu_latency import CpuLatencyRequest
+from mpc_tracker.nodes.cpu_wakeup import CpuLatencyRequest
 from mpc_tracker.params import ParameterError
 
 CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"
@@ -69,7 +69,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
 
 
 def request_cpu_latency(node: Node) -> CpuLatencyRequest | None:
-    """The node's ``cpu_wakeup_latency_us`` request, held while it runs (see cpu_latency).
+    """The node's ``cpu_wakeup_latency_us`` request, held while it runs (see cpu_wakeup).
 
     None when the node has no such parameter, it is -1, or the request failed (logged as a
     warning: the node runs on without it).

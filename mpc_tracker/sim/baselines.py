@@ -33,7 +33,7 @@ from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.path_search import nearest_segment
 from mpc_tracker.control.reference import PathReference, ReferenceHorizon
-from mpc_tracker.control.tracker import (
+from mpc_tracker.control.tracking_step import (
     STEERING_AT_CUSP,
     STEERING_AT_CUSP_MESSAGE,
     CuspProcedure,
@@ -49,7 +49,7 @@ class _Baseline:
 
     On a path with cusps (a :class:`~mpc_tracker.control.reversing.SegmentedReference`) the
     law works on the tracked segment and the cusps go as for the MPC
-    (:class:`~mpc_tracker.control.tracker.CuspProcedure`, on the commanded speed); a law
+    (:class:`~mpc_tracker.control.tracking_step.CuspProcedure`, on the commanded speed); a law
     that cannot reverse (``reverses`` false) stops at a reverse segment.
     """
 

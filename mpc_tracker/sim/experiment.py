@@ -18,7 +18,7 @@ from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathError, PathReference, Reference, path_reference
 from mpc_tracker.control.speed_profile import travel_time
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep
+from mpc_tracker.control.tracking_step import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.baselines import BASELINES
 from mpc_tracker.sim.plants import plant_from_values, plant_options_from

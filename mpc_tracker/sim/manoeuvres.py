@@ -22,7 +22,7 @@ from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathError, path_reference
 from mpc_tracker.control.reversing import SegmentedReference
-from mpc_tracker.control.tracker import MpcTracker, TrackingStep
+from mpc_tracker.control.tracking_step import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.baselines import BASELINES
 from mpc_tracker.sim.plants import plant_from_values

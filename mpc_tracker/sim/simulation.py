@@ -22,7 +22,7 @@ import numpy as np
 from mpc_tracker.analysis.metrics import plan_violates_limits
 from mpc_tracker.control.model import VehicleGeometry, rk4_step
 from mpc_tracker.control.mpc import MpcSettings
-from mpc_tracker.control.tracker import TrackingStep
+from mpc_tracker.control.tracking_step import TrackingStep
 
 
 @dataclass(frozen=True)

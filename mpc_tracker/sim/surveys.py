@@ -85,7 +85,7 @@ def follow_survey(
     """
     from mpc_tracker.control.mpc import MpcSettings
     from mpc_tracker.control.speed_profile import travel_time
-    from mpc_tracker.control.tracker import MpcTracker
+    from mpc_tracker.control.tracking_step import MpcTracker
     from mpc_tracker.params import resolve
     from mpc_tracker.sim.experiment import track_values
     from mpc_tracker.sim.simulation import Plant, PlantOptions, run_closed_loop

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from mpc_tracker.analysis.latency_stats import BIN_MS, RANGE_MS, LatencyHistogram
+from mpc_tracker.analysis.latency_histogram import BIN_MS, RANGE_MS, LatencyHistogram
 
 
 def test_percentiles_match_numpy_to_one_bin_and_the_maximum_is_exact() -> None:

@@ -62,7 +62,7 @@ from mpc_tracker.control.collision import (
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap, SpeedLimitError, limit_speed
-from mpc_tracker.control.tracker import (
+from mpc_tracker.control.tracking_step import (
     STEERING_AT_CUSP,
     MpcTracker,
     TrackingStep,

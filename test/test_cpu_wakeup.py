@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mpc_tracker.nodes.cpu_latency import CpuLatencyRequest
+from mpc_tracker.nodes.cpu_wakeup import CpuLatencyRequest
 
 
 def test_the_request_writes_one_native_int32_and_is_withdrawn_on_close(tmp_path: Path) -> None:

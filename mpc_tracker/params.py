@@ -365,6 +365,27 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("goal_tolerance", 0.1,
               "Distance before the end of an open path (m) at which the goal counts as reached",
               0.001, 100.0),
+    # Nav2's controller contract: its SimpleGoalChecker and SimpleProgressChecker, by name.
+    ParamSpec("xy_goal_tolerance", 0.25,
+              "Once the robot is stopped within goal_tolerance of the end along the path, its "
+              "antenna must be within this (m) of the path's last pose for the goal to count "
+              "as reached (Nav2's SimpleGoalChecker); else the goal is reported missed",
+              0.001, 100.0),
+    ParamSpec("yaw_goal_tolerance", 0.25,
+              "Largest heading error (rad) at the goal, of the vehicle's heading against the "
+              "last pose's orientation (a reverse end's too); not judged for a path without "
+              "orientations (NavFn's, Theta*'s)", 0.001, math.pi),
+    ParamSpec("goal_check_stateful", True,
+              "Once the position is within xy_goal_tolerance only the heading is judged, as "
+              "Nav2's stateful goal checker"),
+    ParamSpec("required_movement_radius", 0.5,
+              "While the path asks the robot to move, it must get this far (m) from where it "
+              "was movement_time_allowance ago, else it stops with a reason and a FollowPath "
+              "goal aborts with FAILED_TO_MAKE_PROGRESS (Nav2's SimpleProgressChecker)",
+              0.001, 100.0),
+    ParamSpec("movement_time_allowance", 10.0,
+              "Time (s, odometry stamps) the robot has to move required_movement_radius",
+              0.01, 3600.0),
     ParamSpec("path_resolution", 0.1, "Arc-length spacing of the resampled path (m)",
               0.005, 10.0),
     ParamSpec("path_smoothing", 0.0,

@@ -34,7 +34,14 @@ replay-check and the offline equivalence tests cannot disagree:
   than the path's is a stop; a costmap that describes none is refused and the previous holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
-  another path (nor the silence of the odometry) is that goal's outcome.
+  another path (nor the silence of the odometry) is that goal's outcome;
+- Nav2's goal and progress checks (:mod:`~mpc_tracker.control.goal_checks`): where the
+  path's stop condition holds (``goal_tolerance`` along it), the goal is reached only with
+  the antenna within ``xy_goal_tolerance`` of the last pose and the vehicle's heading within
+  ``yaw_goal_tolerance`` of its orientation; a robot stopped there outside them is reported
+  (a FollowPath goal: NO_VALID_CONTROL). A robot that the path asks to move and that has not
+  moved ``required_movement_radius`` in ``movement_time_allowance`` (odometry stamps) is
+  stopped until a new path (FAILED_TO_MAKE_PROGRESS).
 
 Times are seconds on the caller's clock: the node's (sim time under ``use_sim_time``) or,
 offline, the odometry stamps.
@@ -59,10 +66,12 @@ from mpc_tracker.control.collision import (
     remaining_distance,
     stop_cap,
 )
+from mpc_tracker.control.goal_checks import GoalChecker, ProgressChecker
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap, SpeedLimitError, limit_speed
 from mpc_tracker.control.tracker import (
+    CUSP_STOP_SPEED,
     STEERING_AT_CUSP,
     MpcTracker,
     TrackingStep,
@@ -273,7 +282,13 @@ GOAL_ERRORS = {
     "stale": "CONTROLLER_TIMED_OUT",
     "silence": "CONTROLLER_TIMED_OUT",
     "blocked": "NO_VALID_CONTROL",
+    # Stopped at the end outside the goal tolerances: no command gets a car there from rest.
+    "goal_missed": "NO_VALID_CONTROL",
+    "progress": "FAILED_TO_MAKE_PROGRESS",
 }
+# m/s: a robot at the end of the path slower than this is stopped there (as at a cusp), and a
+# goal it has not reached by then it will not reach.
+GOAL_STOP_SPEED = CUSP_STOP_SPEED
 
 
 @dataclass(frozen=True)
@@ -339,6 +354,8 @@ class ControlLoop:
         self.blocked: Blocked | None = None  # the obstacle the robot stops for
         self._blocked_since: float | None = None  # s: kept across a new path's first check
         self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
+        self.goal_check: GoalChecker | None = None  # the tracked path's last pose, judged
+        self.progress = ProgressChecker.from_parameters(self.values)
 
     def _new_tracker(self) -> MpcTracker:
         return MpcTracker(self.settings, delay_compensation=self.values["delay_compensation"],
@@ -428,12 +445,14 @@ class ControlLoop:
             self._blocked_since, self.blocked = self.blocked.since, None
             self.tracker.stop_cap = NO_CAP
         if prepared.reference is None:
-            self._path = prepared
+            self._path, self.goal_check = prepared, None
             self.track(None, prepared.frame_id, prepared.problem)
             return PathOutcome(False, f"reference path refused, not driving: {prepared.problem}")
         previous = self.tracker.reference
         self._path = prepared
         self.path_frame, self.path_problem = prepared.frame_id, ""
+        # A new path is a new goal pose, judged afresh (Nav2 resets its goal checker on each).
+        self.goal_check = GoalChecker.for_path(prepared.poses, self.values)
         kind = "timed trajectory" if prepared.stamps is not None else "path"
         message = f"new {kind}: {len(prepared.poses)} poses in frame '{prepared.frame_id}'"
         notes = getattr(prepared.reference, "notes", ())
@@ -443,6 +462,7 @@ class ControlLoop:
         replan = previous is not None if replan is None else replan
         if not replan or fix is None or not self.started:
             self.tracker.set_reference(prepared.reference)
+            self.progress.reset()  # a replan keeps the baseline, as Nav2's within a goal
             return PathOutcome(True, message)
         # The newest measurement, not the last odometry driven on: after a cancel the robot
         # stopped while its odometry got stops (the goal after it said "continuing at 2 m/s"
@@ -509,6 +529,9 @@ class ControlLoop:
         self.values = {**defaults(), **values}  # the schema: the defaults' one home
         self.settings = MpcSettings.from_parameters(self.values)
         self.footprint = footprint_polygon(self.values)
+        baseline, self.progress = self.progress.baseline, ProgressChecker.from_parameters(
+            self.values)
+        self.progress.baseline = baseline  # the time without progress counts on
         self.tracker = self._new_tracker()
         if previous is not None:
             self.tracker.start_from(previous)
@@ -733,11 +756,60 @@ class ControlLoop:
         reason = "" if level == "ok" else step.status
         message = step.message or "tracking"
         check = self._check_plan(step, fix.time, now) if self.use_costmap else None
+        extra = None if check is None else dict(check.values)
         if check is not None and check.reason and level != "error":
             level, message, reason = check.level, check.message, check.reason
+        stuck = self._progress_problem(step, fix)
+        if stuck:
+            self.halted = stuck
+            return self._stop(key, "progress", "warn", stuck)
+        if step.status == "goal_reached" and self.goal_check is not None:
+            level, message, reason, goal = self._judge_goal(fix)
+            extra = {**(extra or {}), **goal}
         return StepDecision(self.command, level, message, reason, step, fix.state,
-                            self.fallback_count, self.settings.step_time,
-                            None if check is None else check.values)
+                            self.fallback_count, self.settings.step_time, extra)
+
+    def _judge_goal(self, fix: Fix) -> tuple[str, str, str, dict[str, Any]]:
+        """(level, message, reason, diagnostics) of a step at the end of the path.
+
+        Reached: as today. Not reached while the robot still rolls: it may yet get there.
+        Not reached once it is stopped: a car cannot turn in place, so it stays missed.
+        """
+        checker = self.goal_check
+        verdict = checker.check(fix.state)
+        values: dict[str, Any] = {"goal_position_error_m": verdict.position_error,
+                                  "goal_heading_error_rad": verdict.heading_error}
+        if verdict.reached:
+            return "ok", "goal reached", "", {**values, "goal": "reached"}
+        problem = verdict.describe(checker)
+        if abs(float(self._measured_motion(fix)[0])) >= GOAL_STOP_SPEED:
+            return ("ok", f"at the end of the path, stopping: {problem}", "",
+                    {**values, "goal": "stopping"})
+        return ("error", f"stopped at the end of the path outside the goal tolerances: "
+                         f"{problem}; a car cannot turn in place, so the goal is not reached "
+                         "(a new path must get it there)", "goal_missed",
+                {**values, "goal": "missed"})
+
+    def _progress_problem(self, step: TrackingStep, fix: Fix) -> str:
+        """Why the robot is stopped for making no progress ("" while it makes some).
+
+        Only while the path asks it to move: not a step that holds it (the end, a cusp's
+        steering at rest, a reference warning), not stopped for an obstacle, not on a
+        reference too slow to make the progress asked (see goal_checks).
+        """
+        checker, reference = self.progress, step.reference
+        held = (step.mpc is None or self.blocked is not None or reference is None
+                or float(np.max(np.abs(reference.inputs[:, 0]), initial=0.0))
+                < checker.slowest_progress)
+        if held:
+            checker.pause(fix.state[:2], fix.time)
+            return ""
+        waited = checker.check(fix.state[:2], fix.time)
+        if waited is None:
+            return ""
+        return (f"no progress: the robot moved less than {checker.radius:g} m "
+                f"(required_movement_radius) in {waited:.3g} s (movement_time_allowance "
+                f"{checker.allowance:g} s): stopped until a new path")
 
     @property
     def odometry_frame(self) -> str:
@@ -826,9 +898,11 @@ class ControlLoop:
     def goal_report(self, decision: Decision) -> GoalReport:
         """Feedback for a FollowPath goal after ``decision``, and its outcome if it ended.
 
-        Succeeded at the goal; aborted when the path is refused or ends short of the goal (a
-        cusp, an undrivable turn), the robot is too far from it, the odometry is in the wrong
-        frame, or it stopped coming. A single unreadable or non-finite odometry only stops.
+        Succeeded at the goal within the goal tolerances; aborted when the path is refused or
+        ends short of the goal (a cusp, an undrivable turn), the robot is too far from it or
+        stopped at its end outside the tolerances, made no progress, the odometry is in the
+        wrong frame, or it stopped coming. A single unreadable or non-finite odometry only
+        stops.
         While the goal's path is not the tracked one yet (:meth:`goal_started`): running, at
         an unknown distance.
         """
@@ -844,6 +918,8 @@ class ControlLoop:
         if step is None:
             return GoalReport(distance, speed)
         if step.status == "goal_reached":
+            if decision.values.get("goal", "reached") != "reached":
+                return GoalReport(distance, speed)  # still rolling to a stop
             return GoalReport(0.0, speed, SUCCEEDED, "goal reached")
         if step.status == "reference_warning":
             reference = self.tracker.reference
@@ -905,6 +981,7 @@ class ControlLoop:
         command = np.array([0.0, self.command[1]])
         self._sent(command, key)
         self.tracker.start_from(command)
+        self.progress.reset()  # not driven: the next tracking step starts a baseline
         values = {"fallback_count": self.fallback_count, "status": "stopped",
                   "speed_mps": 0.0, "steering_angle_rad": float(command[1])}
         return Decision(command, level, message, values, reason)

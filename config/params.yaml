@@ -83,6 +83,13 @@
     path_deceleration_limit: 1.0
     max_path_distance: 5.0
     goal_tolerance: 0.1
+    # Nav2's goal checker (judged where goal_tolerance stops the robot: m, rad, latched) and
+    # progress checker (the robot must move the radius, m, within the allowance, s).
+    xy_goal_tolerance: 0.25
+    yaw_goal_tolerance: 0.25
+    goal_check_stateful: true
+    required_movement_radius: 0.5
+    movement_time_allowance: 10.0
     path_resolution: 0.1
     path_smoothing: 0.0
     # Cusps: drive reverse segments (off by default, as Nav2's RPP), their speed limit (m/s),

@@ -760,8 +760,8 @@ class ControlLoop:
         if check is not None and check.reason and level != "error":
             level, message, reason = check.level, check.message, check.reason
         stuck = self._progress_problem(step, fix)
-        if stuck:
-            self.halted = stuck
+        if stuck:  # said once; the halt's own line repeats a shorter reason
+            self.halted = "no progress within movement_time_allowance, waiting for a new path"
             return self._stop(key, "progress", "warn", stuck)
         if step.status == "goal_reached" and self.goal_check is not None:
             level, message, reason, goal = self._judge_goal(fix)

@@ -764,18 +764,18 @@ class ControlLoop:
             self.halted = "no progress within movement_time_allowance, waiting for a new path"
             return self._stop(key, "progress", "warn", stuck)
         if step.status == "goal_reached" and self.goal_check is not None:
-            level, message, reason, goal = self._judge_goal(fix)
+            level, message, reason, goal = self._judge_goal(self.goal_check, fix)
             extra = {**(extra or {}), **goal}
         return StepDecision(self.command, level, message, reason, step, fix.state,
                             self.fallback_count, self.settings.step_time, extra)
 
-    def _judge_goal(self, fix: Fix) -> tuple[str, str, str, dict[str, Any]]:
+    def _judge_goal(self, checker: GoalChecker, fix: Fix
+                    ) -> tuple[str, str, str, dict[str, Any]]:
         """(level, message, reason, diagnostics) of a step at the end of the path.
 
         Reached: as today. Not reached while the robot still rolls: it may yet get there.
         Not reached once it is stopped: a car cannot turn in place, so it stays missed.
         """
-        checker = self.goal_check
         verdict = checker.check(fix.state)
         values: dict[str, Any] = {"goal_position_error_m": verdict.position_error,
                                   "goal_heading_error_rad": verdict.heading_error}

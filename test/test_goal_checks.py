@@ -156,12 +156,13 @@ def test_a_path_without_orientations_has_no_goal_heading():
 
 
 # -- the progress check --------------------------------------------------------------------
-def held_in_place(loop: ControlLoop, seconds: float, start: float = 0.0):
+def held_in_place(loop: ControlLoop, seconds: float, start: float = 0.0,
+                  state=(0.0, 0.0, HEADING)):
     """The same antenna pose with advancing stamps at 10 Hz: a robot that does not move."""
     decisions = []
     for k in range(int(round(seconds / 0.1))):
         time = start + 0.1 * k
-        decisions.append(loop.receive_odometry(odometry(time, [0.0, 0.0, HEADING]), time))
+        decisions.append(loop.receive_odometry(odometry(time, state), time))
     return decisions
 
 
@@ -212,6 +213,22 @@ def test_a_slow_robot_is_stopped_only_when_it_moves_less_than_the_radius(speed, 
     assert ("progress" in reasons) is stopped
     if stopped:
         assert reasons.index("progress") == 101
+
+
+def test_a_speed_limit_too_slow_to_move_the_radius_in_time_is_no_lack_of_progress():
+    loop = goal_loop(diagonal())
+    assert loop.receive_speed_limit(1.0, True, 0.0).accepted  # 1 % of 2 m/s: 0.02 m/s
+    direction = np.array([math.cos(HEADING), math.sin(HEADING), 0.0])
+    reasons = []
+    for k in range(250):  # 25 s creeping at the limit: 0.2 m in 10 s, 0.5 m only in 25 s
+        state = np.array([0.0, 0.0, HEADING]) + 0.1 * k * 0.02 * direction
+        decision = loop.receive_odometry(odometry(0.1 * k, state), 0.1 * k)
+        reasons.append(decision.reason)
+    assert decision.step is not None and 0.0 < decision.command[0] <= 0.021
+    assert "progress" not in reasons
+    assert loop.receive_speed_limit(0.0, True, 25.0).accepted  # lifted: checked again
+    held = held_in_place(loop, 12.0, start=25.0, state=state)
+    assert "progress" in [d.reason for d in held]
 
 
 def test_a_cusps_steering_at_rest_longer_than_the_allowance_is_no_lack_of_progress():

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker.control.model import wrap_angle
-from mpc_tracker.control.path_geometry import pose_headings
+from mpc_tracker.control.path_waypoints import pose_headings
 from mpc_tracker.params import defaults
 
 __all__ = ["GoalChecker", "GoalVerdict", "ProgressChecker"]

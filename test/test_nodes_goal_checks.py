@@ -79,7 +79,10 @@ def test_a_robot_held_back_aborts_with_failed_to_make_progress(rig):
     assert response.status == GoalStatus.STATUS_ABORTED, log
     assert response.result.error_code == FollowPath.Result.FAILED_TO_MAKE_PROGRESS, log
     assert "(required_movement_radius)" in response.result.error_msg
-    assert log.count("[controller]: no progress: the robot moved less than 0.5 m") == 1, log
-    assert "stopped: no progress within movement_time_allowance" in log
+    # The halt's own line repeats at most every 2 s (LOG_REPEAT): it may come after the result.
+    side.probe.wait_for(lambda: "stopped: no progress within movement_time_allowance"
+                        in processes.log("controller"), 10.0, "the halt's line")
     side.probe.wait_for(lambda: side.speed() < 1e-3, 5.0, "the robot stopped")
+    log = processes.log("controller")
+    assert log.count("[controller]: no progress: the robot moved less than 0.5 m") == 1, log
     assert feedback and all(f.feedback.distance_to_goal > 28.0 for f in feedback)

@@ -74,6 +74,13 @@ def tracked_length(updates: PathUpdates) -> float:
     return float(updates.loop.tracker.reference.path.length)
 
 
+def track_a_10_m_line(updates: PathUpdates, builds: Builds, values: dict[str, Any]) -> None:
+    """A 10 m line (b"a") arrived, built and swapped in: the tracked path of the test."""
+    updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
+    builds.finish()
+    updates.take_ready(values, 0)
+
+
 def test_a_finished_build_is_swapped_in_once_and_said(rig, values):
     updates, builds = rig
     updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
@@ -99,9 +106,7 @@ def test_the_newest_path_wins_and_a_superseded_build_is_never_taken(rig, values)
 
 def test_a_goal_cancelled_while_its_path_builds_never_drives_that_path(rig, values):
     updates, builds = rig
-    updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
-    builds.finish()
-    updates.take_ready(values, 0)
+    track_a_10_m_line(updates, builds, values)
     updates.loop.goal_started()
     updates.path_arrived(builds.path(b"goal", line(30.0, y=1.0)), True, values)
     updates.loop.halt("FollowPath goal canceled")
@@ -125,9 +130,7 @@ def test_a_cancel_leaves_a_topic_path_building(rig, values):
 
 def test_a_change_the_path_depends_on_is_applied_with_the_rebuilt_path(rig, values):
     updates, builds = rig
-    updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
-    builds.finish()
-    updates.take_ready(values, 0)
+    track_a_10_m_line(updates, builds, values)
     new = {**values, "path_speed": values["path_speed"] / 2}
     answer = updates.parameters_changed({"path_speed": new["path_speed"]}, new, 5)
     assert "rebuilding the path" in answer.notices[0].text and not answer.records
@@ -145,9 +148,7 @@ def test_a_change_the_path_depends_on_is_applied_with_the_rebuilt_path(rig, valu
 
 def test_a_tracker_only_change_is_applied_at_once(rig, values):
     updates, builds = rig
-    updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
-    builds.finish()
-    updates.take_ready(values, 0)
+    track_a_10_m_line(updates, builds, values)
     submitted = len(builds.submitted)
     new = {**values, "odom_timeout": 0.8}
     answer = updates.parameters_changed({"odom_timeout": 0.8}, new, 3)
@@ -157,9 +158,7 @@ def test_a_tracker_only_change_is_applied_at_once(rig, values):
 
 def test_a_new_path_during_a_rebuild_is_built_with_the_new_values(rig, values):
     updates, builds = rig
-    updates.path_arrived(builds.path(b"a", line(10.0)), False, values)
-    builds.finish()
-    updates.take_ready(values, 0)
+    track_a_10_m_line(updates, builds, values)
     new = {**values, "path_speed": values["path_speed"] / 2}
     updates.parameters_changed({"path_speed": new["path_speed"]}, new, 1)
     updates.path_arrived(builds.path(b"b", line(20.0)), False, new)

@@ -93,6 +93,14 @@ def grid_fields(grid: Any) -> dict[str, Any]:
             "data": np.frombuffer(grid.data, dtype=np.int8)}
 
 
+def transform_fields(transform: Any, static: bool) -> dict[str, Any]:
+    """A geometry_msgs/TransformStamped as ControlLoop.receive_transform takes it (planar)."""
+    translation, rotation = transform.transform.translation, transform.transform.rotation
+    return {"parent": transform.header.frame_id, "child": transform.child_frame_id,
+            "x": float(translation.x), "y": float(translation.y), "yaw": yaw_of(rotation),
+            "stamp": stamp_seconds(transform.header.stamp), "static": static}
+
+
 def planar_twist(twist: Any) -> tuple[float, float, float]:
     """(linear.x (m/s), linear.y (m/s), angular.z (rad/s)) of a geometry_msgs/Twist."""
     return float(twist.linear.x), float(twist.linear.y), float(twist.angular.z)

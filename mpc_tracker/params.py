@@ -211,8 +211,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # Collision checking of the plan against a costmap (Nav2's local costmap).
     ParamSpec("use_costmap", False,
               "Check the MPC's planned footprints against the costmap on local_costmap/costmap "
-              "each step and brake to stop before an obstacle; without a fresh costmap in the "
-              "path's frame the robot stops", read_only=True),
+              "each step and brake to stop before an obstacle; without a fresh costmap the robot "
+              "stops. A costmap in another frame than the path's (Nav2's local costmap: odom) "
+              "is placed through /tf and /tf_static", read_only=True),
     ParamSpec("footprint", [],
               "Footprint polygon [x1, y1, x2, y2, ...] (m) in base_frame (rear-axle centre, x "
               "ahead, y left), at least 3 points, not self-intersecting; empty: the rectangle "
@@ -225,6 +226,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "A costmap older than this (s, by its stamp and the node's clock) stops the robot "
               "(Nav2's local costmap publishes at 2 Hz by default); 0: no age check",
               0.0, 3600.0),
+    ParamSpec("transform_timeout", 1.0,
+              "With use_costmap and a costmap in another frame than the path's: a transform "
+              "between the two frames on /tf older than this (s, by its stamp and the node's "
+              "clock) stops the robot; /tf_static never ages; 0: no age check", 0.0, 3600.0),
     ParamSpec("collision_timeout", 10.0,
               "A FollowPath goal whose path stays blocked by an obstacle this long (s) aborts "
               "with NO_VALID_CONTROL (106)", 0.0, 3600.0),

@@ -94,4 +94,6 @@ TF = TopicSpec("/tf", "tf2_msgs/msg/TFMessage", QosSpec(reliable=True, depth=100
                "frame_id -> base_link of the simulated robot, every step")
 TF_STATIC = TopicSpec("/tf_static", "tf2_msgs/msg/TFMessage", LATCHED,
                       "base_link -> gps_link (the antenna offset)")
+# A listener keeps the latched message of every static broadcaster (tf2's listener: 100).
+TF_STATIC_SUBSCRIPTION = QosSpec(reliable=True, transient_local=True, depth=100)
 BASE_FRAME = "base_link"

@@ -268,18 +268,71 @@ def test_a_costmap_that_is_none_is_refused_in_one_line_and_the_previous_holds(ch
     assert fresh.costmap is None
 
 
-def test_a_costmap_in_another_frame_is_refused_naming_both():
-    loop = loop_with(costmap=grid(20.0))
-    outcome = loop.receive_costmap(stamp=1.0, **grid(20.0, frame_id="odom"))
-    assert not outcome.accepted
-    assert "costmap frame 'odom' is not the path frame 'map'" in outcome.message
-    # A costmap taken before the path, then a path in another frame: a stop.
-    early = ControlLoop(resolve(COSTMAP))
-    assert early.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
-    assert early.receive_path(straight(), None, "map").accepted
-    decision = drive(early, 0.1)["decisions"][0]
-    assert decision.reason == "costmap" and "'odom'" in decision.message
-    assert decision.command[0] == 0.0
+ODOM_IN_MAP = (5.0, 2.0, 0.3)  # odom's pose in map (m, m, rad), as map -> odom on /tf
+
+
+def odom_point(x_map: float, y_map: float) -> tuple[float, float]:
+    """The odom coordinates of a point given in map (through ODOM_IN_MAP)."""
+    x0, y0, yaw = ODOM_IN_MAP
+    dx, dy = x_map - x0, y_map - y0
+    return (math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy)
+
+
+def test_a_costmap_in_another_frame_without_a_transform_is_a_stop_naming_both():
+    loop = loop_with()
+    assert loop.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
+    decision = drive(loop, 0.1)["decisions"][0]
+    assert decision.reason == "costmap" and decision.level == "error"
+    assert "costmap frame 'odom' is not the path frame 'map'" in decision.message
+    assert "no transform from 'map' to 'odom'" in decision.message
+    assert "\n" not in decision.message and decision.command[0] == 0.0
+
+
+def test_a_costmap_in_odom_is_placed_through_map_to_odom_and_stops_the_car_before_it():
+    # Nav2's local costmap lives in odom, the GPS path in map: the blob is drawn in odom
+    # coordinates where map (20, 0) lies. Unplaced (read as map) it would be 6 m off the path.
+    loop = loop_with({"transform_timeout": 0.0})
+    assert loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False) == ""
+    x, y = odom_point(20.0, 0.0)
+    assert loop.receive_costmap(stamp=0.0, **grid(x, y, frame_id="odom")).accepted
+    run = drive(loop, 20.0)
+    near_edge = 20.0 - 0.5 * (math.cos(0.3) + math.sin(0.3))  # the turned square's near corner
+    margin = near_edge - run["front"]
+    assert 0.0 < margin < 1.2, margin
+    assert run["speed"][-50:].max() == 0.0
+    assert first(run, "collision").values["overshoot_m"] == 0.0
+    # The same blob drawn at odom (20, 0): map (24.1, 7.9), far beside the path: no stop.
+    beside = loop_with({"transform_timeout": 0.0})
+    beside.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False)
+    assert beside.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
+    assert drive(beside, 16.0)["front"] > 25.0
+
+
+def test_a_stale_transform_is_a_stop_and_a_static_one_never_ages():
+    loop = loop_with({"transform_timeout": 0.5})
+    loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False)
+    behind = grid(*odom_point(-3.0, 0.0), frame_id="odom")  # a blob behind the car
+    run = drive(loop, 2.0, {t: behind for t in np.arange(0.0, 2.0, 0.1)})
+    assert run["speed"][run["time"] <= 0.5 + EPS][-1] > 0.0
+    stale = first(run, "costmap")
+    assert "transform map -> odom is 0.52 s old" in stale.message and "transform_timeout 0.5 s" in (
+        stale.message)
+    assert run["speed"][run["time"] > 0.52].max() == 0.0
+    static = loop_with({"transform_timeout": 0.5})
+    static.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=True)
+    run = drive(static, 2.0, {t: behind for t in np.arange(0.0, 2.0, 0.1)})
+    assert all(d.reason != "costmap" for d in run["decisions"])
+    assert run["speed"][-1] > 0.0
+
+
+def test_a_transform_that_is_none_is_refused_and_the_tree_keeps_what_it_had():
+    loop = loop_with()
+    assert loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=1.0, static=False) == ""
+    assert "not finite: refused" in loop.receive_transform("map", "odom", math.nan, 0.0, 0.0,
+                                                           2.0, False)
+    assert "to itself" in loop.receive_transform("odom", "odom", 0.0, 0.0, 0.0, 2.0, False)
+    assert "empty frame name" in loop.receive_transform("", "odom", 0.0, 0.0, 0.0, 2.0, False)
+    assert loop.frames.lookup("map", "odom").transform.x == 5.0
 
 
 @pytest.mark.parametrize("footprint, words", [

@@ -7,7 +7,9 @@ The test process is the Nav2 side: it publishes a ``nav_msgs/OccupancyGrid`` on
 goal along the line through it. The robot (antenna 1.25 m ahead of the rear axle, the default
 footprint's front 3.4 m ahead of it) cruises at 2 m/s, brakes, stands still with its front
 short of the blob, and the goal aborts with NO_VALID_CONTROL once the path stayed blocked for
-``collision_timeout``.
+``collision_timeout``. Drawn in ``odom`` instead (Nav2's local costmap frame), with
+``map -> odom`` latched on /tf_static as a static_transform_publisher sends it, the blob lies
+at the same map point and the robot stops as before it.
 """
 
 from __future__ import annotations
@@ -26,9 +28,12 @@ from test_nodes_drive_stack import Nav2Side, start_realtime, straight_path
 
 pytest.importorskip("nav2_msgs.action")
 
+from geometry_msgs.msg import TransformStamped  # noqa: E402
 from nav2_msgs.action import FollowPath  # noqa: E402
 from nav_msgs.msg import OccupancyGrid  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+TFMessage = pytest.importorskip("tf2_msgs.msg").TFMessage
 
 BLOB_X = 20.0  # m, centre of the blob on the path (y = 0)
 RESOLUTION = 0.1  # m
@@ -36,27 +41,49 @@ SIZE = 400  # cells, from (-5, -20) m
 FRONT = 2.5 + 0.9  # m, rear axle to the default footprint's front
 OFFSET = 1.25  # m, antenna ahead of the rear axle (odometry is the antenna's)
 TIMEOUT = 4.0  # s, collision_timeout
+ODOM_IN_MAP = (5.0, 2.0, 0.3)  # odom's pose in map (m, m, rad): map -> odom on /tf_static
 
 
-def costmap() -> tuple[OccupancyGrid, float]:
-    """A grid with the blob, stamped now-ish (no age check here); the blob's near edge (m)."""
+def costmap(frame: str) -> tuple[OccupancyGrid, float]:
+    """A grid in ``frame`` with the blob at map (BLOB_X, 0), stamped 0 (no age check here),
+    and the blob's near edge (m, map x)."""
     centres = (np.arange(SIZE) + 0.5) * RESOLUTION
     x, y = np.meshgrid(-5.0 + centres, -20.0 + centres)
-    blob = (np.abs(x - BLOB_X) <= 0.5) & (np.abs(y) <= 0.5)
+    centre_x, centre_y, turn = BLOB_X, 0.0, 0.0
+    if frame == "odom":
+        x0, y0, turn = ODOM_IN_MAP
+        dx, dy = BLOB_X - x0, -y0
+        centre_x = math.cos(turn) * dx + math.sin(turn) * dy
+        centre_y = -math.sin(turn) * dx + math.cos(turn) * dy
+    blob = (np.abs(x - centre_x) <= 0.5) & (np.abs(y - centre_y) <= 0.5)
     data = np.zeros((SIZE, SIZE), dtype=np.int8)
     data[blob] = 100
     grid = OccupancyGrid()
-    grid.header.frame_id = "map"
+    grid.header.frame_id = frame
     grid.info.resolution = RESOLUTION
     grid.info.width = grid.info.height = SIZE
     grid.info.origin.position.x, grid.info.origin.position.y = -5.0, -20.0
     grid.info.origin.orientation.w = 1.0
     grid.data = data.ravel().tolist()
-    return grid, float(x[blob].min() - 0.5 * RESOLUTION)
+    # The square's near side (map): its nearest corner when it is turned.
+    return grid, BLOB_X - 0.5 * (math.cos(turn) + math.sin(turn))
 
 
+def map_to_odom() -> TFMessage:
+    """map -> odom (ODOM_IN_MAP) as tf2_ros's static_transform_publisher latches it."""
+    message = TFMessage()
+    link = TransformStamped()
+    link.header.frame_id, link.child_frame_id = "map", "odom"
+    x, y, yaw = ODOM_IN_MAP
+    link.transform.translation.x, link.transform.translation.y = x, y
+    link.transform.rotation.z, link.transform.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    message.transforms = [link]
+    return message
+
+
+@pytest.mark.parametrize("frame", ["map", "odom"])
 def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
-        ros_domain, ros_processes):  # noqa: F811 - fixtures
+        frame, ros_domain, ros_processes):  # noqa: F811 - fixtures
     # The default rectangle given as -p footprint:=[...] (a list parameter declared empty).
     start_realtime(ros_processes, ros_environment(ros_domain), controller={
         "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT,
@@ -71,7 +98,10 @@ def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
         [info] = probe.node.get_subscriptions_info_by_topic("/local_costmap/costmap")
         assert info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-        grid, edge = costmap()
+        if frame == "odom":  # latched, as tf2_ros's static broadcaster (depth 1)
+            static = probe.node.create_publisher(TFMessage, "/tf_static", qos)
+            static.publish(map_to_odom())
+        grid, edge = costmap(frame)
         publisher.publish(grid)
         side = Nav2Side(probe)
         handle, _ = side.send(straight_path(40.0))

@@ -30,8 +30,9 @@ replay-check and the offline equivalence tests cannot disagree:
   step (:mod:`~mpc_tracker.control.collision`); an obstacle on the plan brakes the car to
   stop before it from the next step (a stop cap beside the speed limit's), held while that
   pose stays blocked; a path blocked for ``collision_timeout`` ends a FollowPath goal
-  (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout`` or one in another frame
-  than the path's is a stop; a costmap that describes none is refused and the previous holds;
+  (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout``, or one in another frame
+  than the path's without a transform on /tf fresher than ``transform_timeout`` is a stop;
+  a costmap that describes none is refused and the previous holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
   another path (nor the silence of the odometry) is that goal's outcome;
@@ -66,6 +67,7 @@ from mpc_tracker.control.collision import (
     remaining_distance,
     stop_cap,
 )
+from mpc_tracker.control.frame_tree import IDENTITY, FrameError, FrameTree
 from mpc_tracker.control.goal_checks import GoalChecker, ProgressChecker
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
@@ -350,6 +352,9 @@ class ControlLoop:
         # The stack's speed limit as received (value, percentage); None: none came.
         self.speed_limit_request: tuple[float, bool] | None = None
         self.costmap: Costmap | None = None  # the newest costmap taken (use_costmap)
+        self.frames = FrameTree()  # /tf and /tf_static: the costmap's frame to the path's
+        # Path-frame poses -> the costmap's frame, as the last refusal check found it.
+        self._costmap_transform = IDENTITY
         self.footprint = footprint_polygon(self.values)  # (P, 2) m, rear-axle frame
         self.blocked: Blocked | None = None  # the obstacle the robot stops for
         self._blocked_since: float | None = None  # s: kept across a new path's first check
@@ -604,18 +609,15 @@ class ControlLoop:
         """An OccupancyGrid's fields: the costmap later plans are checked against.
 
         One that describes no costmap (NaN or zero resolution, no cells, data not width x
-        height) or is in another frame than the path's is refused: the previous one holds
-        (with its age, so a costmap that stops coming still stops the robot).
+        height) is refused: the previous one holds (with its age, so a costmap that stops
+        coming still stops the robot). One in another frame than the path's is placed
+        through the transforms :meth:`receive_transform` took, at each check.
         """
         try:
             costmap = Costmap.from_grid(frame_id, stamp, resolution, width, height, origin,
                                         data, int(self.values["collision_cost_threshold"]))
         except CostmapError as error:
             return CostmapOutcome(False, f"{error}: refused, {self._describe_costmap()}")
-        if self.path_frame is not None and frame_id != self.path_frame:
-            return CostmapOutcome(False, f"costmap frame '{frame_id}' is not the path frame "
-                                         f"'{self.path_frame}' (no TF here): refused, "
-                                         f"{self._describe_costmap()}")
         first = self.costmap is None
         self.costmap = costmap
         return CostmapOutcome(True, f"costmap {width} x {height} cells of {resolution:g} m in "
@@ -633,16 +635,39 @@ class ControlLoop:
         costmap = self.costmap
         if costmap is None:
             return "costmap", "warn", "no costmap on local_costmap/costmap yet: stopped"
-        if costmap.frame_id != self.path_frame:
-            return "costmap", "error", (
-                f"costmap frame '{costmap.frame_id}' is not the path frame "
-                f"'{self.path_frame}' (no TF here): stopped")
         timeout = float(self.values["costmap_timeout"])
         age = now - costmap.stamp
         if timeout > 0.0 and age > timeout:
             return "costmap", "warn", (
                 f"costmap is {age:.3g} s old (costmap_timeout {timeout:g} s): stopped")
+        try:  # the plan (path frame) onto the costmap (its frame)
+            lookup = self.frames.lookup(costmap.frame_id, str(self.path_frame))
+        except FrameError as error:
+            return "costmap", "error", (
+                f"costmap frame '{costmap.frame_id}' is not the path frame "
+                f"'{self.path_frame}': {error}: stopped")
+        timeout = float(self.values["transform_timeout"])
+        age = now - lookup.stamp
+        if timeout > 0.0 and age > timeout:
+            return "costmap", "warn", (
+                f"transform {lookup.chain} is {age:.3g} s old (transform_timeout "
+                f"{timeout:g} s): stopped")
+        self._costmap_transform = lookup.transform
         return None
+
+    # -- transforms ------------------------------------------------------------------------
+    def receive_transform(self, parent: str, child: str, x: float, y: float, yaw: float,
+                          stamp: float, static: bool) -> str:
+        """One /tf or /tf_static transform (child's planar pose in parent); "" or a refusal.
+
+        Used to put a costmap in another frame than the path's under the plan; a transform
+        that cannot be one is refused and the tree keeps what it had.
+        """
+        try:
+            self.frames.receive(parent, child, x, y, yaw, stamp, static)
+        except FrameError as error:
+            return f"{error}: refused"
+        return ""
 
     def _check_plan(self, step: TrackingStep, time: float, now: float) -> PlanCheck | None:
         """The collision check of a step's plan at ``time`` (s, odometry), ``now`` (s, clock).
@@ -659,7 +684,7 @@ class ControlLoop:
         states = mpc.predicted_states
         rear_x, rear_y = self.settings.geometry.rear_axle(states[:, 0], states[:, 1],
                                                           states[:, 2])
-        poses = np.column_stack((rear_x, rear_y, states[:, 2]))
+        poses = self._costmap_transform.apply(np.column_stack((rear_x, rear_y, states[:, 2])))
         hits = colliding_poses(costmap, self.footprint, poses)
         tracker, values = self.tracker, self.values
         delay = tracker.delay_compensation

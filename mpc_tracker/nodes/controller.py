@@ -51,6 +51,7 @@ from mpc_tracker.messages import (
     grid_fields,
     rclpy_types,
     stamp_parts,
+    transform_fields,
 )
 from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
@@ -68,6 +69,9 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
     STEPS,
+    TF,
+    TF_STATIC,
+    TF_STATIC_SUBSCRIPTION,
 )
 from mpc_tracker.topics import SPEED_LIMIT as SPEED_LIMIT_TOPIC
 
@@ -86,6 +90,10 @@ try:
     from mpc_tracker.nodes.follow_path import FollowPathServer
 except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError as error:
+    TFMessage, TF_MISSING = None, str(error)
 try:
     from nav2_msgs.msg import SpeedLimit
 except ImportError as error:
@@ -191,6 +199,18 @@ class Controller(Node):
         if values["use_costmap"]:
             self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
                                      qos_profile(COSTMAP.qos))
+            # A costmap in another frame than the path's (Nav2's local one: odom) is placed
+            # through these; without tf2_msgs only a costmap in the path's frame is usable.
+            if TFMessage is None:
+                self.get_logger().warning(f"tf2_msgs is not installed ({TF_MISSING}): a "
+                                          "costmap in another frame than the path's stops")
+            else:
+                for name, qos, static in ((TF.name, TF.qos, False),
+                                          (TF_STATIC.name, TF_STATIC_SUBSCRIPTION, True)):
+                    self.create_subscription(
+                        TFMessage, name,
+                        lambda msg, static=static: self._on_transforms(msg, static),
+                        qos_profile(qos))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -310,6 +330,13 @@ class Controller(Node):
             self._log("costmap_refused", "warn", outcome.message)
         elif outcome.message:
             self.get_logger().info(outcome.message)
+
+    def _on_transforms(self, msg: Any, static: bool) -> None:
+        """A TFMessage: the transforms that place a costmap in another frame under the plan."""
+        for transform in msg.transforms:
+            problem = self.loop.receive_transform(**transform_fields(transform, static))
+            if problem:
+                self._log("transform_refused", "warn", problem)
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.

@@ -232,7 +232,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "clock) stops the robot; /tf_static never ages; 0: no age check", 0.0, 3600.0),
     ParamSpec("collision_timeout", 10.0,
               "A FollowPath goal whose path stays blocked by an obstacle this long (s) aborts "
-              "with NO_VALID_CONTROL (106)", 0.0, 3600.0),
+              "with NO_VALID_CONTROL (106); one without a fresh costmap this long with "
+              "CONTROLLER_TIMED_OUT (107), or TF_ERROR (102) when no transform places it",
+              0.0, 3600.0),
     # ROS nodes: controller.
     ParamSpec("odom_timeout", 0.5,
               "Odometry older than this (s, by the node's clock) makes the controller stop",

@@ -282,7 +282,7 @@ def test_a_costmap_in_another_frame_without_a_transform_is_a_stop_naming_both():
     loop = loop_with()
     assert loop.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
     decision = drive(loop, 0.1)["decisions"][0]
-    assert decision.reason == "costmap" and decision.level == "error"
+    assert decision.reason == "costmap_frames" and decision.level == "error"
     assert "costmap frame 'odom' is not the path frame 'map'" in decision.message
     assert "no transform from 'map' to 'odom'" in decision.message
     assert "\n" not in decision.message and decision.command[0] == 0.0
@@ -323,6 +323,35 @@ def test_a_stale_transform_is_a_stop_and_a_static_one_never_ages():
     run = drive(static, 2.0, {t: behind for t in np.arange(0.0, 2.0, 0.1)})
     assert all(d.reason != "costmap" for d in run["decisions"])
     assert run["speed"][-1] > 0.0
+
+
+@pytest.mark.parametrize("frame, age_limit, outcome, words", [
+    ("map", 0.5, "CONTROLLER_TIMED_OUT", "costmap is"),  # it stopped coming
+    ("odom", 0.0, "TF_ERROR", "no transform from 'map' to 'odom'"),  # no link to the frames
+])
+def test_a_goal_without_a_usable_costmap_for_collision_timeout_ends(frame, age_limit, outcome,
+                                                                     words):
+    # A costmap stamped 0 s, then none (or one nothing places under the plan): the robot
+    # stops at once; the goal ends once that lasted collision_timeout, as Nav2's
+    # controller_server ends one whose costmap timed out, instead of waiting forever.
+    loop = loop_with({"costmap_timeout": age_limit, "collision_timeout": 2.0},
+                     grid(-3.0, frame_id=frame))
+    run = drive(loop, 4.0)
+    reasons = [d.reason for d in run["decisions"]]
+    first_stop = next(i for i, reason in enumerate(reasons) if reason.startswith("costmap"))
+    since, stopped = run["time"][first_stop], run["decisions"][first_stop]
+    assert since <= age_limit + 0.02 + EPS and stopped.command[0] == 0.0
+    assert loop.goal_report(stopped).outcome == ""  # a stop, not yet the goal's end
+    end = next(i for i, reason in enumerate(reasons) if reason in ("costmap_lost", "costmap_tf"))
+    ended, lasted = run["decisions"][end], run["time"][end] - since
+    assert 2.0 - EPS <= lasted <= 2.0 + STEP + EPS
+    report = loop.goal_report(ended)
+    assert report.outcome == outcome and words in report.message
+    assert "collision_timeout 2 s" in report.message and "\n" not in report.message
+    # A fresh costmap in time ends the count: a later loss counts from zero again.
+    loop = loop_with({"costmap_timeout": 0.5, "collision_timeout": 2.0}, grid(-3.0))
+    run = drive(loop, 4.0, {1.5: grid(-3.0), 3.0: grid(-3.0)})
+    assert all(d.reason not in ("costmap_lost", "costmap_tf") for d in run["decisions"])
 
 
 def test_a_transform_that_is_none_is_refused_and_the_tree_keeps_what_it_had():

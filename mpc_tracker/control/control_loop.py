@@ -31,7 +31,8 @@ replay-check and the offline equivalence tests cannot disagree:
   stop before it from the next step (a stop cap beside the speed limit's), held while that
   pose stays blocked; a path blocked for ``collision_timeout`` ends a FollowPath goal
   (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout``, or one in another frame
-  than the path's without a transform on /tf fresher than ``transform_timeout`` is a stop;
+  than the path's without a transform on /tf fresher than ``transform_timeout`` is a stop,
+  and one that lasts ``collision_timeout`` ends a goal (CONTROLLER_TIMED_OUT, TF_ERROR);
   a costmap that describes none is refused and the previous holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
@@ -284,10 +285,16 @@ GOAL_ERRORS = {
     "stale": "CONTROLLER_TIMED_OUT",
     "silence": "CONTROLLER_TIMED_OUT",
     "blocked": "NO_VALID_CONTROL",
+    # No fresh costmap (as Nav2's controller_server's "Costmap timed out waiting for update"),
+    # or none placeable under the plan, for collision_timeout.
+    "costmap_lost": "CONTROLLER_TIMED_OUT",
+    "costmap_tf": "TF_ERROR",
     # Stopped at the end outside the goal tolerances: no command gets a car there from rest.
     "goal_missed": "NO_VALID_CONTROL",
     "progress": "FAILED_TO_MAKE_PROGRESS",
 }
+# A costmap refusal that lasted collision_timeout: the reason that ends a goal (GOAL_ERRORS).
+LASTING_COSTMAP_REFUSALS = {"costmap": "costmap_lost", "costmap_frames": "costmap_tf"}
 # m/s: a robot at the end of the path slower than this is stopped there (as at a cusp), and a
 # goal it has not reached by then it will not reach.
 GOAL_STOP_SPEED = CUSP_STOP_SPEED
@@ -358,6 +365,7 @@ class ControlLoop:
         self.footprint = footprint_polygon(self.values)  # (P, 2) m, rear-axle frame
         self.blocked: Blocked | None = None  # the obstacle the robot stops for
         self._blocked_since: float | None = None  # s: kept across a new path's first check
+        self._unchecked_since: float | None = None  # s: since when no costmap could check
         self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
         self.goal_check: GoalChecker | None = None  # the tracked path's last pose, judged
         self.progress = ProgressChecker.from_parameters(self.values)
@@ -643,7 +651,7 @@ class ControlLoop:
         try:  # the plan (path frame) onto the costmap (its frame)
             lookup = self.frames.lookup(costmap.frame_id, str(self.path_frame))
         except FrameError as error:
-            return "costmap", "error", (
+            return "costmap_frames", "error", (
                 f"costmap frame '{costmap.frame_id}' is not the path frame "
                 f"'{self.path_frame}': {error}: stopped")
         timeout = float(self.values["transform_timeout"])
@@ -654,6 +662,28 @@ class ControlLoop:
                 f"{timeout:g} s): stopped")
         self._costmap_transform = lookup.transform
         return None
+
+    def _lasting(self, refusal: tuple[str, str, str] | None, now: float
+                 ) -> tuple[str, str, str] | None:
+        """A costmap refusal that has lasted ``collision_timeout``: one that ends a goal.
+
+        A costmap that stops coming, or cannot be placed under the plan, stops the robot at
+        once; a FollowPath goal would wait forever, so after as long as a blocked path it
+        ends (CONTROLLER_TIMED_OUT, or TF_ERROR when the frames are not linked).
+        """
+        if refusal is None:
+            self._unchecked_since = None
+            return None
+        if self._unchecked_since is None:
+            self._unchecked_since = now
+        timeout = float(self.values["collision_timeout"])
+        lasted = now - self._unchecked_since
+        if lasted < timeout:
+            return refusal
+        reason, level, message = refusal
+        return LASTING_COSTMAP_REFUSALS[reason], level, (
+            f"{message.removesuffix(': stopped')} for {lasted:.3g} s "
+            f"(collision_timeout {timeout:g} s): stopped")
 
     # -- transforms ------------------------------------------------------------------------
     def receive_transform(self, parent: str, child: str, x: float, y: float, yaw: float,
@@ -764,7 +794,7 @@ class ControlLoop:
         self._measured = fix
         refusal = self._tracking_refusal(fix)
         if refusal is None and self.use_costmap:
-            refusal = self._costmap_refusal(now)
+            refusal = self._lasting(self._costmap_refusal(now), now)
         if refusal is not None:
             return self._stop(key, *refusal)
         if not self.started:

@@ -82,13 +82,13 @@ $(SOURCE_LIST): FORCE
 	@mkdir -p $(@D)
 	echo '$(SOURCES)' | cmp -s - $@ || echo '$(SOURCES)' > $@
 
-# Interface packages a ROS installation has from apt but the wheels lack (ackermann_msgs,
+# Interface packages a ROS installation has from apt but the wheels lack (ackermann_msgs, map_msgs,
 # tf2_msgs, nav2_msgs reduced to FollowPath and SpeedLimit): generated from the upstream
 # definitions in interfaces/ with the wheels' rosidl generators, into the same install/ (about
 # 80 s, only when those files change). interfaces/COLCON_IGNORE keeps every other colcon run
 # from finding them; with a system ROS they come from apt (package.xml exec_depend) and are not
 # built.
-INTERFACE_PACKAGES := ackermann_msgs tf2_msgs nav2_msgs
+INTERFACE_PACKAGES := ackermann_msgs tf2_msgs nav2_msgs map_msgs
 ifeq ($(USE_SYSTEM_ROS),1)
 INTERFACES_STAMP :=
 else

@@ -27,6 +27,7 @@
   <exec_depend>ackermann_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>nav2_msgs</exec_depend>
+  <exec_depend>map_msgs</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <!-- launch/*.py files installed into share/mpc_tracker/launch. -->
   <exec_depend>launch</exec_depend>

@@ -93,6 +93,13 @@ def grid_fields(grid: Any) -> dict[str, Any]:
             "data": np.frombuffer(grid.data, dtype=np.int8)}
 
 
+def grid_update_fields(update: Any) -> dict[str, Any]:
+    """A map_msgs/OccupancyGridUpdate as ControlLoop.receive_costmap_update takes it."""
+    return {"frame_id": update.header.frame_id, "stamp": stamp_seconds(update.header.stamp),
+            "x": int(update.x), "y": int(update.y), "width": int(update.width),
+            "height": int(update.height), "data": np.frombuffer(update.data, dtype=np.int8)}
+
+
 def transform_fields(transform: Any, static: bool) -> dict[str, Any]:
     """A geometry_msgs/TransformStamped as ControlLoop.receive_transform takes it (planar)."""
     translation, rotation = transform.transform.translation, transform.transform.rotation

@@ -81,6 +81,11 @@ SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit",
 COSTMAP = TopicSpec("local_costmap/costmap", "nav_msgs/msg/OccupancyGrid", LATCHED,
                     "the costmap the plan is checked against (use_costmap): 100 lethal, "
                     "-1 unknown")
+# Nav2's costmap publisher sends the changed cells here between whole grids (reliable,
+# transient_local, depth 1); subscribed volatile, which matches it and any other publisher.
+COSTMAP_UPDATES = TopicSpec("local_costmap/costmap_updates", "map_msgs/msg/OccupancyGridUpdate",
+                            QosSpec(reliable=True, depth=10),
+                            "changed cells of the costmap (use_costmap)")
 
 MAP_FRAME = "map"
 ANTENNA_FRAME = "gps_link"

@@ -364,6 +364,59 @@ def test_a_transform_that_is_none_is_refused_and_the_tree_keeps_what_it_had():
     assert loop.frames.lookup("map", "odom").transform.x == 5.0
 
 
+def blob_update(blob_x: float, value: int = 100, stamp: float = 0.0) -> dict:
+    """OccupancyGridUpdate fields: the 12 x 12 cells around (blob_x, 0) of grid(), set to
+    ``value`` (its 1 m blob is the 10 x 10 inside), as Nav2 sends a changed window."""
+    column = int(round((blob_x - 0.6 + 5.0) / 0.1))
+    row = int(round((-0.6 + 20.0) / 0.1))
+    inside = np.zeros((12, 12), dtype=np.int8)
+    inside[1:11, 1:11] = value
+    return {"frame_id": "map", "stamp": stamp, "x": column, "y": row, "width": 12,
+            "height": 12, "data": inside.ravel()}
+
+
+def test_costmap_updates_put_an_obstacle_on_the_plan_and_take_it_away_again():
+    # Nav2 sends the whole grid when its window moves and only the changed cells between:
+    # the blob arrives as an update of an empty costmap and stops the car as a whole grid
+    # with it does; clearing it lets the car drive on; updates keep the costmap fresh.
+    held = {"collision_timeout": 100.0}  # blocked from ~8 s to 20 s: not a goal's end here
+    whole = drive(loop_with(held, grid(20.0)), 20.0)
+    loop = loop_with({**held, "costmap_timeout": 0.5}, grid(-3.0))
+    run_parts, state = [], None
+    for t in np.arange(0.0, 20.0, 0.2):  # a fresh update every 0.2 s (the blob from the start)
+        assert loop.receive_costmap_update(**blob_update(20.0, stamp=t)).accepted
+        part = drive(loop, 0.2, start=t, state=state)
+        state = part["state"]
+        run_parts.append(part)
+    speeds = np.concatenate([part["speed"] for part in run_parts])
+    assert np.array_equal(speeds, whole["speed"])  # the same stop as with the whole grid
+    assert run_parts[-1]["front"] == pytest.approx(whole["front"])
+    for t in np.arange(20.0, 28.0, 0.2):  # the blob cleared, by updates as fresh
+        assert loop.receive_costmap_update(**blob_update(20.0, value=0, stamp=t)).accepted
+        part = drive(loop, 0.2, start=t, state=state)
+        state = part["state"]
+    assert loop.costmap.obstacles[:, 0].max() < 0.0  # only the blob behind is left
+    assert part["front"] > 25.0
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"frame_id": "odom"}, "costmap update in frame 'odom', the costmap's is 'map'"),
+    ({"x": 395}, "costmap update of 12 x 12 cells at (395, 194) lies outside the 400 x 400"),
+    ({"y": -1}, "lies outside"),
+    ({"data": np.zeros(5, dtype=np.int8)}, "costmap update has 5 values, not width x height"),
+])
+def test_a_costmap_update_that_cannot_be_one_is_refused_and_the_costmap_holds(change, words):
+    loop = loop_with(costmap=grid(-3.0))
+    previous = loop.costmap
+    outcome = loop.receive_costmap_update(**{**blob_update(20.0, stamp=1.0), **change})
+    assert not outcome.accepted and words in outcome.message
+    assert "the previous costmap (stamped 0.000 s) holds" in outcome.message
+    assert "\n" not in outcome.message and loop.costmap is previous
+    early = loop_with()
+    outcome = early.receive_costmap_update(**blob_update(20.0))
+    assert not outcome.accepted and "before any costmap" in outcome.message
+
+
 @pytest.mark.parametrize("footprint, words", [
     ([1.0, 0.0, 0.0, 1.0], "2 points are no polygon"),
     ([1.0, 0.0, 0.0, 1.0, 0.0], "5 numbers are no list of x, y pairs"),

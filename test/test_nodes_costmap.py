@@ -9,7 +9,9 @@ footprint's front 3.4 m ahead of it) cruises at 2 m/s, brakes, stands still with
 short of the blob, and the goal aborts with NO_VALID_CONTROL once the path stayed blocked for
 ``collision_timeout``. Drawn in ``odom`` instead (Nav2's local costmap frame), with
 ``map -> odom`` latched on /tf_static as a static_transform_publisher sends it, the blob lies
-at the same map point and the robot stops as before it.
+at the same map point and the robot stops as before it. Sent as Nav2 sends a change between
+whole grids (a blob-free grid, then the blob's cells as a map_msgs/OccupancyGridUpdate on
+``local_costmap/costmap_updates``), it stops the robot too.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from nav_msgs.msg import OccupancyGrid  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 TFMessage = pytest.importorskip("tf2_msgs.msg").TFMessage
+OccupancyGridUpdate = pytest.importorskip("map_msgs.msg").OccupancyGridUpdate
 
 BLOB_X = 20.0  # m, centre of the blob on the path (y = 0)
 RESOLUTION = 0.1  # m
@@ -69,6 +72,21 @@ def costmap(frame: str) -> tuple[OccupancyGrid, float]:
     return grid, BLOB_X - 0.5 * (math.cos(turn) + math.sin(turn))
 
 
+def split_off_the_blob(grid: OccupancyGrid) -> OccupancyGridUpdate:
+    """Empty ``grid``'s lethal cells and return them as the update that puts them back:
+    the smallest window around them, as Nav2's publisher bounds a change."""
+    data = np.array(grid.data, dtype=np.int8).reshape(SIZE, SIZE)
+    rows, columns = np.nonzero(data == 100)
+    y0, y1, x0, x1 = rows.min(), rows.max() + 1, columns.min(), columns.max() + 1
+    update = OccupancyGridUpdate()
+    update.header.frame_id = grid.header.frame_id
+    update.x, update.y, update.width, update.height = int(x0), int(y0), int(x1 - x0), int(y1 - y0)
+    update.data = data[y0:y1, x0:x1].ravel().tolist()
+    data[data == 100] = 0
+    grid.data = data.ravel().tolist()
+    return update
+
+
 def map_to_odom() -> TFMessage:
     """map -> odom (ODOM_IN_MAP) as tf2_ros's static_transform_publisher latches it."""
     message = TFMessage()
@@ -81,9 +99,10 @@ def map_to_odom() -> TFMessage:
     return message
 
 
-@pytest.mark.parametrize("frame", ["map", "odom"])
+@pytest.mark.parametrize("frame, sent", [("map", "whole"), ("odom", "whole"),
+                                         ("map", "update")])
 def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
-        frame, ros_domain, ros_processes):  # noqa: F811 - fixtures
+        frame, sent, ros_domain, ros_processes):  # noqa: F811 - fixtures
     # The default rectangle given as -p footprint:=[...] (a list parameter declared empty).
     start_realtime(ros_processes, ros_environment(ros_domain), controller={
         "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT,
@@ -102,7 +121,18 @@ def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
             static = probe.node.create_publisher(TFMessage, "/tf_static", qos)
             static.publish(map_to_odom())
         grid, edge = costmap(frame)
+        update = split_off_the_blob(grid) if sent == "update" else None
         publisher.publish(grid)
+        if update is not None:  # as Nav2's publisher: reliable, transient_local, depth 1
+            updates = probe.node.create_publisher(OccupancyGridUpdate,
+                                                  "local_costmap/costmap_updates", qos)
+            probe.wait_for(lambda: updates.get_subscription_count() >= 1, 20.0,
+                           "the controller's costmap update subscription")
+            # The update must follow the grid it changes: both reliable, from one writer
+            # each, so wait until the controller logged taking the grid.
+            probe.wait_for(lambda: "costmap 400 x 400" in ros_processes.log("controller"),
+                           20.0, "the controller taking the blob-free grid")
+            updates.publish(update)
         side = Nav2Side(probe)
         handle, _ = side.send(straight_path(40.0))
         probe.wait_for(lambda: side.speed() > 1.9, 30.0, "the cruise speed")

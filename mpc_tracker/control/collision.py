@@ -100,10 +100,40 @@ class Costmap:
         if not frame_id:
             raise CostmapError("costmap has no frame_id")
         blocked = (cells >= threshold).reshape(height, width)
-        counts = np.zeros((height + 1, width + 1), dtype=np.int32)
-        np.cumsum(np.cumsum(blocked, axis=0, dtype=np.int32), axis=1, out=counts[1:, 1:])
         return cls(frame_id, float(stamp), resolution, int(width), int(height),
-                   (x0, y0, yaw), blocked, counts)
+                   (x0, y0, yaw), blocked, obstacle_counts(blocked))
+
+    def updated(self, frame_id: str, stamp: float, x: int, y: int, width: int, height: int,
+                data: Any, threshold: int) -> Costmap:
+        """This costmap with the cells of an OccupancyGridUpdate replaced; CostmapError if none.
+
+        Nav2's costmap publisher sends the whole grid only when its size or origin changes
+        (a rolling window that moved); otherwise it sends the changed window on
+        ``<topic>_updates``: ``width`` x ``height`` cells from cell (``x``, ``y``).
+        """
+        if frame_id.lstrip("/") != self.frame_id.lstrip("/"):
+            raise CostmapError(f"costmap update in frame '{frame_id}', the costmap's is "
+                               f"'{self.frame_id}'")
+        if width < 0 or height < 0 or x < 0 or y < 0 or (
+                x + width > self.width or y + height > self.height):
+            raise CostmapError(f"costmap update of {width} x {height} cells at ({x}, {y}) lies "
+                               f"outside the {self.width} x {self.height} costmap")
+        cells = np.asarray(data, dtype=np.int8).reshape(-1)
+        if cells.size != width * height:
+            raise CostmapError(f"costmap update has {cells.size} values, not width x height = "
+                               f"{width} x {height} = {width * height}")
+        blocked = self.blocked.copy()
+        blocked[y:y + height, x:x + width] = (cells >= threshold).reshape(height, width)
+        return Costmap(self.frame_id, float(stamp), self.resolution, self.width, self.height,
+                       self.origin, blocked, obstacle_counts(blocked))
+
+
+def obstacle_counts(blocked: np.ndarray) -> np.ndarray:
+    """(height + 1, width + 1) counts of the obstacle cells below and left of each corner."""
+    height, width = blocked.shape
+    counts = np.zeros((height + 1, width + 1), dtype=np.int32)
+    np.cumsum(np.cumsum(blocked, axis=0, dtype=np.int32), axis=1, out=counts[1:, 1:])
+    return counts
 
 
 def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:

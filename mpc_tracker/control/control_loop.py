@@ -632,6 +632,23 @@ class ControlLoop:
                                     f"'{frame_id}', {int(costmap.counts[-1, -1])} obstacle cells"
                               if first else "")
 
+    def receive_costmap_update(self, frame_id: str, stamp: float, x: int, y: int, width: int,
+                               height: int, data: Any) -> CostmapOutcome:
+        """An OccupancyGridUpdate's fields: cells of the costmap in force replaced, fresh.
+
+        One that cannot update it (no costmap yet, another frame, cells outside it, data not
+        width x height) is refused: the costmap in force holds, with its age.
+        """
+        if self.costmap is None:
+            return CostmapOutcome(False, "costmap update before any costmap: refused, no "
+                                         "costmap yet")
+        try:
+            self.costmap = self.costmap.updated(frame_id, stamp, x, y, width, height, data,
+                                                int(self.values["collision_cost_threshold"]))
+        except CostmapError as error:
+            return CostmapOutcome(False, f"{error}: refused, {self._describe_costmap()}")
+        return CostmapOutcome(True, "")
+
     def _describe_costmap(self) -> str:
         """The costmap in force, for a person."""
         if self.costmap is None:

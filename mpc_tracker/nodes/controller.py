@@ -49,6 +49,7 @@ from mpc_tracker.messages import (
     Status,
     command_twist,
     grid_fields,
+    grid_update_fields,
     rclpy_types,
     stamp_parts,
     transform_fields,
@@ -62,6 +63,7 @@ from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     COMMAND_VELOCITY,
     COSTMAP,
+    COSTMAP_UPDATES,
     DIAGNOSTICS,
     ODOMETRY,
     ODOMETRY_SUBSCRIPTION,
@@ -90,6 +92,10 @@ try:
     from mpc_tracker.nodes.follow_path import FollowPathServer
 except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
+try:
+    from map_msgs.msg import OccupancyGridUpdate
+except ImportError as error:
+    OccupancyGridUpdate, GRID_UPDATE_MISSING = None, str(error)
 try:
     from tf2_msgs.msg import TFMessage
 except ImportError as error:
@@ -199,6 +205,13 @@ class Controller(Node):
         if values["use_costmap"]:
             self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
                                      qos_profile(COSTMAP.qos))
+            if OccupancyGridUpdate is None:
+                self.get_logger().warning(
+                    f"map_msgs is not installed ({GRID_UPDATE_MISSING}): costmap updates are "
+                    "not read (set Nav2's always_send_full_costmap: true)")
+            else:
+                self.create_subscription(OccupancyGridUpdate, COSTMAP_UPDATES.name,
+                                         self._on_costmap_update, qos_profile(COSTMAP_UPDATES.qos))
             # A costmap in another frame than the path's (Nav2's local one: odom) is placed
             # through these; without tf2_msgs only a costmap in the path's frame is usable.
             if TFMessage is None:
@@ -330,6 +343,12 @@ class Controller(Node):
             self._log("costmap_refused", "warn", outcome.message)
         elif outcome.message:
             self.get_logger().info(outcome.message)
+
+    def _on_costmap_update(self, msg: Any) -> None:
+        """An OccupancyGridUpdate: changed cells of the costmap in force, or a refusal."""
+        outcome = self.loop.receive_costmap_update(**grid_update_fields(msg))
+        if not outcome.accepted:
+            self._log("costmap_update_refused", "warn", outcome.message)
 
     def _on_transforms(self, msg: Any, static: bool) -> None:
         """A TFMessage: the transforms that place a costmap in another frame under the plan."""

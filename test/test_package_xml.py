@@ -30,6 +30,9 @@ LIBRARY_KEYS = {
     "distributed": None,
     "pyarrow": None,
     "optuna": None,
+    # pip only: the rosdep key ompl (ros-jazzy-ompl) is the C++ library without Python; for
+    # the offline parking scenario's planner (sim/parking.py).
+    "ompl": None,
 }
 # ROS packages whose message classes mpc_tracker.messages loads by name at run time.
 MESSAGE_PACKAGES = {"builtin_interfaces", "std_msgs", "geometry_msgs", "nav_msgs",

@@ -1,0 +1,128 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The parallel-parking path planned with OMPL's Reeds–Shepp curves (issue 21).
+
+Its clearance is checked with shapely's polygons (an independent geometry library), not with
+the planner's own grid check; its drivability by the controller's own path preparation and by
+the MPC on a CommonRoad KS plant with actuator lags and GPS noise.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ompl")
+shapely = pytest.importorskip("shapely")
+from shapely.geometry import Polygon, box  # noqa: E402
+
+from mpc_tracker.control.collision import footprint_polygon  # noqa: E402
+from mpc_tracker.control.model import VehicleGeometry  # noqa: E402
+from mpc_tracker.control.reference import path_reference  # noqa: E402
+from mpc_tracker.control.reversing import SegmentedReference  # noqa: E402
+from mpc_tracker.params import load_parameter_file, resolve  # noqa: E402
+from mpc_tracker.sim.manoeuvres import run_manoeuvre  # noqa: E402
+from mpc_tracker.sim.parking import (  # noqa: E402
+    ROAD_WIDTH,
+    ParkingError,
+    drive_curves,
+    plan_parallel_parking,
+    reeds_shepp_leg,
+    travel_directions,
+)
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+VALUES = resolve({})
+GEOMETRY = VehicleGeometry(VALUES["wheelbase"], VALUES["gps_offset_forward"],
+                           VALUES["gps_offset_left"])
+FOOTPRINT = footprint_polygon(VALUES)
+# CommonRoad's vehicle 2 (BMW 320i) as shipped, on its KS plant with a 0.3 s speed loop, a
+# 0.1 s servo (both told to the MPC) and 2 cm GPS noise; the kinematic prediction model, the
+# model KS is (CommonRoad's ST and MB diverge backwards), as benchmarks/reversing.py.
+VEHICLE_2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+             "plant_model": "ks", "plant_speed_time_constant": 0.3,
+             "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
+             "steering_time_constant": 0.1, "plant_gps_noise_std": 0.02,
+             "prediction_model": "kinematic", "disturbance_time_constant": 0.0}
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"])
+
+
+def outline(pose: np.ndarray) -> Polygon:
+    """The footprint at a rear-axle pose, as shapely's polygon."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    corners = [(pose[0] + c * x - s * y, pose[1] + s * x + c * y) for x, y in FOOTPRINT]
+    return Polygon(corners)
+
+
+def test_the_manoeuvre_is_forward_then_backward_into_the_gap_and_clear_of_everything(plan):
+    directions = travel_directions(plan.rear_axle)
+    flips = np.flatnonzero(np.diff(directions))
+    assert directions[0] == 1 and directions[-1] == -1 and len(flips) == 1  # one cusp
+    cars = [box(*obstacle) for obstacle in plan.scene.obstacles]
+    road = box(-1e3, 0.0, 1e3, ROAD_WIDTH)
+    for pose in plan.rear_axle[::2]:
+        body = outline(pose)
+        assert road.contains(body), pose  # between the curb and the far edge
+        assert not any(body.intersects(car) for car in cars), pose
+    parked = outline(plan.rear_axle[-1])
+    gap = box(0.0, 0.0, plan.scene.gap_length, ROAD_WIDTH)
+    assert gap.contains(parked) and parked.bounds[3] < plan.scene.obstacles[0][3] + 0.3
+    assert abs(plan.rear_axle[-1, 2]) < 0.03  # parallel to the curb
+    # The path sent is the antenna's, with the vehicle heading (Smac's convention).
+    x, y = GEOMETRY.antenna(plan.rear_axle[:, 0], plan.rear_axle[:, 1], plan.rear_axle[:, 2])
+    assert np.allclose(plan.antenna[:, :2], np.column_stack((x, y)))
+    assert np.array_equal(plan.antenna[:, 2], plan.rear_axle[:, 2])
+
+
+def test_the_curves_driven_with_ramped_steering_end_where_the_curves_do():
+    start, waypoint = np.array([-12.0, 3.5, 0.0]), np.array([10.0, 3.5, 0.0])
+    goal = np.array([3.05, 1.1, 0.0])
+    curves = np.vstack((reeds_shepp_leg(start, waypoint, 5.0),
+                        reeds_shepp_leg(waypoint, goal, 5.0)[1:]))
+    assert np.allclose(curves[[0, -1]], [start, goal], atol=1e-9)  # OMPL's path ends there
+    _, driven = drive_curves(curves, GEOMETRY, start)
+    assert np.hypot(*(driven[-1, :2] - goal[:2])) < 0.05
+    assert abs(driven[-1, 2] - goal[2]) < 0.02
+
+
+def test_the_controllers_path_preparation_takes_it_as_two_segments_without_a_warning(plan):
+    values = resolve({"allow_reversing": True})
+    reference = path_reference(plan.antenna, None, values)
+    assert isinstance(reference, SegmentedReference)
+    assert reference.directions == (1, -1)
+    assert reference.notes == ("2 direction segments (FR), 1 cusps",)
+
+
+def test_a_gap_too_short_for_one_reverse_leg_is_refused_in_one_line():
+    with pytest.raises(ParkingError) as error:
+        plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"], gap_lengths=1.5)
+    message = str(error.value)
+    assert "no collision-free parallel parking into a 6.45 m gap (1.5 car lengths of 4.30 m)"\
+        in message and "\n" not in message
+
+
+def test_the_mpc_parks_a_commonroad_car_with_lags_and_gps_noise_within_the_targets():
+    # Issue 21's targets: final pose within 0.10 m and 0.05 rad, the cusp stopped within
+    # cusp_tolerance, every command in its segment's direction, reverse RMS <= 5 cm at 1 m/s.
+    values = resolve({**VEHICLE_2, "reverse_speed_limit": 1.0, "path_speed": 2.0})
+    geometry = VehicleGeometry(values["wheelbase"], values["gps_offset_forward"],
+                               values["gps_offset_left"])
+    planned = plan_parallel_parking(geometry, footprint_polygon(values),
+                                    values["steering_limit"])
+    metrics = run_manoeuvre(planned.antenna, {**VEHICLE_2, "reverse_speed_limit": 1.0,
+                                              "path_speed": 2.0}).metrics
+    print({key: metrics[key] for key in ("goal_position_error_m", "goal_heading_error_rad",
+                                         "cusp_stop_distance_m")}, metrics["segments"])
+    assert metrics["goal_reached"]
+    assert metrics["goal_position_error_m"] <= 0.10
+    assert metrics["goal_heading_error_rad"] <= 0.05
+    assert max(metrics["cusp_stop_distance_m"]) <= values["cusp_tolerance"]
+    assert all(row["wrong_sign_commands"] == 0 for row in metrics["segments"])
+    reverse = next(row for row in metrics["segments"] if row["direction"] == -1)
+    assert reverse["rms_m"] <= 0.05

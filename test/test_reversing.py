@@ -307,3 +307,53 @@ def test_a_speed_limit_bounds_the_reverse_speed_too():
     assert np.all(bounded.predicted_inputs[:, 0] >= -bounds - 1e-9)
     assert np.all(bounded.raw_inputs[:, 0] >= -bounds - 1e-4)  # the QP's own bound
     assert np.all(bounded.predicted_inputs[:, 0] <= 0.0)
+
+
+def test_a_replan_with_one_more_leg_keeps_a_reversing_robot_reversing():
+    # The planner first sends forward-then-reverse (two segments), then re-sends the whole
+    # three-point turn (three) while the robot reverses: its segment comes from where the
+    # robot is and the way it moves. Before, a different count restarted at segment 0, and
+    # the robot drove the first (forward) leg again.
+    values = resolve({"allow_reversing": True})
+    turn = MANOEUVRES["three_point_turn"]
+    two_legs = manoeuvre_poses(turn[:2], GEOMETRY, heading=0.3)
+    three_legs = manoeuvre_poses(turn, GEOMETRY, heading=0.3)
+    loop = ControlLoop(values)
+    assert loop.receive_path(two_legs, None, "map").accepted
+    settings = loop.settings
+    start = loop.tracker.reference.segments[0].states_along(np.array([0.0]))[0]
+    plant = plant_from_values(values, settings.geometry, start)
+    speeds, segments = [], []
+    replanned_at = None
+    for k in range(400):
+        twist = antenna_twist(np.array([plant.speed, plant.steering]), settings.geometry)
+        fix = Fix(k * 100_000_000, "map", "gps_link", plant.measure(), twist)
+        if replanned_at is None and loop.tracker.progress.segment == 1 and plant.speed < -0.5:
+            outcome = loop.receive_path(three_legs, None, "map")
+            assert outcome.accepted and "continuing at -" in outcome.message, outcome.message
+            replanned_at = k
+        decision = loop.receive_odometry(fix, k * 0.1)
+        plant.command(decision.command)
+        plant.advance(0.1)
+        if replanned_at is not None:
+            speeds.append(float(decision.command[0]))
+            segments.append(loop.tracker.progress.segment)
+        if decision.values.get("status") == "goal_reached":
+            break
+    assert replanned_at is not None
+    assert segments[0] == 1 and speeds[0] < -0.3, (segments[:5], speeds[:5])
+    assert sorted(set(segments)) == [1, 2]  # on to the new forward leg, never back to 0
+    assert decision.values.get("status") == "goal_reached"
+    assert np.hypot(*(plant.measure()[:2] - three_legs[-1, :2])) < 0.15
+
+
+def test_a_replan_at_rest_on_a_cusp_goes_on_the_way_the_robot_was_about_to_drive():
+    reference = path_reference(_poses("three_point_turn"), None,
+                               resolve({"allow_reversing": True}))
+    cusp = reference.segments[0].states_along(np.array([reference.lengths[0]]))[0]
+    assert reference.segment_to_continue(cusp, 1) == 0
+    assert reference.segment_to_continue(cusp, -1) == 1
+    tracker = MpcTracker(MpcSettings.from_parameters({}), reference)
+    tracker.progress = reference.next_segment(tracker.progress)  # switched: now reversing
+    tracker.continue_on(reference, 10.0, 0.0, keep_plan=False, state=cusp)
+    assert tracker.progress.segment == 1

@@ -469,7 +469,8 @@ class ControlLoop:
         # at rest and its commands ramped at the 2 m/s^2 hard limit, not the profile's).
         speed = float(self._measured_motion(fix)[0])
         self.tracker.continue_on(prepared.reference, fix.time, speed,
-                                 keep_plan=self._plan_agrees(prepared.reference))
+                                 keep_plan=self._plan_agrees(prepared.reference),
+                                 state=fix.state)
         return PathOutcome(True, message + f", continuing at {speed:.3g} m/s")
 
     def _same_route(self, prepared: PreparedPath) -> bool:

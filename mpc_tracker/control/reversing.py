@@ -159,6 +159,22 @@ class SegmentedReference:
         return np.min([segment.cross_track_distance(points, within)
                        for segment in self.segments], axis=0)
 
+    def segment_to_continue(self, state: np.ndarray, direction: int) -> int:
+        """The segment a robot at antenna ``state`` (3,) goes on in after a replan.
+
+        The nearest segment driven in ``direction`` (+1 forward, -1 reverse: the robot's
+        motion), else the nearest of all. The direction settles the places where segments
+        meet or overlap: at a cusp the robot is on both, and a path that goes back over
+        itself passes its position twice. Ties go to the earlier segment (at a cusp not yet
+        passed, the robot, stopped there, switches again).
+        """
+        point = np.asarray(state, dtype=float)[None, :2]
+        distances = np.array([float(self.segment_distance(index, point)[0])
+                              for index in range(len(self.segments))])
+        along = [index for index, way in enumerate(self.directions) if way == direction]
+        candidates = along or list(range(len(self.segments)))
+        return min(candidates, key=lambda index: (distances[index], index))
+
     def segment_distance(self, index: int, points: np.ndarray) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to segment ``index``."""
         return self.segments[index].cross_track_distance(points)

@@ -174,24 +174,45 @@ class MpcTracker:
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
-                    keep_plan: bool) -> None:
+                    keep_plan: bool, state: np.ndarray | None = None) -> None:
         """Track a new version of the path (a planner's replan) without starting over.
 
         The robot is searched for on the new path; the speed ramp goes on from ``speed``
-        (m/s, measured at ``time`` s) instead of from rest; the previous plan stays the
-        fallback when ``keep_plan`` (the new path agrees with it).
+        (m/s, rear axle, negative reversing, measured at ``time`` s) instead of from rest;
+        the previous plan stays the fallback when ``keep_plan`` (the new path agrees with
+        it). On a path with cusps the direction segment is the one the antenna ``state``
+        (3,) is on in its direction of motion (:meth:`_direction_of_motion`): segment
+        indices of two versions of a path need not match (a planner re-sending a three-point
+        turn with one more leg while the robot reverses must keep it reversing).
         """
         previous, self.reference = self.reference, reference
+        direction = self._direction_of_motion(previous, speed)
+        segment = 0
+        choose = getattr(reference, "segment_to_continue", None)
+        if choose is not None and state is not None and np.all(np.isfinite(state[:2])):
+            segment = int(choose(np.asarray(state, dtype=float), direction))
+        directions = getattr(reference, "directions", (1,))
         ramp_start = None
         rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)
-        if rate and speed > 0.0 and math.isfinite(speed) and math.isfinite(time):
-            ramp_start = time - speed / rate
-        # A path with as many direction segments goes on in the segment tracked now.
-        same = len(getattr(reference, "segments", ())) == len(getattr(previous, "segments", ()))
+        # The ramp goes on when the robot already moves the way its segment drives.
+        along = speed * directions[min(segment, len(directions) - 1)]
+        if rate and along > 0.0 and math.isfinite(along) and math.isfinite(time):
+            ramp_start = time - along / rate
         self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start,
-                                     segment=self.progress.segment if same else 0)
+                                     segment=segment)
         if not keep_plan:
             self.mpc.reset()
+
+    def _direction_of_motion(self, previous: Reference | None, speed: float) -> int:
+        """+1 or -1: the sign of ``speed`` (m/s) when moving, else the tracked segment's way.
+
+        At rest (slower than CUSP_STOP_SPEED, as at a cusp) the robot is about to drive the
+        way its segment goes, not the way it came.
+        """
+        if math.isfinite(speed) and abs(speed) >= CUSP_STOP_SPEED:
+            return 1 if speed > 0.0 else -1
+        directions = getattr(previous, "directions", (1,))
+        return int(directions[min(max(self.progress.segment, 0), len(directions) - 1)])
 
     def start_from(self, command: np.ndarray | None) -> None:
         """Declare the input the vehicle applies now (rate limits start from it)."""

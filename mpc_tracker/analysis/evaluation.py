@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker import topics
-from mpc_tracker.analysis.metrics import path_metrics, tracking_metrics
+from mpc_tracker.analysis.metrics import path_metrics, segmented_path_metrics, tracking_metrics
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.run_bag import (
     ALL_RUN_TOPICS,
@@ -36,12 +36,15 @@ from mpc_tracker.bag.run_bag import (
     TRACKED_KEY,
     command_source,
 )
+from mpc_tracker.control.goal_checks import GoalChecker
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.path_waypoints import PathError
 from mpc_tracker.control.reference import PathReference, Reference, ReferenceRobot, path_reference
+from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord
+from mpc_tracker.control.tracking_step import segments_driven
 from mpc_tracker.control.vehicle_frame import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
 from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
 from mpc_tracker.messages import (
@@ -354,6 +357,8 @@ class TrackingSeries:
     reference: Reference
     reference_states: np.ndarray  # (K, 3)
     settings: MpcSettings
+    # (K,) the direction segment tracked per step (all 0 on a path without cusps)
+    segments: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def _progress_at(run: RecordedRun, steps: list[OdometrySample]) -> np.ndarray:
@@ -385,7 +390,18 @@ def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeri
         initial_steering=_twist_steering(steps[0].twist, settings.geometry),
     )
     reference = reference_of(run, values)
-    if isinstance(reference, PathReference):
+    segments = np.zeros(len(steps), dtype=int)
+    if isinstance(reference, SegmentedReference):
+        observed = np.array([s.state for s in steps])
+        segments = segments_driven(reference, times, observed,
+                                   _known_speeds(run, steps, commands, values, settings),
+                                   settings.horizon_steps, settings.step_time)
+        progress = _progress_at(run, steps)
+        reference_states = np.full((len(steps), 3), np.nan)
+        for index in np.unique(segments):
+            chosen = (segments == index) & np.isfinite(progress)
+            reference_states[chosen] = reference.segments[index].states_along(progress[chosen])
+    elif isinstance(reference, PathReference):
         progress = _progress_at(run, steps)
         if np.all(np.isfinite(progress)):
             reference_states = reference.states_along(progress)
@@ -393,7 +409,23 @@ def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeri
             reference_states = reference.state_at(times)
     else:
         reference_states = reference.state_at(times)
-    return TrackingSeries(times, states, commands, reference, reference_states, settings)
+    return TrackingSeries(times, states, commands, reference, reference_states, settings,
+                          segments)
+
+
+def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.ndarray,
+                  values: Mapping[str, Any], settings: MpcSettings) -> np.ndarray:
+    """Rear-axle speed (m/s) the controller knew at each step, as MpcTracker's _speed_now.
+
+    The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
+    true, or auto on odometry that carries one), else the command sent the step before.
+    """
+    twists = np.array([s.twist for s in steps])
+    mode = str(values["use_measured_twist"])
+    if mode == "true" or (mode == "auto" and np.any(twists[:, [0, 2]] != 0.0)):
+        return np.array([antenna_motion(float(t[0]), float(t[2]), settings.geometry)[0]
+                         for t in twists])
+    return np.concatenate(([0.0], commands[:-1, 0]))
 
 
 def goal_reached(run: RecordedRun, reference: Reference) -> bool:
@@ -410,7 +442,10 @@ def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
 
     Against a reference robot or a timed path:
     :func:`~mpc_tracker.analysis.metrics.tracking_metrics`.
-    Along a geometric path: :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track, goal).
+    Along a geometric path: :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track, goal);
+    with cusps (``allow_reversing``) :func:`~mpc_tracker.analysis.metrics.segmented_path_metrics`,
+    each command judged against the bounds of the segment the controller was on
+    (:func:`~mpc_tracker.control.tracking_step.segments_driven`), with the cusp and goal errors.
     """
     series = tracking_series(run, values)
     settings = series.settings
@@ -418,6 +453,11 @@ def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
                     if (v := d.values.get("fallback_count", "")).isdigit()), default=0)
     compute_s = np.array([t for d in run.diagnostics
                           if (t := _float(d.values, "compute_time_ms")) is not None]) * 1e-3
+    if isinstance(series.reference, SegmentedReference):
+        goal = GoalChecker.for_path(run.paths[-1].poses, values)
+        return segmented_path_metrics(series.reference, series.segments, series.states,
+                                      series.commands, settings, goal,
+                                      goal_reached(run, series.reference), failures, compute_s)
     if isinstance(series.reference, PathReference):
         return path_metrics(cross_track(series), series.commands, settings.input_lower,
                             settings.input_upper, goal_reached(run, series.reference),
@@ -429,7 +469,17 @@ def evaluate_run(run: RecordedRun, values: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def cross_track(series: TrackingSeries) -> np.ndarray | None:
-    """Distance (m) of the true antenna to the path, when the reference is a path."""
+    """Distance (m) of the true antenna to the path, when the reference is a path.
+
+    With cusps: to the segment tracked at each step.
+    """
+    if isinstance(series.reference, SegmentedReference):
+        errors = np.empty(len(series.segments))
+        for index in np.unique(series.segments):
+            chosen = series.segments == index
+            errors[chosen] = series.reference.segment_distance(int(index),
+                                                               series.states[chosen, :2])
+        return errors
     measure = getattr(series.reference, "cross_track_distance", None)
     return None if measure is None else np.asarray(measure(series.states[:, :2]))
 

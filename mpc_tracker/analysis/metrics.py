@@ -3,13 +3,16 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from mpc_tracker.control.goal_checks import GoalChecker
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reversing import SegmentedReference
 
 SETTLING_THRESHOLD_M = 0.05
 VIOLATION_TOLERANCE = 1e-6
@@ -131,7 +134,8 @@ def path_metrics(
 ) -> dict[str, Any]:
     """Cross-track errors (distance of the true antenna point to the path), goal, limits.
 
-    ``plan_violations`` as in :func:`tracking_metrics`.
+    ``input_lower`` and ``input_upper`` are (2,), or ``(K, 2)`` per step (a path with
+    cusps: :func:`segment_bounds`). ``plan_violations`` as in :func:`tracking_metrics`.
     """
     errors = np.asarray(cross_track_errors, dtype=float)
     return {
@@ -143,3 +147,95 @@ def path_metrics(
         "solver_failures": int(solver_failures),
         "solve_time_ms": timing_summary(np.asarray(solve_times_s, dtype=float)),
     }
+
+
+def segment_bounds(settings: MpcSettings, directions: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Input bounds ``(K, 2)`` (lower, upper) of the segment each step drove (+1 or -1).
+
+    A command is judged against its own segment's bounds: ``0 <= v <= speed_limit``
+    forward, ``-reverse_speed_limit <= v <= 0`` in reverse (so a negative speed on a
+    forward segment is a violation, one on a reverse segment is not).
+    """
+    directions = np.asarray(directions, dtype=int).reshape(-1)
+    lower = np.empty((len(directions), 2))
+    upper = np.empty((len(directions), 2))
+    for direction in (1, -1):
+        chosen = directions == direction if direction < 0 else directions >= 0
+        low, high = settings.input_bounds(direction)
+        lower[chosen], upper[chosen] = low, high
+    return lower, upper
+
+
+def cusp_metrics(segments: np.ndarray, states: np.ndarray, cusp_points: np.ndarray,
+                 cusp_tolerance: float) -> dict[str, Any]:
+    """How the robot stopped at each cusp: where it was when the next segment began.
+
+    ``segments`` (K,) the segment tracked per step, ``states`` (K, 3) true antenna states,
+    ``cusp_points`` (C, 2) the cusps (m). ``cusp_stop_errors_m`` is the antenna's distance
+    from each cusp at its switch (None: never reached); ``cusps_stopped`` the share of the
+    path's cusps where that is within ``cusp_tolerance`` (m), None without cusps.
+    """
+    segments = np.asarray(segments, dtype=int)
+    errors: list[float | None] = []
+    for index, point in enumerate(np.asarray(cusp_points, dtype=float).reshape(-1, 2)):
+        switched = np.flatnonzero(segments > index)
+        errors.append(None if switched.size == 0 else
+                      float(np.hypot(*(states[switched[0], :2] - point))))
+    reached = [error for error in errors if error is not None]
+    stopped = sum(1 for error in reached if error <= cusp_tolerance)
+    return {
+        "cusps": len(errors),
+        "cusps_stopped": stopped / len(errors) if errors else None,
+        "cusp_stop_error_max_m": max(reached) if reached else None,
+        "cusp_stop_errors_m": errors,
+    }
+
+
+def goal_errors(final_state: np.ndarray, goal: GoalChecker) -> dict[str, float | None]:
+    """Distance (m) and |heading difference| (rad) of the final antenna pose from the goal.
+
+    The goal is the path's last pose as the controller judges it (``goal``, built with
+    :meth:`GoalChecker.for_path`); the heading error is None for a path without
+    orientations.
+    """
+    verdict = GoalChecker(goal.goal, goal.xy_tolerance, goal.yaw_tolerance, False).check(
+        np.asarray(final_state, dtype=float))
+    heading = verdict.heading_error
+    return {"goal_position_error_m": float(verdict.position_error),
+            "goal_heading_error_rad": abs(heading) if math.isfinite(heading) else None}
+
+
+def segmented_path_metrics(
+    reference: SegmentedReference,
+    segments: np.ndarray,
+    states: np.ndarray,
+    commands: np.ndarray,
+    settings: MpcSettings,
+    goal: GoalChecker,
+    goal_reached: bool,
+    solver_failures: int,
+    solve_times_s: np.ndarray,
+    plan_violations: Sequence[bool] | None = None,
+) -> dict[str, Any]:
+    """:func:`path_metrics` of a run along a path with cusps, each step on its own segment.
+
+    ``segments`` (K,) is the segment tracked at each step (the offline log's, or
+    :func:`~mpc_tracker.control.tracking_step.segments_driven` for a bag): cross-track
+    errors are the true antenna's distances to that segment, commands are judged against
+    its direction's bounds (:func:`segment_bounds`). Adds :func:`cusp_metrics` and
+    :func:`goal_errors` of the last state against ``goal`` (the path's last pose).
+    """
+    segments = np.asarray(segments, dtype=int)
+    states = np.asarray(states, dtype=float)
+    errors = np.empty(len(segments))
+    for index in np.unique(segments):
+        chosen = segments == index
+        errors[chosen] = reference.segment_distance(int(index), states[chosen, :2])
+    lower, upper = segment_bounds(settings, np.asarray(reference.directions)[segments])
+    metrics = path_metrics(errors, commands, lower, upper, goal_reached, solver_failures,
+                           solve_times_s, plan_violations)
+    metrics.update(cusp_metrics(segments, states, reference.cusp_points(),
+                                reference.cusp_tolerance))
+    metrics.update(goal_errors(states[-1], goal))
+    return metrics

@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """``mpc-tracker simulate``: one offline closed-loop run, with metrics and a figure.
 
-Scenarios are the study's runs (a timed reference robot, as the study tracked it) or tracks
-(a geometric path driven at a speed profile, by the MPC or a baseline controller).
+Scenarios are the study's runs (a timed reference robot, as the study tracked it), tracks
+(a geometric path driven at a speed profile, by the MPC or a baseline controller) or
+manoeuvres with cusps (``three_point_turn``, driven with ``allow_reversing``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from mpc_tracker.commands.common import (
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import ParameterError
-from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_study, run_track
+from mpc_tracker.sim.experiment import CONTROLLERS, TrackRun, run_study, run_track, track_values
+from mpc_tracker.sim.manoeuvres import MANOEUVRE_SCENARIOS, run_manoeuvre, scenario_poses
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track
 from mpc_tracker.sim.simulation import PlantOptions
@@ -34,7 +36,7 @@ from mpc_tracker.sim.simulation import PlantOptions
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``simulate`` subcommand."""
     parser = subparsers.add_parser("simulate", help="run one scenario offline")
-    names = ", ".join([*sorted(STUDY_RUNS), *TRACKS, "file:PATH.csv"])
+    names = ", ".join([*sorted(STUDY_RUNS), *TRACKS, *MANOEUVRE_SCENARIOS, "file:PATH.csv"])
     parser.add_argument("--scenario", required=True, help=f"one of {names}")
     parser.add_argument("--model", choices=("exact", "study"), help="override the model")
     parser.add_argument("--controller", choices=CONTROLLERS, default="mpc",
@@ -95,9 +97,11 @@ def simulate(args: argparse.Namespace) -> int:
         return simulate_study(args, values)
     if is_track(args.scenario):
         return simulate_track(args, values)
+    if args.scenario in MANOEUVRE_SCENARIOS:
+        return simulate_manoeuvre(args, values)
     raise CommandError(
         f"unknown scenario {args.scenario!r}: expected one of "
-        f"{', '.join([*sorted(STUDY_RUNS), *TRACKS])} or file:PATH.csv"
+        f"{', '.join([*sorted(STUDY_RUNS), *TRACKS, *MANOEUVRE_SCENARIOS])} or file:PATH.csv"
     )
 
 
@@ -166,6 +170,47 @@ def simulate_track(args: argparse.Namespace, values: dict) -> int:
         f"{metrics['solver_failures']} solver failures"
     )
     print(f"wrote {out / 'metrics.json'}, {out / 'figure.png'} and {out / 'bag'}")
+    return 0
+
+
+def simulate_manoeuvre(args: argparse.Namespace, values: dict) -> int:
+    """A manoeuvre with cusps (allow_reversing set): per-segment, cusp and goal metrics."""
+    if args.speed is not None and not args.speed > 0.0:
+        raise CommandError(f"--speed must be positive, got {args.speed}")
+    options = plant_options(args.noise, args.delay, args.seed)
+    values = {**values, "allow_reversing": True}
+    if args.noise or args.delay:  # the plant's as run_track's: the MPC is told the delay
+        values.update(plant_gps_noise_std=options.gps_noise_std,
+                      plant_actuation_delay=options.actuation_delay,
+                      plant_seed=options.seed, delay_compensation=options.actuation_delay)
+    out = output_for_bag(args.out)
+    try:
+        values = track_values(values, args.speed)
+        poses = scenario_poses(args.scenario, values)
+        run = run_manoeuvre(poses, values, 120.0 if args.duration is None else args.duration,
+                            controller=args.controller)
+    except (PathError, ParameterError, ValueError) as error:
+        raise CommandError(str(error)) from None
+    write_json(out / "metrics.json", run.metrics)
+    write_simulate_bag(out, run, run.values)
+    metrics = run.metrics
+    ending = "goal reached" if metrics["goal_reached"] else "goal NOT reached"
+    if not metrics["goal_reached"] and run.log.steps:
+        ending += f" ({run.log.steps[-1].message})"
+    stop = metrics["cusp_stop_error_max_m"]
+    heading = metrics["goal_heading_error_rad"]
+    print(
+        f"{args.scenario}, {args.controller}: cross-track rms "
+        f"{metrics['cross_track_rms_m']:.4f} m, max {metrics['cross_track_max_m']:.4f} m, "
+        f"{round(metrics['cusps_stopped'] * metrics['cusps'])}/{metrics['cusps']} cusps "
+        f"stopped within {run.values['cusp_tolerance']:g} m (largest "
+        f"{'-' if stop is None else f'{stop:.4f} m'}), {ending}, goal error "
+        f"{metrics['goal_position_error_m']:.4f} m, "
+        f"{'-' if heading is None else f'{heading:.4f} rad'}, "
+        f"{metrics['constraint_violations']} constraint violations, "
+        f"{metrics['solver_failures']} solver failures"
+    )
+    print(f"wrote {out / 'metrics.json'}, {out / 'plot.png'} and {out / 'bag'}")
     return 0
 
 

@@ -159,6 +159,16 @@ class SegmentedReference:
         return np.min([segment.cross_track_distance(points, within)
                        for segment in self.segments], axis=0)
 
+    def cusp_points(self) -> np.ndarray:
+        """Antenna positions ``(C, 2)`` (m) of the cusps: the ends of all segments but the last."""
+        return np.array([segment.states_along(np.array([length]))[0, :2] for segment, length
+                         in zip(self.segments[:-1], self.lengths[:-1], strict=True)]
+                        ).reshape(-1, 2)
+
+    def goal_state(self) -> np.ndarray:
+        """The reference state (3,) at the end of the last segment: the pose to stop in."""
+        return self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
+
     def segment_to_continue(self, state: np.ndarray, direction: int) -> int:
         """The segment a robot at antenna ``state`` (3,) goes on in after a replan.
 

@@ -79,6 +79,35 @@ class CuspProcedure:
         return False
 
 
+def segments_driven(reference: Any, times: np.ndarray, states: np.ndarray,
+                    speeds: np.ndarray, steps: int, step_time: float) -> np.ndarray:
+    """The direction segment (K,) a tracker that measured ``states`` (K, 3) tracked per step.
+
+    The tracker's own decisions on the reference alone: each step's horizon from the
+    progress the step before kept, moved on at a cusp by :meth:`CuspProcedure.advance` with
+    the rear-axle ``speeds`` (K,) (m/s) known at each step. A recorded run's evaluation
+    learns from this which way each command had to drive (from the path and the run's
+    parameters, not from the command's sign). All zeros for a path without segments; a
+    state that is not finite keeps the segment of the step before.
+    """
+    segments = np.zeros(len(times), dtype=int)
+    if not hasattr(reference, "segments"):
+        return segments
+    procedure = CuspProcedure()
+    progress = START
+    for k, (time, state, speed) in enumerate(zip(times, states, speeds, strict=True)):
+        state = np.asarray(state, dtype=float)[:3]
+        if np.all(np.isfinite(state)):
+            def query(other: PathProgress, time: float = float(time),
+                      state: np.ndarray = state) -> ReferenceHorizon:
+                return reference.horizon(time, state, steps, step_time, other)
+
+            horizon, _ = procedure.advance(reference, query(progress), float(speed), query)
+            progress = horizon.progress
+        segments[k] = progress.segment
+    return segments
+
+
 def steering_at_rest(command: np.ndarray, target: float, rate_limit: float, elapsed: float
                      ) -> np.ndarray:
     """[0, alpha]: the last ``command``'s steering moved to ``target`` within ``rate_limit``."""

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from mpc_tracker.analysis.metrics import segmented_path_metrics
+from mpc_tracker.control.goal_checks import GoalChecker
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathError, path_reference
@@ -28,7 +30,8 @@ from mpc_tracker.sim.baselines import BASELINES
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.simulation import SimulationLog, run_closed_loop
 
-__all__ = ["MANOEUVRES", "Move", "ManoeuvreRun", "manoeuvre_poses", "run_manoeuvre"]
+__all__ = ["MANOEUVRES", "MANOEUVRE_SCENARIOS", "Move", "ManoeuvreRun", "manoeuvre_poses",
+           "road_three_point_turn", "run_manoeuvre", "scenario_poses"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,92 @@ MANOEUVRES: dict[str, tuple[Move, ...]] = {
     # Forward, then back over the same line and beyond.
     "forward_then_reverse": (Move(6.0, 0.0), Move(10.0, 0.0, -1)),
 }
+
+
+# A three-point turn on a two-lane road (m): 7 m between the kerbs (two 3.5 m lanes, as a
+# residential street), its tyres kept 0.25 m off each kerb; it drives out 4 m at the end.
+ROAD_WIDTH_M = 7.0
+KERB_MARGIN_M = 0.25
+TURN_EXIT_M = 4.0
+_ANGLE_STEP = 1e-4  # rad: the resolution the legs' ends are found at
+
+
+def road_three_point_turn(values: Mapping[str, Any], road_width: float = ROAD_WIDTH_M,
+                          margin: float = KERB_MARGIN_M) -> tuple[Move, ...]:
+    """The three-point turn a driver makes across a road, at the car's tightest turn.
+
+    Every arc is at the minimum turning radius ``R = wheelbase / tan(steering_limit)``
+    (4.33 m for the defaults); the steering turns at rest at each cusp. Starting beside the
+    right kerb (its side ``margin`` off it) heading along the road: forward at full left
+    lock until a tyre comes within ``margin`` of the far kerb, reverse at full right lock
+    until one comes within ``margin`` of the near kerb, forward at full left lock until,
+    with the steering straightened over STEERING_RAMP_M, the car faces back down the road,
+    and out TURN_EXIT_M. The tyres bound it (wheels at the axles' ends, ``vehicle_width``
+    apart): a kerb stops the wheels while the bumpers pass over it, as in any driver's
+    turn. (With the bumpers inside too, the default 4.3 m car needs about 7.2 m.)
+
+    Raises:
+        PathError: the road is too narrow for three points (a tyre would cross a kerb).
+    """
+    values = resolve(dict(values))
+    wheelbase, limit = float(values["wheelbase"]), float(values["steering_limit"])
+    radius = wheelbase / math.tan(limit)
+    half = 0.5 * float(values["vehicle_width"])
+    wheels = np.array([[0.0, half], [0.0, -half], [wheelbase, half], [wheelbase, -half]])
+    near = -(margin + half)  # the kerbs' y in the start's rear-axle frame
+    far = near + road_width
+
+    def tyre_y(rear_y: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        return (rear_y[:, None] + np.outer(np.sin(heading), wheels[:, 0])
+                + np.outer(np.cos(heading), wheels[:, 1]))
+
+    def first(reached: np.ndarray) -> int:
+        hits = np.flatnonzero(reached)
+        if hits.size == 0 or hits[0] == 0:
+            raise PathError(f"a {road_width:g} m road is too narrow for a three-point turn "
+                            f"at a {radius:.2f} m turning radius")
+        return int(hits[0]) - 1
+
+    turn = np.arange(0.0, math.pi, _ANGLE_STEP)
+    # Forward, left lock: the rear axle on the circle about (0, R).
+    out = first(tyre_y(radius * (1.0 - np.cos(turn)), turn).max(axis=1) > far - margin)
+    heading_1 = turn[out]
+    rear_1_y = radius * (1.0 - math.cos(heading_1))
+    # Reverse, right lock: about the centre R to the car's right, the heading turning on.
+    centre_y = rear_1_y - radius * math.cos(heading_1)
+    heading = heading_1 + turn
+    back = first(tyre_y(centre_y + radius * np.cos(heading), heading).min(axis=1)
+                 < near + margin)
+    heading_2 = heading[back]
+    # Forward, left lock, to the heading from which straightening the wheels ends at pi.
+    ramp = manoeuvre_poses((Move(STEERING_RAMP_M, limit), Move(STEERING_RAMP_M, 0.0)),
+                           VehicleGeometry(wheelbase, 0.0, 0.0))
+    straightening = float(ramp[-1, 2]) - STEERING_RAMP_M / radius
+    arc_3 = radius * (math.pi - straightening - heading_2)
+    moves = (Move(float(radius * heading_1), limit),
+             Move(float(radius * (heading_2 - heading_1)), -limit, -1),
+             Move(float(arc_3), limit), Move(TURN_EXIT_M, 0.0))
+    rear = manoeuvre_poses(moves, VehicleGeometry(wheelbase, 0.0, 0.0))
+    tyres = tyre_y(rear[:, 1], rear[:, 2])
+    if tyres.max() > far or tyres.min() < near:
+        raise PathError(f"a {road_width:g} m road is too narrow for a three-point turn at a "
+                        f"{radius:.2f} m turning radius: a tyre crosses a kerb on the last leg")
+    return moves
+
+
+# Scenarios of ``mpc-tracker simulate``: the moves of a manoeuvre for the run's parameters.
+MANOEUVRE_SCENARIOS = {"three_point_turn": road_three_point_turn}
+
+
+def scenario_poses(name: str, values: Mapping[str, Any]) -> np.ndarray:
+    """Antenna poses ``(K, 3)`` of a manoeuvre scenario, Smac-style headings, from the origin.
+
+    Raises:
+        PathError: the vehicle cannot drive the manoeuvre (the message says why).
+    """
+    values = resolve(dict(values))
+    return manoeuvre_poses(MANOEUVRE_SCENARIOS[name](values),
+                           VehicleGeometry.from_parameters(values))
 
 
 def manoeuvre_poses(moves: Sequence[Move], geometry: VehicleGeometry, heading: float = 0.0,
@@ -98,6 +187,9 @@ class ManoeuvreRun:
     reference: SegmentedReference
     log: SimulationLog
     metrics: dict[str, Any]
+    values: dict[str, Any]  # the parameters the run used (allow_reversing true)
+    controller: str  # "mpc" or a baseline's name
+    initial_command: np.ndarray  # [v (m/s), alpha (rad)] the rate limits started from
 
 
 def _segment_of(step: TrackingStep) -> int:
@@ -146,12 +238,20 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
         return step.status == "goal_reached" or step.status == "reference_warning"
 
     log = run_closed_loop(tracker, plant, duration, until=finished)
-    return ManoeuvreRun(np.asarray(poses, dtype=float), reference, log,
-                        manoeuvre_metrics(reference, log))
+    poses = np.asarray(poses, dtype=float)
+    return ManoeuvreRun(poses, reference, log, manoeuvre_metrics(reference, log, poses, values),
+                        dict(values), controller, np.array([0.0, steering]))
 
 
-def manoeuvre_metrics(reference: SegmentedReference, log: SimulationLog) -> dict[str, Any]:
-    """Per segment and cusp numbers of a run (see :func:`run_manoeuvre`)."""
+def manoeuvre_metrics(reference: SegmentedReference, log: SimulationLog, poses: np.ndarray,
+                      values: Mapping[str, Any]) -> dict[str, Any]:
+    """Per segment and cusp numbers of a run (see :func:`run_manoeuvre`).
+
+    Besides the rows per segment: :func:`~mpc_tracker.analysis.metrics.segmented_path_metrics`
+    (the cross-track errors, each command against its own segment's bounds, the cusp stops,
+    the goal errors), as ``mpc-tracker evaluate`` computes them from the run's bag.
+    """
+    settings = MpcSettings.from_parameters(values)
     states = log.array("states")
     commands = log.array("commands")
     segment = np.array([_segment_of(step) for step in log.steps])
@@ -169,23 +269,18 @@ def manoeuvre_metrics(reference: SegmentedReference, log: SimulationLog) -> dict
             "max_m": float(np.max(errors)) if errors.size else math.nan,
             "wrong_sign_commands": int(np.count_nonzero(direction * speeds < -1e-9)),
         })
-    cusps = []
-    for index in range(len(reference.segments) - 1):
-        switched = np.flatnonzero(segment == index + 1)
-        end = reference.segments[index].states_along(
-            np.array([reference.lengths[index]]))[0, :2]
-        if switched.size == 0:
-            cusps.append(math.nan)
-            continue
-        cusps.append(float(np.hypot(*(states[switched[0], :2] - end))))
-    last = reference.segments[-1]
-    goal = last.states_along(np.array([reference.lengths[-1]]))[0]
-    heading_error = (states[-1, 2] - goal[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return {
+    goal_reached = any(step.status == "goal_reached" for step in log.steps)
+    compute_times = np.array([step.mpc.compute_time_s for step in log.steps
+                              if step.mpc is not None])
+    failures = sum(1 for step in log.steps if step.mpc is not None and step.mpc.status.is_fallback)
+    metrics = segmented_path_metrics(
+        reference, np.maximum(segment, 0), states, commands, settings,
+        GoalChecker.for_path(poses, values), goal_reached, failures, compute_times,
+        log.plan_violations)
+    errors = metrics["cusp_stop_errors_m"]
+    metrics.update({
         "segments": rows,
-        "cusp_stop_distance_m": cusps,
-        "goal_reached": any(step.status == "goal_reached" for step in log.steps),
-        "goal_position_error_m": float(np.hypot(*(states[-1, :2] - goal[:2]))),
-        "goal_heading_error_rad": float(abs(heading_error)),
+        "cusp_stop_distance_m": [math.nan if error is None else error for error in errors],
         "duration_s": float(log.times[-1]) if log.times else 0.0,
-    }
+    })
+    return metrics

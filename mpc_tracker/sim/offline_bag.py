@@ -32,6 +32,7 @@ from mpc_tracker.bag.run_bag import (
 )
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.sim.experiment import OfflineRun
+from mpc_tracker.sim.manoeuvres import ManoeuvreRun
 from mpc_tracker.sim.scenarios import STUDY_RUNS, track
 
 
@@ -41,7 +42,7 @@ def _parameters_data(values: Mapping[str, Any], **used: Any) -> str:
 
 def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = None,
                       sensor_twist: bool = False) -> tuple[RunRecording, dict[str, str]]:
-    """The recording and custom data of a finished ``simulate`` run (study run or track).
+    """The recording and custom data of a finished ``simulate`` run (study run, track, manoeuvre).
 
     Records what the offline controller actually did: the study runs track their reference
     robot with the delay compensation and filter their values give; a track run's MPC
@@ -60,7 +61,15 @@ def offline_recording(run: Any, values: Mapping[str, Any], plant_options: Any = 
             raise ValueError(f"the run logged {len(twists)} twists for {len(run.log.steps)} "
                              "steps: run it with record_twist")
     settings = run.settings if isinstance(run, OfflineRun) else None
-    if isinstance(run, OfflineRun):
+    if isinstance(run, ManoeuvreRun):
+        settings = MpcSettings.from_parameters(run.values)
+        start = np.asarray(run.initial_command, dtype=float)
+        recording = RunRecording(run.log, settings, run.poses, None, start,
+                                 command_type=str(run.values["command_type"]),
+                                 sensor_twists=twists)
+        custom = {PARAMETERS_KEY: _parameters_data(run.values),
+                  CONTROLLER_KEY: run.controller}
+    elif isinstance(run, OfflineRun):
         scenario = STUDY_RUNS[run.scenario]
         horizon = settings.horizon_steps * settings.step_time
         duration = float(run.log.times[-1]) + settings.step_time

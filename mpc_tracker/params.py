@@ -187,7 +187,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "wheelbase + this from the rear-axle centre", 0.0, 20.0),
     ParamSpec("vehicle_rear_overhang", 0.9,
               "Body behind the rear axle (m): the default footprint's back", 0.0, 20.0),
-    ParamSpec("vehicle_width", 1.8, "Body width (m): the default footprint's", 0.01, 20.0),
+    ParamSpec("vehicle_width", 1.8, "Body width (m): the default footprint's; the tyres' "
+              "spread in the three_point_turn scenario", 0.01, 20.0,
+              nodes=("controller", "path_publisher")),
     # Controller.
     ParamSpec("horizon_steps", 20, "Prediction horizon N (steps)", 2, 200),
     ParamSpec("step_time", 0.1, "Prediction step dt of the MPC (s)", 0.001, 1.0),
@@ -328,7 +330,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               nodes=("simulator", "path_publisher"), read_only=True),
     # ROS nodes: path_publisher.
     ParamSpec("scenario", "study3",
-              "What to publish: a study run (its reference robot, timed) or a track",
+              "What to publish: a study run (its reference robot, timed), a track, or a "
+              "manoeuvre with cusps (three_point_turn, for this vehicle; Smac-style headings)",
               nodes=("path_publisher",)),
     ParamSpec("path_file", "",
               "CSV file of x,y[,speed] rows to publish instead of the scenario (empty: none)",

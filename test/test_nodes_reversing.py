@@ -4,17 +4,25 @@
 Real controller and simulator processes over DDS (loopback, own ROS_DOMAIN_ID): a three-point
 turn whose poses face the vehicle's heading (a reverse segment's against its travel) is
 driven forward, backwards and forward again with ``allow_reversing``, and the goal succeeds
-at its end; without it the path ends at its first cusp.
+at its end; without it the path ends at its first cusp. ``mpc-tracker run --scenario
+three_point_turn`` drives the road's three-point turn through the nodes and its recorded bag
+evaluates without a false constraint violation.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
 import pytest
+from bag_helpers import REPO
 from ros_processes import (  # noqa: F401 - fixtures
     RosProbe,
+    acquire_domain_id,
     ros_domain,
     ros_environment,
     ros_processes,
@@ -25,6 +33,7 @@ pytest.importorskip("nav2_msgs.action")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 
+from mpc_tracker.analysis.evaluation import evaluate_run, load_run  # noqa: E402
 from mpc_tracker.control.model import VehicleGeometry  # noqa: E402
 from mpc_tracker.sim.manoeuvres import MANOEUVRES, manoeuvre_poses  # noqa: E402
 
@@ -76,3 +85,30 @@ def test_without_allow_reversing_the_goal_ends_at_the_first_cusp(rig):
     assert response.status == GoalStatus.STATUS_ABORTED, processes.log("controller")
     assert "cusp" in response.result.error_msg
     assert min(m.drive.speed for m in side.ackermann) >= 0.0
+
+
+def test_run_three_point_turn_records_a_bag_that_evaluates_truthfully(tmp_path):
+    lease = acquire_domain_id()
+    try:
+        result = subprocess.run(
+            [sys.executable, "-m", "mpc_tracker", "run", "--scenario", "three_point_turn",
+             "--duration", "40", "--out", str(tmp_path / "out")],
+            env={**os.environ, **ros_environment(lease.domain_id)}, cwd=REPO,
+            capture_output=True, text=True, timeout=600)
+    finally:
+        lease.release()
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "2/2 cusps stopped at" in result.stdout, result.stdout
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    recorded = load_run(tmp_path / "out" / "bag")
+    speeds = np.array(list(recorded.commands.values()))[:, 0]
+    assert speeds.min() < -0.5 and speeds.max() > 0.5  # recorded reversing and forward
+    assert recorded.parameters()["allow_reversing"] is True  # the bag says how it ran
+    again = evaluate_run(recorded, recorded.parameters())
+    for found in (metrics, again):
+        assert found["constraint_violations"] == 0, found
+        assert found["cusps"] == 2 and found["cusps_stopped"] == 1.0, found
+        assert found["cusp_stop_error_max_m"] <= 0.1  # cusp_tolerance
+        assert found["goal_reached"] and found["goal_position_error_m"] <= 0.25, found
+        assert found["goal_heading_error_rad"] <= 0.25  # yaw_goal_tolerance
+    assert metrics["cross_track_rms_m"] == pytest.approx(again["cross_track_rms_m"])

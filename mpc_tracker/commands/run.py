@@ -50,6 +50,7 @@ from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathError, PathReference, path_reference
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
 from mpc_tracker.params import ros_value
+from mpc_tracker.sim.manoeuvres import MANOEUVRE_SCENARIOS, scenario_poses
 from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track, track
 
 PACKAGE = "mpc_tracker"
@@ -65,7 +66,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "run", help="run the ROS nodes (simulator, path_publisher, controller) as processes"
     )
     parser.add_argument("--scenario", required=True, metavar="NAME",
-                        help=f"one of {', '.join([*STUDY_RUNS, *TRACKS])} or file:PATH.csv")
+                        help=f"one of {', '.join([*STUDY_RUNS, *TRACKS, *MANOEUVRE_SCENARIOS])} "
+                        "or file:PATH.csv")
     parser.add_argument("--duration", type=float,
                         help=f"simulated seconds (default: a study run's, {TRACK_DURATION:g} "
                         "for a track)")
@@ -165,6 +167,22 @@ def track_start(reference: PathReference, step_time: float) -> tuple[np.ndarray,
     return state, steering
 
 
+def manoeuvre_start(name: str, values: dict[str, Any]) -> tuple[np.ndarray, float]:
+    """Where a manoeuvre run starts: at rest at its first pose, steering as it begins.
+
+    As the offline ``run_manoeuvre`` starts (its first segment's reference state and first
+    steering angle).
+    """
+    try:
+        reference = path_reference(scenario_poses(name, values), None, values)
+    except PathError as error:
+        raise CommandError(str(error)) from None
+    first = reference.segments[0]
+    state = first.states_along(np.array([0.0]))[0]
+    steering = float(reference.horizon(0.0, state, 1, values["step_time"]).inputs[0, 1])
+    return state, steering
+
+
 def node_overrides(
     scenario: str, mode: str, duration: float, rate: float, out: Path, values: dict[str, Any]
 ) -> tuple[dict[str, dict[str, Any]], float]:
@@ -184,6 +202,9 @@ def node_overrides(
         initial, (speed, steering) = run.initial_state, run.reference_input
         horizon = values["horizon_steps"] * values["step_time"]
         path.update(trajectory_start_time=start, trajectory_duration=duration + horizon + 1.0)
+    elif scenario in MANOEUVRE_SCENARIOS:
+        state, steering = manoeuvre_start(scenario, values)
+        initial, speed, start = state.tolist(), 0.0, -math.inf
     else:
         state, steering = track_start(track_reference(scenario, values), values["step_time"])
         initial, speed, start = state.tolist(), 0.0, -math.inf
@@ -196,7 +217,10 @@ def node_overrides(
         "initial_speed": speed, "initial_steering": steering,
         "ground_truth_log": str(out / "ground_truth.csv"),
     }
-    return {"path_publisher": path, "controller": sim_time, "simulator": simulator}, start
+    controller = {**sim_time}
+    if scenario in MANOEUVRE_SCENARIOS:
+        controller["allow_reversing"] = True
+    return {"path_publisher": path, "controller": controller, "simulator": simulator}, start
 
 
 # -- processes ----------------------------------------------------------------------------------
@@ -463,12 +487,37 @@ def run_metrics(
     return metrics, series
 
 
+def manoeuvre_metrics_of_bag(bag: Path, values: dict[str, Any]
+                             ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Metrics of a manoeuvre run as ``evaluate`` computes them from its recorded bag.
+
+    Each command judged against its own direction segment's bounds, with the cusp stops and
+    the goal errors (the ground-truth log does not say which segment the controller was on).
+    """
+    from mpc_tracker.analysis.evaluation import evaluate_run, load_run, tracking_series
+    from mpc_tracker.bag import BagError
+
+    try:
+        recorded = load_run(bag)
+        metrics = evaluate_run(recorded, values)
+        series = tracking_series(recorded, values)
+    except BagError as error:
+        raise CommandError(f"the run's bag: {error}") from None
+    metrics["steps"] = int(len(series.times))
+    metrics["source"] = "the run's bag (as mpc-tracker evaluate)"
+    return metrics, {"times": series.times - series.times[0], "states": series.states,
+                     "reference": series.reference_states, "commands": series.commands,
+                     "path_xy": recorded.paths[-1].poses[:, :2] if recorded.paths else None}
+
+
 def run(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the simulated duration, stop them, write metrics."""
     scenario = args.scenario
-    if scenario not in STUDY_RUNS and not is_track(scenario):
+    if scenario not in STUDY_RUNS and not is_track(scenario) and (
+            scenario not in MANOEUVRE_SCENARIOS):
         raise CommandError(f"unknown scenario {scenario!r}: expected one of "
-                           f"{', '.join([*STUDY_RUNS, *TRACKS])} or file:PATH.csv")
+                           f"{', '.join([*STUDY_RUNS, *TRACKS, *MANOEUVRE_SCENARIOS])} or "
+                           "file:PATH.csv")
     if args.duration is not None:
         duration = args.duration
     else:
@@ -476,6 +525,8 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(duration) and duration > 0.0):
         raise CommandError(f"--duration must be positive, got {duration}")
     values = load_values(args.params, "controller")  # also checks the file
+    if scenario in MANOEUVRE_SCENARIOS:  # the controller drives it with allow_reversing
+        values["allow_reversing"] = True
     simulator_values = load_values(args.params, "simulator")
     check_plant(simulator_values)  # the simulator's plant, before anything starts
     prefix = installed_prefix()
@@ -550,7 +601,10 @@ def run(args: argparse.Namespace) -> int:
             record_error = CommandError(f"cannot write {out / 'run.json'}: {error.strerror}")
     if record_error is not None:
         raise record_error
-    metrics, series = run_metrics(scenario, values, out / "ground_truth.csv", start)
+    if scenario in MANOEUVRE_SCENARIOS:
+        metrics, series = manoeuvre_metrics_of_bag(out / "bag", values)
+    else:
+        metrics, series = run_metrics(scenario, values, out / "ground_truth.csv", start)
     write_json(out / "metrics.json", metrics)
     from mpc_tracker.analysis.plotting import plot_run
 
@@ -569,6 +623,10 @@ def run(args: argparse.Namespace) -> int:
                    f"max {metrics['cross_track_max_m']:.4f} m"
                    + (f", goal reached: {metrics['goal_reached']}"
                       if "goal_reached" in metrics else ""))
+        if "cusps" in metrics:
+            summary += (f", {round((metrics['cusps_stopped'] or 0) * metrics['cusps'])}/"
+                        f"{metrics['cusps']} cusps stopped at, goal error "
+                        f"{metrics['goal_position_error_m']:.4f} m")
     print(
         f"{scenario} ({args.mode}, {rate:g} Hz, ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}): "
         f"{metrics['steps']} steps in {time.monotonic() - began:.1f} s, {summary}, "

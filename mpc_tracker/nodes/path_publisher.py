@@ -3,8 +3,9 @@
 
 ``scenario`` names a study run (its reference robot sampled every
 ``trajectory_sample_time`` seconds as a timed trajectory starting at
-``trajectory_start_time``, or at the node's clock when that is 0) or a track (a geometric
-path; with ``track_speed`` > 0 a timed trajectory at that speed); ``path_file`` a CSV of
+``trajectory_start_time``, or at the node's clock when that is 0), a track (a geometric
+path; with ``track_speed`` > 0 a timed trajectory at that speed) or a manoeuvre with cusps
+(its poses facing the vehicle's heading, for this node's vehicle parameters); ``path_file`` a CSV of
 ``x,y[,speed]`` rows instead. A parameter change publishes the new path; with
 ``republish_rate`` the path is published again at that rate, as a planner re-sends its plan.
 """
@@ -23,6 +24,7 @@ from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
 from mpc_tracker.sim.experiment import geometry_from
+from mpc_tracker.sim.manoeuvres import MANOEUVRE_SCENARIOS, scenario_poses
 from mpc_tracker.sim.scenarios import FILE_PREFIX, STUDY_RUNS, TRACKS, is_track, track
 from mpc_tracker.topics import REFERENCE_PATH
 
@@ -51,10 +53,15 @@ def path_poses(values: dict) -> tuple[np.ndarray, np.ndarray | None]:
     name = f"{FILE_PREFIX}{values['path_file']}" if values["path_file"] else values["scenario"]
     if name in STUDY_RUNS:
         return study_trajectory(name, values)
+    if name in MANOEUVRE_SCENARIOS:
+        try:
+            return scenario_poses(name, values), None
+        except PathError as error:
+            raise ParameterError(str(error)) from None
     if not is_track(name):
         raise ParameterError(
-            f"scenario {name!r} is not one of {', '.join([*STUDY_RUNS, *TRACKS])} "
-            f"or {FILE_PREFIX}PATH.csv"
+            f"scenario {name!r} is not one of "
+            f"{', '.join([*STUDY_RUNS, *TRACKS, *MANOEUVRE_SCENARIOS])} or {FILE_PREFIX}PATH.csv"
         )
     try:
         poses = track(name).poses  # a CSV's speed column has no place in a nav_msgs/Path

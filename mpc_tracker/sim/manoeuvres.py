@@ -81,7 +81,7 @@ def road_three_point_turn(values: Mapping[str, Any], road_width: float = ROAD_WI
     with the steering straightened over STEERING_RAMP_M, the car faces back down the road,
     and out TURN_EXIT_M. The tyres bound it (wheels at the axles' ends, ``vehicle_width``
     apart): a kerb stops the wheels while the bumpers pass over it, as in any driver's
-    turn. (With the bumpers inside too, the default 4.3 m car needs about 7.2 m.)
+    turn. (With its bumpers inside the margins too, the default 4.3 m car needs 7.17 m.)
 
     Raises:
         PathError: the road is too narrow for three points (a tyre would cross a kerb).

@@ -25,7 +25,12 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker import topics
-from mpc_tracker.analysis.metrics import path_metrics, segmented_path_metrics, tracking_metrics
+from mpc_tracker.analysis.metrics import (
+    path_metrics,
+    segment_errors,
+    segmented_path_metrics,
+    tracking_metrics,
+)
 from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.run_bag import (
     ALL_RUN_TOPICS,
@@ -415,10 +420,13 @@ def tracking_series(run: RecordedRun, values: Mapping[str, Any]) -> TrackingSeri
 
 def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.ndarray,
                   values: Mapping[str, Any], settings: MpcSettings) -> np.ndarray:
-    """Rear-axle speed (m/s) the controller knew at each step, as MpcTracker's _speed_now.
+    """Rear-axle speed (m/s) the controller knew at each step (MpcTracker._speed_now's).
 
     The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
     true, or auto on odometry that carries one), else the command sent the step before.
+    Without a twist, a controller with an actuated model (speed_time_constant > 0) used its
+    speed-loop estimate, which the bag does not hold: its cusp switches may then be found a
+    step or so off.
     """
     twists = np.array([s.twist for s in steps])
     mode = str(values["use_measured_twist"])
@@ -474,12 +482,7 @@ def cross_track(series: TrackingSeries) -> np.ndarray | None:
     With cusps: to the segment tracked at each step.
     """
     if isinstance(series.reference, SegmentedReference):
-        errors = np.empty(len(series.segments))
-        for index in np.unique(series.segments):
-            chosen = series.segments == index
-            errors[chosen] = series.reference.segment_distance(int(index),
-                                                               series.states[chosen, :2])
-        return errors
+        return segment_errors(series.reference, series.segments, series.states)
     measure = getattr(series.reference, "cross_track_distance", None)
     return None if measure is None else np.asarray(measure(series.states[:, :2]))
 

@@ -206,6 +206,18 @@ def goal_errors(final_state: np.ndarray, goal: GoalChecker) -> dict[str, float |
             "goal_heading_error_rad": abs(heading) if math.isfinite(heading) else None}
 
 
+def segment_errors(reference: SegmentedReference, segments: np.ndarray, states: np.ndarray
+                   ) -> np.ndarray:
+    """Distance (m) of each antenna state ``(K, 3)`` to the segment tracked then ``(K,)``."""
+    segments = np.asarray(segments, dtype=int)
+    states = np.asarray(states, dtype=float)
+    errors = np.empty(len(segments))
+    for index in np.unique(segments):
+        chosen = segments == index
+        errors[chosen] = reference.segment_distance(int(index), states[chosen, :2])
+    return errors
+
+
 def segmented_path_metrics(
     reference: SegmentedReference,
     segments: np.ndarray,
@@ -228,10 +240,7 @@ def segmented_path_metrics(
     """
     segments = np.asarray(segments, dtype=int)
     states = np.asarray(states, dtype=float)
-    errors = np.empty(len(segments))
-    for index in np.unique(segments):
-        chosen = segments == index
-        errors[chosen] = reference.segment_distance(int(index), states[chosen, :2])
+    errors = segment_errors(reference, segments, states)
     lower, upper = segment_bounds(settings, np.asarray(reference.directions)[segments])
     metrics = path_metrics(errors, commands, lower, upper, goal_reached, solver_failures,
                            solve_times_s, plan_violations)

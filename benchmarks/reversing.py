@@ -82,7 +82,7 @@ def row(scenario: str, plant: str, speed: float, variant: str) -> dict[str, Any]
     metrics = run_manoeuvre(poses, values, controller=controller, gains=gains).metrics
     forward = _pooled(metrics["segments"], 1)
     reverse = _pooled(metrics["segments"], -1)
-    cusps = metrics["cusp_stop_distance_m"]
+    cusps = [math.nan if error is None else error for error in metrics["cusp_stop_errors_m"]]
     return {"scenario": scenario, "plant": plant, "speed": speed, "variant": variant,
             "forward": forward, "reverse": reverse,
             "cusp_max": max(cusps) if cusps else math.nan,

@@ -101,15 +101,15 @@ def _check(run, tolerance: float = 0.1) -> None:
     for row in metrics["segments"]:
         assert row["steps"] > 0
         assert row["wrong_sign_commands"] == 0, row
-    for distance in metrics["cusp_stop_distance_m"]:
-        assert distance <= tolerance
+    for distance in metrics["cusp_stop_errors_m"]:
+        assert distance is not None and distance <= tolerance
 
 
 @pytest.mark.parametrize("orientations", [True, False])
 def test_a_three_point_turn_is_driven_forward_reverse_forward_to_the_goal(orientations):
     run = run_manoeuvre(_poses("three_point_turn", orientations), {})
     _check(run)
-    assert len(run.metrics["cusp_stop_distance_m"]) == 2
+    assert len(run.metrics["cusp_stop_errors_m"]) == 2
     for row in run.metrics["segments"]:
         assert row["rms_m"] < 0.005 and row["max_m"] < 0.01, row
 
@@ -236,7 +236,7 @@ def test_pure_pursuit_reverses_through_a_three_point_turn_as_nav2_rpp_does():
     for row in run.metrics["segments"]:
         assert row["steps"] > 0 and row["wrong_sign_commands"] == 0, row
         assert row["max_m"] < 0.3, row
-    assert max(run.metrics["cusp_stop_distance_m"]) <= 0.1
+    assert run.metrics["cusp_stop_error_max_m"] <= 0.1
     assert run.log.array("commands")[:, 0].min() < -0.5  # it did reverse
 
 

@@ -27,6 +27,7 @@ from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.tracking_step import MpcTracker, TrackingStep
 from mpc_tracker.params import resolve
 from mpc_tracker.sim.baselines import BASELINES
+from mpc_tracker.sim.experiment import solver_failure_count
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.simulation import SimulationLog, run_closed_loop
 
@@ -207,7 +208,8 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
     ``values`` are schema overrides (``allow_reversing`` is set); the plant is the one they
     name. Metrics per direction segment: RMS and max distance of the true antenna point to
     that segment while it was tracked, the commanded speeds' signs; per cusp the distance of
-    the antenna from the cusp when the next segment began; at the end the goal errors.
+    the antenna from the cusp when the next segment began (``cusp_stop_errors_m``, None:
+    never reached); at the end the goal errors.
 
     Raises:
         PathError: the path is refused (the message says why), or has no cusp and no
@@ -272,15 +274,12 @@ def manoeuvre_metrics(reference: SegmentedReference, log: SimulationLog, poses: 
     goal_reached = any(step.status == "goal_reached" for step in log.steps)
     compute_times = np.array([step.mpc.compute_time_s for step in log.steps
                               if step.mpc is not None])
-    failures = sum(1 for step in log.steps if step.mpc is not None and step.mpc.status.is_fallback)
     metrics = segmented_path_metrics(
         reference, np.maximum(segment, 0), states, commands, settings,
-        GoalChecker.for_path(poses, values), goal_reached, failures, compute_times,
-        log.plan_violations)
-    errors = metrics["cusp_stop_errors_m"]
+        GoalChecker.for_path(poses, values), goal_reached, solver_failure_count(log),
+        compute_times, log.plan_violations)
     metrics.update({
         "segments": rows,
-        "cusp_stop_distance_m": [math.nan if error is None else error for error in errors],
         "duration_s": float(log.times[-1]) if log.times else 0.0,
     })
     return metrics

@@ -357,3 +357,19 @@ def test_a_replan_at_rest_on_a_cusp_goes_on_the_way_the_robot_was_about_to_drive
     tracker.progress = reference.next_segment(tracker.progress)  # switched: now reversing
     tracker.continue_on(reference, 10.0, 0.0, keep_plan=False, state=cusp)
     assert tracker.progress.segment == 1
+
+
+def test_a_replan_on_a_shuttle_keeps_the_pass_the_robot_is_on():
+    # Forward, back and forward again over one line: the third segment lies on the first, so
+    # where the robot is cannot tell them apart; the segment tracked before the replan does.
+    poses = manoeuvre_poses((Move(5.0, 0.0), Move(5.0, 0.0, -1), Move(5.0, 0.0)), GEOMETRY,
+                            heading=0.3)
+    reference = path_reference(poses, None, resolve({"allow_reversing": True}))
+    assert reference.directions == (1, -1, 1)
+    state = reference.segments[2].states_along(np.array([2.0]))[0]
+    assert reference.segment_to_continue(state, 1, current=2) == 2
+    assert reference.segment_to_continue(state, 1, current=0) == 0
+    tracker = MpcTracker(MpcSettings.from_parameters({}), reference)
+    tracker.progress = reference.next_segment(reference.next_segment(tracker.progress))
+    tracker.continue_on(reference, 20.0, 0.8, keep_plan=False, state=state)
+    assert tracker.progress.segment == 2  # before: the earlier pass (0) on a tie

@@ -169,21 +169,25 @@ class SegmentedReference:
         """The reference state (3,) at the end of the last segment: the pose to stop in."""
         return self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
 
-    def segment_to_continue(self, state: np.ndarray, direction: int) -> int:
+    def segment_to_continue(self, state: np.ndarray, direction: int, current: int = 0) -> int:
         """The segment a robot at antenna ``state`` (3,) goes on in after a replan.
 
         The nearest segment driven in ``direction`` (+1 forward, -1 reverse: the robot's
         motion), else the nearest of all. The direction settles the places where segments
-        meet or overlap: at a cusp the robot is on both, and a path that goes back over
-        itself passes its position twice. Ties go to the earlier segment (at a cusp not yet
-        passed, the robot, stopped there, switches again).
+        meet: at a cusp the robot is on both. Segments of one direction within
+        ``cusp_tolerance`` of the nearest are the same place (a shuttle forward, back and
+        forward again over one line): of those, the one nearest in order to ``current``, the
+        segment tracked before the replan.
         """
         point = np.asarray(state, dtype=float)[None, :2]
         distances = np.array([float(self.segment_distance(index, point)[0])
                               for index in range(len(self.segments))])
         along = [index for index, way in enumerate(self.directions) if way == direction]
         candidates = along or list(range(len(self.segments)))
-        return min(candidates, key=lambda index: (distances[index], index))
+        nearest = min(distances[index] for index in candidates)
+        close = [index for index in candidates
+                 if distances[index] <= nearest + self.cusp_tolerance]
+        return min(close, key=lambda index: (abs(index - current), index))
 
     def segment_distance(self, index: int, points: np.ndarray) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to segment ``index``."""

@@ -219,7 +219,8 @@ class MpcTracker:
         segment = 0
         choose = getattr(reference, "segment_to_continue", None)
         if choose is not None and state is not None and np.all(np.isfinite(state[:2])):
-            segment = int(choose(np.asarray(state, dtype=float), direction))
+            segment = int(choose(np.asarray(state, dtype=float), direction,
+                                 self.progress.segment))
         directions = getattr(reference, "directions", (1,))
         ramp_start = None
         rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)

@@ -159,6 +159,36 @@ class SegmentedReference:
         return np.min([segment.cross_track_distance(points, within)
                        for segment in self.segments], axis=0)
 
+    def cusp_points(self) -> np.ndarray:
+        """Antenna positions ``(C, 2)`` (m) of the cusps: the ends of all segments but the last."""
+        return np.array([segment.states_along(np.array([length]))[0, :2] for segment, length
+                         in zip(self.segments[:-1], self.lengths[:-1], strict=True)]
+                        ).reshape(-1, 2)
+
+    def goal_state(self) -> np.ndarray:
+        """The reference state (3,) at the end of the last segment: the pose to stop in."""
+        return self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
+
+    def segment_to_continue(self, state: np.ndarray, direction: int, current: int = 0) -> int:
+        """The segment a robot at antenna ``state`` (3,) goes on in after a replan.
+
+        The nearest segment driven in ``direction`` (+1 forward, -1 reverse: the robot's
+        motion), else the nearest of all. The direction settles the places where segments
+        meet: at a cusp the robot is on both. Segments of one direction within
+        ``cusp_tolerance`` of the nearest are the same place (a shuttle forward, back and
+        forward again over one line): of those, the one nearest in order to ``current``, the
+        segment tracked before the replan.
+        """
+        point = np.asarray(state, dtype=float)[None, :2]
+        distances = np.array([float(self.segment_distance(index, point)[0])
+                              for index in range(len(self.segments))])
+        along = [index for index, way in enumerate(self.directions) if way == direction]
+        candidates = along or list(range(len(self.segments)))
+        nearest = min(distances[index] for index in candidates)
+        close = [index for index in candidates
+                 if distances[index] <= nearest + self.cusp_tolerance]
+        return min(close, key=lambda index: (abs(index - current), index))
+
     def segment_distance(self, index: int, points: np.ndarray) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to segment ``index``."""
         return self.segments[index].cross_track_distance(points)

@@ -97,8 +97,9 @@ class ActuatedModel:
     def yaw_rate(self, speed: np.ndarray, steering: np.ndarray) -> np.ndarray:
         """``w(v, delta)`` (rad/s) without the disturbance."""
         shape = steering if self.linear_steering else np.tan(steering)
-        return speed * shape / (self.geometry.wheelbase
-                                + self.understeer_gradient * speed * np.abs(speed))
+        rate: np.ndarray = speed * shape / (self.geometry.wheelbase
+                                            + self.understeer_gradient * speed * np.abs(speed))
+        return rate
 
     def steering_for(self, speed: np.ndarray, yaw_rate: np.ndarray) -> np.ndarray:
         """The steering angle whose yaw rate at ``speed`` is ``yaw_rate`` (inverse of yaw_rate)."""
@@ -289,7 +290,8 @@ def _stage_constants(step_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def _sum_stages(values: np.ndarray) -> np.ndarray:
     """Sum over the last (stage) axis, without ndarray.sum's Python wrapper."""
-    return np.add.reduce(values, axis=-1)
+    total: np.ndarray = np.add.reduce(values, axis=-1)
+    return total
 
 
 def _xy(values: np.ndarray) -> np.ndarray:

@@ -204,7 +204,8 @@ def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     straddles = (start[:, 1] > py) != (end[:, 1] > py)
     rise = np.where(straddles, end[:, 1] - start[:, 1], 1.0)
     crossing_x = start[:, 0] + (py - start[:, 1]) * (end[:, 0] - start[:, 0]) / rise
-    return (np.count_nonzero(straddles & (px < crossing_x), axis=1) % 2) == 1
+    inside: np.ndarray = (np.count_nonzero(straddles & (px < crossing_x), axis=1) % 2) == 1
+    return inside
 
 
 def near_edges(points: np.ndarray, polygon: np.ndarray, distance: float) -> np.ndarray:
@@ -215,7 +216,8 @@ def near_edges(points: np.ndarray, polygon: np.ndarray, distance: float) -> np.n
     along = np.clip((rel_x * edge[:, 0] + rel_y * edge[:, 1])
                     / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
     gap_x, gap_y = rel_x - along * edge[:, 0], rel_y - along * edge[:, 1]
-    return np.any(gap_x * gap_x + gap_y * gap_y <= distance * distance, axis=1)
+    near: np.ndarray = np.any(gap_x * gap_x + gap_y * gap_y <= distance * distance, axis=1)
+    return near
 
 
 def path_lengths(poses: np.ndarray) -> np.ndarray:

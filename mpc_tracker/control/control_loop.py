@@ -118,9 +118,13 @@ class Fix:
         return seconds + 1e-9 * nanoseconds
 
     @property
-    def key(self) -> tuple:
+    def key(self) -> FixKey:
         """What makes a re-sent odometry the same message."""
         return (self.stamp_ns, self.frame_id, float(self.state[0]), float(self.state[1]))
+
+
+# A fix's stamp (ns), frame and position (m): what makes a re-sent odometry the same message.
+FixKey = tuple[int, str, float, float]
 
 
 @dataclass(frozen=True)
@@ -151,6 +155,10 @@ class StepDecision(Decision):
     the callback after the 20 ms wait between messages).
     """
 
+    step: TrackingStep  # always one here
+    # (state, fallback count, step time (s), extra values): what values and rates are read from
+    _reported: tuple[np.ndarray, int, float, dict[str, Any] | None]
+
     def __init__(self, command: np.ndarray, level: str, message: str, reason: str,
                  step: TrackingStep, state: np.ndarray, fallback_count: int, step_time: float,
                  extra: dict[str, Any] | None = None) -> None:
@@ -160,13 +168,13 @@ class StepDecision(Decision):
             object.__setattr__(self, name, value)
 
     @functools.cached_property
-    def values(self) -> dict[str, Any]:  # type: ignore[override]
+    def values(self) -> dict[str, Any]:
         """The step's diagnostics key/values (see tracker.step_values), the collision check's."""
         state, fallback_count, _, extra = self._reported
         return {**step_values(self.step, state, fallback_count), **(extra or {})}
 
     @functools.cached_property
-    def rates(self) -> tuple[float, float, float]:  # type: ignore[override]
+    def rates(self) -> tuple[float, float, float]:
         """The plan's rates of the command; zero for a fallback or no MPC step."""
         mpc = self.step.mpc
         if mpc is None or mpc.status.is_fallback:
@@ -238,7 +246,8 @@ class PreparedPath:
         if (stamps is None) != (self.stamps is None):
             return False
         return bool(np.array_equal(poses, self.poses, equal_nan=True)
-                    and (stamps is None or np.array_equal(stamps, self.stamps)))
+                    and (stamps is None or self.stamps is None
+                         or np.array_equal(stamps, self.stamps)))
 
 
 def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
@@ -337,7 +346,7 @@ class ControlLoop:
         self.path_frame: str | None = None  # frame of the tracked path; None: no path yet
         self.path_problem = ""  # why the last path was refused
         self._path: PreparedPath | None = None  # the path tracked (or refused) now
-        self._answered: tuple[tuple, np.ndarray] | None = None  # last odometry key, command
+        self._answered: tuple[FixKey, np.ndarray] | None = None  # last odometry key, command
         self._last_fix: Fix | None = None  # the last odometry driven on
         # The newest odometry readable as the antenna's (finite, fresh, its child frame), also
         # one answered with a stop: what a replan continues from.
@@ -369,7 +378,7 @@ class ControlLoop:
         One "newest wins" slot by default (``reference_path_during_goal: replace``); with
         ``ignore`` the goal holds and the topic's path is dropped.
         """
-        return self.values["reference_path_during_goal"] == "replace"
+        return bool(self.values["reference_path_during_goal"] == "replace")
 
     @property
     def use_costmap(self) -> bool:
@@ -972,11 +981,11 @@ class ControlLoop:
         return self.command
 
     # -- shared ----------------------------------------------------------------------------
-    def _sent(self, command: np.ndarray, key: tuple | None) -> None:
+    def _sent(self, command: np.ndarray, key: FixKey | None) -> None:
         self.command = np.asarray(command, dtype=float)
         self._answered = None if key is None else (key, self.command)
 
-    def _stop(self, key: tuple | None, reason: str, level: str, message: str) -> Decision:
+    def _stop(self, key: FixKey | None, reason: str, level: str, message: str) -> Decision:
         """Speed 0 with the steering held; the rate limits restart from it."""
         command = np.array([0.0, self.command[1]])
         self._sent(command, key)

@@ -237,6 +237,7 @@ class StateEstimator:
     def _estimate_actuated(self, time: float, measured: np.ndarray,
                            twist: np.ndarray | None) -> np.ndarray:
         """:meth:`estimate` with the actual steering (and speed) and the disturbance learnt."""
+        assert self.model is not None  # estimate() comes here with a model only
         previous, previous_time = self._estimate, self._estimate_time
         estimate = None
         if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
@@ -253,7 +254,8 @@ class StateEstimator:
                 estimate[:3] += gain * innovation
                 if self._dead_reckoned:
                     self._learn_twist_bias(predicted, innovation, gain)
-                    if self.model.has_speed_state:  # the wheel speed measures the state
+                    # Dead-reckoned: the twist was there (the wheel speed measures the state).
+                    if self.model.has_speed_state and twist is not None:
                         estimate[4] += gain * (twist[0] - self.twist_bias[0] - predicted[4])
                 else:
                     self._learn_speed_scale(time, predicted, innovation, gain)
@@ -370,6 +372,7 @@ class StateEstimator:
         yaw_miss = innovation[2]
         if self._dead_reckoned and twist is not None:
             speed, measured_rate = twist - self.twist_bias
+            assert self.model is not None  # the disturbance is learnt with a model only
             if self.model.has_speed_state:  # the speed state: the wheel speed, filtered
                 speed = float(predicted[4])
             model_rate = float(self.model.yaw_rate(np.asarray(speed),

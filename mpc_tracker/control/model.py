@@ -12,9 +12,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple, TypeVar, overload
 
 import numpy as np
+from numpy.typing import NDArray
 
 STATE_SIZE = 3
 INPUT_SIZE = 2
@@ -22,6 +23,9 @@ INPUT_SIZE = 2
 # Classical Runge-Kutta: where in the step each stage evaluates the slope, and its weight.
 RK4_STAGE_OFFSETS = np.array([0.0, 0.5, 0.5, 1.0])
 RK4_STAGE_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
+
+# A float or an array of them: the geometry's transforms take either and give the same kind.
+FloatOrArray = TypeVar("FloatOrArray", float, NDArray[np.float64])
 
 
 @dataclass(frozen=True)
@@ -38,7 +42,8 @@ class VehicleGeometry:
         return cls(float(values["wheelbase"]), float(values["gps_offset_forward"]),
                    float(values["gps_offset_left"]))
 
-    def rear_axle(self, x: Any, y: Any, phi: Any) -> tuple[Any, Any]:
+    def rear_axle(self, x: FloatOrArray, y: FloatOrArray, phi: FloatOrArray
+                  ) -> tuple[FloatOrArray, FloatOrArray]:
         """Rear-axle centre (m) of antenna positions (m) at headings ``phi`` (rad).
 
         Floats or arrays alike: the antenna sits at (a, b) in the body frame, so the rear
@@ -49,20 +54,21 @@ class VehicleGeometry:
         cos_phi, sin_phi = _cos_sin(phi)
         return x - a * cos_phi + b * sin_phi, y - a * sin_phi - b * cos_phi
 
-    def yaw_rate(self, speed: Any, steering: Any) -> Any:
+    def yaw_rate(self, speed: FloatOrArray, steering: FloatOrArray) -> FloatOrArray:
         """Yaw rate ``w = v tan(alpha) / L`` (rad/s); speeds (m/s), steering (rad), any shape."""
         if isinstance(steering, float | int):
             return speed * math.tan(steering) / self.wheelbase
         return speed * np.tan(steering) / self.wheelbase
 
-    def antenna(self, rear_x: Any, rear_y: Any, phi: Any) -> tuple[Any, Any]:
+    def antenna(self, rear_x: FloatOrArray, rear_y: FloatOrArray, phi: FloatOrArray
+                ) -> tuple[FloatOrArray, FloatOrArray]:
         """Antenna position (m) of rear-axle centres (m) at headings ``phi`` (rad)."""
         a, b = self.gps_offset_forward, self.gps_offset_left
         cos_phi, sin_phi = _cos_sin(phi)
         return rear_x + a * cos_phi - b * sin_phi, rear_y + a * sin_phi + b * cos_phi
 
 
-def _cos_sin(angle: Any) -> tuple[Any, Any]:
+def _cos_sin(angle: FloatOrArray) -> tuple[FloatOrArray, FloatOrArray]:
     """Cos and sin of a float (math's, 20x cheaper than numpy's on one value) or an array."""
     if isinstance(angle, float | int):
         return math.cos(angle), math.sin(angle)
@@ -94,6 +100,16 @@ def jacobians(
     return jac_state, jac_input
 
 
+@overload
+def dynamics_and_jacobians(
+    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
+    with_jacobians: Literal[True] = ...,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+@overload
+def dynamics_and_jacobians(
+    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
+    with_jacobians: Literal[False],
+) -> tuple[np.ndarray, None, None]: ...
 def dynamics_and_jacobians(
     state: np.ndarray,
     control: np.ndarray,

@@ -101,7 +101,7 @@ class MpcSettings:
         geometry = VehicleGeometry.from_parameters(values)
         names = [name for name in cls.__dataclass_fields__
                  if name not in ("geometry", "actuated")]
-        kwargs = {
+        kwargs: dict[str, Any] = {  # schema values, typed by MpcSettings' fields
             name: tuple(values[name]) if isinstance(values[name], list) else values[name]
             for name in names
         }
@@ -165,8 +165,9 @@ class MpcResult:
 
 def _clip(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """``np.clip`` (a new array) without its Python wrapper, which costs 1-2 us a call here."""
-    clipped = np.maximum(values, lower)
-    return np.minimum(clipped, upper, out=clipped)
+    clipped: np.ndarray = np.maximum(values, lower)
+    np.minimum(clipped, upper, out=clipped)
+    return clipped
 
 
 class LtvMpc:
@@ -246,11 +247,13 @@ class LtvMpc:
         if nx >= ACTUATED_STATE_SIZE:
             # The servo: delta_k+1 = E delta_k + (1 - E) delta_c,k (E may be 0: kept stored).
             actuated = self.settings.actuated
+            assert actuated is not None  # the actuator states come with the actuated model
             _, end_lag = actuated.step_lag(self.settings.step_time)
             diagonal[:, 3] = end_lag
             add(dyn_row + 3, self._state_count + INPUT_SIZE * k + 1,
                 np.full(n, 1.0 - end_lag))
         if nx == SPEED_STATE_SIZE:  # the speed loop: v_k+1 = E_v v_k + (1 - E_v) v_c,k
+            assert actuated is not None
             speed_end_lag = math.exp(-self.settings.step_time / actuated.speed_time_constant)
             diagonal[:, 4] = speed_end_lag
             add(dyn_row + 4, self._state_count + INPUT_SIZE * k, np.full(n, 1.0 - speed_end_lag))

@@ -94,7 +94,7 @@ def drivable_path(
             if np.any(far[a:b])]
     spacing = path.length / (len(path.s) - 1)
     pieces: list[np.ndarray] = []
-    replaced: list[tuple[int, int, float]] = []
+    replaced: list[tuple[int, int, int, int, float]] = []
     last = 0
     for run_start, run_end in runs:
         if run_start <= last:
@@ -186,11 +186,11 @@ def _detours(
     # Stretches closer than a few metres are one detour.
     gap = 5.0
     groups: list[list[int]] = []
-    for start, end in zip(starts, ends, strict=True):
-        if groups and given.s[start] - given.s[groups[-1][1] - 1] < gap:
-            groups[-1][1] = end
+    for run_start, run_end in zip(starts, ends, strict=True):
+        if groups and given.s[run_start] - given.s[groups[-1][1] - 1] < gap:
+            groups[-1][1] = int(run_end)
         else:
-            groups.append([int(start), int(end)])
+            groups.append([int(run_start), int(run_end)])
     detours = []
     for start, end in groups:
         low, high = given.s[start] - 50.0, given.s[end - 1] + 50.0

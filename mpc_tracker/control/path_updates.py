@@ -33,7 +33,8 @@ from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 class PathBuilds(Protocol):
     """Where paths are built (the node's worker process; anything returning futures)."""
 
-    def build(self, data: bytes, values: dict[str, Any], rebuild: bool = False) -> Future:
+    def build(self, data: bytes, values: dict[str, Any], rebuild: bool = False
+              ) -> Future[PreparedPath | None]:
         """Start building a serialized path with ``values``.
 
         The future's result is a PreparedPath, or None for the tracked path re-sent unchanged.
@@ -77,7 +78,7 @@ class Answer:
 class _Build:
     """A path submitted to the builder, and what it was submitted with."""
 
-    future: Future
+    future: Future[PreparedPath | None]
     data: bytes
     values: dict[str, Any]
     from_goal: bool  # a FollowPath goal's path
@@ -100,7 +101,7 @@ class PathUpdates:
         return self._pending is None and not self._unapplied
 
     @property
-    def pending(self) -> Future | None:
+    def pending(self) -> Future[PreparedPath | None] | None:
         """The build under way, if any."""
         return None if self._pending is None else self._pending.future
 

@@ -55,7 +55,8 @@ class PathPieces:
         segment = self._interior_knots.searchsorted(s, "right")
         u = (s - self._segment_start.take(segment)) / self._segment_width.take(segment)
         c0, c1, c2, c3 = self.coefficients.take(segment, axis=2)
-        return c0 + u * (c1 + u * (c2 + u * c3))
+        values: np.ndarray = c0 + u * (c1 + u * (c2 + u * c3))
+        return values
 
 
 def profile_lookup(
@@ -66,8 +67,8 @@ def profile_lookup(
     A closure over Python floats and lists: it runs twice per horizon step, where numpy
     scalars and attribute look-ups would cost several times its arithmetic.
     """
-    speeds = speed.tolist()
-    rises = np.diff(speed).tolist()  # from each sample to the next
+    speeds: list[float] = speed.tolist()
+    rises: list[float] = np.diff(speed).tolist()  # from each sample to the next
     last = len(rises) - 1  # the last segment
 
     def speed_at(s: float) -> float:

@@ -34,12 +34,12 @@ from mpc_tracker.control.path_waypoints import (
     pose_headings,
 )
 from mpc_tracker.control.reference_inputs import secant_speed_steering
-from mpc_tracker.control.speed_limit import SpeedCap
+from mpc_tracker.control.speed_limit import SpeedBound
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
 from mpc_tracker.params import defaults
 
 if TYPE_CHECKING:
-    from mpc_tracker.control.reversing import SegmentedReference
+    from mpc_tracker.control.reversing import SegmentedReference, SegmentReference
 
 __all__ = [
     "START",
@@ -92,7 +92,7 @@ class Reference(Protocol):
         steps: int,
         step_time: float,
         progress: PathProgress = START,
-        speed_cap: SpeedCap | None = None,
+        speed_cap: SpeedBound | None = None,
     ) -> ReferenceHorizon:
         """Reference for ``steps`` steps of ``step_time`` seconds, starting at ``time``.
 
@@ -126,7 +126,7 @@ class ReferenceRobot:
         steps: int,
         step_time: float,
         progress: PathProgress = START,
-        speed_cap: SpeedCap | None = None,
+        speed_cap: SpeedBound | None = None,
     ) -> ReferenceHorizon:
         """The reference robot's next ``steps`` steps; state and progress do not matter.
 
@@ -202,7 +202,7 @@ class _PathBase:
         self.cusp = cusp  # (x, y) where the path would need reversing, or None
         # Why the robot stops at the end of the path instead of reaching a goal ("" if it does).
         self.end_warning = ""
-        notes = list(notes)
+        kept_notes = list(notes)
         if cusp is not None:
             self.end_warning = (
                 f"path needs reversing at ({cusp[0]:.2f}, {cusp[1]:.2f}) m, "
@@ -217,7 +217,7 @@ class _PathBase:
                 f"s = {path.s[index]:.2f} m; the antenna cannot turn tighter than {reach:.2f} m: "
                 "stopped before the turn"
             )
-            notes.append(self.end_warning)
+            kept_notes.append(self.end_warning)
             if index < 1:
                 raise PathError(
                     f"path turns with radius {radius:.3g} m at its start ({x:.4g}, {y:.4g}) m; "
@@ -232,13 +232,13 @@ class _PathBase:
         infeasible = ~np.isfinite(steering) | (np.abs(steering) > settings.steering_limit)
         if np.any(infeasible):
             first = int(np.argmax(infeasible))
-            notes.append(
+            kept_notes.append(
                 f"path curvature {path.curvature[first]:.3f} 1/m at s = {path.s[first]:.1f} m "
                 f"needs more than the steering limit; it will be cut"
             )
         limit = settings.steering_limit
         self._steering = np.clip(np.nan_to_num(steering, nan=0.0), -limit, limit)
-        self.notes = tuple(notes)
+        self.notes = tuple(kept_notes)
         # Per-path constants every horizon needs, computed once.
         self._pieces = PathPieces(path, self.heading.heading, self._steering)
         self._length = path.length
@@ -290,7 +290,7 @@ class _PathBase:
         steps: int,
         step_time: float,
         progress: PathProgress = START,
-        speed_cap: SpeedCap | None = None,
+        speed_cap: SpeedBound | None = None,
     ) -> ReferenceHorizon:
         """Reference over the next ``steps`` steps; never raises (a failure is a stop).
 
@@ -307,7 +307,7 @@ class _PathBase:
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress, speed_cap: SpeedCap | None,
+        progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         raise NotImplementedError
 
@@ -427,8 +427,11 @@ class PathReference(_PathBase):
         if path.closed:
             laps = np.floor(s / path.length)
             turn = path.tangent[-1] - path.tangent[0]
-            return np.interp(s - laps * path.length, path.s, path.tangent) + laps * turn
-        return np.interp(np.clip(s, 0.0, path.length), path.s, path.tangent)
+            lapped: np.ndarray = (np.interp(s - laps * path.length, path.s, path.tangent)
+                                  + laps * turn)
+            return lapped
+        tangent: np.ndarray = np.interp(np.clip(s, 0.0, path.length), path.s, path.tangent)
+        return tangent
 
     def position_at(self, s: np.ndarray) -> np.ndarray:
         """Antenna positions ``(len(s), 2)`` of the path at arc lengths ``s``."""
@@ -440,7 +443,7 @@ class PathReference(_PathBase):
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress, speed_cap: SpeedCap | None,
+        progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         settings = self.settings
         if state.shape != (3,) or not np.isfinite(state).all():
@@ -531,7 +534,8 @@ class TimedPathReference(_PathBase):
         return float(self.stamps[-1])
 
     def _arc_at(self, times: np.ndarray) -> np.ndarray:
-        return np.interp(times, self.stamps, self.stamp_s)
+        arc: np.ndarray = np.interp(times, self.stamps, self.stamp_s)
+        return arc
 
     def state_at(self, times: np.ndarray) -> np.ndarray:
         """Reference antenna states ``(len(times), 3)`` at the given times (s)."""
@@ -539,7 +543,7 @@ class TimedPathReference(_PathBase):
 
     def _horizon(
         self, time: float, state: np.ndarray, steps: int, step_time: float,
-        progress: PathProgress, speed_cap: SpeedCap | None,
+        progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         # The stamps say where the reference is: a speed cap does not move it (the MPC's
         # speed bound holds the robot back, behind the trajectory).
@@ -659,16 +663,17 @@ def _path_reference(
         stamps = stamps[: last_pose + 1] if stamps is not None else None
         speeds = speeds[: last_pose + 1] if speeds is not None else None
         check_waypoints(xy)
-    build = {"condition": True,
-             "max_samples": settings.path_max_samples}
     if timed:
+        assert stamps is not None  # a timed path has stamps
         path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
-                              closed=False, **build)
+                              closed=False, condition=True,
+                              max_samples=settings.path_max_samples)
         path = _drivable(path, settings, notes)
         stamp_s = arc_length_of_waypoints(xy, path)
         return TimedPathReference(path, settings, stamps, stamp_s, cusp, tuple(notes))
     path = build_geometry(xy, settings.path_resolution, settings.path_smoothing,
-                          closed=False if cusp is not None else None, **build)
+                          closed=False if cusp is not None else None, condition=True,
+                          max_samples=settings.path_max_samples)
     path = _drivable(path, settings, notes)
     speed_caps = None
     if speeds is not None:
@@ -682,7 +687,7 @@ def _path_reference(
 def _segmented_reference(
     xy: np.ndarray, segments: tuple[DirectionSegment, ...], settings: PathSettings,
     speeds: np.ndarray | None,
-) -> Reference:
+) -> SegmentedReference:
     """One reference per direction segment of distinct waypoints ``xy`` (allow_reversing).
 
     Refused in one line: reversing with reverse_speed_limit 0, or a segment too short to
@@ -701,7 +706,7 @@ def _segmented_reference(
         raise PathError(f"path needs reversing at ({x:.2f}, {y:.2f}) m but "
                         "reverse_speed_limit is 0: refusing the path")
     shortest = max(2.0 * settings.cusp_tolerance, CUSP_SPAN_M)
-    built: list[Any] = []
+    built: list[SegmentReference] = []
     notes: list[str] = []
     for number, segment in enumerate(segments):
         points = xy[segment.first: segment.last + 1]

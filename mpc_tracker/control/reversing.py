@@ -23,10 +23,11 @@ from dataclasses import replace
 import numpy as np
 
 from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.path_geometry import PathGeometry
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.path_waypoints import DirectionSegment, PathError
 from mpc_tracker.control.reference import PathReference, PathSettings, ReferenceHorizon
-from mpc_tracker.control.speed_limit import SpeedCap
+from mpc_tracker.control.speed_limit import SpeedBound
 
 __all__ = ["ReversedReference", "SegmentedReference", "mirrored"]
 
@@ -53,6 +54,7 @@ class ReversedReference:
     """
 
     direction = -1
+    path: PathGeometry  # the forward's, through __getattr__
 
     def __init__(self, forward: PathReference) -> None:
         self.forward = forward
@@ -64,7 +66,7 @@ class ReversedReference:
         return getattr(self.forward, name)
 
     def horizon(self, time: float, state: np.ndarray, steps: int, step_time: float,
-                progress: PathProgress = START, speed_cap: SpeedCap | None = None
+                progress: PathProgress = START, speed_cap: SpeedBound | None = None
                 ) -> ReferenceHorizon:
         """The mirrored vehicle's horizon for the mirrored ``state``, mapped back.
 
@@ -121,7 +123,7 @@ class SegmentedReference:
         return min(max(progress.segment, 0), len(self.segments) - 1)
 
     def horizon(self, time: float, state: np.ndarray, steps: int, step_time: float,
-                progress: PathProgress = START, speed_cap: SpeedCap | None = None
+                progress: PathProgress = START, speed_cap: SpeedBound | None = None
                 ) -> ReferenceHorizon:
         """The tracked segment's horizon; ``cusp`` once within ``cusp_tolerance`` of its end."""
         index = self._index(progress)
@@ -156,8 +158,9 @@ class SegmentedReference:
     def cross_track_distance(self, points: np.ndarray, within: float = math.inf
                              ) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to the nearest segment."""
-        return np.min([segment.cross_track_distance(points, within)
-                       for segment in self.segments], axis=0)
+        nearest: np.ndarray = np.min([segment.cross_track_distance(points, within)
+                                      for segment in self.segments], axis=0)
+        return nearest
 
     def segment_distance(self, index: int, points: np.ndarray) -> np.ndarray:
         """Distance (m) of antenna positions ``(P, 2)`` to segment ``index``."""

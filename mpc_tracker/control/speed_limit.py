@@ -22,7 +22,8 @@ from mpc_tracker.params import SCHEMA
 NO_SPEED_LIMIT = 0.0  # nav2_costmap_2d's NO_SPEED_LIMIT: a limit of 0 is "no limit"
 # m/s: an absolute limit above the schema's largest speed_limit is no speed of this vehicle (a
 # unit slip, a percentage sent as absolute): refused like a negative one.
-LARGEST_SPEED = float(next(spec.maximum for spec in SCHEMA if spec.name == "speed_limit"))
+LARGEST_SPEED = float(next(spec.maximum for spec in SCHEMA
+                           if spec.name == "speed_limit" and spec.maximum is not None))
 
 
 class SpeedLimitError(ValueError):
@@ -111,7 +112,9 @@ class SpeedCap:
         end = time + (steps - 1) * step_time
         if self.at(time) >= ceiling and self.at(end) >= ceiling:
             return None
-        return np.minimum(self.at_times(time + step_time * np.arange(steps)), ceiling)
+        bounds: np.ndarray = np.minimum(self.at_times(time + step_time * np.arange(steps)),
+                                        ceiling)
+        return bounds
 
 
 NO_CAP = SpeedCap()
@@ -133,7 +136,8 @@ class LowerCap:
 
     def at_times(self, times: np.ndarray) -> np.ndarray:
         """The bound (m/s) at each of ``times`` (s)."""
-        return np.minimum(self.first.at_times(times), self.second.at_times(times))
+        lower: np.ndarray = np.minimum(self.first.at_times(times), self.second.at_times(times))
+        return lower
 
     def bounds(self, time: float, steps: int, step_time: float, ceiling: float
                ) -> np.ndarray | None:
@@ -142,4 +146,9 @@ class LowerCap:
         second = self.second.bounds(time, steps, step_time, ceiling)
         if first is None or second is None:
             return second if first is None else first
-        return np.minimum(first, second)
+        lower: np.ndarray = np.minimum(first, second)
+        return lower
+
+
+# What the reference and the MPC's bounds read a speed cap as: one cap, or the lower of two.
+SpeedBound = SpeedCap | LowerCap

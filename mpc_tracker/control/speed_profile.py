@@ -38,7 +38,7 @@ def speed_profile(
     ``end_speed`` applies to open paths.
     """
     s = np.asarray(s, dtype=float)
-    speed = np.full(s.shape, float(cruise_speed))
+    speed: np.ndarray = np.full(s.shape, float(cruise_speed))
     if caps is not None:
         speed = np.minimum(speed, np.nan_to_num(np.asarray(caps, dtype=float), nan=0.0))
     speed = np.maximum(speed, 0.0)

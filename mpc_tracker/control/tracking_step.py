@@ -25,7 +25,7 @@ from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
-from mpc_tracker.control.speed_limit import NO_CAP, LowerCap, SpeedCap
+from mpc_tracker.control.speed_limit import NO_CAP, LowerCap, SpeedBound, SpeedCap
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 # m/s: at a cusp the next segment starts once the rear axle is slower than this. The same
@@ -208,7 +208,8 @@ class MpcTracker:
         the estimator as ``use_measured_twist`` says (see :meth:`_estimator_twist`).
         """
         settings = self.settings
-        if self.reference is None:
+        reference = self.reference
+        if reference is None:
             return self._hold(time, None, "reference_warning", "no reference to track")
         state = np.asarray(state, dtype=float)
         plan_time, plan_state = time, state
@@ -217,18 +218,18 @@ class MpcTracker:
             measured_twist = self._estimator_twist(twist)
             plan_time, plan_state = self.estimator.plan_state(time, state, measured_twist)
         # The speed limit from the time the command acts (plan_time: after the delay).
-        cap: SpeedCap | LowerCap = self.speed_cap
+        cap: SpeedBound = self.speed_cap
         if self.stop_cap is not NO_CAP:
             cap = LowerCap(self.speed_cap, self.stop_cap)
         bounds = cap.bounds(plan_time, settings.horizon_steps, settings.step_time,
                             settings.speed_limit)
-        horizon = self.reference.horizon(
+        horizon = reference.horizon(
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
-            None if bounds is None else cap,  # type: ignore[arg-type]
+            None if bounds is None else cap,
         )
         horizon, switched = self.cusp.advance(
-            self.reference, horizon, self._speed_now(plan_state, measured_twist),
-            lambda progress: self.reference.horizon(plan_time, plan_state[:3],
+            reference, horizon, self._speed_now(plan_state, measured_twist),
+            lambda progress: reference.horizon(plan_time, plan_state[:3],
                                                     settings.horizon_steps,
                                                     settings.step_time, progress,
                                                     None if bounds is None else cap))
@@ -239,11 +240,11 @@ class MpcTracker:
         if self.cusp.aligning and self.cusp.steering_first(
                 horizon, self._steering_now(plan_state), target):
             self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
-            elapsed = (settings.step_time if self._previous_time is None
-                       else max(time - self._previous_time, 0.0))
+            since_previous = (settings.step_time if self._previous_time is None
+                              else max(time - self._previous_time, 0.0))
             self.mpc.reset()
             command = steering_at_rest(self._commanded(), target,
-                                       settings.steering_rate_limit, elapsed)
+                                       settings.steering_rate_limit, since_previous)
             return self._commit(time, command, None, horizon, STEERING_AT_CUSP,
                                 switched or STEERING_AT_CUSP_MESSAGE)
         if horizon.warning:

@@ -13,18 +13,22 @@ import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final, cast
 
 import yaml
 from rosbags.interfaces import ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.rosbag2.reader import DirectoryReader
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
 from mpc_tracker.topics import QosSpec
 
+if TYPE_CHECKING:
+    from rosbags.rosbag2.metadata import QosDict
+
 METADATA_FILE = "metadata.yaml"
-METADATA_VERSION = 9
+METADATA_VERSION: Final = 9  # Final: rosbags' Writer takes the literal versions 8 and 9
 SERIALIZATION_FORMAT = "cdr"
 # rmw's RMW_DURATION_INFINITE as rosbag2 Jazzy writes it.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
@@ -64,7 +68,9 @@ def parse_qos_profiles(profiles: Iterable[QosProfile] | str | None) -> list[Qos]
     if profiles is None:
         return []
     try:
-        return parse_qos(profiles if isinstance(profiles, str) else list(profiles))
+        # Entries of any metadata version: rosbags checks their keys (the errors below).
+        return parse_qos(profiles if isinstance(profiles, str)
+                         else cast("list[QosDict]", list(profiles)))
     except ReaderError as error:
         raise BagError(str(error).splitlines()[0]) from None
     except (KeyError, TypeError, AttributeError) as error:
@@ -109,6 +115,7 @@ def metadata_of(reader: Reader) -> BagMetadata:
 
     rosbags reports duration as end - start + 1 ns and hides the version; both are undone here.
     """
+    assert isinstance(reader.storage, DirectoryReader)  # a bag directory's reader
     storages = reader.storage.storages
     if len(storages) != 1:
         raise BagError(f"{reader.path}: expected exactly one storage file, got {len(storages)}")
@@ -127,8 +134,10 @@ def metadata_of(reader: Reader) -> BagMetadata:
     count = reader.message_count
     document = yaml.safe_load((reader.path / METADATA_FILE).read_text(encoding="utf-8"))
     custom = reader.storage.metadata.custom
+    # Every rosbags storage reader (mcap, sqlite3) keeps its file's path; its Protocol omits it.
+    storage_path = storages[0].path  # type: ignore[attr-defined]
     return BagMetadata(
-        storage_file=Path(storages[0].path).name,
+        storage_file=Path(storage_path).name,
         starting_time_ns=reader.start_time if count else 0,
         duration_ns=reader.duration - 1 if count else 0,
         message_count=count,

@@ -162,6 +162,8 @@ def _summary_chunk_offsets(stream: IO[bytes]) -> list[int]:
     try:
         stream.seek(0)
         summary = make_reader(stream).get_summary()
+        if summary is None:
+            return []
         offsets = sorted(index.chunk_start_offset for index in summary.chunk_indexes)
     except (*READ_ERRORS, AttributeError, MemoryError):
         return []

@@ -21,7 +21,7 @@ from types import TracebackType
 
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from rosbags.interfaces import Connection
+from rosbags.interfaces import Connection, ConnectionExtRosbag2
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9
 
@@ -89,7 +89,7 @@ class McapStorage:
         """Register a channel with the metadata rosbag2 Jazzy reads from MCAP channels."""
         self._channels[connection.id] = self._mcap.register_channel(
             topic=connection.topic,
-            message_encoding=connection.ext.serialization_format,  # type: ignore[union-attr]
+            message_encoding=_rosbag2_ext(connection).serialization_format,
             schema_id=self._schemas[connection.msgtype],
             metadata={"offered_qos_profiles": offered_qos_profiles,
                       "topic_type_hash": connection.digest},
@@ -124,6 +124,13 @@ class McapStorage:
         self._stream.close()
 
 
+def _rosbag2_ext(connection: Connection) -> ConnectionExtRosbag2:
+    """The rosbag2 part of a connection (rosbags' rosbag2 Writer makes no other kind)."""
+    ext = connection.ext
+    assert isinstance(ext, ConnectionExtRosbag2)
+    return ext
+
+
 def use_storage(bag: Writer, make_storage: Callable[[Path, CompressionMode], McapStorage]
                 ) -> None:
     """Have ``bag`` open its MCAP file through ``make_storage(path, compression)``.
@@ -137,7 +144,8 @@ def use_storage(bag: Writer, make_storage: Callable[[Path, CompressionMode], Mca
     if not isinstance(plugins, dict) or StoragePlugin.MCAP not in plugins:
         raise BagError("rosbags' Writer.STORAGE_PLUGINS is gone: this rosbags is newer than "
                        "0.11 and mpc_tracker's bag writer needs updating")
-    bag.STORAGE_PLUGINS = {StoragePlugin.MCAP: make_storage}  # type: ignore[misc]
+    # rosbags' table holds storage classes; it only calls the entry as (path, compression).
+    bag.STORAGE_PLUGINS = {StoragePlugin.MCAP: make_storage}  # type: ignore[dict-item]
 
 
 class BagWriter:
@@ -323,7 +331,8 @@ class BagWriter:
             message_count=count,
             topics=tuple(
                 TopicMetadata(c.topic, c.msgtype,
-                              tuple(dict(p) for p in dump_qos_v9(c.ext.offered_qos_profiles)),
+                              tuple(dict(p)
+                                    for p in dump_qos_v9(_rosbag2_ext(c).offered_qos_profiles)),
                               c.digest, bag.counts[c.id])
                 for c in bag.connections
             ),

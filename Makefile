@@ -60,7 +60,7 @@ help:
 	@echo "make bench-latency  5 min realtime loop through the nodes (LATENCY_ARGS=--duration 60)"
 	@echo "make mutation   mutmut on the control core, one worker (MUTANTS='mpc_tracker.control.mpc.*')"
 	@echo "make setup      create $(VENV) ($(VENV_KIND)) and colcon-build into build/ install/"
-	@echo "make lint       ruff check and the import layers (import-linter)"
+	@echo "make lint       ruff check, the import layers (import-linter), mypy --strict (control, bag)"
 	@echo "make clean      remove build/ install/ log/ runs/ out/ and caches (distclean: also $(VENV))"
 	@echo "make lock       regenerate requirements.lock from a fresh venv (ROS wheels mode)"
 
@@ -177,9 +177,11 @@ lint: $(PIP_STAMP)
 	$(VENV)/bin/ruff check $(LINT_PATHS)
 	# The package's layers (.importlinter); the suite checks them too (test_architecture.py).
 	$(VENV)/bin/lint-imports --config .importlinter --no-cache
+	# Static types, strict on control/ and bag/ (pyproject.toml [tool.mypy]; test_lint.py too).
+	$(VENV)/bin/mypy
 
 clean:
-	rm -rf build install log runs out .pytest_cache .ruff_cache *.egg-info
+	rm -rf build install log runs out .pytest_cache .ruff_cache .mypy_cache *.egg-info
 	find mpc_tracker test launch -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
 
 distclean: clean

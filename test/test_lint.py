@@ -1,18 +1,22 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The code passes `ruff check` with the project's configuration (pyproject.toml)."""
+"""The code passes `ruff check` and mypy --strict as pyproject.toml configures them."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 LINTED = ("mpc_tracker", "test", "launch", "benchmarks", "setup.py")
+# Type-checked strictly (issue 22): the control core and the bag code.
+STRICTLY_TYPED = ["mpc_tracker/control", "mpc_tracker/bag"]
 
 
 def find_ruff() -> str | None:
@@ -40,3 +44,30 @@ def test_ruff_reports_nothing():
     )
     if result.returncode != 0:
         pytest.fail(f"ruff check {' '.join(paths)}:\n{result.stdout}{result.stderr}", pytrace=False)
+
+
+def test_mypy_checks_control_and_bag_strictly():
+    """The configuration `make lint` and the test below use: strict, on both packages."""
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["mypy"]
+    assert config["strict"] is True
+    assert config["files"] == STRICTLY_TYPED
+
+
+def test_mypy_strict_reports_nothing():
+    if importlib.util.find_spec("mypy") is None:
+        if os.environ.get("CI"):
+            pytest.fail("mypy is not installed (it is in requirements.txt)")
+        pytest.skip("mypy is not installed")
+    # No paths given: mypy checks pyproject.toml's `files`; its cache (.mypy_cache) makes a
+    # second run take about 2 s instead of 15-50 s.
+    result = subprocess.run(
+        [sys.executable, "-m", "mypy"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    if result.returncode != 0:
+        checked = ", ".join(STRICTLY_TYPED)
+        pytest.fail(f"mypy (strict on {checked}):\n{result.stdout}{result.stderr}", pytrace=False)

@@ -16,17 +16,21 @@ from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import yaml
 import zstandard
 from mcap.exceptions import McapError
-from mcap.records import Chunk
+from mcap.records import Chunk, McapRecord, Statistics
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from mpc_tracker.bag.errors import BagError, IncompleteBagError
 from mpc_tracker.bag.metadata import METADATA_FILE, BagMetadata, TopicMetadata, read_metadata_file
 from mpc_tracker.bag.serialization import deserialize, register_definition, typestore
+
+if TYPE_CHECKING:
+    from mcap.reader import McapReader
+    from mcap.summary import Summary
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What the mcap library raises for damaged files (CRC mismatches are ValueErrors, undecodable
@@ -36,7 +40,7 @@ READ_ERRORS = (McapError, OSError, ValueError, KeyError, IndexError, struct.erro
 _READ_ERRORS = READ_ERRORS
 
 
-def read_chunk_at(stream: IO[bytes], offset: int) -> list[Any]:
+def read_chunk_at(stream: IO[bytes], offset: int) -> list[McapRecord]:
     """The records of the chunk starting at ``offset``, its CRC checked; raises READ_ERRORS."""
     stream.seek(offset)
     record = next(iter(StreamReader(stream, skip_magic=True, emit_chunks=True).records))
@@ -102,8 +106,8 @@ class BagReader:
         self.metadata: BagMetadata = _checked_metadata(self.directory)
         self.storage_path = self.directory / self.metadata.storage_file
         self._stream: IO[bytes] | None = None
-        self._reader: Any = None
-        self._summary: Any = None
+        self._reader: McapReader | None = None
+        self._summary: Summary | None = None
 
     # -- lifecycle --------------------------------------------------------------------------
     def open(self) -> BagReader:
@@ -137,6 +141,7 @@ class BagReader:
     def _check_summary(self) -> None:
         """metadata.yaml and the MCAP summary must describe the same topics, counts and times."""
         summary = self._summary
+        assert summary is not None  # open() refuses a file without one
         channels = {channel.topic: channel for channel in summary.channels.values()}
         counts = summary.statistics.channel_message_counts if summary.statistics else None
         hint = f": `mpc-tracker bag repair {self.directory}` rewrites metadata.yaml"
@@ -160,7 +165,7 @@ class BagReader:
         if summary.statistics is not None:
             self._check_totals(summary.statistics, hint)
 
-    def _check_totals(self, statistics: Any, hint: str) -> None:
+    def _check_totals(self, statistics: Statistics, hint: str) -> None:
         """metadata.yaml's message counts, start and duration against the MCAP statistics."""
         info = _raw_metadata(self.directory / METADATA_FILE)
         total = statistics.message_count

@@ -15,7 +15,7 @@ import json
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 
@@ -24,7 +24,10 @@ from mpc_tracker.bag import BagError, BagMetadata, BagWriter
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.bag.serialization import BAG_MESSAGES, serialize
 from mpc_tracker.control.control_loop import STATUS_LEVELS, planned_rates
-from mpc_tracker.control.tracking_step import step_values
+from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.mpc import MpcSettings
+from mpc_tracker.control.reference import ReferenceRobot
+from mpc_tracker.control.tracking_step import TrackingStep, step_values
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import Status, to_nanoseconds
 from mpc_tracker.topics import TopicSpec
@@ -173,12 +176,40 @@ CONTROLLER_KEY = "mpc_tracker.controller"  # "mpc" (default), or a baseline's na
 SOURCE_KEY = "mpc_tracker.source"  # "simulate", or what recorded the bag
 
 
+class RunLog(Protocol):
+    """What a run's bag reads of an offline run's log: one row per control step.
+
+    It is mpc_tracker.sim's SimulationLog, a layer above this one.
+    """
+
+    times: list[float]  # s
+    states: list[np.ndarray]  # true antenna states
+    measured: list[np.ndarray]
+    applied: list[np.ndarray]  # [v, alpha] at the wheels
+    steps: list[TrackingStep]
+
+
+class StudyScenario(Protocol):
+    """What a run's bag reads of one of the study's runs (mpc_tracker.sim's StudyRun)."""
+
+    @property
+    def reference_initial_state(self) -> tuple[float, float, float]:
+        """The reference robot's [x (m), y (m), phi (rad)] at t = 0."""
+
+    @property
+    def reference_input(self) -> tuple[float, float]:
+        """The reference robot's constant [v (m/s), alpha (rad)]."""
+
+    def reference(self, geometry: VehicleGeometry) -> ReferenceRobot:
+        """The reference robot for the antenna ``geometry``."""
+
+
 @dataclass(frozen=True)
 class RunRecording:
     """An offline run and what a ROS run would also have published about it."""
 
-    log: Any  # SimulationLog
-    settings: Any  # MpcSettings
+    log: RunLog
+    settings: MpcSettings
     path_poses: np.ndarray  # (K, 3) reference path as path_publisher publishes it
     path_stamps: np.ndarray | None  # (K,) s, for a timed trajectory
     initial_motion: np.ndarray  # [v, alpha] the vehicle applies at t = 0
@@ -191,8 +222,8 @@ class RunRecording:
     sensor_twists: np.ndarray | None = None
 
 
-def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: Any, frame: str
-              ) -> bytes:
+def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: VehicleGeometry,
+              frame: str) -> bytes:
     return serialize(BAG_MESSAGES.antenna_odometry(stamp, frame, topics.ANTENNA_FRAME, state,
                                                    motion, geometry))
 
@@ -202,7 +233,7 @@ def _plan_path(stamp: int, start: float, states: np.ndarray, dt: float, frame: s
     return serialize(BAG_MESSAGES.path(stamp, frame, states, pose_stamps))
 
 
-def _planned_rates(step: Any, step_time: float) -> tuple[float, float, float]:
+def _planned_rates(step: TrackingStep, step_time: float) -> tuple[float, float, float]:
     """An AckermannDrive's rates of a step's command, as the controller node sends them."""
     mpc = step.mpc
     if mpc is None or mpc.status.is_fallback:
@@ -288,14 +319,14 @@ def write_run_bag(
         return writer.metadata()
 
 
-def study_path(run: Any, geometry: Any, duration: float, sample_time: float = 0.1
-               ) -> tuple[np.ndarray, np.ndarray]:
+def study_path(run: StudyScenario, geometry: VehicleGeometry, duration: float,
+               sample_time: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """A study run's reference robot as path_publisher publishes it: states and times."""
     times = sample_time * np.arange(int(round(duration / sample_time)) + 1)
     return run.reference(geometry).state_at(times), times
 
 
-def reference_robot_data(scenario: Any) -> str:
+def reference_robot_data(scenario: StudyScenario) -> str:
     """Custom data naming a study run's reference robot (``REFERENCE_KEY``)."""
     return json.dumps({
         "kind": "reference_robot",

@@ -19,10 +19,14 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mpc_tracker.bag.errors import BagError
 from mpc_tracker.messages import MessageBuilder
+
+if TYPE_CHECKING:
+    from rosbags.interfaces.typing import Typesdict
+    from rosbags.typesys.store import Typestore
 
 ROS2MSG = "ros2msg"
 
@@ -38,7 +42,7 @@ class MessageDefinition:
 
 
 @functools.cache
-def typestore() -> Any:
+def typestore() -> Typestore:
     """The shared typestore (rosbags, ROS 2 Jazzy types, plus any types loaded since)."""
     from rosbags.typesys import Stores, get_typestore
 
@@ -88,7 +92,7 @@ def _load_type(type_name: str) -> None:
             names = [entry["type_name"] for entry in hashes]
         except (OSError, ValueError, KeyError, TypeError):
             names = [type_name]
-    types: dict[str, Any] = {}
+    types: Typesdict = {}
     for name in names:
         if name in store.fielddefs:
             continue
@@ -125,7 +129,7 @@ def register_definition(type_name: str, text: str) -> None:
     store = typestore()
     if type_name in store.fielddefs:
         return
-    types: dict[str, Any] = {}
+    types: Typesdict = {}
     separator = "=" * 80 + "\n"
     parts = text.split(separator)
     try:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.params import ParameterError, polygon_problem
@@ -79,7 +80,8 @@ class Costmap:
 
     @classmethod
     def from_grid(cls, frame_id: str, stamp: float, resolution: float, width: int,
-                  height: int, origin: Sequence[float], data: Any, threshold: int) -> Costmap:
+                  height: int, origin: Sequence[float], data: ArrayLike, threshold: int
+                  ) -> Costmap:
         """Read an OccupancyGrid's fields; CostmapError for one that is no costmap.
 
         ``origin`` is the grid's (x, y, yaw) (m, rad): the corner of cell (0, 0); ``data``

@@ -51,11 +51,12 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mpc_tracker.control.collision import (
     Costmap,
@@ -83,7 +84,7 @@ from mpc_tracker.params import defaults
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
 
-def format_numbers(values: Any) -> str:
+def format_numbers(values: Iterable[float]) -> str:
     """Numbers for a message to a person: a few significant digits each."""
     return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
 
@@ -608,7 +609,7 @@ class ControlLoop:
 
     # -- costmaps --------------------------------------------------------------------------
     def receive_costmap(self, frame_id: str, stamp: float, resolution: float, width: int,
-                        height: int, origin: tuple[float, float, float], data: Any
+                        height: int, origin: tuple[float, float, float], data: ArrayLike
                         ) -> CostmapOutcome:
         """An OccupancyGrid's fields: the costmap later plans are checked against.
 

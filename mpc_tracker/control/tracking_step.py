@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
 from mpc_tracker.control.speed_limit import NO_CAP, LowerCap, SpeedBound, SpeedCap
+
+if TYPE_CHECKING:
+    from mpc_tracker.control.reversing import SegmentedReference
 
 TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 # m/s: at a cusp the next segment starts once the rear axle is slower than this. The same
@@ -53,7 +56,7 @@ class CuspProcedure:
     def __init__(self) -> None:
         self.aligning = False  # after a cusp: steering at rest until the wheels are there
 
-    def advance(self, reference: Any, horizon: ReferenceHorizon, speed: float,
+    def advance(self, reference: Reference, horizon: ReferenceHorizon, speed: float,
                 query: Callable[[PathProgress], ReferenceHorizon]
                 ) -> tuple[ReferenceHorizon, str]:
         """The horizon to drive on and what changed ("" if nothing).
@@ -63,7 +66,8 @@ class CuspProcedure:
         """
         if not horizon.cusp or abs(speed) >= CUSP_STOP_SPEED:
             return horizon, ""
-        horizon = query(reference.next_segment(horizon.progress))
+        # Only a SegmentedReference's horizons say cusp.
+        horizon = query(cast("SegmentedReference", reference).next_segment(horizon.progress))
         self.aligning = True
         kind = "reverse" if horizon.direction < 0 else "forward"
         return horizon, f"cusp: now direction segment {horizon.progress.segment}, {kind}"

@@ -49,6 +49,7 @@ SOURCES := $(sort package.xml setup.py setup.cfg $(wildcard resource/*) \
              $(shell find mpc_tracker launch config -type f -not -path '*/__pycache__/*' 2>/dev/null))
 
 LINT_PATHS := $(wildcard mpc_tracker test launch benchmarks setup.py)
+PINNED_NUMPY := $(shell sed -n 's/^numpy==//p' requirements-ros.txt)
 PYTEST_ARGS ?=
 
 .PHONY: help setup demo test bench bench-latency mutation lint clean distclean lock FORCE
@@ -178,7 +179,10 @@ lint: $(PIP_STAMP)
 	# The package's layers (.importlinter); the suite checks them too (test_architecture.py).
 	$(VENV)/bin/lint-imports --config .importlinter --no-cache
 	# Static types, strict on control/ and bag/ (pyproject.toml [tool.mypy]; test_lint.py too).
-	$(VENV)/bin/mypy
+	# The verdict rests on numpy's own types: checked with the pinned numpy (ROS wheels, CI).
+	numpy_version=$$($(VENV_PY) -c 'import numpy; print(numpy.__version__)')
+	if [ "$$numpy_version" = "$(PINNED_NUMPY)" ]; then $(VENV)/bin/mypy; else
+	  echo "mypy skipped: numpy $$numpy_version here, its types checked with numpy $(PINNED_NUMPY)"; fi
 
 clean:
 	rm -rf build install log runs out .pytest_cache .ruff_cache .mypy_cache *.egg-info

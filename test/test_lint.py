@@ -53,11 +53,26 @@ def test_mypy_checks_control_and_bag_strictly():
     assert config["files"] == STRICTLY_TYPED
 
 
+def pinned_numpy() -> str:
+    """The numpy of requirements-ros.txt: the ROS wheels' and CI's."""
+    for line in (REPO / "requirements-ros.txt").read_text().splitlines():
+        if line.startswith("numpy=="):
+            return line.removeprefix("numpy==").strip()
+    raise AssertionError("requirements-ros.txt pins no numpy")
+
+
 def test_mypy_strict_reports_nothing():
     if importlib.util.find_spec("mypy") is None:
         if os.environ.get("CI"):
             pytest.fail("mypy is not installed (it is in requirements.txt)")
         pytest.skip("mypy is not installed")
+    import numpy
+
+    # The verdict rests on numpy's own types (a system ROS's numpy 1.26 has no defaults for
+    # ndarray's type parameters): checked with the numpy the wheels and CI install.
+    if numpy.__version__ != pinned_numpy():
+        pytest.skip(f"numpy {numpy.__version__} here; the types are checked with numpy "
+                    f"{pinned_numpy()}")
     # No paths given: mypy checks pyproject.toml's `files`; its cache (.mypy_cache) makes a
     # second run take about 2 s instead of 15-50 s.
     result = subprocess.run(

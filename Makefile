@@ -49,6 +49,7 @@ SOURCES := $(sort package.xml setup.py setup.cfg $(wildcard resource/*) \
              $(shell find mpc_tracker launch config -type f -not -path '*/__pycache__/*' 2>/dev/null))
 
 LINT_PATHS := $(wildcard mpc_tracker test launch benchmarks setup.py)
+PINNED_NUMPY := $(shell sed -n 's/^numpy==//p' requirements-ros.txt)
 PYTEST_ARGS ?=
 
 .PHONY: help setup demo test bench bench-latency mutation lint clean distclean lock FORCE
@@ -60,7 +61,7 @@ help:
 	@echo "make bench-latency  5 min realtime loop through the nodes (LATENCY_ARGS=--duration 60)"
 	@echo "make mutation   mutmut on the control core, one worker (MUTANTS='mpc_tracker.control.mpc.*')"
 	@echo "make setup      create $(VENV) ($(VENV_KIND)) and colcon-build into build/ install/"
-	@echo "make lint       ruff check and the import layers (import-linter)"
+	@echo "make lint       ruff check, the import layers (import-linter), mypy --strict (control, bag)"
 	@echo "make clean      remove build/ install/ log/ runs/ out/ and caches (distclean: also $(VENV))"
 	@echo "make lock       regenerate requirements.lock from a fresh venv (ROS wheels mode)"
 
@@ -177,9 +178,14 @@ lint: $(PIP_STAMP)
 	$(VENV)/bin/ruff check $(LINT_PATHS)
 	# The package's layers (.importlinter); the suite checks them too (test_architecture.py).
 	$(VENV)/bin/lint-imports --config .importlinter --no-cache
+	# Static types, strict on control/ and bag/ (pyproject.toml [tool.mypy]; test_lint.py too).
+	# The verdict rests on numpy's own types: checked with the pinned numpy (ROS wheels, CI).
+	numpy_version=$$($(VENV_PY) -c 'import numpy; print(numpy.__version__)')
+	if [ "$$numpy_version" = "$(PINNED_NUMPY)" ]; then $(VENV)/bin/mypy; else
+	  echo "mypy skipped: numpy $$numpy_version here, its types checked with numpy $(PINNED_NUMPY)"; fi
 
 clean:
-	rm -rf build install log runs out .pytest_cache .ruff_cache *.egg-info
+	rm -rf build install log runs out .pytest_cache .ruff_cache .mypy_cache *.egg-info
 	find mpc_tracker test launch -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
 
 distclean: clean

@@ -123,7 +123,7 @@ def test_the_mpc_parks_a_commonroad_car_with_lags_and_gps_noise_within_the_targe
     assert metrics["goal_reached"]
     assert metrics["goal_position_error_m"] <= values["goal_tolerance"] + 0.02
     assert metrics["goal_heading_error_rad"] <= 0.05
-    assert max(metrics["cusp_stop_distance_m"]) <= values["cusp_tolerance"]
+    assert max(metrics["cusp_stop_errors_m"]) <= values["cusp_tolerance"]
     assert all(row["wrong_sign_commands"] == 0 for row in metrics["segments"])
     reverse = next(row for row in metrics["segments"] if row["direction"] == -1)
     assert reverse["rms_m"] <= 0.05

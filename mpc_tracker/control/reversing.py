@@ -170,7 +170,8 @@ class SegmentedReference:
 
     def goal_state(self) -> np.ndarray:
         """The reference state (3,) at the end of the last segment: the pose to stop in."""
-        return self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
+        goal: np.ndarray = self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
+        return goal
 
     def segment_to_continue(self, state: np.ndarray, direction: int, current: int = 0) -> int:
         """The segment a robot at antenna ``state`` (3,) goes on in after a replan.

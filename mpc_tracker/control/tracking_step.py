@@ -104,7 +104,9 @@ def segments_driven(reference: Any, times: np.ndarray, states: np.ndarray,
         if np.all(np.isfinite(state)):
             def query(other: PathProgress, time: float = float(time),
                       state: np.ndarray = state) -> ReferenceHorizon:
-                return reference.horizon(time, state, steps, step_time, other)
+                horizon: ReferenceHorizon = reference.horizon(time, state, steps, step_time,
+                                                              other)
+                return horizon
 
             horizon, _ = procedure.advance(reference, query(progress), float(speed), query)
             progress = horizon.progress

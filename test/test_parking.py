@@ -8,11 +8,13 @@ the MPC on a CommonRoad KS plant with actuator lags and GPS noise.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("ompl")
 shapely = pytest.importorskip("shapely")
@@ -127,3 +129,33 @@ def test_the_mpc_parks_a_commonroad_car_with_lags_and_gps_noise_within_the_targe
     assert all(row["wrong_sign_commands"] == 0 for row in metrics["segments"])
     reverse = next(row for row in metrics["segments"] if row["direction"] == -1)
     assert reverse["rms_m"] <= 0.05
+
+
+def test_simulate_parallel_parking_reports_the_cusp_and_the_goal_and_evaluate_agrees(
+        tmp_path, capsys):
+    from mpc_tracker.cli import main
+
+    assert main(["simulate", "--scenario", "parallel_parking", "--out",
+                 str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "1/1 cusps stopped within 0.1 m" in out and "goal reached" in out
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["cusps"] == 1 and metrics["constraint_violations"] == 0
+    assert metrics["goal_position_error_m"] <= VALUES["goal_tolerance"] + 0.02
+    assert main(["evaluate", str(tmp_path / "out" / "bag"), "--json",
+                 str(tmp_path / "evaluated.json")]) == 0
+    evaluated = json.loads((tmp_path / "evaluated.json").read_text())
+    assert evaluated["cusps_stopped"] == 1.0 and evaluated["constraint_violations"] == 0
+
+
+def test_simulate_parallel_parking_of_a_car_that_cannot_is_one_line(tmp_path, capsys):
+    from mpc_tracker.cli import main
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"steering_limit": 0.15}}}))
+    # 0.15 rad: a 23 m turning radius at the plan's margin, far too wide for the gap.
+    code = main(["simulate", "--scenario", "parallel_parking", "--params", str(params),
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no collision-free parallel parking" in err and "Traceback" not in err

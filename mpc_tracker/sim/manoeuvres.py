@@ -133,19 +133,31 @@ def road_three_point_turn(values: Mapping[str, Any], road_width: float = ROAD_WI
     return moves
 
 
-# Scenarios of ``mpc-tracker simulate``: the moves of a manoeuvre for the run's parameters.
-MANOEUVRE_SCENARIOS = {"three_point_turn": road_three_point_turn}
+def three_point_turn_poses(values: Mapping[str, Any]) -> np.ndarray:
+    """Antenna poses of :func:`road_three_point_turn` for ``values``' car, from the origin."""
+    return manoeuvre_poses(road_three_point_turn(values), VehicleGeometry.from_parameters(values))
+
+
+def parallel_parking_poses(values: Mapping[str, Any]) -> np.ndarray:
+    """Antenna poses of the parallel parking OMPL's curves plan (sim/parking.py)."""
+    from mpc_tracker.sim.parking import parking_poses  # parking builds on this module
+
+    return parking_poses(values)
+
+
+# Scenarios of ``mpc-tracker simulate`` and ``run``: a manoeuvre's antenna poses for the run's
+# parameters (Smac-style headings).
+MANOEUVRE_SCENARIOS = {"three_point_turn": three_point_turn_poses,
+                       "parallel_parking": parallel_parking_poses}
 
 
 def scenario_poses(name: str, values: Mapping[str, Any]) -> np.ndarray:
-    """Antenna poses ``(K, 3)`` of a manoeuvre scenario, Smac-style headings, from the origin.
+    """Antenna poses ``(K, 3)`` of a manoeuvre scenario, Smac-style headings.
 
     Raises:
         PathError: the vehicle cannot drive the manoeuvre (the message says why).
     """
-    values = resolve(dict(values))
-    return manoeuvre_poses(MANOEUVRE_SCENARIOS[name](values),
-                           VehicleGeometry.from_parameters(values))
+    return MANOEUVRE_SCENARIOS[name](resolve(dict(values)))
 
 
 def manoeuvre_poses(moves: Sequence[Move], geometry: VehicleGeometry, heading: float = 0.0,

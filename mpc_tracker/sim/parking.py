@@ -25,12 +25,15 @@ what the controller gets from a car planner on ``reference_path`` or in a Follow
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from mpc_tracker.control.collision import Costmap, colliding_poses
+from mpc_tracker.control.collision import Costmap, colliding_poses, footprint_polygon
 from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.reference import PathError
 from mpc_tracker.sim.manoeuvres import STEERING_RAMP_M, Move, manoeuvre_poses
 
 ROAD_WIDTH = 7.0  # m, curb to the far edge
@@ -50,7 +53,7 @@ MOVE_STEERING_TOLERANCE = 0.02  # rad: steps closer than this in steering are on
 SPACING = 0.05  # m of rear-axle travel between the path's poses
 
 
-class ParkingError(ValueError):
+class ParkingError(PathError):
     """No collision-free manoeuvre into the gap (its message says what was tried)."""
 
 
@@ -274,3 +277,14 @@ def plan_parallel_parking(geometry: VehicleGeometry, footprint: np.ndarray,
             f"turning radius: tried {tried} waypoints")
     _, waypoint, (antenna, rear_axle) = best
     return ParkingPlan(scene, rear_axle, antenna, waypoint, radius, tried)
+
+
+def parking_poses(values: Mapping[str, Any]) -> np.ndarray:
+    """Antenna poses (K, 3) of the parallel parking of ``values``' car (resolved values).
+
+    Raises:
+        ParkingError: no clear manoeuvre for this car (a PathError, as a refused path).
+    """
+    plan = plan_parallel_parking(VehicleGeometry.from_parameters(values),
+                                 footprint_polygon(values), float(values["steering_limit"]))
+    return plan.antenna

@@ -98,7 +98,7 @@ def test_run_three_point_turn_records_a_bag_that_evaluates_truthfully(tmp_path):
     finally:
         lease.release()
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "2/2 cusps stopped at" in result.stdout, result.stdout
+    assert "2/2 cusps stopped within cusp_tolerance (largest" in result.stdout, result.stdout
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     recorded = load_run(tmp_path / "out" / "bag")
     speeds = np.array(list(recorded.commands.values()))[:, 0]

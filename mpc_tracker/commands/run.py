@@ -624,9 +624,11 @@ def run(args: argparse.Namespace) -> int:
                    + (f", goal reached: {metrics['goal_reached']}"
                       if "goal_reached" in metrics else ""))
         if "cusps" in metrics:
+            largest = metrics.get("cusp_stop_error_max_m")
             summary += (f", {round((metrics['cusps_stopped'] or 0) * metrics['cusps'])}/"
-                        f"{metrics['cusps']} cusps stopped at, goal error "
-                        f"{metrics['goal_position_error_m']:.4f} m")
+                        f"{metrics['cusps']} cusps stopped within cusp_tolerance"
+                        + ("" if largest is None else f" (largest {largest:.4f} m)")
+                        + f", goal error {metrics['goal_position_error_m']:.4f} m")
     print(
         f"{scenario} ({args.mode}, {rate:g} Hz, ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}): "
         f"{metrics['steps']} steps in {time.monotonic() - began:.1f} s, {summary}, "

@@ -53,8 +53,14 @@ class CuspProcedure:
     RMS 19.8 cm without, 0.9 mm with).
     """
 
-    def __init__(self) -> None:
-        self.aligning = False  # after a cusp: steering at rest until the wheels are there
+    def __init__(self, reference: Reference | None = None) -> None:
+        # After a cusp, and at the start of a path with cusps: steering at rest until the
+        # wheels are at the segment's first angle. At the start because a car at rest
+        # (odometry says nothing of its wheels, taken as straight) that turns its wheels
+        # only while it moves off drives the first metres off a tight first arc (the nodes'
+        # three-point turn: 31.9 mm RMS on its first leg, 0.09 mm offline where the wheels
+        # start at the angle). Forward-only paths start as they always did.
+        self.aligning = hasattr(reference, "segments")
 
     def advance(self, reference: Reference, horizon: ReferenceHorizon, speed: float,
                 query: Callable[[PathProgress], ReferenceHorizon]
@@ -173,7 +179,7 @@ class MpcTracker:
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
-        self.cusp = CuspProcedure()  # the stop and steering at rest at a cusp
+        self.cusp = CuspProcedure(reference)  # the stop and steering at rest at a cusp
         self.stop_cap: SpeedCap = NO_CAP  # the collision check's stop (rear axle), beside it
 
     @property
@@ -205,7 +211,7 @@ class MpcTracker:
         """Track a new reference from the next step on, from no progress along it."""
         self.reference = reference
         self.progress = START
-        self.cusp = CuspProcedure()
+        self.cusp = CuspProcedure(reference)
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
@@ -284,8 +290,11 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
             None if bounds is None else cap,
         )
+        speed_now = self._speed_now(plan_state, measured_twist)
+        if self.cusp.aligning and abs(speed_now) >= CUSP_STOP_SPEED:
+            self.cusp.aligning = False  # a path that came while moving: no steering at rest
         horizon, switched = self.cusp.advance(
-            reference, horizon, self._speed_now(plan_state, measured_twist),
+            reference, horizon, speed_now,
             lambda progress: reference.horizon(plan_time, plan_state[:3],
                                                     settings.horizon_steps,
                                                     settings.step_time, progress,

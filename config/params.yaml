@@ -38,9 +38,10 @@
     collision_timeout: 10.0
     # Controller and simulator: hold a PM QoS CPU wake-up latency request (us; -1: none).
     cpu_wakeup_latency_us: -1
-    # Drive stack: commands (twist, ackermann, both), odometry of the antenna or base_link,
-    # frames (REP-105), Nav2 FollowPath action name; simulator's TF.
-    command_type: twist
+    # Drive stack: commands (twist_stamped, twist = unstamped Twist for Jazzy's Nav2,
+    # ackermann, both), odometry of the antenna or base_link, frames (REP-105), Nav2
+    # FollowPath action name; simulator's TF.
+    command_type: twist_stamped
     odometry_point: antenna
     antenna_frame: gps_link
     base_frame: base_link

@@ -227,6 +227,11 @@ class MessageBuilder:
         """geometry_msgs/TwistStamped of [v, alpha] (see command_twist)."""
         return self.twist_stamped(nanoseconds, frame_id, *command_twist(command, wheelbase))
 
+    def unstamped_command(self, command: np.ndarray, wheelbase: float) -> Any:
+        """geometry_msgs/Twist of [v, alpha] (command_type twist; see command_twist)."""
+        speed, yaw_rate = command_twist(command, wheelbase)
+        return self.twist(speed, 0.0, yaw_rate)
+
     def ackermann(self, nanoseconds: int, frame_id: str, command: np.ndarray,
                   rates: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Any:
         """ackermann_msgs/AckermannDriveStamped of [v, alpha] and its planned rates.

@@ -250,9 +250,15 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "write access to the device; without it the node warns and runs on",
               -1, 1_000_000, nodes=("controller", "simulator"), read_only=True),
     # ROS nodes: drive-stack interfaces (commands, odometry point, frames, Nav2 action).
-    ParamSpec("command_type", "twist",
-              "Commands to send: TwistStamped on cmd_vel, AckermannDriveStamped on "
-              "ackermann_cmd, or both", choices=("twist", "ackermann", "both"), read_only=True),
+    # twist_stamped is what `twist` meant before (docs/nav2.md, "command_type: migration").
+    ParamSpec("command_type", "twist_stamped",
+              "Commands on the drive's input: twist_stamped (geometry_msgs/TwistStamped on "
+              "cmd_vel), twist (unstamped geometry_msgs/Twist on cmd_vel, as Jazzy's Nav2 "
+              "velocity_smoother and twist_mux take it; no lockstep), ackermann "
+              "(AckermannDriveStamped on ackermann_cmd) or both (TwistStamped and Ackermann). "
+              "The simulator listens on cmd_vel for the same type",
+              choices=("twist_stamped", "twist", "ackermann", "both"),
+              nodes=("controller", "simulator"), read_only=True),
     ParamSpec("odometry_point", "antenna",
               "Point the odometry describes: the GPS antenna (child frame antenna_frame) or the "
               "rear-axle centre (child frame base_frame, e.g. a base_link EKF); the controller "

@@ -49,6 +49,11 @@ ODOMETRY = TopicSpec("odom", "nav_msgs/msg/Odometry", COMMAND,
 ODOMETRY_SUBSCRIPTION = SENSOR
 COMMAND_VELOCITY = TopicSpec("cmd_vel", "geometry_msgs/msg/TwistStamped", COMMAND,
                              "linear.x = v (m/s, rear axle), angular.z = v tan(alpha) / L")
+# The same command unstamped (command_type twist): what Nav2 on Jazzy publishes and its
+# velocity_smoother and twist_mux take unless enable_stamped_cmd_vel is set. No header: a
+# reader times it by when it arrived.
+COMMAND_VELOCITY_UNSTAMPED = TopicSpec("cmd_vel", "geometry_msgs/msg/Twist", COMMAND,
+                                       "as cmd_vel's TwistStamped, without the header")
 REFERENCE_PATH = TopicSpec("reference_path", "nav_msgs/msg/Path", LATCHED,
                            "antenna path; strictly increasing stamps make it a timed trajectory")
 PREDICTED_PATH = TopicSpec("~/predicted_path", "nav_msgs/msg/Path", COMMAND,
@@ -89,6 +94,46 @@ ANTENNA_FRAME = "gps_link"
 ACKERMANN_COMMAND = TopicSpec("ackermann_cmd", "ackermann_msgs/msg/AckermannDriveStamped",
                               COMMAND, "steering angle and rear-axle speed with their rates "
                               "from the MPC's plan")
+
+
+def velocity_command(command_type: str) -> TopicSpec:
+    """cmd_vel as ``command_type`` has it: unstamped Twist for ``twist``, else TwistStamped.
+
+    The simulator listens on this one whatever the controller sends (ackermann_cmd too).
+    """
+    return COMMAND_VELOCITY_UNSTAMPED if command_type == "twist" else COMMAND_VELOCITY
+
+
+def command_specs(command_type: str) -> tuple[TopicSpec, ...]:
+    """The command topics a controller with ``command_type`` publishes on.
+
+    ``twist_stamped``: TwistStamped on cmd_vel; ``twist``: unstamped Twist on cmd_vel;
+    ``ackermann``: AckermannDriveStamped on ackermann_cmd; ``both``: TwistStamped and that.
+    """
+    if command_type == "ackermann":
+        return (ACKERMANN_COMMAND,)
+    if command_type == "both":
+        return (COMMAND_VELOCITY, ACKERMANN_COMMAND)
+    return (velocity_command(command_type),)
+
+
+def stamped_commands(command_type: str) -> bool:
+    """Whether every command of ``command_type`` has a header (lockstep matches by stamp)."""
+    return all(spec is not COMMAND_VELOCITY_UNSTAMPED for spec in command_specs(command_type))
+
+
+def lockstep_refusal(mode: str, command_type: str) -> str:
+    """Why a simulator in ``mode`` cannot take ``command_type``'s commands, or "".
+
+    Lockstep advances on the command stamped with the current step's time; an unstamped
+    Twist could answer a re-sent odometry of the step before, so it is refused, not guessed.
+    """
+    if mode == "lockstep" and not stamped_commands(command_type):
+        return ("lockstep needs stamped commands: command_type twist_stamped, ackermann or "
+                f"both ({command_type} is unstamped: realtime only)")
+    return ""
+
+
 # tf2's own QoS: /tf reliable, volatile, depth 100; /tf_static latched, depth 1.
 TF = TopicSpec("/tf", "tf2_msgs/msg/TFMessage", QosSpec(reliable=True, depth=100),
                "frame_id -> base_link of the simulated robot, every step")

@@ -76,7 +76,7 @@ def simulated(tmp_path_factory) -> dict[str, Path]:
     """``simulate`` of study run 3 with each command_type: the output directories."""
     root = tmp_path_factory.mktemp("ackermann_simulate")
     outs = {}
-    for command_type in ("twist", "ackermann", "both"):
+    for command_type in ("twist_stamped", "ackermann", "both"):
         params = parameter_file(root / f"{command_type}.yaml", command_type=command_type)
         outs[command_type] = root / command_type
         assert main(["simulate", "--scenario", "study3", "--duration", "8", "--params",
@@ -149,13 +149,13 @@ def test_a_directory_of_ackermann_bags_is_a_table_of_ok_rows(ros_run, simulated,
 
 def test_the_same_run_evaluates_alike_from_ackermann_and_twist_commands(simulated, capsys):
     metrics = {}
-    for command_type in ("twist", "ackermann", "both"):
+    for command_type in ("twist_stamped", "ackermann", "both"):
         code, out, err = cli(capsys, "evaluate", simulated[command_type] / "bag")
         assert code == 0, err
         metrics[command_type] = [line for line in out.splitlines()
                                  if not line.startswith("solve_time_ms")]  # timed anew
-    assert len(metrics["twist"]) >= 6
-    assert metrics["ackermann"] == metrics["twist"] == metrics["both"]
+    assert len(metrics["twist_stamped"]) >= 6
+    assert metrics["ackermann"] == metrics["twist_stamped"] == metrics["both"]
 
 
 def test_both_reads_the_ackermann_commands_and_bag_info_says_so(simulated, capsys):

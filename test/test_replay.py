@@ -41,9 +41,14 @@ def ros_list(items: list[str]) -> str:
 
 
 def params_file(path: Path, bag: Path) -> Path:
-    """The controller parameters a bag was recorded with, as a ROS 2 parameter file."""
+    """The controller parameters a bag was recorded with, as a ROS 2 parameter file.
+
+    The golden bags predate twist_stamped: their ``command_type: twist`` sent TwistStamped.
+    """
     with BagReader(bag) as reader:
         values = json.loads(reader.metadata.custom_data["mpc_tracker.parameters"])
+    if values.get("command_type") == "twist":
+        values["command_type"] = "twist_stamped"
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
     return path
 

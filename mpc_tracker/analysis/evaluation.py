@@ -2,11 +2,13 @@
 """A run read back from its bag: the controller's inputs and outputs, metrics, references.
 
 Works on any bag with a run's topics (:data:`mpc_tracker.bag.run_bag.RUN_TOPICS`), recorded from
-ROS or written by the offline ``simulate``, its commands TwistStamped on cmd_vel or
-AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else the one the
-bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one odometry
-message (the simulator re-sends a lockstep step's odometry while it waits; repeats are one
-step) and the command stamped with its time. Metrics are
+ROS or written by the offline ``simulate``, its commands TwistStamped or unstamped Twist on
+cmd_vel or AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else
+the one the bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one
+odometry message (the simulator re-sends a lockstep step's odometry while it waits; repeats
+are one step) and the command stamped with its time; an unstamped Twist has no stamp, so it
+answers the newest odometry logged before it (the bag's receive times: a command that reached
+the recorder after the next odometry counts for that one). Metrics are
 :func:`~mpc_tracker.analysis.metrics.tracking_metrics` on the true antenna states
 (``simulator/ground_truth``, else the odometry) against a reference robot or a timed path, or
 :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track distance, goal) along a
@@ -116,6 +118,9 @@ class RecordedRun:
     step_records: list[StepRecord] = field(default_factory=list)  # the controller's ~/steps
     ackermann: bool = False  # whether ``commands`` are Ackermann [v, alpha]
     command_topic: str = ""  # the topic they came from, e.g. /cmd_vel
+    # Whether the commands carried their step's stamp (False: unstamped Twist, keyed by the
+    # stamp of the odometry logged before each)
+    stamped_commands: bool = True
 
     def steps(self) -> list[OdometrySample]:
         """The control steps: each distinct odometry once, in order."""
@@ -244,8 +249,12 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
         if odometry not in present:
             raise BagError(f"bag {reader.directory} has no {odometry} topic (namespace "
                            f"{namespace!r}): not the bag of a run")
-        source = command_source(run.custom_data, present, namespace, f"bag {reader.directory}")
+        source = command_source(run.custom_data,
+                                {name: info.message_type for name, info in present.items()},
+                                namespace, f"bag {reader.directory}")
         run.ackermann, run.command_topic = source.ackermann, source.name
+        run.stamped_commands = source.stamped
+        unstamped: list[tuple[int, np.ndarray]] = []  # (log time ns, [v, w])
         wanted = {
             odometry: "odometry",
             names[topics.GROUND_TRUTH.name]: "ground_truth",
@@ -255,8 +264,8 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
             names[topics.STEPS.name]: "steps",
         }
         for name in wanted:
-            expected = next(t.spec.message_type for t in ALL_RUN_TOPICS
-                            if names[t.spec.name] == name)
+            expected = source.topic.spec.message_type if name == source.name else next(
+                t.spec.message_type for t in ALL_RUN_TOPICS if names[t.spec.name] == name)
             if name in present and present[name].message_type != expected:
                 raise BagError(f"bag {reader.directory}: {name} has type "
                                f"{present[name].message_type}, expected {expected}")
@@ -276,9 +285,13 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                 if run.ackermann:
                     command = ackermann_input(msg.drive)
                 else:
-                    speed, _, yaw_rate = planar_twist(msg.twist)
+                    speed, _, yaw_rate = planar_twist(msg.twist if run.stamped_commands
+                                                      else msg)
                     command = np.array([speed, yaw_rate], dtype=float)
-                run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
+                if run.stamped_commands:
+                    run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
+                else:
+                    unstamped.append((message.log_time_ns, command))
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
             elif kind == "steps":
@@ -299,7 +312,25 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                         ))
     if not run.odometry:
         raise BagError(f"bag {run.directory} has no odometry messages")
+    run.commands.update(commands_by_arrival(run.odometry, unstamped))
     return run
+
+
+def commands_by_arrival(odometry: list[OdometrySample],
+                        commands: list[tuple[int, np.ndarray]]) -> dict[int, np.ndarray]:
+    """Unstamped commands ``(log time ns, command)`` keyed by the stamp of the step they answer.
+
+    The step is the newest odometry logged at or before the command (a controller answers
+    each odometry before the next); the first command after it counts, as a stamped
+    command's first copy does. Commands logged before any odometry answer none.
+    """
+    log_times = np.array([sample.log_time_ns for sample in odometry], dtype=np.int64)
+    keyed: dict[int, np.ndarray] = {}
+    for log_time, command in commands:
+        index = int(np.searchsorted(log_times, log_time, side="right")) - 1
+        if index >= 0:
+            keyed.setdefault(odometry[index].stamp_ns, command)
+    return keyed
 
 
 def steering_from_commands(twists: np.ndarray, wheelbase: float,

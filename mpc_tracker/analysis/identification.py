@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Actuator identification from bags: speed loop, steering servo, delay, offset, speed scale.
 
-A bag's commands (``cmd_vel`` TwistStamped or ``ackermann_cmd`` AckermannDriveStamped) drive a
+A bag's commands (``cmd_vel`` TwistStamped or unstamped Twist, or ``ackermann_cmd``
+AckermannDriveStamped) drive a
 response model that is compared with the bag's odometry twist (wheel speed and yaw rate at the
 rear axle, from the antenna's twist; from the poses when the odometry carries no twist):
 
@@ -38,9 +39,11 @@ from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
 from mpc_tracker.messages import ackermann_input, planar_twist, pose_state, stamp_nanoseconds
 
 TWIST_COMMAND_TYPE = "geometry_msgs/msg/TwistStamped"
+UNSTAMPED_TWIST_COMMAND_TYPE = "geometry_msgs/msg/Twist"  # command_type twist, Jazzy's Nav2
 ACKERMANN_COMMAND_TYPE = "ackermann_msgs/msg/AckermannDriveStamped"
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
-COMMAND_TYPES = (ACKERMANN_COMMAND_TYPE, TWIST_COMMAND_TYPE)  # preferred first
+COMMAND_TYPES = (ACKERMANN_COMMAND_TYPE, TWIST_COMMAND_TYPE,
+                 UNSTAMPED_TWIST_COMMAND_TYPE)  # preferred first
 
 # What is fitted, in the order of the parameter vector. The first three are the controller's
 # ROS parameters; the controller has none for the offset and the scale.
@@ -174,11 +177,12 @@ def read_bag_series(path: str | Path, geometry: VehicleGeometry, *,
                     odometry_topic: str | None = None) -> BagSeries:
     """Commands and odometry of a bag (the project's bag reader), converted to the rear axle.
 
-    Commands: AckermannDriveStamped (``ackermann_cmd``) if the bag has them, else TwistStamped
-    (``cmd_vel``: alpha = atan(w L / v), held at standstill). Odometry: the topic named
-    ``odom``. Its twist is the antenna's (``odometry_point`` antenna) or the rear axle's
-    (``base_link``). Times are the header stamps (the log times if any stamp is zero); a
-    repeated stamp counts once. Raises IdentificationError (BagError's reasons included).
+    Commands: AckermannDriveStamped (``ackermann_cmd``) if the bag has them, else TwistStamped,
+    else unstamped Twist (``cmd_vel``: alpha = atan(w L / v), held at standstill). Odometry:
+    the topic named ``odom``. Its twist is the antenna's (``odometry_point`` antenna) or the
+    rear axle's (``base_link``). Times are the header stamps, or the log times if any stamp
+    is zero or the commands are unstamped (one clock for both: the recorder's); a repeated
+    stamp counts once. Raises IdentificationError (BagError's reasons included).
     """
     try:
         with BagReader(path) as reader:
@@ -191,13 +195,17 @@ def read_bag_series(path: str | Path, geometry: VehicleGeometry, *,
             command_type = topics[commands_name]
             command_rows: dict[int, tuple[int, float, float]] = {}
             odometry_rows: dict[int, tuple[int, list[float]]] = {}
+            stamped = command_type != UNSTAMPED_TWIST_COMMAND_TYPE
             for message, msg in reader.decoded([commands_name, odometry_name]):
-                stamp = stamp_nanoseconds(msg.header.stamp)
+                if message.topic == commands_name and not stamped:
+                    stamp = message.log_time_ns  # no header: when it was recorded
+                else:
+                    stamp = stamp_nanoseconds(msg.header.stamp)
                 if message.topic == commands_name:
                     if command_type == ACKERMANN_COMMAND_TYPE:
                         speed, steering = (float(v) for v in ackermann_input(msg.drive))
                     else:
-                        speed, _, yaw_rate = planar_twist(msg.twist)
+                        speed, _, yaw_rate = planar_twist(msg.twist if stamped else msg)
                         steering = steering_of(speed, yaw_rate, geometry.wheelbase, math.nan)
                     command_rows.setdefault(stamp, (message.log_time_ns, speed, steering))
                 else:
@@ -211,7 +219,7 @@ def read_bag_series(path: str | Path, geometry: VehicleGeometry, *,
     if len(odometry_rows) < 10:
         raise IdentificationError(f"bag {directory} has {len(odometry_rows)} odometry messages "
                                   f"on {odometry_name} (at least 10 needed)")
-    use_stamps = 0 not in command_rows and 0 not in odometry_rows
+    use_stamps = stamped and 0 not in command_rows and 0 not in odometry_rows
 
     def ordered(rows: Mapping[int, tuple]) -> tuple[np.ndarray, list[tuple]]:
         items = sorted(rows.items(), key=lambda item: item[0] if use_stamps else item[1][0])

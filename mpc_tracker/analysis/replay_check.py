@@ -9,6 +9,11 @@ yaw rate and steering angle: a TwistStamped carries speed ``linear.x`` and yaw r
 ``angular.z``, its steering angle is compared where the speed is not zero; an
 AckermannDriveStamped carries speed and steering angle, its yaw rate follows from them.
 
+Unstamped commands (``command_type twist``: geometry_msgs/Twist on cmd_vel) are refused: the
+bag says only when each reached the recorder, not which step sent it, and a pairing by
+arrival is a guess where the comparison must be exact. The step records would feed the loop
+exactly, but they do not hold the commands to compare with.
+
 A realtime controller's decisions depend on when each message reached it, which only its step
 records (``controller/steps``) keep: without them a realtime bag replays in log-time order,
 which is exact only by luck, and the result says so (:attr:`ReplayCheck.inexact`). A run with
@@ -216,6 +221,12 @@ COSTMAP_NOT_REPLAYED = (
     "step records do not keep: it cannot be replay-checked exactly")
 
 
+UNSTAMPED_NOT_REPLAYED = (
+    "bag {directory}: its commands on {topic} are unstamped geometry_msgs/msg/Twist "
+    "(command_type twist), so which step sent each is unknown: replay-check needs stamped "
+    "commands (command_type twist_stamped, ackermann or both)")
+
+
 def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) -> ReplayCheck:
     """Replay ``run`` through the core with parameters ``values``; compare the commands.
 
@@ -226,6 +237,9 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
                        "replay-check replays the MPC controller")
     if values["use_costmap"]:
         raise BagError(COSTMAP_NOT_REPLAYED.format(directory=run.directory))
+    if not run.stamped_commands:
+        raise BagError(UNSTAMPED_NOT_REPLAYED.format(directory=run.directory,
+                                                     topic=run.command_topic))
     loop = _loop_for(run, values)
     wheelbase = loop.settings.geometry.wheelbase
     steps_in = _from_step_records if run.step_records else _from_log_order

@@ -3,16 +3,17 @@
 
 A ROS run in the root namespace, with nodes named ``controller`` and ``simulator``, has the
 topics of :data:`RUN_TOPICS` (names, types and QoS from :mod:`mpc_tracker.topics`), its commands
-on the topics of its ``command_type`` (:func:`run_topics`: TwistStamped on cmd_vel, or
-AckermannDriveStamped on ackermann_cmd, or both). The offline ``simulate`` writes the same
-topics with the same types, QoS and CDR encoding, so every tool that reads bags treats offline
-and ROS runs alike; :func:`command_source` says which topic of a bag holds its commands.
+on the topics of its ``command_type`` (:func:`run_topics`: TwistStamped on cmd_vel, unstamped
+Twist on cmd_vel, AckermannDriveStamped on ackermann_cmd, or TwistStamped and Ackermann). The
+offline ``simulate`` writes the same topics with the same types, QoS and CDR encoding, so every
+tool that reads bags treats offline and ROS runs alike; :func:`command_source` says which topic
+of a bag holds its commands.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,9 +28,11 @@ from mpc_tracker.control.control_loop import STATUS_LEVELS, planned_rates
 from mpc_tracker.control.tracking_step import step_values
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import Status, to_nanoseconds
+from mpc_tracker.params import SCHEMA_BY_NAME
 from mpc_tracker.topics import TopicSpec
 
 CONTROLLER_NODE = "controller"
+COMMAND_TYPES = SCHEMA_BY_NAME["command_type"].choices
 SIMULATOR_NODE = "simulator"
 
 
@@ -62,9 +65,11 @@ class RunTopic:
 
 
 TWIST_COMMANDS = RunTopic(topics.COMMAND_VELOCITY, CONTROLLER_NODE)
+UNSTAMPED_TWIST_COMMANDS = RunTopic(topics.COMMAND_VELOCITY_UNSTAMPED, CONTROLLER_NODE)
 ACKERMANN_COMMANDS = RunTopic(topics.ACKERMANN_COMMAND, CONTROLLER_NODE)
+COMMAND_TOPICS = (TWIST_COMMANDS, UNSTAMPED_TWIST_COMMANDS, ACKERMANN_COMMANDS)
 
-# The topics of a run with the default command_type (twist: commands on cmd_vel).
+# The topics of a run with the default command_type (twist_stamped: TwistStamped on cmd_vel).
 RUN_TOPICS: tuple[RunTopic, ...] = (
     RunTopic(topics.CLOCK, SIMULATOR_NODE),
     RunTopic(topics.REFERENCE_PATH, "path_publisher"),
@@ -76,24 +81,18 @@ RUN_TOPICS: tuple[RunTopic, ...] = (
     RunTopic(topics.DIAGNOSTICS, CONTROLLER_NODE),
     RunTopic(topics.STEPS, CONTROLLER_NODE),
 )
-# Every topic a run can have, whatever its command_type.
+# Every topic name a run can have, whatever its command_type (cmd_vel with its stamped type;
+# UNSTAMPED_TWIST_COMMANDS is the same name with geometry_msgs/msg/Twist).
 ALL_RUN_TOPICS: tuple[RunTopic, ...] = (*RUN_TOPICS, ACKERMANN_COMMANDS)
 
 
 def command_topics(command_type: str) -> tuple[RunTopic, ...]:
-    """The command topics a controller with ``command_type`` publishes on.
-
-    ``ackermann``: AckermannDriveStamped on ackermann_cmd; ``both``: that and cmd_vel; any
-    other (``twist``, ``twist_stamped``): TwistStamped on cmd_vel.
-    """
-    if command_type == "ackermann":
-        return (ACKERMANN_COMMANDS,)
-    if command_type == "both":
-        return (TWIST_COMMANDS, ACKERMANN_COMMANDS)
-    return (TWIST_COMMANDS,)
+    """The command topics a controller with ``command_type`` publishes on (topics.command_specs)."""
+    by_spec = {topic.spec: topic for topic in COMMAND_TOPICS}
+    return tuple(by_spec[spec] for spec in topics.command_specs(command_type))
 
 
-def run_topics(command_type: str = "twist") -> tuple[RunTopic, ...]:
+def run_topics(command_type: str) -> tuple[RunTopic, ...]:
     """The topics of a run whose controller has ``command_type`` (its commands for cmd_vel)."""
     commands = command_topics(command_type)
     return tuple(t for topic in RUN_TOPICS
@@ -104,7 +103,7 @@ def run_topics(command_type: str = "twist") -> tuple[RunTopic, ...]:
 class CommandSource:
     """The topic a bag's commands are read from, and why that one."""
 
-    topic: RunTopic
+    topic: RunTopic  # its type as recorded (cmd_vel: TwistStamped or unstamped Twist)
     name: str  # full name in the bag
     reason: str  # e.g. "command_type ackermann in the run's parameters"
 
@@ -112,6 +111,11 @@ class CommandSource:
     def ackermann(self) -> bool:
         """Whether the commands are AckermannDriveStamped (speed, steering angle)."""
         return self.topic == ACKERMANN_COMMANDS
+
+    @property
+    def stamped(self) -> bool:
+        """Whether the commands have a header stamp (unstamped Twist: only a receive time)."""
+        return self.topic != UNSTAMPED_TWIST_COMMANDS
 
 
 def stored_command_type(custom_data: Mapping[str, str], where: str = "the bag") -> str | None:
@@ -127,22 +131,41 @@ def stored_command_type(custom_data: Mapping[str, str], where: str = "the bag") 
     return value if isinstance(value, str) else None
 
 
-def command_source(custom_data: Mapping[str, str], present: Collection[str],
+def _as_recorded(topic: RunTopic, name: str, present: Mapping[str, str], where: str
+                 ) -> RunTopic:
+    """``topic`` with the type ``name`` has in the bag; BagError for a type no run sends.
+
+    cmd_vel's type is the bag's, not the stored command_type's: a bag from before
+    twist_stamped existed stores ``twist`` for TwistStamped (docs/nav2.md, the migration).
+    """
+    recorded = present[name]
+    for candidate in COMMAND_TOPICS:
+        if candidate.spec.name == topic.spec.name and candidate.spec.message_type == recorded:
+            return candidate
+    expected = " or ".join(t.spec.message_type for t in COMMAND_TOPICS
+                           if t.spec.name == topic.spec.name)
+    raise BagError(f"{where}: {name} has type {recorded}, expected {expected}")
+
+
+def command_source(custom_data: Mapping[str, str], present: Mapping[str, str],
                    namespace: str = "/", where: str = "the bag") -> CommandSource:
     """Which topic of a bag holds the run's commands; BagError if it has none of them.
 
-    The one the run's stored parameters name (``command_type``; with ``both`` the Ackermann
-    topic if recorded, as it carries the steering angle itself), else whichever of cmd_vel
-    and ackermann_cmd the bag has (cmd_vel if both).
+    ``present``: the bag's topic names and their message types. The topic the run's stored
+    parameters name (``command_type``; with ``both`` the Ackermann topic if recorded, as it
+    carries the steering angle itself), else whichever of cmd_vel and ackermann_cmd the bag
+    has (cmd_vel if both); cmd_vel as the type it was recorded with.
     """
     command_type = stored_command_type(custom_data, where)
     if command_type is not None:
-        candidates = command_topics(command_type)
+        candidates = command_topics(command_type if command_type in COMMAND_TYPES
+                                    else "twist_stamped")
         if command_type == "both":
             candidates = candidates[::-1]
         for topic in candidates:
-            if topic.name(namespace) in present:
-                return CommandSource(topic, topic.name(namespace),
+            name = topic.name(namespace)
+            if name in present:
+                return CommandSource(_as_recorded(topic, name, present, where), name,
                                      f"command_type {command_type} in the run's parameters")
         names = " or ".join(t.name(namespace) for t in candidates)
         raise BagError(f"{where} has no {names} topic (namespace {namespace!r}), where the "
@@ -152,7 +175,8 @@ def command_source(custom_data: Mapping[str, str], present: Collection[str],
     if found:
         reason = ("the bag's only command topic" if len(found) == 1
                   else "of the bag's two command topics, no parameters say which")
-        return CommandSource(found[0], found[0].name(namespace), reason)
+        name = found[0].name(namespace)
+        return CommandSource(_as_recorded(found[0], name, present, where), name, reason)
     raise BagError(f"{where} has no {TWIST_COMMANDS.name(namespace)} or "
                    f"{ACKERMANN_COMMANDS.name(namespace)} topic (namespace {namespace!r}): "
                    "not the bag of a run")
@@ -182,8 +206,8 @@ class RunRecording:
     path_poses: np.ndarray  # (K, 3) reference path as path_publisher publishes it
     path_stamps: np.ndarray | None  # (K,) s, for a timed trajectory
     initial_motion: np.ndarray  # [v, alpha] the vehicle applies at t = 0
+    command_type: str  # the controller's: which command topics (command_topics)
     frame_id: str = FRAME_ID
-    command_type: str = "twist"  # the controller's: which command topics (command_topics)
     diagnostics_period: float = DIAGNOSTICS_PERIOD
     # (N, 2) [wheel speed (m/s, rear axle), yaw rate (rad/s)] the plant's sensors measured at
     # each step: the odometry's twist, as the simulator node publishes it (noise, bias and the
@@ -245,6 +269,9 @@ def run_messages(recording: RunRecording, namespace: str = "/") -> Iterator[tupl
         if TWIST_COMMANDS in commands:
             yield names[topics.COMMAND_VELOCITY], stamp, serialize(BAG_MESSAGES.command(
                 stamp, topics.ANTENNA_FRAME, step.command, geometry.wheelbase))
+        if UNSTAMPED_TWIST_COMMANDS in commands:  # logged at its step's time, as it is sent
+            yield names[topics.COMMAND_VELOCITY], stamp, serialize(
+                BAG_MESSAGES.unstamped_command(step.command, geometry.wheelbase))
         if ACKERMANN_COMMANDS in commands:
             yield names[topics.ACKERMANN_COMMAND], stamp, serialize(BAG_MESSAGES.ackermann(
                 stamp, topics.ANTENNA_FRAME, step.command, _planned_rates(step, dt)))

@@ -396,12 +396,13 @@ def _commands_text(directory: Path, metadata: Any) -> str:
     from mpc_tracker import topics
     from mpc_tracker.bag.run_bag import command_source
 
-    names = {topic.name for topic in metadata.topics}
+    names = {topic.name: topic.message_type for topic in metadata.topics}
     try:
         source = command_source(metadata.custom_data or {}, names, where=f"bag {directory}")
     except BagError as error:
         return f"none: {error}" if f"/{topics.ODOMETRY.name}" in names else ""
-    return f"{source.name} ({source.topic.spec.message_type}: {source.reason})"
+    unstamped = "" if source.stamped else ", unstamped: timed by arrival"
+    return f"{source.name} ({source.topic.spec.message_type}: {source.reason}{unstamped})"
 
 
 @_bag_errors

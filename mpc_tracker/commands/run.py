@@ -51,6 +51,7 @@ from mpc_tracker.control.reference import PathError, PathReference, path_referen
 from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
 from mpc_tracker.params import ros_value
 from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track, track
+from mpc_tracker.topics import lockstep_refusal, velocity_command
 
 PACKAGE = "mpc_tracker"
 NODES = ("path_publisher", "controller", "simulator")
@@ -463,6 +464,21 @@ def run_metrics(
     return metrics, series
 
 
+def check_commands(mode: str, controller_type: str, simulator_type: str) -> None:
+    """Refuse, before anything starts, a run whose simulator could not take the commands.
+
+    Lockstep matches commands to steps by stamp (unstamped ``twist`` runs with --mode
+    realtime), and a simulator listening on cmd_vel for another type would hear nothing.
+    """
+    refusal = lockstep_refusal(mode, controller_type)
+    if refusal:
+        raise CommandError(f"{refusal}; or run it with --mode realtime")
+    if velocity_command(controller_type) != velocity_command(simulator_type):
+        raise CommandError(
+            f"command_type {controller_type} for the controller but {simulator_type} for the "
+            "simulator: the simulator would hear no cmd_vel commands; set one for both")
+
+
 def run(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the simulated duration, stop them, write metrics."""
     scenario = args.scenario
@@ -478,6 +494,7 @@ def run(args: argparse.Namespace) -> int:
     values = load_values(args.params, "controller")  # also checks the file
     simulator_values = load_values(args.params, "simulator")
     check_plant(simulator_values)  # the simulator's plant, before anything starts
+    check_commands(args.mode, values["command_type"], simulator_values["command_type"])
     prefix = installed_prefix()
     params_file = args.params or prefix / "share" / PACKAGE / "config" / "params.yaml"
     if args.rate is not None:

@@ -9,10 +9,12 @@ loop's. Every refusal sends a stop command (speed 0, steering held), a throttled
 diagnostics. Parameter changes are validated when set and take effect at the next odometry;
 SIGINT/SIGTERM send a final stop command.
 
-Commands go out as TwistStamped on ``cmd_vel``, AckermannDriveStamped on ``ackermann_cmd``, or
-both (``command_type``), stamped in ``base_frame``. Paths come on ``reference_path`` or as goals
-of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits on
-``speed_limit`` (nav2_msgs/SpeedLimit, as Nav2's controller_server takes them), and with
+Commands go out as TwistStamped on ``cmd_vel`` (stamped in ``base_frame``), unstamped Twist on
+``cmd_vel`` (Jazzy's Nav2 convention), AckermannDriveStamped on ``ackermann_cmd``, or
+TwistStamped and Ackermann (``command_type``); one INFO line at start names what goes out.
+Paths come on ``reference_path`` or as goals of Nav2's FollowPath action
+(:mod:`mpc_tracker.nodes.follow_path`), speed limits on ``speed_limit`` (nav2_msgs/SpeedLimit,
+as Nav2's controller_server takes them), and with
 ``use_costmap`` the costmap the plan is checked against on ``local_costmap/costmap``
 (nav_msgs/OccupancyGrid, in the path's frame). ackermann_msgs and nav2_msgs are optional:
 without them the node logs why and runs without that interface.
@@ -28,7 +30,6 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
@@ -59,7 +60,7 @@ from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
-    COMMAND_VELOCITY,
+    COMMAND_VELOCITY_UNSTAMPED,
     COSTMAP,
     DIAGNOSTICS,
     ODOMETRY,
@@ -68,6 +69,7 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
     STEPS,
+    command_specs,
 )
 from mpc_tracker.topics import SPEED_LIMIT as SPEED_LIMIT_TOPIC
 
@@ -93,20 +95,23 @@ except ImportError as error:
 
 
 class CommandWriter:
-    """Serialized TwistStamped commands in one frame (plain CDR, the bytes rclpy would publish).
+    """Commands as the CDR bytes rclpy would publish: TwistStamped in one frame, or Twist.
 
     One rosbags message changed in place (bag.serialization.ReusedMessage): after a 20 ms sleep
     0.14 ms against 0.22 for a new rosbags message and 0.43 for rclpy's (microbenchmark).
     """
 
-    def __init__(self, frame_id: str) -> None:
-        self._reused = ReusedMessage(BAG_MESSAGES.twist_stamped(0, frame_id, 0.0, 0.0))
+    def __init__(self, frame_id: str, stamped: bool) -> None:
+        self._reused = ReusedMessage(BAG_MESSAGES.twist_stamped(0, frame_id, 0.0, 0.0)
+                                     if stamped else BAG_MESSAGES.twist(0.0, 0.0, 0.0))
         message = self._reused.message
-        self._stamp, self._twist = message.header.stamp, message.twist
+        self._stamp = message.header.stamp if stamped else None
+        self._twist = message.twist if stamped else message
 
     def serialize(self, stamp_ns: int, command: np.ndarray, wheelbase: float) -> bytes:
-        """The command [v, alpha] stamped ``stamp_ns`` (see messages.command_twist)."""
-        self._stamp.sec, self._stamp.nanosec = stamp_parts(stamp_ns)
+        """The command [v, alpha], stamped ``stamp_ns`` if stamped (messages.command_twist)."""
+        if self._stamp is not None:
+            self._stamp.sec, self._stamp.nanosec = stamp_parts(stamp_ns)
         self._twist.linear.x, self._twist.angular.z = command_twist(command, wheelbase)
         return self._reused.serialize()
 
@@ -131,18 +136,8 @@ class Controller(Node):
         self._logged: dict[str, float] = {}
         self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
 
-        kind = values["command_type"]
-        self.command_publisher = None if kind == "ackermann" else self.create_publisher(
-            TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
-        self.ackermann_publisher = None
-        if kind != "twist" and AckermannDriveStamped is None:
-            self.get_logger().error(f"command_type {kind}: ackermann_msgs is not installed "
-                                    f"({ACKERMANN_MISSING}); sending no Ackermann commands")
-        elif kind != "twist":
-            self.ackermann_publisher = self.create_publisher(
-                AckermannDriveStamped, ACKERMANN_COMMAND.name, qos_profile(ACKERMANN_COMMAND.qos))
         self.base_frame = values["base_frame"]
-        self._command_writer = CommandWriter(self.base_frame)
+        self._create_command_publishers(values["command_type"])
         # The reports' publishers log no QoS or type mismatch: their subscribers do (rclpy's
         # and rclcpp's default), and each handler here is two more entities the executor
         # walks after every wake-up, before the odometry's callback.
@@ -192,6 +187,35 @@ class Controller(Node):
             self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
                                      qos_profile(COSTMAP.qos))
 
+
+    def _create_command_publishers(self, command_type: str) -> None:
+        """The publishers of ``command_type`` (topics.command_specs); one line saying what.
+
+        Said at INFO: ``twist`` meant TwistStamped before twist_stamped existed, so a
+        parameter file from then now gets unstamped Twist (docs/nav2.md, the migration).
+        """
+        specs = command_specs(command_type)
+        self.command_publisher = self.ackermann_publisher = None
+        self._command_writer = CommandWriter(self.base_frame,
+                                             COMMAND_VELOCITY_UNSTAMPED not in specs)
+        sent = []
+        for spec in specs:
+            if spec == ACKERMANN_COMMAND and AckermannDriveStamped is None:
+                self.get_logger().error(f"command_type {command_type}: ackermann_msgs is not "
+                                        f"installed ({ACKERMANN_MISSING}); sending no "
+                                        "Ackermann commands")
+                continue
+            publisher = self.create_publisher(rclpy_types(spec.message_type), spec.name,
+                                              qos_profile(spec.qos))
+            if spec == ACKERMANN_COMMAND:
+                self.ackermann_publisher = publisher
+            else:
+                self.command_publisher = publisher
+            sent.append(f"{spec.message_type} on {publisher.topic_name}")
+        unstamped = (" (unstamped, no header: twist_stamped sends TwistStamped)"
+                     if COMMAND_VELOCITY_UNSTAMPED in specs else "")
+        self.get_logger().info(f"command_type {command_type}: sending "
+                               f"{' and '.join(sent) or 'no commands'}{unstamped}")
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 

@@ -3,8 +3,10 @@
 
 Messages are recorded as the serialized bytes received (no deserialize/serialize round trip),
 with the QoS their publishers offer and the receive time on the node's clock as log time (sim
-time under ``use_sim_time``). The run's own topics are subscribed at once; any other topic as
-soon as a publisher of it appears, with the type and QoS the graph reports. Chunks reach the
+time under ``use_sim_time``). The run's own topics are subscribed at once (cmd_vel as
+TwistStamped, switched to the type its publishers offer, unstamped Twist, before its first
+message); any other topic as soon as a publisher of it appears, with the type and QoS the
+graph reports. Chunks reach the
 file at least every ``flush_period`` seconds of wall time; SIGINT/SIGTERM finish the bag
 (summary, metadata.yaml); after a SIGKILL ``mpc-tracker bag repair BAG`` rebuilds it from the
 flushed chunks.
@@ -31,7 +33,7 @@ from rclpy.validate_topic_name import validate_topic_name
 
 from mpc_tracker.bag import BagError, BagWriter
 from mpc_tracker.bag.metadata import qos_from_spec
-from mpc_tracker.bag.run_bag import ALL_RUN_TOPICS, RUN_TOPICS
+from mpc_tracker.bag.run_bag import ALL_RUN_TOPICS, COMMAND_TOPICS, RUN_TOPICS
 from mpc_tracker.bag.serialization import definition
 from mpc_tracker.nodes.bag_ros import (
     UnknownTypeError,
@@ -109,7 +111,12 @@ class Recorder(Node):
         known = {topic.name(self.get_namespace()): topic.spec for topic in ALL_RUN_TOPICS}
         self._known: dict[str, TopicSpec] = {n: known[n] for n in self.wanted if n in known}
         self._subscribed: dict[str, str] = {}  # topic -> type
-        self._taps: list[Any] = []
+        self._taps: dict[str, Any] = {}  # topic -> subscription
+        # Run topics sent as more than one type (cmd_vel: TwistStamped or Twist, as the
+        # controller's command_type says): the type follows the publishers until a message came.
+        retyped = {t.spec.name for t in COMMAND_TOPICS
+                   if sum(o.spec.name == t.spec.name for o in COMMAND_TOPICS) > 1}
+        self._retype = {n for n, spec in self._known.items() if spec.name in retyped}
         self._skipped: set[str] = set()
         self.done = False
         self.error = ""
@@ -134,6 +141,8 @@ class Recorder(Node):
     def _discover(self) -> None:
         """Subscribe to every other wanted topic that has a publisher now."""
         for name in self.wanted:
+            if name in self._retype and not self.done:
+                self._follow_type(name)
             if name in self._subscribed or name in self._skipped or self.done:
                 continue
             publishers = self.get_publishers_info_by_topic(name)
@@ -146,15 +155,30 @@ class Recorder(Node):
             offered = [profile_to_bag(info.qos_profile) for info in publishers]
             self._subscribe(name, types[0], subscription_profile(offered, self.queue_depth))
 
+    def _follow_type(self, name: str) -> None:
+        """Re-subscribe a run topic as the one other type all its publishers offer."""
+        if self.writer.has_topic(name):  # its first message came: the type is settled
+            self._retype.discard(name)
+            return
+        types = {info.topic_type for info in self.get_publishers_info_by_topic(name)}
+        if len(types) != 1 or types == {self._subscribed.get(name)}:
+            return
+        (type_name,) = types
+        self.destroy_subscription(self._taps.pop(name))
+        del self._subscribed[name]
+        self._subscribe(name, type_name, qos_profile(self._known[name].qos,
+                                                     depth=self.queue_depth))
+        self.get_logger().info(f"{name} is published as {type_name}: subscribed as that")
+
     def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
         try:
             cls = message_class(type_name)
         except UnknownTypeError as error:
             self._skip(name, str(error))
             return
-        self._taps.append(self.create_subscription(
+        self._taps[name] = self.create_subscription(
             cls, name, functools.partial(self._on_message, name, type_name), qos, raw=True
-        ))
+        )
         self._subscribed[name] = type_name
 
     def _skip(self, name: str, reason: str) -> None:
@@ -216,7 +240,7 @@ class Recorder(Node):
         pending = True
         while pending and not self.done and time.monotonic() < deadline:
             pending = False
-            for subscription in self._taps:
+            for subscription in list(self._taps.values()):
                 with subscription.handle:
                     message = subscription.handle.take_message(subscription.msg_type, True)
                 if message is not None:

@@ -21,8 +21,10 @@ for one period of ``1/rate`` seconds, exactly as the offline loop does:
   (it is best-effort); after ``lockstep_timeout`` wall seconds the step is taken with a stop
   (``lockstep_start_timeout`` for the first command, while the controller starts).
 
-Commands come as TwistStamped on ``cmd_vel`` or AckermannDriveStamped on ``ackermann_cmd``
-(when ackermann_msgs is installed); the newest wins. With ``publish_tf`` it publishes /tf
+Commands come on ``cmd_vel`` as the controller's ``command_type`` sends them (TwistStamped, or
+unstamped Twist for ``twist``: taken when it arrives, so realtime only; lockstep refuses it at
+start, exit code 2) and as AckermannDriveStamped on ``ackermann_cmd`` (when ackermann_msgs is
+installed); the newest wins. With ``publish_tf`` it publishes /tf
 (frame_id -> base_frame, each step) and /tf_static (base_frame -> antenna_frame); with
 ``odometry_point: base_link`` its ``odom`` describes the rear-axle centre (child base_frame).
 """
@@ -30,16 +32,22 @@ Commands come as TwistStamped on ``cmd_vel`` or AckermannDriveStamped on ``acker
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist, base_of_antenna
-from mpc_tracker.messages import ackermann_input, command_input, stamp_nanoseconds, to_nanoseconds
+from mpc_tracker.messages import (
+    ackermann_input,
+    command_input,
+    rclpy_types,
+    stamp_nanoseconds,
+    to_nanoseconds,
+)
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter
@@ -56,6 +64,8 @@ from mpc_tracker.topics import (
     ODOMETRY,
     TF,
     TF_STATIC,
+    lockstep_refusal,
+    velocity_command,
 )
 
 try:  # optional interfaces: from apt, or built by `make setup` from interfaces/
@@ -77,6 +87,9 @@ class Simulator(Node):
         super().__init__("simulator")
         # Read once at start: declared read-only, so a runtime change is refused, not ignored.
         values = NodeParameters(self, "simulator", read_only=True).values
+        refusal = lockstep_refusal(values["mode"], values["command_type"])
+        if refusal:
+            raise ParameterError(refusal)
         self.geometry = geometry_from(values)
         try:
             self.plant = plant_from_values(
@@ -117,9 +130,10 @@ class Simulator(Node):
         self.truth_publisher = self.create_publisher(
             Odometry, GROUND_TRUTH.name, qos_profile(GROUND_TRUTH.qos)
         )
-        self.create_subscription(
-            TwistStamped, COMMAND_VELOCITY.name, self._on_command, qos_profile(COMMAND_VELOCITY.qos)
-        )
+        velocity = velocity_command(values["command_type"])
+        self._stamped_velocity = velocity == COMMAND_VELOCITY
+        self.create_subscription(rclpy_types(velocity.message_type), velocity.name,
+                                 self._on_command, qos_profile(velocity.qos))
         self._setup_drive_stack(values)
         self._latest: tuple[np.ndarray, int] | None = None  # command, receive time (ns)
         # Realtime: the period begun at the last tick, integrated at the next one.
@@ -201,14 +215,16 @@ class Simulator(Node):
     def _stop_command(self) -> np.ndarray:
         return np.array([0.0, self.steering])
 
-    def _on_command(self, msg: TwistStamped) -> None:
-        self._take_command(command_input(msg.twist, self.geometry.wheelbase, self.steering), msg,
+    def _on_command(self, msg: Any) -> None:
+        """A TwistStamped, or an unstamped Twist (command_type twist: realtime only)."""
+        twist = msg.twist if self._stamped_velocity else msg
+        self._take_command(command_input(twist, self.geometry.wheelbase, self.steering), msg,
                            COMMAND_VELOCITY.name)
 
     def _on_ackermann(self, msg: AckermannDriveStamped) -> None:
         self._take_command(ackermann_input(msg.drive), msg, ACKERMANN_COMMAND.name)
 
-    def _take_command(self, command: np.ndarray, msg: TwistStamped, topic: str) -> None:
+    def _take_command(self, command: np.ndarray, msg: Any, topic: str) -> None:
         """The newest command of either topic drives."""
         if not np.all(np.isfinite(command)):
             self.get_logger().warning(

@@ -5,7 +5,8 @@ Real controller, simulator and recorder processes (installed executables, own RO
 loopback discovery) with ``command_type: twist``, realtime; the test process publishes the
 path and watches the graph. The robot drives the path on Twist commands, the graph shows
 cmd_vel as geometry_msgs/msg/Twist only, a TwistStamped subscriber hears nothing, and the
-recorded bag evaluates and plots (replay-check refuses it in one line). A lockstep simulator
+recorded bag evaluates and plots (replay-check refuses it in one line). The controller warns
+once about a subscriber of another type (DDS itself says nothing). A lockstep simulator
 refuses unstamped commands at start.
 """
 
@@ -99,8 +100,17 @@ def test_the_robot_drives_on_unstamped_twist_and_nothing_is_stamped(twist_run):
         mark = len(twists)
         probe.wait_for(lambda: len(twists) > mark + 50, 10.0, "50 more Twist commands")
         assert stamped == []
+        # DDS says nothing about a reader of another type; the controller does, once.
+        warning = ("/cmd_vel: /stamped_listener subscribes geometry_msgs/msg/TwistStamped but "
+                   "command_type twist sends geometry_msgs/msg/Twist: it gets no commands; "
+                   "command_type twist_stamped sends TwistStamped (what twist meant before)")
+        probe.wait_for(lambda: warning in processes.log("controller"), 10.0,
+                       "the controller's WARN about the TwistStamped subscriber")
     finally:
         listener.close()
+    log = processes.log("controller")
+    assert log.count(warning) == 1
+    assert "/recorder subscribes" not in log  # it switched to Twist before two checks passed
 
 
 def test_the_recorded_bag_of_twist_commands_evaluates_and_plots(twist_run, tmp_path, capsys):

@@ -196,6 +196,11 @@ class Controller(Node):
         """
         specs = command_specs(command_type)
         self.command_publisher = self.ackermann_publisher = None
+        self._command_type = command_type
+        self._velocity_type = next(  # cmd_vel's type; "" without cmd_vel (ackermann)
+            (s.message_type for s in specs if s != ACKERMANN_COMMAND), "")
+        self._mismatched: set[tuple[str, str]] = set()  # (node, type) warned about
+        self._mismatch_seen: set[tuple[str, str]] = set()  # at the last check
         self._command_writer = CommandWriter(self.base_frame,
                                              COMMAND_VELOCITY_UNSTAMPED not in specs)
         sent = []
@@ -493,6 +498,38 @@ class Controller(Node):
         """Diagnostics at least every IDLE_PERIOD, also while no odometry comes."""
         if time.monotonic() - self._diagnostics_sent_wall >= IDLE_PERIOD:
             self._publish_diagnostics()
+        self._check_command_subscribers()
+
+    def _check_command_subscribers(self) -> None:
+        """WARN once for each subscriber of cmd_vel that takes another type than is sent.
+
+        DDS matches no reader of another type and neither side says so (checked: a Twist
+        publisher and a TwistStamped subscriber on Jazzy's Fast DDS both stay silent): the
+        robot just does not move. Most likely a parameter file from before twist_stamped,
+        whose ``twist`` meant TwistStamped; a WARN on every ``twist`` would nag the users who
+        mean it, so the mismatch itself is what is reported, once it was seen on two checks
+        in a row: a recorder following cmd_vel's type switches to it within 0.1 s.
+        """
+        if self.command_publisher is None:
+            return
+        name, sent = self.command_publisher.topic_name, self._velocity_type
+        seen = self._mismatch_seen
+        self._mismatch_seen = set()
+        for info in self.get_subscriptions_info_by_topic(name):
+            node = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+            key = (node, info.topic_type)
+            if info.topic_type == sent or key in self._mismatched:
+                continue
+            self._mismatch_seen.add(key)
+            if key not in seen:
+                continue
+            self._mismatched.add(key)
+            hint = ("twist_stamped sends TwistStamped (what twist meant before)"
+                    if sent == COMMAND_VELOCITY_UNSTAMPED.message_type
+                    else "twist sends unstamped Twist")
+            self.get_logger().warning(
+                f"{name}: {node} subscribes {info.topic_type} but command_type "
+                f"{self._command_type} sends {sent}: it gets no commands; command_type {hint}")
 
     def finish(self) -> None:
         """Final stop command before the node goes.

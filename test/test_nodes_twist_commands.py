@@ -5,9 +5,9 @@ Real controller, simulator and recorder processes (installed executables, own RO
 loopback discovery) with ``command_type: twist``, realtime; the test process publishes the
 path and watches the graph. The robot drives the path on Twist commands, the graph shows
 cmd_vel as geometry_msgs/msg/Twist only, a TwistStamped subscriber hears nothing, and the
-recorded bag evaluates and plots (replay-check refuses it in one line). The controller warns
-once about a subscriber of another type (DDS itself says nothing). A lockstep simulator
-refuses unstamped commands at start.
+recorded bag evaluates, plots and replay-checks exactly (by the step records' send times).
+The controller warns once about a subscriber of another type (DDS itself says nothing). A
+lockstep simulator refuses unstamped commands at start.
 """
 
 from __future__ import annotations
@@ -127,9 +127,13 @@ def test_the_recorded_bag_of_twist_commands_evaluates_and_plots(twist_run, tmp_p
     code, out, err = cli(capsys, "plot", bag, "--out", tmp_path / "plot.png")
     assert code == 0, err
     assert (tmp_path / "plot.png").stat().st_size > 10_000
+    # The controller's step records and the send times the recorder keeps say which step
+    # sent each command: the replay is compared exactly.
+    assert run.command_pairing == "send time" and run.step_records
     code, out, err = cli(capsys, "replay-check", bag, "--tolerance", "0")
-    assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert "unstamped geometry_msgs/msg/Twist" in err and "Traceback" not in err
+    assert code == 0, out + err
+    assert "ok: largest 0 " in out
+    assert int(out.split("compared ")[1].split()[0]) > 100, out
 
 
 def test_a_lockstep_simulator_refuses_unstamped_commands_with_exit_2(ros_domain):  # noqa: F811

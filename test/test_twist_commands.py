@@ -18,7 +18,11 @@ import pytest
 import yaml
 from bag_helpers import DATA
 
-from mpc_tracker.analysis.evaluation import OdometrySample, commands_by_arrival
+from mpc_tracker.analysis.evaluation import (
+    OdometrySample,
+    commands_by_arrival,
+    commands_by_send_time,
+)
 from mpc_tracker.bag import BagReader, BagWriter
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.bag.serialization import BAG_MESSAGES, serialize
@@ -150,13 +154,14 @@ def test_bag_info_says_the_commands_are_unstamped(simulated, capsys):
     code, out, err = cli(capsys, "bag", "info", simulated["twist"])
     assert code == 0, err
     assert ("Commands:     /cmd_vel (geometry_msgs/msg/Twist: command_type twist in the run's "
-            "parameters, unstamped: timed by arrival)") in out
+            "parameters, unstamped: matched to steps by send or receive time)") in out
 
 
 def test_replay_check_refuses_unstamped_commands_in_one_line(simulated, capsys):
     code, out, err = cli(capsys, "replay-check", simulated["twist"], "--tolerance", "0")
     line = one_line_error(code, err)
     assert "unstamped geometry_msgs/msg/Twist" in line
+    assert "no controller step records with send times" in line  # simulate writes none
     assert "command_type twist_stamped, ackermann or both" in line
 
 
@@ -184,6 +189,28 @@ def test_unstamped_commands_answer_the_odometry_logged_before_them():
                 (310, np.array([3.0, 0.0]))]
     keyed = commands_by_arrival(steps, commands)
     assert sorted(keyed) == [1000, 2000, 3000]
+    assert [float(keyed[s][0]) for s in (1000, 2000, 3000)] == [1.0, 2.0, 3.0]
+
+
+def test_with_step_records_each_command_is_matched_to_the_step_that_sent_it():
+    """By send times: a command logged after the next odometry still counts for its own step."""
+    from mpc_tracker.control.control_loop import Fix
+    from mpc_tracker.control.step_record import SILENCE, StepRecord
+
+    def record(stamp: int | None) -> StepRecord:
+        fix = None if stamp is None else Fix(stamp, "map", "gps_link", np.zeros(3), (0, 0, 0))
+        return StepRecord(0, fix, None, "odometry" if fix is not None else SILENCE)
+
+    # (log time, send time, record): each record sent just after its step's command.
+    records = [(900, 110, record(1000)), (901, 210, record(2000)), (902, 260, record(None)),
+               (903, 310, record(3000)), (904, 410, record(4000))]
+    commands = [(950, 100, np.array([1.0, 0.0])),
+                (850, 205, np.array([2.0, 0.0])),  # logged before step 1's odometry even
+                (960, 250, np.array([0.0, 0.0])),  # the watchdog's stop (SILENCE): no step
+                (970, 290, np.array([9.0, 0.0])),  # a stop sent between two steps ...
+                (980, 300, np.array([3.0, 0.0]))]  # ... before step 3's own command
+    keyed = commands_by_send_time(records, commands)
+    assert sorted(keyed) == [1000, 2000, 3000]  # step 4 sent no command (no path)
     assert [float(keyed[s][0]) for s in (1000, 2000, 3000)] == [1.0, 2.0, 3.0]
 
 

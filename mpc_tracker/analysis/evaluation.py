@@ -6,9 +6,11 @@ ROS or written by the offline ``simulate``, its commands TwistStamped or unstamp
 cmd_vel or AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else
 the one the bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one
 odometry message (the simulator re-sends a lockstep step's odometry while it waits; repeats
-are one step) and the command stamped with its time; an unstamped Twist has no stamp, so it
-answers the newest odometry logged before it (the bag's receive times: a command that reached
-the recorder after the next odometry counts for that one). Metrics are
+are one step) and the command stamped with its time. An unstamped Twist has no stamp: with
+the controller's step records it answers the odometry of the first record sent after it (by
+the send times our recorder keeps, one clock, the controller's: exact), else the newest
+odometry logged before it (receive times: a command that reached the recorder after the next
+odometry counts for that one). Metrics are
 :func:`~mpc_tracker.analysis.metrics.tracking_metrics` on the true antenna states
 (``simulator/ground_truth``, else the odometry) against a reference robot or a timed path, or
 :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track distance, goal) along a
@@ -118,9 +120,15 @@ class RecordedRun:
     step_records: list[StepRecord] = field(default_factory=list)  # the controller's ~/steps
     ackermann: bool = False  # whether ``commands`` are Ackermann [v, alpha]
     command_topic: str = ""  # the topic they came from, e.g. /cmd_vel
-    # Whether the commands carried their step's stamp (False: unstamped Twist, keyed by the
-    # stamp of the odometry logged before each)
-    stamped_commands: bool = True
+    # How commands were matched to their steps: "stamp" (their header), "send time" (an
+    # unstamped Twist against the step records' send times: exact) or "arrival" (the odometry
+    # logged before it: not exact)
+    command_pairing: str = "stamp"
+
+    @property
+    def stamped_commands(self) -> bool:
+        """Whether the commands carried their step's stamp (else: unstamped Twist)."""
+        return self.command_pairing == "stamp"
 
     def steps(self) -> list[OdometrySample]:
         """The control steps: each distinct odometry once, in order."""
@@ -253,8 +261,9 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                                 {name: info.message_type for name, info in present.items()},
                                 namespace, f"bag {reader.directory}")
         run.ackermann, run.command_topic = source.ackermann, source.name
-        run.stamped_commands = source.stamped
-        unstamped: list[tuple[int, np.ndarray]] = []  # (log time ns, [v, w])
+        run.command_pairing = "stamp" if source.stamped else "arrival"
+        unstamped: list[tuple[int, int, np.ndarray]] = []  # (log, send time ns, [v, w])
+        record_sends: list[tuple[int, int, StepRecord]] = []  # (log, send time ns, record)
         wanted = {
             odometry: "odometry",
             names[topics.GROUND_TRUTH.name]: "ground_truth",
@@ -291,7 +300,7 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                 if run.stamped_commands:
                     run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
                 else:
-                    unstamped.append((message.log_time_ns, command))
+                    unstamped.append((message.log_time_ns, message.publish_time_ns, command))
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
             elif kind == "steps":
@@ -300,6 +309,8 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                         try:
                             run.step_records.append(
                                 StepRecord.from_values(diagnostic_values(status)))
+                            record_sends.append((message.log_time_ns, message.publish_time_ns,
+                                                 run.step_records[-1]))
                         except (KeyError, ValueError):
                             raise BagError(f"bag {run.directory}: a {message.topic} message "
                                            "is not a step record") from None
@@ -312,8 +323,45 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                         ))
     if not run.odometry:
         raise BagError(f"bag {run.directory} has no odometry messages")
-    run.commands.update(commands_by_arrival(run.odometry, unstamped))
+    if unstamped and _send_times_known(unstamped, record_sends):
+        run.commands.update(commands_by_send_time(record_sends, unstamped))
+        run.command_pairing = "send time"
+    else:
+        run.commands.update(commands_by_arrival(
+            run.odometry, [(log_time, command) for log_time, _, command in unstamped]))
     return run
+
+
+def _send_times_known(commands: list[tuple[int, int, np.ndarray]],
+                      records: list[tuple[int, int, StepRecord]]) -> bool:
+    """Whether the bag has step records and the publishers' send times of them and the commands.
+
+    A writer without send times puts the log time in their place (``simulate``, or a recorder
+    without DDS source timestamps): then only the arrival is known.
+    """
+    return bool(records) and all(sent != logged for logged, sent, *_ in (*commands, *records))
+
+
+def commands_by_send_time(records: list[tuple[int, int, StepRecord]],
+                          commands: list[tuple[int, int, np.ndarray]]) -> dict[int, np.ndarray]:
+    """Unstamped commands keyed by the stamp of the step that sent them, by send times.
+
+    The controller sends a step's command, then its record (control.step_record), one thread,
+    one clock: the command of an odometry record is the last one sent after the record before
+    it and before it (a stop sent in between, for a cancelled goal, comes earlier). A record
+    with none sent no command (no path yet).
+    """
+    sent = sorted((send, index) for index, (_, send, _) in enumerate(commands))
+    send_times = np.array([send for send, _ in sent], dtype=np.int64)
+    keyed: dict[int, np.ndarray] = {}
+    previous = -1
+    for _, send, record in sorted(records, key=lambda item: item[1]):
+        first = int(np.searchsorted(send_times, previous, side="right"))
+        last = int(np.searchsorted(send_times, send, side="right")) - 1
+        previous = send
+        if record.fix is not None and last >= first:
+            keyed.setdefault(record.fix.stamp_ns, commands[sent[last][1]][2])
+    return keyed
 
 
 def commands_by_arrival(odometry: list[OdometrySample],

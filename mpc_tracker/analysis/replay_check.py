@@ -9,10 +9,12 @@ yaw rate and steering angle: a TwistStamped carries speed ``linear.x`` and yaw r
 ``angular.z``, its steering angle is compared where the speed is not zero; an
 AckermannDriveStamped carries speed and steering angle, its yaw rate follows from them.
 
-Unstamped commands (``command_type twist``: geometry_msgs/Twist on cmd_vel) are refused: the
-bag says only when each reached the recorder, not which step sent it, and a pairing by
-arrival is a guess where the comparison must be exact. The step records would feed the loop
-exactly, but they do not hold the commands to compare with.
+Unstamped commands (``command_type twist``: geometry_msgs/Twist on cmd_vel) are compared
+where the bag has the controller's step records and the send times of them and the commands
+(our recorder keeps them): the controller sends each step's command just before its record,
+so the send order says which step sent which command (RecordedRun.command_pairing "send
+time"). Without them a bag says only when each command reached the recorder, a guess where the
+comparison must be exact: refused.
 
 A realtime controller's decisions depend on when each message reached it, which only its step
 records (``controller/steps``) keep: without them a realtime bag replays in log-time order,
@@ -223,7 +225,8 @@ COSTMAP_NOT_REPLAYED = (
 
 UNSTAMPED_NOT_REPLAYED = (
     "bag {directory}: its commands on {topic} are unstamped geometry_msgs/msg/Twist "
-    "(command_type twist), so which step sent each is unknown: replay-check needs stamped "
+    "(command_type twist) and it has no controller step records with send times to tell "
+    "which step sent each: record /controller/steps with the recorder, or use stamped "
     "commands (command_type twist_stamped, ackermann or both)")
 
 
@@ -237,7 +240,7 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
                        "replay-check replays the MPC controller")
     if values["use_costmap"]:
         raise BagError(COSTMAP_NOT_REPLAYED.format(directory=run.directory))
-    if not run.stamped_commands:
+    if run.command_pairing == "arrival":
         raise BagError(UNSTAMPED_NOT_REPLAYED.format(directory=run.directory,
                                                      topic=run.command_topic))
     loop = _loop_for(run, values)

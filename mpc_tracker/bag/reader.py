@@ -53,6 +53,9 @@ class BagMessage:
     type_name: str
     log_time_ns: int  # receive time (sim time under use_sim_time)
     data: bytes
+    # The MCAP publish time: our recorder's is the publisher's send time (DDS source
+    # timestamp); a writer that has none puts the log time there.
+    publish_time_ns: int
 
 
 def bag_directory(path: str | Path) -> Path:
@@ -222,7 +225,7 @@ class BagReader:
                 topics=sorted(wanted), log_time_order=True
             ):
                 yield BagMessage(channel.topic, types[channel.topic], int(message.log_time),
-                                 bytes(message.data))
+                                 bytes(message.data), int(message.publish_time))
         except _READ_ERRORS as error:
             self.verify()  # names the damaged chunk, if that is what failed
             raise BagError(f"cannot read bag {self.directory}: {_reason(error)}") from None

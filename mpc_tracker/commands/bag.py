@@ -401,7 +401,7 @@ def _commands_text(directory: Path, metadata: Any) -> str:
         source = command_source(metadata.custom_data or {}, names, where=f"bag {directory}")
     except BagError as error:
         return f"none: {error}" if f"/{topics.ODOMETRY.name}" in names else ""
-    unstamped = "" if source.stamped else ", unstamped: timed by arrival"
+    unstamped = "" if source.stamped else ", unstamped: matched to steps by send or receive time"
     return f"{source.name} ({source.topic.spec.message_type}: {source.reason}{unstamped})"
 
 

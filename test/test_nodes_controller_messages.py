@@ -16,7 +16,7 @@ import struct
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
 
 from mpc_tracker.bag.serialization import (
@@ -26,7 +26,7 @@ from mpc_tracker.bag.serialization import (
     serialize,
     typestore,
 )
-from mpc_tracker.messages import MessageBuilder, rclpy_types
+from mpc_tracker.messages import MessageBuilder, command_twist, rclpy_types
 from mpc_tracker.nodes import odometry_reader
 from mpc_tracker.nodes.controller import CommandWriter
 from mpc_tracker.nodes.odometry_reader import odometry_fix, read_odometry
@@ -149,7 +149,8 @@ def test_bytes_neither_reads_raise_rclpys_error():
 
 
 COMMANDS = [(0.0, 0.0), (2.0, 0.3), (13.5, -0.61), (0.4, math.nan)]
-WRITER = CommandWriter("base_link")  # one writer for every case: reused, as the node does
+WRITER = CommandWriter("base_link", stamped=True)  # one for every case: reused, as the node does
+UNSTAMPED_WRITER = CommandWriter("base_link", stamped=False)  # command_type twist
 
 
 @pytest.mark.parametrize("stamp_ns", [STAMP_NS, 0, 7])
@@ -167,6 +168,16 @@ def test_command_bytes_read_back_through_rclpy_as_rclpys_message(command, stamp_
         for axis in "xyz":
             np.testing.assert_array_equal(getattr(getattr(read.twist, field), axis),
                                           getattr(getattr(built.twist, field), axis))
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_unstamped_command_bytes_read_back_through_rclpy_as_a_twist(command):
+    data = UNSTAMPED_WRITER.serialize(STAMP_NS, np.array(command), 2.5)
+    assert data == serialize(BAG_MESSAGES.unstamped_command(np.array(command), 2.5))
+    read = deserialize_message(data, Twist)
+    speed, yaw_rate = command_twist(np.array(command), 2.5)
+    np.testing.assert_array_equal([read.linear.x, read.angular.z], [speed, yaw_rate])
+    assert (read.linear.y, read.linear.z, read.angular.x, read.angular.y) == (0.0,) * 4
 
 
 @pytest.mark.parametrize("frame_id", ["", "base_link_of_the_trailer"])

@@ -2,11 +2,15 @@
 """A run read back from its bag: the controller's inputs and outputs, metrics, references.
 
 Works on any bag with a run's topics (:data:`mpc_tracker.bag.run_bag.RUN_TOPICS`), recorded from
-ROS or written by the offline ``simulate``, its commands TwistStamped on cmd_vel or
-AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else the one the
-bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one odometry
-message (the simulator re-sends a lockstep step's odometry while it waits; repeats are one
-step) and the command stamped with its time. Metrics are
+ROS or written by the offline ``simulate``, its commands TwistStamped or unstamped Twist on
+cmd_vel or AckermannDriveStamped on ackermann_cmd (the topic the run's parameters name, else
+the one the bag has: :func:`~mpc_tracker.bag.run_bag.command_source`). One control step is one
+odometry message (the simulator re-sends a lockstep step's odometry while it waits; repeats
+are one step) and the command stamped with its time. An unstamped Twist has no stamp: with
+the controller's step records it answers the odometry of the first record sent after it (by
+the send times our recorder keeps, one clock, the controller's: exact), else the newest
+odometry logged before it (receive times: a command that reached the recorder after the next
+odometry counts for that one). Metrics are
 :func:`~mpc_tracker.analysis.metrics.tracking_metrics` on the true antenna states
 (``simulator/ground_truth``, else the odometry) against a reference robot or a timed path, or
 :func:`~mpc_tracker.analysis.metrics.path_metrics` (cross-track distance, goal) along a
@@ -124,6 +128,15 @@ class RecordedRun:
     step_records: list[StepRecord] = field(default_factory=list)  # the controller's ~/steps
     ackermann: bool = False  # whether ``commands`` are Ackermann [v, alpha]
     command_topic: str = ""  # the topic they came from, e.g. /cmd_vel
+    # How commands were matched to their steps: "stamp" (their header), "send time" (an
+    # unstamped Twist against the step records' send times: exact) or "arrival" (the odometry
+    # logged before it: not exact)
+    command_pairing: str = "stamp"
+
+    @property
+    def stamped_commands(self) -> bool:
+        """Whether the commands carried their step's stamp (else: unstamped Twist)."""
+        return self.command_pairing == "stamp"
 
     def steps(self) -> list[OdometrySample]:
         """The control steps: each distinct odometry once, in order."""
@@ -252,8 +265,13 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
         if odometry not in present:
             raise BagError(f"bag {reader.directory} has no {odometry} topic (namespace "
                            f"{namespace!r}): not the bag of a run")
-        source = command_source(run.custom_data, present, namespace, f"bag {reader.directory}")
+        source = command_source(run.custom_data,
+                                {name: info.message_type for name, info in present.items()},
+                                namespace, f"bag {reader.directory}")
         run.ackermann, run.command_topic = source.ackermann, source.name
+        run.command_pairing = "stamp" if source.stamped else "arrival"
+        unstamped: list[tuple[int, int, np.ndarray]] = []  # (log, send time ns, [v, w])
+        record_sends: list[tuple[int, int, StepRecord]] = []  # (log, send time ns, record)
         wanted = {
             odometry: "odometry",
             names[topics.GROUND_TRUTH.name]: "ground_truth",
@@ -263,8 +281,8 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
             names[topics.STEPS.name]: "steps",
         }
         for name in wanted:
-            expected = next(t.spec.message_type for t in ALL_RUN_TOPICS
-                            if names[t.spec.name] == name)
+            expected = source.topic.spec.message_type if name == source.name else next(
+                t.spec.message_type for t in ALL_RUN_TOPICS if names[t.spec.name] == name)
             if name in present and present[name].message_type != expected:
                 raise BagError(f"bag {reader.directory}: {name} has type "
                                f"{present[name].message_type}, expected {expected}")
@@ -284,9 +302,13 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                 if run.ackermann:
                     command = ackermann_input(msg.drive)
                 else:
-                    speed, _, yaw_rate = planar_twist(msg.twist)
+                    speed, _, yaw_rate = planar_twist(msg.twist if run.stamped_commands
+                                                      else msg)
                     command = np.array([speed, yaw_rate], dtype=float)
-                run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
+                if run.stamped_commands:
+                    run.commands.setdefault(stamp_nanoseconds(msg.header.stamp), command)
+                else:
+                    unstamped.append((message.log_time_ns, message.publish_time_ns, command))
             elif kind == "path":
                 run.paths.append(_path_sample(message.log_time_ns, msg))
             elif kind == "steps":
@@ -295,6 +317,8 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                         try:
                             run.step_records.append(
                                 StepRecord.from_values(diagnostic_values(status)))
+                            record_sends.append((message.log_time_ns, message.publish_time_ns,
+                                                 run.step_records[-1]))
                         except (KeyError, ValueError):
                             raise BagError(f"bag {run.directory}: a {message.topic} message "
                                            "is not a step record") from None
@@ -307,7 +331,62 @@ def load_run(path: str | Path, namespace: str = "/") -> RecordedRun:
                         ))
     if not run.odometry:
         raise BagError(f"bag {run.directory} has no odometry messages")
+    if unstamped and _send_times_known(unstamped, record_sends):
+        run.commands.update(commands_by_send_time(record_sends, unstamped))
+        run.command_pairing = "send time"
+    else:
+        run.commands.update(commands_by_arrival(
+            run.odometry, [(log_time, command) for log_time, _, command in unstamped]))
     return run
+
+
+def _send_times_known(commands: list[tuple[int, int, np.ndarray]],
+                      records: list[tuple[int, int, StepRecord]]) -> bool:
+    """Whether the bag has step records and the publishers' send times of them and the commands.
+
+    A writer without send times puts the log time in their place (``simulate``, or a recorder
+    without DDS source timestamps): then only the arrival is known.
+    """
+    return bool(records) and all(sent != logged for logged, sent, *_ in (*commands, *records))
+
+
+def commands_by_send_time(records: list[tuple[int, int, StepRecord]],
+                          commands: list[tuple[int, int, np.ndarray]]) -> dict[int, np.ndarray]:
+    """Unstamped commands keyed by the stamp of the step that sent them, by send times.
+
+    The controller sends a step's command, then its record (control.step_record), one thread,
+    one clock: the command of an odometry record is the last one sent after the record before
+    it and before it (a stop sent in between, for a cancelled goal, comes earlier). A record
+    with none sent no command (no path yet).
+    """
+    sent = sorted((send, index) for index, (_, send, _) in enumerate(commands))
+    send_times = np.array([send for send, _ in sent], dtype=np.int64)
+    keyed: dict[int, np.ndarray] = {}
+    previous = -1
+    for _, send, record in sorted(records, key=lambda item: item[1]):
+        first = int(np.searchsorted(send_times, previous, side="right"))
+        last = int(np.searchsorted(send_times, send, side="right")) - 1
+        previous = send
+        if record.fix is not None and last >= first:
+            keyed.setdefault(record.fix.stamp_ns, commands[sent[last][1]][2])
+    return keyed
+
+
+def commands_by_arrival(odometry: list[OdometrySample],
+                        commands: list[tuple[int, np.ndarray]]) -> dict[int, np.ndarray]:
+    """Unstamped commands ``(log time ns, command)`` keyed by the stamp of the step they answer.
+
+    The step is the newest odometry logged at or before the command (a controller answers
+    each odometry before the next); the first command after it counts, as a stamped
+    command's first copy does. Commands logged before any odometry answer none.
+    """
+    log_times = np.array([sample.log_time_ns for sample in odometry], dtype=np.int64)
+    keyed: dict[int, np.ndarray] = {}
+    for log_time, command in commands:
+        index = int(np.searchsorted(log_times, log_time, side="right")) - 1
+        if index >= 0:
+            keyed.setdefault(odometry[index].stamp_ns, command)
+    return keyed
 
 
 def steering_from_commands(twists: np.ndarray, wheelbase: float,

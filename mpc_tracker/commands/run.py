@@ -52,6 +52,7 @@ from mpc_tracker.nodes.run_log import RunLogError, read_ground_truth
 from mpc_tracker.params import ros_value
 from mpc_tracker.sim.manoeuvres import MANOEUVRE_SCENARIOS, scenario_poses
 from mpc_tracker.sim.scenarios import STUDY_RUNS, TRACKS, is_track, track
+from mpc_tracker.topics import lockstep_refusal, velocity_command
 
 PACKAGE = "mpc_tracker"
 NODES = ("path_publisher", "controller", "simulator")
@@ -510,6 +511,21 @@ def manoeuvre_metrics_of_bag(bag: Path, values: dict[str, Any]
                      "path_xy": recorded.paths[-1].poses[:, :2] if recorded.paths else None}
 
 
+def check_commands(mode: str, controller_type: str, simulator_type: str) -> None:
+    """Refuse, before anything starts, a run whose simulator could not take the commands.
+
+    Lockstep matches commands to steps by stamp (unstamped ``twist`` runs with --mode
+    realtime), and a simulator listening on cmd_vel for another type would hear nothing.
+    """
+    refusal = lockstep_refusal(mode, controller_type)
+    if refusal:
+        raise CommandError(f"{refusal}; or run it with --mode realtime")
+    if velocity_command(controller_type) != velocity_command(simulator_type):
+        raise CommandError(
+            f"command_type {controller_type} for the controller but {simulator_type} for the "
+            "simulator: the simulator would hear no cmd_vel commands; set one for both")
+
+
 def run(args: argparse.Namespace) -> int:
     """Start the nodes, wait for the simulated duration, stop them, write metrics."""
     scenario = args.scenario
@@ -529,6 +545,7 @@ def run(args: argparse.Namespace) -> int:
         values["allow_reversing"] = True
     simulator_values = load_values(args.params, "simulator")
     check_plant(simulator_values)  # the simulator's plant, before anything starts
+    check_commands(args.mode, values["command_type"], simulator_values["command_type"])
     prefix = installed_prefix()
     params_file = args.params or prefix / "share" / PACKAGE / "config" / "params.yaml"
     if args.rate is not None:

@@ -21,6 +21,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- The managed controller's services (lifecycle: true); rclpy.lifecycle needs it too. -->
+  <exec_depend>lifecycle_msgs</exec_depend>
   <!-- Drive-stack interfaces, optional at import (the nodes log when one is missing): from
        apt on a ROS machine; `make setup` builds them from interfaces/ where ROS comes from
        PyPI wheels. -->

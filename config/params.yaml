@@ -45,6 +45,8 @@
     antenna_frame: gps_link
     base_frame: base_link
     follow_path_action: follow_path
+    # Controller as a managed (lifecycle) node, brought up by ros2 lifecycle or Nav2.
+    lifecycle: false
     # A reference_path message during a FollowPath goal: replace (aborts the goal) or ignore.
     reference_path_during_goal: replace
     publish_tf: true

@@ -267,6 +267,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("follow_path_action", "follow_path",
               "Name of the nav2_msgs/action/FollowPath server (Nav2's controller_server's)",
               read_only=True),
+    ParamSpec("lifecycle", False,
+              "Run the controller as a managed (lifecycle) node: it starts unconfigured with "
+              "only its parameters; configure creates its topics and FollowPath server, "
+              "activate drives, deactivate stops, cleanup removes them (ros2 lifecycle, Nav2's "
+              "lifecycle_manager with bond_timeout 0.0). false: it drives from the start",
+              read_only=True),
     ParamSpec("reference_path_during_goal", "replace",
               "A path on reference_path while a FollowPath goal runs: replace (the newest path "
               "wins, the goal is aborted with UNKNOWN, 100) or ignore (the goal holds, the "

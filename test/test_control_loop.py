@@ -203,3 +203,18 @@ def test_a_parameter_change_while_driving_does_not_ramp_up_from_rest_again(value
     after = loop.receive_odometry(on_path_fix(loop, 4.0, speed=before.command[0]), 4.0)
     # The reference goes on at the robot's speed: the plan's first speed stays near cruise.
     assert after.step.reference.inputs[0, 0] > 0.9 * before.command[0]
+
+
+def test_a_pause_stops_keeps_the_path_and_the_next_odometry_drives_on_from_rest(values):
+    """A deactivated managed controller: one stop, then (reactivated) tracking from rest."""
+    loop = started_loop(values)
+    for k in range(30):
+        loop.receive_odometry(on_path_fix(loop, k * STEP, speed=loop.command[0]), k * STEP)
+    assert loop.command[0] > 0.5
+    steering = loop.command[1]
+    stop = loop.pause("controller deactivated")
+    assert stop.command[0] == 0.0 and stop.command[1] == steering
+    assert stop.message == "stopped: controller deactivated" and stop.level == "warn"
+    resumed = loop.receive_odometry(on_path_fix(loop, 10.0), 10.0)
+    assert resumed.step is not None and resumed.level == "ok"  # the path is kept
+    assert 0.0 < resumed.command[0] <= values["acceleration_limit"] * STEP + 1e-6

@@ -887,6 +887,13 @@ class ControlLoop:
         self.halted = reason
         return self._stop(None, "halted", "warn", f"stopped: {reason}")
 
+    def pause(self, reason: str) -> Decision:
+        """Stop now and keep the path: a paused (deactivated) controller hears no odometry.
+
+        The next odometry after it plans from rest, as after any stop.
+        """
+        return self._stop(None, "paused", "warn", f"stopped: {reason}")
+
     def odometry_silent(self, now: float, since: float) -> bool:
         """Whether no odometry came for ``odom_timeout`` until ``now`` (watchdog clock, s).
 

@@ -16,6 +16,11 @@ of Nav2's FollowPath action (:mod:`mpc_tracker.nodes.follow_path`), speed limits
 ``use_costmap`` the costmap the plan is checked against on ``local_costmap/costmap``
 (nav_msgs/OccupancyGrid, in the path's frame). ackermann_msgs and nav2_msgs are optional:
 without them the node logs why and runs without that interface.
+
+With ``lifecycle: true`` it is a managed node (ROS 2 lifecycle, as Nav2's servers): it starts
+unconfigured, its configure transition checks the parameters and creates the topics, timers
+and FollowPath server, activate drives, deactivate sends one stop command and goes silent
+(goals rejected), cleanup destroys it all. See docs/nodes.md, "Managed lifecycle".
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+import traceback
 from concurrent.futures import Future
 from typing import Any
 
@@ -34,6 +40,7 @@ from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
@@ -52,11 +59,13 @@ from mpc_tracker.messages import (
     rclpy_types,
     stamp_parts,
 )
+from mpc_tracker.nodes.lifecycle import refuse_unavailable_transitions
 from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.path_builder import PathBuilder
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.nodes.runner import run_node
+from mpc_tracker.params import ParameterError
 from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     COMMAND_VELOCITY,
@@ -75,6 +84,7 @@ LOG_REPEAT = 2.0  # s between repeats of the same warning
 IDLE_PERIOD = 1.0  # s (wall): diagnostics at least this often
 WATCHDOG_CHECKS = 10  # watchdog checks per odom_timeout: a stop within 10 % of it
 REPLACED = "a path on reference_path replaced the goal"  # the goal's error_msg
+DEACTIVATED = "controller deactivated"  # the stop's reason and a running goal's error_msg
 
 MESSAGES = MessageBuilder(rclpy_types)
 
@@ -111,14 +121,93 @@ class CommandWriter:
         return self._reused.serialize()
 
 
-class Controller(Node):
-    """LTV-MPC tracking of the GPS antenna point."""
+class Controller(LifecycleNodeMixin, Node):
+    """LTV-MPC tracking of the GPS antenna point.
+
+    One code path for both ways to run it: unmanaged (``lifecycle: false``) it configures and
+    activates itself at start, as a plain node; managed it waits in rclpy's lifecycle state
+    machine for those transitions (:meth:`on_configure` and the others call the same methods).
+    """
 
     def __init__(self) -> None:
-        super().__init__("controller")
-        self.parameters = NodeParameters(self, "controller")
-        values = self.parameters.values
+        Node.__init__(self, "controller")
+        self.parameters = NodeParameters(self, "controller", deferred=True)
+        self.managed = bool(self.parameters.value("lifecycle"))
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=self.managed)
+        self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
+        self._configured = self._active = False
+        self.follow_path = None
+        self._publishers: list[Any] = []
+        self._subscriptions: list[Any] = []
+        self._timers: list[Any] = []
+        if self.managed:
+            refuse_unavailable_transitions(self)
+            self.get_logger().info("managed (lifecycle: true): unconfigured until its "
+                                   "configure and activate transitions")
+        else:
+            self._configure()  # a bad parameter: ParameterError, one line and exit code 2
+            self._activate()
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and check the parameters, then create topics, timers and the action server."""
+        try:
+            self._configure()
+        except ParameterError as error:
+            self.get_logger().error(f"configure failed: {error}; still unconfigured")
+            return TransitionCallbackReturn.FAILURE
+        except Exception:  # noqa: BLE001 - a fault, not an input: its traceback, then on_error
+            self.get_logger().error(f"configure raised:\n{traceback.format_exc()}")
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info("configured: inactive, no commands until activated")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Publish and take FollowPath goals: the controller drives."""
+        self._activate(state)
+        self.get_logger().info("activated: driving")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """One stop command, then silence; a running goal is aborted."""
+        self._deactivate(state)
+        self.get_logger().info("deactivated: stopped, no commands until activated")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Destroy what configure made; the parameters stay."""
+        self._release()
+        self.get_logger().info("cleaned up: unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From any state: a stop command if active, then destroy what configure made."""
+        self.finish()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: destroy what was made, back to unconfigured."""
+        self.get_logger().error(f"a lifecycle transition from '{state.label}' raised: "
+                                "releasing everything, unconfigured")
+        self._active = False
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure(self) -> None:
+        """Everything but the parameters: the loop, the path worker, topics, timers, server.
+
+        The parameters are checked first (ParameterError), so a bad one leaves nothing made.
+        """
+        values = self.parameters.read()
         self.loop = ControlLoop(values)
+        try:
+            self._create(values)
+        except BaseException:
+            self._release()
+            raise
+        self._configured = True
+
+    def _create(self, values: dict[str, Any]) -> None:
         # Paths are built off the control path, in a worker process (started and warmed up
         # now): the previous one drives until the new is ready.
         self._path_builder = PathBuilder(dict(values))
@@ -129,17 +218,18 @@ class Controller(Node):
         self._diagnostics_sent_ns: int | None = None
         self._diagnostics_sent_wall = 0.0
         self._logged: dict[str, float] = {}
-        self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
 
+        # Lifecycle publishers: silent until activated (unmanaged: at once), as Nav2's.
+        publisher = self.create_lifecycle_publisher
         kind = values["command_type"]
-        self.command_publisher = None if kind == "ackermann" else self.create_publisher(
+        self.command_publisher = None if kind == "ackermann" else publisher(
             TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
         self.ackermann_publisher = None
         if kind != "twist" and AckermannDriveStamped is None:
             self.get_logger().error(f"command_type {kind}: ackermann_msgs is not installed "
                                     f"({ACKERMANN_MISSING}); sending no Ackermann commands")
         elif kind != "twist":
-            self.ackermann_publisher = self.create_publisher(
+            self.ackermann_publisher = publisher(
                 AckermannDriveStamped, ACKERMANN_COMMAND.name, qos_profile(ACKERMANN_COMMAND.qos))
         self.base_frame = values["base_frame"]
         self._command_writer = CommandWriter(self.base_frame)
@@ -147,50 +237,120 @@ class Controller(Node):
         # and rclcpp's default), and each handler here is two more entities the executor
         # walks after every wake-up, before the odometry's callback.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self.predicted_publisher = self.create_publisher(
+        self.predicted_publisher = publisher(
             PathMessage, PREDICTED_PATH.name, qos_profile(PREDICTED_PATH.qos),
             event_callbacks=quiet)
-        self.horizon_publisher = self.create_publisher(
+        self.horizon_publisher = publisher(
             PathMessage, REFERENCE_HORIZON.name, qos_profile(REFERENCE_HORIZON.qos),
             event_callbacks=quiet)
-        self.diagnostics_publisher = self.create_publisher(
+        self.diagnostics_publisher = publisher(
             DiagnosticArray, DIAGNOSTICS.name, qos_profile(DIAGNOSTICS.qos),
             event_callbacks=quiet)
-        self.steps_publisher = self.create_publisher(
+        self.steps_publisher = publisher(
             DiagnosticArray, STEPS.name, qos_profile(STEPS.qos), event_callbacks=quiet)
+        self._publishers = [p for p in (
+            self.command_publisher, self.ackermann_publisher, self.predicted_publisher,
+            self.horizon_publisher, self.diagnostics_publisher, self.steps_publisher)
+            if p is not None]
         latched = values["path_durability"] == "transient_local"
-        self.create_subscription(
+        subscriptions = self._subscriptions
+        subscriptions.append(self.create_subscription(
             PathMessage, REFERENCE_PATH.name, self._on_path_bytes,
             qos_profile(REFERENCE_PATH.qos, transient_local=latched), raw=True,
-        )
+        ))
         # Raw, decoded here: bytes that do not decode get a stop instead of an executor error.
-        self.create_subscription(
+        subscriptions.append(self.create_subscription(
             Odometry, ODOMETRY.name, self._on_odometry, qos_profile(ODOMETRY_SUBSCRIPTION),
             raw=True,
-            event_callbacks=SubscriptionEventCallbacks(matched=self._on_odometry_matched))
+            event_callbacks=SubscriptionEventCallbacks(matched=self._on_odometry_matched)))
         # The watchdog runs on the steady clock: a stopped /clock (use_sim_time) or a clock
         # jump cannot silence it.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(
             values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog, clock=self._steady)
-        self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady)
-        self.follow_path = None
+        self._timers.append(self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady))
         self._goal_started = 0.0  # steady s: when the active goal came (its odometry timeout)
         if FollowPathServer is None:
             self.get_logger().warning(f"nav2_msgs is not installed ({FOLLOW_PATH_MISSING}): "
                                       "no FollowPath action server, paths on reference_path only")
         else:
             self.follow_path = FollowPathServer(self, values["follow_path_action"],
-                                                self._on_goal_path, self._halt)
+                                                self._on_goal_path, self._halt,
+                                                accepting=not self.managed)
         if SpeedLimit is None:
             self.get_logger().warning(f"nav2_msgs is not installed ({SPEED_LIMIT_MISSING}): "
                                       "no speed_limit subscription")
         else:
-            self.create_subscription(SpeedLimit, SPEED_LIMIT_TOPIC.name, self._on_speed_limit,
-                                     qos_profile(SPEED_LIMIT_TOPIC.qos))
+            subscriptions.append(self.create_subscription(
+                SpeedLimit, SPEED_LIMIT_TOPIC.name, self._on_speed_limit,
+                qos_profile(SPEED_LIMIT_TOPIC.qos)))
         if values["use_costmap"]:
-            self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
-                                     qos_profile(COSTMAP.qos))
+            subscriptions.append(self.create_subscription(
+                OccupancyGrid, COSTMAP.name, self._on_costmap, qos_profile(COSTMAP.qos)))
+
+    def _activate(self, state: LifecycleState | None = None) -> None:
+        """Publishers on, goals taken, odometry answered."""
+        for publisher in self._publishers:
+            publisher.on_activate(state)
+        if self.follow_path is not None:
+            self.follow_path.set_accepting(True)
+        self._active = True
+
+    def _deactivate(self, state: LifecycleState | None = None) -> None:
+        """One stop command (speed 0, steering held) while the publishers are on, then off.
+
+        A running goal ends aborted ("controller deactivated") and its path is not driven
+        again; a path from reference_path is kept and driven again once activated.
+        """
+        if self.follow_path is not None:
+            self.follow_path.set_accepting(False)
+            if self.follow_path.active:
+                self.follow_path.abort(DEACTIVATED)
+                self._halt(DEACTIVATED)
+            else:
+                self._answer(self.loop.pause(DEACTIVATED), None)
+        else:
+            self._answer(self.loop.pause(DEACTIVATED), None)
+        self._active = False
+        for publisher in self._publishers:
+            publisher.on_deactivate(state)
+
+    def _release(self, wait_for: float = 0.0) -> None:
+        """Destroy what configure made (also a partly made set); the parameters stay.
+
+        ``wait_for``: seconds to wait for the command subscribers' acknowledgement of the last
+        command first (the final stop), while the worker processes end.
+        """
+        if self.follow_path is not None:
+            self.follow_path.close()
+            self.follow_path = None
+        builder = getattr(self, "_path_builder", None)
+        if builder is not None:
+            builder.close()
+            self._path_builder = None
+        if wait_for > 0.0:
+            started = time.monotonic()
+            acknowledged = all(
+                publisher.wait_for_all_acked(Duration(seconds=wait_for))
+                for publisher in (self.command_publisher, self.ackermann_publisher)
+                if publisher is not None)
+            self.get_logger().info(
+                f"sent the final stop command (acknowledged: {acknowledged}, "
+                f"{time.monotonic() - started:.3f} s)"
+            )
+        for publisher in self._publishers:
+            self.destroy_lifecycle_publisher(publisher)
+        for subscription in self._subscriptions:
+            self.destroy_subscription(subscription)
+        watchdog = getattr(self, "_watchdog", None)
+        for timer in [*self._timers, *([watchdog] if watchdog is not None else [])]:
+            self.destroy_timer(timer)
+        guard = getattr(self, "_path_built", None)
+        if guard is not None:
+            self.destroy_guard_condition(guard)
+        self._publishers, self._subscriptions, self._timers = [], [], []
+        self._watchdog = self._path_built = None
+        self._configured = False
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -286,7 +446,7 @@ class Controller(Node):
         for record in answer.records:
             self._record(record)
         if "odom_timeout" in answer.applied:
-            self._watchdog.cancel()
+            self.destroy_timer(self._watchdog)
             self._watchdog = self.create_timer(
                 self.parameters.values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog,
                 clock=self._steady)
@@ -328,6 +488,8 @@ class Controller(Node):
         Its ``received_timestamp`` (system clock, ns) is when DDS handed the message to this
         process, before the executor got to it: the start of the reported latency.
         """
+        if not self._active:  # inactive (lifecycle): no step, so no command to remember
+            return
         called = time.perf_counter()
         try:
             fix = read_odometry(data, lambda: Odometry)
@@ -456,6 +618,8 @@ class Controller(Node):
 
     def _on_watchdog(self) -> None:
         """Stop a moving robot once no odometry came for odom_timeout (the loop decides)."""
+        if not self._active:
+            return
         stop = self.loop.watchdog(time.monotonic())
         if stop is not None:
             self._answer(stop, None)
@@ -471,26 +635,20 @@ class Controller(Node):
             self._publish_diagnostics()
 
     def finish(self) -> None:
-        """Final stop command before the node goes.
+        """Final stop command if active, then release everything (the node is going).
 
         Reliable delivery does not need the acknowledgement, which Fast DDS reports only
         after its next heartbeat (about 1 s here): wait for it a quarter second at most.
         """
-        self.get_logger().info(
-            f"odometry receive -> command publish over {self.latency.summary()}")
-        self._send(self.loop.final_stop(), None)
-        if self.follow_path is not None:
-            self.follow_path.close()
-        self._path_builder.close()
-        started = time.monotonic()
-        acknowledged = all(
-            publisher.wait_for_all_acked(Duration(seconds=0.25))
-            for publisher in (self.command_publisher, self.ackermann_publisher)
-            if publisher is not None)
-        self.get_logger().info(
-            f"sent the final stop command (acknowledged: {acknowledged}, "
-            f"{time.monotonic() - started:.3f} s)"
-        )
+        if not self._configured:
+            return
+        wait_for = 0.0
+        if self._active:
+            self.get_logger().info(
+                f"odometry receive -> command publish over {self.latency.summary()}")
+            self._send(self.loop.final_stop(), None)
+            self._active, wait_for = False, 0.25
+        self._release(wait_for)
 
 
 def main(args: list[str] | None = None) -> int:

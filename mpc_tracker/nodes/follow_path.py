@@ -39,6 +39,7 @@ from mpc_tracker.control.control_loop import SUCCEEDED, GoalReport
 from mpc_tracker.nodes.child_process import bind_to_parent
 
 CANCELED = "canceled"
+INACTIVE = "the controller is inactive (lifecycle): activate it to take FollowPath goals"
 PREEMPTED = "preempted"
 SHUTDOWN = "controller shutting down"
 CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
@@ -92,15 +93,17 @@ class FollowPathServer:
     """The controller's side: ``follow(data)`` tracks a serialized path, ``halt(reason)`` stops.
 
     ``active`` is whether a goal is followed; :meth:`report` sends the loop's feedback and
-    outcome to the serving process.
+    outcome to the serving process. While not ``accepting`` (an inactive managed controller)
+    the serving process rejects goals, as Nav2's servers do while inactive.
     """
 
     def __init__(self, node: Any, name: str, follow: Callable[[bytes], None],
-                 halt: Callable[[str], None]) -> None:
+                 halt: Callable[[str], None], accepting: bool = True) -> None:
         self._node = node
         self._follow, self._halt = follow, halt
         self._action_name = node.resolve_topic_name(name)
         self._active: bytes | None = None  # the goal id followed
+        self._accepting = accepting
         self._closing = False
         self._mailbox = _Mailbox(node, self._take_messages)
         self._start()
@@ -112,7 +115,8 @@ class FollowPathServer:
         self._process = context.Process(
             target=serve, name="follow_path", daemon=True,
             args=(child, os.getpid(), self._action_name, node.get_name() + SERVER_SUFFIX,
-                  node.get_namespace(), bool(node.get_parameter("use_sim_time").value)))
+                  node.get_namespace(), bool(node.get_parameter("use_sim_time").value),
+                  self._accepting))
         self._process.start()
         self._ready = False  # until it says its action server is up
         child.close()
@@ -132,6 +136,8 @@ class FollowPathServer:
             kind, goal_id = message[0], message[1]
             if kind == "ready":
                 self._ready = True
+            elif kind == "goal" and not self._accepting:  # accepted just before a deactivate
+                self._send("finish", goal_id, "UNKNOWN", INACTIVE)
             elif kind == "goal":
                 self._active = goal_id
                 self._follow(message[2])
@@ -170,6 +176,15 @@ class FollowPathServer:
         if self._active is not None:
             self._send("finish", self._active, outcome, message)
             self._active = None
+
+    def set_accepting(self, accepting: bool) -> None:
+        """Take new goals (an active controller) or reject them (an inactive one)."""
+        self._accepting = accepting
+        self._send("accept", None, accepting)
+
+    def abort(self, message: str) -> None:
+        """End the goal followed, if any (the controller is deactivated)."""
+        self._finish("UNKNOWN", message)
 
     def path_refused(self, message: str) -> None:
         """The goal's path was refused: abort the goal."""
@@ -221,17 +236,24 @@ class _Goal:
 class _ActionHost:
     """The rclpy action server and its goals, on the serving process's executor."""
 
-    def __init__(self, node: Any, action_name: str, connection: Any) -> None:
+    def __init__(self, node: Any, action_name: str, connection: Any, accepting: bool) -> None:
         self._node, self._connection = node, connection
         self._goals: dict[bytes, _Goal] = {}
         self._active: _Goal | None = None
         self.closed = False
+        self.accepting = accepting
         self._mailbox = _Mailbox(node, self._take_messages)
         self._server = ActionServer(
             node, FollowPath, action_name, execute_callback=self._execute,
-            goal_callback=lambda _request: GoalResponse.ACCEPT,
-            cancel_callback=self._cancel)
+            goal_callback=self._on_goal_request, cancel_callback=self._cancel)
         self._mailbox.listen(connection)
+
+    def _on_goal_request(self, _request: Any) -> GoalResponse:
+        """Accept, unless the controller is inactive: then reject, saying why."""
+        if self.accepting:
+            return GoalResponse.ACCEPT
+        self._node.get_logger().warning(f"FollowPath goal rejected: {INACTIVE}")
+        return GoalResponse.REJECT
 
     async def _execute(self, handle: Any) -> Any:
         """Follow the goal's path until the controller ends it, or a cancel or a new goal."""
@@ -283,6 +305,9 @@ class _ActionHost:
                     goal.finish("UNKNOWN", SHUTDOWN)
                 continue
             kind, goal_id = message[0], message[1]
+            if kind == "accept":
+                self.accepting = message[2]
+                continue
             goal = self._goals.get(goal_id)
             if goal is None:  # ended here already (preempted, canceled)
                 continue
@@ -299,7 +324,7 @@ class _ActionHost:
 
 
 def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, namespace: str,
-          use_sim_time: bool) -> None:
+          use_sim_time: bool, accepting: bool) -> None:
     """The serving process: the action server until the controller closes it or goes."""
     bind_to_parent(parent_pid, SERVER_NAME)  # niced too
     import rclpy
@@ -310,7 +335,7 @@ def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, na
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
         Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)])
-    host = _ActionHost(node, action_name, connection)
+    host = _ActionHost(node, action_name, connection, accepting)
     node.get_logger().info(f"FollowPath server on {action_name} (process {os.getpid()})")
     connection.send(("ready", None))
     executor = SingleThreadedExecutor()

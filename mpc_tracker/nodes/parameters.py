@@ -138,8 +138,13 @@ def check_overrides(node: Node) -> None:
 class NodeParameters:
     """The schema parameters of one node: current values and validated pending changes."""
 
-    def __init__(self, node: Node, node_name: str, read_only: bool = False) -> None:
-        """Declare ``node_name``'s parameters; ``read_only`` for a node that reads them once."""
+    def __init__(self, node: Node, node_name: str, read_only: bool = False,
+                 deferred: bool = False) -> None:
+        """Declare ``node_name``'s parameters; ``read_only`` for a node that reads them once.
+
+        The values are checked now, or with ``deferred`` at :meth:`read` (a managed node's
+        configure transition, which fails on a bad value instead of the process).
+        """
         self._node = node
         self.specs = {spec.name: spec for spec in SCHEMA if node_name in spec.nodes}
         check_parameter_files(node, node_name, params_files(sys.argv))
@@ -147,11 +152,25 @@ class NodeParameters:
         for spec in self.specs.values():
             node.declare_parameter(spec.name, spec.default, descriptor(spec, read_only))
         self.values: dict[str, Any] = {}
-        for name, spec in self.specs.items():
-            # Values from files and the command line: raises ParameterError with the reason.
-            self.values[name] = spec.validate(_plain(node.get_parameter(name).value))
         self._pending: dict[str, Any] = {}
+        if not deferred:
+            self.read()
         node.add_on_set_parameters_callback(self._on_set)
+
+    def value(self, name: str) -> Any:
+        """The current value of one parameter, checked (raises ParameterError)."""
+        return self.specs[name].validate(_plain(self._node.get_parameter(name).value))
+
+    def read(self) -> dict[str, Any]:
+        """Check every current value into ``values`` (raises ParameterError with the reason).
+
+        Values from files, the command line and accepted changes alike; nothing is pending
+        afterwards.
+        """
+        values = {name: self.value(name) for name in self.specs}
+        self.values = values
+        self._pending.clear()
+        return values
 
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
         checked = {}

@@ -137,9 +137,9 @@ class Controller(LifecycleNodeMixin, Node):
         self.latency = LatencyHistogram()  # every step's receive -> publish (ms)
         self._configured = self._active = False
         self.follow_path = None
-        self._publishers: list[Any] = []
-        self._subscriptions: list[Any] = []
-        self._timers: list[Any] = []
+        self._own_publishers: list[Any] = []
+        self._own_subscriptions: list[Any] = []
+        self._own_timers: list[Any] = []
         if self.managed:
             refuse_unavailable_transitions(self)
             self.get_logger().info("managed (lifecycle: true): unconfigured until its "
@@ -248,12 +248,12 @@ class Controller(LifecycleNodeMixin, Node):
             event_callbacks=quiet)
         self.steps_publisher = publisher(
             DiagnosticArray, STEPS.name, qos_profile(STEPS.qos), event_callbacks=quiet)
-        self._publishers = [p for p in (
+        self._own_publishers = [p for p in (
             self.command_publisher, self.ackermann_publisher, self.predicted_publisher,
             self.horizon_publisher, self.diagnostics_publisher, self.steps_publisher)
             if p is not None]
         latched = values["path_durability"] == "transient_local"
-        subscriptions = self._subscriptions
+        subscriptions = self._own_subscriptions
         subscriptions.append(self.create_subscription(
             PathMessage, REFERENCE_PATH.name, self._on_path_bytes,
             qos_profile(REFERENCE_PATH.qos, transient_local=latched), raw=True,
@@ -268,7 +268,7 @@ class Controller(LifecycleNodeMixin, Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(
             values["odom_timeout"] / WATCHDOG_CHECKS, self._on_watchdog, clock=self._steady)
-        self._timers.append(self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady))
+        self._own_timers.append(self.create_timer(IDLE_PERIOD, self._on_idle, clock=self._steady))
         self._goal_started = 0.0  # steady s: when the active goal came (its odometry timeout)
         if FollowPathServer is None:
             self.get_logger().warning(f"nav2_msgs is not installed ({FOLLOW_PATH_MISSING}): "
@@ -290,7 +290,7 @@ class Controller(LifecycleNodeMixin, Node):
 
     def _activate(self, state: LifecycleState | None = None) -> None:
         """Publishers on, goals taken, odometry answered."""
-        for publisher in self._publishers:
+        for publisher in self._own_publishers:
             publisher.on_activate(state)
         if self.follow_path is not None:
             self.follow_path.set_accepting(True)
@@ -312,7 +312,7 @@ class Controller(LifecycleNodeMixin, Node):
         else:
             self._answer(self.loop.pause(DEACTIVATED), None)
         self._active = False
-        for publisher in self._publishers:
+        for publisher in self._own_publishers:
             publisher.on_deactivate(state)
 
     def _release(self, wait_for: float = 0.0) -> None:
@@ -338,17 +338,17 @@ class Controller(LifecycleNodeMixin, Node):
                 f"sent the final stop command (acknowledged: {acknowledged}, "
                 f"{time.monotonic() - started:.3f} s)"
             )
-        for publisher in self._publishers:
+        for publisher in self._own_publishers:
             self.destroy_lifecycle_publisher(publisher)
-        for subscription in self._subscriptions:
+        for subscription in self._own_subscriptions:
             self.destroy_subscription(subscription)
         watchdog = getattr(self, "_watchdog", None)
-        for timer in [*self._timers, *([watchdog] if watchdog is not None else [])]:
+        for timer in [*self._own_timers, *([watchdog] if watchdog is not None else [])]:
             self.destroy_timer(timer)
         guard = getattr(self, "_path_built", None)
         if guard is not None:
             self.destroy_guard_condition(guard)
-        self._publishers, self._subscriptions, self._timers = [], [], []
+        self._own_publishers, self._own_subscriptions, self._own_timers = [], [], []
         self._watchdog = self._path_built = None
         self._configured = False
 

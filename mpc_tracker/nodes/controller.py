@@ -183,6 +183,7 @@ class Controller(LifecycleNodeMixin, Node):
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """From any state: a stop command if active, then destroy what configure made."""
         self.finish()
+        self.get_logger().info(f"shut down from '{state.label}': finalized")
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:

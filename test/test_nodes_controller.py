@@ -418,3 +418,19 @@ def test_a_cpu_wakeup_latency_request_is_held_while_the_node_runs(
         assert not os.access(device, os.W_OK)
     ros_processes.interrupt("controller")
     assert process.wait(timeout=TIMEOUT) == 0, ros_processes.log("controller")
+
+
+def test_a_changed_odom_timeout_is_the_watchdog_s_from_then_on(rig):
+    """The watchdog's timer is replaced by one at the new period (the old one destroyed)."""
+    [result] = set_parameters(rig, odom_timeout=1.5)
+    assert result.successful, result.reason
+    rig.probe.wait_for(lambda: "odom_timeout=1.5" in rig.processes.log("controller"), TIMEOUT,
+                       "the change taken")
+    rig.drive("after the change")
+    rig.timer.cancel()  # the odometry stops
+    moving = len(rig.commands)
+    rig.probe.wait_for(lambda: "no odometry for more than 1.5 s: stopping"
+                       in rig.processes.log("controller"), TIMEOUT, "the watchdog's stop")
+    rig.probe.wait_for(lambda: len(rig.commands) > moving
+                       and rig.commands[-1].twist.linear.x == 0.0, TIMEOUT, "the stop command")
+    rig.assert_alive()

@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import TwistStamped
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -238,4 +239,39 @@ def test_shutdown_while_active_sends_a_stop_command(
     probe.wait_for(lambda: commands[-1].twist.linear.x == 0.0, TIMEOUT, "the stop command")
     probe.wait_for(lambda: not controller_entities(probe, "/cmd_vel", publishers=True),
                    TIMEOUT, "the command publisher removed")
+    assert_alive(ros_processes)
+
+
+def test_deactivate_aborts_a_running_goal_and_stops_the_robot(
+        ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+    pytest.importorskip("nav2_msgs.action")
+    from action_msgs.msg import GoalStatus
+    from nav2_msgs.action import FollowPath
+    from rclpy.action import ActionClient
+
+    probe = ros_probe
+    start_managed(ros_processes, ros_local_env)
+    lifecycle = Lifecycle(probe)
+    commands: list[TwistStamped] = probe.collect(
+        TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
+    assert lifecycle.change(Transition.TRANSITION_CONFIGURE)
+    assert lifecycle.change(Transition.TRANSITION_ACTIVATE)
+    client = ActionClient(probe.node, FollowPath, "follow_path")
+    probe.wait_for(lambda: client.wait_for_server(timeout_sec=0.1), TIMEOUT,
+                   "the follow_path action server")
+    goal = FollowPath.Goal(path=straight_path(60.0), controller_id="FollowPath")
+    sent = probe.in_spin_thread(lambda: client.send_goal_async(goal))
+    probe.wait_for(sent.done, TIMEOUT, "the goal's response")
+    handle = sent.result()
+    assert handle.accepted
+    probe.wait_for(lambda: any(c.twist.linear.x > 0.5 for c in commands), TIMEOUT,
+                   "moving commands")
+
+    assert lifecycle.change(Transition.TRANSITION_DEACTIVATE)
+    result = probe.in_spin_thread(handle.get_result_async)
+    probe.wait_for(result.done, TIMEOUT, "the goal's result")
+    response = result.result()
+    assert response.status == GoalStatus.STATUS_ABORTED
+    assert response.result.error_msg == "controller deactivated"
+    probe.wait_for(lambda: commands[-1].twist.linear.x == 0.0, TIMEOUT, "the stop command")
     assert_alive(ros_processes)

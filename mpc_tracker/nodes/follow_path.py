@@ -22,6 +22,7 @@ condition, so every rclpy object is used only on its executor's thread.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import queue
@@ -94,7 +95,9 @@ class FollowPathServer:
 
     ``active`` is whether a goal is followed; :meth:`report` sends the loop's feedback and
     outcome to the serving process. While not ``accepting`` (an inactive managed controller)
-    the serving process rejects goals, as Nav2's servers do while inactive.
+    the serving process rejects goals, as Nav2's servers do while inactive. The flag is shared
+    memory, not a pipe message: a goal sent once the activate transition has answered must
+    find it set, also in a serving process that has only just started.
     """
 
     def __init__(self, node: Any, name: str, follow: Callable[[bytes], None],
@@ -103,7 +106,8 @@ class FollowPathServer:
         self._follow, self._halt = follow, halt
         self._action_name = node.resolve_topic_name(name)
         self._active: bytes | None = None  # the goal id followed
-        self._accepting = accepting
+        # One byte both processes see (the spawn context's shared memory).
+        self._accepting = multiprocessing.get_context("spawn").RawValue(ctypes.c_bool, accepting)
         self._closing = False
         self._mailbox = _Mailbox(node, self._take_messages)
         self._start()
@@ -136,7 +140,7 @@ class FollowPathServer:
             kind, goal_id = message[0], message[1]
             if kind == "ready":
                 self._ready = True
-            elif kind == "goal" and not self._accepting:  # accepted just before a deactivate
+            elif kind == "goal" and not self._accepting.value:  # came just before a deactivate
                 self._send("finish", goal_id, "UNKNOWN", INACTIVE)
             elif kind == "goal":
                 self._active = goal_id
@@ -179,8 +183,7 @@ class FollowPathServer:
 
     def set_accepting(self, accepting: bool) -> None:
         """Take new goals (an active controller) or reject them (an inactive one)."""
-        self._accepting = accepting
-        self._send("accept", None, accepting)
+        self._accepting.value = accepting
 
     def abort(self, message: str) -> None:
         """End the goal followed, if any (the controller is deactivated)."""
@@ -236,12 +239,12 @@ class _Goal:
 class _ActionHost:
     """The rclpy action server and its goals, on the serving process's executor."""
 
-    def __init__(self, node: Any, action_name: str, connection: Any, accepting: bool) -> None:
+    def __init__(self, node: Any, action_name: str, connection: Any, accepting: Any) -> None:
         self._node, self._connection = node, connection
         self._goals: dict[bytes, _Goal] = {}
         self._active: _Goal | None = None
         self.closed = False
-        self.accepting = accepting
+        self._accepting = accepting  # the controller's shared flag (a ctypes bool)
         self._mailbox = _Mailbox(node, self._take_messages)
         self._server = ActionServer(
             node, FollowPath, action_name, execute_callback=self._execute,
@@ -250,7 +253,7 @@ class _ActionHost:
 
     def _on_goal_request(self, _request: Any) -> GoalResponse:
         """Accept, unless the controller is inactive: then reject, saying why."""
-        if self.accepting:
+        if self._accepting.value:
             return GoalResponse.ACCEPT
         self._node.get_logger().warning(f"FollowPath goal rejected: {INACTIVE}")
         return GoalResponse.REJECT
@@ -305,9 +308,6 @@ class _ActionHost:
                     goal.finish("UNKNOWN", SHUTDOWN)
                 continue
             kind, goal_id = message[0], message[1]
-            if kind == "accept":
-                self.accepting = message[2]
-                continue
             goal = self._goals.get(goal_id)
             if goal is None:  # ended here already (preempted, canceled)
                 continue
@@ -324,7 +324,7 @@ class _ActionHost:
 
 
 def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, namespace: str,
-          use_sim_time: bool, accepting: bool) -> None:
+          use_sim_time: bool, accepting: Any) -> None:
     """The serving process: the action server until the controller closes it or goes."""
     bind_to_parent(parent_pid, SERVER_NAME)  # niced too
     import rclpy

@@ -132,3 +132,13 @@ def test_the_controller_refuses_an_unknown_command_line_parameter(
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
     assert "did you mean 'speed_limit'" in result.stderr
+
+
+def test_the_controller_refuses_a_lifecycle_value_that_is_no_bool(
+    ros_local_env,  # noqa: F811 - fixture
+):
+    result = run_controller(ros_local_env, "-p", "lifecycle:=sometimes")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    [line] = result.stderr.strip().splitlines()
+    assert "'lifecycle' to 'sometimes'" in line and "expecting type 'BOOL'" in line

@@ -7,7 +7,8 @@ simulator are processes of their own. Unconfigured the controller has only its p
 configure creates its topics but it stays silent and rejects FollowPath goals; activate drives
 the simulated robot along the path; deactivate sends one stop command and then nothing;
 cleanup removes its topics. A transition out of order is refused with one line, a bad
-parameter fails configure, and the node answers on through both.
+parameter fails configure, and the node answers on through both. Shutdown while active and
+deactivate during a FollowPath goal (aborted) each send a stop command.
 """
 
 from __future__ import annotations

@@ -510,6 +510,15 @@ def defaults(node: str | None = None) -> dict[str, ParameterValue]:
     }
 
 
+def with_defaults(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` with the schema's default for every name they leave out (not validated).
+
+    The one place a caller's partial values meet the defaults, so every ``from_parameters``
+    reads the same merged mapping and no default is written twice.
+    """
+    return {**defaults(), **values}
+
+
 def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[str, Any]:
     """Validate a mapping of overrides; unknown names are an error unless allowed."""
     checked: dict[str, Any] = {}
@@ -526,9 +535,7 @@ def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[
 
 def resolve(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """All parameters: defaults updated with validated overrides."""
-    values: dict[str, Any] = defaults()
-    values.update(validate(overrides or {}))
-    return values
+    return with_defaults(validate(overrides or {}))
 
 
 def ros_value(value: Any) -> str:

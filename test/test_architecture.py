@@ -150,3 +150,19 @@ def test_a_parameter_default_is_written_only_in_the_schema():
                           if isinstance(item, ast.AnnAssign) and item.value is not None
                           and isinstance(item.target, ast.Name) and item.target.id in names]
     assert not found, "defaults written outside params.py:\n" + "\n".join(found)
+
+
+def test_values_meet_the_defaults_only_through_with_defaults():
+    """``{**defaults(), **values}`` written outside params.py is a second copy of the merge
+    ``params.with_defaults`` is the home of (issue 22): one way to fill missing names."""
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "params.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Dict) and any(
+                    key is None and isinstance(value, ast.Call)
+                    and getattr(value.func, "id", getattr(value.func, "attr", "")) == "defaults"
+                    for key, value in zip(node.keys, node.values, strict=True)):
+                found.append(f"{path.relative_to(REPO)}:{node.lineno}")
+    assert not found, "defaults merged by hand (use params.with_defaults):\n" + "\n".join(found)

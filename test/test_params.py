@@ -13,6 +13,7 @@ from mpc_tracker.params import (
     load_parameter_file,
     resolve,
     validate,
+    with_defaults,
 )
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
@@ -33,6 +34,14 @@ def test_shipped_parameter_files_use_only_known_names_and_build_settings():
 
 def test_params_yaml_holds_the_schema_defaults():
     assert resolve(load_parameter_file(CONFIG / "params.yaml")) == defaults()
+
+
+def test_with_defaults_fills_only_the_names_left_out_and_copies():
+    given = {"path_speed": 1.5, "not_a_schema_name": 3}
+    merged = with_defaults(given)
+    assert merged == {**defaults(), "path_speed": 1.5, "not_a_schema_name": 3}
+    merged["horizon_steps"] = -1  # a copy: neither the caller's values nor the schema change
+    assert "horizon_steps" not in given and with_defaults({}) == defaults()
 
 
 @pytest.mark.parametrize(

@@ -78,7 +78,7 @@ from mpc_tracker.control.tracking_step import (
     step_values,
 )
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
-from mpc_tracker.params import defaults
+from mpc_tracker.params import with_defaults
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
@@ -327,7 +327,7 @@ class ControlLoop:
 
     def __init__(self, values: Mapping[str, Any], initial_command: np.ndarray | None = None
                  ) -> None:
-        self.values = {**defaults(), **values}  # the schema: the defaults' one home
+        self.values = with_defaults(values)
         self.settings = MpcSettings.from_parameters(self.values)
         self.tracker = self._new_tracker()
         self.initial_command = initial_command
@@ -526,7 +526,7 @@ class ControlLoop:
         previous = self.tracker.previous_command
         tracking = self.tracker.reference is not None
         cap, stop = self.tracker.speed_cap, self.tracker.stop_cap
-        self.values = {**defaults(), **values}  # the schema: the defaults' one home
+        self.values = with_defaults(values)
         self.settings = MpcSettings.from_parameters(self.values)
         self.footprint = footprint_polygon(self.values)
         baseline, self.progress = self.progress.baseline, ProgressChecker.from_parameters(

@@ -31,7 +31,7 @@ import numpy as np
 
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.path_waypoints import pose_headings
-from mpc_tracker.params import defaults
+from mpc_tracker.params import with_defaults
 
 __all__ = ["GoalChecker", "GoalVerdict", "ProgressChecker"]
 
@@ -81,7 +81,7 @@ class GoalChecker:
         a grid planner's identity poses (:func:`pose_headings`) carry a goal orientation the
         path's geometry does not end with, which a car cannot turn in place to.
         """
-        values = {**defaults(), **values}
+        values = with_defaults(values)
         poses = np.asarray(poses, dtype=float)
         goal = np.array([poses[-1, 0], poses[-1, 1], pose_headings(poses[:, 2])[-1]])
         return cls(goal, values["xy_goal_tolerance"], values["yaw_goal_tolerance"],
@@ -117,7 +117,7 @@ class ProgressChecker:
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> ProgressChecker:
         """With ``required_movement_radius`` and ``movement_time_allowance``."""
-        values = {**defaults(), **values}
+        values = with_defaults(values)
         return cls(values["required_movement_radius"], values["movement_time_allowance"])
 
     @property

@@ -45,7 +45,7 @@ from mpc_tracker.control.qp_solver import (
     QpSolver,
     QuadraticProgram,
 )
-from mpc_tracker.params import defaults
+from mpc_tracker.params import with_defaults
 
 
 class MpcStatus(StrEnum):
@@ -97,7 +97,7 @@ class MpcSettings:
 
         The defaults live in params.py only; names the MPC does not use are ignored.
         """
-        values = {**defaults(), **values}
+        values = with_defaults(values)
         geometry = VehicleGeometry.from_parameters(values)
         names = [name for name in cls.__dataclass_fields__
                  if name not in ("geometry", "actuated")]
@@ -138,7 +138,7 @@ class MpcSettings:
 
 def uses_actuated_model(values: Mapping[str, Any]) -> bool:
     """Whether the values ask for more than the kinematic model (lags, slip, disturbance)."""
-    values = {**defaults(), **values}
+    values = with_defaults(values)
     return (float(values["steering_time_constant"]) > 0.0
             or float(values["speed_time_constant"]) > 0.0
             or values["prediction_model"] != "kinematic"

@@ -36,7 +36,7 @@ from mpc_tracker.control.path_waypoints import (
 from mpc_tracker.control.reference_inputs import secant_speed_steering
 from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
-from mpc_tracker.params import defaults
+from mpc_tracker.params import with_defaults
 
 if TYPE_CHECKING:
     from mpc_tracker.control.reversing import SegmentedReference
@@ -168,7 +168,7 @@ class PathSettings:
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> PathSettings:
         """From schema values (missing names take the schema defaults)."""
-        merged = {**defaults(), **values}
+        merged = with_defaults(values)
         geometry = VehicleGeometry.from_parameters(merged)
         special = {"geometry", "undrivable_turn", "path_max_poses", "path_max_samples",
                    "allow_reversing"}

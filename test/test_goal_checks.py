@@ -217,7 +217,7 @@ def test_a_slow_robot_is_stopped_only_when_it_moves_less_than_the_radius(speed, 
 
 def test_a_speed_limit_too_slow_to_move_the_radius_in_time_is_no_lack_of_progress():
     loop = goal_loop(diagonal())
-    assert loop.receive_speed_limit(1.0, True, 0.0).accepted  # 1 % of 2 m/s: 0.02 m/s
+    assert loop.receive_speed_limit(1.0, True, 0).accepted  # 1 % of 2 m/s: 0.02 m/s
     direction = np.array([math.cos(HEADING), math.sin(HEADING), 0.0])
     reasons = []
     for k in range(250):  # 25 s creeping at the limit: 0.2 m in 10 s, 0.5 m only in 25 s
@@ -226,7 +226,7 @@ def test_a_speed_limit_too_slow_to_move_the_radius_in_time_is_no_lack_of_progres
         reasons.append(decision.reason)
     assert decision.step is not None and 0.0 < decision.command[0] <= 0.021
     assert "progress" not in reasons
-    assert loop.receive_speed_limit(0.0, True, 25.0).accepted  # lifted: checked again
+    assert loop.receive_speed_limit(0.0, True, 25_000_000_000).accepted  # lifted: checked again
     held = held_in_place(loop, 12.0, start=25.0, state=state)
     assert "progress" in [d.reason for d in held]
 

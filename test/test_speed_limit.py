@@ -88,7 +88,7 @@ def drive(loop: ControlLoop, duration: float, limits: dict[float, tuple[float, b
     while t < start + duration - EPS:
         while pending and pending[0][0] <= t + EPS:
             _, (value, percentage) = pending.pop(0)
-            messages.append(loop.receive_speed_limit(value, percentage, t))
+            messages.append(loop.receive_speed_limit(value, percentage, int(round(t * 1e9))))
         twist = antenna_twist(command, loop.settings.geometry)
         fix = Fix(int(round(t * 1e9)), "map", "gps_link", state.copy(), tuple(twist))
         command = loop.receive_odometry(fix, t).command
@@ -159,7 +159,7 @@ def test_a_bad_limit_is_refused_in_one_line_and_the_previous_limit_holds():
     first = drive(loop, 6.0, {0.0: (40.0, True)})
     assert first["speed"][first["time"] > 3.0] == pytest.approx(0.8)
     for value, percentage in ((-5.0, True), (1e9, False), (math.nan, False), (120.0, True)):
-        outcome = loop.receive_speed_limit(value, percentage, 6.0)
+        outcome = loop.receive_speed_limit(value, percentage, 6_000_000_000)
         assert not outcome.accepted
         assert "ignored, the previous limit holds (0.8 m/s, 40 %)" in outcome.message
         assert "\n" not in outcome.message
@@ -215,3 +215,18 @@ def test_a_speed_limit_step_record_reads_back():
     again = StepRecord.from_values(record.values())
     assert again == record
     assert again.speed_limit == 37.5 and again.percentage
+
+
+def test_a_limit_taken_comes_with_the_step_record_the_node_publishes():
+    """The loop makes the speed_limit record (the node publishes it, replay-check reads it)."""
+    loop = cruising()
+    taken = loop.receive_speed_limit(37.5, True, 12_000_000_001)
+    assert taken.record == StepRecord(12_000_000_001, None, loop.path_stamp_ns, SPEED_LIMIT,
+                                      speed_limit=37.5, percentage=True)
+    assert loop.path_stamp_ns is not None
+    assert taken.record.values() == {
+        "event": "speed_limit", "now_ns": "12000000001",
+        "path_stamp_ns": str(loop.path_stamp_ns), "speed_limit": "37.5", "percentage": "true"}
+    lifted = loop.receive_speed_limit(0, False, 13_000_000_000)
+    assert lifted.record is not None and lifted.record.values()["speed_limit"] == "0.0"
+    assert loop.receive_speed_limit(-5.0, True, 14_000_000_000).record is None  # refused

@@ -174,8 +174,7 @@ def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: Contro
         elif record.event == SILENCE:
             loop.silence_stop()
         elif record.event == SPEED_LIMIT:  # the limit as the controller took it, then
-            loop.receive_speed_limit(record.speed_limit, record.percentage,
-                                     record.now_ns * 1e-9)
+            loop.receive_speed_limit(record.speed_limit, record.percentage, record.now_ns)
         elif record.event == PARAMETERS:  # an offline run's reference robot: no path built
             loop.set_parameters({**loop.values, **json.loads(record.parameters)})
         else:

@@ -53,7 +53,7 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -79,6 +79,9 @@ from mpc_tracker.control.tracking_step import (
 )
 from mpc_tracker.control.vehicle_frame import antenna_motion, antenna_of_base
 from mpc_tracker.params import with_defaults
+
+if TYPE_CHECKING:  # step_record reads Fix from here: imported where a record is made
+    from mpc_tracker.control.step_record import StepRecord
 
 # m/s: below it a measured twist is noise, so a start takes the steering as 0, not atan(wL/v).
 START_SPEED = 0.05
@@ -189,6 +192,7 @@ class LimitOutcome:
 
     accepted: bool
     message: str
+    record: StepRecord | None = None  # the step record of a limit taken, for ~/steps
 
 
 @dataclass(frozen=True)
@@ -549,14 +553,19 @@ class ControlLoop:
         return self.use_path(prepared, replan=tracking, goal=goal)
 
     # -- speed limits ----------------------------------------------------------------------
-    def receive_speed_limit(self, value: float, percentage: bool, now: float) -> LimitOutcome:
-        """A speed limit of the stack at ``now`` (s): bounds the next steps' speeds.
+    def receive_speed_limit(self, value: float, percentage: bool, now_ns: int) -> LimitOutcome:
+        """A speed limit of the stack at ``now_ns`` (ns): bounds the next steps' speeds.
 
         ``value`` is percent of ``speed_limit`` (``percentage``) or m/s, 0 for no limit. A
         value that is no limit (negative, NaN, above 100 % or any vehicle's speed) is refused
         and the previous limit holds: lifting it could speed the robot up in a slow zone on a
         garbled message, and a stop would halt it on a message that asks for no stop.
+        A limit taken comes with its step record (the clock to the nanosecond), which
+        replay-check feeds back here.
         """
+        from mpc_tracker.control.step_record import SPEED_LIMIT, StepRecord
+
+        now = now_ns * 1e-9
         speed_limit = self.settings.speed_limit
         try:
             target = limit_speed(value, percentage, speed_limit)
@@ -576,7 +585,9 @@ class ControlLoop:
         if cap.start_time == now and cap.start_speed != cap.target:
             way = "braking" if cap.start_speed > cap.target else "speeding up"
             what += f": {way} from {cap.start_speed:.3g} m/s at {cap.rate:g} m/s^2"
-        return LimitOutcome(True, what)
+        record = StepRecord(now_ns, None, self.path_stamp_ns, SPEED_LIMIT,
+                            speed_limit=float(value), percentage=bool(percentage))
+        return LimitOutcome(True, what, record)
 
     def _limit_toward(self, target: float) -> SpeedCap:
         """The tracker's speed cap toward ``target`` (m/s), from now and the last command."""

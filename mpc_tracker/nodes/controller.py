@@ -42,7 +42,7 @@ from mpc_tracker.bag.serialization import BAG_MESSAGES, ReusedMessage
 from mpc_tracker.control.control_loop import ControlLoop, Decision, Fix
 from mpc_tracker.control.path_updates import Answer as PathAnswer
 from mpc_tracker.control.path_updates import PathUpdates
-from mpc_tracker.control.step_record import SILENCE, SPEED_LIMIT, UNREADABLE, StepRecord
+from mpc_tracker.control.step_record import SILENCE, UNREADABLE, StepRecord
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.messages import (
     MessageBuilder,
@@ -294,13 +294,11 @@ class Controller(Node):
     def _on_speed_limit(self, msg: Any) -> None:
         """A SpeedLimit: the loop takes it from the next step (a record), or refuses it."""
         now_ns = self.get_clock().now().nanoseconds
-        outcome = self.loop.receive_speed_limit(msg.speed_limit, msg.percentage, now_ns * 1e-9)
-        if not outcome.accepted:
+        outcome = self.loop.receive_speed_limit(msg.speed_limit, msg.percentage, now_ns)
+        if outcome.record is None:
             self._log("speed_limit", "warn", outcome.message)
             return
-        self._record(StepRecord(now_ns, None, self.loop.path_stamp_ns, SPEED_LIMIT,
-                                speed_limit=float(msg.speed_limit),
-                                percentage=bool(msg.percentage)))
+        self._record(outcome.record)
         self.get_logger().info(outcome.message)
 
     def _on_costmap(self, msg: Any) -> None:

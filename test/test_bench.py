@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""benchmarks/speed.py: it runs, and its JSON has the documented shape (numbers not checked)."""
+"""benchmarks/speed.py: its JSON has the documented shape, and its ratios and targets are the
+ones its medians give (no wall-time threshold: the machine is shared)."""
 
 import importlib.util
 import json
@@ -40,17 +41,57 @@ def quick_results(tmp_path_factory):
 
 def test_quick_bench_writes_the_documented_json(quick_results):
     results = quick_results
-    assert set(results["step_ms"]) == {"10", "20", "50", "100"}
+    horizons = {"10", "20", "50", "100"}
+    assert set(results["step_ms"]) == set(results["horizons"]) == horizons
     for horizon, stats in results["step_ms"].items():
-        assert positive(stats["median"]) and stats["p99"] >= stats["median"], horizon
-        assert positive(results["osqp_solve_ms"][horizon])
-    assert positive(results["ratio_vs_osqp_solve"])
-    assert positive(results["offline_realtime_factor"])
-    assert positive(results["ratio_horizon_100_vs_10"])
-    assert positive(results["ratio_servo_vs_kinematic"])
-    assert positive(results["ratio_speed_servo_vs_kinematic"])
-    assert positive(results["ratio_vehicle_vs_kinematic"])
+        measured = results["horizons"][horizon]
+        assert positive(stats["median"]), horizon
+        assert stats["median"] <= stats["p90"] <= stats["p99"] <= stats["max"], horizon
+        assert stats == {k: measured["step"][k] for k in ("median", "p90", "p99", "max")}
+        for name in ("osqp_solve", "osqp_update", "osqp_round_trip"):
+            assert positive(results[f"{name}_ms"][horizon]), (name, horizon)
+            assert results[f"{name}_ms"][horizon] == measured[name]["median"], (name, horizon)
     assert set(results["targets"]) == set(benchmark.TARGETS)
+
+
+def test_the_ratios_are_the_ratios_of_the_medians(quick_results):
+    """Each ratio the report and the targets quote is computed from the medians it names."""
+    results = quick_results
+    step_10 = results["step_ms"]["10"]["median"]
+    solve_10, update_10 = results["osqp_solve_ms"]["10"], results["osqp_update_ms"]["10"]
+    assert results["ratio_vs_osqp_solve"] == pytest.approx(step_10 / solve_10)
+    assert results["ratio_vs_osqp_update_and_solve"] == pytest.approx(
+        step_10 / (solve_10 + update_10))
+    assert results["ratio_horizon_100_vs_10"] == pytest.approx(
+        results["step_ms"]["100"]["median"] / step_10)
+    offline = results["offline"]
+    assert offline["simulated_s"] == pytest.approx(60.0)  # the 60 s study run
+    assert len(offline["wall_s_all"]) == results["options"]["offline_runs"] == 1
+    assert all(positive(wall) for wall in offline["wall_s_all"])
+    assert offline["wall_s"] == pytest.approx(float(np.median(offline["wall_s_all"])))
+    assert results["offline_realtime_factor"] == pytest.approx(
+        offline["simulated_s"] / offline["wall_s"])
+    pursuit = results["pure_pursuit"]
+    assert pursuit["measured"]
+    assert results["pure_pursuit_step_ms"] == pursuit["step"]["median"]
+    assert results["mpc_tracker_path_step_ms"] == pursuit["mpc_tracker_step"]["median"]
+    assert positive(results["pure_pursuit_step_ms"])
+    assert positive(results["mpc_tracker_path_step_ms"])
+
+
+def test_each_target_holds_its_measured_value_and_says_whether_it_is_met(quick_results):
+    results = quick_results
+    measured = {name: results[name] for name in benchmark.TARGETS if name in results}
+    measured["step_ms_horizon_10"] = results["step_ms"]["10"]["median"]
+    for name, (relation, bound) in benchmark.TARGETS.items():
+        target = results["targets"][name]
+        assert target["value"] == measured[name], name
+        assert target["target"] == f"{relation} {bound:g}", name
+        if target["value"] is None:  # ratio_vs_cvxpy without cvxpy
+            assert target["met"] is None, name
+        else:
+            value = target["value"]
+            assert target["met"] is (value <= bound if relation == "<=" else value >= bound)
 
 
 def test_replayed_steps_are_the_closed_loop_and_bare_osqp_repeats_its_iterations(quick_results):

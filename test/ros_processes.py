@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Shared helpers for tests that start ROS processes (import them into a test module).
+"""Shared helpers for tests that start ROS processes (conftest registers the fixtures).
 
 - :func:`acquire_domain_id` (from :mod:`mpc_tracker.commands.ros_domain`) / fixture
-  ``ros_domain``: a ROS_DOMAIN_ID in 1..100 held through an exclusive ``fcntl`` lock on
-  ``/tmp/mpc_tracker_ros_domain_<id>.lock`` for the whole test, so suites running at the same
-  time on this machine never share a domain.
+  ``ros_domain`` (``domain_id``: one for a whole module): a ROS_DOMAIN_ID in 1..100 held
+  through an exclusive ``fcntl`` lock on ``/tmp/mpc_tracker_ros_domain_<id>.lock`` for the
+  whole test, so suites running at the same time on this machine never share a domain.
 - :func:`ros_environment` / fixture ``ros_local_env``: the environment for ROS processes:
   loopback-only discovery and that domain.
 - :func:`installed_executable`: ``<prefix>/lib/mpc_tracker/<name>`` found through the ament
@@ -46,14 +46,28 @@ def ros_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[
     return env
 
 
-@pytest.fixture
-def ros_domain() -> Iterator[int]:
-    """A ROS_DOMAIN_ID locked for this test only."""
+@contextlib.contextmanager
+def locked_domain() -> Iterator[int]:
+    """A ROS_DOMAIN_ID held (locked) until the block ends."""
     lease = acquire_domain_id()
     try:
         yield lease.domain_id
     finally:
         lease.release()
+
+
+@pytest.fixture
+def ros_domain() -> Iterator[int]:
+    """A ROS_DOMAIN_ID locked for this test only."""
+    with locked_domain() as domain_id:
+        yield domain_id
+
+
+@pytest.fixture(scope="module")
+def domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID locked for the whole module (its lockstep runs share it)."""
+    with locked_domain() as locked:
+        yield locked
 
 
 @pytest.fixture

@@ -97,7 +97,9 @@ def test_the_public_api_example_runs():
     assert loop.receive_path(poses, None, "map").accepted
     fix = Fix(0, "map", "gps_link", np.zeros(3), (0.0, 0.0, 0.0))
     decision = loop.receive_odometry(fix, now=0.0)
-    assert decision.command is not None and decision.command.shape == (2,)
+    assert decision.level == "ok", decision.message
+    speed, steering = decision.command  # at rest on the line's start: pull away, straight
+    assert 0.0 < speed <= 1.5 and steering == pytest.approx(0.0, abs=1e-6)
 
 
 def test_unknown_public_names_are_an_attribute_error():

@@ -18,11 +18,7 @@ from bag_helpers import chunks
 from bag_helpers import damaged_copy as damaged_bag
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader, breakup_chunk
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.bag import BagReader, BagWriter, repair_bag
 from mpc_tracker.bag.serialization import definition
@@ -179,7 +175,7 @@ def run_node(name: str, env: dict[str, str], *ros_args: str) -> subprocess.Compl
 
 
 def test_replay_of_a_corrupt_bag_exits_nonzero_and_says_how_much_it_played(
-    tmp_path, ros_local_env  # noqa: F811 - fixture
+    tmp_path, ros_local_env
 ):
     bag, _ = damaged_copy(tmp_path)
     total = yaml.safe_load((bag / "metadata.yaml").read_text())[
@@ -199,7 +195,7 @@ def test_replay_warns_about_a_start_offset_past_the_end(ros_local_env):  # noqa:
 
 
 def test_a_bad_topic_name_in_the_recorder_is_one_line_and_nonzero(
-    tmp_path, ros_local_env  # noqa: F811 - fixture
+    tmp_path, ros_local_env
 ):
     bag = tmp_path / "never"
     result = run_node("recorder", ros_local_env, "-p", "topics:=['bad topic!']",

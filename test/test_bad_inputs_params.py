@@ -13,11 +13,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.cli import main
 from mpc_tracker.params import ParameterError, load_parameter_file
@@ -116,7 +112,7 @@ def run_controller(env: dict[str, str], *ros_args: str) -> subprocess.CompletedP
 
 
 def test_the_controller_refuses_a_typo_in_its_namespaced_section(
-    tmp_path, ros_local_env  # noqa: F811 - fixture
+    tmp_path, ros_local_env
 ):
     path = write(tmp_path, "/**/controller:\n  ros__parameters:\n    horizon_step: 5\n")
     result = run_controller(ros_local_env, "-r", "__ns:=/robot", "--params-file", str(path))
@@ -126,7 +122,7 @@ def test_the_controller_refuses_a_typo_in_its_namespaced_section(
 
 
 def test_the_controller_refuses_an_unknown_command_line_parameter(
-    ros_local_env,  # noqa: F811 - fixture
+    ros_local_env,
 ):
     result = run_controller(ros_local_env, "-p", "speed_limt:=1.0")
     assert result.returncode == 2, result.stderr

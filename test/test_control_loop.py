@@ -10,39 +10,15 @@ import math
 
 import numpy as np
 import pytest
+from loop_helpers import STEP, circle_poses, on_path_fix, started_loop
 
 from mpc_tracker.control.control_loop import START_SPEED, ControlLoop, Fix
-from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve
-from mpc_tracker.sim.scenarios import track
-
-STEP = 0.1  # s
 
 
 @pytest.fixture
 def values() -> dict:
     return resolve({})
-
-
-def circle_poses() -> np.ndarray:
-    return np.asarray(track("circle").poses, dtype=float)
-
-
-def on_path_fix(loop: ControlLoop, time: float, speed: float = 0.0, steering: float = 0.0,
-                frame: str = "map", offset: float = 0.0) -> Fix:
-    """An odometry at the start of the circle, ``offset`` m to the left, moving as given."""
-    poses = circle_poses()
-    heading = math.atan2(poses[1, 1] - poses[0, 1], poses[1, 0] - poses[0, 0])
-    state = np.array([poses[0, 0] - offset * math.sin(heading),
-                      poses[0, 1] + offset * math.cos(heading), heading])
-    twist = antenna_twist(np.array([speed, steering]), loop.settings.geometry)
-    return Fix(int(round(time * 1e9)), frame, "gps_link", state, twist)
-
-
-def started_loop(values: dict) -> ControlLoop:
-    loop = ControlLoop(values)
-    assert loop.receive_path(circle_poses(), None, "map").accepted
-    return loop
 
 
 def test_no_command_is_sent_before_a_path_arrives(values):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_control_loop import STEP, on_path_fix, started_loop
+from loop_helpers import STEP, on_path_fix, started_loop
 
 import mpc_tracker.control.control_loop as loop_module
 from mpc_tracker.control.control_loop import ControlLoop, path_rebuild_needed, prepare_path

@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 
 import pytest
-from ros_processes import ros_domain  # noqa: F401 - fixture
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -26,7 +25,7 @@ from mpc_tracker.params import ParameterError  # noqa: E402
 
 
 @pytest.fixture
-def node_with(ros_domain, tmp_path):  # noqa: F811 - fixture
+def node_with(ros_domain, tmp_path):
     from rclpy.context import Context
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

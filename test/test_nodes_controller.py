@@ -23,13 +23,7 @@ from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, stamp_seconds
@@ -154,7 +148,7 @@ class ControllerRig:
 
 
 @pytest.fixture
-def rig(ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+def rig(ros_probe, ros_processes, ros_local_env):
     from ament_index_python.packages import get_package_share_path
 
     rig = ControllerRig(ros_probe, ros_processes, ros_local_env,
@@ -391,7 +385,7 @@ def test_shutdown_sends_a_final_stop_command(rig, sig):
 
 
 def test_a_cpu_wakeup_latency_request_is_held_while_the_node_runs(
-    ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_processes, ros_local_env
 ):
     """cpu_wakeup_latency_us >= 0: the device stays open until the node ends; or a warning."""
     process = ros_processes.start(

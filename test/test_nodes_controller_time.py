@@ -18,13 +18,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 from rosgraph_msgs.msg import Clock
 
 from mpc_tracker.messages import MessageBuilder, rclpy_types, stamp_nanoseconds
@@ -118,12 +112,12 @@ class TimeRig:
 
 
 @pytest.fixture
-def rig(ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+def rig(ros_probe, ros_processes, ros_local_env):
     return TimeRig(ros_probe, ros_processes, ros_local_env, sim_time=False)
 
 
 @pytest.fixture
-def sim_rig(ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+def sim_rig(ros_probe, ros_processes, ros_local_env):
     return TimeRig(ros_probe, ros_processes, ros_local_env, sim_time=True)
 
 

@@ -15,16 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
-from ros_processes import (  # noqa: F401 - fixtures
-    RosProbe,
-    ros_domain,
-    ros_environment,
-    ros_processes,
-)
-from test_nodes_drive_stack import Nav2Side, start_realtime, straight_path
+from ros_processes import RosProbe, ros_environment
+from ros_rig import Nav2Side, skip_without_nav2, start_realtime, straight_path
 
-pytest.importorskip("nav2_msgs.action")
+skip_without_nav2()
 
 from nav2_msgs.action import FollowPath  # noqa: E402
 from nav_msgs.msg import OccupancyGrid  # noqa: E402
@@ -56,7 +50,7 @@ def costmap() -> tuple[OccupancyGrid, float]:
 
 
 def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
-        ros_domain, ros_processes):  # noqa: F811 - fixtures
+        ros_domain, ros_processes):
     # The default rectangle given as -p footprint:=[...] (a list parameter declared empty).
     start_realtime(ros_processes, ros_environment(ros_domain), controller={
         "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT,

@@ -14,34 +14,29 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ament_index_python.packages import get_package_share_path
-from ros_processes import (  # noqa: F401 - fixtures
-    ProcessGroup,
-    RosProbe,
-    installed_executable,
-    ros_domain,
-    ros_environment,
-    ros_processes,
+from ros_processes import ProcessGroup, RosProbe, installed_executable, ros_environment
+from ros_rig import (
+    LOCKSTEP_RATE,
+    PARAMS,
+    Nav2Side,
+    nav2_side,
+    ros_args,
+    start_realtime,
+    straight_path,
+    study_start,
 )
-from test_nodes_lockstep import RATE, ros_args, study_start
 
-from mpc_tracker.messages import MessageBuilder, rclpy_types
 from mpc_tracker.nodes.run_log import read_ground_truth
 
 pytest.importorskip("ackermann_msgs.msg")
 pytest.importorskip("nav2_msgs.action")
 pytest.importorskip("tf2_msgs.msg")
 
-from ackermann_msgs.msg import AckermannDriveStamped  # noqa: E402
 from nav2_msgs.action import FollowPath  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.action import ActionClient  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from tf2_msgs.msg import TFMessage  # noqa: E402
 
-PARAMS = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
 LOCKSTEP_DURATION = 20.0  # s of simulated time
-MESSAGES = MessageBuilder(rclpy_types)
 
 
 def lockstep(domain_id: int, out: Path, controller: dict, simulator: dict) -> dict:
@@ -55,7 +50,7 @@ def lockstep(domain_id: int, out: Path, controller: dict, simulator: dict) -> di
         processes.start("controller", [installed_executable("controller"), *ros_args(
             PARAMS, {"use_sim_time": True, **controller})], env)
         sim = processes.start("simulator", [installed_executable("simulator"), *ros_args(PARAMS, {
-            "mode": "lockstep", "rate": RATE, "stop_after": LOCKSTEP_DURATION,
+            "mode": "lockstep", "rate": LOCKSTEP_RATE, "stop_after": LOCKSTEP_DURATION,
             "ground_truth_log": str(log_file), **study_start("study3"), **simulator})], env)
         assert sim.wait(timeout=240) == 0, processes.log("simulator")
     finally:
@@ -84,7 +79,7 @@ def lockstep_runs(tmp_path_factory) -> dict[str, dict]:
 
 def test_ackermann_commands_drive_the_twist_loops_track(lockstep_runs):
     twist, ackermann = lockstep_runs["twist"]["log"], lockstep_runs["ackermann"]["log"]
-    steps = int(LOCKSTEP_DURATION * RATE)
+    steps = int(LOCKSTEP_DURATION * LOCKSTEP_RATE)
     assert len(ackermann["time"]) == len(twist["time"]) == steps
     assert "stopping for this step" not in lockstep_runs["ackermann"]["simulator_log"]
     # AckermannDrive's fields are float32: the commands agree to float32's resolution, and
@@ -101,68 +96,10 @@ def test_base_link_odometry_gives_the_antenna_odometrys_track(lockstep_runs):
 
 
 # -- realtime: FollowPath, TF -----------------------------------------------------------------
-def start_realtime(processes: ProcessGroup, env: dict, controller: dict | None = None,
-                   simulator: dict | None = None) -> None:
-    processes.start("controller", [installed_executable("controller"), *ros_args(
-        PARAMS, {"command_type": "both", **(controller or {})})], env)
-    processes.start("simulator", [installed_executable("simulator"), *ros_args(
-        PARAMS, {"mode": "realtime", "rate": 50.0, **(simulator or {})})], env)
-
-
-def straight_path(length: float) -> Any:
-    xs = np.arange(0.0, length + 1e-9, 0.5)
-    return MESSAGES.path(0, "map", np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)]))
-
-
-class Nav2Side:
-    """An ActionClient of FollowPath plus the commands and odometry it can watch."""
-
-    def __init__(self, probe: RosProbe) -> None:
-        self.probe = probe
-        self.client = ActionClient(probe.node, FollowPath, "follow_path")
-        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.ackermann: list = probe.collect(AckermannDriveStamped, "ackermann_cmd", reliable)
-        best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.odometry: list = probe.collect(Odometry, "odom", best_effort)
-        probe.wait_for(lambda: self.client.wait_for_server(timeout_sec=0.1), 20.0,
-                       "the follow_path action server")
-        probe.wait_for(lambda: len(self.odometry) > 5, 20.0, "odometry")
-
-    def send(self, path: Any) -> tuple[Any, list]:
-        feedback: list = []
-        goal = FollowPath.Goal(path=path, controller_id="FollowPath")
-        future = self.probe.in_spin_thread(
-            lambda: self.client.send_goal_async(goal, feedback_callback=feedback.append))
-        self.probe.wait_for(future.done, 20.0, "goal acceptance")
-        handle = future.result()
-        assert handle.accepted
-        return handle, feedback
-
-    def result(self, handle: Any, timeout: float) -> Any:
-        return self._request(handle.get_result_async, timeout, "the FollowPath result")
-
-    def cancel(self, handle: Any) -> Any:
-        return self._request(handle.cancel_goal_async, 10.0, "the cancel response")
-
-    def _request(self, send: Any, timeout: float, what: str) -> Any:
-        """A request of the action client, sent from the probe's spinning thread."""
-        future = self.probe.in_spin_thread(send)
-        self.probe.wait_for(future.done, timeout, what)
-        return future.result()
-
-    def speed(self) -> float:
-        twist = self.odometry[-1].twist.twist
-        return math.hypot(twist.linear.x, twist.linear.y)
-
-
 @pytest.fixture
-def nav2(ros_domain, ros_processes) -> Any:  # noqa: F811 - fixtures
-    start_realtime(ros_processes, ros_environment(ros_domain))
-    probe = RosProbe(ros_domain, "nav2_side")
-    try:
-        yield Nav2Side(probe), ros_processes
-    finally:
-        probe.close()
+def nav2(ros_domain, ros_processes) -> Any:
+    with nav2_side(ros_domain, ros_processes) as side:
+        yield side, ros_processes
 
 
 def test_follow_path_goal_gets_feedback_and_succeeds_at_the_goal(nav2):
@@ -218,7 +155,7 @@ def test_a_new_goal_mid_drive_continues_without_slowing_down(nav2):
 
 
 def test_tf_and_tf_static_are_published_and_a_wrong_child_frame_aborts_the_goal(
-        ros_domain, ros_processes):  # noqa: F811 - fixtures
+        ros_domain, ros_processes):
     start_realtime(ros_processes, ros_environment(ros_domain),
                    controller={"odometry_point": "base_link"})
     probe = RosProbe(ros_domain, "tf_listener")

@@ -17,30 +17,16 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ros_processes import (  # noqa: F401 - fixtures
-    RosProbe,
-    installed_executable,
-    ros_domain,
-    ros_environment,
-    ros_processes,
-)
-from test_nodes_drive_stack import MESSAGES, PARAMS, Nav2Side, start_realtime
-from test_nodes_lockstep import ros_args
+from ros_processes import RosProbe, installed_executable, ros_environment
+from ros_rig import PARAMS, Nav2Side, line_path, nav2_side, ros_args, skip_without_nav2
 
-pytest.importorskip("nav2_msgs.action")
+skip_without_nav2()
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from nav2_msgs.action import FollowPath  # noqa: E402
 from nav_msgs.msg import Path as PathMessage  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-
-DENSE = 0.005  # m between poses: a 30 m path has 6,001 (the 4,001-pose paths)
-
-
-def line(x0: float, x1: float, y: float = 0.0, spacing: float = DENSE) -> Any:
-    xs = np.arange(x0, x1 + 1e-9, spacing)
-    return MESSAGES.path(0, "map", np.column_stack([xs, np.full_like(xs, y), np.zeros_like(xs)]))
 
 
 def position(side: Nav2Side) -> tuple[float, float]:
@@ -49,24 +35,19 @@ def position(side: Nav2Side) -> tuple[float, float]:
 
 
 @pytest.fixture
-def rig(ros_domain, ros_processes, request) -> Any:  # noqa: F811 - fixtures
-    controller = getattr(request, "param", {})
-    start_realtime(ros_processes, ros_environment(ros_domain), controller=controller)
-    probe = RosProbe(ros_domain, "nav2_side")
-    try:
-        yield Nav2Side(probe), ros_processes
-    finally:
-        probe.close()
+def rig(ros_domain, ros_processes, request) -> Any:
+    with nav2_side(ros_domain, ros_processes, getattr(request, "param", {})) as side:
+        yield side, ros_processes
 
 
 def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
     side, processes = rig
-    first, _ = side.send(line(0.0, 6.0))
+    first, _ = side.send(line_path(0.0, 6.0))
     assert side.result(first, 60.0).status == GoalStatus.STATUS_SUCCEEDED
     stopped_at = position(side)[0]
     assert stopped_at == pytest.approx(6.0, abs=0.3)
     # At rest at the first goal: every odometry answered on the old path says goal_reached.
-    second, feedback = side.send(line(0.0, 16.0))
+    second, feedback = side.send(line_path(0.0, 16.0))
     response = side.result(second, 60.0)
     log = processes.log("controller")
     assert response.status == GoalStatus.STATUS_SUCCEEDED, log
@@ -77,14 +58,14 @@ def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
 
 def test_a_goal_after_an_aborted_goal_ends_on_its_own_path(rig):
     side, processes = rig
-    far, _ = side.send(line(0.0, 20.0, y=50.0, spacing=0.5))
+    far, _ = side.send(line_path(0.0, 20.0, y=50.0, spacing=0.5))
     response = side.result(far, 30.0)
     said = (response.status, response.result.error_code, response.result.error_msg,
             processes.log("controller"))
     assert response.status == GoalStatus.STATUS_ABORTED, said
     assert response.result.error_code == FollowPath.Result.NO_VALID_CONTROL, said
     assert "50.00 m from the path" in response.result.error_msg, said
-    good, _ = side.send(line(0.0, 8.0))
+    good, _ = side.send(line_path(0.0, 8.0))
     response = side.result(good, 60.0)
     assert response.status == GoalStatus.STATUS_SUCCEEDED, (
         response.result.error_msg, processes.log("controller"))
@@ -93,14 +74,14 @@ def test_a_goal_after_an_aborted_goal_ends_on_its_own_path(rig):
 
 def test_a_goal_after_a_cancel_ramps_up_from_the_measured_speed(rig):
     side, processes = rig
-    first, _ = side.send(line(0.0, 60.0, spacing=0.5))
+    first, _ = side.send(line_path(0.0, 60.0, spacing=0.5))
     side.probe.wait_for(lambda: side.speed() > 1.9, 30.0, "cruise speed")
     side.cancel(first)
     assert side.result(first, 10.0).status == GoalStatus.STATUS_CANCELED
     side.probe.wait_for(lambda: side.speed() < 1e-6, 10.0, "the robot stopped")
     x = position(side)[0]
     mark = len(side.ackermann)
-    second, _ = side.send(line(x, x + 40.0, spacing=0.5))
+    second, _ = side.send(line_path(x, x + 40.0, spacing=0.5))
     side.probe.wait_for(lambda: any(m.drive.speed > 1.5 for m in side.ackermann[mark:]), 30.0,
                         "the robot moving again")
     log = processes.log("controller")
@@ -154,10 +135,10 @@ def publish_reference_path(side: Nav2Side, path: Any) -> None:
 @pytest.mark.parametrize("rig", [{"odom_timeout": 3.0}], indirect=True)
 def test_a_reference_path_message_replaces_the_goal_with_a_warning(rig):
     side, processes = rig
-    goal, _ = side.send(line(0.0, 40.0, spacing=0.5))
+    goal, _ = side.send(line_path(0.0, 40.0, spacing=0.5))
     side.probe.wait_for(lambda: side.speed() > 0.5, 30.0, "the robot moving")
     x = position(side)[0]
-    publish_reference_path(side, line(x, x + 5.0, spacing=0.5))
+    publish_reference_path(side, line_path(x, x + 5.0, spacing=0.5))
     response = side.result(goal, 10.0)
     assert response.status == GoalStatus.STATUS_ABORTED
     assert response.result.error_code == FollowPath.Result.UNKNOWN  # 100
@@ -174,9 +155,9 @@ def test_with_ignore_a_reference_path_message_leaves_the_goal_running(rig):
     side, processes = rig
     # 30 m: the goal must still run when the topic's path arrives (a 10 m goal once ended
     # before a loaded machine matched the probe's publisher, and the path was then tracked).
-    goal, _ = side.send(line(0.0, 30.0, spacing=0.5))
+    goal, _ = side.send(line_path(0.0, 30.0, spacing=0.5))
     side.probe.wait_for(lambda: side.speed() > 0.5, 30.0, "the robot moving")
-    publish_reference_path(side, line(0.0, 3.0, y=2.0, spacing=0.5))
+    publish_reference_path(side, line_path(0.0, 3.0, y=2.0, spacing=0.5))
     assert position(side)[0] < 25.0, "the goal ended before the topic's path was sent"
     side.probe.wait_for(lambda: "goal holds" in processes.log("controller"), 10.0,
                         "the line saying the topic's path is ignored")

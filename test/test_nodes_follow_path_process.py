@@ -18,24 +18,18 @@ import os
 import signal
 import time
 
+import pytest
 from nav2_msgs.action import FollowPath
 from rclpy.action import ActionClient
-from ros_processes import (  # noqa: F401 - fixtures
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
-from test_nodes_path_worker import (  # noqa: F401 - fixtures
-    MESSAGES,
-    Drive,
-    cpu_seconds,
-    drive,
-    line,
-)
+from ros_rig import MESSAGES, Drive, cpu_seconds, line_poses
 
 from mpc_tracker.nodes import follow_path
 from mpc_tracker.nodes.follow_path import SERVER_NAME, FollowPathServer
+
+
+@pytest.fixture
+def drive(ros_probe, ros_processes, ros_local_env) -> Drive:
+    return Drive(ros_probe, ros_processes, ros_local_env)
 
 
 def server_of(rig: Drive, other_than: int | None = None) -> int:
@@ -59,7 +53,8 @@ def send(rig: Drive, client: ActionClient, poses: int, feedback: list | None = N
     A client that still sees a killed server's endpoints (DDS forgets them only when their
     lease ends) may send its request before it has matched the new server's.
     """
-    goal = FollowPath.Goal(path=MESSAGES.path(1, "map", line(poses)), controller_id="FollowPath")
+    goal = FollowPath.Goal(path=MESSAGES.path(1, "map", line_poses(poses)),
+                           controller_id="FollowPath")
     for _ in range(attempts):
         future = client.send_goal_async(goal, feedback_callback=(
             None if feedback is None else feedback.append))

@@ -16,15 +16,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ros_processes import (  # noqa: F401 - fixtures
-    RosProbe,
-    ros_domain,
-    ros_environment,
-    ros_processes,
-)
-from test_nodes_drive_stack import MESSAGES, Nav2Side, start_realtime
+from ros_rig import MESSAGES, nav2_side, skip_without_nav2
 
-pytest.importorskip("nav2_msgs.action")
+skip_without_nav2()
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from nav2_msgs.action import FollowPath  # noqa: E402
@@ -41,15 +35,11 @@ def diagonal(length: float, last_yaw: float) -> Any:
 
 
 @pytest.fixture
-def rig(ros_domain, ros_processes, request) -> Any:  # noqa: F811 - fixtures
+def rig(ros_domain, ros_processes, request) -> Any:
     controller, simulator = getattr(request, "param", ({}, {}))
-    start_realtime(ros_processes, ros_environment(ros_domain), controller=controller,
-                   simulator={"initial_yaw": HEADING, **simulator})
-    probe = RosProbe(ros_domain, "nav2_side")
-    try:
-        yield Nav2Side(probe), ros_processes
-    finally:
-        probe.close()
+    with nav2_side(ros_domain, ros_processes, controller,
+                   {"initial_yaw": HEADING, **simulator}) as side:
+        yield side, ros_processes
 
 
 def test_a_goal_heading_the_car_cannot_reach_aborts_once_stopped_at_the_end(rig):

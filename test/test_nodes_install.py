@@ -17,13 +17,7 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_path
-from ros_processes import (  # noqa: F401 - fixtures
-    ProcessGroup,
-    installed_executable,
-    process_alive,
-    ros_domain,
-    ros_local_env,
-)
+from ros_processes import ProcessGroup, installed_executable, process_alive
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ("controller", "simulator", "path_publisher")
@@ -81,7 +75,7 @@ def test_launch_and_config_files_are_installed_in_share():
     ],
 )
 def test_a_bad_parameter_at_start_is_a_one_line_error_and_exit_code_2(
-    ros_local_env, name, override, message  # noqa: F811 - fixture
+    ros_local_env, name, override, message
 ):
     result = subprocess.run(
         [installed_executable(name), "--ros-args", "-p", override],
@@ -95,7 +89,7 @@ def test_a_bad_parameter_at_start_is_a_one_line_error_and_exit_code_2(
 
 
 def test_the_process_fixture_kills_what_ignores_sigint_and_sigterm(
-    tmp_path, ros_local_env  # noqa: F811 - fixture
+    tmp_path, ros_local_env
 ):
     group = ProcessGroup(tmp_path)
     stubborn = (
@@ -116,7 +110,7 @@ def test_the_process_fixture_kills_what_ignores_sigint_and_sigterm(
 
 
 def test_mpc_tracker_run_leaves_metrics_and_no_process(
-    tmp_path, ros_local_env  # noqa: F811 - fixture
+    tmp_path, ros_local_env
 ):
     out = tmp_path / "run"
     result = subprocess.run(
@@ -150,7 +144,7 @@ def test_mpc_tracker_run_leaves_metrics_and_no_process(
     ],
 )
 def test_mpc_tracker_run_refuses_bad_arguments_in_one_line(
-    tmp_path, ros_local_env, args, message  # noqa: F811 - fixture
+    tmp_path, ros_local_env, args, message
 ):
     result = subprocess.run(
         [installed_executable("mpc-tracker"), "run", "--scenario", "study3", *args,

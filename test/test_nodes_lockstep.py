@@ -10,15 +10,12 @@ own: its ControlLoop, answering each odometry the simulator would publish.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_path
-from ros_processes import ProcessGroup, acquire_domain_id, installed_executable, ros_environment
+from ros_rig import LOCKSTEP_DURATION, LOCKSTEP_RATE, run_lockstep, schema_values, study_start
 
 from mpc_tracker.commands.run import track_reference, track_start
 from mpc_tracker.control.control_loop import ControlLoop, Fix
@@ -26,78 +23,12 @@ from mpc_tracker.control.tracking_step import TrackingStep
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, to_nanoseconds
 from mpc_tracker.nodes.path_publisher import path_poses
-from mpc_tracker.nodes.run_log import read_ground_truth
-from mpc_tracker.params import load_parameter_file, resolve, ros_value
+from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.experiment import run_study, run_track
 from mpc_tracker.sim.scenarios import STUDY_RUNS
 from mpc_tracker.sim.simulation import Plant, PlantOptions, run_closed_loop
 
-RATE = 10.0  # Hz: one simulator step per MPC step, as the offline loop runs
-DURATION = 60.0  # s of simulated time
 NOISE = {"plant_gps_noise_std": 0.01, "plant_heading_noise_std": 0.002, "plant_seed": 11}
-# s: the controller's watchdog runs on the steady clock, so on a loaded machine a lockstep step
-# that stalls 0.5 s of wall time (the default) stops the robot and its ramp restarts, which
-# these runs would take for a difference from the offline loop. The watchdog has its own tests.
-LOCKSTEP_ODOM_TIMEOUT = 5.0
-
-
-def ros_args(params_file: Path, overrides: dict[str, Any]) -> list[str]:
-    args = ["--ros-args", "--params-file", str(params_file)]
-    for name, value in overrides.items():
-        args += ["-p", f"{name}:={ros_value(value)}"]
-    return args
-
-
-def study_start(name: str) -> dict[str, float]:
-    """Simulator parameters that start the robot as the study run does (moving, steered)."""
-    run = STUDY_RUNS[name]
-    x, y, yaw = run.initial_state
-    speed, steering = run.reference_input
-    return {"initial_x": x, "initial_y": y, "initial_yaw": yaw, "initial_speed": speed,
-            "initial_steering": steering}
-
-
-def run_lockstep(
-    domain_id: int, out: Path, simulator: dict, path: dict, duration: float = DURATION
-) -> dict:
-    """One lockstep run; returns the ground-truth log and the simulator's wall time."""
-    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
-    env = ros_environment(domain_id)
-    processes = ProcessGroup(out / "logs")
-    log_file = out / "ground_truth.csv"
-    try:
-        processes.start("path_publisher", [installed_executable("path_publisher"),
-                                           *ros_args(params, {"use_sim_time": True, **path})], env)
-        processes.start("controller", [installed_executable("controller"),
-                                       *ros_args(params, {"use_sim_time": True,
-                                                          "odom_timeout": LOCKSTEP_ODOM_TIMEOUT})],
-                       env)
-        started = time.monotonic()
-        simulator_process = processes.start("simulator", [
-            installed_executable("simulator"),
-            *ros_args(params, {"mode": "lockstep", "rate": RATE, "stop_after": duration,
-                               "ground_truth_log": str(log_file), **simulator}),
-        ], env)
-        code = simulator_process.wait(timeout=240)
-        wall = time.monotonic() - started
-        assert code == 0, processes.log("simulator")
-        controller_log = processes.log("controller")
-    finally:
-        processes.stop_all()
-    assert all(p.poll() is not None for p in processes.processes.values())
-    return {"log": read_ground_truth(log_file), "wall_s": wall,
-            "simulator_log": processes.log("simulator"), "controller_log": controller_log}
-
-
-@pytest.fixture(scope="module")
-def domain_id() -> Iterator[int]:
-    lease = acquire_domain_id()
-    try:
-        yield lease.domain_id
-    finally:
-        lease.release()
-
-
 @pytest.fixture(scope="module")
 def study3_runs(domain_id, tmp_path_factory) -> dict[str, dict]:
     """Study run 3: noise-free, and twice with the same seeded GPS and heading noise."""
@@ -107,11 +38,6 @@ def study3_runs(domain_id, tmp_path_factory) -> dict[str, dict]:
         runs[name] = run_lockstep(domain_id, tmp_path_factory.mktemp(name),
                                   {**study_start("study3"), **plant}, path)
     return runs
-
-
-def schema_values() -> dict[str, Any]:
-    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
-    return resolve(load_parameter_file(params, "controller"))
 
 
 def publisher_values(scenario: str) -> dict[str, Any]:
@@ -166,13 +92,13 @@ def offline_study3(options: PlantOptions) -> np.ndarray:
     run = STUDY_RUNS["study3"]
     return offline_with_the_same_path("study3", options, np.array(run.initial_state),
                                       run.reference_input[1], np.array(run.reference_input),
-                                      DURATION)
+                                      LOCKSTEP_DURATION)
 
 
 def test_lockstep_runs_take_every_step_without_a_timeout(study3_runs):
     for run in study3_runs.values():
-        assert len(run["log"]["time"]) == int(DURATION * RATE)
-        np.testing.assert_allclose(np.diff(run["log"]["time"]), 1.0 / RATE, atol=1e-9)
+        assert len(run["log"]["time"]) == int(LOCKSTEP_DURATION * LOCKSTEP_RATE)
+        np.testing.assert_allclose(np.diff(run["log"]["time"]), 1.0 / LOCKSTEP_RATE, atol=1e-9)
         assert "stopping for this step" not in run["simulator_log"]  # no step timed out
 
 
@@ -237,7 +163,7 @@ def test_lockstep_figure_eight_matches_the_offline_loop_fed_the_same_path(figure
                                          np.array([0.0, figure_eight["steering"]]),
                                          FIGURE_EIGHT_DURATION)
     ros = figure_eight["log"]["states"]
-    assert ros.shape == offline.shape == (int(FIGURE_EIGHT_DURATION * RATE), 3)
+    assert ros.shape == offline.shape == (int(FIGURE_EIGHT_DURATION * LOCKSTEP_RATE), 3)
     assert np.abs(ros - offline).max() < 1e-6
 
 

@@ -22,15 +22,8 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
-from test_nodes_lockstep import ros_args
-from test_nodes_path_worker import PARAMS, cpu_seconds, line, worker_of
+from ros_processes import installed_executable
+from ros_rig import PARAMS, cpu_seconds, line_poses, ros_args, worker_of
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.analysis.replay_check import replay_check
@@ -60,7 +53,7 @@ def drive_on(probe, commands, alive, steps: int = 120) -> None:
 
 
 @pytest.fixture
-def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixtures
+def run(ros_probe, ros_processes, ros_local_env, tmp_path):
     """Recorder, controller and simulator (realtime); the probe sends a 1 km path."""
     bag = tmp_path / "bag"
     ros_processes.start("recorder", [installed_executable("recorder"), "--ros-args",
@@ -93,12 +86,12 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixt
 
     def heard() -> bool:  # re-sent until the controller has it (unchanged: not rebuilt)
         alive()
-        paths.publish(MESSAGES.path(0, "map", line(2001, LENGTH)))
+        paths.publish(MESSAGES.path(0, "map", line_poses(2001, LENGTH)))
         time.sleep(0.5)
         return "new path: 2001 poses" in ros_processes.log("controller")
     ros_probe.wait_for(heard, 60.0, "the path at the controller")
     for _ in range(4):  # the recorder, up before the probe, has discovered it too by now
-        paths.publish(MESSAGES.path(0, "map", line(2001, LENGTH)))
+        paths.publish(MESSAGES.path(0, "map", line_poses(2001, LENGTH)))
         time.sleep(0.5)
 
     def driving() -> bool:
@@ -109,7 +102,7 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixt
 
 
 def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
-        run, ros_probe, ros_processes):  # noqa: F811 - fixtures
+        run, ros_probe, ros_processes):
     controller, commands, odometry, bag, alive = run
     log = lambda: ros_processes.log("controller")  # noqa: E731
     worker = worker_of(controller.pid)
@@ -173,7 +166,7 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
 
 
 def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
-        run, ros_probe, ros_processes):  # noqa: F811 - fixtures
+        run, ros_probe, ros_processes):
     """The newest wins: the new path, built with the new resolution, swapped in with it."""
     controller, commands, odometry, bag, alive = run
     log = lambda: ros_processes.log("controller")  # noqa: E731
@@ -186,7 +179,7 @@ def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
                                   qos_profile(REFERENCE_PATH.qos))
     ros_probe.wait_for(lambda: paths.get_subscription_count() >= 2, 30.0, "the subscribers")
     published = time.time_ns()
-    paths.publish(MESSAGES.path(7, "map", line(2002, LENGTH)))
+    paths.publish(MESSAGES.path(7, "map", line_poses(2002, LENGTH)))
 
     def taken() -> bool:
         alive()

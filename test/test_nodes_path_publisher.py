@@ -11,13 +11,7 @@ from ament_index_python.packages import get_package_share_path
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.messages import path_arrays
 from mpc_tracker.nodes.qos import qos_profile
@@ -41,7 +35,7 @@ def latest_path(probe, paths, count: int = 1) -> Path:
 
 
 def test_a_csv_file_is_published_latched_in_its_frame(
-    tmp_path, ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    tmp_path, ros_probe, ros_processes, ros_local_env
 ):
     csv = tmp_path / "route.csv"
     csv.write_text("x,y,speed\n0,0,1\n5,0,1\n10,2,1\n15,5,0.5\n")
@@ -60,7 +54,7 @@ def test_a_csv_file_is_published_latched_in_its_frame(
 
 
 def test_a_track_at_a_speed_is_a_timed_trajectory_and_a_parameter_change_republishes(
-    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env
 ):
     paths = ros_probe.collect(Path, REFERENCE_PATH.name, qos_profile(REFERENCE_PATH.qos))
     start(ros_processes, ros_local_env, "scenario:=circle", "track_speed:=2.0",

@@ -13,15 +13,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ros_processes import (  # noqa: F401 - fixtures
-    RosProbe,
-    ros_domain,
-    ros_environment,
-    ros_processes,
-)
-from test_nodes_drive_stack import MESSAGES, Nav2Side, start_realtime
+from ros_rig import MESSAGES, Nav2Side, nav2_side, skip_without_nav2
 
-pytest.importorskip("nav2_msgs.action")
+skip_without_nav2()
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 
@@ -33,16 +27,11 @@ POSES = manoeuvre_poses(MANOEUVRES["three_point_turn"], VehicleGeometry(), headi
 
 
 @pytest.fixture
-def rig(ros_domain, ros_processes, request) -> Any:  # noqa: F811 - fixtures
+def rig(ros_domain, ros_processes, request) -> Any:
     start = {"initial_x": float(POSES[0, 0]), "initial_y": float(POSES[0, 1]),
              "initial_yaw": float(POSES[0, 2])}
-    start_realtime(ros_processes, ros_environment(ros_domain), controller=request.param,
-                   simulator=start)
-    probe = RosProbe(ros_domain, "nav2_side")
-    try:
-        yield Nav2Side(probe), ros_processes
-    finally:
-        probe.close()
+    with nav2_side(ros_domain, ros_processes, request.param, start) as side:
+        yield side, ros_processes
 
 
 def final_position(side: Nav2Side) -> np.ndarray:

@@ -10,13 +10,7 @@ import pytest
 from ament_index_python.packages import get_package_share_path
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 from rosgraph_msgs.msg import Clock
 
 from mpc_tracker.control.model import VehicleGeometry
@@ -49,7 +43,7 @@ def start_simulator(processes, env, **overrides):
 
 
 def test_realtime_drives_the_commanded_arc_and_stops_when_commands_go_stale(
-    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env
 ):
     process = start_simulator(ros_processes, ros_local_env, mode="realtime",
                               command_timeout=0.3)
@@ -91,7 +85,7 @@ def test_realtime_drives_the_commanded_arc_and_stops_when_commands_go_stale(
 
 
 def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
-    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env
 ):
     start_simulator(ros_processes, ros_local_env, mode="lockstep", rate=10.0,
                     lockstep_timeout=2.0, lockstep_start_timeout=1.0, initial_speed=1.0)
@@ -121,7 +115,7 @@ def test_lockstep_waits_for_the_command_of_each_step_and_times_out_to_a_stop(
 
 
 def test_runtime_parameter_changes_are_refused_not_silently_ignored(
-    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env
 ):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
@@ -139,7 +133,7 @@ def test_runtime_parameter_changes_are_refused_not_silently_ignored(
 
 @pytest.mark.parametrize("ending", ["stop_after", "sigint"])
 def test_realtime_logs_every_published_step_once_also_the_last(
-    ros_probe, ros_processes, ros_local_env, tmp_path, ending  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env, tmp_path, ending
 ):
     """A period is integrated at the next tick; the last one when the node ends."""
     log_path = tmp_path / "truth.csv"
@@ -173,7 +167,7 @@ def test_realtime_logs_every_published_step_once_also_the_last(
     ([1.0, math.radians(89.0)], [1.0, math.radians(30.0)], "beyond steering_limit"),
 ])
 def test_commands_beyond_the_vehicle_are_clamped_with_a_warning(
-    ros_probe, ros_processes, ros_local_env, sent, applied, warning  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env, sent, applied, warning
 ):
     """A real drive saturates or refuses such commands; the simulator must not apply them."""
     start_simulator(ros_processes, ros_local_env, mode="realtime", command_timeout=0.3)
@@ -205,7 +199,7 @@ def test_commands_beyond_the_vehicle_are_clamped_with_a_warning(
 
 
 def test_a_commonroad_single_track_plant_drives_behind_the_node(
-    ros_probe, ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_probe, ros_processes, ros_local_env
 ):
     """plant_model st, vehicle 2: the node integrates CommonRoad's model, not ours."""
     from mpc_tracker.sim.plants import vehicle_wheelbase
@@ -234,7 +228,7 @@ def test_a_commonroad_single_track_plant_drives_behind_the_node(
 
 
 def test_a_wheelbase_that_is_not_the_vehicle_s_is_refused_at_start(
-    ros_processes, ros_local_env  # noqa: F811 - fixtures
+    ros_processes, ros_local_env
 ):
     process = start_simulator(ros_processes, ros_local_env, plant_model="st", vehicle=2)
     assert process.wait(timeout=30) == 2

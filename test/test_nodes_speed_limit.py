@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from interface_hashes import UPSTREAM_HASHES
 from ros_processes import (
     ProcessGroup,
     RosProbe,
@@ -29,17 +30,14 @@ from ros_processes import (
     installed_executable,
     ros_environment,
 )
-from test_interfaces import UPSTREAM_HASHES
-from test_nodes_drive_stack import PARAMS, Nav2Side
-from test_nodes_follow_path_goals import line
-from test_nodes_lockstep import ros_args
+from ros_rig import PARAMS, Nav2Side, line_path, ros_args, skip_without_nav2
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.messages import stamp_nanoseconds
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import REFERENCE_PATH
 
-pytest.importorskip("nav2_msgs.msg")
+skip_without_nav2()
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from nav2_msgs.msg import SpeedLimit  # noqa: E402
@@ -133,7 +131,7 @@ def limited_run(tmp_path_factory) -> dict[str, Any]:
     rig = Rig(tmp_path_factory.mktemp("speed_limit"), record=False)
     try:
         subscriptions = rig.probe.node.get_subscriptions_info_by_topic("/speed_limit")
-        goal, feedback = rig.side.send(line(0.0, 200.0, spacing=0.5))
+        goal, feedback = rig.side.send(line_path(0.0, 200.0, spacing=0.5))
         rig.cruise()
         sent = {"half": rig.limit(50.0, True, HOLD)}
         sent["bad"] = rig.limit(-5.0, True, HOLD / 2)
@@ -153,7 +151,7 @@ def recorded_run(tmp_path_factory) -> Path:
     try:
         paths = rig.probe.node.create_publisher(PathMessage, REFERENCE_PATH.name,
                                                 qos_profile(REFERENCE_PATH.qos))
-        paths.publish(line(0.0, 200.0, spacing=0.5))
+        paths.publish(line_path(0.0, 200.0, spacing=0.5))
         rig.cruise()
         rig.limit(50.0, True, HOLD / 2)
         rig.limit(0.0, False, HOLD / 2)

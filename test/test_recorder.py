@@ -18,13 +18,7 @@ from pathlib import Path
 
 import pytest
 from bag_helpers import REPO, normalized, read_with_mcap, read_with_rosbags
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.bag import BagReader, IncompleteBagError
 from mpc_tracker.bag.repair import scan_mcap
@@ -58,7 +52,7 @@ def stop(processes, name: str, sig: int) -> int:
 
 
 def test_n_messages_into_a_running_recorder_are_all_in_the_bag_in_order(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     from geometry_msgs.msg import TwistStamped
     from std_msgs.msg import String
 
@@ -129,7 +123,7 @@ def indices(bag: Path) -> list[int]:
 
 
 def test_sigterm_mid_run_leaves_a_complete_bag(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     bag = tmp_path / "bag"
     start_recorder(ros_processes, ros_local_env, bag, ["chatter"])
     publisher = SteadyPublisher(ros_probe)
@@ -146,7 +140,7 @@ def test_sigterm_mid_run_leaves_a_complete_bag(
 
 
 def test_sigkill_mid_run_then_bag_repair_recovers_every_flushed_message(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     from rclpy.duration import Duration
     from std_msgs.msg import String
 
@@ -175,7 +169,7 @@ def test_sigkill_mid_run_then_bag_repair_recovers_every_flushed_message(
 
 
 def test_recorder_refuses_an_existing_bag_and_an_unwritable_path(
-        ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, tmp_path):
     existing = tmp_path / "existing"
     existing.mkdir()
     (existing / "keep.txt").write_text("mine")
@@ -193,7 +187,7 @@ def test_recorder_refuses_an_existing_bag_and_an_unwritable_path(
 
 
 def test_recorder_stops_with_a_clear_error_when_the_disk_is_full(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     """The bag on a 64 KiB tmpfs mounted in a private mount namespace (unshare)."""
     unshare = shutil.which("unshare")
     if unshare is None or subprocess.run([unshare, "-rm", "true"], capture_output=True,

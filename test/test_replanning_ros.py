@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_nodes_lockstep import domain_id, run_lockstep, schema_values  # noqa: F401 - fixture
+from ros_rig import run_lockstep, schema_values
 
 from mpc_tracker.commands.run import track_reference, track_start
 
@@ -18,7 +18,7 @@ DURATION = 20.0  # s of simulated time
 
 
 @pytest.fixture(scope="module")
-def runs(domain_id, tmp_path_factory) -> dict[float, dict]:  # noqa: F811 - fixture
+def runs(domain_id, tmp_path_factory) -> dict[float, dict]:
     values = schema_values()
     reference = track_reference(TRACK, values)
     (x, y, yaw), steering = track_start(reference, values["step_time"])

@@ -19,13 +19,7 @@ import yaml
 from bag_helpers import DATA, REPO
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
+from ros_processes import installed_executable
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.bag import BagReader, BagWriter, qos_profile
@@ -49,7 +43,7 @@ def params_file(path: Path, bag: Path) -> Path:
 
 
 def test_replayed_odometry_and_path_make_a_controller_send_the_recorded_commands(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     replayed = tmp_path / "replayed"
     ros_processes.start("recorder", [
         installed_executable("recorder"), "--ros-args", "-p", f"bag_path:={replayed}",
@@ -126,7 +120,7 @@ def reliable(depth: int, latched: bool = False):
 
 
 def test_replay_selects_remaps_offsets_and_publishes_the_clock(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
@@ -150,7 +144,7 @@ def test_replay_selects_remaps_offsets_and_publishes_the_clock(
 
 
 def test_replay_loops_and_keeps_latched_topics_for_late_subscribers(
-        ros_processes, ros_local_env, ros_probe, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, ros_probe, tmp_path):
     from std_msgs.msg import String
 
     bag = feature_bag(tmp_path / "features")
@@ -170,7 +164,7 @@ def test_replay_loops_and_keeps_latched_topics_for_late_subscribers(
 
 
 def test_replay_of_a_missing_bag_is_a_one_line_error(
-        ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixtures
+        ros_processes, ros_local_env, tmp_path):
     replay = ros_processes.start("replay", [
         installed_executable("replay"), "--ros-args", "-p", f"bag_path:={tmp_path / 'none'}",
     ], ros_local_env)
@@ -180,7 +174,7 @@ def test_replay_of_a_missing_bag_is_a_one_line_error(
 
 
 def test_mpc_tracker_run_leaves_a_complete_bag_and_its_plot(
-        ros_local_env, tmp_path):  # noqa: F811 - fixtures
+        ros_local_env, tmp_path):
     out = tmp_path / "run"
     result = subprocess.run(
         [sys.executable, "-m", "mpc_tracker", "run", "--scenario", "study3", "--duration", "3",

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_control_loop import circle_poses
+from loop_helpers import circle_poses
 
 from mpc_tracker.analysis.evaluation import PathSample, RecordedRun
 from mpc_tracker.analysis.replay_check import replay_check

@@ -168,3 +168,17 @@ def test_values_meet_the_defaults_only_through_with_defaults():
                     for key, value in zip(node.keys, node.values, strict=True)):
                 found.append(f"{path.relative_to(REPO)}:{node.lineno}")
     assert not found, "defaults merged by hand (use params.with_defaults):\n" + "\n".join(found)
+
+
+def test_no_test_module_imports_another():
+    """Helpers several test modules use live in helper modules (ros_rig, ros_processes,
+    loop_helpers, bag_helpers) or conftest: importing a test module runs its module-level
+    skips and fixtures in the importer, and hides where a helper lives."""
+    found = []
+    for path in sorted((REPO / "test").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"{path.name}:{node.lineno} imports {name}"
+                      for name in names if name.split(".")[0].startswith("test_")]
+    assert not found, "\n".join(found)

@@ -14,8 +14,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ament_index_python.packages import get_package_share_path
-from ros_rig import LOCKSTEP_DURATION, LOCKSTEP_RATE, run_lockstep, schema_values, study_start
+from ros_rig import (
+    LOCKSTEP_DURATION,
+    LOCKSTEP_RATE,
+    PARAMS,
+    run_lockstep,
+    schema_values,
+    study_start,
+)
 
 from mpc_tracker.commands.run import track_reference, track_start
 from mpc_tracker.control.control_loop import ControlLoop, Fix
@@ -41,8 +47,7 @@ def study3_runs(domain_id, tmp_path_factory) -> dict[str, dict]:
 
 
 def publisher_values(scenario: str) -> dict[str, Any]:
-    params = get_package_share_path("mpc_tracker") / "config" / "params.yaml"
-    return resolve({**load_parameter_file(params, "path_publisher"), "scenario": scenario})
+    return resolve({**load_parameter_file(PARAMS, "path_publisher"), "scenario": scenario})
 
 
 class LoopController:

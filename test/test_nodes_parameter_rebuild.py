@@ -23,21 +23,27 @@ from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from ros_processes import installed_executable
-from ros_rig import PARAMS, cpu_seconds, line_poses, ros_args, worker_of
+from ros_rig import (
+    DEFAULT_ODOM_TIMEOUT,
+    DRIVE_RATE,
+    DRIVING_WINDOW,
+    MESSAGES,
+    PARAMS,
+    cpu_seconds,
+    line_poses,
+    ros_args,
+    worker_of,
+)
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.analysis.replay_check import replay_check
 from mpc_tracker.commands.common import load_values
-from mpc_tracker.messages import MessageBuilder, rclpy_types, stamp_nanoseconds
+from mpc_tracker.messages import stamp_nanoseconds
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COMMAND_VELOCITY, ODOMETRY, REFERENCE_PATH
 
-MESSAGES = MessageBuilder(rclpy_types)
-RATE = 20.0  # Hz: odometry from the simulator
-ODOM_TIMEOUT = 0.5  # s, the default: a gap this long would stop the robot
 LENGTH = 1000.0  # m
 RESOLUTION = 0.01  # m: 100,000 samples over LENGTH (path_max_samples is 1,000,000)
-DRIVING_WINDOW = 3.0  # s over which the controller's CPU per second of driving is measured
 
 
 def drive_on(probe, commands, alive, steps: int = 120) -> None:
@@ -64,7 +70,7 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):
     controller = ros_processes.start("controller", [
         installed_executable("controller"), *ros_args(PARAMS, {})], ros_local_env)
     ros_processes.start("simulator", [installed_executable("simulator"), *ros_args(
-        PARAMS, {"mode": "realtime", "rate": RATE})], ros_local_env)
+        PARAMS, {"mode": "realtime", "rate": DRIVE_RATE})], ros_local_env)
     commands: dict[int, tuple[int, float]] = {}  # stamp -> (received ns, speed)
     odometry: dict[int, int] = {}  # stamp -> received ns
     node = ros_probe.node
@@ -144,10 +150,10 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     # The rebuild's CPU is the worker's; the controller only drives meanwhile.
     assert worker_cpu > 0.15, (worker_cpu, extra_cpu)
     assert extra_cpu < 0.5 * worker_cpu, (worker_cpu, extra_cpu)
-    assert len(window) >= 0.5 * RATE * (built - published) * 1e-9, "odometry stopped"
+    assert len(window) >= 0.5 * DRIVE_RATE * (built - published) * 1e-9, "odometry stopped"
     assert len(answered) == len(window), "odometry went unanswered"
-    assert gaps.max() < ODOM_TIMEOUT, gaps.max()
-    assert np.median(gaps) < 1.5 / RATE, np.median(gaps)
+    assert gaps.max() < DEFAULT_ODOM_TIMEOUT, gaps.max()
+    assert np.median(gaps) < 1.5 / DRIVE_RATE, np.median(gaps)
     # The new resolution is in effect: the path tracked now has LENGTH / RESOLUTION samples.
     match = re.search(r"path_resolution=0.01; path built with them: (\d+) samples", log())
     assert match, log()

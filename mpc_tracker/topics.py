@@ -81,6 +81,11 @@ SPEED_LIMIT = TopicSpec("speed_limit", "nav2_msgs/msg/SpeedLimit",
 COSTMAP = TopicSpec("local_costmap/costmap", "nav_msgs/msg/OccupancyGrid", LATCHED,
                     "the costmap the plan is checked against (use_costmap): 100 lethal, "
                     "-1 unknown")
+# Nav2's costmap publisher sends the changed cells here between whole grids (reliable,
+# transient_local, depth 1); subscribed volatile, which matches it and any other publisher.
+COSTMAP_UPDATES = TopicSpec("local_costmap/costmap_updates", "map_msgs/msg/OccupancyGridUpdate",
+                            QosSpec(reliable=True, depth=10),
+                            "changed cells of the costmap (use_costmap)")
 
 MAP_FRAME = "map"
 ANTENNA_FRAME = "gps_link"
@@ -94,4 +99,6 @@ TF = TopicSpec("/tf", "tf2_msgs/msg/TFMessage", QosSpec(reliable=True, depth=100
                "frame_id -> base_link of the simulated robot, every step")
 TF_STATIC = TopicSpec("/tf_static", "tf2_msgs/msg/TFMessage", LATCHED,
                       "base_link -> gps_link (the antenna offset)")
+# A listener keeps the latched message of every static broadcaster (tf2's listener: 100).
+TF_STATIC_SUBSCRIPTION = QosSpec(reliable=True, transient_local=True, depth=100)
 BASE_FRAME = "base_link"

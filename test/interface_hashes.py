@@ -28,4 +28,6 @@ UPSTREAM_HASHES = {
         "RIHS01_3f4008700ba56ac4c82b01ef2b7fdd3fc18dc194399c48e5c43ebf8008b891d5",
     "nav2_msgs/msg/SpeedLimit":
         "RIHS01_83d8e4e842559f4d9a988b19d31b162216ec738536389f98438d1a166f91845a",
+    "map_msgs/msg/OccupancyGridUpdate":
+        "RIHS01_c4095b0be2e4363f8978a1570e0293ee093436f1e1c61d99b48502ac317025e8",
 }

@@ -268,18 +268,153 @@ def test_a_costmap_that_is_none_is_refused_in_one_line_and_the_previous_holds(ch
     assert fresh.costmap is None
 
 
-def test_a_costmap_in_another_frame_is_refused_naming_both():
-    loop = loop_with(costmap=grid(20.0))
-    outcome = loop.receive_costmap(stamp=1.0, **grid(20.0, frame_id="odom"))
-    assert not outcome.accepted
-    assert "costmap frame 'odom' is not the path frame 'map'" in outcome.message
-    # A costmap taken before the path, then a path in another frame: a stop.
-    early = ControlLoop(resolve(COSTMAP))
-    assert early.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
-    assert early.receive_path(straight(), None, "map").accepted
-    decision = drive(early, 0.1)["decisions"][0]
-    assert decision.reason == "costmap" and "'odom'" in decision.message
-    assert decision.command[0] == 0.0
+ODOM_IN_MAP = (5.0, 2.0, 0.3)  # odom's pose in map (m, m, rad), as map -> odom on /tf
+
+
+def odom_point(x_map: float, y_map: float) -> tuple[float, float]:
+    """The odom coordinates of a point given in map (through ODOM_IN_MAP)."""
+    x0, y0, yaw = ODOM_IN_MAP
+    dx, dy = x_map - x0, y_map - y0
+    return (math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy)
+
+
+def test_a_costmap_in_another_frame_without_a_transform_is_a_stop_naming_both():
+    loop = loop_with()
+    assert loop.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
+    decision = drive(loop, 0.1)["decisions"][0]
+    assert decision.reason == "costmap_frames" and decision.level == "error"
+    assert "costmap frame 'odom' is not the path frame 'map'" in decision.message
+    assert "no transform from 'map' to 'odom'" in decision.message
+    assert "\n" not in decision.message and decision.command[0] == 0.0
+
+
+def test_a_costmap_in_odom_is_placed_through_map_to_odom_and_stops_the_car_before_it():
+    # Nav2's local costmap lives in odom, the GPS path in map: the blob is drawn in odom
+    # coordinates where map (20, 0) lies. Unplaced (read as map) it would be 6 m off the path.
+    loop = loop_with({"transform_timeout": 0.0})
+    assert loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False) == ""
+    x, y = odom_point(20.0, 0.0)
+    assert loop.receive_costmap(stamp=0.0, **grid(x, y, frame_id="odom")).accepted
+    run = drive(loop, 20.0)
+    near_edge = 20.0 - 0.5 * (math.cos(0.3) + math.sin(0.3))  # the turned square's near corner
+    margin = near_edge - run["front"]
+    assert 0.0 < margin < 1.2, margin
+    assert run["speed"][-50:].max() == 0.0
+    assert first(run, "collision").values["overshoot_m"] == 0.0
+    # The same blob drawn at odom (20, 0): map (24.1, 7.9), far beside the path: no stop.
+    beside = loop_with({"transform_timeout": 0.0})
+    beside.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False)
+    assert beside.receive_costmap(stamp=0.0, **grid(20.0, frame_id="odom")).accepted
+    assert drive(beside, 16.0)["front"] > 25.0
+
+
+def test_a_stale_transform_is_a_stop_and_a_static_one_never_ages():
+    loop = loop_with({"transform_timeout": 0.5})
+    loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=False)
+    behind = grid(*odom_point(-3.0, 0.0), frame_id="odom")  # a blob behind the car
+    run = drive(loop, 2.0, {t: behind for t in np.arange(0.0, 2.0, 0.1)})
+    assert run["speed"][run["time"] <= 0.5 + EPS][-1] > 0.0
+    stale = first(run, "costmap")
+    assert "transform map -> odom is 0.52 s old" in stale.message and "transform_timeout 0.5 s" in (
+        stale.message)
+    assert run["speed"][run["time"] > 0.52].max() == 0.0
+    static = loop_with({"transform_timeout": 0.5})
+    static.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=0.0, static=True)
+    run = drive(static, 2.0, {t: behind for t in np.arange(0.0, 2.0, 0.1)})
+    assert all(d.reason != "costmap" for d in run["decisions"])
+    assert run["speed"][-1] > 0.0
+
+
+@pytest.mark.parametrize("frame, age_limit, outcome, words", [
+    ("map", 0.5, "CONTROLLER_TIMED_OUT", "costmap is"),  # it stopped coming
+    ("odom", 0.0, "TF_ERROR", "no transform from 'map' to 'odom'"),  # no link to the frames
+])
+def test_a_goal_without_a_usable_costmap_for_collision_timeout_ends(frame, age_limit, outcome,
+                                                                     words):
+    # A costmap stamped 0 s, then none (or one nothing places under the plan): the robot
+    # stops at once; the goal ends once that lasted collision_timeout, as Nav2's
+    # controller_server ends one whose costmap timed out, instead of waiting forever.
+    loop = loop_with({"costmap_timeout": age_limit, "collision_timeout": 2.0},
+                     grid(-3.0, frame_id=frame))
+    run = drive(loop, 4.0)
+    reasons = [d.reason for d in run["decisions"]]
+    first_stop = next(i for i, reason in enumerate(reasons) if reason.startswith("costmap"))
+    since, stopped = run["time"][first_stop], run["decisions"][first_stop]
+    assert since <= age_limit + 0.02 + EPS and stopped.command[0] == 0.0
+    assert loop.goal_report(stopped).outcome == ""  # a stop, not yet the goal's end
+    end = next(i for i, reason in enumerate(reasons) if reason in ("costmap_lost", "costmap_tf"))
+    ended, lasted = run["decisions"][end], run["time"][end] - since
+    assert 2.0 - EPS <= lasted <= 2.0 + STEP + EPS
+    report = loop.goal_report(ended)
+    assert report.outcome == outcome and words in report.message
+    assert "collision_timeout 2 s" in report.message and "\n" not in report.message
+    # A fresh costmap in time ends the count: a later loss counts from zero again.
+    loop = loop_with({"costmap_timeout": 0.5, "collision_timeout": 2.0}, grid(-3.0))
+    run = drive(loop, 4.0, {1.5: grid(-3.0), 3.0: grid(-3.0)})
+    assert all(d.reason not in ("costmap_lost", "costmap_tf") for d in run["decisions"])
+
+
+def test_a_transform_that_is_none_is_refused_and_the_tree_keeps_what_it_had():
+    loop = loop_with()
+    assert loop.receive_transform("map", "odom", *ODOM_IN_MAP, stamp=1.0, static=False) == ""
+    assert "not finite: refused" in loop.receive_transform("map", "odom", math.nan, 0.0, 0.0,
+                                                           2.0, False)
+    assert "to itself" in loop.receive_transform("odom", "odom", 0.0, 0.0, 0.0, 2.0, False)
+    assert "empty frame name" in loop.receive_transform("", "odom", 0.0, 0.0, 0.0, 2.0, False)
+    assert loop.frames.lookup("map", "odom").transform.x == 5.0
+
+
+def blob_update(blob_x: float, value: int = 100, stamp: float = 0.0) -> dict:
+    """OccupancyGridUpdate fields: the 12 x 12 cells around (blob_x, 0) of grid(), set to
+    ``value`` (its 1 m blob is the 10 x 10 inside), as Nav2 sends a changed window."""
+    column = int(round((blob_x - 0.6 + 5.0) / 0.1))
+    row = int(round((-0.6 + 20.0) / 0.1))
+    inside = np.zeros((12, 12), dtype=np.int8)
+    inside[1:11, 1:11] = value
+    return {"frame_id": "map", "stamp": stamp, "x": column, "y": row, "width": 12,
+            "height": 12, "data": inside.ravel()}
+
+
+def test_costmap_updates_put_an_obstacle_on_the_plan_and_take_it_away_again():
+    # Nav2 sends the whole grid when its window moves and only the changed cells between:
+    # the blob arrives as an update of an empty costmap and stops the car as a whole grid
+    # with it does; clearing it lets the car drive on; updates keep the costmap fresh.
+    held = {"collision_timeout": 100.0}  # blocked from ~8 s to 20 s: not a goal's end here
+    whole = drive(loop_with(held, grid(20.0)), 20.0)
+    loop = loop_with({**held, "costmap_timeout": 0.5}, grid(-3.0))
+    run_parts, state = [], None
+    for t in np.arange(0.0, 20.0, 0.2):  # a fresh update every 0.2 s (the blob from the start)
+        assert loop.receive_costmap_update(**blob_update(20.0, stamp=t)).accepted
+        part = drive(loop, 0.2, start=t, state=state)
+        state = part["state"]
+        run_parts.append(part)
+    speeds = np.concatenate([part["speed"] for part in run_parts])
+    assert np.array_equal(speeds, whole["speed"])  # the same stop as with the whole grid
+    assert run_parts[-1]["front"] == pytest.approx(whole["front"])
+    for t in np.arange(20.0, 28.0, 0.2):  # the blob cleared, by updates as fresh
+        assert loop.receive_costmap_update(**blob_update(20.0, value=0, stamp=t)).accepted
+        part = drive(loop, 0.2, start=t, state=state)
+        state = part["state"]
+    assert loop.costmap.obstacles[:, 0].max() < 0.0  # only the blob behind is left
+    assert part["front"] > 25.0
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"frame_id": "odom"}, "costmap update in frame 'odom', the costmap's is 'map'"),
+    ({"x": 395}, "costmap update of 12 x 12 cells at (395, 194) lies outside the 400 x 400"),
+    ({"y": -1}, "lies outside"),
+    ({"data": np.zeros(5, dtype=np.int8)}, "costmap update has 5 values, not width x height"),
+])
+def test_a_costmap_update_that_cannot_be_one_is_refused_and_the_costmap_holds(change, words):
+    loop = loop_with(costmap=grid(-3.0))
+    previous = loop.costmap
+    outcome = loop.receive_costmap_update(**{**blob_update(20.0, stamp=1.0), **change})
+    assert not outcome.accepted and words in outcome.message
+    assert "the previous costmap (stamped 0.000 s) holds" in outcome.message
+    assert "\n" not in outcome.message and loop.costmap is previous
+    early = loop_with()
+    outcome = early.receive_costmap_update(**blob_update(20.0))
+    assert not outcome.accepted and "before any costmap" in outcome.message
 
 
 @pytest.mark.parametrize("footprint, words", [

@@ -30,8 +30,10 @@ replay-check and the offline equivalence tests cannot disagree:
   step (:mod:`~mpc_tracker.control.collision`); an obstacle on the plan brakes the car to
   stop before it from the next step (a stop cap beside the speed limit's), held while that
   pose stays blocked; a path blocked for ``collision_timeout`` ends a FollowPath goal
-  (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout`` or one in another frame
-  than the path's is a stop; a costmap that describes none is refused and the previous holds;
+  (NO_VALID_CONTROL); no costmap, one older than ``costmap_timeout``, or one in another frame
+  than the path's without a transform on /tf fresher than ``transform_timeout`` is a stop,
+  and one that lasts ``collision_timeout`` ends a goal (CONTROLLER_TIMED_OUT, TF_ERROR);
+  a costmap that describes none is refused and the previous holds;
 - where a FollowPath goal stands after each decision (:meth:`ControlLoop.goal_report`): from
   :meth:`ControlLoop.goal_started` until the goal's own path is swapped in, nothing decided on
   another path (nor the silence of the odometry) is that goal's outcome;
@@ -66,6 +68,7 @@ from mpc_tracker.control.collision import (
     remaining_distance,
     stop_cap,
 )
+from mpc_tracker.control.frame_tree import IDENTITY, FrameError, FrameTree
 from mpc_tracker.control.goal_checks import GoalChecker, ProgressChecker
 from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
@@ -286,10 +289,16 @@ GOAL_ERRORS = {
     "stale": "CONTROLLER_TIMED_OUT",
     "silence": "CONTROLLER_TIMED_OUT",
     "blocked": "NO_VALID_CONTROL",
+    # No fresh costmap (as Nav2's controller_server's "Costmap timed out waiting for update"),
+    # or none placeable under the plan, for collision_timeout.
+    "costmap_lost": "CONTROLLER_TIMED_OUT",
+    "costmap_tf": "TF_ERROR",
     # Stopped at the end outside the goal tolerances: no command gets a car there from rest.
     "goal_missed": "NO_VALID_CONTROL",
     "progress": "FAILED_TO_MAKE_PROGRESS",
 }
+# A costmap refusal that lasted collision_timeout: the reason that ends a goal (GOAL_ERRORS).
+LASTING_COSTMAP_REFUSALS = {"costmap": "costmap_lost", "costmap_frames": "costmap_tf"}
 # m/s: a robot at the end of the path slower than this is stopped there (as at a cusp), and a
 # goal it has not reached by then it will not reach.
 GOAL_STOP_SPEED = CUSP_STOP_SPEED
@@ -354,9 +363,13 @@ class ControlLoop:
         # The stack's speed limit as received (value, percentage); None: none came.
         self.speed_limit_request: tuple[float, bool] | None = None
         self.costmap: Costmap | None = None  # the newest costmap taken (use_costmap)
+        self.frames = FrameTree()  # /tf and /tf_static: the costmap's frame to the path's
+        # Path-frame poses -> the costmap's frame, as the last refusal check found it.
+        self._costmap_transform = IDENTITY
         self.footprint = footprint_polygon(self.values)  # (P, 2) m, rear-axle frame
         self.blocked: Blocked | None = None  # the obstacle the robot stops for
         self._blocked_since: float | None = None  # s: kept across a new path's first check
+        self._unchecked_since: float | None = None  # s: since when no costmap could check
         self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
         self.goal_check: GoalChecker | None = None  # the tracked path's last pose, judged
         self.progress = ProgressChecker.from_parameters(self.values)
@@ -615,23 +628,37 @@ class ControlLoop:
         """An OccupancyGrid's fields: the costmap later plans are checked against.
 
         One that describes no costmap (NaN or zero resolution, no cells, data not width x
-        height) or is in another frame than the path's is refused: the previous one holds
-        (with its age, so a costmap that stops coming still stops the robot).
+        height) is refused: the previous one holds (with its age, so a costmap that stops
+        coming still stops the robot). One in another frame than the path's is placed
+        through the transforms :meth:`receive_transform` took, at each check.
         """
         try:
             costmap = Costmap.from_grid(frame_id, stamp, resolution, width, height, origin,
                                         data, int(self.values["collision_cost_threshold"]))
         except CostmapError as error:
             return CostmapOutcome(False, f"{error}: refused, {self._describe_costmap()}")
-        if self.path_frame is not None and frame_id != self.path_frame:
-            return CostmapOutcome(False, f"costmap frame '{frame_id}' is not the path frame "
-                                         f"'{self.path_frame}' (no TF here): refused, "
-                                         f"{self._describe_costmap()}")
         first = self.costmap is None
         self.costmap = costmap
         return CostmapOutcome(True, f"costmap {width} x {height} cells of {resolution:g} m in "
                                     f"'{frame_id}', {int(costmap.counts[-1, -1])} obstacle cells"
                               if first else "")
+
+    def receive_costmap_update(self, frame_id: str, stamp: float, x: int, y: int, width: int,
+                               height: int, data: Any) -> CostmapOutcome:
+        """An OccupancyGridUpdate's fields: cells of the costmap in force replaced, fresh.
+
+        One that cannot update it (no costmap yet, another frame, cells outside it, data not
+        width x height) is refused: the costmap in force holds, with its age.
+        """
+        if self.costmap is None:
+            return CostmapOutcome(False, "costmap update before any costmap: refused, no "
+                                         "costmap yet")
+        try:
+            self.costmap = self.costmap.updated(frame_id, stamp, x, y, width, height, data,
+                                                int(self.values["collision_cost_threshold"]))
+        except CostmapError as error:
+            return CostmapOutcome(False, f"{error}: refused, {self._describe_costmap()}")
+        return CostmapOutcome(True, "")
 
     def _describe_costmap(self) -> str:
         """The costmap in force, for a person."""
@@ -644,16 +671,61 @@ class ControlLoop:
         costmap = self.costmap
         if costmap is None:
             return "costmap", "warn", "no costmap on local_costmap/costmap yet: stopped"
-        if costmap.frame_id != self.path_frame:
-            return "costmap", "error", (
-                f"costmap frame '{costmap.frame_id}' is not the path frame "
-                f"'{self.path_frame}' (no TF here): stopped")
         timeout = float(self.values["costmap_timeout"])
         age = now - costmap.stamp
         if timeout > 0.0 and age > timeout:
             return "costmap", "warn", (
                 f"costmap is {age:.3g} s old (costmap_timeout {timeout:g} s): stopped")
+        try:  # the plan (path frame) onto the costmap (its frame)
+            lookup = self.frames.lookup(costmap.frame_id, str(self.path_frame))
+        except FrameError as error:
+            return "costmap_frames", "error", (
+                f"costmap frame '{costmap.frame_id}' is not the path frame "
+                f"'{self.path_frame}': {error}: stopped")
+        timeout = float(self.values["transform_timeout"])
+        age = now - lookup.stamp
+        if timeout > 0.0 and age > timeout:
+            return "costmap", "warn", (
+                f"transform {lookup.chain} is {age:.3g} s old (transform_timeout "
+                f"{timeout:g} s): stopped")
+        self._costmap_transform = lookup.transform
         return None
+
+    def _lasting(self, refusal: tuple[str, str, str] | None, now: float
+                 ) -> tuple[str, str, str] | None:
+        """A costmap refusal that has lasted ``collision_timeout``: one that ends a goal.
+
+        A costmap that stops coming, or cannot be placed under the plan, stops the robot at
+        once; a FollowPath goal would wait forever, so after as long as a blocked path it
+        ends (CONTROLLER_TIMED_OUT, or TF_ERROR when the frames are not linked).
+        """
+        if refusal is None:
+            self._unchecked_since = None
+            return None
+        if self._unchecked_since is None:
+            self._unchecked_since = now
+        timeout = float(self.values["collision_timeout"])
+        lasted = now - self._unchecked_since
+        if lasted < timeout:
+            return refusal
+        reason, level, message = refusal
+        return LASTING_COSTMAP_REFUSALS[reason], level, (
+            f"{message.removesuffix(': stopped')} for {lasted:.3g} s "
+            f"(collision_timeout {timeout:g} s): stopped")
+
+    # -- transforms ------------------------------------------------------------------------
+    def receive_transform(self, parent: str, child: str, x: float, y: float, yaw: float,
+                          stamp: float, static: bool) -> str:
+        """One /tf or /tf_static transform (child's planar pose in parent); "" or a refusal.
+
+        Used to put a costmap in another frame than the path's under the plan; a transform
+        that cannot be one is refused and the tree keeps what it had.
+        """
+        try:
+            self.frames.receive(parent, child, x, y, yaw, stamp, static)
+        except FrameError as error:
+            return f"{error}: refused"
+        return ""
 
     def _check_plan(self, step: TrackingStep, time: float, now: float) -> PlanCheck | None:
         """The collision check of a step's plan at ``time`` (s, odometry), ``now`` (s, clock).
@@ -670,7 +742,7 @@ class ControlLoop:
         states = mpc.predicted_states
         rear_x, rear_y = self.settings.geometry.rear_axle(states[:, 0], states[:, 1],
                                                           states[:, 2])
-        poses = np.column_stack((rear_x, rear_y, states[:, 2]))
+        poses = self._costmap_transform.apply(np.column_stack((rear_x, rear_y, states[:, 2])))
         hits = colliding_poses(costmap, self.footprint, poses)
         tracker, values = self.tracker, self.values
         delay = tracker.delay_compensation
@@ -750,7 +822,7 @@ class ControlLoop:
         self._measured = fix
         refusal = self._tracking_refusal(fix)
         if refusal is None and self.use_costmap:
-            refusal = self._costmap_refusal(now)
+            refusal = self._lasting(self._costmap_refusal(now), now)
         if refusal is not None:
             return self._stop(key, *refusal)
         if not self.started:

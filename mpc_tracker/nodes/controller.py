@@ -49,8 +49,10 @@ from mpc_tracker.messages import (
     Status,
     command_twist,
     grid_fields,
+    grid_update_fields,
     rclpy_types,
     stamp_parts,
+    transform_fields,
 )
 from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
@@ -61,6 +63,7 @@ from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     COMMAND_VELOCITY,
     COSTMAP,
+    COSTMAP_UPDATES,
     DIAGNOSTICS,
     ODOMETRY,
     ODOMETRY_SUBSCRIPTION,
@@ -68,6 +71,9 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
     STEPS,
+    TF,
+    TF_STATIC,
+    TF_STATIC_SUBSCRIPTION,
 )
 from mpc_tracker.topics import SPEED_LIMIT as SPEED_LIMIT_TOPIC
 
@@ -86,6 +92,14 @@ try:
     from mpc_tracker.nodes.follow_path import FollowPathServer
 except ImportError as error:
     FollowPathServer, FOLLOW_PATH_MISSING = None, str(error)
+try:
+    from map_msgs.msg import OccupancyGridUpdate
+except ImportError as error:
+    OccupancyGridUpdate, GRID_UPDATE_MISSING = None, str(error)
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError as error:
+    TFMessage, TF_MISSING = None, str(error)
 try:
     from nav2_msgs.msg import SpeedLimit
 except ImportError as error:
@@ -191,6 +205,25 @@ class Controller(Node):
         if values["use_costmap"]:
             self.create_subscription(OccupancyGrid, COSTMAP.name, self._on_costmap,
                                      qos_profile(COSTMAP.qos))
+            if OccupancyGridUpdate is None:
+                self.get_logger().warning(
+                    f"map_msgs is not installed ({GRID_UPDATE_MISSING}): costmap updates are "
+                    "not read (set Nav2's always_send_full_costmap: true)")
+            else:
+                self.create_subscription(OccupancyGridUpdate, COSTMAP_UPDATES.name,
+                                         self._on_costmap_update, qos_profile(COSTMAP_UPDATES.qos))
+            # A costmap in another frame than the path's (Nav2's local one: odom) is placed
+            # through these; without tf2_msgs only a costmap in the path's frame is usable.
+            if TFMessage is None:
+                self.get_logger().warning(f"tf2_msgs is not installed ({TF_MISSING}): a "
+                                          "costmap in another frame than the path's stops")
+            else:
+                for name, qos, static in ((TF.name, TF.qos, False),
+                                          (TF_STATIC.name, TF_STATIC_SUBSCRIPTION, True)):
+                    self.create_subscription(
+                        TFMessage, name,
+                        lambda msg, static=static: self._on_transforms(msg, static),
+                        qos_profile(qos))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -308,6 +341,19 @@ class Controller(Node):
             self._log("costmap_refused", "warn", outcome.message)
         elif outcome.message:
             self.get_logger().info(outcome.message)
+
+    def _on_costmap_update(self, msg: Any) -> None:
+        """An OccupancyGridUpdate: changed cells of the costmap in force, or a refusal."""
+        outcome = self.loop.receive_costmap_update(**grid_update_fields(msg))
+        if not outcome.accepted:
+            self._log("costmap_update_refused", "warn", outcome.message)
+
+    def _on_transforms(self, msg: Any, static: bool) -> None:
+        """A TFMessage: the transforms that place a costmap in another frame under the plan."""
+        for transform in msg.transforms:
+            problem = self.loop.receive_transform(**transform_fields(transform, static))
+            if problem:
+                self._log("transform_refused", "warn", problem)
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.

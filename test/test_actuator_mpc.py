@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mpc_helpers import straight_line
 
 from mpc_tracker.control.actuated_model import (
     ActuatedModel,
@@ -94,9 +95,7 @@ def test_the_actuated_qp_keeps_its_sparsity_and_solves_a_straight_line():
     mpc = LtvMpc(settings)
     pattern = mpc.current_qp().constraint_matrix.indices.copy()
     n = settings.horizon_steps
-    times = np.arange(n + 1) * settings.step_time
-    reference = np.column_stack((5.0 * times, np.zeros(n + 1), np.zeros(n + 1)))
-    inputs = np.tile([5.0, 0.0], (n, 1))
+    reference, inputs = straight_line(settings, 5.0)
     result = mpc.solve(np.array([0.0, 0.1, 0.0, 0.0]), reference, inputs, np.array([5.0, 0.0]))
     assert result.status.value == "solved"
     assert result.predicted_states.shape == (n + 1, 3)

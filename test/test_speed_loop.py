@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from mpc_helpers import straight_line
 
 from mpc_tracker.commands.compare import vehicle_values
 from mpc_tracker.control.actuated_model import ActuatedModel
@@ -66,9 +67,7 @@ def test_the_qp_with_a_speed_state_keeps_its_sparsity_and_commands_ahead_of_a_la
     mpc = LtvMpc(settings)
     pattern = mpc.current_qp().constraint_matrix.indices.copy()
     n = settings.horizon_steps
-    times = np.arange(n + 1) * settings.step_time
-    reference = np.column_stack((5.0 * times, np.zeros(n + 1), np.zeros(n + 1)))
-    inputs = np.tile([5.0, 0.0], (n, 1))
+    reference, inputs = straight_line(settings, 5.0)
     on_speed = mpc.solve(np.array([0.0, 0.0, 0.0, 0.0, 5.0]), reference, inputs,
                          np.array([5.0, 0.0]))
     lagging = mpc.solve(np.array([0.0, 0.0, 0.0, 0.0, 3.0]), reference, inputs,

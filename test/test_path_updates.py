@@ -9,14 +9,14 @@ produces (a cancel before the build ends, a new path during a rebuild) are each 
 from __future__ import annotations
 
 import json
-from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
 import pytest
+from loop_helpers import Builds
 
-from mpc_tracker.control.control_loop import ControlLoop, prepare_path
+from mpc_tracker.control.control_loop import ControlLoop
 from mpc_tracker.control.path_updates import PathUpdates
 from mpc_tracker.control.step_record import PARAMETERS
 from mpc_tracker.params import resolve
@@ -25,38 +25,6 @@ from mpc_tracker.params import resolve
 def line(length: float, y: float = 0.0) -> np.ndarray:
     xs = np.arange(0.0, length + 1e-9, 0.5)
     return np.column_stack([xs, np.full_like(xs, y), np.zeros_like(xs)])
-
-
-class Builds:
-    """Builds the test finishes by hand; ``data`` names a path of ``self.paths``."""
-
-    def __init__(self) -> None:
-        self.paths: dict[bytes, np.ndarray] = {}
-        self.submitted: list[tuple[bytes, dict[str, Any], bool, Future]] = []
-        self.swaps = 0
-        self.dead = ""
-
-    def path(self, name: bytes, poses: np.ndarray) -> bytes:
-        self.paths[name] = poses
-        return name
-
-    def build(self, data: bytes, values: dict[str, Any], rebuild: bool = False) -> Future:
-        future: Future = Future()
-        self.submitted.append((data, values, rebuild, future))
-        return future
-
-    def finish(self, index: int = -1) -> Any:
-        data, values, _, future = self.submitted[index]
-        stamp = len(self.submitted) if index == -1 else index + 1
-        future.set_result(prepare_path(self.paths[data], None, "map", values, stamp_ns=stamp))
-        return future.result()
-
-    def swapped_in(self) -> None:
-        self.swaps += 1
-
-    def replace_if_dead(self) -> str:
-        dead, self.dead = self.dead, ""
-        return dead
 
 
 @pytest.fixture

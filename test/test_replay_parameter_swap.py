@@ -4,7 +4,8 @@
 The controller node drives on with the previous path and values while its worker rebuilds
 the path, and records the change when the two are swapped in together (also with a new path
 message built with the new values). replay-check applies the record with the path it names,
-rebuilding at once, and must give the same commands to 1e-9.
+rebuilding at once, and must give the same commands to 1e-9. The records are the ones
+:class:`~mpc_tracker.control.path_updates.PathUpdates` answers, the class the node feeds.
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from loop_helpers import circle_poses
+from loop_helpers import Builds, circle_poses
 
 from mpc_tracker.analysis.evaluation import PathSample, RecordedRun
 from mpc_tracker.analysis.replay_check import replay_check
 from mpc_tracker.control.control_loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.path_updates import Answer, PathUpdates
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import resolve
@@ -35,16 +37,32 @@ def values() -> dict:
 
 
 class Node:
-    """The node's side: a loop, its step records and its commands as the topic has them."""
+    """The node's side: a loop and its path updates, the step records and commands it sends.
+
+    As the controller node: each step first takes a finished build (``take_ready``), and the
+    records the path updates answer are published with the odometry's, in order.
+    """
 
     def __init__(self, values: dict) -> None:
+        self.values = dict(values)
         self.loop = ControlLoop(values)
+        self.builds = Builds()
+        self.updates = PathUpdates(self.loop, self.builds)
         self.records: list[StepRecord] = []
         self.commands: dict[int, np.ndarray] = {}
         self.k = 0
 
+    @property
+    def now_ns(self) -> int:
+        return int(round(self.k * STEP * 1e9))
+
+    def carry_out(self, answer: Answer) -> None:
+        """What the node publishes of an answer: its step records."""
+        self.records += answer.records
+
     def step(self) -> None:
         """One odometry where a robot following the commands would be (a crude integrator)."""
+        self.carry_out(self.updates.take_ready(self.values, self.now_ns))
         loop = self.loop
         poses = circle_poses()
         t = self.k * STEP
@@ -62,25 +80,29 @@ class Node:
             [command[0], command[0] * math.tan(command[1]) / wheelbase])
         self.k += 1
 
-    def swap(self, changes: dict, prepared) -> None:
-        """Values and their path swapped in together, recorded then."""
-        self.loop.set_parameters({**self.loop.values, **changes}, prepared)
-        self.records.append(StepRecord(int(round(self.k * STEP * 1e9)), None,
-                                       self.loop.path_stamp_ns, PARAMETERS,
-                                       json.dumps(changes, sort_keys=True)))
+    def path_arrived(self, name: bytes, poses: np.ndarray) -> None:
+        """A reference_path message (``name`` stands for its bytes), built with the values."""
+        self.carry_out(self.updates.path_arrived(self.builds.path(name, poses), False,
+                                                 self.values))
+
+    def parameters_changed(self, changes: dict) -> None:
+        """Accepted changes, handed over as the node's parameter callback does."""
+        self.values = {**self.values, **changes}
+        self.carry_out(self.updates.parameters_changed(changes, self.values, self.now_ns))
 
 
 def test_changes_swapped_in_with_their_rebuilt_or_new_path_replay_to_1e_9(values):
     node = Node(values)
     first = circle_poses()
-    node.loop.use_path(prepare_path(first, None, "map", values, stamp_ns=1))
+    node.path_arrived(b"first", first)
+    node.builds.finish(stamp_ns=1)
     for _ in range(30):
         node.step()
     finer = {"path_resolution": 0.11, "horizon_steps": 15}
-    rebuilt = prepare_path(first, None, "map", {**values, **finer}, stamp_ns=1)  # the worker
+    node.parameters_changed(finer)  # the tracked path is rebuilt with them (the worker)
     for _ in range(5):  # meanwhile: the previous path and values
         node.step()
-    node.swap(finer, rebuilt)
+    node.builds.finish(stamp_ns=1)  # the same message rebuilt: swapped in at the next step
     for _ in range(20):
         node.step()
     # A new path message built with new values: both swapped in together. It is 1.5 times
@@ -89,10 +111,16 @@ def test_changes_swapped_in_with_their_rebuilt_or_new_path_replay_to_1e_9(values
     second[:, :2] = first[0, :2] + 1.5 * (first[:, :2] - first[0, :2])
     coarser = {**finer, "path_resolution": 0.2}
     assert prepare_path(second, None, "map", {**values, **finer}).reference is None
-    node.swap({"path_resolution": 0.2},
-              prepare_path(second, None, "map", {**values, **coarser}, stamp_ns=2))
+    assert prepare_path(second, None, "map", {**values, **coarser}).reference is not None
+    node.path_arrived(b"second", second)  # built with the values of then...
+    node.parameters_changed({"path_resolution": 0.2})  # ...submitted again with these
+    node.builds.finish(stamp_ns=2)
     for _ in range(20):
         node.step()
+    swaps = [(r.now_ns, r.path_stamp_ns, json.loads(r.parameters))
+             for r in node.records if r.event == PARAMETERS]
+    assert swaps == [(int(round(35 * STEP * 1e9)), 1, finer),
+                     (int(round(55 * STEP * 1e9)), 2, {"path_resolution": 0.2})]
     run = RecordedRun(Path("synthetic"), {}, commands=node.commands,
                       paths=[PathSample(0, "map", first, None, 1),
                              PathSample(0, "map", second, None, 2)],

@@ -97,7 +97,9 @@ def test_the_public_api_example_runs():
     assert loop.receive_path(poses, None, "map").accepted
     fix = Fix(0, "map", "gps_link", np.zeros(3), (0.0, 0.0, 0.0))
     decision = loop.receive_odometry(fix, now=0.0)
-    assert decision.command is not None and decision.command.shape == (2,)
+    assert decision.level == "ok", decision.message
+    speed, steering = decision.command  # at rest on the line's start: pull away, straight
+    assert 0.0 < speed <= 1.5 and steering == pytest.approx(0.0, abs=1e-6)
 
 
 def test_unknown_public_names_are_an_attribute_error():
@@ -150,3 +152,33 @@ def test_a_parameter_default_is_written_only_in_the_schema():
                           if isinstance(item, ast.AnnAssign) and item.value is not None
                           and isinstance(item.target, ast.Name) and item.target.id in names]
     assert not found, "defaults written outside params.py:\n" + "\n".join(found)
+
+
+def test_values_meet_the_defaults_only_through_with_defaults():
+    """``{**defaults(), **values}`` written outside params.py is a second copy of the merge
+    ``params.with_defaults`` is the home of (issue 22): one way to fill missing names."""
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "params.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Dict) and any(
+                    key is None and isinstance(value, ast.Call)
+                    and getattr(value.func, "id", getattr(value.func, "attr", "")) == "defaults"
+                    for key, value in zip(node.keys, node.values, strict=True)):
+                found.append(f"{path.relative_to(REPO)}:{node.lineno}")
+    assert not found, "defaults merged by hand (use params.with_defaults):\n" + "\n".join(found)
+
+
+def test_no_test_module_imports_another():
+    """Helpers several test modules use live in helper modules (ros_rig, ros_processes,
+    loop_helpers, bag_helpers) or conftest: importing a test module runs its module-level
+    skips and fixtures in the importer, and hides where a helper lives."""
+    found = []
+    for path in sorted((REPO / "test").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"{path.name}:{node.lineno} imports {name}"
+                      for name in names if name.split(".")[0].startswith("test_")]
+    assert not found, "\n".join(found)

@@ -25,17 +25,8 @@ from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_processes import (  # noqa: F401 - fixtures
-    ProcessGroup,
-    RosProbe,
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
-)
-from test_nodes_drive_stack import MESSAGES, PARAMS
-from test_nodes_lockstep import ros_args
+from ros_processes import ProcessGroup, RosProbe, installed_executable
+from ros_rig import MESSAGES, PARAMS, ros_args
 
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COMMAND_VELOCITY, REFERENCE_PATH
@@ -89,7 +80,7 @@ def assert_alive(processes: ProcessGroup) -> None:
 
 
 def test_configure_activate_deactivate_cleanup_drive_and_stop_the_robot(
-        ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+        ros_probe, ros_processes, ros_local_env):
     probe = ros_probe
     start_managed(ros_processes, ros_local_env)
     lifecycle = Lifecycle(probe)
@@ -183,7 +174,7 @@ def reject_a_goal_while_inactive(probe: RosProbe, processes: ProcessGroup) -> No
 
 
 def test_transitions_out_of_order_and_a_bad_parameter_fail_and_the_node_answers_on(
-        ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+        ros_probe, ros_processes, ros_local_env):
     probe = ros_probe
     start_managed(ros_processes, ros_local_env, simulator=False,
                   reference_path_during_goal="sideways")
@@ -222,7 +213,7 @@ def test_transitions_out_of_order_and_a_bad_parameter_fail_and_the_node_answers_
 
 
 def test_shutdown_while_active_sends_a_stop_command(
-        ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+        ros_probe, ros_processes, ros_local_env):
     probe = ros_probe
     start_managed(ros_processes, ros_local_env)
     lifecycle = Lifecycle(probe)
@@ -244,7 +235,7 @@ def test_shutdown_while_active_sends_a_stop_command(
 
 
 def test_deactivate_aborts_a_running_goal_and_stops_the_robot(
-        ros_probe, ros_processes, ros_local_env):  # noqa: F811 - fixtures
+        ros_probe, ros_processes, ros_local_env):
     pytest.importorskip("nav2_msgs.action")
     from action_msgs.msg import GoalStatus
     from nav2_msgs.action import FollowPath

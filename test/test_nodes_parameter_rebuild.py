@@ -22,29 +22,28 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from ros_processes import (  # noqa: F401 - fixtures
-    installed_executable,
-    ros_domain,
-    ros_local_env,
-    ros_probe,
-    ros_processes,
+from ros_processes import installed_executable
+from ros_rig import (
+    DEFAULT_ODOM_TIMEOUT,
+    DRIVE_RATE,
+    DRIVING_WINDOW,
+    MESSAGES,
+    PARAMS,
+    cpu_seconds,
+    line_poses,
+    ros_args,
+    worker_of,
 )
-from test_nodes_lockstep import ros_args
-from test_nodes_path_worker import PARAMS, cpu_seconds, line, worker_of
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.analysis.replay_check import replay_check
 from mpc_tracker.commands.common import load_values
-from mpc_tracker.messages import MessageBuilder, rclpy_types, stamp_nanoseconds
+from mpc_tracker.messages import stamp_nanoseconds
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COMMAND_VELOCITY, ODOMETRY, REFERENCE_PATH
 
-MESSAGES = MessageBuilder(rclpy_types)
-RATE = 20.0  # Hz: odometry from the simulator
-ODOM_TIMEOUT = 0.5  # s, the default: a gap this long would stop the robot
 LENGTH = 1000.0  # m
 RESOLUTION = 0.01  # m: 100,000 samples over LENGTH (path_max_samples is 1,000,000)
-DRIVING_WINDOW = 3.0  # s over which the controller's CPU per second of driving is measured
 
 
 def drive_on(probe, commands, alive, steps: int = 120) -> None:
@@ -60,7 +59,7 @@ def drive_on(probe, commands, alive, steps: int = 120) -> None:
 
 
 @pytest.fixture
-def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixtures
+def run(ros_probe, ros_processes, ros_local_env, tmp_path):
     """Recorder, controller and simulator (realtime); the probe sends a 1 km path."""
     bag = tmp_path / "bag"
     ros_processes.start("recorder", [installed_executable("recorder"), "--ros-args",
@@ -71,7 +70,7 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixt
     controller = ros_processes.start("controller", [
         installed_executable("controller"), *ros_args(PARAMS, {})], ros_local_env)
     ros_processes.start("simulator", [installed_executable("simulator"), *ros_args(
-        PARAMS, {"mode": "realtime", "rate": RATE})], ros_local_env)
+        PARAMS, {"mode": "realtime", "rate": DRIVE_RATE})], ros_local_env)
     commands: dict[int, tuple[int, float]] = {}  # stamp -> (received ns, speed)
     odometry: dict[int, int] = {}  # stamp -> received ns
     node = ros_probe.node
@@ -93,12 +92,12 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixt
 
     def heard() -> bool:  # re-sent until the controller has it (unchanged: not rebuilt)
         alive()
-        paths.publish(MESSAGES.path(0, "map", line(2001, LENGTH)))
+        paths.publish(MESSAGES.path(0, "map", line_poses(2001, LENGTH)))
         time.sleep(0.5)
         return "new path: 2001 poses" in ros_processes.log("controller")
     ros_probe.wait_for(heard, 60.0, "the path at the controller")
     for _ in range(4):  # the recorder, up before the probe, has discovered it too by now
-        paths.publish(MESSAGES.path(0, "map", line(2001, LENGTH)))
+        paths.publish(MESSAGES.path(0, "map", line_poses(2001, LENGTH)))
         time.sleep(0.5)
 
     def driving() -> bool:
@@ -109,7 +108,7 @@ def run(ros_probe, ros_processes, ros_local_env, tmp_path):  # noqa: F811 - fixt
 
 
 def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
-        run, ros_probe, ros_processes):  # noqa: F811 - fixtures
+        run, ros_probe, ros_processes):
     controller, commands, odometry, bag, alive = run
     log = lambda: ros_processes.log("controller")  # noqa: E731
     worker = worker_of(controller.pid)
@@ -151,10 +150,10 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
     # The rebuild's CPU is the worker's; the controller only drives meanwhile.
     assert worker_cpu > 0.15, (worker_cpu, extra_cpu)
     assert extra_cpu < 0.5 * worker_cpu, (worker_cpu, extra_cpu)
-    assert len(window) >= 0.5 * RATE * (built - published) * 1e-9, "odometry stopped"
+    assert len(window) >= 0.5 * DRIVE_RATE * (built - published) * 1e-9, "odometry stopped"
     assert len(answered) == len(window), "odometry went unanswered"
-    assert gaps.max() < ODOM_TIMEOUT, gaps.max()
-    assert np.median(gaps) < 1.5 / RATE, np.median(gaps)
+    assert gaps.max() < DEFAULT_ODOM_TIMEOUT, gaps.max()
+    assert np.median(gaps) < 1.5 / DRIVE_RATE, np.median(gaps)
     # The new resolution is in effect: the path tracked now has LENGTH / RESOLUTION samples.
     match = re.search(r"path_resolution=0.01; path built with them: (\d+) samples", log())
     assert match, log()
@@ -173,7 +172,7 @@ def test_a_path_resolution_change_on_a_long_path_never_holds_the_commands(
 
 
 def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
-        run, ros_probe, ros_processes):  # noqa: F811 - fixtures
+        run, ros_probe, ros_processes):
     """The newest wins: the new path, built with the new resolution, swapped in with it."""
     controller, commands, odometry, bag, alive = run
     log = lambda: ros_processes.log("controller")  # noqa: E731
@@ -186,7 +185,7 @@ def test_a_new_path_during_the_rebuild_is_built_with_the_new_values(
                                   qos_profile(REFERENCE_PATH.qos))
     ros_probe.wait_for(lambda: paths.get_subscription_count() >= 2, 30.0, "the subscribers")
     published = time.time_ns()
-    paths.publish(MESSAGES.path(7, "map", line(2002, LENGTH)))
+    paths.publish(MESSAGES.path(7, "map", line_poses(2002, LENGTH)))
 
     def taken() -> bool:
         alive()

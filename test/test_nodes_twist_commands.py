@@ -19,14 +19,8 @@ import pytest
 from ament_index_python.packages import get_package_share_path
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
-from ros_processes import (  # noqa: F401 - fixtures
-    RosProbe,
-    installed_executable,
-    ros_domain,
-    ros_environment,
-    ros_processes,
-)
-from test_nodes_lockstep import ros_args
+from ros_processes import RosProbe, installed_executable, ros_environment
+from ros_rig import ros_args
 
 from mpc_tracker.analysis.evaluation import load_run
 from mpc_tracker.cli import main
@@ -53,7 +47,7 @@ def cli(capsys, *args) -> tuple[int, str, str]:
 
 
 @pytest.fixture
-def twist_run(ros_domain, ros_processes, tmp_path):  # noqa: F811 - fixtures
+def twist_run(ros_domain, ros_processes, tmp_path):
     """Recorder, controller and realtime simulator with command_type twist; a driven path."""
     env = ros_environment(ros_domain)
     bag = tmp_path / "bag"
@@ -136,7 +130,7 @@ def test_the_recorded_bag_of_twist_commands_evaluates_and_plots(twist_run, tmp_p
     assert int(out.split("compared ")[1].split()[0]) > 100, out
 
 
-def test_a_lockstep_simulator_refuses_unstamped_commands_with_exit_2(ros_domain):  # noqa: F811
+def test_a_lockstep_simulator_refuses_unstamped_commands_with_exit_2(ros_domain):
     result = subprocess.run(
         [installed_executable("simulator"), *ros_args(
             PARAMS, {"command_type": "twist", "mode": "lockstep"})],

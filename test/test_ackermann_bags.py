@@ -18,8 +18,8 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 from bag_helpers import REPO, chunks, copy_bag, damaged_copy
+from cli_helpers import cli, one_line_error, parameter_file
 from ros_processes import acquire_domain_id, ros_environment
 
 from mpc_tracker.bag import BagReader
@@ -28,24 +28,10 @@ from mpc_tracker.cli import main
 DURATION = "10"  # s of study run 3
 
 
-def parameter_file(path: Path, **values) -> Path:
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
-    return path
 
 
-def cli(capsys, *args) -> tuple[int, str, str]:
-    """The command in this process (an uncaught exception fails the test with its trace)."""
-    code = main([str(a) for a in args])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
-def one_line_error(code: int, err: str) -> str:
-    assert code == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    return lines[0]
 
 
 def topics_of(bag: Path) -> dict[str, int]:

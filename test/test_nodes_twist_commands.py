@@ -17,13 +17,13 @@ import subprocess
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_path
+from cli_helpers import cli
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from ros_processes import RosProbe, installed_executable, ros_environment
 from ros_rig import ros_args
 
 from mpc_tracker.analysis.evaluation import load_run
-from mpc_tracker.cli import main
 from mpc_tracker.messages import MessageBuilder, rclpy_types
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COMMAND_VELOCITY, ODOMETRY_SUBSCRIPTION, REFERENCE_PATH
@@ -40,10 +40,6 @@ def straight_path(length: float) -> Path:
     return MESSAGES.path(0, "map", np.column_stack([x, 0 * x, np.full_like(x, np.nan)]))
 
 
-def cli(capsys, *args) -> tuple[int, str, str]:
-    code = main([str(a) for a in args])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.fixture

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from bag_helpers import DATA
+from cli_helpers import cli, one_line_error, parameter_file
 
 from mpc_tracker.analysis.evaluation import (
     OdometrySample,
@@ -41,24 +41,10 @@ LOCKSTEP_REFUSAL = ("lockstep needs stamped commands: command_type twist_stamped
                     "or both")
 
 
-def parameter_file(path: Path, sections: dict | None = None, **values) -> Path:
-    path.write_text(yaml.safe_dump(sections or {"/**": {"ros__parameters": values}}))
-    return path
 
 
-def cli(capsys, *args) -> tuple[int, str, str]:
-    """The command in this process (an uncaught exception fails the test with its trace)."""
-    code = main([str(a) for a in args])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
-def one_line_error(code: int, err: str) -> str:
-    assert code == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    return lines[0]
 
 
 # -- the schema ------------------------------------------------------------------------------

@@ -185,6 +185,26 @@ def test_an_undrivable_cusp_path_is_refused_in_one_line(moves, extra, words):
     assert "Traceback" not in outcome.message
 
 
+def test_a_shuttle_of_1000_cusps_is_taken_and_said_in_a_short_line():
+    moves = [Move(1.0, 0.0, 1 if k % 2 == 0 else -1) for k in range(1001)]
+    poses = manoeuvre_poses(moves, GEOMETRY)
+    outcome = ControlLoop(resolve({"allow_reversing": True})).receive_path(poses, None, "map")
+    assert outcome.accepted, outcome.message
+    assert "1001 direction segments (FRFRFRFRFR...RFRFRFRFRF), 1000 cusps" in outcome.message
+    assert len(outcome.message) < 300 and "\n" not in outcome.message
+
+
+def test_nan_orientations_on_a_path_with_cusps_fall_back_to_its_geometry():
+    # Some poses' headings unknown (NaN), or all of them: the cusps come from the geometry.
+    poses = manoeuvre_poses((Move(5.0, 0.1), Move(5.0, 0.1, -1), Move(5.0, 0.1)), GEOMETRY)
+    for unknown in (slice(5, 20), slice(None)):
+        broken = poses.copy()
+        broken[unknown, 2] = np.nan
+        outcome = ControlLoop(resolve({"allow_reversing": True})).receive_path(broken, None,
+                                                                              "map")
+        assert outcome.accepted and "3 direction segments (FRF), 2 cusps" in outcome.message
+
+
 def test_cusps_every_5_cm_are_jitter_and_refused_in_one_line():
     x = np.cumsum(np.tile([0.05, -0.05, 0.05], 100))
     poses = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.3)])

@@ -55,6 +55,11 @@ __all__ = [
 ]
 
 
+# Direction letters (F, R) a path's note lists at most: a shuttle with 1,000 cusps gets the
+# first and last ones, not a 1,001-letter line.
+DIRECTIONS_SHOWN = 20
+
+
 @dataclass(frozen=True, eq=False)
 class ReferenceHorizon:
     """Reference over one horizon, plus what the reference knows about the situation."""
@@ -731,6 +736,9 @@ def _segmented_reference(
         notes.extend(reference.notes)
         built.append(reference if segment.direction > 0 else ReversedReference(reference))
     directions = "".join("F" if segment.direction > 0 else "R" for segment in segments)
+    if len(directions) > DIRECTIONS_SHOWN:  # a log line, not a page: the start and the end
+        half = DIRECTIONS_SHOWN // 2
+        directions = f"{directions[:half]}...{directions[-half:]}"
     notes.insert(0, f"{len(segments)} direction segments ({directions}), "
                     f"{len(segments) - 1} cusps")
     return SegmentedReference(tuple(built), settings, settings.cusp_tolerance, tuple(notes))

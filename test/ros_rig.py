@@ -147,10 +147,22 @@ def line_path(x0: float, x1: float, y: float = 0.0, spacing: float = DENSE) -> A
     return MESSAGES.path(0, "map", np.column_stack([xs, np.full_like(xs, y), np.zeros_like(xs)]))
 
 
+# The controller's line when its odometry subscription matched a publisher.
+CONTROLLER_HEARS_ODOMETRY = "odom: 1 publisher connected"
+
+
 class Nav2Side:
     """An ActionClient of FollowPath plus the commands and odometry it can watch."""
 
-    def __init__(self, probe: RosProbe) -> None:
+    def __init__(self, probe: RosProbe, processes: ProcessGroup | None = None) -> None:
+        """Ready once the action server answers and odometry flows.
+
+        With ``processes`` (where the controller runs) also once the controller's own
+        odometry subscription matched the simulator: DDS matches each pair of endpoints on
+        its own, so the probe hearing odometry does not mean the controller does, and a goal
+        sent before it does ends in CONTROLLER_TIMED_OUT after odom_timeout (a fresh-clone
+        CI run under load failed so, 1 of 1017 tests).
+        """
         from ackermann_msgs.msg import AckermannDriveStamped
         from nav2_msgs.action import FollowPath
         from rclpy.action import ActionClient
@@ -164,6 +176,9 @@ class Nav2Side:
         probe.wait_for(lambda: self.client.wait_for_server(timeout_sec=0.1), 20.0,
                        "the follow_path action server")
         probe.wait_for(lambda: len(self.odometry) > 5, 20.0, "odometry")
+        if processes is not None:
+            probe.wait_for(lambda: CONTROLLER_HEARS_ODOMETRY in processes.log("controller"),
+                           20.0, "the controller's odometry subscription matching")
 
     def send(self, path: Any) -> tuple[Any, list]:
         from nav2_msgs.action import FollowPath
@@ -201,7 +216,7 @@ def nav2_side(domain_id: int, processes: ProcessGroup, controller: dict | None =
     start_realtime(processes, ros_environment(domain_id), controller, simulator)
     probe = RosProbe(domain_id, "nav2_side")
     try:
-        yield Nav2Side(probe)
+        yield Nav2Side(probe, processes)
     finally:
         probe.close()
 

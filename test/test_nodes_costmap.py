@@ -128,7 +128,7 @@ def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
             probe.wait_for(lambda: "costmap 400 x 400" in ros_processes.log("controller"),
                            20.0, "the controller taking the blob-free grid")
             updates.publish(update)
-        side = Nav2Side(probe)
+        side = Nav2Side(probe, ros_processes)
         handle, _ = side.send(straight_path(40.0))
         probe.wait_for(lambda: side.speed() > 1.9, 30.0, "the cruise speed")
         response = side.result(handle, 60.0)

@@ -175,7 +175,7 @@ def test_tf_and_tf_static_are_published_and_a_wrong_child_frame_aborts_the_goal(
         assert (pose.header.frame_id, pose.child_frame_id) == ("map", "base_link")
         assert pose.transform.translation.x == pytest.approx(-1.25)  # antenna at the origin
         # The simulator's odometry is the antenna's: a base_link controller refuses it.
-        side = Nav2Side(probe)
+        side = Nav2Side(probe, ros_processes)
         handle, _ = side.send(straight_path(10.0))
         response = side.result(handle, 20.0)
         assert response.status == 6

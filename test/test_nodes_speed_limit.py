@@ -100,7 +100,7 @@ class Rig:
         self.processes.start("simulator", [installed_executable("simulator"), *ros_args(
             PARAMS, {"mode": "realtime", "rate": 50.0})], env)
         self.probe = RosProbe(self.lease.domain_id, "nav2_side")
-        self.side = Nav2Side(self.probe)
+        self.side = Nav2Side(self.probe, self.processes)
         self.limits = self.probe.node.create_publisher(SpeedLimit, "speed_limit",
                                                        QoSProfile(depth=10))
         self.probe.wait_for(lambda: self.limits.get_subscription_count() >= 1, 20.0,

@@ -56,8 +56,10 @@ def send(rig: Drive, client: ActionClient, poses: int, feedback: list | None = N
     goal = FollowPath.Goal(path=MESSAGES.path(1, "map", line_poses(poses)),
                            controller_id="FollowPath")
     for _ in range(attempts):
-        future = client.send_goal_async(goal, feedback_callback=(
-            None if feedback is None else feedback.append))
+        # From the probe's spinning thread: rclpy's ActionClient records a sent request
+        # without a lock, racing the executor that takes its answer.
+        future = rig.probe.in_spin_thread(lambda: client.send_goal_async(
+            goal, feedback_callback=None if feedback is None else feedback.append))
         deadline = time.monotonic() + (120.0 if attempts == 1 else 30.0)
         while not future.done() and time.monotonic() < deadline:
             time.sleep(0.05)

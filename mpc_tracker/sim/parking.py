@@ -42,7 +42,6 @@ ROAD_WIDTH = 7.0  # m, curb to the far edge
 # of 2 car lengths; a 1.5-length gap takes a back-and-forth search (Hybrid-A*), not this.
 GAP_LENGTHS = 2.25
 CURB_CLEARANCE = 0.2  # m between the curb and a parked car's side
-CAR_GAP = 0.0  # m between a parked car and the gap's end: the gap is measured car to car
 TURN_MARGIN = 0.7  # of the steering limit's curvature: room for the MPC and for the ramps
 PLANNED_STEERING_LIMIT = 0.52  # rad, about 30 degrees: the default car's steering_limit
 GRID_RESOLUTION = 0.05  # m, cells of the scene's collision grid
@@ -65,7 +64,9 @@ class ParkingScene:
     car_width: float  # m
     gap_length: float  # m, between the two parked cars
     goal: np.ndarray  # (3,) the rear axle parked in the gap's middle, heading +x
-    start: np.ndarray  # (3,) the rear axle in the lane, behind the gap, heading +x
+    # (3,) the rear axle in the lane's middle, behind the gap, heading +x: where the approach
+    # begins (the plan drives it at its waypoint's offset from the curb)
+    start: np.ndarray
     obstacles: tuple[tuple[float, float, float, float], ...]  # (x0, y0, x1, y1) boxes
 
 
@@ -82,8 +83,9 @@ def parking_scene(footprint: np.ndarray, gap_lengths: float = GAP_LENGTHS,
     gap = gap_lengths * length
     parked_y = CURB_CLEARANCE + 0.5 * width  # centre line of the parked cars
     lane_y = 0.5 * (CURB_CLEARANCE + width + ROAD_WIDTH)  # middle of the free lane
-    behind = (-CAR_GAP - length, CURB_CLEARANCE, -CAR_GAP, CURB_CLEARANCE + width)
-    ahead = (gap + CAR_GAP, CURB_CLEARANCE, gap + CAR_GAP + length, CURB_CLEARANCE + width)
+    # The gap is measured car to car: from x = 0 to x = gap.
+    behind = (-length, CURB_CLEARANCE, 0.0, CURB_CLEARANCE + width)
+    ahead = (gap, CURB_CLEARANCE, gap + length, CURB_CLEARANCE + width)
     # Parked in the gap's middle: the body centred in it, the rear axle |rear| ahead of the
     # body's back.
     goal = np.array([0.5 * (gap - length) - rear, parked_y, 0.0])
@@ -241,7 +243,7 @@ def plan_parallel_parking(geometry: VehicleGeometry, footprint: np.ndarray,
     lane_y = float(scene.start[1])
     lowest = CURB_CLEARANCE + scene.car_width + 0.3  # m: a waypoint beside the parked cars
     tried, best = 0, None
-    end = scene.gap_length + CAR_GAP
+    end = scene.gap_length
     for yaw in WAYPOINT_YAWS:
         for y in np.arange(lane_y, lowest - 1e-9, -WAYPOINT_STEP):
             for x in np.arange(end - 2.0 * scene.car_length, end + 2.0 * scene.car_length,

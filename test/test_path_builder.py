@@ -160,7 +160,12 @@ def test_paths_are_built_in_another_process(builder):
     assert middle.cancelled() or middle.result(60.0) is None
     # Still the first path tracked (the newest was not swapped in): it is not rebuilt.
     assert builder.build(serialized(wave(100), 9), VALUES).result(60.0) is None
-    assert not open_memfds()  # every message's memfd closed once its job is done
+    # Every message's memfd is closed once its job is done, which may be a moment after its
+    # future resolved (a run under a CPU hog saw two still open right after it).
+    deadline = time.monotonic() + 10.0
+    while open_memfds() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not open_memfds()
 
 
 def open_memfds() -> list[str]:

@@ -92,10 +92,7 @@ class Costmap:
             raise CostmapError(f"costmap resolution {resolution:g} m is not a cell size")
         if width <= 0 or height <= 0:
             raise CostmapError(f"costmap of {width} x {height} cells is empty")
-        cells = np.asarray(data, dtype=np.int8).reshape(-1)
-        if cells.size != width * height:
-            raise CostmapError(f"costmap data has {cells.size} values, not width x height = "
-                               f"{width} x {height} = {width * height}")
+        cells = grid_cells(data, width, height, "costmap data")
         x0, y0, yaw = (float(value) for value in origin)
         if not all(map(math.isfinite, (x0, y0, yaw))):
             raise CostmapError(f"costmap origin ({x0:g}, {y0:g}, yaw {yaw:g}) is not finite")
@@ -120,14 +117,20 @@ class Costmap:
                 x + width > self.width or y + height > self.height):
             raise CostmapError(f"costmap update of {width} x {height} cells at ({x}, {y}) lies "
                                f"outside the {self.width} x {self.height} costmap")
-        cells = np.asarray(data, dtype=np.int8).reshape(-1)
-        if cells.size != width * height:
-            raise CostmapError(f"costmap update has {cells.size} values, not width x height = "
-                               f"{width} x {height} = {width * height}")
+        cells = grid_cells(data, width, height, "costmap update")
         blocked = self.blocked.copy()
         blocked[y:y + height, x:x + width] = (cells >= threshold).reshape(height, width)
         return Costmap(self.frame_id, float(stamp), self.resolution, self.width, self.height,
                        self.origin, blocked, obstacle_counts(blocked))
+
+
+def grid_cells(data: Any, width: int, height: int, what: str) -> np.ndarray:
+    """The int8 values of a grid or an update, row by row; CostmapError if not width x height."""
+    cells = np.asarray(data, dtype=np.int8).reshape(-1)
+    if cells.size != width * height:
+        raise CostmapError(f"{what} has {cells.size} values, not width x height = "
+                           f"{width} x {height} = {width * height}")
+    return cells
 
 
 def obstacle_counts(blocked: np.ndarray) -> np.ndarray:

@@ -27,7 +27,13 @@ from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.tracking_step import MpcTracker
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import defaults, load_parameter_file, resolve
-from mpc_tracker.sim.manoeuvres import MANOEUVRES, Move, manoeuvre_poses, run_manoeuvre
+from mpc_tracker.sim.manoeuvres import (
+    MANOEUVRES,
+    Move,
+    manoeuvre_poses,
+    run_manoeuvre,
+    scenario_poses,
+)
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.simulation import run_closed_loop
 
@@ -258,6 +264,15 @@ def test_pure_pursuit_reverses_through_a_three_point_turn_as_nav2_rpp_does():
         assert row["max_m"] < 0.3, row
     assert run.metrics["cusp_stop_error_max_m"] <= 0.1
     assert run.log.array("commands")[:, 0].min() < -0.5  # it did reverse
+
+
+def test_pure_pursuit_turns_its_wheels_at_a_cusp_only_to_the_steering_limit():
+    # At rest before a segment it turned to the law's angle unclipped: past the limit on
+    # the turn's arcs at the minimum radius, two raw violations with its default gains.
+    run = run_manoeuvre(scenario_poses("three_point_turn", {}), {}, controller="pure_pursuit")
+    steering = run.log.array("commands")[:, 1]
+    assert np.abs(steering).max() <= defaults()["steering_limit"] + 1e-12
+    assert run.metrics["constraint_violations"] == 0
 
 
 def test_stanley_stops_at_a_reverse_segment_with_one_line():

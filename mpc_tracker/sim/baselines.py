@@ -119,15 +119,15 @@ class _Baseline:
             return self._commit(time, 0.0, steering_now, horizon, status,
                                 horizon.warning or "goal reached")
         speed = float(horizon.inputs[0, 0])
-        steering = self.steering(state, horizon.progress_m, speed)
+        limit = settings.steering_limit
+        # the law's angle within the limit before anything turns to it, at rest as in motion
+        steering = min(max(self.steering(state, horizon.progress_m, speed), -limit), limit)
         if self.cusp.steering_first(horizon, steering_now, steering):
             self.progress = replace(self.progress, ramp_start=None)  # the ramp waits
             command = steering_at_rest(np.array([0.0, steering_now]), steering,
                                        settings.steering_rate_limit, settings.step_time)
             return self._commit(time, 0.0, float(command[1]), horizon, STEERING_AT_CUSP,
                                 switched or STEERING_AT_CUSP_MESSAGE)
-        limit = settings.steering_limit
-        steering = min(max(steering, -limit), limit)
         if self.previous_command is not None:
             turn = settings.steering_rate_limit * settings.step_time
             steering = min(max(steering, steering_now - turn), steering_now + turn)

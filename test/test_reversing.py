@@ -408,3 +408,15 @@ def test_a_replan_on_a_shuttle_keeps_the_pass_the_robot_is_on():
     tracker.progress = reference.next_segment(reference.next_segment(tracker.progress))
     tracker.continue_on(reference, 20.0, 0.8, keep_plan=False, state=state)
     assert tracker.progress.segment == 2  # before: the earlier pass (0) on a tie
+
+
+def test_a_timed_trajectory_with_a_cusp_ends_there_and_says_why_with_allow_reversing():
+    poses = _poses("three_point_turn")
+    stamps = np.arange(len(poses)) * 0.05
+    timed = path_reference(poses, stamps, resolve({"allow_reversing": True}))
+    assert not isinstance(timed, SegmentedReference)
+    note = next(note for note in timed.notes if "needs reversing" in note)
+    assert "a timed trajectory is driven forward only" in note
+    forward_only = path_reference(poses, stamps, resolve({"allow_reversing": False}))
+    assert [n for n in forward_only.notes if "needs reversing" in n][0].endswith(
+        "; it ends there")

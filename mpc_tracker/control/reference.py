@@ -660,7 +660,11 @@ def _path_reference(
     cusp = None
     if cusp_index is not None:
         cusp = (float(xy[keep[cusp_index], 0]), float(xy[keep[cusp_index], 1]))
-        notes.append(f"path needs reversing at pose {int(keep[cusp_index])}; it ends there")
+        ends = "it ends there"
+        if settings.allow_reversing and timed:
+            ends = ("a timed trajectory is driven forward only (allow_reversing drives "
+                    "paths without increasing stamps): it ends there")
+        notes.append(f"path needs reversing at pose {int(keep[cusp_index])}; {ends}")
         last_pose = int(keep[cusp_index])
         if cusp_index < 1:
             raise PathError("path starts by reversing: the robot drives forward only")

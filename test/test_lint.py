@@ -10,8 +10,11 @@ import subprocess
 import sys
 import tomllib
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
+
+T = TypeVar("T")
 
 REPO = Path(__file__).resolve().parents[1]
 LINTED = ("mpc_tracker", "test", "launch", "benchmarks", "setup.py")
@@ -27,23 +30,28 @@ def find_ruff() -> str | None:
     return shutil.which("ruff")
 
 
-def test_ruff_reports_nothing():
-    ruff = find_ruff()
-    if ruff is None:
-        if os.environ.get("CI"):
-            pytest.fail("ruff is not installed (it is in requirements.txt)")
-        pytest.skip("ruff is not installed")
-    paths = [name for name in LINTED if (REPO / name).exists()]
-    result = subprocess.run(
-        [ruff, "check", "--no-cache", *paths],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+def require_tool(found: T | None, name: str) -> T:
+    """``found``; if None (not installed) the test fails in CI and is skipped elsewhere."""
+    if found is not None:
+        return found
+    if os.environ.get("CI"):
+        pytest.fail(f"{name} is not installed (it is in requirements.txt)")
+    pytest.skip(f"{name} is not installed")
+
+
+def assert_reports_nothing(command: list[str], what: str, timeout: float) -> None:
+    """Run a linter in the repository; fail with ``what`` and its report if it finds anything."""
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=timeout,
+                            check=False)
     if result.returncode != 0:
-        pytest.fail(f"ruff check {' '.join(paths)}:\n{result.stdout}{result.stderr}", pytrace=False)
+        pytest.fail(f"{what}:\n{result.stdout}{result.stderr}", pytrace=False)
+
+
+def test_ruff_reports_nothing():
+    ruff = require_tool(find_ruff(), "ruff")
+    paths = [name for name in LINTED if (REPO / name).exists()]
+    assert_reports_nothing([ruff, "check", "--no-cache", *paths],
+                           f"ruff check {' '.join(paths)}", timeout=120)
 
 
 def test_mypy_checks_control_and_bag_strictly():
@@ -62,10 +70,7 @@ def pinned_numpy() -> str:
 
 
 def test_mypy_strict_reports_nothing():
-    if importlib.util.find_spec("mypy") is None:
-        if os.environ.get("CI"):
-            pytest.fail("mypy is not installed (it is in requirements.txt)")
-        pytest.skip("mypy is not installed")
+    require_tool(importlib.util.find_spec("mypy"), "mypy")
     import numpy
 
     # The verdict rests on numpy's own types (a system ROS's numpy 1.26 has no defaults for
@@ -75,14 +80,5 @@ def test_mypy_strict_reports_nothing():
                     f"{pinned_numpy()}")
     # No paths given: mypy checks pyproject.toml's `files`; its cache (.mypy_cache) makes a
     # second run take about 2 s instead of 15-50 s.
-    result = subprocess.run(
-        [sys.executable, "-m", "mypy"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    if result.returncode != 0:
-        checked = ", ".join(STRICTLY_TYPED)
-        pytest.fail(f"mypy (strict on {checked}):\n{result.stdout}{result.stderr}", pytrace=False)
+    assert_reports_nothing([sys.executable, "-m", "mypy"],
+                           f"mypy (strict on {', '.join(STRICTLY_TYPED)})", timeout=300)

@@ -74,6 +74,23 @@ def start_managed(processes: ProcessGroup, env: dict, simulator: bool = True,
             PARAMS, {"mode": "realtime", "rate": 50.0})], env)
 
 
+def drive_managed(probe: RosProbe, processes: ProcessGroup, env: dict,
+                  path_length: float | None = 60.0) -> tuple[Lifecycle, list[TwistStamped]]:
+    """Start the managed controller and the simulator, and collect the controller's commands.
+
+    With a ``path_length`` (m), a straight path of that length is published, latched: the
+    controller takes it at configure. Returns the controller's lifecycle and the commands.
+    """
+    start_managed(processes, env)
+    commands: list[TwistStamped] = probe.collect(
+        TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
+    if path_length is not None:
+        path_publisher = probe.node.create_publisher(PathMessage, REFERENCE_PATH.name,
+                                                     qos_profile(REFERENCE_PATH.qos))
+        path_publisher.publish(straight_path(path_length))
+    return Lifecycle(probe), commands
+
+
 def assert_alive(processes: ProcessGroup) -> None:
     process = processes.processes["controller"]
     assert process.poll() is None, f"the controller exited:\n{processes.log('controller')}"
@@ -82,15 +99,9 @@ def assert_alive(processes: ProcessGroup) -> None:
 def test_configure_activate_deactivate_cleanup_drive_and_stop_the_robot(
         ros_probe, ros_processes, ros_local_env):
     probe = ros_probe
-    start_managed(ros_processes, ros_local_env)
-    lifecycle = Lifecycle(probe)
-    commands: list[TwistStamped] = probe.collect(
-        TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
+    lifecycle, commands = drive_managed(probe, ros_processes, ros_local_env)
     odometry: list[Odometry] = probe.collect(
         Odometry, "odom", QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
-    path_publisher = probe.node.create_publisher(PathMessage, REFERENCE_PATH.name,
-                                                 qos_profile(REFERENCE_PATH.qos))
-    path_publisher.publish(straight_path(60.0))  # latched: taken at configure
 
     def quiet_for_odometry(what: str) -> None:
         """QUIET_ODOMETRY odometry messages pass and no command comes meanwhile."""
@@ -215,13 +226,7 @@ def test_transitions_out_of_order_and_a_bad_parameter_fail_and_the_node_answers_
 def test_shutdown_while_active_sends_a_stop_command(
         ros_probe, ros_processes, ros_local_env):
     probe = ros_probe
-    start_managed(ros_processes, ros_local_env)
-    lifecycle = Lifecycle(probe)
-    commands: list[TwistStamped] = probe.collect(
-        TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
-    path_publisher = probe.node.create_publisher(PathMessage, REFERENCE_PATH.name,
-                                                 qos_profile(REFERENCE_PATH.qos))
-    path_publisher.publish(straight_path(60.0))
+    lifecycle, commands = drive_managed(probe, ros_processes, ros_local_env)
     assert lifecycle.change(Transition.TRANSITION_CONFIGURE)
     assert lifecycle.change(Transition.TRANSITION_ACTIVATE)
     probe.wait_for(lambda: any(c.twist.linear.x > 0.5 for c in commands), TIMEOUT,
@@ -242,10 +247,7 @@ def test_deactivate_aborts_a_running_goal_and_stops_the_robot(
     from rclpy.action import ActionClient
 
     probe = ros_probe
-    start_managed(ros_processes, ros_local_env)
-    lifecycle = Lifecycle(probe)
-    commands: list[TwistStamped] = probe.collect(
-        TwistStamped, COMMAND_VELOCITY.name, qos_profile(COMMAND_VELOCITY.qos))
+    lifecycle, commands = drive_managed(probe, ros_processes, ros_local_env, path_length=None)
     assert lifecycle.change(Transition.TRANSITION_CONFIGURE)
     assert lifecycle.change(Transition.TRANSITION_ACTIVATE)
     client = ActionClient(probe.node, FollowPath, "follow_path")

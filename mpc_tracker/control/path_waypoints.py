@@ -182,6 +182,16 @@ def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
+def step_facing(steps: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """+1 where each step ``(M, 2)`` (m) moves along its heading ``yaw`` ``(M,)`` (rad), -1 against.
+
+    A step square to its heading, or of no length, counts as along it. The one test of
+    which way a car moves; :func:`pose_facing` applies it to a path's waypoints.
+    """
+    along = steps[:, 0] * np.cos(yaw) + steps[:, 1] * np.sin(yaw)
+    return np.where(along >= 0.0, 1, -1)
+
+
 def pose_facing(xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray | None:
     """Per waypoint +1 where its known yaw faces along the travel, -1 against it, 0 unknown.
 
@@ -195,14 +205,15 @@ def pose_facing(xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray | None:
     known = np.isfinite(yaw)
     if not np.any(known):
         return None
-    travel = np.arctan2(*np.diff(xy, axis=0)[:, ::-1].T)
-    travel = np.append(travel, travel[-1])
+    chords = np.diff(xy, axis=0)
+    chords = np.vstack((chords, chords[-1:]))
+    travel = np.arctan2(chords[:, 1], chords[:, 0])
     turning = np.ptp(np.unwrap(travel)) > math.radians(10.0)
     if turning and np.ptp(yaw[known]) < 1e-9:
         return None
     with np.errstate(invalid="ignore"):
-        backwards = np.cos(yaw - travel) < 0.0
-    return np.where(known, np.where(backwards, -1, 1), 0)
+        facing = step_facing(chords, yaw)
+    return np.where(known, facing, 0)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ import numpy as np
 
 from mpc_tracker.control.collision import Costmap, colliding_poses, footprint_polygon
 from mpc_tracker.control.model import VehicleGeometry
+from mpc_tracker.control.path_waypoints import step_facing
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.sim.manoeuvres import STEERING_RAMP_M, Move, manoeuvre_poses
 
@@ -208,10 +209,8 @@ def curve_moves(poses: np.ndarray, wheelbase: float) -> list[Move]:
 
 
 def travel_directions(poses: np.ndarray) -> np.ndarray:
-    """(K - 1,) +1 where a step moves along the heading, -1 against it."""
-    steps = np.diff(poses[:, :2], axis=0)
-    along = steps[:, 0] * np.cos(poses[:-1, 2]) + steps[:, 1] * np.sin(poses[:-1, 2])
-    return np.where(along >= 0.0, 1, -1)
+    """(K - 1,) +1 where a step of the poses ``(K, 3)`` moves along the heading, -1 against it."""
+    return step_facing(np.diff(poses[:, :2], axis=0), poses[:-1, 2])
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,9 @@ PACKAGE_NAME = "mpc_tracker"
 VERSION = "0.1.0"  # keep equal to <version> in package.xml (test/test_package_xml.py checks)
 
 # ROS node executables. Each name NAME installs lib/mpc_tracker/NAME running
-# mpc_tracker.nodes.NAME:main, so `ros2 run mpc_tracker NAME` starts it.
-# Adding a node is one line here (and its module mpc_tracker/nodes/NAME.py).
+# mpc_tracker.nodes.entry:NAME (the stop handlers, then mpc_tracker.nodes.NAME:main), so
+# `ros2 run mpc_tracker NAME` starts it. Adding a node is one line here, its module
+# mpc_tracker/nodes/NAME.py and its function in mpc_tracker/nodes/entry.py.
 NODE_EXECUTABLES: list[str] = [
     "controller",
     "simulator",
@@ -26,7 +27,7 @@ NODE_EXECUTABLES: list[str] = [
 
 CONSOLE_SCRIPTS = [
     "mpc-tracker = mpc_tracker.cli:main",
-    *(f"{name} = mpc_tracker.nodes.{name}:main" for name in NODE_EXECUTABLES),
+    *(f"{name} = mpc_tracker.nodes.entry:{name}" for name in NODE_EXECUTABLES),
 ]
 
 setup(

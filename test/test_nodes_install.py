@@ -8,7 +8,10 @@ Python that starts the three nodes with the installed parameter file, not run.
 from __future__ import annotations
 
 import ast
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -21,6 +24,9 @@ from ros_processes import ProcessGroup, installed_executable, process_alive
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ("controller", "simulator", "path_publisher")
+EVERY_NODE = (*NODES, "recorder", "replay")
+# Shared libraries a node's process maps while its modules load (numpy's or rclpy's first).
+IMPORT_LIBRARIES = ("_multiarray_umath", "_rclpy_pybind11")
 
 
 def wait_until(condition, timeout: float) -> bool:
@@ -39,7 +45,79 @@ def test_each_node_is_an_executable_in_lib_mpc_tracker(name):
     shebang = path.read_text().splitlines()[0]
     assert Path(shebang[2:].split()[0]).parent == Path(sys.executable).parent
     [entry] = entry_points(group="console_scripts", name=name)
-    assert entry.value == f"mpc_tracker.nodes.{name}:main"
+    assert entry.value == f"mpc_tracker.nodes.entry:{name}"
+
+
+def importing(pid: int) -> bool:
+    """Whether the process ``pid`` has begun loading its modules' native libraries."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+    return any(library in maps for library in IMPORT_LIBRARIES)
+
+
+def has_sockets(pid: int) -> bool:
+    """Whether ``pid`` has a socket open: DDS opens its first ones when ROS starts (rcl_init)."""
+    with contextlib.suppress(OSError):
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            with contextlib.suppress(OSError):
+                if os.readlink(fd).startswith("socket:"):
+                    return True
+    return False
+
+
+def stopped_amid_imports(process: subprocess.Popen, timeout: float = 60.0) -> bool:
+    """Freeze ``process`` (SIGSTOP) while it loads its modules; False if it was already past.
+
+    Past means ROS had started (its sockets were open): then it goes on (SIGCONT).
+    """
+    deadline = time.monotonic() + timeout
+    while not importing(process.pid):
+        assert process.poll() is None and time.monotonic() < deadline, "no imports seen"
+    os.kill(process.pid, signal.SIGSTOP)
+    if not has_sockets(process.pid):
+        return True
+    os.kill(process.pid, signal.SIGCONT)
+    return False
+
+
+@pytest.mark.parametrize("name", EVERY_NODE)
+def test_a_sigint_amid_the_imports_stops_the_node_before_it_starts(
+        name, ros_local_env, tmp_path):
+    """A node SIGINTed while its modules load (seconds on a loaded machine) exits 0, unstarted.
+
+    Before, that SIGINT was Python's KeyboardInterrupt in the imports: a traceback and exit -2,
+    or, raised in a weakref callback, dropped, and the node ran on deaf to it.
+    """
+    for _ in range(5):
+        log = tmp_path / f"{name}.log"
+        with log.open("wb") as handle:
+            process = subprocess.Popen([installed_executable(name)], env=ros_local_env,
+                                       stdin=subprocess.DEVNULL, stdout=handle,
+                                       stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            if stopped_amid_imports(process):
+                break
+            process.kill()
+            process.wait()
+        except BaseException:
+            process.kill()
+            raise
+    else:
+        pytest.fail(f"{name} was never caught amid its imports in 5 starts")
+    try:
+        os.kill(process.pid, signal.SIGINT)
+        os.kill(process.pid, signal.SIGCONT)
+        code = process.wait(timeout=60.0)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        pytest.fail(f"{name} ran on after a SIGINT amid its imports:\n{log.read_text()}")
+    output = log.read_text()
+    assert code == 0, output
+    assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
+    assert f"[{name}]" not in output, output  # no line of its node: it never started
 
 
 def test_launch_and_config_files_are_installed_in_share():

@@ -121,6 +121,11 @@ def test_every_declared_executable_has_its_module():
     modules = ["cli"] + [f"nodes/{name}" for name in setup_py_constants()["NODE_EXECUTABLES"]]
     missing = [m for m in modules if not (REPO / PACKAGE / f"{m}.py").is_file()]
     assert not missing, f"setup.py declares executables whose modules do not exist: {missing}"
+    from mpc_tracker.nodes import entry
+
+    no_entry = [name for name in setup_py_constants()["NODE_EXECUTABLES"]
+                if not callable(getattr(entry, name, None))]
+    assert not no_entry, f"no entry point in mpc_tracker/nodes/entry.py for: {no_entry}"
 
 
 def test_install_tree_is_an_ament_package(install_prefix):

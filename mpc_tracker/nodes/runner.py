@@ -4,12 +4,19 @@
 rclpy's own signal handlers shut the context down at once, after which nothing can be
 published; a controller must still send its final stop command. So the nodes install their own
 handlers, which only ask the spin loop to end; the node's :meth:`finish` then runs with the
-context still up, and only then is ROS shut down.
+context still up, and only then is ROS shut down. The handlers are those of
+:mod:`~mpc_tracker.nodes.stop_signals`, installed by the executable before the node's imports:
+a node asked to stop before it started ends at once, with exit code 0.
+
+Once the spin loop has ended, every thread's Python stack goes to stderr (the node's log) if
+the node is still finishing and shutting down after TEARDOWN_REPORT_S: a node that once hung
+there under a CPU hog (a path_publisher that exited neither on SIGINT nor on SIGTERM and was
+killed) left no trace of where.
 """
 
 from __future__ import annotations
 
-import signal
+import faulthandler
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -20,10 +27,14 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from mpc_tracker.nodes import stop_signals
 from mpc_tracker.nodes.cpu_wakeup import CpuLatencyRequest
 from mpc_tracker.params import ParameterError
 
 CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"
+# s from the end of the spin loop to a stack report of a node still finishing: `mpc-tracker
+# run` and the tests' process groups wait 5 s after SIGINT, then 5 s after SIGTERM, then kill.
+TEARDOWN_REPORT_S = 4.0
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -32,16 +43,13 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     The node may have a ``done`` attribute (set when it has finished its work) and a
     ``finish()`` method (last actions while ROS is still up, e.g. a stop command).
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop_requested: list[int] = []
-
-    def request_stop(signum: int, _frame: object) -> None:
-        stop_requested.append(signum)
-
-    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop_requested = stop_signals.install()
     node = None
     latency_request = None
     try:
+        if stop_requested:
+            return 0  # asked to stop while it started: it never runs
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:
             node = make_node()
         except (ParameterError, ParameterException) as error:
@@ -54,6 +62,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             while not stop_requested and not getattr(node, "done", False) and rclpy.ok():
                 executor.spin_once(timeout_sec=0.05)
         finally:
+            faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
             # Also when a callback raised: the final stop command still goes out.
             if hasattr(node, "finish") and rclpy.ok():
                 node.finish()
@@ -64,8 +73,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        faulthandler.cancel_dump_traceback_later()
+        stop_requested.restore()
 
 
 def request_cpu_latency(node: Node) -> CpuLatencyRequest | None:

@@ -120,6 +120,33 @@ def test_a_sigint_amid_the_imports_stops_the_node_before_it_starts(
     assert f"[{name}]" not in output, output  # no line of its node: it never started
 
 
+SLOW_FINISH = """
+import time
+from rclpy.node import Node
+from mpc_tracker.nodes.runner import TEARDOWN_REPORT_S, run_node
+
+class SlowToFinish(Node):
+    done = True  # its work is done at once; its finish outlasts the report's delay
+
+    def __init__(self):
+        super().__init__("slow_to_finish")
+
+    def finish(self):
+        time.sleep(TEARDOWN_REPORT_S + 1.0)
+
+raise SystemExit(run_node(SlowToFinish))
+"""
+
+
+def test_a_node_slow_to_finish_writes_where_it_is_to_its_log(ros_local_env):
+    """A teardown that outlasts TEARDOWN_REPORT_S leaves every thread's stack (a hang's trace)."""
+    result = subprocess.run([sys.executable, "-c", SLOW_FINISH], env=ros_local_env,
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    assert "Timeout (" in result.stderr, result.stderr  # faulthandler's report
+    assert " in finish\n" in result.stderr and " in run_node\n" in result.stderr, result.stderr
+
+
 def test_launch_and_config_files_are_installed_in_share():
     share = get_package_share_path("mpc_tracker")
     assert (share / "config" / "params.yaml").read_text() == (

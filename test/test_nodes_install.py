@@ -235,7 +235,9 @@ def test_mpc_tracker_run_leaves_metrics_and_no_process(
     assert {"path_publisher", "controller", "simulator"} <= {
         p["name"] for p in record["processes"]}
     for process in record["processes"]:
-        assert process["exit_code"] == 0, process  # stopped cleanly by SIGINT
+        log = (out / "logs" / f"{process['name']}.log").read_text(errors="replace")
+        # stopped cleanly by SIGINT; a hang leaves its stacks in the log (runner.py)
+        assert process["exit_code"] == 0, f"{process}\n{log[-4000:]}"
         assert wait_until(lambda p=process: not process_alive(p["pid"]), 5.0)
     assert "sent the final stop command" in (out / "logs" / "controller.log").read_text()
 

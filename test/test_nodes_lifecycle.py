@@ -13,6 +13,7 @@ deactivate during a FollowPath goal (aborted) each send a stop command.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -173,15 +174,22 @@ def reject_a_goal_while_inactive(probe: RosProbe, processes: ProcessGroup) -> No
         return  # no nav2_msgs: no FollowPath server to ask
     from rclpy.action import ActionClient
 
+    from mpc_tracker.nodes.follow_path import REJECTION_LOG_PERIOD
+
     client = ActionClient(probe.node, FollowPath, "follow_path")
     probe.wait_for(lambda: client.wait_for_server(timeout_sec=0.1), TIMEOUT,
                    "the follow_path action server")
     goal = FollowPath.Goal(path=straight_path(10.0), controller_id="FollowPath")
-    sent = probe.in_spin_thread(lambda: client.send_goal_async(goal))
-    probe.wait_for(sent.done, TIMEOUT, "the goal's response")
-    assert not sent.result().accepted
-    probe.wait_for(lambda: "FollowPath goal rejected: the controller is inactive"
-                   in processes.log("controller"), TIMEOUT, "the rejection's line")
+    line = "FollowPath goal rejected: the controller is inactive"
+    started = time.monotonic()
+    for _ in range(4):  # a behaviour tree retrying: one line per REJECTION_LOG_PERIOD
+        sent = probe.in_spin_thread(lambda: client.send_goal_async(goal))
+        probe.wait_for(sent.done, TIMEOUT, "the goal's response")
+        assert not sent.result().accepted
+    probe.wait_for(lambda: line in processes.log("controller"), TIMEOUT, "the rejection's line")
+    time.sleep(0.5)  # a line the log has not got yet would hide a missing throttle
+    periods = int((time.monotonic() - started) / REJECTION_LOG_PERIOD)
+    assert processes.log("controller").count(line) <= 1 + periods
 
 
 def test_transitions_out_of_order_and_a_bad_parameter_fail_and_the_node_answers_on(

@@ -41,6 +41,7 @@ from mpc_tracker.nodes.child_process import bind_to_parent
 
 CANCELED = "canceled"
 INACTIVE = "the controller is inactive (lifecycle): activate it to take FollowPath goals"
+REJECTION_LOG_PERIOD = 5.0  # s between two lines about goals rejected while inactive
 PREEMPTED = "preempted"
 SHUTDOWN = "controller shutting down"
 CLOSE_TIMEOUT = 2.0  # s: how long the child may take to end its goal and exit
@@ -255,7 +256,9 @@ class _ActionHost:
         """Accept, unless the controller is inactive: then reject, saying why."""
         if self._accepting.value:
             return GoalResponse.ACCEPT
-        self._node.get_logger().warning(f"FollowPath goal rejected: {INACTIVE}")
+        # A BT retrying at its tick rate would fill the log: one line per REJECTION_LOG_PERIOD.
+        self._node.get_logger().warning(f"FollowPath goal rejected: {INACTIVE}",
+                                        throttle_duration_sec=REJECTION_LOG_PERIOD)
         return GoalResponse.REJECT
 
     async def _execute(self, handle: Any) -> Any:

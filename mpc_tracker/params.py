@@ -452,7 +452,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("speed_time_constant", 0.0,
               "Time constant (s) of the vehicle's speed loop the MPC and the estimator predict "
               "with: the rear-axle speed is a state lagging the commanded speed (0: the speed "
-              "follows the command at once)", 0.0, 5.0),
+              "follows the command at once); a path's speed profile plans its start from rest "
+              "and its stops with it (braking no harder than v / tau near a stop)", 0.0, 5.0),
     ParamSpec("prediction_model", "kinematic",
               "kinematic, or dynamic: the linear-tyre single track (vehicle_mass, "
               "cog_to_rear_axle, cornering_stiffness_*) with its lateral modes settled",

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpc_tracker.control.path_search import PathSearch
+from mpc_tracker.control.speed_profile import ramp_speed
 
 __all__ = ["START", "PathProgress", "locate", "ramped_positions"]
 
@@ -94,32 +95,36 @@ def ramped_positions(
     steps: int,
     step_time: float,
     caps: list[float] | None = None,
+    speed_time_constant: float = 0.0,
 ) -> list[float]:
     """Arc lengths (m) of a horizon's ``steps + 1`` states from ``arc`` at ``time`` (s).
 
     Each step is the midpoint rule through the profile speed ``speed_at(s)`` (m/s), capped
-    by the ramp from rest: ``ramp_rate`` (m/s^2) times the time since ``ramp_start``, and by
+    by the ramp from rest since ``ramp_start`` (:func:`~mpc_tracker.control.speed_profile.
+    ramp_speed` at ``ramp_rate`` (m/s^2) with the speed loop's ``speed_time_constant`` (s)), and by
     ``caps`` (m/s, a speed limit at each half step: ``2 steps`` values; None: none). Positions
     stop at ``end`` (m, an open path's length; None: no end). Plain floats and comparisons
     instead of min(): the loop does two profile look-ups per step.
     """
     clamp, length = end is not None, end if end is not None else 0.0
+    lag = speed_time_constant
     position, positions = arc, [arc]
     for k in range(steps):
         elapsed = time + k * step_time - ramp_start
         speed = speed_at(position)
-        ramp_speed = ramp_rate * elapsed
-        if caps is not None and caps[2 * k] < ramp_speed:
-            ramp_speed = caps[2 * k]
-        if ramp_speed < speed:
-            speed = ramp_speed
+        ramp = ramp_rate * elapsed if lag <= 0.0 else ramp_speed(elapsed, ramp_rate, lag)
+        if caps is not None and caps[2 * k] < ramp:
+            ramp = caps[2 * k]
+        if ramp < speed:
+            speed = ramp
         middle = position + 0.5 * step_time * speed
         speed = speed_at(middle)
-        ramp_speed = ramp_rate * (elapsed + 0.5 * step_time)
-        if caps is not None and caps[2 * k + 1] < ramp_speed:
-            ramp_speed = caps[2 * k + 1]
-        if ramp_speed < speed:
-            speed = ramp_speed
+        half = elapsed + 0.5 * step_time
+        ramp = ramp_rate * half if lag <= 0.0 else ramp_speed(half, ramp_rate, lag)
+        if caps is not None and caps[2 * k + 1] < ramp:
+            ramp = caps[2 * k + 1]
+        if ramp < speed:
+            speed = ramp
         position += step_time * speed
         if clamp and position > length:
             position = length

@@ -35,7 +35,7 @@ from mpc_tracker.control.path_waypoints import (
 )
 from mpc_tracker.control.reference_inputs import secant_speed_steering
 from mpc_tracker.control.speed_limit import SpeedBound
-from mpc_tracker.control.speed_profile import curvature_speed_cap, speed_profile
+from mpc_tracker.control.speed_profile import curvature_speed_cap, ramp_speed, speed_profile
 from mpc_tracker.params import with_defaults
 
 if TYPE_CHECKING:
@@ -159,6 +159,7 @@ class PathSettings:
     lateral_acceleration_limit: float  # m/s^2
     path_acceleration_limit: float  # m/s^2
     path_deceleration_limit: float  # m/s^2
+    speed_time_constant: float  # s of the speed loop the profile's braking and ramp allow for
     max_path_distance: float  # m
     goal_tolerance: float  # m
     path_resolution: float  # m
@@ -398,6 +399,7 @@ class PathReference(_PathBase):
             settings.path_acceleration_limit,
             settings.path_deceleration_limit,
             closed=path.closed,
+            speed_time_constant=settings.speed_time_constant,
         )
         self._closed = path.closed
         self._speed_at = self._speed_lookup()
@@ -479,7 +481,8 @@ class PathReference(_PathBase):
             antenna_caps = (caps / self._speed_ratio_at(arc)).tolist()
         s = np.array(ramped_positions(
             self._speed_at, arc, time, ramp_start, settings.path_acceleration_limit,
-            None if self._closed else length, steps, step_time, antenna_caps))
+            None if self._closed else length, steps, step_time, antenna_caps,
+            settings.speed_time_constant))
         states, inputs = self._horizon_at(s, step_time)
         if caps is not None:  # the secant speeds within it too
             np.minimum(inputs[:, 0], caps[::2], out=inputs[:, 0])
@@ -495,13 +498,13 @@ class PathReference(_PathBase):
         times = np.asarray(times, dtype=float)
         s = np.zeros(len(times))
         position, clock, dt = 0.0, 0.0, 0.01
-        ramp = self.settings.path_acceleration_limit
+        rate, lag = self.settings.path_acceleration_limit, self.settings.speed_time_constant
         for i, target in enumerate(times):
             while clock < target - 1e-12:
                 step = min(dt, target - clock)
-                speed = min(self._speed_at(position), ramp * clock)
+                speed = min(self._speed_at(position), ramp_speed(clock, rate, lag))
                 middle = position + 0.5 * step * speed
-                speed = min(self._speed_at(middle), ramp * (clock + step / 2))
+                speed = min(self._speed_at(middle), ramp_speed(clock + step / 2, rate, lag))
                 position += step * speed
                 if not self.closed:
                     position = min(position, self.path.length)

@@ -5,6 +5,15 @@ The profile is the antenna's speed ``w(s)`` (m/s) at each sample of arc length `
 largest speed that respects every cap at every sample and changes no faster than the
 acceleration and deceleration limits allow (``w^2`` changes by at most ``2 a ds``). An open
 path ends at rest; a closed path's profile is periodic.
+
+With a speed loop of time constant ``tau`` (``speed_time_constant`` > 0: the actual speed
+follows the command as ``dv/dt = (v_c - v) / tau``) the profile is one the lagged car can
+follow with a command that never drops below zero: braking can be no harder than ``v / tau``
+(the command at zero), so below ``deceleration * tau`` the speed falls linearly with the
+distance left, ``w = d / tau``, and a car stopped by a zero command at ``d`` (the goal
+tolerance) rolls on onto the point. The start from rest (:func:`ramp_speed`, a cap in time)
+is the lagged car's speed under a command ramping at the acceleration limit. ``tau`` = 0 is
+the profile without the lag.
 """
 
 from __future__ import annotations
@@ -30,12 +39,14 @@ def speed_profile(
     closed: bool = False,
     start_speed: float | None = None,
     end_speed: float = 0.0,
+    speed_time_constant: float = 0.0,
 ) -> np.ndarray:
     """Speed ``(M,)`` (m/s) at the samples ``s`` (M,) (m).
 
     ``caps`` (M,) are per-sample upper bounds (lateral acceleration, steering rate, speed
     limit); ``start_speed`` None leaves the start free (the caller ramps up from rest),
-    ``end_speed`` applies to open paths.
+    ``end_speed`` applies to open paths; ``speed_time_constant`` (s) bounds the braking by
+    the speed loop's lag (module docstring; 0: no lag).
     """
     s = np.asarray(s, dtype=float)
     speed: np.ndarray = np.full(s.shape, float(cruise_speed))
@@ -43,12 +54,13 @@ def speed_profile(
         speed = np.minimum(speed, np.nan_to_num(np.asarray(caps, dtype=float), nan=0.0))
     speed = np.maximum(speed, 0.0)
     steps = np.diff(s)
+    lag = max(float(speed_time_constant), 0.0)
     if closed:
-        return _periodic(speed, steps, acceleration, deceleration)
+        return _periodic(speed, steps, acceleration, deceleration, lag)
     speed[-1] = min(speed[-1], end_speed)
     if start_speed is not None:
         speed[0] = min(speed[0], start_speed)
-    _backward(speed, steps, deceleration)
+    _backward(speed, steps, deceleration, lag)
     _forward(speed, steps, acceleration)
     return speed
 
@@ -60,25 +72,73 @@ def _forward(speed: np.ndarray, steps: np.ndarray, acceleration: float) -> None:
             speed[i] = reachable
 
 
-def _backward(speed: np.ndarray, steps: np.ndarray, deceleration: float) -> None:
+def braking_reach(after: float, step: float, deceleration: float,
+                  speed_time_constant: float = 0.0) -> float:
+    """The largest speed (m/s) from which ``step`` m of braking end at ``after`` m/s.
+
+    Braking at ``deceleration`` (m/s^2), or with a speed loop of ``speed_time_constant``
+    (s) at no more than ``w / tau``: at a zero command the speed falls by 1 / tau per metre.
+    """
+    knee = deceleration * speed_time_constant  # m/s below which the lag bounds the braking
+    if after < knee:
+        linear = (knee - after) * speed_time_constant  # m of braking at the zero command
+        if step <= linear:
+            return after + step / speed_time_constant
+        after, step = knee, step - linear
+    return math.sqrt(after**2 + 2.0 * deceleration * step)
+
+
+def _backward(speed: np.ndarray, steps: np.ndarray, deceleration: float, lag: float) -> None:
     for i in range(len(speed) - 2, -1, -1):
-        reachable = math.sqrt(speed[i + 1] ** 2 + 2.0 * deceleration * steps[i])
+        reachable = braking_reach(speed[i + 1], steps[i], deceleration, lag)
         if speed[i] > reachable:
             speed[i] = reachable
 
 
 def _periodic(
-    speed: np.ndarray, steps: np.ndarray, acceleration: float, deceleration: float
+    speed: np.ndarray, steps: np.ndarray, acceleration: float, deceleration: float, lag: float
 ) -> np.ndarray:
     """Both passes over three laps; the middle lap is the periodic profile."""
     laps = np.concatenate((speed[:-1], speed[:-1], speed))
     lap_steps = np.concatenate((steps, steps, steps))
-    _backward(laps, lap_steps, deceleration)
+    _backward(laps, lap_steps, deceleration, lag)
     _forward(laps, lap_steps, acceleration)
     count = len(speed) - 1
     middle = laps[count : 2 * count + 1].copy()
     middle[-1] = middle[0]
     return middle
+
+
+def ramp_speed(elapsed: float, acceleration: float, speed_time_constant: float = 0.0) -> float:
+    """Speed (m/s) of the start from rest ``elapsed`` s after it began.
+
+    ``acceleration * elapsed``; with a speed loop of ``speed_time_constant`` (s) the speed
+    a first-order lag reaches under that ramp as its command,
+    ``a (t - tau (1 - exp(-t / tau)))``: it starts with no acceleration and follows the
+    command's ramp ``tau`` behind, so its command never steps.
+    """
+    if speed_time_constant <= 0.0:
+        return acceleration * elapsed
+    if elapsed <= 0.0:
+        return 0.0
+    return acceleration * (elapsed + speed_time_constant * math.expm1(-elapsed
+                                                                       / speed_time_constant))
+
+
+def ramp_elapsed(speed: float, acceleration: float, speed_time_constant: float = 0.0) -> float:
+    """Time (s) since the start from rest at which :func:`ramp_speed` is ``speed`` (m/s)."""
+    if speed_time_constant <= 0.0:
+        return speed / acceleration
+    if speed <= 0.0:
+        return 0.0
+    low, high = speed / acceleration, speed / acceleration + speed_time_constant
+    for _ in range(60):  # bisection: the ramp's speed rises with time, and ends in the bracket
+        middle = 0.5 * (low + high)
+        if ramp_speed(middle, acceleration, speed_time_constant) < speed:
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
 
 
 def travel_time(s: np.ndarray, speed: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
 from mpc_tracker.control.path_progress import START, PathProgress
 from mpc_tracker.control.reference import Reference, ReferenceHorizon
 from mpc_tracker.control.speed_limit import NO_CAP, LowerCap, SpeedBound, SpeedCap
+from mpc_tracker.control.speed_profile import ramp_elapsed
 
 if TYPE_CHECKING:
     from mpc_tracker.control.reversing import SegmentedReference
@@ -235,11 +236,13 @@ class MpcTracker:
                                  self.progress.segment))
         directions = getattr(reference, "directions", (1,))
         ramp_start = None
-        rate = getattr(getattr(reference, "settings", None), "path_acceleration_limit", None)
+        settings = getattr(reference, "settings", None)
+        rate = getattr(settings, "path_acceleration_limit", None)
         # The ramp goes on when the robot already moves the way its segment drives.
         along = speed * directions[min(segment, len(directions) - 1)]
         if rate and along > 0.0 and math.isfinite(along) and math.isfinite(time):
-            ramp_start = time - along / rate
+            ramp_start = time - ramp_elapsed(along, rate,
+                                             getattr(settings, "speed_time_constant", 0.0))
         self.progress = PathProgress(arc_m=None, time=None, ramp_start=ramp_start,
                                      segment=segment)
         if not keep_plan:

@@ -17,6 +17,7 @@ import pytest
 
 from mpc_tracker.control.mpc import MpcSettings
 from mpc_tracker.control.reference import PathReference, path_reference
+from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.speed_profile import (
     braking_reach,
     ramp_elapsed,
@@ -25,6 +26,7 @@ from mpc_tracker.control.speed_profile import (
 )
 from mpc_tracker.control.tracking_step import MpcTracker
 from mpc_tracker.params import load_parameter_file, resolve
+from mpc_tracker.sim.manoeuvres import scenario_poses
 from mpc_tracker.sim.plants import plant_from_values
 from mpc_tracker.sim.simulation import run_closed_loop
 
@@ -101,7 +103,7 @@ def _rest_past_the_end(speed_lag: float) -> float:
 
 
 def test_a_lagged_car_comes_to_rest_on_the_end_of_the_path():
-    # Before the profile knew the lag the car rested 19-21 mm past the end (0.5 s loop).
+    # With the braking of the profile without the lag it rested 21.2 mm past the end.
     assert abs(_rest_past_the_end(0.5)) < 0.005
 
 
@@ -134,3 +136,33 @@ def test_a_new_path_while_moving_goes_on_with_the_lagged_ramp_where_the_car_is()
     since = 10.0 - tracker.progress.ramp_start
     assert ramp_speed(since, 1.0, 0.5) == pytest.approx(0.8, abs=1e-9)
     assert since > 0.8 / 1.0  # later on the lagged ramp than on the plain one
+
+
+def test_a_lagged_car_turns_at_the_cusps_of_a_three_point_turn():
+    values = resolve({
+        **load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+        "plant_model": "ks", "prediction_model": "kinematic", "disturbance_time_constant": 0.0,
+        "plant_speed_time_constant": 0.5, "speed_time_constant": 0.5,
+        "plant_steering_time_constant": 0.1, "steering_time_constant": 0.1,
+        "steering_limit": 0.5236, "path_speed": 2.0, "allow_reversing": True})
+    reference = path_reference(scenario_poses("three_point_turn", values), None, values)
+    assert isinstance(reference, SegmentedReference)
+    settings = MpcSettings.from_parameters(values)
+    start = reference.segments[0].states_along(np.array([0.0]))[0]
+    steering = float(reference.horizon(0.0, start, 1, settings.step_time).inputs[0, 1])
+    tracker = MpcTracker(settings, reference, measurement_filter_time=0.0)
+    tracker.start_from(np.array([0.0, steering]))
+    plant = plant_from_values(values, settings.geometry, start, initial_steering=steering)
+    log = run_closed_loop(tracker, plant, 40.0)
+    assert any(step.status == "goal_reached" for step in log.steps)
+    # Where the car turned: the antenna at the first step whose speed left the old direction.
+    speeds = np.concatenate(([0.0], log.array("applied")[:-1, 0]))
+    segment = np.array([-1 if step.reference is None else step.reference.progress.segment
+                        for step in log.steps])
+    turned = []
+    for index, cusp in enumerate(reference.cusp_points()):
+        old = reference.directions[index]
+        after = np.flatnonzero((segment > index) & (old * speeds <= 0.0))
+        turned.append(float(np.hypot(*(log.states[after[0]][:2] - cusp))))
+    # With the braking of the profile without the lag it turned 19.1 and 17.5 mm off them.
+    assert max(turned) < 0.005, turned

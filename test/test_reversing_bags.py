@@ -22,7 +22,7 @@ from mpc_tracker.cli import main
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.path_waypoints import pose_facing
 from mpc_tracker.control.reference import PathError
-from mpc_tracker.params import resolve
+from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.manoeuvres import (
     ROAD_WIDTH_M,
     manoeuvre_poses,
@@ -31,6 +31,8 @@ from mpc_tracker.sim.manoeuvres import (
     scenario_poses,
 )
 from mpc_tracker.sim.offline_bag import write_offline_bag
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 @pytest.fixture(scope="module")
@@ -133,6 +135,15 @@ def test_a_road_too_narrow_for_the_car_is_refused_in_one_line():
     with pytest.raises(PathError, match="too narrow for a three-point turn") as caught:
         road_three_point_turn(resolve({"steering_limit": 0.2}))
     assert "\n" not in str(caught.value)
+
+
+@pytest.mark.parametrize("vehicle", [1, 2, 3])
+def test_a_car_that_turns_round_in_one_arc_is_refused_as_such(vehicle):
+    """CommonRoad's cars at their library steering limits (0.91-1.066 rad): 1.4-1.9 m radii."""
+    values = resolve(load_parameter_file(CONFIG / f"vehicle_{vehicle}.yaml", "controller"))
+    with pytest.raises(PathError, match="turns round on a 7 m road in one forward arc") as caught:
+        road_three_point_turn(values)
+    assert "\n" not in str(caught.value) and "too narrow" not in str(caught.value)
 
 
 def _run_cli(capsys, *args: str) -> tuple[int, str, str]:

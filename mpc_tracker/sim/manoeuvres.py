@@ -85,7 +85,8 @@ def road_three_point_turn(values: Mapping[str, Any], road_width: float = ROAD_WI
     turn. (With its bumpers inside the margins too, the default 4.3 m car needs 7.17 m.)
 
     Raises:
-        PathError: the road is too narrow for three points (a tyre would cross a kerb).
+        PathError: the road is too narrow for three points (a tyre would cross a kerb), or
+            so wide for the turning radius that the car turns round in one forward arc.
     """
     values = resolve(dict(values))
     wheelbase, limit = float(values["wheelbase"]), float(values["steering_limit"])
@@ -108,7 +109,12 @@ def road_three_point_turn(values: Mapping[str, Any], road_width: float = ROAD_WI
 
     turn = np.arange(0.0, math.pi, _ANGLE_STEP)
     # Forward, left lock: the rear axle on the circle about (0, R).
-    out = first(tyre_y(radius * (1.0 - np.cos(turn)), turn).max(axis=1) > far - margin)
+    reach = tyre_y(radius * (1.0 - np.cos(turn)), turn).max(axis=1)
+    if reach.max() <= far - margin:
+        raise PathError(f"a car with a {radius:.2f} m turning radius turns round on a "
+                        f"{road_width:g} m road in one forward arc (its tyres come no nearer "
+                        f"than {far - reach.max():.2f} m to the far kerb): no three-point turn")
+    out = first(reach > far - margin)
     heading_1 = turn[out]
     rear_1_y = radius * (1.0 - math.cos(heading_1))
     # Reverse, right lock: about the centre R to the car's right, the heading turning on.

@@ -142,6 +142,26 @@ def test_a_straight_reverse_on_commonroad_ks_with_gps_noise_reaches_the_goal():
     assert run.metrics["segments"][0]["rms_m"] < 0.05
 
 
+def test_settle_judges_the_goal_where_the_car_came_to_rest_and_keeps_every_other_metric():
+    """The goal counts goal_tolerance before the end while a lagging car still rolls."""
+    values = {"plant_speed_time_constant": 0.3, "speed_time_constant": 0.3}
+    poses = _poses("straight_reverse")
+    ended = run_manoeuvre(poses, values)
+    held = run_manoeuvre(poses, values, settle=3.0)
+    assert len(held.log.steps) == len(ended.log.steps) + 30
+    measured = set(ended.metrics) - {"solve_time_ms"}  # wall times differ run to run
+    assert set(held.metrics) == set(ended.metrics) | {"settled_goal_position_error_m",
+                                                      "settled_goal_heading_error_rad"}
+    assert {k: held.metrics[k] for k in measured} == {k: ended.metrics[k] for k in measured}
+    states = held.log.array("states")
+    assert np.abs(states[-1, :2] - states[-5, :2]).max() < 1e-4  # at rest
+    rest = float(np.hypot(*(states[-1, :2] - poses[-1, :2])))
+    assert held.metrics["settled_goal_position_error_m"] == pytest.approx(rest)
+    # It rolled on toward the end after the goal step.
+    assert rest < ended.metrics["goal_position_error_m"] - 0.01
+    assert "settled_goal_position_error_m" not in ended.metrics
+
+
 def test_reverse_speeds_stay_within_reverse_speed_limit():
     run = run_manoeuvre(_poses("straight_reverse"), {"reverse_speed_limit": 0.6})
     _check(run)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc_tracker.analysis.metrics import segmented_path_metrics
+from mpc_tracker.analysis.metrics import goal_errors, segmented_path_metrics
 from mpc_tracker.control.goal_checks import GoalChecker
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.mpc import MpcSettings
@@ -216,8 +216,8 @@ def _segment_of(step: TrackingStep) -> int:
 
 
 def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float = 120.0,
-                  controller: str = "mpc", gains: Mapping[str, float] | None = None
-                  ) -> ManoeuvreRun:
+                  controller: str = "mpc", gains: Mapping[str, float] | None = None,
+                  settle: float = 0.0) -> ManoeuvreRun:
     """Drive the path of ``poses`` from rest at its start, until the goal.
 
     ``controller``: the MPC, or a baseline of :data:`~mpc_tracker.sim.baselines.BASELINES`
@@ -228,6 +228,11 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
     that segment while it was tracked, the commanded speeds' signs; per cusp the distance of
     the antenna from the cusp when the next segment began (``cusp_stop_errors_m``, None:
     never reached); at the end the goal errors.
+
+    The run ends at the step the goal is reached, the car perhaps still rolling. ``settle``
+    (s) > 0 simulates that long on while the controller holds the car, and adds
+    ``settled_goal_position_error_m`` / ``settled_goal_heading_error_rad``: the pose where
+    the car came to rest. Every other metric is of the steps up to the goal, as without it.
 
     Raises:
         PathError: the path is refused (the message says why), or has no cusp and no
@@ -254,13 +259,35 @@ def run_manoeuvre(poses: np.ndarray, values: Mapping[str, Any], duration: float 
     tracker.start_from(np.array([0.0, steering]))
     plant = plant_from_values(values, settings.geometry, start, initial_steering=steering)
 
+    goal_steps = 0
+
     def finished(step: TrackingStep) -> bool:
-        return step.status == "goal_reached" or step.status == "reference_warning"
+        nonlocal goal_steps
+        if step.status == "goal_reached":
+            goal_steps += 1
+            return (goal_steps - 1) * settings.step_time >= settle
+        return step.status == "reference_warning"
 
     log = run_closed_loop(tracker, plant, duration, until=finished)
     poses = np.asarray(poses, dtype=float)
-    return ManoeuvreRun(poses, reference, log, manoeuvre_metrics(reference, log, poses, values),
-                        dict(values), controller, np.array([0.0, steering]))
+    judged = _until_goal(log)
+    metrics = manoeuvre_metrics(reference, judged, poses, values)
+    if settle > 0.0:
+        rest = goal_errors(log.states[-1], GoalChecker.for_path(poses, values))
+        metrics.update({f"settled_{name}": value for name, value in rest.items()})
+    return ManoeuvreRun(poses, reference, log, metrics, dict(values), controller,
+                        np.array([0.0, steering]))
+
+
+def _until_goal(log: SimulationLog) -> SimulationLog:
+    """The steps of ``log`` up to the first that reached the goal (all if none did)."""
+    last = next((k for k, step in enumerate(log.steps) if step.status == "goal_reached"),
+                len(log.steps) - 1)
+    if last == len(log.steps) - 1:
+        return log
+    return SimulationLog(**{name: getattr(log, name)[:last + 1]
+                            for name in ("times", "states", "measured", "commands", "applied",
+                                         "steps", "twists", "plan_violations")})
 
 
 def manoeuvre_metrics(reference: SegmentedReference, log: SimulationLog, poses: np.ndarray,

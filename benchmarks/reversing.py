@@ -9,21 +9,50 @@ non-minimum-phase side), so the horizon and weights are varied::
 
     python benchmarks/reversing.py            # every row, as a Markdown table
     python benchmarks/reversing.py --quick    # the kinematic plant only
+    python benchmarks/reversing.py --family 5 # the plant family on KS (below)
+
+``--family N``: samples 0 .. N - 1 of each vehicle of config/plant_family.yaml
+(mpc_tracker/sim/family.py: the same sample values as ``compare --plant-family`` at the same
+``--seed``, speed loop, servo, delay and sensors), every one on CommonRoad's KS model: its
+ST and MB diverge for v < 0, and the family's yaw inertia and cornering stiffness, which only
+ST and MB have, do not apply. The MPC runs with config/vehicle_N.yaml as shipped, told the
+sample's speed loop, servo and delay within its 0.7-1.3 factors; the reversing pure pursuit
+with one set of gains per vehicle (``family_vehicle_N`` of config/baselines.yaml, else
+``vehicle_N``). Scenarios: the three-point turn and the reverse S of MANOEUVRES on the
+vehicle's geometry, and the parallel parking planned for the vehicle (sim/parking.py), at
+reverse speeds 1 and 2 m/s; the body (width, overhangs) is CommonRoad's car's. The final pose
+is judged where the car came to rest (FAMILY_SETTLE s after the goal). Every row, then per
+scenario x speed how many samples meet each of issue 21's targets and the MPC / pure pursuit
+RMS ratio's median and worst. ``--zero-speed-bias`` sets the wheel-speed sensor's drawn bias
+to 0, ``--kinematic-column`` adds the MPC with the kinematic model (the model KS is),
+``--scenarios`` picks some; docs/evaluation.md has the measured tables.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
+import statistics
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mpc_tracker.commands.compare import family_gains, vehicle_values
 from mpc_tracker.control.model import VehicleGeometry
-from mpc_tracker.params import load_parameter_file
+from mpc_tracker.control.reference import PathError
+from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.baselines import load_tuned, tuned_gains
-from mpc_tracker.sim.manoeuvres import MANOEUVRES, manoeuvre_poses, run_manoeuvre
+from mpc_tracker.sim.family import FamilyError, PlantSample, load_family, sample_family
+from mpc_tracker.sim.manoeuvres import (
+    MANOEUVRES,
+    manoeuvre_poses,
+    run_manoeuvre,
+    scenario_poses,
+)
+from mpc_tracker.sim.plants import vehicle_parameters
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 # CommonRoad KS of vehicle 2 with its YAML (as shipped: the dynamic prediction model), a
@@ -90,6 +119,245 @@ def row(scenario: str, plant: str, speed: float, variant: str) -> dict[str, Any]
             "wrong_sign": sum(row["wrong_sign_commands"] for row in metrics["segments"])}
 
 
+# --family: config/plant_family.yaml's samples, each on CommonRoad's KS model (see above).
+FAMILY_FILE = CONFIG / "plant_family.yaml"
+FAMILY_MODEL = "ks"
+FAMILY_SCENARIOS = ("three_point_turn", "reverse_s", "parallel_parking")
+# Issue 21's targets: final pose, reverse cross-track RMS per reverse speed (m), the MPC's
+# RMS against the reversing pure pursuit's on the same plant.
+GOAL_POSITION_TARGET = 0.10  # m
+GOAL_HEADING_TARGET = 0.05  # rad
+REVERSE_RMS_TARGETS = {1.0: 0.05, 2.0: 0.10}  # reverse speed (m/s) -> m
+RATIO_TARGET = 0.7
+# s: every family run ends here (the scenarios take 20-35 s at 1 m/s in reverse); a run
+# not at its goal by then did not reach it.
+FAMILY_DURATION = 60.0
+# s the car is held after its goal: the final pose judged is where it came to rest (the
+# goal counts goal_tolerance before the end, of the delay-compensated state, while the car
+# still rolls; a 0.5 s speed loop has stopped within 5 s).
+FAMILY_SETTLE = 5.0
+
+
+def family_samples(size: int, seed: int = 0, vehicles: Sequence[int] | None = None,
+                   path: Path = FAMILY_FILE, zero_speed_bias: bool = False
+                   ) -> list[PlantSample]:
+    """Samples 0 .. ``size`` - 1 of each vehicle, every one on KS (``sample_family``'s values).
+
+    The family's ``models`` are replaced, nothing else: sample i has the speed loop, servo,
+    delay, sensor noise and noise seed of ``compare --plant-family``'s sample i.
+    ``zero_speed_bias``: the wheel-speed sensor's bias set to 0 (all else as drawn).
+    """
+    family = load_family(path)
+    chosen = tuple(vehicles) if vehicles else family.vehicles
+    samples = [dataclasses.replace(sample, model=FAMILY_MODEL)
+               for sample in sample_family(family, chosen, size, seed)]
+    if zero_speed_bias:
+        samples = [dataclasses.replace(sample, plant={**sample.plant, "plant_speed_bias": 0.0})
+                   for sample in samples]
+    return samples
+
+
+def commonroad_body(vehicle: int) -> dict[str, float]:
+    """The car's body from CommonRoad's length ``l`` and width ``w`` (its YAML has none).
+
+    The library gives no overhangs: the body is centred on the wheelbase's middle, as
+    CommonRoad's planners place a car's rectangle. It sizes the parking scene (the gap is 2.25
+    car lengths) and the footprints its plan is checked with.
+    """
+    p = vehicle_parameters(vehicle)
+    overhang = 0.5 * (float(p.l) - (float(p.a) + float(p.b)))
+    return {"vehicle_width": float(p.w), "vehicle_front_overhang": overhang,
+            "vehicle_rear_overhang": overhang}
+
+
+def family_shipped(vehicle: int, path: Path = FAMILY_FILE) -> dict[str, Any]:
+    """The vehicle's values: ``compare``'s (the family's params, its YAML over them), its body.
+
+    The body is :func:`commonroad_body`'s.
+    """
+    return {**vehicle_values(resolve(dict(load_family(path).params)), str(vehicle)),
+            **commonroad_body(vehicle)}
+
+
+def family_poses(scenario: str, values: dict[str, Any]) -> np.ndarray:
+    """Antenna poses of ``scenario`` for the vehicle of ``values`` (PathError: cannot drive it).
+
+    The three-point turn and the reverse S are MANOEUVRES' moves driven by the vehicle's own
+    geometry (its wheelbase and antenna); the parking is planned for the car (scenario_poses).
+    """
+    if scenario in MANOEUVRES:
+        return manoeuvre_poses(MANOEUVRES[scenario], VehicleGeometry.from_parameters(values),
+                               heading=0.3)
+    return scenario_poses(scenario, values)
+
+
+def _run_metrics(poses: np.ndarray, values: dict[str, Any], controller: str,
+                 gains: dict[str, Any] | None) -> dict[str, Any]:
+    """The numbers of one run: RMS per direction, cusps, goal, violations."""
+    metrics = run_manoeuvre(poses, values, FAMILY_DURATION, controller, gains,
+                            settle=FAMILY_SETTLE).metrics
+    cusps = metrics["cusp_stop_errors_m"]
+    return {"rms": metrics["cross_track_rms_m"], "forward": _pooled(metrics["segments"], 1),
+            "reverse": _pooled(metrics["segments"], -1),
+            "cusps": cusps, "cusps_stopped": all(
+                error is not None and error <= values["cusp_tolerance"] for error in cusps),
+            "goal": metrics["goal_reached"], "goal_error": metrics["goal_position_error_m"],
+            "goal_heading": metrics["goal_heading_error_rad"],
+            "rest_error": metrics.get("settled_goal_position_error_m", math.nan),
+            "rest_heading": metrics.get("settled_goal_heading_error_rad"),
+            "violations": metrics["constraint_violations"]}
+
+
+# The MPC columns: as shipped (config/vehicle_N.yaml: the dynamic prediction model, slip KS
+# does not have), and with the kinematic model KS is, as the parking table above.
+FAMILY_MPC: dict[str, dict[str, Any]] = {
+    "MPC": {},
+    "MPC (kinematic model)": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0},
+}
+
+
+def family_row(sample: PlantSample, scenario: str, speed: float,
+               shipped: dict[str, Any], gains: dict[str, Any],
+               columns: Sequence[str] = ("MPC",)) -> dict[str, Any]:
+    """One sample x scenario x reverse speed: each MPC column's run and the pure pursuit's."""
+    values = {**sample.values(shipped), "reverse_speed_limit": speed, "path_speed": 2.0}
+    base = {"vehicle": sample.vehicle, "sample": sample.index, "scenario": scenario,
+            "speed": speed, "plant": dict(sample.plant), "told": dict(sample.told)}
+    try:
+        poses = family_poses(scenario, values)
+    except PathError as error:
+        return {**base, "refused": str(error)}
+    pure = _run_metrics(poses, values, "pure_pursuit", gains)
+    runs = {}
+    for name in columns:
+        mpc = _run_metrics(poses, {**values, **FAMILY_MPC[name]}, "mpc", None)
+        ratio = mpc["rms"] / pure["rms"] if pure["rms"] > 0.0 else math.nan
+        reverse_ratio = (mpc["reverse"][0] / pure["reverse"][0] if pure["reverse"][0] > 0.0
+                         else math.nan)
+        runs[name] = {**mpc, "ratio": ratio, "reverse_ratio": reverse_ratio,
+                      "targets": family_targets(mpc, ratio, speed)}
+    return {**base, "mpc": runs, "pure_pursuit": pure}
+
+
+def family_targets(mpc: dict[str, Any], ratio: float, speed: float) -> dict[str, bool]:
+    """Which of issue 21's targets an MPC run meets (``ratio``: its RMS over the PP's).
+
+    The final pose is where the car came to rest. A run that did not reach its goal meets
+    no ratio target (its RMS is of a part).
+    """
+    heading = mpc["rest_heading"]
+    reverse_target = REVERSE_RMS_TARGETS.get(speed, math.nan)
+    return {
+        "goal": bool(mpc["goal"]) and mpc["rest_error"] <= GOAL_POSITION_TARGET
+        and heading is not None and heading <= GOAL_HEADING_TARGET,
+        "reverse_rms": bool(mpc["reverse"][0] <= reverse_target),
+        "cusps": bool(mpc["cusps_stopped"]),
+        "ratio": bool(mpc["goal"]) and bool(ratio <= RATIO_TARGET),
+        "violations": mpc["violations"] == 0,
+    }
+
+
+FAMILY_HEADER = ("| vehicle | sample | speed loop / servo / delay s | GPS cm | scenario "
+                 "| reverse m/s | controller | fwd / rev RMS mm | fwd / rev max mm | cusps mm "
+                 "| goal mm / mrad (at the goal step; at rest) | violations | RMS / PP's "
+                 "| targets missed |")
+
+
+def _cusps(errors: list[float | None]) -> str:
+    return ", ".join("never" if e is None else f"{1e3 * e:.0f}" for e in errors) or "-"
+
+
+def _goal(run: dict[str, Any]) -> str:
+    def pose(error: float, heading: float | None) -> str:
+        return f"{_mm(error)} / {'-' if heading is None else f'{1e3 * heading:.0f}'}"
+
+    if not run["goal"]:
+        return f"{pose(run['goal_error'], run['goal_heading'])} (not reached)"
+    return (f"{pose(run['goal_error'], run['goal_heading'])}; "
+            f"{pose(run['rest_error'], run['rest_heading'])}")
+
+
+def family_lines(r: dict[str, Any]) -> list[str]:
+    """The rows of one sample x scenario x speed: each MPC column, then the pure pursuit."""
+    plant = r["plant"]
+    lags = (f"{plant['plant_speed_time_constant']:.2f} / "
+            f"{plant['plant_steering_time_constant']:.2f} / {plant['plant_actuation_delay']:.2f}")
+    head = (f"| {r['vehicle']} | {r['sample']} | {lags} | "
+            f"{100 * plant['plant_gps_noise_std']:.1f} | {r['scenario']} | {r['speed']:g} |")
+    if "refused" in r:
+        return [head + f" - | cannot drive it: {r['refused']} |" + " |" * 6]
+    runs = [*r["mpc"].items(), (PURE_PURSUIT, r["pure_pursuit"])]
+    lines = []
+    for name, run in runs:
+        ratio = f"{run['ratio']:.3f}" if "ratio" in run else "-"
+        missed = ("-" if "targets" not in run else
+                  ", ".join(t for t, met in run["targets"].items() if not met) or "none")
+        lines.append(head + f" {name} | {_mm(run['forward'][0])} / {_mm(run['reverse'][0])} | "
+                     f"{_mm(run['forward'][1])} / {_mm(run['reverse'][1])} | "
+                     f"{_cusps(run['cusps'])} | {_goal(run)} | {run['violations']} | {ratio} | "
+                     f"{missed} |")
+    return lines
+
+
+def family_summary(rows: list[dict[str, Any]]) -> list[str]:
+    """Per MPC column x scenario x speed: samples meeting each target, the ratios' spread."""
+    lines = ["| controller | scenario | reverse m/s | samples run | cannot drive "
+             "| goal 0.10 m / 0.05 rad | reverse RMS target | cusps within cusp_tolerance "
+             "| RMS / PP's <= 0.7 | no violations | goal reached "
+             "| RMS / PP's median / worst (goal reached) "
+             "| rev RMS / PP's median / worst (goal reached) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["scenario"], r["speed"]) for r in rows},
+                  key=lambda k: (FAMILY_SCENARIOS.index(k[0]), k[1]))
+    columns = [c for c in FAMILY_MPC if any(c in r.get("mpc", {}) for r in rows)]
+    for column in columns:
+        for scenario, speed in keys:
+            chosen = [r for r in rows if (r["scenario"], r["speed"]) == (scenario, speed)]
+            run = [r["mpc"][column] for r in chosen if "refused" not in r]
+            reached = [m for m in run if m["goal"]]
+            counts = [f"{sum(m['targets'][name] for m in run)}/{len(run)}"
+                      for name in ("goal", "reverse_rms", "cusps", "ratio", "violations")]
+
+            def spread(name: str, runs: list[dict[str, Any]] = reached) -> str:
+                ratios = [m[name] for m in runs if np.isfinite(m[name])]
+                if not ratios:
+                    return "-"
+                return f"{statistics.median(ratios):.3f} / {max(ratios):.3f}"
+
+            lines.append(f"| {column} | {scenario} | {speed:g} | {len(run)} | "
+                         f"{len(chosen) - len(run)} | " + " | ".join(counts)
+                         + f" | {len(reached)}/{len(run)} | {spread('ratio')} | "
+                         f"{spread('reverse_ratio')} |")
+    return lines
+
+
+def family_main(size: int, seed: int, vehicles: Sequence[int] | None,
+                columns: Sequence[str] = ("MPC",), zero_speed_bias: bool = False,
+                scenarios: Sequence[str] = FAMILY_SCENARIOS) -> int:
+    """Run the family, print every row and the summary."""
+    try:
+        samples = family_samples(size, seed, vehicles, zero_speed_bias=zero_speed_bias)
+    except FamilyError as error:
+        print(f"reversing.py: {error}")
+        return 2
+    tuned = load_tuned(CONFIG / "baselines.yaml")
+    shipped = {v: family_shipped(v) for v in {s.vehicle for s in samples}}
+    gains = {v: family_gains(tuned, "pure_pursuit", v) for v in shipped}
+    print(FAMILY_HEADER)
+    print("|" + "---|" * FAMILY_HEADER.count(" | ") + "---|")
+    rows = []
+    for sample in samples:
+        for scenario in scenarios:
+            for speed in SPEEDS:
+                r = family_row(sample, scenario, speed, shipped[sample.vehicle],
+                               gains[sample.vehicle], columns)
+                rows.append(r)
+                print("\n".join(family_lines(r)), flush=True)
+    print()
+    print("\n".join(family_summary(rows)))
+    return 0
+
+
 def _mm(value: float) -> str:
     return "-" if not np.isfinite(value) else f"{1e3 * value:.1f}"
 
@@ -98,7 +366,34 @@ def main(argv: list[str] | None = None) -> int:
     """Print every row as a Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the kinematic plant only")
+    parser.add_argument("--family", type=int, metavar="N",
+                        help="N samples per vehicle of config/plant_family.yaml, on KS")
+    parser.add_argument("--seed", type=int, default=0, help="the family's sampling seed")
+    parser.add_argument("--vehicles", help="comma-separated vehicles (default: the family's)")
+    parser.add_argument("--kinematic-column", action="store_true",
+                        help="with --family: the MPC with the kinematic model too")
+    parser.add_argument("--scenarios", help="with --family: comma-separated, of "
+                        f"{', '.join(FAMILY_SCENARIOS)} (default: all)")
+    parser.add_argument("--zero-speed-bias", action="store_true",
+                        help="with --family: the wheel-speed sensor without its drawn bias")
     args = parser.parse_args(argv)
+    if args.family is not None:
+        if args.family < 1:
+            parser.error(f"--family must be a positive number of samples, got {args.family}")
+        try:
+            vehicles = ([int(v) for v in args.vehicles.split(",")] if args.vehicles
+                        else None)
+        except ValueError:
+            parser.error(f"--vehicles: expected comma-separated numbers, got {args.vehicles!r}")
+        scenarios = (tuple(args.scenarios.split(",")) if args.scenarios
+                     else FAMILY_SCENARIOS)
+        unknown = [name for name in scenarios if name not in FAMILY_SCENARIOS]
+        if unknown:
+            parser.error(f"--scenarios: unknown {', '.join(unknown)} (expected some of "
+                         f"{', '.join(FAMILY_SCENARIOS)})")
+        columns = tuple(FAMILY_MPC) if args.kinematic_column else ("MPC",)
+        return family_main(args.family, args.seed, vehicles, columns, args.zero_speed_bias,
+                           scenarios)
     plants = ("kinematic",) if args.quick else tuple(PLANTS)
     print("| scenario | plant | reverse m/s | variant | fwd RMS mm | fwd max mm | rev RMS mm "
           "| rev max mm | cusp stop max mm | goal | goal error mm | wrong-sign v |")

@@ -440,3 +440,19 @@ def test_a_timed_trajectory_with_a_cusp_ends_there_and_says_why_with_allow_rever
     forward_only = path_reference(poses, stamps, resolve({"allow_reversing": False}))
     assert [n for n in forward_only.notes if "needs reversing" in n][0].endswith(
         "; it ends there")
+
+
+@pytest.mark.parametrize(("bias", "noise"), [(0.15, 0.0), (0.0, 0.05)])
+def test_a_biased_or_noisy_wheel_speed_neither_holds_the_car_before_a_cusp_nor_spoils_it(
+        bias, noise):
+    # "At rest" read the raw wheel speed: a bias above 0.05 m/s never stopped (the car
+    # waited at its first cusp until the run ended), and noise cancelled the wheels' turn at
+    # rest (cross-track RMS 198 mm). Now stop commands that have settled mean rest, and the
+    # turn at rest ends only when the command moves too: 2 cusps, 19-22 mm.
+    values = {**KS_VEHICLE_2, "plant_speed_bias": bias, "plant_speed_noise_std": noise,
+              "plant_gps_noise_std": 0.02}
+    poses = _poses("three_point_turn", wheelbase=float(values["wheelbase"]))
+    run = run_manoeuvre(poses, values, duration=60.0)
+    assert run.metrics["goal_reached"]
+    assert run.metrics["cusps_stopped"] == 1.0
+    assert run.metrics["cross_track_rms_m"] < 0.05

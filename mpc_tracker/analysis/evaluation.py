@@ -53,7 +53,11 @@ from mpc_tracker.control.reference import PathReference, Reference, ReferenceRob
 from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord
-from mpc_tracker.control.tracking_step import segments_driven
+from mpc_tracker.control.tracking_step import (
+    CUSP_STOP_SPEED,
+    segments_driven,
+    settled_at_rest,
+)
 from mpc_tracker.control.vehicle_frame import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
 from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
 from mpc_tracker.messages import (
@@ -502,17 +506,32 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
     """Rear-axle speed (m/s) the controller knew at each step (MpcTracker._speed_now's).
 
     The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
-    true, or auto on odometry that carries one), else the command sent the step before.
-    Without a twist, a controller with an actuated model (speed_time_constant > 0) used its
-    speed-loop estimate, which the bag does not hold: its cusp switches may then be found a
-    step or so off.
+    true, or auto on odometry that carries one), zero where its speed commands had been
+    stops long enough to settle (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`);
+    else
+    the command sent the step before. Without a twist, a controller with an actuated model
+    (speed_time_constant > 0) used its speed-loop estimate, which the bag does not hold: its
+    cusp switches may then be found a step or so off.
     """
+    previous = np.concatenate(([0.0], commands[:-1, 0]))
     twists = np.array([s.twist for s in steps])
     mode = str(values["use_measured_twist"])
-    if mode == "true" or (mode == "auto" and np.any(twists[:, [0, 2]] != 0.0)):
-        return np.array([antenna_motion(float(t[0]), float(t[2]), settings.geometry)[0]
-                         for t in twists])
-    return np.concatenate(([0.0], commands[:-1, 0]))
+    if not (mode == "true" or (mode == "auto" and np.any(twists[:, [0, 2]] != 0.0))):
+        return previous
+    wheel = np.array([antenna_motion(float(t[0]), float(t[2]), settings.geometry)[0]
+                      for t in twists])
+    lag = float(values["speed_time_constant"])
+    delay = float(values["delay_compensation"])
+    stopped_since: float | None = None
+    for k, step in enumerate(steps):
+        if k > 0:  # the command of step k - 1 joins those sent before step k
+            if abs(commands[k - 1, 0]) >= CUSP_STOP_SPEED:
+                stopped_since = None
+            elif stopped_since is None:
+                stopped_since = steps[k - 1].time
+        if settled_at_rest(stopped_since, step.time, lag, delay):
+            wheel[k] = 0.0
+    return wheel
 
 
 def goal_reached(run: RecordedRun, reference: Reference) -> bool:

@@ -36,6 +36,20 @@ TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 # level the control loop takes a measured twist as noise below; at it, a 0.6 s speed loop
 # (the slow end of real cars) rolls on by 0.03 m, within the default cusp_tolerance.
 CUSP_STOP_SPEED = 0.05
+# s beyond the speed loop's 3 tau and the delay after which a car commanded to stand still is
+# at rest whatever its wheel speed reads (a wheel speed biased by more than CUSP_STOP_SPEED
+# held a car before its cusp for ever, and noise cancelled its wheels' turn at rest).
+REST_SETTLE_S = 0.5
+
+
+def settled_at_rest(stopped_since: float | None, time: float, speed_time_constant: float,
+                    delay: float) -> bool:
+    """Whether stop commands since ``stopped_since`` (s) have settled by ``time`` (s).
+
+    A stop command is one slower than CUSP_STOP_SPEED.
+    """
+    return stopped_since is not None and (
+        time - stopped_since >= 3.0 * speed_time_constant + delay + REST_SETTLE_S)
 # rad: after a cusp the car moves once its wheels are this close to the new segment's first
 # steering angle: a curvature error of 0.02 1/m on a 2.5 m wheelbase, 1 cm off over 1 m.
 CUSP_STEERING_TOLERANCE = 0.05
@@ -178,6 +192,7 @@ class MpcTracker:
                                         settings.actuated, settings.disturbance_time_constant)
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
+        self._stopped_since: float | None = None  # s: first of the stop commands since
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
         self.cusp = CuspProcedure(reference)  # the stop and steering at rest at a cusp
@@ -263,6 +278,7 @@ class MpcTracker:
         """Declare the input the vehicle applies now (rate limits start from it)."""
         self.previous_command = None if command is None else np.asarray(command, dtype=float)
         self._previous_time = None
+        self._stopped_since = None
         self.mpc.reset()  # a plan from before (e.g. before a stop) must not be replayed
         self.estimator.reset(self.previous_command)
 
@@ -293,9 +309,12 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
             None if bounds is None else cap,
         )
-        speed_now = self._speed_now(plan_state, measured_twist)
-        if self.cusp.aligning and abs(speed_now) >= CUSP_STOP_SPEED:
-            self.cusp.aligning = False  # a path that came while moving: no steering at rest
+        speed_now = self._speed_now(time, plan_state, measured_twist)
+        moving = min(abs(speed_now), abs(float(self._commanded()[0])))
+        if self.cusp.aligning and moving >= CUSP_STOP_SPEED:
+            # A path that came while moving (measured and commanded): no steering at rest.
+            # Not the wheel speed alone: its noise or bias at rest cancelled the turn.
+            self.cusp.aligning = False
         horizon, switched = self.cusp.advance(
             reference, horizon, speed_now,
             lambda progress: reference.horizon(plan_time, plan_state[:3],
@@ -343,14 +362,22 @@ class MpcTracker:
             return float(plan_state[3])
         return float(self._commanded()[1])
 
-    def _speed_now(self, plan_state: np.ndarray, twist: np.ndarray | None) -> float:
+    def _speed_now(self, time: float, plan_state: np.ndarray, twist: np.ndarray | None
+                   ) -> float:
         """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
 
-        The odometry's wheel speed when the tracker takes it; else the speed-loop state of
-        the actuated model; else the last command (exact with an ideal speed loop). All come
-        from the odometry and the commands, so replay-check decides a cusp the same way.
+        The odometry's wheel speed when the tracker takes it, but zero once the speed
+        commands have been zero long enough for the speed loop to settle
+        (:func:`settled_at_rest`); else the speed-loop state of the actuated model; else the
+        last command (exact with an ideal speed loop). All come from the odometry and the
+        commands, so replay-check decides a cusp the same way, and a bag's evaluation
+        (``evaluation._known_speeds``) too.
         """
         if twist is not None:
+            actuated = self.settings.actuated
+            lag = 0.0 if actuated is None else actuated.speed_time_constant
+            if settled_at_rest(self._stopped_since, time, lag, self.estimator.delay):
+                return 0.0
             return float(twist[0])
         if plan_state.shape == (5,):
             return float(plan_state[4])
@@ -380,6 +407,10 @@ class MpcTracker:
     ) -> TrackingStep:
         self.previous_command = command
         self._previous_time = time
+        if abs(command[0]) >= CUSP_STOP_SPEED:
+            self._stopped_since = None
+        elif self._stopped_since is None:
+            self._stopped_since = time
         self.estimator.record(time, command)
         return TrackingStep(time, command, result, horizon, status, message, plan_state)
 

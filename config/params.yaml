@@ -100,9 +100,13 @@
     allow_reversing: false
     reverse_speed_limit: 1.0
     cusp_tolerance: 0.1
-    # Controller: known actuation delay to compensate (s); GPS filter time constant (s).
+    # Controller: known actuation delay to compensate (s); GPS filter time constant (s), and
+    # across the heading below 2 m / 0.3 s = 6.7 m/s the time 2 m take, up to 2 s
+    # (docs/evaluation.md, low speeds).
     delay_compensation: 0.0
     measurement_filter_time: 0.3
+    measurement_filter_distance: 2.0
+    measurement_filter_time_limit: 2.0
     # Simulator: steering actuator rate limit (0: none). Path publisher: 0 = geometric track.
     plant_steering_rate_limit: 0.0
     track_speed: 0.0

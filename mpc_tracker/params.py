@@ -444,6 +444,17 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("measurement_filter_time", 0.3,
               "Time constant (s) of the model-based GPS filter: measurements are blended with "
               "the state predicted from the commands sent (0: use raw measurements)", 0.0, 10.0),
+    ParamSpec("measurement_filter_distance", 2.0,
+              "Distance (m) the GPS filter averages the position across the heading over at "
+              "least: below measurement_filter_distance / measurement_filter_time its time "
+              "constant there is the time this distance takes at the vehicle's speed, up to "
+              "measurement_filter_time_limit; along the heading and of the heading it stays "
+              "measurement_filter_time (0: measurement_filter_time at every speed)",
+              0.0, 100.0),
+    ParamSpec("measurement_filter_time_limit", 2.0,
+              "Longest time constant (s) of the GPS filter across the heading at low speed and "
+              "at rest (with measurement_filter_distance; never below measurement_filter_time)",
+              0.0, 10.0),
     # Controller: the vehicle beyond the kinematic model (0 / kinematic: today's model).
     ParamSpec("steering_time_constant", 0.0,
               "Time constant (s) of the steering servo the MPC and the estimator predict with: "

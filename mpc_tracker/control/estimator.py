@@ -26,7 +26,9 @@ class StateEstimator:
     them. With ``filter_time`` > 0 each measurement is blended with the state predicted
     from the previous estimate, ``x = x_pred + (1 - exp(-dt / filter_time)) (z - x_pred)``:
     GPS noise is averaged over about ``filter_time`` seconds while the model carries the
-    motion, so the estimate does not lag. A measurement more than ``RESET_DISTANCE_M`` or
+    motion, so the estimate does not lag. With ``filter_distance`` the position is averaged
+    across the heading over at least that distance travelled, up to ``filter_time_limit``
+    (:meth:`filter_time_at`, :meth:`_gains`). A measurement more than ``RESET_DISTANCE_M`` or
     ``RESET_HEADING`` from the prediction (a jump, a new start), or more than ``RESET_GAP_S``
     after the previous one, replaces the estimate.
 
@@ -69,17 +71,21 @@ class StateEstimator:
     RESET_DISTANCE_M = 1.0
     RESET_HEADING = 0.5  # rad
     RESET_GAP_S = 1.0  # a longer gap between measurements starts over (bounded work)
+    BEFORE_S = 1e-6  # s: "just before" a stamp, beyond the 1e-9 s that counts as at it
 
     def __init__(
         self, geometry: VehicleGeometry, step_time: float, delay: float = 0.0,
         filter_time: float = 0.0, model: ActuatedModel | None = None,
         disturbance_time_constant: float = 0.0,
         disturbance_scaling: str = "lateral_acceleration",
+        filter_distance: float = 0.0, filter_time_limit: float = 0.0,
     ) -> None:
         self.geometry = geometry
         self.step_time = step_time
         self.delay = max(float(delay), 0.0)  # s
         self.filter_time = max(float(filter_time), 0.0)  # s
+        self.filter_distance = max(float(filter_distance), 0.0)  # m
+        self.filter_time_limit = max(float(filter_time_limit), self.filter_time)  # s
         self._sent: deque[tuple[float, np.ndarray]] = deque()  # (time sent, command)
         self._estimate: np.ndarray | None = None
         self._estimate_time = 0.0
@@ -97,6 +103,8 @@ class StateEstimator:
         self.twist_bias = np.zeros(2)  # learnt [wheel speed (m/s), yaw rate (rad/s)] bias
         self._twist: np.ndarray | None = None  # the previous odometry's measured twist
         self._dead_reckoned = False  # whether the last prediction used the measured twist
+        # (time, the model's twist just before it) of the last prediction: the next one's start
+        self._model_twist_kept: tuple[float, np.ndarray] | None = None
 
     def reset(self, command: np.ndarray | None = None) -> None:
         """Forget commands and estimate; ``command`` is the input acting now, if known."""
@@ -111,6 +119,7 @@ class StateEstimator:
         self.speed_scale = 1.0
         self.twist_bias = np.zeros(2)
         self._twist = None
+        self._model_twist_kept = None
 
     def record(self, time: float, command: np.ndarray) -> None:
         """A command sent at ``time`` (s)."""
@@ -226,10 +235,10 @@ class StateEstimator:
             innovation[2] = float(wrap_angle(innovation[2]))
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
                     and abs(innovation[2]) <= self.RESET_HEADING):
-                gain = 1.0 - math.exp(-(time - previous_time) / self.filter_time)
-                estimate = predicted + gain * innovation
+                gains = self._gains(time - previous_time, self._modelled_speed(time, predicted))
+                estimate = predicted + self._correction(predicted[2], innovation, gains)
                 if self._dead_reckoned:
-                    self._learn_twist_bias(predicted, innovation, gain)
+                    self._learn_twist_bias(predicted, innovation, gains)
         self._prune(min(time, previous_time) if previous is not None else time)
         self._estimate, self._estimate_time = estimate, time
         return estimate
@@ -247,20 +256,18 @@ class StateEstimator:
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
                     and abs(innovation[2]) <= self.RESET_HEADING):
                 elapsed = time - previous_time
-                gain = 1.0
-                if self.filter_time > 0.0:
-                    gain = 1.0 - math.exp(-elapsed / self.filter_time)
+                gains = self._gains(elapsed, self._modelled_speed(time, predicted))
                 estimate = predicted.copy()
-                estimate[:3] += gain * innovation
+                estimate[:3] += self._correction(predicted[2], innovation, gains)
                 if self._dead_reckoned:
-                    self._learn_twist_bias(predicted, innovation, gain)
+                    self._learn_twist_bias(predicted, innovation, gains)
                     # Dead-reckoned: the twist was there (the wheel speed measures the state).
                     if self.model.has_speed_state and twist is not None:
-                        estimate[4] += gain * (twist[0] - self.twist_bias[0] - predicted[4])
+                        estimate[4] += gains[2] * (twist[0] - self.twist_bias[0] - predicted[4])
                 else:
-                    self._learn_speed_scale(time, predicted, innovation, gain)
+                    self._learn_speed_scale(time, predicted, innovation, float(gains[0]))
                 if self.disturbance_time_constant > 0.0 and elapsed > 0.0:
-                    self._learn(time, predicted, innovation, gain, elapsed, twist)
+                    self._learn(time, predicted, innovation, gains, elapsed, twist)
         if estimate is None:  # a start or a jump: the pose measured, the actuators predicted
             actuators = np.array([self._steering, self._speed])
             if previous is not None and previous_time <= time <= previous_time + self.RESET_GAP_S:
@@ -284,19 +291,47 @@ class StateEstimator:
         measured motion, the mean of the two twists less the learnt sensor biases, so a
         servo, speed loop or tyre the model has wrong does not move the prediction; the
         wheels' angle is still the servo model's (the MPC plans from it).
+
+        The kinematic model (no actuator model) has the wheels follow each command at once,
+        so the motion steps where a command starts acting, and a twist sampled at a stamp
+        is the motion before it: the mean of two twists then lags a turn by half a step,
+        which a long filter keeps as a heading error (the kinematic lane change at 3 m/s:
+        1.0 cm RMS with a 2 s filter, 0.2 cm without that lag). There the prediction is the
+        model's motion plus the dead reckoning of the measured twists beyond the model's at
+        the same two stamps: exact when the vehicle does what the model says.
         """
         predicted = self.propagate(previous, previous_time, time)
         self._dead_reckoned = False
+        model_start, model_end = self._model_twist_kept, None
+        if self.model is None:
+            model_end = self._acting_twist(time)
+            self._model_twist_kept = (time, model_end)
         if twist is None or self._twist is None:
             return predicted
+        elapsed = time - previous_time
         speed, yaw_rate = 0.5 * (twist + self._twist) - self.twist_bias
         if self.model is not None and self.model.has_speed_state:
             # The speed state, which the wheel speed corrects with the filter's gain: a noisy
             # wheel speed dead-reckoned raw added 2 mm RMS on an 8 m/s circle (0.05 m/s noise).
             speed = 0.5 * (float(previous[4]) + float(predicted[4]))
-        predicted[:3] = self._dead_reckon(previous[:3], time - previous_time, speed, yaw_rate)
+        pose = self._dead_reckon(previous[:3], elapsed, speed, yaw_rate)
+        if model_end is not None and model_start is not None and model_start[0] == previous_time:
+            model_speed, model_rate = 0.5 * (model_start[1] + model_end)
+            beyond = predicted - self._dead_reckon(previous, elapsed, model_speed, model_rate)
+            beyond[2] = float(wrap_angle(beyond[2]))
+            pose += beyond
+        predicted[:3] = pose
         self._dead_reckoned = True
         return predicted
+
+    def _acting_twist(self, time: float) -> np.ndarray:
+        """[rear-axle speed, yaw rate] of the command acting just before ``time`` (kinematic).
+
+        Just before: a twist sampled at a stamp is the motion up to it, not that of a
+        command that starts acting there.
+        """
+        speed, steering = self._acting(time - self.BEFORE_S)
+        return np.array([speed, float(self.geometry.yaw_rate(float(speed), float(steering)))])
 
     def _dead_reckon(self, pose: np.ndarray, elapsed: float, speed: float, yaw_rate: float
                      ) -> np.ndarray:
@@ -322,8 +357,48 @@ class StateEstimator:
         moved = velocity * np.exp(1j * pose[2]) * arc
         return np.array([pose[0] + moved.real, pose[1] + moved.imag, pose[2] + turn])
 
-    def _learn_twist_bias(self, predicted: np.ndarray, innovation: np.ndarray, gain: float
-                          ) -> None:
+    def filter_time_at(self, speed: float) -> float:
+        """Time constant (s) of the GPS position filter at rear-axle ``speed`` (m/s).
+
+        ``filter_time``, or with a ``filter_distance`` the time the vehicle takes to travel
+        it, ``filter_distance / |v|``, when that is longer, up to ``filter_time_limit``: the
+        noise is averaged over a distance, so a slow vehicle, whose steering corrects an
+        error only over that distance, is not steered by the noise. 0 without a filter.
+        The heading keeps ``filter_time`` (:meth:`_gains`).
+        """
+        if self.filter_time <= 0.0 or self.filter_distance <= 0.0:
+            return self.filter_time
+        if abs(speed) * self.filter_time_limit <= self.filter_distance:
+            return self.filter_time_limit
+        return max(self.filter_time, self.filter_distance / abs(speed))
+
+    def _gains(self, elapsed: float, speed: float) -> np.ndarray:
+        """Blend gains (3,) of a measurement ``elapsed`` s after the estimate, at ``speed``.
+
+        Along the heading, across it, of the heading. Across, over :meth:`filter_time_at`:
+        the cross-track noise is what steers a slow vehicle off its path. Along and of the
+        heading, over ``filter_time`` at every speed: there a wheel-speed or yaw-rate bias
+        not yet learnt leaves an error of the bias x the filter time (a 2 s filter of all
+        three held 1.1-1.4 cm RMS on 8 m/s tracks started from rest, ST vehicle 3 with a
+        0.2 m/s and 0.02 rad/s biased twist, against 0.9), and the bias loops keep their
+        tuned damping. Without a filter, 1 (the measurement).
+        """
+        if self.filter_time <= 0.0:
+            return np.ones(3)
+        base = 1.0 - math.exp(-elapsed / self.filter_time)
+        return np.array([base, 1.0 - math.exp(-elapsed / self.filter_time_at(speed)), base])
+
+    @staticmethod
+    def _correction(heading: float, innovation: np.ndarray, gains: np.ndarray) -> np.ndarray:
+        """What the ``gains`` (along, across, heading) take of the ``innovation`` (3,)."""
+        cos, sin = math.cos(heading), math.sin(heading)
+        along = gains[0] * (cos * innovation[0] + sin * innovation[1])
+        across = gains[1] * (-sin * innovation[0] + cos * innovation[1])
+        return np.array([cos * along - sin * across, sin * along + cos * across,
+                         gains[2] * innovation[2]])
+
+    def _learn_twist_bias(self, predicted: np.ndarray, innovation: np.ndarray,
+                          gains: np.ndarray) -> None:
         """Integrate the wheel-speed and yaw-rate sensor biases out of the innovation.
 
         Dead reckoning on a biased sensor drifts by the bias; the filter alone would leave
@@ -332,8 +407,8 @@ class StateEstimator:
         """
         heading = predicted[2]
         along = math.cos(heading) * innovation[0] + math.sin(heading) * innovation[1]
-        learnt = self.twist_bias - (gain / self.TWIST_BIAS_TIME) * np.array(
-            [along, innovation[2]])
+        learnt = self.twist_bias - np.array(
+            [gains[0] * along, gains[2] * innovation[2]]) / self.TWIST_BIAS_TIME
         self.twist_bias = np.clip(learnt, -self.TWIST_BIAS_LIMITS, self.TWIST_BIAS_LIMITS)
 
     def _learn_speed_scale(self, time: float, predicted: np.ndarray, innovation: np.ndarray,
@@ -358,8 +433,8 @@ class StateEstimator:
             return float(state[4])
         return self.speed_scale * float(self._acting(time)[0])
 
-    def _learn(self, time: float, predicted: np.ndarray, innovation: np.ndarray, gain: float,
-               elapsed: float, twist: np.ndarray | None) -> None:
+    def _learn(self, time: float, predicted: np.ndarray, innovation: np.ndarray,
+               gains: np.ndarray, elapsed: float, twist: np.ndarray | None) -> None:
         """One normalised step of the disturbance gains from the innovation at ``time``.
 
         Dead-reckoned, the heading innovation is the yaw-rate sensor's (its bias); the yaw
@@ -379,12 +454,12 @@ class StateEstimator:
                                                    np.asarray(predicted[3])))
             yaw_miss = (measured_rate - model_rate
                         - float(self.disturbance_at(speed, float(predicted[3]))[1])
-                        ) * elapsed / gain
+                        ) * elapsed / gains[2]
         phi = self.regressor(speed, float(predicted[3]))
         floor = self.REGRESSOR_FLOORS[self.disturbance_scaling]
         step = phi / (phi * phi + floor * floor)
-        learnt = self.disturbance_gains + (gain / self.disturbance_time_constant) * step * np.array(
-            [lateral, yaw_miss])
+        learnt = self.disturbance_gains + step / self.disturbance_time_constant * np.array(
+            [gains[1] * lateral, gains[2] * yaw_miss])
         self.disturbance_gains = np.clip(learnt, -self.DISTURBANCE_LIMITS,
                                          self.DISTURBANCE_LIMITS)
 

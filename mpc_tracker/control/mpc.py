@@ -90,6 +90,10 @@ class MpcSettings:
     actuated: ActuatedModel | None
     # s, how fast the estimator learns the disturbance the MPC predicts (0: none).
     disturbance_time_constant: float
+    # The estimator's GPS filter at low speed: it averages over at least this distance (m),
+    # for at most this long (s); see StateEstimator.filter_time_at.
+    measurement_filter_distance: float
+    measurement_filter_time_limit: float
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:

@@ -174,7 +174,9 @@ class MpcTracker:
         self.reference = reference
         self.estimator = StateEstimator(settings.geometry, settings.step_time,
                                         delay_compensation, measurement_filter_time,
-                                        settings.actuated, settings.disturbance_time_constant)
+                                        settings.actuated, settings.disturbance_time_constant,
+                                        filter_distance=settings.measurement_filter_distance,
+                                        filter_time_limit=settings.measurement_filter_time_limit)
         self.previous_command: np.ndarray | None = None
         self._previous_time: float | None = None
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept

@@ -34,3 +34,7 @@
     # covers much of what 0 misses (docs/evaluation.md).
     disturbance_time_constant: 4.0
     measurement_filter_time: 0.6
+    # A fixed filter at every speed (the study robot's 2 m across the heading at low speed is
+    # off): started from rest with the issue's biased twist (0.2 m/s, 0.02 rad/s), 2 m cost
+    # 0.5-1.4 mm RMS on vehicle 3's 8 m/s tracks (docs/evaluation.md, low speeds).
+    measurement_filter_distance: 0.0

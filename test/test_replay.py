@@ -37,12 +37,15 @@ def ros_list(items: list[str]) -> str:
 def params_file(path: Path, bag: Path) -> Path:
     """The controller parameters a bag was recorded with, as a ROS 2 parameter file.
 
-    The golden bags predate twist_stamped: their ``command_type: twist`` sent TwistStamped.
+    Bags from before twist_stamped have ``command_type: twist``, which sent TwistStamped.
     """
     with BagReader(bag) as reader:
         values = json.loads(reader.metadata.custom_data["mpc_tracker.parameters"])
     if values.get("command_type") == "twist":
         values["command_type"] = "twist_stamped"
+    # An empty list (footprint: [], the default) has no ROS type in a parameter file: the
+    # controller refuses it ("expected a list of numbers, got None"); left out, it is the same.
+    values = {name: value for name, value in values.items() if value != []}
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
     return path
 

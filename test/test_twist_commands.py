@@ -11,6 +11,7 @@ side is test_nodes_twist_commands.py.
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -151,9 +152,15 @@ def test_replay_check_refuses_unstamped_commands_in_one_line(simulated, capsys):
     assert "command_type twist_stamped, ackermann or both" in line
 
 
-def test_a_bag_from_before_twist_stamped_still_reads_as_stamped(capsys):
-    """The golden bags store ``command_type: twist``, which then meant TwistStamped."""
-    bag = DATA / "study3_lockstep" / "bag"
+def test_a_bag_from_before_twist_stamped_still_reads_as_stamped(capsys, tmp_path):
+    """Bags from before twist_stamped store ``command_type: twist``, which then meant
+    TwistStamped: the golden bag as such a bag recorded it (the parameter as it was then)."""
+    bag = tmp_path / "bag"
+    shutil.copytree(DATA / "study3_lockstep" / "bag", bag)
+    metadata = bag / "metadata.yaml"
+    text = metadata.read_text()
+    assert text.count('"command_type": "twist_stamped"') == 1
+    metadata.write_text(text.replace('"command_type": "twist_stamped"', '"command_type": "twist"'))
     code, out, err = cli(capsys, "bag", "info", bag)
     assert code == 0, err
     assert ("Commands:     /cmd_vel (geometry_msgs/msg/TwistStamped: command_type twist in the "

@@ -379,7 +379,7 @@ class StateEstimator:
         the cross-track noise is what steers a slow vehicle off its path. Along and of the
         heading, over ``filter_time`` at every speed: there a wheel-speed or yaw-rate bias
         not yet learnt leaves an error of the bias x the filter time (a 2 s filter of all
-        three held 1.1-1.4 cm RMS on 8 m/s tracks started from rest, ST vehicle 3 with a
+        three held 2.2 cm RMS on an 8 m/s circle started from rest, ST vehicle 3 with a
         0.2 m/s and 0.02 rad/s biased twist, against 0.9), and the bias loops keep their
         tuned damping. Without a filter, 1 (the measurement).
         """

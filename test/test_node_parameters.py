@@ -65,3 +65,17 @@ def test_parameter_files_are_found_only_in_the_ros_arguments():
             "--params-file", "one.yaml", "--", "--params-file", "app.yaml", "--ros-args",
             "--params-file", "two.yaml"]
     assert params_files(argv) == ["one.yaml", "two.yaml"]
+
+
+def test_an_empty_list_in_a_parameter_file_is_the_empty_list(node_with, tmp_path):
+    # rclpy cannot type `footprint: []` and leaves it not set; the bags' own parameter
+    # files write the default footprint so. It was refused ("expected a list of numbers,
+    # got None").
+    from mpc_tracker.nodes.parameters import NodeParameters
+
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    footprint: []\n    horizon_steps: 12\n")
+    node = node_with("--params-file", str(params))
+    values = NodeParameters(node, "controller").values
+    assert values["footprint"] == [] and values["horizon_steps"] == 12
+    node.destroy_node()

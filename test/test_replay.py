@@ -43,9 +43,8 @@ def params_file(path: Path, bag: Path) -> Path:
         values = json.loads(reader.metadata.custom_data["mpc_tracker.parameters"])
     if values.get("command_type") == "twist":
         values["command_type"] = "twist_stamped"
-    # An empty list (footprint: [], the default) has no ROS type in a parameter file: the
-    # controller refuses it ("expected a list of numbers, got None"); left out, it is the same.
-    values = {name: value for name, value in values.items() if value != []}
+    # An empty list (footprint: [], the default) goes in as it is: rclpy leaves it not set,
+    # and the controller takes that as the empty list.
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
     return path
 

@@ -73,8 +73,15 @@ def descriptor(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
     return result
 
 
-def _plain(value: Any) -> Any:
-    """Arrays come from rclpy as array.array; the schema works with lists."""
+def _plain(value: Any, spec: ParamSpec) -> Any:
+    """Arrays come from rclpy as array.array; the schema works with lists.
+
+    An empty list in a parameter file (``footprint: []``, as a bag's own parameters write
+    the default) has no ROS type, so rclpy gives the parameter as not set (None): for a
+    list it is that empty list.
+    """
+    if value is None and spec.kind is list:
+        return []
     if value is not None and not isinstance(value, bool | int | float | str | list):
         return list(value)
     return value
@@ -159,7 +166,8 @@ class NodeParameters:
 
     def value(self, name: str) -> Any:
         """The current value of one parameter, checked (raises ParameterError)."""
-        return self.specs[name].validate(_plain(self._node.get_parameter(name).value))
+        spec = self.specs[name]
+        return spec.validate(_plain(self._node.get_parameter(name).value, spec))
 
     def read(self) -> dict[str, Any]:
         """Check every current value into ``values`` (raises ParameterError with the reason).
@@ -179,7 +187,7 @@ class NodeParameters:
             if spec is None:
                 continue  # use_sim_time and other ROS parameters
             try:
-                checked[parameter.name] = spec.validate(_plain(parameter.value))
+                checked[parameter.name] = spec.validate(_plain(parameter.value, spec))
             except ParameterError as error:
                 return SetParametersResult(successful=False, reason=str(error))
         self._pending.update(checked)

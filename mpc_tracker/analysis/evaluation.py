@@ -54,9 +54,9 @@ from mpc_tracker.control.reversing import SegmentedReference
 from mpc_tracker.control.step_record import STATUS_NAME as STEP_RECORD_NAME
 from mpc_tracker.control.step_record import StepRecord
 from mpc_tracker.control.tracking_step import (
-    CUSP_STOP_SPEED,
     segments_driven,
     settled_at_rest,
+    stops_since,
 )
 from mpc_tracker.control.vehicle_frame import STANDSTILL_SPEED as STANDSTILL_SPEED  # replay_check's
 from mpc_tracker.control.vehicle_frame import antenna_motion, steering_of
@@ -506,9 +506,8 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
     """Rear-axle speed (m/s) the controller knew at each step (MpcTracker._speed_now's).
 
     The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
-    true, or auto on odometry that carries one), zero where its speed commands had been
-    stops long enough to settle (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`);
-    else
+    true, or auto on odometry that carries one), zero where its stop commands had lasted
+    long enough to settle (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`); else
     the command sent the step before. Without a twist, a controller with an actuated model
     (speed_time_constant > 0) used its speed-loop estimate, which the bag does not hold: its
     cusp switches may then be found a step or so off.
@@ -525,10 +524,8 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
     stopped_since: float | None = None
     for k, step in enumerate(steps):
         if k > 0:  # the command of step k - 1 joins those sent before step k
-            if abs(commands[k - 1, 0]) >= CUSP_STOP_SPEED:
-                stopped_since = None
-            elif stopped_since is None:
-                stopped_since = steps[k - 1].time
+            stopped_since = stops_since(stopped_since, steps[k - 1].time,
+                                        float(commands[k - 1, 0]))
         if settled_at_rest(stopped_since, step.time, lag, delay):
             wheel[k] = 0.0
     return wheel

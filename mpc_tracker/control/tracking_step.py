@@ -41,20 +41,28 @@ CUSP_STOP_SPEED = 0.05
 # held a car before its cusp for ever, and noise cancelled its wheels' turn at rest).
 REST_SETTLE_S = 0.5
 
-
-def settled_at_rest(stopped_since: float | None, time: float, speed_time_constant: float,
-                    delay: float) -> bool:
-    """Whether stop commands since ``stopped_since`` (s) have settled by ``time`` (s).
-
-    A stop command is one slower than CUSP_STOP_SPEED.
-    """
-    return stopped_since is not None and (
-        time - stopped_since >= 3.0 * speed_time_constant + delay + REST_SETTLE_S)
 # rad: after a cusp the car moves once its wheels are this close to the new segment's first
 # steering angle: a curvature error of 0.02 1/m on a 2.5 m wheelbase, 1 cm off over 1 m.
 CUSP_STEERING_TOLERANCE = 0.05
 STEERING_AT_CUSP = "steering_at_cusp"  # the status of a step that steers at rest
 STEERING_AT_CUSP_MESSAGE = "at the cusp: steering to the next segment at rest"
+
+
+def stops_since(stopped_since: float | None, time: float, speed: float) -> float | None:
+    """When the run of stop commands began (s), a command of ``speed`` (m/s) sent at ``time``.
+
+    A stop command is one slower than CUSP_STOP_SPEED; None after one that moves.
+    """
+    if abs(speed) >= CUSP_STOP_SPEED:
+        return None
+    return time if stopped_since is None else stopped_since
+
+
+def settled_at_rest(stopped_since: float | None, time: float, speed_time_constant: float,
+                    delay: float) -> bool:
+    """Whether stop commands since ``stopped_since`` (s) have settled by ``time`` (s)."""
+    return stopped_since is not None and (
+        time - stopped_since >= 3.0 * speed_time_constant + delay + REST_SETTLE_S)
 
 
 class CuspProcedure:
@@ -368,9 +376,9 @@ class MpcTracker:
                    ) -> float:
         """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
 
-        The odometry's wheel speed when the tracker takes it, but zero once the speed
-        commands have been zero long enough for the speed loop to settle
-        (:func:`settled_at_rest`); else the speed-loop state of the actuated model; else the
+        The odometry's wheel speed when the tracker takes it, but zero once the stop
+        commands (slower than CUSP_STOP_SPEED) have lasted long enough for the speed loop to
+        settle (:func:`settled_at_rest`); else the speed-loop state of the actuated model; else the
         last command (exact with an ideal speed loop). All come from the odometry and the
         commands, so replay-check decides a cusp the same way, and a bag's evaluation
         (``evaluation._known_speeds``) too.
@@ -409,10 +417,7 @@ class MpcTracker:
     ) -> TrackingStep:
         self.previous_command = command
         self._previous_time = time
-        if abs(command[0]) >= CUSP_STOP_SPEED:
-            self._stopped_since = None
-        elif self._stopped_since is None:
-            self._stopped_since = time
+        self._stopped_since = stops_since(self._stopped_since, time, float(command[0]))
         self.estimator.record(time, command)
         return TrackingStep(time, command, result, horizon, status, message, plan_state)
 

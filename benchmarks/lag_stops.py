@@ -46,6 +46,7 @@ def ks_values(speed_lag: float, extra: dict[str, Any], plant: str = "ks") -> dic
     """
     model = {"prediction_model": "kinematic", "disturbance_time_constant": 0.0}
     return {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+            "delay_compensation": 0.0,  # the plant has no delay: told so
             "plant_model": plant, **(model if plant == "ks" else {}),
             "plant_speed_time_constant": speed_lag, "speed_time_constant": speed_lag,
             "plant_steering_time_constant": 0.1, "steering_time_constant": 0.1, **extra}

@@ -60,6 +60,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 # prediction model, the model KS is (no tyre slip). CommonRoad's ST and MB diverge when
 # v < 0 (their tyre slip angle -u / v), so no plant with slip can drive these backwards.
 KS_V2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+         "delay_compensation": 0.0,  # the plant has no delay: told so
          "plant_model": "ks", "plant_speed_time_constant": 0.3,
          "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
          "steering_time_constant": 0.1, "plant_gps_noise_std": 0.02}

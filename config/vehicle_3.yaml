@@ -18,7 +18,7 @@
     # Prediction model (MPC and estimator): the linear-tyre single track of this car, from the
     # library's parameters: mass m, centre of gravity l_r = p.b ahead of the rear axle, axle
     # cornering stiffness C = mu C_S m g l_other / L (mu = tire.p_dy1, C_S = -p_ky1 / p_dy1,
-    # as vehicle_dynamics_st uses them); a steering servo of 0.03 s; a slow disturbance
+    # as vehicle_dynamics_st uses them); a slow disturbance
     # (lateral velocity, yaw rate) growing with the lateral acceleration, learnt over 4 s; a
     # 0.6 s GPS filter (the sweep in docs/evaluation.md, tuned on vehicle 2 at seed 1).
     prediction_model: dynamic
@@ -26,12 +26,15 @@
     cog_to_rear_axle: 1.3211363976000001
     cornering_stiffness_front: 169965.0
     cornering_stiffness_rear: 148050.1
-    steering_time_constant: 0.03
-    # The rest of the actuators: CommonRoad's cars have no speed loop or delay, so this file
-    # sets neither (speed_time_constant and delay_compensation stay as given, 0 by default:
-    # the speed follows at once, no delay). Measure yours with `mpc-tracker identify`
-    # (docs/identify.md) and add them; the odometry's twist (use_measured_twist: auto)
-    # covers much of what 0 misses (docs/evaluation.md).
+    # The actuators of a car not identified yet (mpc-tracker identify, docs/identify.md,
+    # replaces them with yours): the middle of real cars' speed loops (0-0.5 s) and servos
+    # (0-0.2 s), and a delay at the upper half of 0-0.2 s, where telling too little costs
+    # most. On 12 plants of the family (docs/plant_family.md, "The shipped lags") the MPC
+    # told nothing (speed loop 0, servo 0.03 s, delay 0) left the lane change on 6 of 12 at
+    # 4 m/s and 11 of 11 at 8 m/s; told these it stayed within 12 cm on all 24.
+    speed_time_constant: 0.25
+    steering_time_constant: 0.1
+    delay_compensation: 0.15
     disturbance_time_constant: 4.0
     measurement_filter_time: 0.6
     # A fixed filter at every speed (the study robot's 2 m across the heading at low speed is

@@ -21,6 +21,7 @@ from bag_helpers import REPO
 
 from mpc_tracker.analysis.evaluation import steering_from_commands
 from mpc_tracker.analysis.identification import (
+    KINEMATIC_LATERAL_ACCELERATION,
     NotIdentifiableError,
     identify,
     read_bag_series,
@@ -471,3 +472,43 @@ def test_the_parameter_file_is_yaml_with_one_wildcard_section(plant_bag, tmp_pat
     document = yaml.safe_load(out.read_text())
     assert list(document) == ["/**"]
     assert sorted(document["/**"]["ros__parameters"]) == sorted(CONSTANTS)
+
+
+def test_hard_turns_where_the_tyres_slip_are_left_out_of_the_fit(plant_bag):
+    """Beyond KINEMATIC_LATERAL_ACCELERATION a car's yaw rate lags its kinematic one.
+
+    A tyre turns only by slipping: as on CommonRoad's MB plants (docs/identify.md), the yaw
+    rate falls short of v tan(delta) / L, the more the harder it turns (understeer). Here the
+    KS drive's yaw rate beyond the limit is so reduced, by 1 / (1 + 0.5 (|v w| - limit)), which
+    keeps the samples beyond it beyond it (the fit would read it as a servo that lags);
+    left out, the constants are still those of the plant.
+    """
+    plant = PLANTS["ks_vehicle3_rate_limited"]
+    geometry = VehicleGeometry.from_parameters(plant.values())
+    series = read_bag_series(plant_bag("ks_vehicle3_rate_limited"), geometry)
+    hard = ~series.kinematic
+    assert 0.05 < np.mean(hard[series.moving]) < 0.5  # the lane change at 8 m/s turns hard
+    beyond = np.abs(series.speeds * series.yaw_rates) - KINEMATIC_LATERAL_ACCELERATION
+    slid = dataclasses.replace(
+        series, yaw_rates=series.yaw_rates / (1.0 + 0.5 * np.clip(beyond, 0.0, None)))
+    assert np.array_equal(~slid.kinematic, hard)
+    result = identify([slid], geometry.wheelbase,
+                      acceleration_limit=float(plant.values()["acceleration_limit"]),
+                      steering_rate_limit=float(plant.values()["steering_rate_limit"]))
+    assert result.turning == int(np.count_nonzero(hard))
+    for constant, true in plant.true_constants().items():
+        assert_close(result.value(constant), true, constant)
+
+
+def test_a_bag_that_only_turns_hard_is_refused(plant_bag):
+    """All motion beyond the kinematic limit: nothing left to fit, said so (not a wrong fit)."""
+    plant = PLANTS["ks_s_curve"]
+    geometry = VehicleGeometry.from_parameters(plant.values())
+    series = read_bag_series(plant_bag("ks_s_curve"), geometry)
+    hard = 1.5 * KINEMATIC_LATERAL_ACCELERATION / np.maximum(np.abs(series.speeds), 0.1)
+    turning = dataclasses.replace(series, yaw_rates=hard)
+    with pytest.raises(NotIdentifiableError) as refused:
+        identify([turning], geometry.wheelbase)
+    message = str(refused.value)
+    assert message.count("cannot identify") == 1 and "turns harder than 1 m/s^2" in message
+    assert "record gentler turns" in message

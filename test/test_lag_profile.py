@@ -84,6 +84,7 @@ def _rest_past_the_end(speed_lag: float) -> float:
     """
     values = resolve({
         **load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+        "delay_compensation": 0.0,  # the plant has no delay: told so
         "plant_model": "ks", "prediction_model": "kinematic", "disturbance_time_constant": 0.0,
         "plant_speed_time_constant": speed_lag, "speed_time_constant": speed_lag,
         "plant_steering_time_constant": 0.1, "steering_time_constant": 0.1,
@@ -141,6 +142,7 @@ def test_a_new_path_while_moving_goes_on_with_the_lagged_ramp_where_the_car_is()
 def test_a_lagged_car_turns_at_the_cusps_of_a_three_point_turn():
     values = resolve({
         **load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+        "delay_compensation": 0.0,  # the plant has no delay: told so
         "plant_model": "ks", "prediction_model": "kinematic", "disturbance_time_constant": 0.0,
         "plant_speed_time_constant": 0.5, "speed_time_constant": 0.5,
         "plant_steering_time_constant": 0.1, "steering_time_constant": 0.1,

@@ -44,6 +44,7 @@ FOOTPRINT = footprint_polygon(VALUES)
 # 0.1 s servo (both told to the MPC) and 2 cm GPS noise; the kinematic prediction model, the
 # model KS is (CommonRoad's ST and MB diverge backwards), as benchmarks/reversing.py.
 VEHICLE_2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+             "delay_compensation": 0.0,  # the plant has no delay: told so
              "plant_model": "ks", "plant_speed_time_constant": 0.3,
              "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
              "steering_time_constant": 0.1, "plant_gps_noise_std": 0.02,

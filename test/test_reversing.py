@@ -42,6 +42,7 @@ GEOMETRY = VehicleGeometry()
 # CommonRoad's KS model of vehicle 2, its YAML, a 0.3 s speed loop and a 0.1 s servo the
 # controller is told of (the actuator issue's settings).
 KS_VEHICLE_2 = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+                "delay_compensation": 0.0,  # the plant has no delay: told so
                 "plant_model": "ks", "plant_speed_time_constant": 0.3,
                 "plant_steering_time_constant": 0.1, "speed_time_constant": 0.3,
                 "steering_time_constant": 0.1}

@@ -10,6 +10,14 @@ rear axle, from the antenna's twist; from the poses when the odometry carries no
 - steering: ``delta = lag(alpha_c(t - delay); steering_time_constant) + steering_offset``
 - yaw rate: ``w = v_measured tan(delta) / L`` (the vehicle's wheelbase)
 
+That yaw rate is the kinematic one: the tyres roll without slip. A tyre turns only by
+slipping, and its slip (and the lag it adds to the yaw rate) grows with the lateral
+acceleration; the fit would read it as servo lag. So samples where the measured lateral
+acceleration ``|v w|`` exceeds :data:`KINEMATIC_LATERAL_ACCELERATION` are left out of the
+residuals (the model still runs through them). Measured on 14 bags of CommonRoad's ST and MB
+plants whose drive had left the path (docs/identify.md): without it a 0.175 s servo came out
+at 1.691 s; with it, at 0.122 s.
+
 ``lag(u; tau)`` is a first-order lag of the zero-order-held command, integrated exactly on a
 fine grid with the command averaged over each grid step (so the response is continuous in the
 delay). ``scipy.optimize.least_squares`` fits the parameters within bounds to the residuals,
@@ -63,6 +71,8 @@ MOVING_SPEED = 0.5  # m/s: above it the yaw rate tells the steering angle
 MIN_MOVING_TIME = 2.0  # s of motion above MOVING_SPEED the bags need at all
 MIN_STEERING_SPAN = 0.02  # rad the steering command must span while moving (servo constant)
 MIN_SPEED_SPAN = 0.5  # m/s the speed command must span (speed-loop constant)
+# m/s^2: above it the tyres' slip shows in the yaw rate (about 0.1 g; see the module docstring).
+KINEMATIC_LATERAL_ACCELERATION = 1.0
 # A fitted value is undetermined when its standard deviation exceeds
 # max(UNDETERMINED_RELATIVE * |value|, UNDETERMINED_ABSOLUTE[name]).
 UNDETERMINED_RELATIVE = 0.5
@@ -120,6 +130,11 @@ class BagSeries:
     def moving(self) -> np.ndarray:
         """Samples (M,) where the rear axle moves faster than MOVING_SPEED."""
         return np.abs(self.speeds) > MOVING_SPEED
+
+    @property
+    def kinematic(self) -> np.ndarray:
+        """Samples (M,) the kinematic model explains: lateral acceleration within the limit."""
+        return np.abs(self.speeds * self.yaw_rates) <= KINEMATIC_LATERAL_ACCELERATION
 
 
 def _last_name(topic: str) -> str:
@@ -367,16 +382,20 @@ class ResponseModel:
 
     def residuals(self, parameters: Mapping[str, float], wheelbase: float
                   ) -> tuple[np.ndarray, np.ndarray]:
-        """Speed (m/s) and yaw-rate (rad/s) residuals, model minus measurement."""
+        """Speed (m/s) and yaw-rate (rad/s) residuals, model minus measurement.
+
+        Zero where the series is not :attr:`BagSeries.kinematic` (left out of the fit).
+        """
         series = self.series
+        kept = series.kinematic
         if series.twist_source == "poses":
             speed, steering = self.grid_response(parameters)
             yaw_rate = speed * np.tan(steering) / wheelbase
-            return (self.window_means(speed) - series.speeds,
-                    self.window_means(yaw_rate) - series.yaw_rates)
+            return (kept * (self.window_means(speed) - series.speeds),
+                    kept * (self.window_means(yaw_rate) - series.yaw_rates))
         model = self.response(parameters)
         yaw_rate = series.speeds * np.tan(model.steering) / wheelbase
-        return model.speeds - series.speeds, yaw_rate - series.yaw_rates
+        return kept * (model.speeds - series.speeds), kept * (yaw_rate - series.yaw_rates)
 
 
 # -- excitation and the fit ---------------------------------------------------------------------
@@ -387,6 +406,13 @@ def excitation_problems(series: Sequence[BagSeries]) -> dict[str, str]:
     if moving_time < MIN_MOVING_TIME:
         why = (f"the vehicle moves faster than {MOVING_SPEED:g} m/s for only {moving_time:.1f} s "
                f"(at least {MIN_MOVING_TIME:g} s needed): record it driving")
+        return dict.fromkeys(PARAMETERS, why)
+    gentle_time = sum(int(np.count_nonzero(s.moving & s.kinematic)) for s in series) * dt
+    if gentle_time < MIN_MOVING_TIME:
+        why = (f"the vehicle turns harder than {KINEMATIC_LATERAL_ACCELERATION:g} m/s^2 for all "
+               f"but {gentle_time:.1f} s of its {moving_time:.1f} s moving (at least "
+               f"{MIN_MOVING_TIME:g} s gentler needed: the tyres slip there, which the model "
+               f"lacks): record gentler turns or a lower speed")
         return dict.fromkeys(PARAMETERS, why)
     problems: dict[str, str] = {}
     steering = np.concatenate([np.interp(s.times[s.moving], s.command_times, s.commands[:, 1])
@@ -438,10 +464,11 @@ class Identification:
     estimates: dict[str, Estimate]
     speed_rms: float  # m/s, RMS of the speed residual
     yaw_rate_rms: float  # rad/s, RMS of the yaw-rate residual
-    samples: int  # odometry samples fitted
+    samples: int  # odometry samples fitted (within KINEMATIC_LATERAL_ACCELERATION)
     cost: float  # final weighted least-squares cost, 0.5 sum r^2
     evaluations: int  # residual evaluations of the optimiser
     sources: list[str]
+    turning: int = 0  # odometry samples left out: beyond KINEMATIC_LATERAL_ACCELERATION
 
     def value(self, name: str) -> float:
         """The fitted or held value of ``name``."""
@@ -518,7 +545,8 @@ def identify(
     weights = (max(_rms(speed), SPEED_RESIDUAL_FLOOR), max(_rms(yaw), YAW_RATE_RESIDUAL_FLOOR))
     final = solve(weights, [first.x])
     speed, yaw = channels(final.x)
-    residual_count, free = len(final.fun), len(fit)
+    kept = sum(int(np.count_nonzero(s.kinematic)) for s in series)
+    residual_count, free = 2 * kept, len(fit)
     variance = 2.0 * final.cost / max(residual_count - free, 1)
     jacobian = np.asarray(final.jac, dtype=float)
     try:
@@ -530,8 +558,10 @@ def identify(
     estimates = {name: Estimate(name, values[name], 0.0, False) for name in PARAMETERS}
     for name, std in zip(fit, stds, strict=True):
         estimates[name] = Estimate(name, values[name], float(std), True)
-    result = Identification(estimates, _rms(speed), _rms(yaw), sum(len(s.times) for s in series),
-                            float(final.cost), evaluations[0], [s.source for s in series])
+    inside = np.concatenate([s.kinematic for s in series])
+    result = Identification(estimates, _rms(speed[inside]), _rms(yaw[inside]), kept,
+                            float(final.cost), evaluations[0], [s.source for s in series],
+                            sum(len(s.times) for s in series) - kept)
     undetermined = {name: (f"the fit leaves it undetermined ({estimates[name].value:.4g} +- "
                            f"{estimates[name].std:.2g} {UNITS[name]}): record more of what "
                            f"excites it") for name in fit if estimates[name].undetermined}

@@ -32,7 +32,7 @@ import hashlib
 import json
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,13 +127,24 @@ def config_file(name: str) -> Path:
         return source
 
 
-def vehicle_values(values: dict[str, Any], vehicle: str) -> dict[str, Any]:
-    """``values`` with CommonRoad vehicle ``vehicle``'s file over them (``params``: as given)."""
+# What a vehicle file sets for a car nobody has measured: a user's own value wins over it.
+MEASURED_CONSTANTS = ("speed_time_constant", "steering_time_constant", "delay_compensation")
+
+
+def vehicle_values(values: dict[str, Any], vehicle: str,
+                   given: Iterable[str] = ()) -> dict[str, Any]:
+    """``values`` with CommonRoad vehicle ``vehicle``'s file over them (``params``: as given).
+
+    The file's geometry and limits are the car's and always win; its actuator constants are
+    a guess for a car not identified, so those of :data:`MEASURED_CONSTANTS` named in
+    ``given`` (what the user's parameter file set) keep the user's value.
+    """
     if vehicle == DEFAULT_VEHICLE:
         return dict(values)
     overrides = load_parameter_file(config_file(f"vehicle_{vehicle}.yaml"), "controller")
+    kept = set(given) & set(MEASURED_CONSTANTS)
     merged = dict(values)
-    merged.update({k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME})
+    merged.update({k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME and k not in kept})
     return resolve(merged)
 
 
@@ -418,7 +429,8 @@ def compare(args: argparse.Namespace) -> int:
     plant_options(args.noise, args.delay, args.seed)  # checks the disturbances
     try:
         tuned = load_tuned(args.baselines or config_file("baselines.yaml"))
-        by_vehicle = {vehicle: vehicle_values(values, vehicle) for vehicle in vehicles}
+        given = load_overrides(args.params)
+        by_vehicle = {vehicle: vehicle_values(values, vehicle, given) for vehicle in vehicles}
     except (ValueError, ParameterError) as error:
         raise CommandError(str(error)) from None
     cells = compare_cells(values=by_vehicle, tracks=tracks, plants=plants, vehicles=vehicles,
@@ -694,8 +706,9 @@ def compare_family(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0.0:
         raise CommandError(f"--duration must be positive, got {args.duration}")
     try:
-        base = resolve({**family.params, **load_overrides(args.params)})
-        shipped = {vehicle: vehicle_values(base, str(vehicle)) for vehicle in vehicles}
+        given = load_overrides(args.params)
+        base = resolve({**family.params, **given})
+        shipped = {vehicle: vehicle_values(base, str(vehicle), given) for vehicle in vehicles}
         tuned = load_tuned(args.baselines or config_file("baselines.yaml"))
     except (ValueError, ParameterError) as error:
         raise CommandError(str(error)) from None

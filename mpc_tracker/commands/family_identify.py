@@ -3,9 +3,9 @@
 
 For each sample of the family, what a new owner of that car would do:
 
-1. drive it once with the MPC and the vehicle's shipped YAML, which knows nothing of the
-   car's speed loop, servo or delay (no ``speed_time_constant``, the YAML's servo, no delay
-   compensation), on :data:`IDENTIFICATION_TRACK` at :data:`IDENTIFICATION_SPEED` from rest
+1. drive it once with the MPC and the vehicle's shipped YAML, which knows only the file's
+   guess of a car's speed loop, servo and delay (not this car's), on
+   :data:`IDENTIFICATION_TRACK` at :data:`IDENTIFICATION_SPEED` from rest
    to the stop: the sampled plant (its model, ``plant_*`` values and noise seed), its
    odometry carrying the twist the plant's sensors measure (wheel speed and IMU yaw rate with
    the sample's noise and bias, the body's own yaw rate), written as a bag;
@@ -22,10 +22,10 @@ Why that drive: a lane change from rest excites both channels, the speed loop (t
 and the stop, 0 to 4 m/s) and the servo (two steering transitions, about 0.09 rad), and lasts
 about 31 s (docs/identify.md asks for 20 s or more). At 4 m/s, the low end of what
 docs/identify.md recommends, the lateral acceleration stays near 0.6 m/s^2, so the tyres
-(which identify's kinematic model does not have) add little, and the shipped YAML's MPC,
-blind to the lags, stays on the path on most samples; at 8 m/s it left the lane change on
-both plants tried (samples 0 and 1 of vehicle 1, seed 0: 6.9 and 9.8 m RMS). A sample on
-which it leaves the path anyway still gives a bag, which identify judges like any other.
+(which identify's kinematic model does not have) add little, and the shipped YAML's MPC
+stayed on the path on all 12 samples measured (docs/plant_family.md, "The shipped lags"). A
+sample on which it leaves the path anyway still gives a bag, which identify judges like any
+other (it leaves out what turns harder than its kinematic limit).
 
 Each identification is a Dask cell like compare's (kept in ``OUT/identification/cells``,
 keyed by its parameters and the code): a rerun identifies only the samples not done yet.

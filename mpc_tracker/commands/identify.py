@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from mpc_tracker.analysis.identification import (
+    KINEMATIC_LATERAL_ACCELERATION,
     PARAMETERS,
     UNITS,
     BagSeries,
@@ -174,7 +175,10 @@ def report_text(result: Identification, series: Sequence[BagSeries], geometry_so
     """The printed report: each parameter with its one-sigma confidence, and the residual."""
     commands = sorted({f"{s.command_topic} ({s.command_type.rsplit('/', 1)[-1]})" for s in series})
     lines = [f"identified from {len(series)} bag{'s' * (len(series) != 1)}, "
-             f"{result.samples} odometry samples, commands on {', '.join(commands)}; "
+             f"{result.samples} odometry samples"
+             + (f" ({result.turning} left out: lateral acceleration above "
+                f"{KINEMATIC_LATERAL_ACCELERATION:g} m/s^2)" if result.turning else "")
+             + f", commands on {', '.join(commands)}; "
              f"vehicle geometry from {geometry_source}"]
     width = max(len(name) for name in PARAMETERS)
     for name in PARAMETERS:
@@ -198,7 +202,8 @@ def report_document(result: Identification, series: Sequence[BagSeries],
         },
         "residual": {"speed_rms_m_s": result.speed_rms,
                      "yaw_rate_rms_rad_s": result.yaw_rate_rms,
-                     "samples": result.samples, "cost": result.cost,
+                     "samples": result.samples, "samples_left_out_turning": result.turning,
+                     "cost": result.cost,
                      "evaluations": result.evaluations},
         "inputs": [{"bag": s.source, "command_topic": s.command_topic,
                     "command_type": s.command_type, "odometry_topic": s.odometry_topic,

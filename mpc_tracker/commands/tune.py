@@ -40,6 +40,7 @@ from mpc_tracker.analysis.fleet import (
 from mpc_tracker.commands.common import (
     CommandError,
     add_params_argument,
+    load_overrides,
     load_values,
     output_directory,
 )
@@ -279,7 +280,8 @@ def _parse(args: argparse.Namespace) -> tuple[Setup, list[Row], list[Row], list[
     dimensions = load_space(args.space or config_file("tune_space.yaml"))
     try:
         tuned = load_tuned(args.baselines or config_file("baselines.yaml"))
-        values = vehicle_values(load_values(args.params), args.vehicle)
+        values = vehicle_values(load_values(args.params), args.vehicle,
+                                load_overrides(args.params))
     except (ValueError, ParameterError) as error:
         raise CommandError(str(error)) from None
     setup = Setup(args.vehicle, args.plant, values, tuned, args.noise, args.delay, args.seed,

@@ -126,3 +126,17 @@ def test_simulate_a_csv_file_path(tmp_path):
     assert main(["simulate", "--scenario", f"file:{csv}", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["goal_reached"] and metrics["cross_track_max_m"] < 0.05
+
+
+def test_a_users_actuator_constants_win_over_the_vehicle_files_guess():
+    """The file's lags are a guess for a car not identified; its geometry is the car's."""
+    from mpc_tracker.commands.compare import vehicle_values
+    from mpc_tracker.params import resolve
+
+    given = {"speed_time_constant": 0.0, "delay_compensation": 0.05, "wheelbase": 9.0}
+    values = vehicle_values(resolve(given), "2", given)
+    assert values["speed_time_constant"] == 0.0 and values["delay_compensation"] == 0.05
+    assert values["wheelbase"] == pytest.approx(2.5789128)  # the car's, whatever was given
+    assert values["steering_time_constant"] == 0.1  # not given: the file's
+    shipped = vehicle_values(resolve(given), "2")
+    assert (shipped["speed_time_constant"], shipped["delay_compensation"]) == (0.25, 0.15)

@@ -9,6 +9,7 @@ import pytest
 from mpc_tracker.analysis.family_report import Ratio, along_path, ratios, summarise
 from mpc_tracker.cli import main
 from mpc_tracker.commands.compare import config_file
+from mpc_tracker.params import load_parameter_file
 from mpc_tracker.sim.family import FamilyError, load_family, sample_family, sample_plant
 
 FAMILY = config_file("plant_family.yaml")
@@ -190,6 +191,28 @@ def test_identified_parameters_add_an_mpc_column_for_the_samples_that_have_them(
     assert sorted((r["plant_sample"], r["controller"]) for r in records) == [
         (0, "mpc"), (0, "mpc_identified"), (1, "mpc")]
     assert "MPC (identified) rms / max (m)" in (out / "compare.md").read_text()
+
+
+def test_the_shipped_lags_column_runs_the_vehicle_file_as_it_ships(tmp_path, capsys):
+    """mpc_shipped: the car file's own lags (what an owner runs before identifying), not told."""
+    out = tmp_path / "family"
+    assert main(["compare", "--plant-family", str(FAMILY), "--family-size", "1",
+                 "--vehicles", "1", "--tracks", "s_curve", "--speeds", "6", "--duration", "2",
+                 "--controllers", "mpc,mpc_shipped,pure_pursuit", "--workers", "1",
+                 "--out", str(out)]) == 0
+    records = {r["controller"]: r for r in json.loads((out / "compare.json").read_text())}
+    assert sorted(records) == ["mpc", "mpc_shipped", "pure_pursuit"]
+    file = load_parameter_file(config_file("vehicle_1.yaml"), "controller")
+    sample = sample_plant(load_family(FAMILY), 1, 0)
+    for name in ("speed_time_constant", "steering_time_constant", "delay_compensation"):
+        assert records["mpc_shipped"][name] == file[name]  # what each controller ran with
+        assert records["mpc"][name] == sample.told[name]
+    summary = json.loads((out / "family_summary.json").read_text())
+    assert {row["mpc"] for row in summary["summary"]} == {"mpc", "mpc_shipped"}
+    assert "MPC (shipped lags) rms / max (m)" in (out / "compare.md").read_text()
+    capsys.readouterr()
+    assert main(["compare", "--controllers", "mpc_shipped", "--out", str(tmp_path / "x")]) == 2
+    assert "mpc_shipped: with --plant-family" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("arguments", "reason"), [

@@ -100,8 +100,12 @@ RECORD_KEYS = ("plant", "vehicle", "track", "speed", "controller", "cross_track_
                "cross_track_max_m", "goal_reached", "constraint_violations", "solver_failures",
                "top_speed_m_s", "duration_s", "stopped_because")
 IDENTIFIED = "mpc_identified"  # the MPC with what `identify` found from a bag of the plant
+# The MPC with the vehicle file as it ships, its guessed lags not told the plant's: what a
+# car's owner runs before identifying (a family column, asked for with --controllers).
+SHIPPED = "mpc_shipped"
 CONTROLLER_NAMES = {"mpc": "MPC", "pure_pursuit": "pure pursuit", "stanley": "Stanley",
-                    IDENTIFIED: "MPC (identified)"}
+                    IDENTIFIED: "MPC (identified)", SHIPPED: "MPC (shipped lags)"}
+MPC_COLUMNS = ("mpc", SHIPPED, IDENTIFIED)  # the runs of the MPC, each against the baselines
 DEFAULT_PLANT = "kinematic"
 DEFAULT_VEHICLE = "params"  # the parameters as given, no vehicle file
 DEFAULT_TRACKS = "all"
@@ -165,7 +169,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--speeds", help="comma-separated path speeds (m/s) (default: "
                         f"{DEFAULT_SPEEDS}; with --plant-family each track's in the family)")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS),
-                        help="comma-separated controllers (default: all)")
+                        help="comma-separated controllers (default: all); with --plant-family "
+                             "also mpc_shipped, the MPC with the vehicle file's own lags")
     parser.add_argument("--noise", type=float, default=0.0, help="GPS noise std (m)")
     parser.add_argument("--delay", type=float, default=0.0, help="actuation delay (s)")
     parser.add_argument("--seed", type=int, default=0,
@@ -223,12 +228,15 @@ def parse_tracks(text: str) -> list[str]:
     return tracks
 
 
-def parse_controllers(text: str) -> list[str]:
-    """Controller names, each one of :data:`CONTROLLERS`."""
+def parse_controllers(text: str, family: bool = False) -> list[str]:
+    """Controller names, each one of :data:`CONTROLLERS` (and, in a family, ``mpc_shipped``)."""
+    known = (*CONTROLLERS, SHIPPED) if family else CONTROLLERS
     controllers = parse_list(text, "controllers")
     for name in controllers:
-        if name not in CONTROLLERS:
-            raise CommandError(f"unknown controller {name!r}: expected {', '.join(CONTROLLERS)}")
+        if name not in known:
+            hint = " (mpc_shipped: with --plant-family)" if name == SHIPPED else ""
+            raise CommandError(f"unknown controller {name!r}: expected "
+                               f"{', '.join(known)}{hint}")
     return controllers
 
 
@@ -503,7 +511,7 @@ def compare_cell(params: Mapping[str, Any]) -> dict[str, Any]:
     values = params["values"]
     options = plant_options_from(values, gps_noise_std=params["noise"],
                                  actuation_delay=params["delay"], seed=params["seed"])
-    controller = "mpc" if params["controller"] == IDENTIFIED else params["controller"]
+    controller = "mpc" if params["controller"] in MPC_COLUMNS else params["controller"]
     run = run_track(params["track"], values, controller, params["speed"], options,
                     params["duration"], compensate_delay=params.get("compensate_delay", True),
                     baseline_gains=params["gains"])
@@ -515,6 +523,8 @@ def compare_cell(params: Mapping[str, Any]) -> dict[str, Any]:
     row = record(run, params["plant"], params["vehicle"])
     if "plant_sample" in params:
         row.update(params["sample"])
+        if params["controller"] in (SHIPPED, IDENTIFIED):  # not told the sample's estimates
+            row.update({name: float(values[name]) for name in MEASURED_CONSTANTS})
         row["controller"] = params["controller"]
         row["baseline_gains"] = json.dumps(params["gains"], sort_keys=True)
     return {"record": row, "arrays": arrays}
@@ -702,7 +712,7 @@ def compare_family(args: argparse.Namespace) -> int:
                            f"{size} samples")
     vehicles = family_vehicles(args.vehicles, family)
     tracks = family_tracks(args.tracks, args.speeds, family)
-    controllers = parse_controllers(args.controllers)
+    controllers = parse_controllers(args.controllers, family=True)
     if args.duration is not None and not args.duration > 0.0:
         raise CommandError(f"--duration must be positive, got {args.duration}")
     try:
@@ -827,7 +837,8 @@ def family_cells(samples: list[PlantSample], shipped: Mapping[int, Mapping[str, 
     digests = {name: _track_digest(name) for name in tracks}
     runs: list[tuple[PlantSample, str, dict[str, Any]]] = []
     for sample in samples:
-        variants = [(name, sample.values(shipped[sample.vehicle])) for name in controllers]
+        variants = [(name, sample.shipped_values(shipped[sample.vehicle]) if name == SHIPPED
+                     else sample.values(shipped[sample.vehicle])) for name in controllers]
         extra = identified.get((sample.vehicle, sample.index))
         if extra is not None and "mpc" in controllers:
             variants.append((IDENTIFIED, sample.identified_values(shipped[sample.vehicle],
@@ -846,7 +857,7 @@ def family_cells(samples: list[PlantSample], shipped: Mapping[int, Mapping[str, 
     for name, speeds in tracks.items():
         for sample, controller, values in runs:
             for speed in speeds:
-                gains = ({} if controller in ("mpc", IDENTIFIED)
+                gains = ({} if controller in MPC_COLUMNS
                          else family_gains(tuned, controller, sample.vehicle))
                 cells.append(Cell({
                     "plant": sample.model, "vehicle": str(sample.vehicle),
@@ -913,7 +924,7 @@ def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellRe
     records = [result.record for result in done]
     columns = [c for c in (*controllers, IDENTIFIED)
                if c in controllers or any(r["controller"] == c for r in records)]
-    mpc_columns = [c for c in ("mpc", IDENTIFIED) if c in columns]
+    mpc_columns = [c for c in MPC_COLUMNS if c in columns]
     found = ratios(records, mpc_columns)
     order = list(tracks)
     summary = summarise(found, order)

@@ -78,6 +78,10 @@ class PlantSample:
         """
         return {**shipped, **self.plant_values(), **self.told}
 
+    def shipped_values(self, shipped: Mapping[str, Any]) -> dict[str, Any]:
+        """As :meth:`values`, but the controller keeps the shipped YAML's lags (not told)."""
+        return {**shipped, **self.plant_values()}
+
     def identified_values(self, shipped: Mapping[str, Any], identified: Mapping[str, Any]
                           ) -> dict[str, Any]:
         """As :meth:`values`, but the controller runs with ``identified`` over ``shipped``.

@@ -16,6 +16,7 @@ against arc length, one line per controller: an xy plot cannot show centimetres)
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -193,6 +194,17 @@ def _png(figure: Any) -> bytes:
     return buffer.getvalue()
 
 
+def _two_and_five(value: float, _: Any) -> str:
+    """A log axis's minor label, at 2 and 5 times a power of ten only.
+
+    Every minor tick labelled writes each over the next once the ratios span three decades.
+    """
+    if not value > 0.0:
+        return ""
+    mantissa = value / 10.0 ** math.floor(math.log10(value))
+    return f"{value:g}" if min(abs(mantissa - 2.0), abs(mantissa - 5.0)) < 1e-6 else ""
+
+
 def render_ratio_figure(found: Sequence[Ratio], names: Mapping[str, str] | None = None,
                         title: str = "", track_order: Sequence[str] = ()) -> bytes:
     """The distribution of the ratios as PNG bytes: a panel per MPC column.
@@ -227,9 +239,8 @@ def render_ratio_figure(found: Sequence[Ratio], names: Mapping[str, str] | None 
         for level, style in ((1.0, "-"), (0.9, "--"), (0.5, ":")):
             panel.axhline(level, color="0.4", linestyle=style, linewidth=0.8)
         panel.set_yscale("log")
-        plain = FuncFormatter(lambda value, _: f"{value:g}")
-        panel.yaxis.set_major_formatter(plain)
-        panel.yaxis.set_minor_formatter(plain)
+        panel.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+        panel.yaxis.set_minor_formatter(FuncFormatter(_two_and_five))
         panel.set_xticks(range(len(rows)), [f"{t}\n{s:g} m/s" for t, s in rows])
         panel.set_ylabel(f"{names.get(column, column)} RMS / best baseline RMS")
         panel.grid(True, axis="y", which="both", alpha=0.3)

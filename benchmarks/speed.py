@@ -50,7 +50,11 @@ CVXPY_BASELINE = Path(__file__).resolve().parent / "cvxpy_baseline.py"
 # closed loop the problems are recorded from, as the ideal-actuator vehicle table of
 # docs/evaluation.md runs it.
 ACTUATED_HORIZON = 20
-ACTUATED_VEHICLE = "2"  # config/vehicle_2.yaml: dynamic prediction, 0.03 s servo, disturbance
+ACTUATED_VEHICLE = "2"  # config/vehicle_2.yaml: dynamic prediction, disturbance
+# The actuators that table tells the MPC (the plant's are ideal): kept over the file's guess
+# of a car not identified, so the rows time the same problems as before the file had one.
+ACTUATED_CONSTANTS = {"speed_time_constant": 0.0, "steering_time_constant": 0.03,
+                      "delay_compensation": 0.0}
 ACTUATED_RUN = {"track": "lane_change", "speed": 8.0, "plant_model": "st", "noise": 0.02,
                 "delay": 0.1, "lateral_acceleration_limit": 4.0}
 # Each variant: the vehicle's parameters with these overrides (None: as the file has them).
@@ -297,8 +301,8 @@ def actuated_values(values: Mapping[str, Any]) -> dict[str, Any]:
     run = ACTUATED_RUN
     merged = dict(values, plant_model=run["plant_model"],
                   lateral_acceleration_limit=run["lateral_acceleration_limit"],
-                  horizon_steps=ACTUATED_HORIZON)
-    return vehicle_values(resolve(merged), ACTUATED_VEHICLE)
+                  horizon_steps=ACTUATED_HORIZON, **ACTUATED_CONSTANTS)
+    return vehicle_values(resolve(merged), ACTUATED_VEHICLE, ACTUATED_CONSTANTS)
 
 
 def record_vehicle_problems(

@@ -74,6 +74,7 @@ from mpc_tracker.commands.family_identify import (
     identification_table,
     identify_samples,
 )
+from mpc_tracker.commands.identify import CONTROLLER_PARAMETERS
 from mpc_tracker.commands.simulate import plant_options
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import SCHEMA_BY_NAME, ParameterError, load_parameter_file, resolve
@@ -131,22 +132,19 @@ def config_file(name: str) -> Path:
         return source
 
 
-# What a vehicle file sets for a car nobody has measured: a user's own value wins over it.
-MEASURED_CONSTANTS = ("speed_time_constant", "steering_time_constant", "delay_compensation")
-
-
 def vehicle_values(values: dict[str, Any], vehicle: str,
                    given: Iterable[str] = ()) -> dict[str, Any]:
     """``values`` with CommonRoad vehicle ``vehicle``'s file over them (``params``: as given).
 
     The file's geometry and limits are the car's and always win; its actuator constants are
-    a guess for a car not identified, so those of :data:`MEASURED_CONSTANTS` named in
-    ``given`` (what the user's parameter file set) keep the user's value.
+    a guess for a car not identified, so those of the constants `identify` measures
+    (:data:`~mpc_tracker.commands.identify.CONTROLLER_PARAMETERS`) named in ``given`` (what
+    the user's parameter file set) keep the user's value.
     """
     if vehicle == DEFAULT_VEHICLE:
         return dict(values)
     overrides = load_parameter_file(config_file(f"vehicle_{vehicle}.yaml"), "controller")
-    kept = set(given) & set(MEASURED_CONSTANTS)
+    kept = set(given) & set(CONTROLLER_PARAMETERS)
     merged = dict(values)
     merged.update({k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME and k not in kept})
     return resolve(merged)
@@ -524,7 +522,7 @@ def compare_cell(params: Mapping[str, Any]) -> dict[str, Any]:
     if "plant_sample" in params:
         row.update(params["sample"])
         if params["controller"] in (SHIPPED, IDENTIFIED):  # not told the sample's estimates
-            row.update({name: float(values[name]) for name in MEASURED_CONSTANTS})
+            row.update({name: float(values[name]) for name in CONTROLLER_PARAMETERS})
         row["controller"] = params["controller"]
         row["baseline_gains"] = json.dumps(params["gains"], sort_keys=True)
     return {"record": row, "arrays": arrays}

@@ -3,9 +3,9 @@
 
 The controller node drives on with the previous path and values while its worker rebuilds
 the path, and records the change when the two are swapped in together (also with a new path
-message built with the new values). replay-check applies the record with the path it names,
-rebuilding at once, and must give the same commands to 1e-9. The records are the ones
-:class:`~mpc_tracker.control.path_updates.PathUpdates` answers, the class the node feeds.
+message built with the new values). replay-check feeds the record's change, with the path it
+names, to the same :class:`~mpc_tracker.control.path_updates.PathUpdates` the node feeds (its
+builds finishing at once) and must give the same commands to 1e-9 and the same records.
 """
 
 from __future__ import annotations
@@ -132,3 +132,36 @@ def test_changes_swapped_in_with_their_rebuilt_or_new_path_replay_to_1e_9(values
     plain = RecordedRun(Path("synthetic"), {}, commands=node.commands, paths=run.paths,
                         step_records=[r for r in node.records if r.event != PARAMETERS])
     assert not replay_check(plain, values, 1e-9).passed
+
+
+def test_a_change_recorded_with_a_path_the_path_updates_would_not_take_it_with_fails(values):
+    """replay-check feeds the recorded events to PathUpdates and compares its records.
+
+    A tracker-only change (horizon_steps) takes effect at once with the tracked path; a bag
+    saying it took effect with a new path was not made by this core's path updates.
+    """
+    node = Node(values)
+    first = circle_poses()
+    node.path_arrived(b"first", first)
+    node.builds.finish(stamp_ns=1)
+    for _ in range(10):
+        node.step()
+    node.parameters_changed({"horizon_steps": 15})
+    for _ in range(10):
+        node.step()
+    records = list(node.records)
+    index = next(i for i, r in enumerate(records) if r.event == PARAMETERS)
+    assert records[index].path_stamp_ns == 1  # applied at once, with the path tracked
+    paths = [PathSample(0, "map", first, None, 1), PathSample(0, "map", first + 0.01, None, 2)]
+    run = RecordedRun(Path("synthetic"), {}, commands=node.commands, paths=paths,
+                      step_records=records)
+    assert replay_check(run, values, 1e-9).passed
+    records[index] = StepRecord(records[index].now_ns, None, 2, PARAMETERS,
+                                records[index].parameters)
+    tampered = RecordedRun(Path("synthetic"), {}, commands=node.commands, paths=paths,
+                           step_records=records)
+    result = replay_check(tampered, values, 1e-9)
+    assert not result.passed
+    assert len(result.records_differ) == 1
+    assert "took effect with path 2; replayed: " in result.records_differ[0]
+    assert result.records_differ[0].endswith('{"horizon_steps": 15} with path 1')

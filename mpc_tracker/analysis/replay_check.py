@@ -3,9 +3,14 @@
 
 Each odometry of the bag goes, in log-time order with the paths received before it, through
 :class:`~mpc_tracker.control.control_loop.ControlLoop`, the class that makes the controller node's
-decisions; an offline run's loop starts its rate limits from the command the bag says it
-started from. The resulting commands are compared with the recorded ones (same stamp) as speed,
-yaw rate and steering angle: a TwistStamped carries speed ``linear.x`` and yaw rate
+decisions, and each path and parameter change through
+:class:`~mpc_tracker.control.path_updates.PathUpdates`, the node's path-update state machine
+(its builds finish at once here); an offline run's loop starts its rate limits from the command
+the bag says it started from. A parameter change the path updates apply otherwise than the
+bag's step record says (with another path) fails the check.
+
+The resulting commands are compared with the recorded ones (same stamp) as speed, yaw rate
+and steering angle: a TwistStamped carries speed ``linear.x`` and yaw rate
 ``angular.z``, its steering angle is compared where the speed is not zero; an
 AckermannDriveStamped carries speed and steering angle, its yaw rate follows from them.
 
@@ -32,6 +37,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator, Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,7 +51,8 @@ from mpc_tracker.analysis.evaluation import (
 )
 from mpc_tracker.bag import BagError
 from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
-from mpc_tracker.control.control_loop import ControlLoop, Fix, prepare_path
+from mpc_tracker.control.control_loop import ControlLoop, Fix, PreparedPath, prepare_path
+from mpc_tracker.control.path_updates import PathUpdates
 from mpc_tracker.control.step_record import (
     PARAMETERS,
     SILENCE,
@@ -89,6 +96,8 @@ class ReplayCheck:
     recorded: np.ndarray  # (compared, 2) [v, w] from the bag (of an Ackermann command's [v, alpha])
     times: np.ndarray  # (compared,) s
     inexact: str = ""  # why this bag cannot be replayed exactly ("" when it can)
+    # Recorded parameter changes the replayed path updates applied otherwise (one line each).
+    records_differ: tuple[str, ...] = ()
 
     @property
     def largest(self) -> float:
@@ -97,8 +106,8 @@ class ReplayCheck:
 
     @property
     def passed(self) -> bool:
-        """Whether every difference is within the tolerance."""
-        return self.compared > 0 and self.largest <= self.tolerance
+        """Whether every difference is within the tolerance and each change applied as recorded."""
+        return self.compared > 0 and self.largest <= self.tolerance and not self.records_differ
 
 
 def _fix(sample: OdometrySample) -> Fix:
@@ -106,21 +115,84 @@ def _fix(sample: OdometrySample) -> Fix:
                tuple(float(v) for v in sample.twist))
 
 
-def _loop_for(run: RecordedRun, values: Mapping[str, Any]) -> ControlLoop:
-    """The control loop as the recorded controller ran it (an offline run's start command)."""
-    return ControlLoop(values, initial_command=run.initial_command())
+class _RecordedBuilds:
+    """The bag's paths built at once, as the node's worker builds them.
+
+    A path re-sending the tracked one is not rebuilt (None) unless for new values; the
+    tracked one is the last build swapped in.
+    """
+
+    def __init__(self) -> None:
+        self._last: PreparedPath | None = None
+        self._tracked: PreparedPath | None = None
+
+    def build(self, data: PathSample, values: dict[str, Any], rebuild: bool = False
+              ) -> Future[PreparedPath | None]:
+        future: Future[PreparedPath | None] = Future()
+        tracked = self._tracked
+        if not rebuild and tracked is not None and tracked.same_path(data.poses, data.stamps,
+                                                                     data.frame_id):
+            future.set_result(None)
+            return future
+        self._last = prepare_path(data.poses, data.stamps, data.frame_id, values, data.stamp_ns)
+        future.set_result(self._last)
+        return future
+
+    def swapped_in(self) -> None:
+        self._tracked = self._last
+
+    def replace_if_dead(self) -> str:
+        return ""
 
 
-def _receive_path(loop: ControlLoop, run: RecordedRun, values: Mapping[str, Any],
-                  path: PathSample) -> None:
-    """The path as the controller took it (or the reference robot an offline run tracked)."""
-    if run.tracked_reference_robot:
-        loop.track(reference_of(run, values, path, tracked=True), path.frame_id)
-    else:
-        loop.receive_path(path.poses, path.stamps, path.frame_id, path.stamp_ns)
+class _Replay:
+    """The recorded run's events fed to the classes the controller node feeds.
+
+    Paths and parameter changes go through :class:`PathUpdates` (with builds that finish at
+    once), odometry through its :class:`ControlLoop`. The parameter records the path updates
+    answer are compared with the recorded ones: a change that took effect with another path,
+    or not at once, is a difference (:attr:`differences`).
+    """
+
+    def __init__(self, run: RecordedRun, values: Mapping[str, Any]) -> None:
+        self.run, self.values = run, values
+        self.loop = ControlLoop(values, initial_command=run.initial_command())
+        self.updates: PathUpdates[PathSample] = PathUpdates(self.loop, _RecordedBuilds())
+        self.differences: list[str] = []
+
+    def receive_path(self, path: PathSample, now_ns: int) -> None:
+        """The path as the controller took it (or the reference robot an offline run tracked)."""
+        if self.run.tracked_reference_robot:
+            self.loop.track(reference_of(self.run, self.values, path, tracked=True),
+                            path.frame_id)
+            return
+        values = self.loop.values
+        self.updates.path_arrived(path, False, values)
+        self.updates.take_ready(values, now_ns)
+
+    def parameters_applied(self, record: StepRecord, path: PathSample | None) -> None:
+        """A recorded change, applied with ``path`` (the one it names, when another)."""
+        changes = json.loads(record.parameters)
+        if self.run.tracked_reference_robot:  # an offline run's reference robot: no path built
+            self.loop.set_parameters({**self.loop.values, **changes})
+            return
+        old = self.loop.values
+        if path is not None:  # it arrived with the old values, the change came while it built
+            self.updates.path_arrived(path, False, old)
+        values = {**old, **changes}
+        answer = self.updates.parameters_changed(changes, values, record.now_ns)
+        answer.extend(self.updates.take_ready(values, record.now_ns))
+        applied = [r for r in answer.records if r.event == PARAMETERS]
+        if [(r.path_stamp_ns, json.loads(r.parameters)) for r in applied] != [
+                (record.path_stamp_ns, changes)]:
+            self.differences.append(
+                f"the change {record.parameters} at {record.now_ns * 1e-9:.3f} s took effect "
+                f"with path {record.path_stamp_ns}; replayed: " + (", ".join(
+                    f"{r.parameters} with path {r.path_stamp_ns}" for r in applied)
+                    or "not yet applied"))
 
 
-def _from_log_order(run: RecordedRun, values: Mapping[str, Any], loop: ControlLoop
+def _from_log_order(run: RecordedRun, replay: _Replay
                     ) -> Iterator[tuple[Fix, np.ndarray | None]]:
     """Each step's odometry and the loop's command, fed in the bag's log-time order.
 
@@ -137,17 +209,17 @@ def _from_log_order(run: RecordedRun, values: Mapping[str, Any], loop: ControlLo
     for order, sample in enumerate(run.odometry):
         events.append((sample.log_time_ns, 1, (order, sample)))
     events.sort(key=lambda e: (e[0], e[1], e[2][0]))  # a path first when received together
-    for _, kind, (_, item) in events:
+    for received, kind, (_, item) in events:
         if kind == 0:
-            _receive_path(loop, run, values, item)
+            replay.receive_path(item, max(received, 0))
             continue
         fix = _fix(item)
-        decision = loop.receive_odometry(fix, fix.time)
+        decision = replay.loop.receive_odometry(fix, fix.time)
         if not decision.repeated:  # a re-sent odometry: the controller re-sent its answer
             yield fix, decision.command
 
 
-def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: ControlLoop
+def _from_step_records(run: RecordedRun, replay: _Replay
                        ) -> Iterator[tuple[Fix, np.ndarray | None]]:
     """Each step as the controller's records say it decided: its odometry, clock and path.
 
@@ -159,59 +231,46 @@ def _from_step_records(run: RecordedRun, values: Mapping[str, Any], loop: Contro
             f"bag {run.directory}: its controller step records begin "
             f"{(first_record - min(run.commands)) * 1e-9:.3g} s after the first command (the "
             "recorder joined late): the run cannot be replayed from its start")
-    paths = {}
+    paths: dict[int, PathSample] = {}
     for path in run.paths:
         paths.setdefault(path.stamp_ns, path)
+
+    def named(stamp: int) -> PathSample:
+        path = paths.get(stamp)
+        if path is None:
+            raise BagError(
+                f"bag {run.directory} lacks the reference_path message stamped {stamp} ns that "
+                "the controller tracked: record the path topic from before the controller gets "
+                "a path")
+        return path
+
+    loop = replay.loop
     current: int | None = None
     for record in run.step_records:
-        if record.event == PARAMETERS and not run.tracked_reference_robot:
-            current = _apply_parameters(loop, run, paths, record, current)
+        stamp = record.path_stamp_ns
+        if record.event == PARAMETERS:  # recorded when it took effect, with the path it names
+            if stamp is None or stamp == current:
+                replay.parameters_applied(record, None)
+            elif run.tracked_reference_robot:
+                replay.receive_path(named(stamp), record.now_ns)
+                replay.parameters_applied(record, None)
+            else:
+                replay.parameters_applied(record, named(stamp))
+            current = current if stamp is None else stamp
             continue
-        if record.path_stamp_ns is not None and record.path_stamp_ns != current:
-            path = paths.get(record.path_stamp_ns)
-            if path is None:
-                raise BagError(
-                    f"bag {run.directory} lacks the reference_path message stamped "
-                    f"{record.path_stamp_ns} ns that the controller tracked: record the path "
-                    "topic from before the controller gets a path")
-            _receive_path(loop, run, values, path)
-            current = record.path_stamp_ns
+        if stamp is not None and stamp != current:
+            replay.receive_path(named(stamp), record.now_ns)
+            current = stamp
         if record.event == UNREADABLE:
             loop.unreadable("replayed")  # a stop stamped with the clock: nothing to compare
         elif record.event == SILENCE:
             loop.silence_stop()
         elif record.event == SPEED_LIMIT:  # the limit as the controller took it, then
             loop.receive_speed_limit(record.speed_limit, record.percentage, record.now_ns)
-        elif record.event == PARAMETERS:  # an offline run's reference robot: no path built
-            loop.set_parameters({**loop.values, **json.loads(record.parameters)})
         else:
             command = loop.receive_odometry(record.fix, record.now_ns * 1e-9).command
             if command is not None:  # none sent (no path yet): the record says so too
                 yield record.fix, command
-
-
-def _apply_parameters(loop: ControlLoop, run: RecordedRun, paths: Mapping[int, PathSample],
-                      record: StepRecord, current: int | None) -> int | None:
-    """A parameter change as the controller applied it; the path stamp tracked after it.
-
-    The record is written when the change took effect: with the tracked path rebuilt with it
-    (by the worker; here at once), or with a new path built with the new values, the two
-    swapped in together (the record names that path).
-    """
-    values = {**loop.values, **json.loads(record.parameters)}
-    stamp = record.path_stamp_ns
-    if stamp is None or stamp == current:
-        loop.set_parameters(values)
-        return current
-    path = paths.get(stamp)
-    if path is None:
-        raise BagError(
-            f"bag {run.directory} lacks the reference_path message stamped {stamp} ns that "
-            "the controller tracked: record the path topic from before the controller gets "
-            "a path")
-    loop.set_parameters(values, prepare_path(path.poses, path.stamps, path.frame_id, values,
-                                             path.stamp_ns))
-    return stamp
 
 
 # The costmaps a run with use_costmap checked its plans against are not step records (a
@@ -242,12 +301,12 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
     if run.command_pairing == "arrival":
         raise BagError(UNSTAMPED_NOT_REPLAYED.format(directory=run.directory,
                                                      topic=run.command_topic))
-    loop = _loop_for(run, values)
-    wheelbase = loop.settings.geometry.wheelbase
+    replay = _Replay(run, values)
+    wheelbase = replay.loop.settings.geometry.wheelbase
     steps_in = _from_step_records if run.step_records else _from_log_order
     replayed, stamps, times = [], [], []
     steps = unanswered = 0
-    for fix, command in steps_in(run, values, loop):
+    for fix, command in steps_in(run, replay):
         steps += 1
         if fix.stamp_ns not in run.commands:
             unanswered += 1
@@ -299,6 +358,7 @@ def replay_check(run: RecordedRun, values: Mapping[str, Any], tolerance: float) 
         recorded=recorded_array,
         times=times_array,
         inexact=inexact_reason(run),
+        records_differ=tuple(replay.differences),
     )
 
 

@@ -180,6 +180,8 @@ def replay_check_command(args: argparse.Namespace) -> int:
     print(f"largest difference: speed {result.speed.describe('m/s')}, "
           f"yaw rate {result.yaw_rate.describe('rad/s')}, "
           f"steering {result.steering.describe('rad')}")
+    for line in result.records_differ:
+        print(f"parameter change replayed otherwise: {line}")
     if result.compared == 0:
         print("FAILED: no recorded command to compare with")
         return 1
@@ -244,7 +246,8 @@ def replay_check_cell(params: Mapping[str, Any]) -> dict[str, Any]:
                   steering=float(result.steering.value),
                   detail="" if passed else (result.inexact or (
                       "no recorded command to compare with" if result.compared == 0 else
-                      f"beyond tolerance {result.tolerance:g}")))
+                      "; ".join(result.records_differ)
+                      or f"beyond tolerance {result.tolerance:g}")))
     return {"record": record}
 
 

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 from mpc_tracker.control.control_loop import (
     ControlLoop,
@@ -29,13 +29,17 @@ from mpc_tracker.control.control_loop import (
 )
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 
+# What a path arrives as: the node's serialized message (bytes); replay-check's recorded path.
+Message = TypeVar("Message")
+MessageIn = TypeVar("MessageIn", contravariant=True)
 
-class PathBuilds(Protocol):
+
+class PathBuilds(Protocol[MessageIn]):
     """Where paths are built (the node's worker process; anything returning futures)."""
 
-    def build(self, data: bytes, values: dict[str, Any], rebuild: bool = False
+    def build(self, data: MessageIn, values: dict[str, Any], rebuild: bool = False
               ) -> Future[PreparedPath | None]:
-        """Start building a serialized path with ``values``.
+        """Start building a path message with ``values``.
 
         The future's result is a PreparedPath, or None for the tracked path re-sent unchanged.
         """
@@ -75,24 +79,28 @@ class Answer:
 
 
 @dataclass
-class _Build:
+class _Build(Generic[Message]):
     """A path submitted to the builder, and what it was submitted with."""
 
     future: Future[PreparedPath | None]
-    data: bytes
+    data: Message
     values: dict[str, Any]
     from_goal: bool  # a FollowPath goal's path
     rebuild: bool  # the tracked path, rebuilt for new values
 
 
-class PathUpdates:
-    """The path-update state machine beside :class:`ControlLoop` (see the module docstring)."""
+class PathUpdates(Generic[Message]):
+    """The path-update state machine beside :class:`ControlLoop` (see the module docstring).
 
-    def __init__(self, loop: ControlLoop, builds: PathBuilds) -> None:
+    ``Message`` is what paths arrive as: the node's serialized bytes, replay-check's recorded
+    paths (:mod:`mpc_tracker.analysis.replay_check` feeds this class the bag's events).
+    """
+
+    def __init__(self, loop: ControlLoop, builds: PathBuilds[Message]) -> None:
         self.loop = loop
         self._builds = builds
-        self._pending: _Build | None = None
-        self._tracked_data = b""  # the tracked path's serialized message
+        self._pending: _Build[Message] | None = None
+        self._tracked_data: Message | None = None  # the tracked path's message
         self._unapplied: dict[str, Any] = {}  # accepted changes waiting for their path
 
     @property
@@ -111,8 +119,9 @@ class PathUpdates:
         return Answer([Notice("error", replaced)] if replaced else [])
 
     # -- events ---------------------------------------------------------------------------
-    def path_arrived(self, data: bytes, from_goal: bool, values: Mapping[str, Any]) -> Answer:
-        """A path (serialized): built with ``values``, the newest wins.
+    def path_arrived(self, data: Message, from_goal: bool, values: Mapping[str, Any]
+                     ) -> Answer:
+        """A path message: built with ``values``, the newest wins.
 
         A superseded build is never taken. With changes the tracked path waits for, even the
         tracked path re-sent is new (built as a rebuild).
@@ -153,7 +162,7 @@ class PathUpdates:
         return answer.extend(self._rebuild_for_parameters(values, now_ns))
 
     # -- decisions ------------------------------------------------------------------------
-    def _submit(self, data: bytes, from_goal: bool, values: Mapping[str, Any], rebuild: bool,
+    def _submit(self, data: Message, from_goal: bool, values: Mapping[str, Any], rebuild: bool,
                 tracked: bool = False) -> None:
         values = dict(values)
         future = self._builds.build(data, values, rebuild=rebuild)
@@ -211,7 +220,7 @@ class PathUpdates:
                 self._pending = None  # built below again if these need it
             else:
                 self._submit(pending.data, pending.from_goal, values, rebuild=True)
-        if not self.loop.path_rebuild_needed(values) or not self._tracked_data:
+        if not self.loop.path_rebuild_needed(values) or self._tracked_data is None:
             self._apply(values, None, False, now_ns, answer)
         elif self._pending is None:
             self._submit(self._tracked_data, False, values, rebuild=True, tracked=True)

@@ -231,7 +231,7 @@ class Controller(LifecycleNodeMixin, Node):
         # Paths are built off the control path, in a worker process (started and warmed up
         # now): the previous one drives until the new is ready.
         self._path_builder = PathBuilder(dict(values))
-        self.path_updates = PathUpdates(self.loop, self._path_builder)
+        self.path_updates: PathUpdates[bytes] = PathUpdates(self.loop, self._path_builder)
         self._path_built = self.create_guard_condition(self._on_path_built)
         self._watched: Future | None = None  # the build whose end wakes the executor
         self._diagnostics: tuple[str, str, dict[str, Any]] = ("warn", "no odometry yet", {})

@@ -5,7 +5,8 @@ A lockstep run is deterministic, so it must reproduce the offline closed loop fe
 path and noise seed to 1e-6 m, converge as the offline run does, and give the same command
 sequence every time. "The same path" is the nav_msgs/Path the controller receives, built
 here by the same conversion functions; the offline tracker is set up as the node sets up its
-own: its ControlLoop, answering each odometry the simulator would publish.
+own: its ControlLoop, the path handed to it by the node's PathUpdates, answering each
+odometry the simulator would publish.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from ros_rig import (
     study_start,
 )
 
+from mpc_tracker.analysis.evaluation import PathSample
 from mpc_tracker.commands.run import track_reference, track_start
 from mpc_tracker.control.control_loop import ControlLoop, Fix
+from mpc_tracker.control.path_updates import ImmediateBuilds, PathUpdates
 from mpc_tracker.control.tracking_step import TrackingStep
 from mpc_tracker.control.vehicle_frame import antenna_frame_twist
 from mpc_tracker.messages import MessageBuilder, path_arrays, rclpy_types, to_nanoseconds
@@ -86,7 +89,10 @@ def offline_with_the_same_path(
     pose_stamps = None if times is None else [to_nanoseconds(t) for t in times]
     poses, stamps = path_arrays(MessageBuilder(rclpy_types).path(0, "map", poses, pose_stamps))
     loop = ControlLoop(values)
-    assert loop.receive_path(poses, stamps, "map").accepted
+    updates: PathUpdates[PathSample] = PathUpdates(loop, ImmediateBuilds())
+    updates.path_arrived(PathSample(0, "map", poses, stamps), False, values)
+    answer = updates.take_ready(values, 0)  # as the node's path updates take it
+    assert loop.tracker.reference is not None, [n.text for n in answer.notices]
     plant = Plant(loop.settings.geometry, start, options, initial_steering=start_steering,
                   initial_speed=float(start_motion[0]))
     controller = LoopController(loop, "map", plant)

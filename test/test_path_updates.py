@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 from loop_helpers import Builds
 
+from mpc_tracker.analysis.evaluation import PathSample
 from mpc_tracker.control.control_loop import ControlLoop
-from mpc_tracker.control.path_updates import PathUpdates
+from mpc_tracker.control.path_updates import ImmediateBuilds, PathUpdates
 from mpc_tracker.control.step_record import PARAMETERS
 from mpc_tracker.params import resolve
 
@@ -155,3 +156,19 @@ def test_a_builder_dying_with_a_goal_path_refuses_the_goal_and_says_so(rig, valu
     assert answer.refused_goal == "the path worker process died building the path"
     assert answer.notices[0].level == "error" and "died" in answer.notices[0].text
     assert updates.loop.path_stamp_ns is None
+
+
+def test_immediate_builds_skip_the_tracked_path_re_sent_but_rebuild_it_for_new_values(values):
+    """The offline builder follows the worker's rule: a re-sent tracked path is not rebuilt."""
+    updates = PathUpdates(ControlLoop(values), ImmediateBuilds())
+    first = PathSample(0, "map", line(10.0), None, 1)
+    updates.path_arrived(first, False, values)
+    assert "new path: 21 poses" in updates.take_ready(values, 0).notices[0].text
+    updates.path_arrived(PathSample(0, "map", line(10.0), None, 2), False, values)
+    answer = updates.take_ready(values, 0)
+    assert answer.notices == [] and updates.loop.path_stamp_ns == 1  # nothing rebuilt
+    finer = {**values, "path_resolution": 0.05}
+    answer = updates.parameters_changed({"path_resolution": 0.05}, finer, 5)
+    answer.extend(updates.take_ready(finer, 5))
+    assert [json.loads(r.parameters) for r in answer.records] == [{"path_resolution": 0.05}]
+    assert len(updates.loop.tracker.reference.path.s) == 201  # rebuilt at 0.05 m

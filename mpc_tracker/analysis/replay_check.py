@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator, Mapping
-from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -51,8 +50,8 @@ from mpc_tracker.analysis.evaluation import (
 )
 from mpc_tracker.bag import BagError
 from mpc_tracker.bag.run_bag import CONTROLLER_NODE, RunTopic
-from mpc_tracker.control.control_loop import ControlLoop, Fix, PreparedPath, prepare_path
-from mpc_tracker.control.path_updates import PathUpdates
+from mpc_tracker.control.control_loop import ControlLoop, Fix
+from mpc_tracker.control.path_updates import ImmediateBuilds, PathUpdates
 from mpc_tracker.control.step_record import (
     PARAMETERS,
     SILENCE,
@@ -115,36 +114,6 @@ def _fix(sample: OdometrySample) -> Fix:
                tuple(float(v) for v in sample.twist))
 
 
-class _RecordedBuilds:
-    """The bag's paths built at once, as the node's worker builds them.
-
-    A path re-sending the tracked one is not rebuilt (None) unless for new values; the
-    tracked one is the last build swapped in.
-    """
-
-    def __init__(self) -> None:
-        self._last: PreparedPath | None = None
-        self._tracked: PreparedPath | None = None
-
-    def build(self, data: PathSample, values: dict[str, Any], rebuild: bool = False
-              ) -> Future[PreparedPath | None]:
-        future: Future[PreparedPath | None] = Future()
-        tracked = self._tracked
-        if not rebuild and tracked is not None and tracked.same_path(data.poses, data.stamps,
-                                                                     data.frame_id):
-            future.set_result(None)
-            return future
-        self._last = prepare_path(data.poses, data.stamps, data.frame_id, values, data.stamp_ns)
-        future.set_result(self._last)
-        return future
-
-    def swapped_in(self) -> None:
-        self._tracked = self._last
-
-    def replace_if_dead(self) -> str:
-        return ""
-
-
 class _Replay:
     """The recorded run's events fed to the classes the controller node feeds.
 
@@ -157,7 +126,7 @@ class _Replay:
     def __init__(self, run: RecordedRun, values: Mapping[str, Any]) -> None:
         self.run, self.values = run, values
         self.loop = ControlLoop(values, initial_command=run.initial_command())
-        self.updates: PathUpdates[PathSample] = PathUpdates(self.loop, _RecordedBuilds())
+        self.updates: PathUpdates[PathSample] = PathUpdates(self.loop, ImmediateBuilds())
         self.differences: list[str] = []
 
     def receive_path(self, path: PathSample, now_ns: int) -> None:

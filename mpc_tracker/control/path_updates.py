@@ -21,11 +21,14 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Generic, Protocol, TypeVar
 
+import numpy as np
+
 from mpc_tracker.control.control_loop import (
     ControlLoop,
     PathOutcome,
     PreparedPath,
     path_rebuild_needed,
+    prepare_path,
 )
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 
@@ -49,6 +52,59 @@ class PathBuilds(Protocol[MessageIn]):
 
     def replace_if_dead(self) -> str:
         """Replace a builder that died: the line saying so, else ""."""
+
+
+class PathArrays(Protocol):
+    """A path message read into arrays (replay-check's recorded paths, an offline run's)."""
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(K, 3) antenna poses [x, y, yaw or NaN] (m, rad)."""
+
+    @property
+    def stamps(self) -> np.ndarray | None:
+        """(K,) s when the poses are timed."""
+
+    @property
+    def frame_id(self) -> str:
+        """The path's frame."""
+
+    @property
+    def stamp_ns(self) -> int:
+        """The message's header stamp (ns): names the path in step records."""
+
+
+class ImmediateBuilds:
+    """Paths built at once, as the node's worker builds them, where nothing runs concurrently.
+
+    A path re-sending the tracked one is not rebuilt (None) unless for new values; the
+    tracked one is the last build swapped in (the worker's rule, nodes/path_builder.py).
+    """
+
+    def __init__(self) -> None:
+        self._last: PreparedPath | None = None
+        self._tracked: PreparedPath | None = None
+
+    def build(self, data: PathArrays, values: dict[str, Any], rebuild: bool = False
+              ) -> Future[PreparedPath | None]:
+        """The path built with ``values``: a finished future."""
+        future: Future[PreparedPath | None] = Future()
+        tracked = self._tracked
+        if not rebuild and tracked is not None and tracked.same_path(data.poses, data.stamps,
+                                                                     data.frame_id):
+            future.set_result(None)
+            return future
+        self._last = prepare_path(data.poses, data.stamps, data.frame_id, values, data.stamp_ns)
+        future.set_result(self._last)
+        return future
+
+    def swapped_in(self) -> None:
+        """The last build is the tracked path."""
+        self._tracked = self._last
+
+    def replace_if_dead(self) -> str:
+        """Nothing to replace: no worker."""
+        return ""
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,19 @@ class PathArrays(Protocol):
         """The message's header stamp (ns): names the path in step records."""
 
 
+def build_unless_tracked(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+                         stamp_ns: int, values: Mapping[str, Any],
+                         tracked: PreparedPath | None) -> PreparedPath | None:
+    """The path built with ``values``; None when it re-sends ``tracked`` (nothing to rebuild).
+
+    The rule of every builder: the node's worker and :class:`ImmediateBuilds`. A rebuild for
+    new values passes ``tracked`` None.
+    """
+    if tracked is not None and tracked.same_path(poses, stamps, frame_id):
+        return None
+    return prepare_path(poses, stamps, frame_id, values, stamp_ns)
+
+
 class ImmediateBuilds:
     """Paths built at once, as the node's worker builds them, where nothing runs concurrently.
 
@@ -89,13 +102,11 @@ class ImmediateBuilds:
               ) -> Future[PreparedPath | None]:
         """The path built with ``values``: a finished future."""
         future: Future[PreparedPath | None] = Future()
-        tracked = self._tracked
-        if not rebuild and tracked is not None and tracked.same_path(data.poses, data.stamps,
-                                                                     data.frame_id):
-            future.set_result(None)
-            return future
-        self._last = prepare_path(data.poses, data.stamps, data.frame_id, values, data.stamp_ns)
-        future.set_result(self._last)
+        prepared = build_unless_tracked(data.poses, data.stamps, data.frame_id, data.stamp_ns,
+                                        values, None if rebuild else self._tracked)
+        if prepared is not None:
+            self._last = prepared
+        future.set_result(prepared)
         return future
 
     def swapped_in(self) -> None:

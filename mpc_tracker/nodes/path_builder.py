@@ -48,6 +48,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from mpc_tracker.control.control_loop import PreparedPath, prepare_path
+from mpc_tracker.control.path_updates import build_unless_tracked
 from mpc_tracker.messages import path_arrays, stamp_nanoseconds
 from mpc_tracker.nodes.child_process import bind_to_parent
 from mpc_tracker.topics import REFERENCE_PATH
@@ -124,9 +125,12 @@ def build_path(message: bytes | tuple[int, int, int], values: dict[str, Any],
     poses, stamps = path_arrays(msg)
     frame_id = msg.header.frame_id
     tracked = _built.get(tracked_job) if tracked_job is not None else None
-    if _superseded(job) or (tracked is not None and tracked.same_path(poses, stamps, frame_id)):
+    if _superseded(job):
         return None
-    prepared = prepare_path(poses, stamps, frame_id, values, stamp_nanoseconds(msg.header.stamp))
+    prepared = build_unless_tracked(poses, stamps, frame_id, stamp_nanoseconds(msg.header.stamp),
+                                    values, tracked)
+    if prepared is None:
+        return None
     _built[job] = PreparedPath(prepared.poses, prepared.stamps, frame_id, None)
     for old in sorted(_built)[:-BUILT_KEPT]:
         del _built[old]

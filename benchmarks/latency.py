@@ -218,6 +218,7 @@ class Probe:
         self.commands: dict[int, tuple[int, int, Any]] = {}  # stamp -> (source, received, msg)
         # (arrival (ns), ms) of the controller's diagnostics values, by key
         self.reported: dict[str, list[tuple[int, float]]] = {key: [] for key in REPORTED}
+        self.collision: dict[str, int] = {}  # the diagnostics' collision values, counted
         self.recording = True  # cleared at the end of the measured window
 
         def on_odometry(msg: Any, info: dict) -> None:
@@ -237,6 +238,8 @@ class Probe:
                 for item in status.values:
                     if item.key in self.reported and self.recording:
                         self.reported[item.key].append((time.time_ns(), float(item.value)))
+                    elif item.key == "collision" and self.recording:
+                        self.collision[item.value] = self.collision.get(item.value, 0) + 1
 
         subscriptions = {
             "odometry": (Odometry, ODOMETRY, on_odometry),
@@ -308,12 +311,14 @@ def missed_cycles(log_path: Path, window: tuple[int, int], commands: dict[int, t
 
 def realtime_run(
     args: argparse.Namespace, workdir: Path, responder: str, duration: float,
-    controller_install: Path | None = None,
+    controller_install: Path | None = None, overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The realtime loop with ``responder`` ("controller" or "echo") answering the odometry.
 
     Latencies, missed cycles and the responder's memory over ``duration`` seconds. The
-    controller is ``controller_install``'s when given, else this install's.
+    controller is ``controller_install``'s when given, else this install's, with parameter
+    ``overrides``. With ``--costmap`` benchmarks/costmap_node.py publishes a local costmap in
+    every controller run (whether the controller checks its plans on it or not).
     """
     from mpc_tracker.params import resolve
 
@@ -333,9 +338,12 @@ def realtime_run(
             processes.start("path_publisher", node_command(
                 "path_publisher", scenario="study3",
                 trajectory_duration=args.warmup + duration + 120.0), env)
+            if args.costmap:
+                processes.start("costmap", [sys.executable,
+                                            str(REPO / "benchmarks" / "costmap_node.py")], env)
             answering = processes.start("controller", node_command(
                 "controller", controller_install,
-                cpu_wakeup_latency_us=args.cpu_wakeup_latency_us),
+                cpu_wakeup_latency_us=args.cpu_wakeup_latency_us, **(overrides or {})),
                 env if controller_install is None else install_environment(
                     env, controller_install))
             what = "the controller to drive"
@@ -406,6 +414,8 @@ def realtime_run(
         1e3 * (cpu_end - cpu_start) / len(window))
     return {
         "responder": responder,
+        "overrides": overrides or {},
+        "collision_reports": dict(probe.collision),
         "install": str(package_prefix(controller_install)) if responder == "controller"
         else None,
         "duration_s": (end_ns - start_ns) * 1e-9,
@@ -537,19 +547,22 @@ def report(results: dict[str, Any]) -> str:
 def side_by_side(args: argparse.Namespace) -> dict[str, Any]:
     """Rounds of the baselines' controllers, this install's and the echo floor, interleaved."""
     runs: list[dict[str, Any]] = []
-    controllers = [*args.baseline, ("now", None)]
+    controllers = [(label, install, None) for label, install in args.baseline]
+    controllers.append(("now", None, None))
+    if args.costmap:  # this install checking its plans on the costmap
+        controllers.append(("costmap", None, {"use_costmap": True}))
     for round_index in range(1, args.rounds + 1):
         # Rotated, so a drift of the machine's load favours none of them.
         shift = (round_index - 1) % len(controllers)
         order = controllers[shift:] + controllers[:shift]
-        for label, install in [*order, ("floor", None)]:
+        for label, install, overrides in [*order, ("floor", None, None)]:
             responder = "echo" if label == "floor" else "controller"
             duration = args.floor_duration if label == "floor" else args.duration
             if duration <= 0.0:
                 continue
             load = os.getloadavg()
             run = realtime_run(args, args.workdir / f"round{round_index}" / label, responder,
-                               duration, install)
+                               duration, install, overrides)
             run.update(round=round_index, label=label,
                        load_before=load, load_after=os.getloadavg())
             runs.append(run)
@@ -562,8 +575,11 @@ def side_by_side(args: argparse.Namespace) -> dict[str, Any]:
 
 def side_by_side_report(results: dict[str, Any]) -> str:
     """One row per run: receive -> publish (every step) and the load it ran under."""
-    named = ", ".join(f"{label} = {install}" for label, install in results["baselines"].items())
-    lines = [f"side by side: {named}, now = this install; "
+    named = [f"{label} = {install}" for label, install in results["baselines"].items()]
+    named.append("now = this install")
+    if any(r["label"] == "costmap" for r in results["runs"]):
+        named.append("costmap = this install with use_costmap (collision reports counted)")
+    lines = [f"side by side: {', '.join(named)}; "
              "odometry received -> command published, every step (ms)",
              f"  {'round':<6}{'run':<8}{'median':>8}{'p99':>8}{'max':>9}{'steps':>7}"
              f"{'missed':>7}{'cpu/odom':>9}  load (1 min) before/after"]
@@ -573,8 +589,10 @@ def side_by_side_report(results: dict[str, Any]) -> str:
         lines.append(f"  {run['round']:<6}{run['label']:<8}{s['median']:>8.3f}{s['p99']:>8.3f}"
                      f"{s['max']:>9.2f}{s['count']:>7}{run['missed_cycles']:>7}"
                      f"{math.nan if cpu is None else cpu:>9.3f}  "
-                     f"{run['load_before'][0]:.2f}/{run['load_after'][0]:.2f}")
-    for label in [*results["baselines"], "now", "floor"]:
+                     f"{run['load_before'][0]:.2f}/{run['load_after'][0]:.2f}"
+                     + (f"  collision {run['collision_reports']}"
+                        if run.get("collision_reports") else ""))
+    for label in [*results["baselines"], "now", "costmap", "floor"]:
         medians = [r["node_all_ms"]["median"] for r in results["runs"] if r["label"] == label]
         if medians:
             lines.append(f"  {label:<14}medians " + ", ".join(f"{m:.3f}" for m in medians))
@@ -604,6 +622,11 @@ def main(argv: list[str] | None = None) -> int:
                              "repeatable, labelled 'before' unless given")
     parser.add_argument("--rounds", type=int, default=3,
                         help="side-by-side rounds (default 3)")
+    parser.add_argument("--costmap", action="store_true",
+                        help="side by side: also this install's controller with use_costmap "
+                             "true, every controller run with benchmarks/costmap_node.py "
+                             "publishing a 200 x 200 local costmap at 2 Hz (no --baseline "
+                             "needed)")
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--workdir", type=Path, default=Path("runs/latency"),
                         help="process logs and the ground-truth log (default runs/latency)")
@@ -619,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {"options": {k: (str(v) if isinstance(v, Path) else v)
                                            for k, v in vars(args).items()},
                                "cores": os.cpu_count()}
-    if args.baseline:
+    if args.baseline or args.costmap:
         baselines = []
         for number, text in enumerate(args.baseline, 1):
             label, _, path = text.rpartition("=")

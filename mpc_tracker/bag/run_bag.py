@@ -24,6 +24,7 @@ from mpc_tracker import topics
 from mpc_tracker.bag import BagError, BagMetadata, BagWriter
 from mpc_tracker.bag.metadata import qos_from_spec
 from mpc_tracker.bag.serialization import BAG_MESSAGES, serialize
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.control_loop import STATUS_LEVELS, planned_rates
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import MpcSettings
@@ -207,9 +208,9 @@ class RunLog(Protocol):
     """
 
     times: list[float]  # s
-    states: list[np.ndarray]  # true antenna states
-    measured: list[np.ndarray]
-    applied: list[np.ndarray]  # [v, alpha] at the wheels
+    states: list[FloatArray]  # true antenna states
+    measured: list[FloatArray]
+    applied: list[FloatArray]  # [v, alpha] at the wheels
     steps: list[TrackingStep]
 
 
@@ -234,25 +235,25 @@ class RunRecording:
 
     log: RunLog
     settings: MpcSettings
-    path_poses: np.ndarray  # (K, 3) reference path as path_publisher publishes it
-    path_stamps: np.ndarray | None  # (K,) s, for a timed trajectory
-    initial_motion: np.ndarray  # [v, alpha] the vehicle applies at t = 0
+    path_poses: FloatArray  # (K, 3) reference path as path_publisher publishes it
+    path_stamps: FloatArray | None  # (K,) s, for a timed trajectory
+    initial_motion: FloatArray  # [v, alpha] the vehicle applies at t = 0
     command_type: str  # the controller's: which command topics (command_topics)
     frame_id: str = FRAME_ID
     diagnostics_period: float = DIAGNOSTICS_PERIOD
     # (N, 2) [wheel speed (m/s, rear axle), yaw rate (rad/s)] the plant's sensors measured at
     # each step: the odometry's twist, as the simulator node publishes it (noise, bias and the
     # body's own yaw rate). None: the twist of the motion applied at the wheels, noise-free.
-    sensor_twists: np.ndarray | None = None
+    sensor_twists: FloatArray | None = None
 
 
-def _odometry(stamp: int, state: np.ndarray, motion: np.ndarray, geometry: VehicleGeometry,
+def _odometry(stamp: int, state: FloatArray, motion: FloatArray, geometry: VehicleGeometry,
               frame: str) -> bytes:
     return serialize(BAG_MESSAGES.antenna_odometry(stamp, frame, topics.ANTENNA_FRAME, state,
                                                    motion, geometry))
 
 
-def _plan_path(stamp: int, start: float, states: np.ndarray, dt: float, frame: str) -> bytes:
+def _plan_path(stamp: int, start: float, states: FloatArray, dt: float, frame: str) -> bytes:
     pose_stamps = [to_nanoseconds(start + dt * k) for k in range(len(states))]
     return serialize(BAG_MESSAGES.path(stamp, frame, states, pose_stamps))
 
@@ -347,9 +348,9 @@ def write_run_bag(
 
 
 def study_path(run: StudyScenario, geometry: VehicleGeometry, duration: float,
-               sample_time: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+               sample_time: float = 0.1) -> tuple[FloatArray, FloatArray]:
     """A study run's reference robot as path_publisher publishes it: states and times."""
-    times = sample_time * np.arange(int(round(duration / sample_time)) + 1)
+    times = sample_time * np.arange(int(round(duration / sample_time)) + 1, dtype=float)
     return run.reference(geometry).state_at(times), times
 
 

@@ -39,6 +39,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from mpc_tracker.control.arrays import ComplexArray, FloatArray
 from mpc_tracker.control.model import RK4_STAGE_OFFSETS, RK4_STAGE_WEIGHTS, VehicleGeometry
 
 ACTUATED_STATE_SIZE = 4  # pose and the wheels' angle; a speed loop adds the speed
@@ -87,21 +88,21 @@ class ActuatedModel:
         """4 (pose, wheels' angle), or 5 with the speed loop's actual speed."""
         return SPEED_STATE_SIZE if self.has_speed_state else ACTUATED_STATE_SIZE
 
-    def step_lag(self, step_time: float) -> tuple[np.ndarray, float]:
+    def step_lag(self, step_time: float) -> tuple[FloatArray, float]:
         """(share of ``delta - delta_c`` left at the four stage times, and at the step's end)."""
         tau = self.steering_time_constant
         if tau <= 0.0:
             return np.zeros(4), 0.0
         return np.exp(-RK4_STAGE_OFFSETS * step_time / tau), math.exp(-step_time / tau)
 
-    def yaw_rate(self, speed: np.ndarray, steering: np.ndarray) -> np.ndarray:
+    def yaw_rate(self, speed: FloatArray, steering: FloatArray) -> FloatArray:
         """``w(v, delta)`` (rad/s) without the disturbance."""
         shape = steering if self.linear_steering else np.tan(steering)
-        rate: np.ndarray = speed * shape / (self.geometry.wheelbase
+        rate: FloatArray = speed * shape / (self.geometry.wheelbase
                                             + self.understeer_gradient * speed * np.abs(speed))
         return rate
 
-    def steering_for(self, speed: np.ndarray, yaw_rate: np.ndarray) -> np.ndarray:
+    def steering_for(self, speed: FloatArray, yaw_rate: FloatArray) -> FloatArray:
         """The steering angle whose yaw rate at ``speed`` is ``yaw_rate`` (inverse of yaw_rate)."""
         speed = np.asarray(speed, dtype=float)
         safe = np.where(np.abs(speed) > 1e-6, speed, 1e-6)
@@ -127,8 +128,8 @@ class _Stages:
     model at hand (no understeer, no slip, no disturbance) are not computed.
     """
 
-    def __init__(self, model: ActuatedModel, state: np.ndarray, speed_column: np.ndarray,
-                 stage_steering: np.ndarray, step_time: float, disturbance: np.ndarray
+    def __init__(self, model: ActuatedModel, state: FloatArray, speed_column: FloatArray,
+                 stage_steering: FloatArray, step_time: float, disturbance: FloatArray
                  ) -> None:
         """``speed_column``: (..., 1) a speed held over the step, or (..., 4) each stage's."""
         geometry = model.geometry
@@ -146,17 +147,18 @@ class _Stages:
         headings = heading_steps * self.rates[..., _PREVIOUS_STAGE]
         headings += state[..., 2:3]
         slip = model.rear_slip_coefficient
-        self.offset = complex(-geometry.gps_offset_left, geometry.gps_offset_forward)
+        self.offset: complex | ComplexArray = complex(-geometry.gps_offset_left,
+                                                      geometry.gps_offset_forward)
         if slip:
-            self.offset = self.offset - (1j * slip) * self.speed_squared
+            self.offset = self.offset - np.complex128(1j * slip) * self.speed_squared
         gains = self.yaw * self.offset
         gains += speed_column
         if disturbance[0]:
             gains += 1j * disturbance[0]
         # e^(i phi_i) and the antenna velocity g_i e^(i phi_i) of each stage, RK4-weighted.
-        self.weighted_units = np.exp(1j * headings)
+        self.weighted_units: ComplexArray = np.exp(1j * headings)
         self.weighted_units *= self.weights
-        self.weighted_moves = gains * self.weighted_units
+        self.weighted_moves: ComplexArray = gains * self.weighted_units
         self.displacement = _sum_stages(self.weighted_moves)
         self.turn = self.rates @ self.weights
 
@@ -169,15 +171,15 @@ class ActuatedLinearization(NamedTuple):
     speed loop also ``A[:3, 4]`` varies, ``A[4, 4] = E_v`` and ``B[4] = (1 - E_v, 0)``.
     """
 
-    next_states: np.ndarray  # (..., 4 or 5)
+    next_states: FloatArray  # (..., 4 or 5)
     # (..., 5): A[0, 2], A[1, 2], A[0, 3], A[1, 3], A[2, 3]; (..., 8) with A[0:3, 4] after
-    state_entries: np.ndarray
-    input_matrix: np.ndarray  # (..., 3, 2): B[:3]
+    state_entries: FloatArray
+    input_matrix: FloatArray  # (..., 3, 2): B[:3]
 
 
-def stage_step(model: ActuatedModel, state: np.ndarray, speed: float | np.ndarray,
-               stage_steering: np.ndarray, step_time: float,
-               disturbance: np.ndarray | None = None) -> np.ndarray:
+def stage_step(model: ActuatedModel, state: FloatArray, speed: float | FloatArray,
+               stage_steering: FloatArray, step_time: float,
+               disturbance: FloatArray | None = None) -> FloatArray:
     """Antenna pose (3,) one step on, the steering (and speed, or one speed) of the stages (4,)."""
     d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
     state = np.asarray(state, dtype=float)
@@ -187,14 +189,14 @@ def stage_step(model: ActuatedModel, state: np.ndarray, speed: float | np.ndarra
                      state[2] + stages.turn])
 
 
-def actuated_step(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
-                  step_time: float, disturbance: np.ndarray | None = None) -> np.ndarray:
+def actuated_step(model: ActuatedModel, state: FloatArray, control: FloatArray,
+                  step_time: float, disturbance: FloatArray | None = None) -> FloatArray:
     """The state (..., 4 or 5) one step on with the input (..., 2) held (lags, no rate limit)."""
     return actuated_linearization(model, state, control, step_time, disturbance).next_states
 
 
-def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
-                           step_time: float, disturbance: np.ndarray | None = None
+def actuated_linearization(model: ActuatedModel, state: FloatArray, control: FloatArray,
+                           step_time: float, disturbance: FloatArray | None = None
                            ) -> ActuatedLinearization:
     """Next state and the exact Jacobian entries of the step map (chain rule through stages).
 
@@ -229,7 +231,7 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     yaw_changes = np.empty(batch + (4 if speed_state else 3, 4))
     wheelbase, understeer = model.geometry.wheelbase, model.understeer_gradient
     if understeer:
-        per_speed = ((wheelbase - understeer * stages.speed_squared)
+        per_speed: FloatArray | float = ((wheelbase - understeer * stages.speed_squared)
                      / (stages.denominator * stages.denominator))
     else:
         per_speed = 1.0 / wheelbase
@@ -246,7 +248,7 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
     moved = yaw_changes @ _xy(swing)  # (..., 3 inputs, x and y)
     turned = yaw_changes @ stages.weights  # (..., 3 inputs)
     # The speed also moves the gains directly: d g_i / dv = 1 + w_i dk/dv, dk/dv = -2 i c |v|.
-    direct = stages.weighted_units
+    direct: ComplexArray = stages.weighted_units
     if model.rear_slip_coefficient:
         direct = direct - ((2j * model.rear_slip_coefficient) * np.abs(speed_column)
                            * stages.yaw * stages.weighted_units)
@@ -278,30 +280,30 @@ def actuated_linearization(model: ActuatedModel, state: np.ndarray, control: np.
 
 
 @functools.lru_cache(maxsize=16)
-def _stage_constants(step_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _stage_constants(step_time: float) -> tuple[FloatArray, FloatArray, ComplexArray]:
     """RK4 weights ``dt/6 m_i``, heading steps ``H_i dt`` and ``i H_i+1 dt`` (read-only)."""
     weights = (step_time / 6.0) * RK4_STAGE_WEIGHTS
     heading_steps = step_time * _HEADING_STEP
-    next_turns = 1j * heading_steps[1:]
+    next_turns = np.complex128(1j) * heading_steps[1:]
     for constant in (weights, heading_steps, next_turns):
         constant.flags.writeable = False
     return weights, heading_steps, next_turns
 
 
-def _sum_stages(values: np.ndarray) -> np.ndarray:
+def _sum_stages(values: ComplexArray) -> ComplexArray:
     """Sum over the last (stage) axis, without ndarray.sum's Python wrapper."""
-    total: np.ndarray = np.add.reduce(values, axis=-1)
+    total: ComplexArray = np.add.reduce(values, axis=-1)
     return total
 
 
-def _xy(values: np.ndarray) -> np.ndarray:
+def _xy(values: ComplexArray) -> FloatArray:
     """Complex numbers (...) as (..., 2) real and imaginary parts, a view (no copy)."""
     return values[..., None].view(np.float64)
 
 
 @functools.lru_cache(maxsize=16)
 def _lag_shares(time_constant: float, step_time: float
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
+                  ) -> tuple[FloatArray, FloatArray, float]:
     """A first-order lag's shares (:meth:`ActuatedModel.step_lag`), once per constant and step.
 
     The servo's and the speed loop's, read-only. Also (2, 4): each stage value's share of the
@@ -313,9 +315,9 @@ def _lag_shares(time_constant: float, step_time: float
     return lags, shares, end_lag
 
 
-def actuated_matrices(model: ActuatedModel, state: np.ndarray, control: np.ndarray,
-                      step_time: float, disturbance: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def actuated_matrices(model: ActuatedModel, state: FloatArray, control: FloatArray,
+                      step_time: float, disturbance: FloatArray | None = None
+                      ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Next state and the full ``(A, B)`` (..., n, n), (..., n, 2) of the step map (n = 4, 5)."""
     lin = actuated_linearization(model, state, control, step_time, disturbance)
     _, end_lag = model.step_lag(step_time)
@@ -337,7 +339,7 @@ def actuated_matrices(model: ActuatedModel, state: np.ndarray, control: np.ndarr
 
 
 def servo_pieces(model: ActuatedModel, steering: float, command: float, span: float
-                 ) -> list[tuple[float, np.ndarray, float]]:
+                 ) -> list[tuple[float, FloatArray, float]]:
     """The rate-limited servo over ``span`` s: (duration, stage steering (4,), end) pieces.
 
     The servo turns at its rate limit while the lag would ask for more (a ramp), then follows
@@ -345,7 +347,7 @@ def servo_pieces(model: ActuatedModel, steering: float, command: float, span: fl
     """
     tau, rate = model.steering_time_constant, model.steering_rate_limit
     gap = command - steering
-    pieces: list[tuple[float, np.ndarray, float]] = []
+    pieces: list[tuple[float, FloatArray, float]] = []
     ramp_time = 0.0
     if math.isfinite(rate) and rate > 0.0 and abs(gap) > rate * tau:
         ramp_time = min((abs(gap) - rate * tau) / rate, span)
@@ -363,7 +365,7 @@ def servo_pieces(model: ActuatedModel, steering: float, command: float, span: fl
 
 
 def speed_piece(model: ActuatedModel, speed: float, command: float, span: float
-                ) -> tuple[np.ndarray, float]:
+                ) -> tuple[FloatArray, float]:
     """The speed loop over ``span`` s: (stage speeds (4,), end speed), the exact lag."""
     if not model.has_speed_state:
         return np.full(4, command), command
@@ -371,8 +373,8 @@ def speed_piece(model: ActuatedModel, speed: float, command: float, span: float
     return command + (speed - command) * lags, command + (speed - command) * float(lags[3])
 
 
-def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray,
-                    disturbance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def adapt_reference(model: ActuatedModel, states: FloatArray, inputs: FloatArray,
+                    disturbance: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Reference heading and steering consistent with slip and disturbance, same path.
 
     The reference comes from the kinematic model: its yaw rate ``w_r = v tan(delta_r) / L``

@@ -26,8 +26,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
+from mpc_tracker.control.arrays import BoolArray, FloatArray, IntArray
 from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.params import ParameterError, polygon_problem
 
@@ -46,10 +47,10 @@ class Costmap:
     width: int  # cells along the grid's x
     height: int  # cells along the grid's y
     origin: tuple[float, float, float]  # (x, y, yaw) of cell (0, 0)'s corner
-    blocked: np.ndarray  # (height, width) bool: the obstacle cells
+    blocked: BoolArray  # (height, width) bool: the obstacle cells
     # (height + 1, width + 1) obstacle counts of the cells below and left of each corner: a
     # box's count in four look-ups, so poses far from every obstacle cost nothing more.
-    counts: np.ndarray
+    counts: NDArray[np.int32]
 
     @property
     def half_diagonal(self) -> float:
@@ -57,12 +58,12 @@ class Costmap:
         return self.resolution * math.sqrt(0.5)
 
     @property
-    def obstacles(self) -> np.ndarray:
+    def obstacles(self) -> FloatArray:
         """(M, 2) centres of the obstacle cells (m), in frame_id."""
         rows, columns = np.nonzero(self.blocked)
         return self.to_frame(columns, rows)
 
-    def to_frame(self, columns: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def to_frame(self, columns: IntArray, rows: IntArray) -> FloatArray:
         """(M, 2) centres (m, frame_id) of the cells at ``columns``, ``rows``."""
         x0, y0, yaw = self.origin
         gx, gy = (columns + 0.5) * self.resolution, (rows + 0.5) * self.resolution
@@ -70,7 +71,7 @@ class Costmap:
         return np.column_stack((x0 + cos_yaw * gx - sin_yaw * gy,
                                 y0 + sin_yaw * gx + cos_yaw * gy))
 
-    def to_grid(self, points: np.ndarray) -> np.ndarray:
+    def to_grid(self, points: FloatArray) -> FloatArray:
         """(..., 2) grid coordinates in cells (x along a row) of points (..., 2) (m)."""
         x0, y0, yaw = self.origin
         dx, dy = points[..., 0] - x0, points[..., 1] - y0
@@ -124,7 +125,7 @@ class Costmap:
                        self.origin, blocked, obstacle_counts(blocked))
 
 
-def grid_cells(data: Any, width: int, height: int, what: str) -> np.ndarray:
+def grid_cells(data: Any, width: int, height: int, what: str) -> NDArray[np.int8]:
     """The int8 values of a grid or an update, row by row; CostmapError if not width x height."""
     cells = np.asarray(data, dtype=np.int8).reshape(-1)
     if cells.size != width * height:
@@ -133,7 +134,7 @@ def grid_cells(data: Any, width: int, height: int, what: str) -> np.ndarray:
     return cells
 
 
-def obstacle_counts(blocked: np.ndarray) -> np.ndarray:
+def obstacle_counts(blocked: BoolArray) -> NDArray[np.int32]:
     """(height + 1, width + 1) counts of the obstacle cells below and left of each corner."""
     height, width = blocked.shape
     counts = np.zeros((height + 1, width + 1), dtype=np.int32)
@@ -141,7 +142,7 @@ def obstacle_counts(blocked: np.ndarray) -> np.ndarray:
     return counts
 
 
-def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:
+def footprint_polygon(values: Mapping[str, Any]) -> FloatArray:
     """The footprint (P, 2) (m) in the rear-axle frame, counter-clockwise or as given.
 
     ``footprint`` when given (checked by the schema, again here for values from elsewhere:
@@ -159,7 +160,7 @@ def footprint_polygon(values: Mapping[str, Any]) -> np.ndarray:
     return np.array([[front, half], [rear, half], [rear, -half], [front, -half]])
 
 
-def colliding_poses(costmap: Costmap, footprint: np.ndarray, poses: np.ndarray) -> np.ndarray:
+def colliding_poses(costmap: Costmap, footprint: FloatArray, poses: FloatArray) -> BoolArray:
     """(K,) bool: whether the footprint (P, 2) at each rear-axle pose (K, 3) covers an obstacle.
 
     Poses are [x (m), y (m), yaw (rad)] in the costmap's frame. Each pose's footprint box
@@ -216,7 +217,7 @@ def colliding_poses(costmap: Costmap, footprint: np.ndarray, poses: np.ndarray) 
     return hits
 
 
-def half_planes(polygon: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def half_planes(polygon: FloatArray) -> tuple[FloatArray, FloatArray] | None:
     """(outward unit normals (P, 2), offsets (P,)) of a convex ``polygon``; None if not convex.
 
     A point p is inside when ``normals @ p <= offsets`` for every edge.
@@ -232,18 +233,18 @@ def half_planes(polygon: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return normals, np.einsum("ij,ij->i", normals, polygon)
 
 
-def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+def inside_polygon(points: FloatArray, polygon: FloatArray) -> BoolArray:
     """(C,) bool: whether each of ``points`` (C, 2) is inside ``polygon`` (P, 2) (crossings)."""
     start, end = polygon, np.roll(polygon, -1, axis=0)
     px, py = points[:, 0:1], points[:, 1:2]  # (C, 1) against (P,) edges
     straddles = (start[:, 1] > py) != (end[:, 1] > py)
     rise = np.where(straddles, end[:, 1] - start[:, 1], 1.0)
     crossing_x = start[:, 0] + (py - start[:, 1]) * (end[:, 0] - start[:, 0]) / rise
-    inside: np.ndarray = (np.count_nonzero(straddles & (px < crossing_x), axis=1) % 2) == 1
+    inside: BoolArray = (np.count_nonzero(straddles & (px < crossing_x), axis=1) % 2) == 1
     return inside
 
 
-def near_edges(points: np.ndarray, polygon: np.ndarray, distance: float) -> np.ndarray:
+def near_edges(points: FloatArray, polygon: FloatArray, distance: float) -> BoolArray:
     """(C,) bool: whether each of ``points`` (C, 2) is within ``distance`` (m) of an edge."""
     start, edge = polygon, np.roll(polygon, -1, axis=0) - polygon  # (P, 2)
     rel_x = points[:, 0:1] - start[:, 0]  # (C, P)
@@ -251,11 +252,11 @@ def near_edges(points: np.ndarray, polygon: np.ndarray, distance: float) -> np.n
     along = np.clip((rel_x * edge[:, 0] + rel_y * edge[:, 1])
                     / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
     gap_x, gap_y = rel_x - along * edge[:, 0], rel_y - along * edge[:, 1]
-    near: np.ndarray = np.any(gap_x * gap_x + gap_y * gap_y <= distance * distance, axis=1)
+    near: BoolArray = np.any(gap_x * gap_x + gap_y * gap_y <= distance * distance, axis=1)
     return near
 
 
-def path_lengths(poses: np.ndarray) -> np.ndarray:
+def path_lengths(poses: FloatArray) -> FloatArray:
     """(K,) distance (m) along the poses' positions (K, >=2) from the first."""
     steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
     return np.concatenate(([0.0], np.cumsum(steps)))

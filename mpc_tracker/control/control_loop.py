@@ -60,6 +60,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.collision import (
     Costmap,
     CostmapError,
@@ -115,7 +116,7 @@ class Fix:
     stamp_ns: int  # header stamp (ns)
     frame_id: str  # frame of the pose
     child_frame_id: str  # frame of the twist
-    state: np.ndarray  # (3,) [x (m), y (m), phi (rad)]; NaN/Inf as received
+    state: FloatArray  # (3,) [x (m), y (m), phi (rad)]; NaN/Inf as received
     twist: tuple[float, float, float]  # (linear.x, linear.y (m/s), angular.z (rad/s))
 
     @property
@@ -138,7 +139,7 @@ FixKey = tuple[int, str, float, float]
 class Decision:
     """What to do about one input: the command to send (or none) and what to report."""
 
-    command: np.ndarray | None  # [v (m/s), alpha (rad)]; None: send nothing
+    command: FloatArray | None  # [v (m/s), alpha (rad)]; None: send nothing
     level: str  # "ok", "warn" or "error"
     message: str
     values: dict[str, Any] = field(default_factory=dict)  # diagnostics key/values
@@ -164,10 +165,10 @@ class StepDecision(Decision):
 
     step: TrackingStep  # always one here
     # (state, fallback count, step time (s), extra values): what values and rates are read from
-    _reported: tuple[np.ndarray, int, float, dict[str, Any] | None]
+    _reported: tuple[FloatArray, int, float, dict[str, Any] | None]
 
-    def __init__(self, command: np.ndarray, level: str, message: str, reason: str,
-                 step: TrackingStep, state: np.ndarray, fallback_count: int, step_time: float,
+    def __init__(self, command: FloatArray, level: str, message: str, reason: str,
+                 step: TrackingStep, state: FloatArray, fallback_count: int, step_time: float,
                  extra: dict[str, Any] | None = None) -> None:
         for name, value in (("command", command), ("level", level), ("message", message),
                             ("reason", reason), ("step", step), ("repeated", False),
@@ -219,7 +220,7 @@ class CostmapOutcome:
 class Blocked:
     """The plan's pose an obstacle blocks (rear axle, costmap frame) and since when (s)."""
 
-    pose: np.ndarray  # (3,) [x (m), y (m), yaw (rad)]
+    pose: FloatArray  # (3,) [x (m), y (m), yaw (rad)]
     since: float
 
 
@@ -240,14 +241,14 @@ class PreparedPath:
     ``reference`` is None when the path was refused, with ``problem`` saying why.
     """
 
-    poses: np.ndarray  # (K, 3)
-    stamps: np.ndarray | None  # (K,) s
+    poses: FloatArray  # (K, 3)
+    stamps: FloatArray | None  # (K,) s
     frame_id: str
     reference: Reference | None
     problem: str = ""
     stamp_ns: int = 0  # header stamp of the path message (ns): names it in step records
 
-    def same_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
+    def same_path(self, poses: FloatArray, stamps: FloatArray | None, frame_id: str) -> bool:
         """Whether ``poses``, ``stamps`` and ``frame_id`` are this path's (NaN equal to NaN)."""
         if frame_id != self.frame_id or poses.shape != self.poses.shape:
             return False
@@ -258,7 +259,7 @@ class PreparedPath:
                          or np.array_equal(stamps, self.stamps)))
 
 
-def prepare_path(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+def prepare_path(poses: FloatArray, stamps: FloatArray | None, frame_id: str,
                  values: Mapping[str, Any], stamp_ns: int = 0) -> PreparedPath:
     """Build the reference of a path (pure: safe to call on a worker thread)."""
     poses = np.asarray(poses, dtype=float)
@@ -324,7 +325,7 @@ class GoalReport:
     message: str = ""
 
 
-def planned_rates(inputs: np.ndarray, step_time: float) -> tuple[float, float, float]:
+def planned_rates(inputs: FloatArray, step_time: float) -> tuple[float, float, float]:
     """(|d alpha/dt|, |dv/dt|, |d2v/dt2|) of a plan's first inputs ``(N, 2)`` [v, alpha].
 
     Differences of the first two (and three) planned inputs over ``step_time``; 0 where the
@@ -348,7 +349,7 @@ class ControlLoop:
     that knows the applied input).
     """
 
-    def __init__(self, values: Mapping[str, Any], initial_command: np.ndarray | None = None
+    def __init__(self, values: Mapping[str, Any], initial_command: FloatArray | None = None
                  ) -> None:
         self.values = with_defaults(values)
         self.settings = MpcSettings.from_parameters(self.values)
@@ -360,12 +361,12 @@ class ControlLoop:
         self.path_frame: str | None = None  # frame of the tracked path; None: no path yet
         self.path_problem = ""  # why the last path was refused
         self._path: PreparedPath | None = None  # the path tracked (or refused) now
-        self._answered: tuple[FixKey, np.ndarray] | None = None  # last odometry key, command
+        self._answered: tuple[FixKey, FloatArray] | None = None  # last odometry key, command
         self._last_fix: Fix | None = None  # the last odometry driven on
         # The newest odometry readable as the antenna's (finite, fresh, its child frame), also
         # one answered with a stop: what a replan continues from.
         self._measured: Fix | None = None
-        self._last_horizon: np.ndarray | None = None  # (N+1, 3) reference states used last
+        self._last_horizon: FloatArray | None = None  # (N+1, 3) reference states used last
         self.last_received: float | None = None  # s, watchdog clock, last odometry received
         self.halted = ""  # why the robot is held stopped until a new path ("" if it is not)
         # A FollowPath goal came and its path is not the tracked one yet (being built).
@@ -409,7 +410,7 @@ class ControlLoop:
         return float(self.values["odom_timeout"])
 
     # -- paths -----------------------------------------------------------------------------
-    def receive_path(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+    def receive_path(self, poses: FloatArray, stamps: FloatArray | None, frame_id: str,
                      stamp_ns: int = 0, goal: bool = False) -> PathOutcome:
         """Track the path of antenna ``poses`` (K, 3) (timed when ``stamps`` (K,) s are given).
 
@@ -437,7 +438,7 @@ class ControlLoop:
         """Header stamp (ns) of the path message tracked (or refused) now; None: no path."""
         return None if self._path is None else self._path.stamp_ns
 
-    def is_current(self, poses: np.ndarray, stamps: np.ndarray | None, frame_id: str) -> bool:
+    def is_current(self, poses: FloatArray, stamps: FloatArray | None, frame_id: str) -> bool:
         """Whether this is the path tracked now, re-sent (nothing to rebuild)."""
         return self._path is not None and self._path.same_path(poses, stamps, frame_id)
 
@@ -919,19 +920,19 @@ class ControlLoop:
         state, twist = antenna_of_base(fix.state, fix.twist, self.settings.geometry)
         return Fix(fix.stamp_ns, fix.frame_id, fix.child_frame_id, state, twist)
 
-    def _start_command(self, fix: Fix) -> np.ndarray:
+    def _start_command(self, fix: Fix) -> FloatArray:
         """What the rate limits start from: the given command, else the measured motion."""
         if self.initial_command is not None:
             return np.asarray(self.initial_command, dtype=float)
         return self._measured_motion(fix)
 
-    def _wheel_twist(self, fix: Fix) -> np.ndarray:
+    def _wheel_twist(self, fix: Fix) -> FloatArray:
         """[rear-axle speed, yaw rate] of the antenna odometry's twist (see antenna_motion)."""
         yaw_rate = float(fix.twist[2])
         return np.array([antenna_motion(fix.twist[0], yaw_rate, self.settings.geometry)[0],
                          yaw_rate])
 
-    def _measured_motion(self, fix: Fix) -> np.ndarray:
+    def _measured_motion(self, fix: Fix) -> FloatArray:
         """[v, alpha] from the odometry's twist; steering 0 below START_SPEED."""
         motion = antenna_motion(fix.twist[0], fix.twist[2], self.settings.geometry)
         if abs(motion[0]) < START_SPEED:
@@ -1066,14 +1067,14 @@ class ControlLoop:
         return self._stop(None, "silence", "warn",
                           f"no odometry for more than {self.odom_timeout:g} s: stopping")
 
-    def final_stop(self) -> np.ndarray:
+    def final_stop(self) -> FloatArray:
         """The command for shutdown: stop, steering held."""
         self._answered = None
         self.command = np.array([0.0, self.command[1]])
         return self.command
 
     # -- shared ----------------------------------------------------------------------------
-    def _sent(self, command: np.ndarray, key: FixKey | None) -> None:
+    def _sent(self, command: FloatArray, key: FixKey | None) -> None:
         self.command = np.asarray(command, dtype=float)
         self._answered = None if key is None else (key, self.command)
 

@@ -14,6 +14,7 @@ from mpc_tracker.control.actuated_model import (
     speed_piece,
     stage_step,
 )
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import VehicleGeometry, rk4_step, wrap_angle
 
 
@@ -86,8 +87,8 @@ class StateEstimator:
         self.filter_time = max(float(filter_time), 0.0)  # s
         self.filter_distance = max(float(filter_distance), 0.0)  # m
         self.filter_time_limit = max(float(filter_time_limit), self.filter_time)  # s
-        self._sent: deque[tuple[float, np.ndarray]] = deque()  # (time sent, command)
-        self._estimate: np.ndarray | None = None
+        self._sent: deque[tuple[float, FloatArray]] = deque()  # (time sent, command)
+        self._estimate: FloatArray | None = None
         self._estimate_time = 0.0
         self.model = model
         self.disturbance_time_constant = max(float(disturbance_time_constant), 0.0)
@@ -101,12 +102,12 @@ class StateEstimator:
         self._speed = 0.0  # m/s, the actual speed there (with a speed loop)
         self.speed_scale = 1.0  # learnt actual / modelled speed (GPS alone)
         self.twist_bias = np.zeros(2)  # learnt [wheel speed (m/s), yaw rate (rad/s)] bias
-        self._twist: np.ndarray | None = None  # the previous odometry's measured twist
+        self._twist: FloatArray | None = None  # the previous odometry's measured twist
         self._dead_reckoned = False  # whether the last prediction used the measured twist
         # (time, the model's twist just before it) of the last prediction: the next one's start
-        self._model_twist_kept: tuple[float, np.ndarray] | None = None
+        self._model_twist_kept: tuple[float, FloatArray] | None = None
 
-    def reset(self, command: np.ndarray | None = None) -> None:
+    def reset(self, command: FloatArray | None = None) -> None:
         """Forget commands and estimate; ``command`` is the input acting now, if known."""
         self._sent.clear()
         if command is not None:
@@ -121,11 +122,11 @@ class StateEstimator:
         self._twist = None
         self._model_twist_kept = None
 
-    def record(self, time: float, command: np.ndarray) -> None:
+    def record(self, time: float, command: FloatArray) -> None:
         """A command sent at ``time`` (s)."""
         self._sent.append((time, np.array(command, dtype=float)))
 
-    def _acting(self, at: float) -> np.ndarray:
+    def _acting(self, at: float) -> FloatArray:
         acting = np.zeros(2)
         for sent_at, command in self._sent:
             if sent_at + self.delay > at + 1e-9:
@@ -145,14 +146,14 @@ class StateEstimator:
                                              + model.understeer_gradient * speed * abs(speed)))
         return 1.0
 
-    def disturbance_at(self, speed: float, steering: float) -> np.ndarray:
+    def disturbance_at(self, speed: float, steering: float) -> FloatArray:
         """The disturbance [d_y, d_w] the model predicts at ``speed`` and ``steering``."""
         phi = self.regressor(speed, steering)
         (gain_y, gain_w), (limit_y, limit_w) = self.disturbance_gains, self.DISTURBANCE_LIMITS
         return np.array([min(max(phi * gain_y, -limit_y), limit_y),
                          min(max(phi * gain_w, -limit_w), limit_w)])
 
-    def propagate(self, state: np.ndarray, start: float, end: float) -> np.ndarray:
+    def propagate(self, state: FloatArray, start: float, end: float) -> FloatArray:
         """The antenna ``state`` at ``start`` carried to ``end`` (s) by the commands acting."""
         changes = sorted(t_i + self.delay for t_i, _ in self._sent
                          if start + 1e-9 < t_i + self.delay < end - 1e-9)
@@ -170,8 +171,8 @@ class StateEstimator:
             clock = until
         return predicted
 
-    def _propagate_actuated(self, state: np.ndarray, start: float, until: list[float]
-                            ) -> np.ndarray:
+    def _propagate_actuated(self, state: FloatArray, start: float, until: list[float]
+                            ) -> FloatArray:
         """:meth:`propagate` with the lags: pose, actual steering (and speed), disturbance on."""
         model = self.model
         assert model is not None
@@ -202,8 +203,8 @@ class StateEstimator:
         while len(sent) > 1 and sent[1][0] + self.delay <= time + 1e-9:
             sent.popleft()
 
-    def estimate(self, time: float, measured: np.ndarray, twist: np.ndarray | None = None
-                 ) -> np.ndarray:
+    def estimate(self, time: float, measured: FloatArray, twist: FloatArray | None = None
+                 ) -> FloatArray:
         """Filtered antenna state at ``time`` (the measurement itself without filtering).
 
         ``twist`` is the odometry's measured [wheel speed (m/s, rear axle), yaw rate (rad/s)]
@@ -218,14 +219,14 @@ class StateEstimator:
         self._twist = twist
         return estimate
 
-    def _usable_twist(self, twist: np.ndarray | None) -> np.ndarray | None:
+    def _usable_twist(self, twist: FloatArray | None) -> FloatArray | None:
         if twist is None:
             return None
         twist = np.asarray(twist, dtype=float)
         return twist if twist.shape == (2,) and np.all(np.isfinite(twist)) else None
 
-    def _estimate_kinematic(self, time: float, measured: np.ndarray,
-                            twist: np.ndarray | None) -> np.ndarray:
+    def _estimate_kinematic(self, time: float, measured: FloatArray,
+                            twist: FloatArray | None) -> FloatArray:
         previous, previous_time = self._estimate, self._estimate_time
         estimate = measured
         if (self.filter_time > 0.0 and previous is not None
@@ -243,8 +244,8 @@ class StateEstimator:
         self._estimate, self._estimate_time = estimate, time
         return estimate
 
-    def _estimate_actuated(self, time: float, measured: np.ndarray,
-                           twist: np.ndarray | None) -> np.ndarray:
+    def _estimate_actuated(self, time: float, measured: FloatArray,
+                           twist: FloatArray | None) -> FloatArray:
         """:meth:`estimate` with the actual steering (and speed) and the disturbance learnt."""
         assert self.model is not None  # estimate() comes here with a model only
         previous, previous_time = self._estimate, self._estimate_time
@@ -282,8 +283,8 @@ class StateEstimator:
         self._estimate, self._estimate_time = estimate, time
         return estimate
 
-    def _predict(self, previous: np.ndarray, previous_time: float, time: float,
-                 twist: np.ndarray | None) -> np.ndarray:
+    def _predict(self, previous: FloatArray, previous_time: float, time: float,
+                 twist: FloatArray | None) -> FloatArray:
         """The state at ``time`` from the estimate at ``previous_time``.
 
         Without a measured twist: the model through the commands acting (:meth:`propagate`).
@@ -324,7 +325,7 @@ class StateEstimator:
         self._dead_reckoned = True
         return predicted
 
-    def _acting_twist(self, time: float) -> np.ndarray:
+    def _acting_twist(self, time: float) -> FloatArray:
         """[rear-axle speed, yaw rate] of the command acting just before ``time`` (kinematic).
 
         Just before: a twist sampled at a stamp is the motion up to it, not that of a
@@ -333,8 +334,8 @@ class StateEstimator:
         speed, steering = self._acting(time - self.BEFORE_S)
         return np.array([speed, float(self.geometry.yaw_rate(float(speed), float(steering)))])
 
-    def _dead_reckon(self, pose: np.ndarray, elapsed: float, speed: float, yaw_rate: float
-                     ) -> np.ndarray:
+    def _dead_reckon(self, pose: FloatArray, elapsed: float, speed: float, yaw_rate: float
+                     ) -> FloatArray:
         """The antenna pose after ``elapsed`` s at rear-axle ``speed`` and ``yaw_rate``.
 
         The antenna moves at ``v + w k(v) + i d_y`` in vehicle axes (complex, ``k`` the
@@ -372,7 +373,7 @@ class StateEstimator:
             return self.filter_time_limit
         return max(self.filter_time, self.filter_distance / abs(speed))
 
-    def _gains(self, elapsed: float, speed: float) -> np.ndarray:
+    def _gains(self, elapsed: float, speed: float) -> FloatArray:
         """Blend gains (3,) of a measurement ``elapsed`` s after the estimate, at ``speed``.
 
         Along the heading, across it, of the heading. Across, over :meth:`filter_time_at`:
@@ -389,7 +390,7 @@ class StateEstimator:
         return np.array([base, 1.0 - math.exp(-elapsed / self.filter_time_at(speed)), base])
 
     @staticmethod
-    def _correction(heading: float, innovation: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    def _correction(heading: float, innovation: FloatArray, gains: FloatArray) -> FloatArray:
         """What the ``gains`` (along, across, heading) take of the ``innovation`` (3,)."""
         cos, sin = math.cos(heading), math.sin(heading)
         along = gains[0] * (cos * innovation[0] + sin * innovation[1])
@@ -397,8 +398,8 @@ class StateEstimator:
         return np.array([cos * along - sin * across, sin * along + cos * across,
                          gains[2] * innovation[2]])
 
-    def _learn_twist_bias(self, predicted: np.ndarray, innovation: np.ndarray,
-                          gains: np.ndarray) -> None:
+    def _learn_twist_bias(self, predicted: FloatArray, innovation: FloatArray,
+                          gains: FloatArray) -> None:
         """Integrate the wheel-speed and yaw-rate sensor biases out of the innovation.
 
         Dead reckoning on a biased sensor drifts by the bias; the filter alone would leave
@@ -411,7 +412,7 @@ class StateEstimator:
             [gains[0] * along, gains[2] * innovation[2]]) / self.TWIST_BIAS_TIME
         self.twist_bias = np.clip(learnt, -self.TWIST_BIAS_LIMITS, self.TWIST_BIAS_LIMITS)
 
-    def _learn_speed_scale(self, time: float, predicted: np.ndarray, innovation: np.ndarray,
+    def _learn_speed_scale(self, time: float, predicted: FloatArray, innovation: FloatArray,
                            gain: float) -> None:
         """Integrate the speed scale out of the innovation along the heading (GPS alone).
 
@@ -427,14 +428,14 @@ class StateEstimator:
         learnt = self.speed_scale * (1.0 + (gain / self.SPEED_SCALE_TIME) * along / speed)
         self.speed_scale = min(max(learnt, self.SPEED_SCALE_LIMITS[0]), self.SPEED_SCALE_LIMITS[1])
 
-    def _modelled_speed(self, time: float, state: np.ndarray) -> float:
+    def _modelled_speed(self, time: float, state: FloatArray) -> float:
         """The actual rear-axle speed (m/s) the model has at ``time`` in ``state``."""
         if self.model is not None and self.model.has_speed_state and len(state) == 5:
             return float(state[4])
         return self.speed_scale * float(self._acting(time)[0])
 
-    def _learn(self, time: float, predicted: np.ndarray, innovation: np.ndarray,
-               gains: np.ndarray, elapsed: float, twist: np.ndarray | None) -> None:
+    def _learn(self, time: float, predicted: FloatArray, innovation: FloatArray,
+               gains: FloatArray, elapsed: float, twist: FloatArray | None) -> None:
         """One normalised step of the disturbance gains from the innovation at ``time``.
 
         Dead-reckoned, the heading innovation is the yaw-rate sensor's (its bias); the yaw
@@ -463,8 +464,8 @@ class StateEstimator:
         self.disturbance_gains = np.clip(learnt, -self.DISTURBANCE_LIMITS,
                                          self.DISTURBANCE_LIMITS)
 
-    def plan_state(self, time: float, measured: np.ndarray, twist: np.ndarray | None = None
-                   ) -> tuple[float, np.ndarray]:
+    def plan_state(self, time: float, measured: FloatArray, twist: FloatArray | None = None
+                   ) -> tuple[float, FloatArray]:
         """(time, state) to plan from: the estimate carried over the actuation delay.
 
         ``twist``: the measured [wheel speed, yaw rate], if the odometry carries one. With

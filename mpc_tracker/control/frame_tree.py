@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
+
 
 class FrameError(ValueError):
     """No transform between two frames, or a transform that cannot be one."""
@@ -43,7 +45,7 @@ class PlanarTransform:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         return PlanarTransform(-c * self.x - s * self.y, s * self.x - c * self.y, -self.yaw)
 
-    def apply(self, poses: np.ndarray) -> np.ndarray:
+    def apply(self, poses: FloatArray) -> FloatArray:
         """(K, 3) poses [x (m), y (m), yaw (rad)] in the child frame, in the parent frame."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         x, y = poses[:, 0], poses[:, 1]

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.path_waypoints import pose_headings
 from mpc_tracker.params import with_defaults
@@ -65,7 +66,7 @@ class GoalChecker:
     (where the vehicle faces against its travel, as the planner's poses do).
     """
 
-    def __init__(self, goal: np.ndarray, xy_tolerance: float, yaw_tolerance: float,
+    def __init__(self, goal: FloatArray, xy_tolerance: float, yaw_tolerance: float,
                  stateful: bool) -> None:
         self.goal = np.asarray(goal, dtype=float)
         self.xy_tolerance = float(xy_tolerance)
@@ -74,7 +75,7 @@ class GoalChecker:
         self.position_latched = False
 
     @classmethod
-    def for_path(cls, poses: np.ndarray, values: Mapping[str, Any]) -> GoalChecker:
+    def for_path(cls, poses: FloatArray, values: Mapping[str, Any]) -> GoalChecker:
         """The checker of a path of poses ``(K, 3)`` (yaw NaN where unknown), K >= 1.
 
         The goal's heading is the last pose's orientation where the path has orientations:
@@ -87,7 +88,7 @@ class GoalChecker:
         return cls(goal, values["xy_goal_tolerance"], values["yaw_goal_tolerance"],
                    values["goal_check_stateful"])
 
-    def check(self, state: np.ndarray) -> GoalVerdict:
+    def check(self, state: FloatArray) -> GoalVerdict:
         """The verdict for the antenna ``state`` (3,) [x (m), y (m), vehicle heading (rad)]."""
         position_error = float(np.hypot(*(np.asarray(state[:2], dtype=float) - self.goal[:2])))
         within = position_error <= self.xy_tolerance
@@ -129,11 +130,11 @@ class ProgressChecker:
         """No baseline: the next check starts from where the robot is then."""
         self.baseline = None
 
-    def pause(self, position: np.ndarray, time: float) -> None:
+    def pause(self, position: FloatArray, time: float) -> None:
         """The car is held on purpose at ``position`` (2,) m, ``time`` s: start again here."""
         self.baseline = (float(position[0]), float(position[1]), float(time))
 
-    def check(self, position: np.ndarray, time: float) -> float | None:
+    def check(self, position: FloatArray, time: float) -> float | None:
         """Seconds without progress when more than ``allowance``, else None (progressing)."""
         baseline = self.baseline
         if baseline is None or math.hypot(position[0] - baseline[0],

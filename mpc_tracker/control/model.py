@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple, TypeVar, overload
 
 import numpy as np
-from numpy.typing import NDArray
+
+from mpc_tracker.control.arrays import FloatArray
 
 STATE_SIZE = 3
 INPUT_SIZE = 2
@@ -25,7 +26,7 @@ RK4_STAGE_OFFSETS = np.array([0.0, 0.5, 0.5, 1.0])
 RK4_STAGE_WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
 
 # A float or an array of them: the geometry's transforms take either and give the same kind.
-FloatOrArray = TypeVar("FloatOrArray", float, NDArray[np.float64])
+FloatOrArray = TypeVar("FloatOrArray", float, FloatArray)
 
 
 @dataclass(frozen=True)
@@ -75,26 +76,26 @@ def _cos_sin(angle: FloatOrArray) -> tuple[FloatOrArray, FloatOrArray]:
     return np.cos(angle), np.sin(angle)
 
 
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+def wrap_angle(angle: FloatArray | float) -> FloatArray | float:
     """Map angles (rad) into [-pi, pi): headings are compared modulo 2 pi everywhere."""
     if isinstance(angle, float):  # also numpy float64: plain float arithmetic, 10x cheaper
         return (angle + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def heading_rate(control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
+def heading_rate(control: FloatArray, geometry: VehicleGeometry) -> FloatArray:
     """Yaw rate ``w = v tan(alpha) / L`` (rad/s) of inputs ``(..., 2)``; no state enters it."""
     return geometry.yaw_rate(control[..., 0], control[..., 1])
 
 
-def dynamics(state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry) -> np.ndarray:
+def dynamics(state: FloatArray, control: FloatArray, geometry: VehicleGeometry) -> FloatArray:
     """Time derivative of the antenna state: the rear-axle bicycle moved to the antenna point."""
     return dynamics_and_jacobians(state, control, geometry, with_jacobians=False)[0]
 
 
 def jacobians(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry
-) -> tuple[np.ndarray, np.ndarray]:
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry
+) -> tuple[FloatArray, FloatArray]:
     """Exact continuous-time Jacobians ``(df/dx, df/du)`` of :func:`dynamics`."""
     _, jac_state, jac_input = dynamics_and_jacobians(state, control, geometry)
     return jac_state, jac_input
@@ -102,20 +103,20 @@ def jacobians(
 
 @overload
 def dynamics_and_jacobians(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry,
     with_jacobians: Literal[True] = ...,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+) -> tuple[FloatArray, FloatArray, FloatArray]: ...
 @overload
 def dynamics_and_jacobians(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry,
     with_jacobians: Literal[False],
-) -> tuple[np.ndarray, None, None]: ...
+) -> tuple[FloatArray, None, None]: ...
 def dynamics_and_jacobians(
-    state: np.ndarray,
-    control: np.ndarray,
+    state: FloatArray,
+    control: FloatArray,
     geometry: VehicleGeometry,
     with_jacobians: bool = True,
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
     """``f``, ``df/dx`` and ``df/du`` in one pass, sharing the trigonometry (hot path).
 
     The antenna velocity is ``(v - b w) h + a w n`` with yaw rate ``w = v tan(alpha) / L``,
@@ -151,8 +152,8 @@ def dynamics_and_jacobians(
 
 
 def euler_step(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
-) -> np.ndarray:
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry, step_time: float
+) -> FloatArray:
     """One forward-Euler step of ``step_time`` seconds."""
     return state + step_time * dynamics(state, control, geometry)
 
@@ -170,7 +171,7 @@ class _Rk4Stages:
     """
 
     def __init__(
-        self, state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry,
+        self, state: FloatArray, control: FloatArray, geometry: VehicleGeometry,
         step_time: float,
     ) -> None:
         state, control = np.asarray(state, dtype=float), np.asarray(control, dtype=float)
@@ -190,7 +191,7 @@ class _Rk4Stages:
         self.displacement = self.velocity_gain * self.unit_sum  # the step's x + i y change
         self.timed_sum = (step_time**2 / 6.0) * sums[1]  # dt^2/6 T
 
-    def next_states(self, state: np.ndarray) -> np.ndarray:
+    def next_states(self, state: FloatArray) -> FloatArray:
         """The state one step on."""
         moved = np.empty(self.shape + (STATE_SIZE,))
         moved[..., 0] = self.displacement.real
@@ -205,15 +206,15 @@ RK4_STAGE_SUMS = np.stack((RK4_STAGE_WEIGHTS, RK4_STAGE_WEIGHTS * RK4_STAGE_OFFS
 
 
 def rk4_step(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
-) -> np.ndarray:
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry, step_time: float
+) -> FloatArray:
     """One classical Runge-Kutta step with the input held constant."""
     return _Rk4Stages(state, control, geometry, step_time).next_states(state)
 
 
 def euler_linearization(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry, step_time: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Next state and discrete ``(A, B)`` of the forward-Euler map around ``(state, control)``."""
     derivative, jac_state, jac_input = dynamics_and_jacobians(state, control, geometry)
     jac_state *= step_time
@@ -228,11 +229,11 @@ class Rk4Linearization(NamedTuple):
     heading moves the position, nothing moves the heading but the input.
     """
 
-    next_states: np.ndarray  # (..., 3)
-    heading_column: np.ndarray  # (..., 2): A[..., :2, 2]
-    input_matrix: np.ndarray  # (..., 3, 2): B = dF/du
+    next_states: FloatArray  # (..., 3)
+    heading_column: FloatArray  # (..., 2): A[..., :2, 2]
+    input_matrix: FloatArray  # (..., 3, 2): B = dF/du
 
-    def state_matrix(self) -> np.ndarray:
+    def state_matrix(self) -> FloatArray:
         """The full ``A`` (..., 3, 3)."""
         a_matrix = np.zeros(self.heading_column.shape[:-1] + (STATE_SIZE, STATE_SIZE))
         a_matrix[..., :, :] = np.eye(STATE_SIZE)
@@ -241,7 +242,7 @@ class Rk4Linearization(NamedTuple):
 
 
 def rk4_linearization_entries(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry, step_time: float
 ) -> Rk4Linearization:
     """Next state and the varying entries of ``(A, B)`` of the RK4 map (see _Rk4Stages).
 
@@ -272,16 +273,16 @@ def rk4_linearization_entries(
 
 
 def rk4_linearization(
-    state: np.ndarray, control: np.ndarray, geometry: VehicleGeometry, step_time: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    state: FloatArray, control: FloatArray, geometry: VehicleGeometry, step_time: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Next state and discrete ``(A, B)`` of the RK4 map (see rk4_linearization_entries)."""
     linearization = rk4_linearization_entries(state, control, geometry, step_time)
     return linearization.next_states, linearization.state_matrix(), linearization.input_matrix
 
 
 def study_linearization(
-    state: np.ndarray, control: np.ndarray, step_time: float
-) -> tuple[np.ndarray, np.ndarray]:
+    state: FloatArray, control: FloatArray, step_time: float
+) -> tuple[FloatArray, FloatArray]:
     """The study's printed ``A(k), B(k)``, kept literally so its figures can be reproduced.
 
     They are a small-angle approximation of the Euler Jacobian for L = 2.5 m, a = 1.25 m,
@@ -308,11 +309,11 @@ def study_linearization(
 
 
 def constant_input_trajectory(
-    initial_state: np.ndarray,
-    control: np.ndarray,
-    times: np.ndarray,
+    initial_state: FloatArray,
+    control: FloatArray,
+    times: FloatArray,
     geometry: VehicleGeometry,
-) -> np.ndarray:
+) -> FloatArray:
     """Exact antenna states ``(len(times), 3)`` of a robot driven by a constant input.
 
     The rear axle drives an arc (or a line); the antenna is rigidly attached to it. This is

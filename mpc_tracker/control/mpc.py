@@ -29,6 +29,7 @@ from mpc_tracker.control.actuated_model import (
     actuated_linearization,
     adapt_reference,
 )
+from mpc_tracker.control.arrays import FloatArray, IntArray
 from mpc_tracker.control.model import (
     INPUT_SIZE,
     STATE_SIZE,
@@ -115,16 +116,16 @@ class MpcSettings:
         return cls(geometry=geometry, actuated=actuated, **kwargs)
 
     @property
-    def input_lower(self) -> np.ndarray:
+    def input_lower(self) -> FloatArray:
         """Smallest applied input [v (m/s), alpha (rad)]."""
         return np.array([0.0, -self.steering_limit])
 
     @property
-    def input_upper(self) -> np.ndarray:
+    def input_upper(self) -> FloatArray:
         """Largest applied input [v (m/s), alpha (rad)]."""
         return np.array([self.speed_limit, self.steering_limit])
 
-    def input_bounds(self, direction: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def input_bounds(self, direction: int = 1) -> tuple[FloatArray, FloatArray]:
         """(lower, upper) applied input on a segment driven forward (+1) or in reverse (-1).
 
         Forward ``0 <= v <= speed_limit``, reverse ``-reverse_speed_limit <= v <= 0``.
@@ -135,7 +136,7 @@ class MpcSettings:
                 np.array([0.0, self.steering_limit]))
 
     @property
-    def input_rate_limit(self) -> np.ndarray:
+    def input_rate_limit(self) -> FloatArray:
         """Largest input change per second [m/s^2, rad/s]."""
         return np.array([self.acceleration_limit, self.steering_rate_limit])
 
@@ -153,9 +154,9 @@ def uses_actuated_model(values: Mapping[str, Any]) -> bool:
 class MpcResult:
     """One step's answer: the command, the plan behind it, and how it was obtained."""
 
-    command: np.ndarray  # [v (m/s), alpha (rad)] to apply now
-    predicted_states: np.ndarray  # (N+1, 3) predicted antenna states
-    predicted_inputs: np.ndarray  # (N, 2) planned applied inputs
+    command: FloatArray  # [v (m/s), alpha (rad)] to apply now
+    predicted_states: FloatArray  # (N+1, 3) predicted antenna states
+    predicted_inputs: FloatArray  # (N, 2) planned applied inputs
     status: MpcStatus
     solver_status: str
     iterations: int
@@ -164,12 +165,12 @@ class MpcResult:
     message: str = ""
     # (N, 2) applied inputs u = w + u_r of the QP solution as OSQP returned it, before any
     # clipping; None when no solution was used (fallback, stop). Limits are checked on these.
-    raw_inputs: np.ndarray | None = None
+    raw_inputs: FloatArray | None = None
 
 
-def _clip(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def _clip(values: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
     """``np.clip`` (a new array) without its Python wrapper, which costs 1-2 us a call here."""
-    clipped: np.ndarray = np.maximum(values, lower)
+    clipped: FloatArray = np.maximum(values, lower)
     np.minimum(clipped, upper, out=clipped)
     return clipped
 
@@ -206,7 +207,7 @@ class LtvMpc:
             "warm_starting": True,
         }
         self._solver: QpSolver = OsqpSolver(self.current_qp(), self.solver_options)
-        self._last_plan: np.ndarray | None = None
+        self._last_plan: FloatArray | None = None
         self._failures_in_a_row = 0
         self._actuated_reference = np.zeros((n + 1, self._nx))
 
@@ -217,11 +218,11 @@ class LtvMpc:
     def _build_constraints(self) -> None:
         """Rows: initial error, dynamics (N blocks), input bounds (N), input rates (N)."""
         n = self.settings.horizon_steps
-        rows: list[np.ndarray] = []
-        cols: list[np.ndarray] = []
-        values: list[np.ndarray] = []
+        rows: list[IntArray] = []
+        cols: list[IntArray] = []
+        values: list[FloatArray] = []
 
-        def add(row: np.ndarray, col: np.ndarray, value: np.ndarray) -> None:
+        def add(row: IntArray, col: IntArray, value: FloatArray) -> None:
             row, col, value = np.broadcast_arrays(row, col, value)
             rows.append(row.ravel())
             cols.append(col.ravel())
@@ -327,11 +328,11 @@ class LtvMpc:
 
     def input_numbers(
         self,
-        step_data: np.ndarray,
-        later_windows: np.ndarray,
-        input_lower: np.ndarray,
-        input_upper: np.ndarray,
-    ) -> np.ndarray:
+        step_data: FloatArray,
+        later_windows: FloatArray,
+        input_lower: FloatArray,
+        input_upper: FloatArray,
+    ) -> FloatArray:
         """The QP's numbers that depend on the inputs, written out; affine in ``step_data``.
 
         ``step_data`` is ``[u_r,0 .. u_r,N-1, applied input, first rate window]`` (2N + 4).
@@ -375,7 +376,7 @@ class LtvMpc:
         self._input_offsets = self._constant_numbers()
         self._step_data = np.zeros(size)
 
-    def _constant_numbers(self) -> np.ndarray:
+    def _constant_numbers(self) -> FloatArray:
         """The offsets of the input map: :meth:`input_numbers` of the bounds and windows."""
         size = INPUT_SIZE * (self.settings.horizon_steps + 2)
         return self.input_numbers(np.zeros(size), self._later_windows, self._input_lower,
@@ -383,8 +384,8 @@ class LtvMpc:
 
     # -- per step ----------------------------------------------------------------------
     def _linearize(
-        self, states: np.ndarray, inputs: np.ndarray, disturbance: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self, states: FloatArray, inputs: FloatArray, disturbance: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Model residual ``F(x_r,k, u_r,k) - x_r,k+1`` and the varying entries of ``A_k, B_k``.
 
         Those are ``A_k[:2, 2]`` (N, 2) and ``B_k`` (N, 3, 2); the rest of ``A_k`` is the
@@ -411,7 +412,7 @@ class LtvMpc:
             heading_column = a_matrix[:, :2, 2]
         return next_states - states[1:], heading_column, b_matrix
 
-    def _write_dynamics(self, heading_column: np.ndarray, input_matrix: np.ndarray) -> None:
+    def _write_dynamics(self, heading_column: FloatArray, input_matrix: FloatArray) -> None:
         """Write ``A_k[:2, 2]`` and ``B_k`` into the constraint matrix's CSC numbers, in place."""
         data = self._constraint_matrix.data
         data[self._heading_column_positions] = heading_column.ravel()
@@ -444,7 +445,7 @@ class LtvMpc:
         self._input_offsets = self._constant_numbers()
         self.reset()
 
-    def _cap_speeds(self, speeds: np.ndarray, bounds: np.ndarray) -> None:
+    def _cap_speeds(self, speeds: FloatArray, bounds: FloatArray) -> None:
         """``|speeds| <= bounds`` in place, on the side the segment's direction drives."""
         if self._direction > 0:
             np.minimum(speeds, bounds, out=speeds)
@@ -458,13 +459,13 @@ class LtvMpc:
 
     def solve(
         self,
-        state: np.ndarray,
-        reference_states: np.ndarray,
-        reference_inputs: np.ndarray,
-        previous_command: np.ndarray | None = None,
+        state: FloatArray,
+        reference_states: FloatArray,
+        reference_inputs: FloatArray,
+        previous_command: FloatArray | None = None,
         elapsed_since_previous: float | None = None,
-        disturbance: np.ndarray | None = None,
-        speed_bounds: np.ndarray | None = None,
+        disturbance: FloatArray | None = None,
+        speed_bounds: FloatArray | None = None,
     ) -> MpcResult:
         """Command for ``state`` (3,) tracking ``reference_states`` (N+1, 3), inputs (N, 2).
 
@@ -583,10 +584,10 @@ class LtvMpc:
 
     def _check_inputs(
         self,
-        state: np.ndarray,
-        reference_states: np.ndarray,
-        reference_inputs: np.ndarray,
-        previous_command: np.ndarray | None,
+        state: FloatArray,
+        reference_states: FloatArray,
+        reference_inputs: FloatArray,
+        previous_command: FloatArray | None,
     ) -> str:
         n = self.settings.horizon_steps
         shapes_fit = (
@@ -627,12 +628,12 @@ class LtvMpc:
 
     def _fallback(
         self,
-        previous: np.ndarray,
-        first_window: np.ndarray,
+        previous: FloatArray,
+        first_window: FloatArray,
         solver_status: str,
         answer: QpAnswer,
         started: float,
-        speed_bounds: np.ndarray | None = None,
+        speed_bounds: FloatArray | None = None,
     ) -> MpcResult:
         """Previous plan shifted by one step per failure (within the rate limits), else a stop.
 
@@ -662,7 +663,7 @@ class LtvMpc:
 
     def _stop(
         self,
-        previous_command: np.ndarray | None,
+        previous_command: FloatArray | None,
         status: MpcStatus,
         message: str,
         started: float,

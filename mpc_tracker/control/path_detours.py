@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpc_tracker.control.arrays import BoolArray, FloatArray
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.path_geometry import PathGeometry, build_geometry
 from mpc_tracker.control.path_search import distance_to_polyline
@@ -93,7 +94,7 @@ def drivable_path(
                                              np.nonzero(edges == -1)[0], strict=True)
             if np.any(far[a:b])]
     spacing = path.length / (len(path.s) - 1)
-    pieces: list[np.ndarray] = []
+    pieces: list[FloatArray] = []
     replaced: list[tuple[int, int, int, int, float]] = []
     last = 0
     for run_start, run_end in runs:
@@ -132,7 +133,7 @@ def drivable_path(
 def _fillet(
     path: PathGeometry, first: int, run_start: int, run_end: int, radius: float, turn: float,
     spacing: float,
-) -> tuple[int, int, np.ndarray] | None:
+) -> tuple[int, int, FloatArray] | None:
     """Arc of ``radius`` tangent to the path before ``run_start`` and after ``run_end``.
 
     Among sample pairs (a before, b after) whose tangent circle has the turn's sense, the
@@ -178,7 +179,7 @@ def _fillet(
 
 
 def _detours(
-    given: PathGeometry, drivable: PathGeometry, too_tight: np.ndarray
+    given: PathGeometry, drivable: PathGeometry, too_tight: BoolArray
 ) -> tuple[Detour, ...]:
     """One :class:`Detour` per too-tight stretch of ``given`` (runs of ``too_tight``)."""
     edges = np.diff(np.concatenate(([0], too_tight.astype(np.int8), [0])))

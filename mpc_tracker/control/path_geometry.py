@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from mpc_tracker.control.arrays import FloatArray, IntArray
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.path_waypoints import (
     DUPLICATE_TOLERANCE_M,
@@ -35,10 +36,10 @@ from mpc_tracker.control.path_waypoints import (
 class PathGeometry:
     """A resampled antenna path; all arrays have one row per sample."""
 
-    s: np.ndarray  # (M,) arc length (m) from the start, s[0] = 0, s[-1] = length
-    xy: np.ndarray  # (M, 2) antenna positions (m); for closed paths xy[-1] == xy[0]
-    tangent: np.ndarray  # (M,) direction of travel (rad), continuous (unwrapped)
-    curvature: np.ndarray  # (M,) signed curvature (1/m), left turns positive
+    s: FloatArray  # (M,) arc length (m) from the start, s[0] = 0, s[-1] = length
+    xy: FloatArray  # (M, 2) antenna positions (m); for closed paths xy[-1] == xy[0]
+    tangent: FloatArray  # (M,) direction of travel (rad), continuous (unwrapped)
+    curvature: FloatArray  # (M,) signed curvature (1/m), left turns positive
     closed: bool
     noise: float = 0.0  # estimated waypoint jitter (m) when the waypoints were conditioned
 
@@ -52,14 +53,14 @@ class PathGeometry:
 class Heading:
     """Vehicle heading along a path and what follows from it for the inputs."""
 
-    heading: np.ndarray  # (M,) phi (rad), continuous
-    heading_rate: np.ndarray  # (M,) dphi/ds (rad/m)
-    speed_ratio: np.ndarray  # (M,) rear-axle speed / antenna speed, v/w
-    steering: np.ndarray  # (M,) steering angle alpha (rad) of steady driving there
+    heading: FloatArray  # (M,) phi (rad), continuous
+    heading_rate: FloatArray  # (M,) dphi/ds (rad/m)
+    speed_ratio: FloatArray  # (M,) rear-axle speed / antenna speed, v/w
+    steering: FloatArray  # (M,) steering angle alpha (rad) of steady driving there
 
 
 def build_geometry(
-    xy: np.ndarray,
+    xy: FloatArray,
     resolution: float = 0.1,
     smoothing: float = 0.0,
     closed: bool | None = None,
@@ -192,7 +193,7 @@ def heading_along(path: PathGeometry, geometry: VehicleGeometry) -> Heading:
 
 
 def _relax_along(
-    beta: np.ndarray, tangent: np.ndarray, s: np.ndarray, a: float, order: np.ndarray
+    beta: FloatArray, tangent: FloatArray, s: FloatArray, a: float, order: IntArray
 ) -> None:
     """Fill ``beta`` along ``order`` from its first entry (see :func:`heading_along`)."""
     value = float(beta[order[0]])

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.path_waypoints import PathError
 
 __all__ = ["load_path_csv"]
 
 
-def load_path_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+def load_path_csv(path: str | Path) -> tuple[FloatArray, FloatArray | None]:
     """Waypoints from a CSV file of ``x,y[,speed]`` rows (m, m/s).
 
     A first line that is not numbers is a header; blank lines and ``#`` comments are

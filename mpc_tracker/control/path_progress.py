@@ -14,8 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.path_search import PathSearch
 from mpc_tracker.control.speed_profile import ramp_speed
 
@@ -59,7 +58,7 @@ def locate(
     search: PathSearch,
     progress: PathProgress,
     time: float,
-    point: np.ndarray,
+    point: FloatArray,
     heading: float,
     speed_limit: float,
     max_distance: float,

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray, IntArray
 from mpc_tracker.control.path_geometry import PathGeometry
 
 __all__ = ["PathSearch", "distance_to_polyline", "nearest_segment", "project"]
@@ -20,7 +21,7 @@ __all__ = ["PathSearch", "distance_to_polyline", "nearest_segment", "project"]
 class PathSearch:
     """Nearest-point queries on one path; arc lengths of closed paths run on over laps."""
 
-    def __init__(self, path: PathGeometry, heading: np.ndarray) -> None:
+    def __init__(self, path: PathGeometry, heading: FloatArray) -> None:
         """``heading`` (M,) is the vehicle heading (rad) along the path's samples."""
         self.path = path
         self._closed = path.closed
@@ -38,12 +39,12 @@ class PathSearch:
         self._window_vector_conj = self._window_vector.conj()
         self._window_length_sq = np.tile(self._segment_length_sq, laps)
 
-    def window(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
+    def window(self, point: FloatArray, low: float, high: float) -> tuple[float, float]:
         """Nearest foot within unrolled arc lengths [low, high]: (arc length, distance)."""
         segments, step = self._segment_count, self._spacing
         first = int(math.floor(low / step))
         last = int(math.ceil(high / step))
-        window: slice | np.ndarray
+        window: slice | IntArray
         if not self._closed:
             first, last = max(first, 0), min(max(last, first + 1), segments)
             window = slice(first, last)
@@ -71,7 +72,7 @@ class PathSearch:
         return float(arc), float(distance[best])
 
     def anywhere(
-        self, point: np.ndarray, heading: float, misaligned_penalty: float, behind: float
+        self, point: FloatArray, heading: float, misaligned_penalty: float, behind: float
     ) -> tuple[float, float]:
         """Nearest point of the whole path, preferring where the path heads like the robot.
 
@@ -94,7 +95,7 @@ class PathSearch:
 
 
 def project(
-    xy: np.ndarray, s: np.ndarray, point: np.ndarray, first: int, last: int
+    xy: FloatArray, s: FloatArray, point: FloatArray, first: int, last: int
 ) -> tuple[float, float, int]:
     """Nearest point to ``point`` on segments ``first .. last-1`` of a polyline.
 
@@ -106,7 +107,7 @@ def project(
     return float(arc), distance, segment
 
 
-def nearest_segment(xy: np.ndarray, point: np.ndarray, first: int, last: int
+def nearest_segment(xy: FloatArray, point: FloatArray, first: int, last: int
                     ) -> tuple[int, float, float]:
     """Segment, fraction along it and distance (m) of the point nearest ``point``.
 
@@ -123,7 +124,7 @@ def nearest_segment(xy: np.ndarray, point: np.ndarray, first: int, last: int
     return int(segments[best]), float(fraction[best]), float(distance[best])
 
 
-def distance_to_polyline(xy: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+def distance_to_polyline(xy: FloatArray, points: FloatArray, chunk: int = 256) -> FloatArray:
     """Distance (m) of each of ``points`` (P, 2) to the polyline ``xy`` (M, 2)."""
     points = np.atleast_2d(np.asarray(points, dtype=float))
     start, direction = xy[:-1], np.diff(xy, axis=0)

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.path_geometry import PathGeometry
 from mpc_tracker.control.path_search import project
 
@@ -25,7 +26,7 @@ class PathPieces:
 
     ROWS = ("x", "y", "heading", "steering")  # what a lookup returns, in this order
 
-    def __init__(self, path: PathGeometry, heading: np.ndarray, steering: np.ndarray) -> None:
+    def __init__(self, path: PathGeometry, heading: FloatArray, steering: FloatArray) -> None:
         width = np.diff(path.s)
         start, rise = path.xy[:-1].T, (path.xy[1:] - path.xy[:-1]).T
         unit_tangent = np.stack((np.cos(path.tangent), np.sin(path.tangent)))
@@ -46,7 +47,7 @@ class PathPieces:
         self._interior_knots = path.s[1:-1]
         self._segment_start, self._segment_width = path.s[:-1], width
 
-    def __call__(self, s: np.ndarray) -> np.ndarray:
+    def __call__(self, s: FloatArray) -> FloatArray:
         """Values ``(4, len(s))`` (:attr:`ROWS`) at arc lengths ``s`` (m) in [0, length].
 
         The search finds the segment that contains each ``s``, so ``u`` is in [0, 1] (to a
@@ -55,12 +56,12 @@ class PathPieces:
         segment = self._interior_knots.searchsorted(s, "right")
         u = (s - self._segment_start.take(segment)) / self._segment_width.take(segment)
         c0, c1, c2, c3 = self.coefficients.take(segment, axis=2)
-        values: np.ndarray = c0 + u * (c1 + u * (c2 + u * c3))
+        values: FloatArray = c0 + u * (c1 + u * (c2 + u * c3))
         return values
 
 
 def profile_lookup(
-    speed: np.ndarray, spacing: float, length: float, closed: bool
+    speed: FloatArray, spacing: float, length: float, closed: bool
 ) -> Callable[[float], float]:
     """Speed (m/s) at an arc length (m) from a profile ``speed`` sampled every ``spacing`` m.
 
@@ -82,7 +83,7 @@ def profile_lookup(
     return speed_at
 
 
-def arc_length_of_waypoints(xy: np.ndarray, path: PathGeometry) -> np.ndarray:
+def arc_length_of_waypoints(xy: FloatArray, path: PathGeometry) -> FloatArray:
     """Arc length (m) along ``path`` of each waypoint (nearest foot, searched in order)."""
     result = np.empty(len(xy))
     segment = 0

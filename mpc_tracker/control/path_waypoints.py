@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import UnivariateSpline
 
+from mpc_tracker.control.arrays import FloatArray, IntArray
+
 # Coordinates beyond this (m) are not a position on Earth in any ENU/UTM frame.
 COORDINATE_LIMIT_M = 1.0e7
 
@@ -53,7 +55,7 @@ class PathError(ValueError):
     """A path that cannot be followed; the message says why in one line."""
 
 
-def check_waypoints(xy: np.ndarray) -> np.ndarray:
+def check_waypoints(xy: FloatArray) -> FloatArray:
     """Validated ``(K, 2)`` float positions, or :class:`PathError` naming what is wrong."""
     xy = np.asarray(xy, dtype=float)
     if xy.ndim != 2 or xy.shape[1] != 2:
@@ -76,7 +78,7 @@ def check_waypoints(xy: np.ndarray) -> np.ndarray:
     return xy
 
 
-def distinct_points(xy: np.ndarray) -> np.ndarray:
+def distinct_points(xy: FloatArray) -> IntArray:
     """Indices of the waypoints kept when consecutive near-duplicates are merged.
 
     Vectorised: the first waypoint of each ``DUPLICATE_TOLERANCE_M`` bin of cumulative chord
@@ -96,7 +98,7 @@ def distinct_points(xy: np.ndarray) -> np.ndarray:
     return kept[~close]
 
 
-def find_outlier(xy: np.ndarray, factor: float = 20.0, minimum_m: float = 50.0) -> int | None:
+def find_outlier(xy: FloatArray, factor: float = 20.0, minimum_m: float = 50.0) -> int | None:
     """Index of a lone waypoint far off its neighbours (a spike), or None.
 
     A spike goes out and comes back: both its segments are ``factor`` times longer than the
@@ -112,7 +114,7 @@ def find_outlier(xy: np.ndarray, factor: float = 20.0, minimum_m: float = 50.0) 
     return None if hits.size == 0 else int(hits[0]) + 1
 
 
-def pose_headings(yaw: np.ndarray) -> np.ndarray:
+def pose_headings(yaw: FloatArray) -> FloatArray:
     """The pose yaws ``(K,)`` (rad) that are headings: NaN for a path without orientations.
 
     Grid planners (Nav2's NavFn, its default, and Theta*) leave every pose's orientation at
@@ -131,7 +133,7 @@ def pose_headings(yaw: np.ndarray) -> np.ndarray:
     return yaw
 
 
-def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
+def find_cusp(xy: FloatArray, yaw: FloatArray | None = None) -> int | None:
     """Index of the first waypoint where the path reverses (a cusp), or None.
 
     Geometric: the direction of travel turns by more than 120 degrees at one waypoint, each
@@ -149,13 +151,13 @@ def find_cusp(xy: np.ndarray, yaw: np.ndarray | None = None) -> int | None:
     return min(found) if found else None
 
 
-def _geometric_cusp(xy: np.ndarray) -> int | None:
+def _geometric_cusp(xy: FloatArray) -> int | None:
     """The first waypoint where the direction of travel turns by more than CUSP_ANGLE."""
     hits = _reversal_hits(xy)
     return int(hits[0]) if hits.size else None
 
 
-def _reversal_hits(xy: np.ndarray) -> np.ndarray:
+def _reversal_hits(xy: FloatArray) -> IntArray:
     """Indices of the waypoints where the direction of travel turns by more than CUSP_ANGLE."""
     count = len(xy)
     if count <= 2:
@@ -173,7 +175,7 @@ def _reversal_hits(xy: np.ndarray) -> np.ndarray:
     return inner[np.nonzero(reverses)[0]]
 
 
-def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
+def _backward_pose(xy: FloatArray, yaw: FloatArray | None) -> int | None:
     """The first waypoint whose known yaw points against its direction of travel."""
     facing = pose_facing(xy, yaw)
     if facing is None:
@@ -182,7 +184,7 @@ def _backward_pose(xy: np.ndarray, yaw: np.ndarray | None) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
-def step_facing(steps: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+def step_facing(steps: FloatArray, yaw: FloatArray) -> IntArray:
     """+1 where each step ``(M, 2)`` (m) moves along its heading ``yaw`` ``(M,)`` (rad), -1 against.
 
     A step square to its heading, or of no length, counts as along it. The one test of
@@ -192,7 +194,7 @@ def step_facing(steps: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return np.where(along >= 0.0, 1, -1)
 
 
-def pose_facing(xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray | None:
+def pose_facing(xy: FloatArray, yaw: FloatArray | None) -> IntArray | None:
     """Per waypoint +1 where its known yaw faces along the travel, -1 against it, 0 unknown.
 
     The travel at a waypoint is the chord to the next (the last takes the one before).
@@ -225,7 +227,7 @@ class DirectionSegment:
     direction: int  # +1 forward, -1 reverse
 
 
-def direction_segments(xy: np.ndarray, yaw: np.ndarray | None = None
+def direction_segments(xy: FloatArray, yaw: FloatArray | None = None
                        ) -> tuple[DirectionSegment, ...]:
     """The path's direction segments, split where the travel direction flips (at cusps).
 
@@ -254,7 +256,7 @@ def direction_segments(xy: np.ndarray, yaw: np.ndarray | None = None
     return tuple(segments)
 
 
-def _cusps(xy: np.ndarray, facing: np.ndarray | None) -> list[int]:
+def _cusps(xy: FloatArray, facing: IntArray | None) -> list[int]:
     """Cusp indices: the geometric tips, and where known yaws flip away from those."""
     tips = _cusp_tips(xy)
     if facing is None:
@@ -269,7 +271,7 @@ def _cusps(xy: np.ndarray, facing: np.ndarray | None) -> list[int]:
     return sorted(set(tips) | set(far))
 
 
-def _cusp_tips(xy: np.ndarray) -> list[int]:
+def _cusp_tips(xy: FloatArray) -> list[int]:
     """Indices of every cusp's tip, in order (see :func:`direction_segments`)."""
     hits = _reversal_hits(xy)
     tips: list[int] = []
@@ -288,7 +290,7 @@ def _cusp_tips(xy: np.ndarray) -> list[int]:
     return tips
 
 
-def is_closed(xy: np.ndarray) -> bool:
+def is_closed(xy: FloatArray) -> bool:
     """Whether the path ends where it starts (and is long enough to be a loop)."""
     segments = np.hypot(*np.diff(xy, axis=0).T)
     length = float(segments.sum())
@@ -301,7 +303,7 @@ def is_closed(xy: np.ndarray) -> bool:
     return bool(length > 1.0 and gap <= max(spacing, 1e-3) and gap < 0.05 * length)
 
 
-def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarray:
+def smooth_waypoints(xy: FloatArray, bandwidth: float, closed: bool) -> FloatArray:
     """Local quadratic regression of the waypoints over chord length (Gaussian weights).
 
     Unlike a moving average it does not shrink curves (its bias is of fourth order in the
@@ -331,7 +333,7 @@ def smooth_waypoints(xy: np.ndarray, bandwidth: float, closed: bool) -> np.ndarr
     return smoothed
 
 
-def waypoint_noise(xy: np.ndarray) -> float:
+def waypoint_noise(xy: FloatArray) -> float:
     """Estimated jitter (m, standard deviation per coordinate) of distinct waypoints.
 
     Each waypoint is compared with the least-squares parabola (over chord length) through
@@ -375,8 +377,8 @@ def waypoint_noise(xy: np.ndarray) -> float:
 
 
 def condition_waypoints(
-    xy: np.ndarray, closed: bool, threshold: float = NOISE_THRESHOLD_M
-) -> tuple[np.ndarray, float]:
+    xy: FloatArray, closed: bool, threshold: float = NOISE_THRESHOLD_M
+) -> tuple[FloatArray, float]:
     """Smoothed distinct waypoints and the estimated jitter (m), for surveyed paths.
 
     Below ``threshold`` the waypoints come back unchanged (clean paths are not moved).
@@ -413,8 +415,8 @@ def condition_waypoints(
 
 
 def _smoothing_fit(
-    u: np.ndarray, values: np.ndarray, noise: float, overlap: int = 400
-) -> np.ndarray:
+    u: FloatArray, values: FloatArray, noise: float, overlap: int = 400
+) -> FloatArray:
     """Smoothing splines of ``values`` (N, 2) over ``u`` (N,), residual ``n noise^2``.
 
     Blocks of ``CONDITION_BLOCK`` waypoints are each fitted with ``overlap`` more on both

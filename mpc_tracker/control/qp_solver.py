@@ -12,9 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
 import osqp
 from scipy import sparse
+
+from mpc_tracker.control.arrays import FloatArray
 
 # Bounds at or beyond this are infinite (OSQP's OSQP_INFTY; what the MPC writes stays within).
 INFINITY = float(osqp.constant("OSQP_INFTY"))
@@ -28,10 +29,10 @@ class QuadraticProgram:
     """
 
     cost_matrix: sparse.csc_matrix
-    linear_cost: np.ndarray
+    linear_cost: FloatArray
     constraint_matrix: sparse.csc_matrix
-    lower: np.ndarray
-    upper: np.ndarray
+    lower: FloatArray
+    upper: FloatArray
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class QpAnswer:
     """One solve: the solver's status text, the primal solution (None: none) and its cost."""
 
     status: str  # "solved", "solved inaccurate", "maximum iterations reached", ...
-    solution: np.ndarray | None
+    solution: FloatArray | None
     iterations: int
     solve_time_s: float  # the solver's own time
 
@@ -47,8 +48,8 @@ class QpAnswer:
 class QpSolver(Protocol):
     """What the MPC needs of a solver set up with one QP's structure."""
 
-    def solve(self, linear_cost: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-              constraint_values: np.ndarray) -> QpAnswer:
+    def solve(self, linear_cost: FloatArray, lower: FloatArray, upper: FloatArray,
+              constraint_values: FloatArray) -> QpAnswer:
         """Solve with these numbers (same sparsity as at setup), warm-started."""
 
     def update_settings(self, **settings: Any) -> None:
@@ -71,8 +72,8 @@ class OsqpSolver:
         needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
         self.core = core if all(hasattr(core, name) for name in needed) else None
 
-    def solve(self, linear_cost: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-              constraint_values: np.ndarray) -> QpAnswer:
+    def solve(self, linear_cost: FloatArray, lower: FloatArray, upper: FloatArray,
+              constraint_values: FloatArray) -> QpAnswer:
         """Write the numbers into OSQP and solve (see :class:`QpSolver`)."""
         core = self.core
         if core is None:

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import VehicleGeometry, constant_input_trajectory
 from mpc_tracker.control.path_detours import drivable_path, undrivable_turn
 from mpc_tracker.control.path_geometry import PathGeometry, build_geometry, heading_along
@@ -64,8 +65,8 @@ DIRECTIONS_SHOWN = 20
 class ReferenceHorizon:
     """Reference over one horizon, plus what the reference knows about the situation."""
 
-    states: np.ndarray  # (N+1, 3) antenna states [x (m), y (m), phi (rad)]
-    inputs: np.ndarray  # (N, 2) inputs [v (m/s), alpha (rad)]
+    states: FloatArray  # (N+1, 3) antenna states [x (m), y (m), phi (rad)]
+    inputs: FloatArray  # (N, 2) inputs [v (m/s), alpha (rad)]
     progress_m: float = float("nan")  # arc length reached along a path
     goal_reached: bool = False
     warning: str = ""  # why the robot should not be driven (off path, cusp, bad path)
@@ -93,7 +94,7 @@ class Reference(Protocol):
     def horizon(
         self,
         time: float,
-        state: np.ndarray,
+        state: FloatArray,
         steps: int,
         step_time: float,
         progress: PathProgress = START,
@@ -107,7 +108,7 @@ class Reference(Protocol):
         """
         ...
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """Reference antenna states ``(len(times), 3)`` for evaluating a run."""
         ...
 
@@ -116,18 +117,18 @@ class Reference(Protocol):
 class ReferenceRobot:
     """The study's reference: a robot driven by a constant input from a known state."""
 
-    initial_state: np.ndarray  # (3,) x_r(0)
-    control: np.ndarray  # (2,) u_r = [v (m/s), alpha (rad)]
+    initial_state: FloatArray  # (3,) x_r(0)
+    control: FloatArray  # (2,) u_r = [v (m/s), alpha (rad)]
     geometry: VehicleGeometry
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """Exact reference states at the given times (s)."""
         return constant_input_trajectory(self.initial_state, self.control, times, self.geometry)
 
     def horizon(
         self,
         time: float,
-        state: np.ndarray,
+        state: FloatArray,
         steps: int,
         step_time: float,
         progress: PathProgress = START,
@@ -138,7 +139,7 @@ class ReferenceRobot:
         ``progress`` comes back unchanged: the reference robot's time says where it is, and
         a speed cap does not move it (the MPC's speed bound holds the robot back instead).
         """
-        times = time + step_time * np.arange(steps + 1)
+        times = time + step_time * np.arange(steps + 1, dtype=float)
         inputs = np.empty((steps, 2))
         inputs[:] = self.control
         return ReferenceHorizon(states=self.state_at(times), inputs=inputs, progress=progress)
@@ -186,7 +187,7 @@ class PathSettings:
                    **{name: float(merged[name]) for name in names})
 
 
-def _stopped(state: np.ndarray, steps: int, **info: Any) -> ReferenceHorizon:
+def _stopped(state: FloatArray, steps: int, **info: Any) -> ReferenceHorizon:
     """A horizon that holds ``state`` with zero speed (for warnings and the goal)."""
     held = np.where(np.isfinite(state), state, 0.0)
     return ReferenceHorizon(
@@ -250,14 +251,14 @@ class _PathBase:
         self._length = path.length
         # Heading gained per lap of a closed path (a lap's samples are unrolled onto the next).
         self._lap_turn = float(self.heading.heading[-1] - self.heading.heading[0])
-        self._dense_xy: np.ndarray | None = None
+        self._dense_xy: FloatArray | None = None
 
     @property
     def closed(self) -> bool:
         """Whether the path loops."""
         return self.path.closed
 
-    def _rows(self, s: np.ndarray) -> np.ndarray:
+    def _rows(self, s: FloatArray) -> FloatArray:
         """Rows x, y, heading, steady steering ``(4, len(s))`` at arc lengths ``s``.
 
         Arc lengths of closed paths run on over laps: the heading gains a lap's turn per lap.
@@ -270,12 +271,12 @@ class _PathBase:
             return rows
         return self._pieces(np.minimum(np.maximum(s, 0.0), length))
 
-    def _sample(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _sample(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         """States ``(len(s), 3)`` and steady steering at arc lengths ``s`` (laps unrolled)."""
         rows = self._rows(s)
         return np.ascontiguousarray(rows[:3].T), rows[3]
 
-    def _horizon_at(self, s: np.ndarray, step_time: float) -> tuple[np.ndarray, np.ndarray]:
+    def _horizon_at(self, s: FloatArray, step_time: float) -> tuple[FloatArray, FloatArray]:
         """Reference states at arc lengths ``s`` (N+1,) and the inputs between them."""
         x, y, phi, steady_steering = self._rows(s)
         speed, steering = secant_speed_steering(x, y, phi, step_time, self.settings.geometry,
@@ -292,7 +293,7 @@ class _PathBase:
     def horizon(
         self,
         time: float,
-        state: np.ndarray,
+        state: FloatArray,
         steps: int,
         step_time: float,
         progress: PathProgress = START,
@@ -312,13 +313,13 @@ class _PathBase:
                             warning=f"path reference failed: {type(error).__name__}: {error}")
 
     def _horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        self, time: float, state: FloatArray, steps: int, step_time: float,
         progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         raise NotImplementedError
 
-    def cross_track_distance(self, points: np.ndarray, within: float = math.inf
-                             ) -> np.ndarray:
+    def cross_track_distance(self, points: FloatArray, within: float = math.inf
+                             ) -> FloatArray:
         """Distance (m) of antenna positions ``(P, 2)`` to the path (nearest point anywhere).
 
         Measured to the path's curve densified four times between samples, so the chords do
@@ -371,7 +372,7 @@ class PathReference(_PathBase):
         self,
         path: PathGeometry,
         settings: PathSettings,
-        speeds: np.ndarray | None = None,
+        speeds: FloatArray | None = None,
         cusp: tuple[float, float] | None = None,
         notes: tuple[str, ...] = (),
     ) -> None:
@@ -420,36 +421,36 @@ class PathReference(_PathBase):
         self.__dict__.update(state)
         self._speed_at = self._speed_lookup()
 
-    def nearest(self, point: np.ndarray, low: float, high: float) -> tuple[float, float]:
+    def nearest(self, point: FloatArray, low: float, high: float) -> tuple[float, float]:
         """Nearest point of the path to ``point`` (2,) with arc length in [low, high] (m).
 
         Returns (arc length, distance); arc lengths of closed paths run on over laps.
         """
         return self._search.window(np.asarray(point, dtype=float), low, high)
 
-    def tangent_at(self, s: np.ndarray) -> np.ndarray:
+    def tangent_at(self, s: FloatArray) -> FloatArray:
         """Direction of travel (rad) of the path at arc lengths ``s`` (laps unrolled)."""
         s = np.asarray(s, dtype=float)
         path = self.path
         if path.closed:
             laps = np.floor(s / path.length)
             turn = path.tangent[-1] - path.tangent[0]
-            lapped: np.ndarray = (np.interp(s - laps * path.length, path.s, path.tangent)
+            lapped: FloatArray = (np.interp(s - laps * path.length, path.s, path.tangent)
                                   + laps * turn)
             return lapped
-        tangent: np.ndarray = np.interp(np.clip(s, 0.0, path.length), path.s, path.tangent)
+        tangent: FloatArray = np.interp(np.clip(s, 0.0, path.length), path.s, path.tangent)
         return tangent
 
-    def position_at(self, s: np.ndarray) -> np.ndarray:
+    def position_at(self, s: FloatArray) -> FloatArray:
         """Antenna positions ``(len(s), 2)`` of the path at arc lengths ``s``."""
         return self.states_along(s)[:, :2]
 
-    def states_along(self, s: np.ndarray) -> np.ndarray:
+    def states_along(self, s: FloatArray) -> FloatArray:
         """Reference states ``(len(s), 3)`` (antenna position, vehicle heading) at arc lengths."""
         return self._sample(np.atleast_1d(np.asarray(s, dtype=float)))[0]
 
     def _horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        self, time: float, state: FloatArray, steps: int, step_time: float,
         progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         settings = self.settings
@@ -477,7 +478,7 @@ class PathReference(_PathBase):
                             goal_reached=True)
         caps = antenna_caps = None
         if speed_cap is not None:  # at each half step; as the antenna's speed at the robot
-            caps = speed_cap.at_times(time + 0.5 * step_time * np.arange(2 * steps))
+            caps = speed_cap.at_times(time + 0.5 * step_time * np.arange(2 * steps, dtype=float))
             antenna_caps = (caps / self._speed_ratio_at(arc)).tolist()
         s = np.array(ramped_positions(
             self._speed_at, arc, time, ramp_start, settings.path_acceleration_limit,
@@ -493,7 +494,7 @@ class PathReference(_PathBase):
         local = arc % self._length if self._closed else min(max(arc, 0.0), self._length)
         return max(float(np.interp(local, self.path.s, self.heading.speed_ratio)), 1e-3)
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """Where a robot driving the profile exactly from the start at t = 0 would be."""
         times = np.asarray(times, dtype=float)
         s = np.zeros(len(times))
@@ -526,8 +527,8 @@ class TimedPathReference(_PathBase):
         self,
         path: PathGeometry,
         settings: PathSettings,
-        stamps: np.ndarray,
-        stamp_s: np.ndarray,
+        stamps: FloatArray,
+        stamp_s: FloatArray,
         cusp: tuple[float, float] | None = None,
         notes: tuple[str, ...] = (),
     ) -> None:
@@ -541,16 +542,16 @@ class TimedPathReference(_PathBase):
         """Stamp of the last pose (s)."""
         return float(self.stamps[-1])
 
-    def _arc_at(self, times: np.ndarray) -> np.ndarray:
-        arc: np.ndarray = np.interp(times, self.stamps, self.stamp_s)
+    def _arc_at(self, times: FloatArray) -> FloatArray:
+        arc: FloatArray = np.interp(times, self.stamps, self.stamp_s)
         return arc
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """Reference antenna states ``(len(times), 3)`` at the given times (s)."""
         return self._sample(self._arc_at(np.asarray(times, dtype=float)))[0]
 
     def _horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float,
+        self, time: float, state: FloatArray, steps: int, step_time: float,
         progress: PathProgress, speed_cap: SpeedBound | None,
     ) -> ReferenceHorizon:
         # The stamps say where the reference is: a speed cap does not move it (the MPC's
@@ -558,10 +559,10 @@ class TimedPathReference(_PathBase):
         return replace(self._timed_horizon(time, state, steps, step_time), progress=progress)
 
     def _timed_horizon(
-        self, time: float, state: np.ndarray, steps: int, step_time: float
+        self, time: float, state: FloatArray, steps: int, step_time: float
     ) -> ReferenceHorizon:
         settings = self.settings
-        s = self._arc_at(time + step_time * np.arange(steps + 1))
+        s = self._arc_at(time + step_time * np.arange(steps + 1, dtype=float))
         if state.shape != (3,) or not np.all(np.isfinite(state)):
             return _stopped(np.zeros(3), steps, progress_m=float(s[0]),
                             warning=f"robot state must be 3 finite numbers, got {state!r}")
@@ -584,10 +585,10 @@ class TimedPathReference(_PathBase):
 
 
 def path_reference(
-    poses: np.ndarray,
-    stamps: np.ndarray | None,
+    poses: FloatArray,
+    stamps: FloatArray | None,
     values: Mapping[str, Any],
-    speeds: np.ndarray | None = None,
+    speeds: FloatArray | None = None,
 ) -> PathReference | TimedPathReference | SegmentedReference:
     """The reference for a path of antenna poses, as a nav_msgs/Path carries them.
 
@@ -622,10 +623,10 @@ def path_reference(
 
 
 def _path_reference(
-    poses: np.ndarray,
-    stamps: np.ndarray | None,
+    poses: FloatArray,
+    stamps: FloatArray | None,
     values: Mapping[str, Any],
-    speeds: np.ndarray | None,
+    speeds: FloatArray | None,
 ) -> PathReference | TimedPathReference | SegmentedReference:
     settings = PathSettings.from_parameters(values)
     poses = np.asarray(poses)
@@ -697,8 +698,8 @@ def _path_reference(
 
 
 def _segmented_reference(
-    xy: np.ndarray, segments: tuple[DirectionSegment, ...], settings: PathSettings,
-    speeds: np.ndarray | None,
+    xy: FloatArray, segments: tuple[DirectionSegment, ...], settings: PathSettings,
+    speeds: FloatArray | None,
 ) -> SegmentedReference:
     """One reference per direction segment of distinct waypoints ``xy`` (allow_reversing).
 

@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import VehicleGeometry
 
 __all__ = ["secant_inputs", "secant_speed_steering"]
 
 
 def secant_inputs(
-    states: np.ndarray,
+    states: FloatArray,
     step_time: float,
     geometry: VehicleGeometry,
-    fallback_steering: np.ndarray,
-) -> np.ndarray:
+    fallback_steering: FloatArray,
+) -> FloatArray:
     """Constant inputs ``(N, 2)`` that carry each antenna state to the next in ``step_time``.
 
     A constant input moves the rear axle along an arc of heading change ``dphi``; the chord
@@ -32,13 +33,13 @@ def secant_inputs(
 
 
 def secant_speed_steering(
-    x: np.ndarray,
-    y: np.ndarray,
-    phi: np.ndarray,
+    x: FloatArray,
+    y: FloatArray,
+    phi: FloatArray,
     step_time: float,
     geometry: VehicleGeometry,
-    fallback_steering: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+    fallback_steering: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
     """:func:`secant_inputs` of states given as columns: speeds (N,) and steering (N,).
 
     Called every control step on ~10 rows, where each numpy call costs more than its

@@ -22,6 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.path_geometry import PathGeometry
 from mpc_tracker.control.path_progress import START, PathProgress
@@ -38,7 +39,7 @@ def mirrored(geometry: VehicleGeometry) -> VehicleGeometry:
                            -geometry.gps_offset_left)
 
 
-def _turned(states: np.ndarray, turn: float) -> np.ndarray:
+def _turned(states: FloatArray, turn: float) -> FloatArray:
     """``states`` (..., 3) with the heading turned by ``turn`` (rad)."""
     states = np.array(states, dtype=float)
     states[..., 2] += turn
@@ -65,7 +66,7 @@ class ReversedReference:
             raise AttributeError(name)
         return getattr(self.forward, name)
 
-    def horizon(self, time: float, state: np.ndarray, steps: int, step_time: float,
+    def horizon(self, time: float, state: FloatArray, steps: int, step_time: float,
                 progress: PathProgress = START, speed_cap: SpeedBound | None = None
                 ) -> ReferenceHorizon:
         """The mirrored vehicle's horizon for the mirrored ``state``, mapped back.
@@ -79,16 +80,16 @@ class ReversedReference:
         return replace(answer, states=_turned(answer.states, -math.pi), inputs=-answer.inputs,
                        direction=-1)
 
-    def states_along(self, s: np.ndarray) -> np.ndarray:
+    def states_along(self, s: FloatArray) -> FloatArray:
         """Reference states ``(len(s), 3)`` (antenna position, vehicle heading) at arc lengths."""
         return _turned(self.forward.states_along(s), -math.pi)
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """Where a robot reversing along the profile from t = 0 would be."""
         return _turned(self.forward.state_at(times), -math.pi)
 
-    def cross_track_distance(self, points: np.ndarray, within: float = math.inf
-                             ) -> np.ndarray:
+    def cross_track_distance(self, points: FloatArray, within: float = math.inf
+                             ) -> FloatArray:
         """Distance (m) of antenna positions ``(P, 2)`` to the segment."""
         return self.forward.cross_track_distance(points, within)
 
@@ -122,7 +123,7 @@ class SegmentedReference:
     def _index(self, progress: PathProgress) -> int:
         return min(max(progress.segment, 0), len(self.segments) - 1)
 
-    def horizon(self, time: float, state: np.ndarray, steps: int, step_time: float,
+    def horizon(self, time: float, state: FloatArray, steps: int, step_time: float,
                 progress: PathProgress = START, speed_cap: SpeedBound | None = None
                 ) -> ReferenceHorizon:
         """The tracked segment's horizon; ``cusp`` once within ``cusp_tolerance`` of its end."""
@@ -151,29 +152,29 @@ class SegmentedReference:
         rest = max(float(self.lengths[index]) - float(arc), 0.0)
         return rest + float(np.sum(self.lengths[index + 1:]))
 
-    def state_at(self, times: np.ndarray) -> np.ndarray:
+    def state_at(self, times: FloatArray) -> FloatArray:
         """The first segment's reference states (a segmented path is judged by distance)."""
         return self.segments[0].state_at(times)
 
-    def cross_track_distance(self, points: np.ndarray, within: float = math.inf
-                             ) -> np.ndarray:
+    def cross_track_distance(self, points: FloatArray, within: float = math.inf
+                             ) -> FloatArray:
         """Distance (m) of antenna positions ``(P, 2)`` to the nearest segment."""
-        nearest: np.ndarray = np.min([segment.cross_track_distance(points, within)
+        nearest: FloatArray = np.min([segment.cross_track_distance(points, within)
                                       for segment in self.segments], axis=0)
         return nearest
 
-    def cusp_points(self) -> np.ndarray:
+    def cusp_points(self) -> FloatArray:
         """Antenna positions ``(C, 2)`` (m) of the cusps: the ends of all segments but the last."""
         return np.array([segment.states_along(np.array([length]))[0, :2] for segment, length
                          in zip(self.segments[:-1], self.lengths[:-1], strict=True)]
                         ).reshape(-1, 2)
 
-    def goal_state(self) -> np.ndarray:
+    def goal_state(self) -> FloatArray:
         """The reference state (3,) at the end of the last segment: the pose to stop in."""
-        goal: np.ndarray = self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
+        goal: FloatArray = self.segments[-1].states_along(np.array([self.lengths[-1]]))[0]
         return goal
 
-    def segment_to_continue(self, state: np.ndarray, direction: int, current: int = 0) -> int:
+    def segment_to_continue(self, state: FloatArray, direction: int, current: int = 0) -> int:
         """The segment a robot at antenna ``state`` (3,) goes on in after a replan.
 
         The nearest segment driven in ``direction`` (+1 forward, -1 reverse: the robot's
@@ -193,7 +194,7 @@ class SegmentedReference:
                  if distances[index] <= nearest + self.cusp_tolerance]
         return min(close, key=lambda index: (abs(index - current), index))
 
-    def segment_distance(self, index: int, points: np.ndarray) -> np.ndarray:
+    def segment_distance(self, index: int, points: FloatArray) -> FloatArray:
         """Distance (m) of antenna positions ``(P, 2)`` to segment ``index``."""
         return self.segments[index].cross_track_distance(points)
 

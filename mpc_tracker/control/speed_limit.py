@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.params import SCHEMA
 
 NO_SPEED_LIMIT = 0.0  # nav2_costmap_2d's NO_SPEED_LIMIT: a limit of 0 is "no limit"
@@ -73,7 +74,7 @@ class SpeedCap:
             return max(self.target, self.start_speed - change)
         return min(self.target, self.start_speed + change)
 
-    def at_times(self, times: np.ndarray) -> np.ndarray:
+    def at_times(self, times: FloatArray) -> FloatArray:
         """The bound (m/s) at each of ``times`` (s): :meth:`at`, vectorised."""
         if math.isinf(self.start_speed):
             return np.full(np.shape(times), self.target)
@@ -103,7 +104,7 @@ class SpeedCap:
         return SpeedCap(target, time, current, acceleration)
 
     def bounds(self, time: float, steps: int, step_time: float, ceiling: float
-               ) -> np.ndarray | None:
+               ) -> FloatArray | None:
         """Bounds (steps,) (m/s) on the inputs of a horizon from ``time`` (s); None: none binds.
 
         Input k acts from ``time + k step_time``; ``ceiling`` is the configured speed_limit,
@@ -112,8 +113,8 @@ class SpeedCap:
         end = time + (steps - 1) * step_time
         if self.at(time) >= ceiling and self.at(end) >= ceiling:
             return None
-        bounds: np.ndarray = np.minimum(self.at_times(time + step_time * np.arange(steps)),
-                                        ceiling)
+        starts = time + step_time * np.arange(steps, dtype=float)
+        bounds: FloatArray = np.minimum(self.at_times(starts), ceiling)
         return bounds
 
 
@@ -134,19 +135,19 @@ class LowerCap:
         """The bound (m/s) at ``time`` (s)."""
         return min(self.first.at(time), self.second.at(time))
 
-    def at_times(self, times: np.ndarray) -> np.ndarray:
+    def at_times(self, times: FloatArray) -> FloatArray:
         """The bound (m/s) at each of ``times`` (s)."""
-        lower: np.ndarray = np.minimum(self.first.at_times(times), self.second.at_times(times))
+        lower: FloatArray = np.minimum(self.first.at_times(times), self.second.at_times(times))
         return lower
 
     def bounds(self, time: float, steps: int, step_time: float, ceiling: float
-               ) -> np.ndarray | None:
+               ) -> FloatArray | None:
         """Bounds (steps,) (m/s) of a horizon from ``time`` (s); None: neither binds."""
         first = self.first.bounds(time, steps, step_time, ceiling)
         second = self.second.bounds(time, steps, step_time, ceiling)
         if first is None or second is None:
             return second if first is None else first
-        lower: np.ndarray = np.minimum(first, second)
+        lower: FloatArray = np.minimum(first, second)
         return lower
 
 

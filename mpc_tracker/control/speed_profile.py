@@ -22,8 +22,10 @@ import math
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 
-def curvature_speed_cap(curvature: np.ndarray, lateral_acceleration: float) -> np.ndarray:
+
+def curvature_speed_cap(curvature: FloatArray, lateral_acceleration: float) -> FloatArray:
     """``sqrt(a_lat / |kappa|)`` (m/s), infinite on straights."""
     magnitude = np.abs(np.asarray(curvature, dtype=float))
     with np.errstate(divide="ignore"):
@@ -31,16 +33,16 @@ def curvature_speed_cap(curvature: np.ndarray, lateral_acceleration: float) -> n
 
 
 def speed_profile(
-    s: np.ndarray,
+    s: FloatArray,
     cruise_speed: float,
-    caps: np.ndarray | None = None,
+    caps: FloatArray | None = None,
     acceleration: float = 1.0,
     deceleration: float = 1.0,
     closed: bool = False,
     start_speed: float | None = None,
     end_speed: float = 0.0,
     speed_time_constant: float = 0.0,
-) -> np.ndarray:
+) -> FloatArray:
     """Speed ``(M,)`` (m/s) at the samples ``s`` (M,) (m).
 
     ``caps`` (M,) are per-sample upper bounds (lateral acceleration, steering rate, speed
@@ -49,7 +51,7 @@ def speed_profile(
     the speed loop's lag (module docstring; 0: no lag).
     """
     s = np.asarray(s, dtype=float)
-    speed: np.ndarray = np.full(s.shape, float(cruise_speed))
+    speed: FloatArray = np.full(s.shape, float(cruise_speed))
     if caps is not None:
         speed = np.minimum(speed, np.nan_to_num(np.asarray(caps, dtype=float), nan=0.0))
     speed = np.maximum(speed, 0.0)
@@ -65,7 +67,7 @@ def speed_profile(
     return speed
 
 
-def _forward(speed: np.ndarray, steps: np.ndarray, acceleration: float) -> None:
+def _forward(speed: FloatArray, steps: FloatArray, acceleration: float) -> None:
     for i in range(1, len(speed)):
         reachable = math.sqrt(speed[i - 1] ** 2 + 2.0 * acceleration * steps[i - 1])
         if speed[i] > reachable:
@@ -88,7 +90,7 @@ def braking_reach(after: float, step: float, deceleration: float,
     return math.sqrt(after**2 + 2.0 * deceleration * step)
 
 
-def _backward(speed: np.ndarray, steps: np.ndarray, deceleration: float, lag: float) -> None:
+def _backward(speed: FloatArray, steps: FloatArray, deceleration: float, lag: float) -> None:
     for i in range(len(speed) - 2, -1, -1):
         reachable = braking_reach(speed[i + 1], steps[i], deceleration, lag)
         if speed[i] > reachable:
@@ -96,8 +98,8 @@ def _backward(speed: np.ndarray, steps: np.ndarray, deceleration: float, lag: fl
 
 
 def _periodic(
-    speed: np.ndarray, steps: np.ndarray, acceleration: float, deceleration: float, lag: float
-) -> np.ndarray:
+    speed: FloatArray, steps: FloatArray, acceleration: float, deceleration: float, lag: float
+) -> FloatArray:
     """Both passes over three laps; the middle lap is the periodic profile."""
     laps = np.concatenate((speed[:-1], speed[:-1], speed))
     lap_steps = np.concatenate((steps, steps, steps))
@@ -141,7 +143,7 @@ def ramp_elapsed(speed: float, acceleration: float, speed_time_constant: float =
     return 0.5 * (low + high)
 
 
-def travel_time(s: np.ndarray, speed: np.ndarray) -> np.ndarray:
+def travel_time(s: FloatArray, speed: FloatArray) -> FloatArray:
     """Time (s) to reach each sample from the first, at constant acceleration in between."""
     steps = np.diff(np.asarray(s, dtype=float))
     mean = 0.5 * (speed[:-1] + speed[1:])

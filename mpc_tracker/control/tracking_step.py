@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray, IntArray
 from mpc_tracker.control.estimator import StateEstimator
 from mpc_tracker.control.model import wrap_angle
 from mpc_tracker.control.mpc import LtvMpc, MpcResult, MpcSettings
@@ -112,8 +113,8 @@ class CuspProcedure:
         return False
 
 
-def segments_driven(reference: Any, times: np.ndarray, states: np.ndarray,
-                    speeds: np.ndarray, steps: int, step_time: float) -> np.ndarray:
+def segments_driven(reference: Any, times: FloatArray, states: FloatArray,
+                    speeds: FloatArray, steps: int, step_time: float) -> IntArray:
     """The direction segment (K,) a tracker that measured ``states`` (K, 3) tracked per step.
 
     The tracker's own decisions on the reference alone: each step's horizon from the
@@ -132,7 +133,7 @@ def segments_driven(reference: Any, times: np.ndarray, states: np.ndarray,
         state = np.asarray(state, dtype=float)[:3]
         if np.all(np.isfinite(state)):
             def query(other: PathProgress, time: float = float(time),
-                      state: np.ndarray = state) -> ReferenceHorizon:
+                      state: FloatArray = state) -> ReferenceHorizon:
                 horizon: ReferenceHorizon = reference.horizon(time, state, steps, step_time,
                                                               other)
                 return horizon
@@ -143,8 +144,8 @@ def segments_driven(reference: Any, times: np.ndarray, states: np.ndarray,
     return segments
 
 
-def steering_at_rest(command: np.ndarray, target: float, rate_limit: float, elapsed: float
-                     ) -> np.ndarray:
+def steering_at_rest(command: FloatArray, target: float, rate_limit: float, elapsed: float
+                     ) -> FloatArray:
     """[0, alpha]: the last ``command``'s steering moved to ``target`` within ``rate_limit``."""
     now = float(command[1])
     turn = rate_limit * elapsed
@@ -156,12 +157,12 @@ class TrackingStep:
     """What one control step decided and why."""
 
     time: float  # s
-    command: np.ndarray  # [v (m/s), alpha (rad)]
+    command: FloatArray  # [v (m/s), alpha (rad)]
     mpc: MpcResult | None  # None when the reference said not to drive
     reference: ReferenceHorizon | None
     status: str  # an MpcStatus value, "goal_reached" or "reference_warning"
     message: str = ""
-    plan_state: np.ndarray | None = None  # (3,) the state the MPC planned from (estimate)
+    plan_state: FloatArray | None = None  # (3,) the state the MPC planned from (estimate)
 
 
 class MpcTracker:
@@ -200,7 +201,7 @@ class MpcTracker:
                                         settings.actuated, settings.disturbance_time_constant,
                                         filter_distance=settings.measurement_filter_distance,
                                         filter_time_limit=settings.measurement_filter_time_limit)
-        self.previous_command: np.ndarray | None = None
+        self.previous_command: FloatArray | None = None
         self._previous_time: float | None = None
         self._stopped_since: float | None = None  # s: first of the stop commands since
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
@@ -213,7 +214,7 @@ class MpcTracker:
         """Whether :meth:`step` wants the odometry's twist (``auto`` decides on what arrives)."""
         return self.twist_mode != "false"
 
-    def _estimator_twist(self, twist: np.ndarray | None) -> np.ndarray | None:
+    def _estimator_twist(self, twist: FloatArray | None) -> FloatArray | None:
         """The twist the estimator may use: ``auto`` takes it once a non-zero one arrived.
 
         Odometry without a twist (a GPS receiver's pose alone) fills it with zeros; dead
@@ -241,7 +242,7 @@ class MpcTracker:
         self.mpc.reset()
 
     def continue_on(self, reference: Reference, time: float, speed: float,
-                    keep_plan: bool, state: np.ndarray | None = None) -> None:
+                    keep_plan: bool, state: FloatArray | None = None) -> None:
         """Track a new version of the path (a planner's replan) without starting over.
 
         The robot is searched for on the new path; the speed ramp goes on from ``speed``
@@ -284,7 +285,7 @@ class MpcTracker:
         directions = getattr(previous, "directions", (1,))
         return int(directions[min(max(self.progress.segment, 0), len(directions) - 1)])
 
-    def start_from(self, command: np.ndarray | None) -> None:
+    def start_from(self, command: FloatArray | None) -> None:
         """Declare the input the vehicle applies now (rate limits start from it)."""
         self.previous_command = None if command is None else np.asarray(command, dtype=float)
         self._previous_time = None
@@ -292,7 +293,7 @@ class MpcTracker:
         self.mpc.reset()  # a plan from before (e.g. before a stop) must not be replayed
         self.estimator.reset(self.previous_command)
 
-    def step(self, time: float, state: np.ndarray, twist: np.ndarray | None = None
+    def step(self, time: float, state: FloatArray, twist: FloatArray | None = None
              ) -> TrackingStep:
         """Command for the measured antenna ``state`` (3,) at ``time`` (s).
 
@@ -366,13 +367,13 @@ class MpcTracker:
         return self._commit(time, result.command, result, horizon, result.status.value,
                             result.message or switched, plan_state[:3])
 
-    def _steering_now(self, plan_state: np.ndarray) -> float:
+    def _steering_now(self, plan_state: FloatArray) -> float:
         """The wheels' angle (rad): the actuated model's estimate, else the last command."""
         if plan_state.ndim == 1 and len(plan_state) >= 4:
             return float(plan_state[3])
         return float(self._commanded()[1])
 
-    def _speed_now(self, time: float, plan_state: np.ndarray, twist: np.ndarray | None
+    def _speed_now(self, time: float, plan_state: FloatArray, twist: FloatArray | None
                    ) -> float:
         """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
 
@@ -393,7 +394,7 @@ class MpcTracker:
             return float(plan_state[4])
         return float(self._commanded()[0])
 
-    def _commanded(self) -> np.ndarray:
+    def _commanded(self) -> FloatArray:
         """The last command [v, alpha], zero before any."""
         return np.zeros(2) if self.previous_command is None else self.previous_command
 
@@ -408,12 +409,12 @@ class MpcTracker:
     def _commit(
         self,
         time: float,
-        command: np.ndarray,
+        command: FloatArray,
         result: MpcResult | None,
         horizon: ReferenceHorizon | None,
         status: str,
         message: str,
-        plan_state: np.ndarray | None = None,
+        plan_state: FloatArray | None = None,
     ) -> TrackingStep:
         self.previous_command = command
         self._previous_time = time
@@ -422,7 +423,7 @@ class MpcTracker:
         return TrackingStep(time, command, result, horizon, status, message, plan_state)
 
 
-def step_values(step: TrackingStep, state: np.ndarray, fallback_count: int) -> dict[str, Any]:
+def step_values(step: TrackingStep, state: FloatArray, fallback_count: int) -> dict[str, Any]:
     """What a step reports in diagnostics: command, solver health, tracking errors, progress.
 
     The controller node and the offline run's bag report the same keys through this.

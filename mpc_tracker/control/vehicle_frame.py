@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.model import VehicleGeometry
 
 # m/s: below this speed a twist's yaw rate carries no steering angle (omega = v tan(alpha) / L
@@ -28,7 +29,7 @@ def steering_of(speed: float, yaw_rate: float, wheelbase: float, standstill: flo
 
 
 def antenna_motion(forward_speed: float, yaw_rate: float, geometry: VehicleGeometry
-                   ) -> np.ndarray:
+                   ) -> FloatArray:
     """[v, alpha] from the antenna frame's forward speed (m/s) and the yaw rate (rad/s).
 
     The antenna moves at ``(v - b w, a w)`` in vehicle axes, so ``v = linear.x + b w``.
@@ -37,7 +38,7 @@ def antenna_motion(forward_speed: float, yaw_rate: float, geometry: VehicleGeome
     return np.array([speed, steering_of(speed, yaw_rate, geometry.wheelbase, 0.0)])
 
 
-def antenna_twist(motion: np.ndarray, geometry: VehicleGeometry) -> tuple[float, float, float]:
+def antenna_twist(motion: FloatArray, geometry: VehicleGeometry) -> tuple[float, float, float]:
     """(linear.x, linear.y, angular.z) of the antenna frame for the input [v, alpha]."""
     speed, steering = float(motion[0]), float(motion[1])
     return antenna_frame_twist(speed, geometry.yaw_rate(speed, steering), geometry)
@@ -54,8 +55,8 @@ def antenna_frame_twist(speed: float, yaw_rate: float, geometry: VehicleGeometry
             yaw_rate)
 
 
-def antenna_of_base(state: np.ndarray, twist: tuple[float, float, float],
-                    geometry: VehicleGeometry) -> tuple[np.ndarray, tuple[float, float, float]]:
+def antenna_of_base(state: FloatArray, twist: tuple[float, float, float],
+                    geometry: VehicleGeometry) -> tuple[FloatArray, tuple[float, float, float]]:
     """The antenna's pose and twist from the rear-axle centre's (base_link odometry).
 
     The antenna sits at (a, b) in the body frame and its frame is parallel to base_link, so
@@ -69,8 +70,8 @@ def antenna_of_base(state: np.ndarray, twist: tuple[float, float, float],
             (vx - b * yaw_rate, vy + a * yaw_rate, yaw_rate))
 
 
-def base_of_antenna(state: np.ndarray, twist: tuple[float, float, float],
-                    geometry: VehicleGeometry) -> tuple[np.ndarray, tuple[float, float, float]]:
+def base_of_antenna(state: FloatArray, twist: tuple[float, float, float],
+                    geometry: VehicleGeometry) -> tuple[FloatArray, tuple[float, float, float]]:
     """The rear-axle centre's pose and twist from the antenna's (inverse of antenna_of_base)."""
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     x, y, phi = (float(value) for value in state)

@@ -40,7 +40,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from mpc_tracker.control.arrays import ComplexArray, FloatArray
-from mpc_tracker.control.model import RK4_STAGE_OFFSETS, RK4_STAGE_WEIGHTS, VehicleGeometry
+from mpc_tracker.control.model import (
+    RK4_STAGE_OFFSETS,
+    RK4_STAGE_WEIGHTS,
+    FloatOrArray,
+    VehicleGeometry,
+)
 
 ACTUATED_STATE_SIZE = 4  # pose and the wheels' angle; a speed loop adds the speed
 SPEED_STATE_SIZE = 5
@@ -95,11 +100,11 @@ class ActuatedModel:
             return np.zeros(4), 0.0
         return np.exp(-RK4_STAGE_OFFSETS * step_time / tau), math.exp(-step_time / tau)
 
-    def yaw_rate(self, speed: FloatArray, steering: FloatArray) -> FloatArray:
-        """``w(v, delta)`` (rad/s) without the disturbance."""
+    def yaw_rate(self, speed: FloatOrArray, steering: FloatOrArray) -> FloatOrArray:
+        """``w(v, delta)`` (rad/s) without the disturbance; floats or arrays alike."""
         shape = steering if self.linear_steering else np.tan(steering)
-        rate: FloatArray = speed * shape / (self.geometry.wheelbase
-                                            + self.understeer_gradient * speed * np.abs(speed))
+        rate: FloatOrArray = speed * shape / (self.geometry.wheelbase
+                                              + self.understeer_gradient * speed * np.abs(speed))
         return rate
 
     def steering_for(self, speed: FloatArray, yaw_rate: FloatArray) -> FloatArray:
@@ -290,15 +295,15 @@ def _stage_constants(step_time: float) -> tuple[FloatArray, FloatArray, ComplexA
     return weights, heading_steps, next_turns
 
 
-def _sum_stages(values: ComplexArray) -> ComplexArray:
-    """Sum over the last (stage) axis, without ndarray.sum's Python wrapper."""
-    total: ComplexArray = np.add.reduce(values, axis=-1)
+def _sum_stages(values: ComplexArray) -> ComplexArray | np.complex128:
+    """Sum over the last (stage) axis, without ndarray.sum's Python wrapper; a number for (4,)."""
+    total: ComplexArray | np.complex128 = np.add.reduce(values, axis=-1)
     return total
 
 
-def _xy(values: ComplexArray) -> FloatArray:
+def _xy(values: ComplexArray | np.complex128) -> FloatArray:
     """Complex numbers (...) as (..., 2) real and imaginary parts, a view (no copy)."""
-    return values[..., None].view(np.float64)
+    return np.asarray(values)[..., None].view(np.float64)
 
 
 @functools.lru_cache(maxsize=16)

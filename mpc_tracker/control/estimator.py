@@ -451,8 +451,7 @@ class StateEstimator:
             assert self.model is not None  # the disturbance is learnt with a model only
             if self.model.has_speed_state:  # the speed state: the wheel speed, filtered
                 speed = float(predicted[4])
-            model_rate = float(self.model.yaw_rate(np.asarray(speed),
-                                                   np.asarray(predicted[3])))
+            model_rate = float(self.model.yaw_rate(float(speed), float(predicted[3])))
             yaw_miss = (measured_rate - model_rate
                         - float(self.disturbance_at(speed, float(predicted[3]))[1])
                         ) * elapsed / gains[2]

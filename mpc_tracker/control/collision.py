@@ -104,7 +104,7 @@ class Costmap:
                    (x0, y0, yaw), blocked, obstacle_counts(blocked))
 
     def updated(self, frame_id: str, stamp: float, x: int, y: int, width: int, height: int,
-                data: Any, threshold: int) -> Costmap:
+                data: ArrayLike, threshold: int) -> Costmap:
         """This costmap with the cells of an OccupancyGridUpdate replaced; CostmapError if none.
 
         Nav2's costmap publisher sends the whole grid only when its size or origin changes
@@ -125,7 +125,7 @@ class Costmap:
                        self.origin, blocked, obstacle_counts(blocked))
 
 
-def grid_cells(data: Any, width: int, height: int, what: str) -> NDArray[np.int8]:
+def grid_cells(data: ArrayLike, width: int, height: int, what: str) -> NDArray[np.int8]:
     """The int8 values of a grid or an update, row by row; CostmapError if not width x height."""
     cells = np.asarray(data, dtype=np.int8).reshape(-1)
     if cells.size != width * height:

@@ -113,7 +113,7 @@ class CuspProcedure:
         return False
 
 
-def segments_driven(reference: Any, times: FloatArray, states: FloatArray,
+def segments_driven(reference: Reference, times: FloatArray, states: FloatArray,
                     speeds: FloatArray, steps: int, step_time: float) -> IntArray:
     """The direction segment (K,) a tracker that measured ``states`` (K, 3) tracked per step.
 
@@ -134,9 +134,7 @@ def segments_driven(reference: Any, times: FloatArray, states: FloatArray,
         if np.all(np.isfinite(state)):
             def query(other: PathProgress, time: float = float(time),
                       state: FloatArray = state) -> ReferenceHorizon:
-                horizon: ReferenceHorizon = reference.horizon(time, state, steps, step_time,
-                                                              other)
-                return horizon
+                return reference.horizon(time, state, steps, step_time, other)
 
             horizon, _ = procedure.advance(reference, query(progress), float(speed), query)
             progress = horizon.progress

@@ -21,8 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Generic, Protocol, TypeVar
 
-import numpy as np
-
+from mpc_tracker.control.arrays import FloatArray
 from mpc_tracker.control.control_loop import (
     ControlLoop,
     PathOutcome,
@@ -58,11 +57,11 @@ class PathArrays(Protocol):
     """A path message read into arrays (replay-check's recorded paths, an offline run's)."""
 
     @property
-    def poses(self) -> np.ndarray:
+    def poses(self) -> FloatArray:
         """(K, 3) antenna poses [x, y, yaw or NaN] (m, rad)."""
 
     @property
-    def stamps(self) -> np.ndarray | None:
+    def stamps(self) -> FloatArray | None:
         """(K,) s when the poses are timed."""
 
     @property
@@ -74,7 +73,7 @@ class PathArrays(Protocol):
         """The message's header stamp (ns): names the path in step records."""
 
 
-def build_unless_tracked(poses: np.ndarray, stamps: np.ndarray | None, frame_id: str,
+def build_unless_tracked(poses: FloatArray, stamps: FloatArray | None, frame_id: str,
                          stamp_ns: int, values: Mapping[str, Any],
                          tracked: PreparedPath | None) -> PreparedPath | None:
     """The path built with ``values``; None when it re-sends ``tracked`` (nothing to rebuild).

@@ -127,10 +127,16 @@ def skip_without_nav2() -> None:
 
 
 def start_realtime(processes: ProcessGroup, env: dict, controller: dict | None = None,
-                   simulator: dict | None = None) -> None:
-    """Controller (both command types) and simulator (realtime, 50 Hz) with extra parameters."""
+                   simulator: dict | None = None,
+                   controller_remaps: dict[str, str] | None = None) -> None:
+    """Controller (both command types) and simulator (realtime, 50 Hz) with extra parameters.
+
+    ``controller_remaps``: the controller's ``-r from:=to`` rules.
+    """
+    remaps = [arg for rule in (controller_remaps or {}).items()
+              for arg in ("-r", ":=".join(rule))]
     processes.start("controller", [installed_executable("controller"), *ros_args(
-        PARAMS, {"command_type": "both", **(controller or {})})], env)
+        PARAMS, {"command_type": "both", **(controller or {})}), *remaps], env)
     processes.start("simulator", [installed_executable("simulator"), *ros_args(
         PARAMS, {"mode": "realtime", "rate": 50.0, **(simulator or {})})], env)
 

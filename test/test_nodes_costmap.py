@@ -94,26 +94,37 @@ def map_to_odom() -> TFMessage:
     return message
 
 
-@pytest.mark.parametrize("frame, sent", [("map", "whole"), ("odom", "whole"),
-                                         ("map", "update")])
+# Remapped: the costmap and /tf_static where a namespaced stack sends them (the controller
+# reads them in a node of its own, which must take the controller's remaps).
+REMAPS = {"local_costmap/costmap": "/nav/costmap", "/tf_static": "/nav/tf_static"}
+
+
+@pytest.mark.parametrize("frame, sent, remaps", [("map", "whole", {}), ("odom", "whole", {}),
+                                                 ("map", "update", {}),
+                                                 ("odom", "whole", REMAPS)])
 def test_the_robot_stops_before_a_blob_on_the_path_and_the_goal_aborts(
-        frame, sent, ros_domain, ros_processes):
+        frame, sent, remaps, ros_domain, ros_processes):
     # The default rectangle given as -p footprint:=[...] (a list parameter declared empty).
     start_realtime(ros_processes, ros_environment(ros_domain), controller={
         "use_costmap": True, "costmap_timeout": 0.0, "collision_timeout": TIMEOUT,
-        "footprint": [FRONT, 0.9, -0.9, 0.9, -0.9, -0.9, FRONT, -0.9]})
+        "footprint": [FRONT, 0.9, -0.9, 0.9, -0.9, -0.9, FRONT, -0.9]},
+        controller_remaps=remaps)
     probe = RosProbe(ros_domain, "nav2_side")
     try:
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        publisher = probe.node.create_publisher(OccupancyGrid, "local_costmap/costmap", qos)
+        costmap_topic = remaps.get("local_costmap/costmap", "/local_costmap/costmap")
+        publisher = probe.node.create_publisher(OccupancyGrid, costmap_topic, qos)
         probe.wait_for(lambda: publisher.get_subscription_count() >= 1, 20.0,
                        "the controller's costmap subscription")
-        [info] = probe.node.get_subscriptions_info_by_topic("/local_costmap/costmap")
+        [info] = probe.node.get_subscriptions_info_by_topic(costmap_topic)
         assert info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         if frame == "odom":  # latched, as tf2_ros's static broadcaster (depth 1)
-            static = probe.node.create_publisher(TFMessage, "/tf_static", qos)
+            static = probe.node.create_publisher(TFMessage,
+                                                 remaps.get("/tf_static", "/tf_static"), qos)
+            probe.wait_for(lambda: static.get_subscription_count() >= 1, 20.0,
+                           "the controller's /tf_static subscription")
             static.publish(map_to_odom())
         grid, edge = costmap(frame)
         update = split_off_the_blob(grid) if sent == "update" else None

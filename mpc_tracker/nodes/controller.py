@@ -56,11 +56,13 @@ from mpc_tracker.messages import (
     MessageBuilder,
     Status,
     command_twist,
-    grid_fields,
-    grid_update_fields,
     rclpy_types,
     stamp_parts,
-    transform_fields,
+)
+from mpc_tracker.nodes.costmap_inputs import (
+    COSTMAP_FIELDS,
+    UPDATE_FIELDS,
+    CostmapInputs,
 )
 from mpc_tracker.nodes.lifecycle import refuse_unavailable_transitions
 from mpc_tracker.nodes.odometry_reader import read_odometry
@@ -72,8 +74,6 @@ from mpc_tracker.params import ParameterError
 from mpc_tracker.topics import (
     ACKERMANN_COMMAND,
     COMMAND_VELOCITY_UNSTAMPED,
-    COSTMAP,
-    COSTMAP_UPDATES,
     DIAGNOSTICS,
     ODOMETRY,
     ODOMETRY_SUBSCRIPTION,
@@ -81,9 +81,6 @@ from mpc_tracker.topics import (
     REFERENCE_HORIZON,
     REFERENCE_PATH,
     STEPS,
-    TF,
-    TF_STATIC,
-    TF_STATIC_SUBSCRIPTION,
     command_specs,
 )
 from mpc_tracker.topics import SPEED_LIMIT as SPEED_LIMIT_TOPIC
@@ -159,6 +156,7 @@ class Controller(LifecycleNodeMixin, Node):
         self._own_publishers: list[Any] = []
         self._own_subscriptions: list[Any] = []
         self._own_timers: list[Any] = []
+        self._costmap_inputs: CostmapInputs | None = None
         if self.managed:
             refuse_unavailable_transitions(self)
             self.get_logger().info("managed (lifecycle: true): unconfigured until its "
@@ -295,28 +293,18 @@ class Controller(LifecycleNodeMixin, Node):
                 SpeedLimit, SPEED_LIMIT_TOPIC.name, self._on_speed_limit,
                 qos_profile(SPEED_LIMIT_TOPIC.qos)))
         if values["use_costmap"]:
-            subscriptions.append(self.create_subscription(
-                OccupancyGrid, COSTMAP.name, self._on_costmap, qos_profile(COSTMAP.qos)))
             if OccupancyGridUpdate is None:
                 self.get_logger().warning(
                     f"map_msgs is not installed ({GRID_UPDATE_MISSING}): costmap updates are "
                     "not read (set Nav2's always_send_full_costmap: true)")
-            else:
-                subscriptions.append(self.create_subscription(
-                    OccupancyGridUpdate, COSTMAP_UPDATES.name, self._on_costmap_update,
-                    qos_profile(COSTMAP_UPDATES.qos)))
             # A costmap in another frame than the path's (Nav2's local one: odom) is placed
-            # through these; without tf2_msgs only a costmap in the path's frame is usable.
+            # through /tf; without tf2_msgs only a costmap in the path's frame is usable.
             if TFMessage is None:
                 self.get_logger().warning(f"tf2_msgs is not installed ({TF_MISSING}): a "
                                           "costmap in another frame than the path's stops")
-            else:
-                for name, qos, static in ((TF.name, TF.qos, False),
-                                          (TF_STATIC.name, TF_STATIC_SUBSCRIPTION, True)):
-                    subscriptions.append(self.create_subscription(
-                        TFMessage, name,
-                        lambda msg, static=static: self._on_transforms(msg, static),
-                        qos_profile(qos)))
+            # Read in a thread of their own, taken before each step (nodes/costmap_inputs.py).
+            self._costmap_inputs = CostmapInputs(self, OccupancyGrid, OccupancyGridUpdate,
+                                                 TFMessage)
 
     def _create_command_publishers(self, command_type: str) -> None:
         """The publishers of ``command_type`` (topics.command_specs); one line saying what.
@@ -407,6 +395,9 @@ class Controller(LifecycleNodeMixin, Node):
             self.destroy_lifecycle_publisher(publisher)
         for subscription in self._own_subscriptions:
             self.destroy_subscription(subscription)
+        if self._costmap_inputs is not None:
+            self._costmap_inputs.close()
+            self._costmap_inputs = None
         watchdog = getattr(self, "_watchdog", None)
         for timer in [*self._own_timers, *([watchdog] if watchdog is not None else [])]:
             self.destroy_timer(timer)
@@ -526,26 +517,26 @@ class Controller(LifecycleNodeMixin, Node):
         self._record(outcome.record)
         self.get_logger().info(outcome.message)
 
-    def _on_costmap(self, msg: Any) -> None:
-        """An OccupancyGrid: the costmap the next plans are checked against, or a refusal."""
-        outcome = self.loop.receive_costmap(**grid_fields(msg))
-        if not outcome.accepted:
-            self._log("costmap_refused", "warn", outcome.message)
-        elif outcome.message:
-            self.get_logger().info(outcome.message)
-
-    def _on_costmap_update(self, msg: Any) -> None:
-        """An OccupancyGridUpdate: changed cells of the costmap in force, or a refusal."""
-        outcome = self.loop.receive_costmap_update(**grid_update_fields(msg))
-        if not outcome.accepted:
-            self._log("costmap_update_refused", "warn", outcome.message)
-
-    def _on_transforms(self, msg: Any, static: bool) -> None:
-        """A TFMessage: the transforms that place a costmap in another frame under the plan."""
-        for transform in msg.transforms:
-            problem = self.loop.receive_transform(**transform_fields(transform, static))
-            if problem:
-                self._log("transform_refused", "warn", problem)
+    def _take_costmap_inputs(self) -> None:
+        """The costmaps, updates and transforms that came since the last step, in order."""
+        inputs = self._costmap_inputs
+        if inputs is None:
+            return
+        for kind, fields in inputs.take():
+            if kind == COSTMAP_FIELDS:  # the costmap the next plans are checked against
+                outcome = self.loop.receive_costmap(**fields)
+                if not outcome.accepted:
+                    self._log("costmap_refused", "warn", outcome.message)
+                elif outcome.message:
+                    self.get_logger().info(outcome.message)
+            elif kind == UPDATE_FIELDS:  # changed cells of the costmap in force
+                outcome = self.loop.receive_costmap_update(**fields)
+                if not outcome.accepted:
+                    self._log("costmap_update_refused", "warn", outcome.message)
+            else:  # a transform that places a costmap in another frame under the plan
+                problem = self.loop.receive_transform(**fields)
+                if problem:
+                    self._log("transform_refused", "warn", problem)
 
     def _on_odometry_matched(self, status: Any) -> None:
         """Log each change of the odometry publishers this subscription is connected to.
@@ -567,6 +558,7 @@ class Controller(LifecycleNodeMixin, Node):
         if not self._active:  # inactive (lifecycle): no step, so no command to remember
             return
         called = time.perf_counter()
+        self._take_costmap_inputs()
         try:
             fix = read_odometry(data, lambda: Odometry)
         except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
@@ -707,6 +699,7 @@ class Controller(LifecycleNodeMixin, Node):
 
     def _on_idle(self) -> None:
         """Diagnostics at least every IDLE_PERIOD, also while no odometry comes."""
+        self._take_costmap_inputs()  # also while no odometry comes: the queue stays short
         if time.monotonic() - self._diagnostics_sent_wall >= IDLE_PERIOD:
             self._publish_diagnostics()
         self._check_command_subscribers()

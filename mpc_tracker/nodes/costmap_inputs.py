@@ -1,46 +1,55 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The costmap and the transforms that place it, read off the controller's executor.
+"""The costmap and the transforms that place it, taken before each step instead of woken for.
 
 /tf carries every transform of the robot, most at the odometry's rate (robot_localization
-publishes ``odom -> base_link`` with each odometry; our simulator too), and on the
-controller's single-threaded executor each message was one more wake-up of the control loop:
-about +1.2 ms of CPU per odometry at 50 Hz, +0.2 to +0.75 ms median latency
-(``benchmarks/latency.py --costmap``), for transforms mostly not needed. Here a second node,
-spun by its own executor in a thread, subscribes to the costmap, its updates, /tf and
-/tf_static and queues their fields; the control thread takes the queue before each step
-(:meth:`CostmapInputs.take`), so the control loop's state is only touched by one thread, and
-a step sees every costmap and transform that had arrived when it began. As tf2's listener
-does (its own node and thread), but with the topic names the controller resolves: its
-namespace and the user's remaps (``-r local_costmap/costmap:=...``, ``-r /tf:=tf``) hold.
+publishes ``odom -> base_link`` with each odometry; our simulator too). As subscriptions of
+the controller's executor, each /tf message woke it once more: profiled with py-spy in
+``benchmarks/latency.py --costmap`` (the simulator's /tf at 50 Hz), +1.1 to +1.3 ms of CPU per
+odometry, most of it rclpy's executor waking and dispatching (+349 of 2391 samples) and
+deserializing (+79), against +186 for the collision check itself; read in a thread of their
+own they cost the same CPU and no less latency (measured: +0.4 to +2.1 ms median). Here the
+subscriptions belong to a node no executor spins: their DDS readers keep what arrives (the
+topics' depths: 100 transforms, the newest costmap) and the control thread takes it all before
+each step and each idle tick (:meth:`CostmapInputs.take`), in the order it arrived, so no
+message wakes the loop and the loop's state stays one thread's. The topic names are the
+controller's resolved ones: its namespace and the user's remaps (``-r
+local_costmap/costmap:=...``, ``-r /tf:=tf``) hold.
 """
 
 from __future__ import annotations
 
-import threading
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from rclpy.executors import (
-    ExternalShutdownException,
-    ShutdownException,
-    SingleThreadedExecutor,
-)
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 from mpc_tracker.messages import grid_fields, grid_update_fields, transform_fields
 from mpc_tracker.nodes.qos import qos_profile
 from mpc_tracker.topics import COSTMAP, COSTMAP_UPDATES, TF, TF_STATIC, TF_STATIC_SUBSCRIPTION
 
 COSTMAP_FIELDS, UPDATE_FIELDS, TRANSFORM_FIELDS = "costmap", "update", "transform"
-SPIN_PERIOD = 0.1  # s: how soon the thread sees a close
-# At most this many inputs wait for the control thread (about 20 s of /tf at 50 Hz with no
-# step taking them); older ones are dropped first.
-QUEUE_LENGTH = 1000
+
+
+def take_message(subscription: Subscription) -> tuple[Any, dict[str, Any]] | None:
+    """The oldest message waiting in ``subscription``'s reader and its info; None: none.
+
+    rclpy has no public take: this is the call its executor makes for a ready subscription
+    (``Executor._take_subscription``: ``sub.handle.take_message(sub.msg_type, sub.raw)``),
+    checked against rclpy 7.1.5 (Jazzy); test_costmap_inputs.py fails if it changes.
+    """
+    try:
+        with subscription.handle:
+            taken: tuple[Any, dict[str, Any]] | None = subscription.handle.take_message(
+                subscription.msg_type, subscription.raw)
+            return taken
+    except InvalidHandle:  # destroyed: nothing more comes
+        return None
 
 
 class CostmapInputs:
-    """A node of its own in a thread: costmap, costmap updates and transforms, queued.
+    """Costmaps, costmap updates and transforms, kept by readers no executor waits on.
 
     ``grid_update_type`` / ``transform_type``: the message classes, or None where the
     interfaces are not installed (then those topics are not read).
@@ -48,57 +57,53 @@ class CostmapInputs:
 
     def __init__(self, node: Node, grid_type: type, grid_update_type: type | None,
                  transform_type: type | None) -> None:
-        self._queue: deque[tuple[str, dict[str, Any]]] = deque(maxlen=QUEUE_LENGTH)
-        self._closing = threading.Event()
         self.node = Node(f"{node.get_name()}_costmap_inputs", namespace=node.get_namespace(),
                          context=node.context, use_global_arguments=False,
                          start_parameter_services=False)
-
-        def queue(kind: str, fields: Callable[[Any], dict[str, Any]]) -> Callable[[Any], None]:
-            return lambda msg: self._queue.append((kind, fields(msg)))
-
-        self.topics = [node.resolve_topic_name(COSTMAP.name)]
-        self.node.create_subscription(grid_type, self.topics[0],
-                                      queue(COSTMAP_FIELDS, grid_fields),
-                                      qos_profile(COSTMAP.qos))
+        # (kind, subscription, its message's fields): what take() reads, in this order
+        self._readers: list[tuple[str, Subscription, Callable[[Any], list[dict[str, Any]]]]] = []
+        self._read(node, COSTMAP.name, grid_type, COSTMAP.qos, COSTMAP_FIELDS,
+                   lambda msg: [grid_fields(msg)])
         if grid_update_type is not None:
-            self.topics.append(node.resolve_topic_name(COSTMAP_UPDATES.name))
-            self.node.create_subscription(grid_update_type, self.topics[-1],
-                                          queue(UPDATE_FIELDS, grid_update_fields),
-                                          qos_profile(COSTMAP_UPDATES.qos))
+            self._read(node, COSTMAP_UPDATES.name, grid_update_type, COSTMAP_UPDATES.qos,
+                       UPDATE_FIELDS, lambda msg: [grid_update_fields(msg)])
         if transform_type is not None:
-            for spec, qos, static in ((TF, TF.qos, False),
-                                      (TF_STATIC, TF_STATIC_SUBSCRIPTION, True)):
-                self.topics.append(node.resolve_topic_name(spec.name))
-                self.node.create_subscription(
-                    transform_type, self.topics[-1],
-                    lambda msg, static=static: self._queue.extend(
-                        (TRANSFORM_FIELDS, transform_fields(t, static)) for t in msg.transforms),
-                    qos_profile(qos))
-        self._executor = SingleThreadedExecutor(context=node.context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, name="costmap_inputs", daemon=True)
-        self._thread.start()
+            self._read(node, TF.name, transform_type, TF.qos, TRANSFORM_FIELDS,
+                       lambda msg: [transform_fields(t, False) for t in msg.transforms])
+            self._read(node, TF_STATIC.name, transform_type, TF_STATIC_SUBSCRIPTION,
+                       TRANSFORM_FIELDS,
+                       lambda msg: [transform_fields(t, True) for t in msg.transforms])
 
-    def _spin(self) -> None:
-        try:
-            while not self._closing.is_set() and self._executor.context.ok():
-                self._executor.spin_once(timeout_sec=SPIN_PERIOD)
-        except (ExternalShutdownException, ShutdownException):  # shutting down: done
-            pass
+    def _read(self, node: Node, name: str, message_type: type, qos: Any, kind: str,
+              fields: Callable[[Any], list[dict[str, Any]]]) -> None:
+        subscription = self.node.create_subscription(
+            message_type, node.resolve_topic_name(name), _never_called, qos_profile(qos))
+        self._readers.append((kind, subscription, fields))
+
+    @property
+    def topics(self) -> list[str]:
+        """The resolved topic names read."""
+        return [subscription.topic_name for _, subscription, _ in self._readers]
 
     def take(self) -> list[tuple[str, dict[str, Any]]]:
-        """The queued inputs, oldest first, as (kind, fields): each taken once."""
-        taken = []
-        while True:
-            try:
-                taken.append(self._queue.popleft())
-            except IndexError:
-                return taken
+        """Everything that arrived since the last take, as (kind, fields), in arrival order.
+
+        The order matters between a costmap and its updates (an update changes the grid in
+        force when it came) and between transforms of one link (the newest holds).
+        """
+        arrived: list[tuple[int, int, str, dict[str, Any]]] = []
+        for kind, subscription, fields in self._readers:
+            while (taken := take_message(subscription)) is not None:
+                message, info = taken
+                received = int(info.get("received_timestamp", 0))
+                arrived += [(received, len(arrived), kind, f) for f in fields(message)]
+        arrived.sort(key=lambda item: (item[0], item[1]))
+        return [(kind, f) for _, _, kind, f in arrived]
 
     def close(self) -> None:
-        """Stop the thread, then destroy the node."""
-        self._closing.set()
-        self._thread.join(timeout=2.0 + SPIN_PERIOD)
-        self._executor.shutdown(timeout_sec=1.0)
+        """Destroy the node and its readers."""
         self.node.destroy_node()
+
+
+def _never_called(_message: Any) -> None:
+    """The readers' callback: no executor spins their node."""

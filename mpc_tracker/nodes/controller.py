@@ -558,7 +558,6 @@ class Controller(LifecycleNodeMixin, Node):
         if not self._active:  # inactive (lifecycle): no step, so no command to remember
             return
         called = time.perf_counter()
-        self._take_costmap_inputs()
         try:
             fix = read_odometry(data, lambda: Odometry)
         except RuntimeError as error:  # rclpy's RMWError: the bytes are no Odometry
@@ -581,6 +580,9 @@ class Controller(LifecycleNodeMixin, Node):
         # sensor, so the next watchdog check is due a check period from now: while odometry
         # comes more often, the watchdog does not wake the executor at all.
         self._watchdog.reset()
+        # Costmaps and transforms that came meanwhile, for the next step: taken here, after
+        # the command, their reading is outside the odometry -> command latency.
+        self._take_costmap_inputs()
         if idle_worker:  # nothing to swap in: the worker's liveness check can wait till now
             self._carry_out(self.path_updates.check_builder())
         if decision.repeated:

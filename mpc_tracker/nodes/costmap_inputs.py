@@ -9,9 +9,12 @@ odometry, most of it rclpy's executor waking and dispatching (+349 of 2391 sampl
 deserializing (+79), against +186 for the collision check itself; read in a thread of their
 own they cost the same CPU and no less latency (measured: +0.4 to +2.1 ms median). Here the
 subscriptions belong to a node no executor spins: their DDS readers keep what arrives (the
-topics' depths: 100 transforms, the newest costmap) and the control thread takes it all before
-each step and each idle tick (:meth:`CostmapInputs.take`), in the order it arrived, so no
-message wakes the loop and the loop's state stays one thread's. The topic names are the
+topics' depths: 100 transforms, the newest costmap) and the control thread takes it all after
+each step's command is out, for the next step, and at each idle tick
+(:meth:`CostmapInputs.take`), in the order it arrived, so no message wakes the loop, reading
+them is not in the odometry -> command latency, and the loop's state stays one thread's. Taken
+before the step instead, the latency grew by 1.0-1.5 ms median (3 rounds), the CPU by 0-0.9 ms
+per odometry. The topic names are the
 controller's resolved ones: its namespace and the user's remaps (``-r
 local_costmap/costmap:=...``, ``-r /tf:=tf``) hold.
 """

@@ -16,9 +16,11 @@ import pytest
 
 from mpc_tracker.control.actuated_model import (
     ActuatedModel,
+    actuated_linearization,
     adapt_reference,
 )
 from mpc_tracker.control.control_loop import ControlLoop, Fix
+from mpc_tracker.control.estimator import StateEstimator
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings
 from mpc_tracker.control.path_waypoints import direction_segments, distinct_points, pose_headings
@@ -328,6 +330,80 @@ def test_the_dynamic_model_reverses_with_tyre_forces_that_oppose_the_sliding():
     forward_shift, reverse_shift = forward_states[0, 2] - 0.3, reverse_states[0, 2] - 0.3
     assert forward_shift > 1e-3
     assert reverse_shift == pytest.approx(-forward_shift, rel=0.05)
+
+
+def _reverse_s_at_2_m_s(speed_loop: float, servo: float):
+    """The reverse S on CommonRoad's KS of vehicle 2, config/vehicle_2.yaml as shipped (the
+    dynamic model, the disturbance learnt), lags told, forward and reverse at 2 m/s."""
+    values = {**KS_VEHICLE_2, "plant_speed_time_constant": speed_loop,
+              "speed_time_constant": speed_loop, "plant_steering_time_constant": servo,
+              "steering_time_constant": servo, "reverse_speed_limit": 2.0, "path_speed": 2.0}
+    poses = _poses("reverse_s", wheelbase=float(values["wheelbase"]))
+    return run_manoeuvre(poses, values, duration=40.0, settle=5.0)
+
+
+@pytest.mark.parametrize(("speed_loop", "servo", "heading"), [(0.3, 0.1, 0.02),
+                                                              (0.07, 0.05, 0.05)])
+def test_a_reverse_s_at_2_m_s_comes_to_rest_facing_the_goal(speed_loop, servo, heading):
+    # The S ends on its arc. The disturbance learnt at 2 m/s (what the slip model has that
+    # KS has not) was held over the horizon's stop: the adapted reference turned its heading
+    # by atan(d_y / v) as v -> 0 and the car came to rest 41 and 85 mrad off the goal's
+    # heading, 17 and 60 mm from its position. At each step's own speed it fades with the
+    # speed: 0.3 and 7 mrad.
+    run = _reverse_s_at_2_m_s(speed_loop, servo)
+    _check(run)
+    assert abs(run.metrics["settled_goal_heading_error_rad"]) <= heading
+    assert run.metrics["settled_goal_position_error_m"] <= 0.1
+
+
+def test_reverse_segments_predict_the_disturbance_per_step_and_forward_ones_hold_it(
+        monkeypatch):
+    # Forward driving is as it was: the plan state's disturbance (2,) over the horizon.
+    given = []
+    solve = LtvMpc.solve
+
+    def spy(mpc, *args, **kwargs):
+        given.append((mpc._direction, None if args[5] is None else np.array(args[5])))
+        return solve(mpc, *args, **kwargs)
+
+    monkeypatch.setattr(LtvMpc, "solve", spy)
+    _reverse_s_at_2_m_s(0.3, 0.1)
+    forward = [d for direction, d in given if direction > 0]
+    reverse = [d for direction, d in given if direction < 0]
+    assert forward and reverse
+    assert all(d.shape == (2,) for d in forward)
+    assert all(d.shape == (resolve(KS_VEHICLE_2)["horizon_steps"], 2) for d in reverse)
+    assert any(np.abs(d).max() > 0.0 for d in forward + reverse)
+
+
+@pytest.mark.parametrize("scaling", ["lateral_acceleration", "speed", "constant"])
+def test_the_disturbance_along_a_horizon_is_the_estimators_at_each_step(scaling):
+    model = ActuatedModel(GEOMETRY, 0.1, 0.01, 0.0046, speed_time_constant=0.3)
+    estimator = StateEstimator(GEOMETRY, 0.1, model=model, disturbance_time_constant=4.0,
+                               disturbance_scaling=scaling)
+    estimator.disturbance_gains = np.array([0.02, -0.5])  # beyond the yaw-rate limit at 2 m/s
+    speeds, steerings = np.linspace(-2.0, 0.0, 20), np.linspace(-0.5, 0.5, 20)
+    along = estimator.disturbance_along(speeds, steerings)
+    each = [estimator.disturbance_at(v, a) for v, a in zip(speeds, steerings, strict=True)]
+    np.testing.assert_allclose(along, each, rtol=1e-12, atol=1e-15)
+
+
+def test_a_disturbance_per_step_equal_to_the_held_one_predicts_the_same():
+    model = ActuatedModel(GEOMETRY, 0.1, 0.01, 0.0046, speed_time_constant=0.3)
+    held = np.array([0.02, -0.01])
+    steps = 6
+    states = np.column_stack((np.linspace(0.0, -3.0, steps + 1), np.zeros(steps + 1),
+                              np.full(steps + 1, 0.3), np.full(steps + 1, 0.2),
+                              np.full(steps + 1, -2.0)))
+    inputs = np.tile([-2.0, 0.2], (steps, 1))
+    per_step = np.tile(held, (steps, 1))
+    one, every = (actuated_linearization(model, states[:-1], inputs, 0.1, d)
+                  for d in (held, per_step))
+    for a, b in zip(one, every, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-15)
+    for a, b in zip(adapt_reference(model, states[:, :3], inputs, held),
+                    adapt_reference(model, states[:, :3], inputs, per_step), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-15)
 
 
 def test_a_path_with_cusps_survives_the_path_workers_pickling():

@@ -140,7 +140,8 @@ class _Stages:
                             if model.understeer_gradient else geometry.wheelbase)
         self.yaw_per_shape = speed_column / self.denominator  # (..., 1) or (..., 4)
         self.yaw = self.yaw_per_shape * self.shape  # (..., 4)
-        self.rates = self.yaw + disturbance[1] if disturbance[1] else self.yaw
+        lateral, yaw_offset = _disturbance_terms(disturbance, columns=True)
+        self.rates = self.yaw if yaw_offset is None else self.yaw + yaw_offset
         # Stage headings: phi_i = phi + H_i dt w_{i-1} (w_{-1} unused).
         self.weights, heading_steps, self.next_turns = _stage_constants(step_time)
         headings = heading_steps * self.rates[..., _PREVIOUS_STAGE]
@@ -151,8 +152,8 @@ class _Stages:
             self.offset = self.offset - (1j * slip) * self.speed_squared
         gains = self.yaw * self.offset
         gains += speed_column
-        if disturbance[0]:
-            gains += 1j * disturbance[0]
+        if lateral is not None:
+            gains += 1j * lateral
         # e^(i phi_i) and the antenna velocity g_i e^(i phi_i) of each stage, RK4-weighted.
         self.weighted_units = np.exp(1j * headings)
         self.weighted_units *= self.weights
@@ -288,6 +289,21 @@ def _stage_constants(step_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return weights, heading_steps, next_turns
 
 
+def _disturbance_terms(disturbance: np.ndarray, columns: bool = False) -> tuple[Any, Any]:
+    """(d_y, d_w) of a disturbance, each None where it is zero.
+
+    A disturbance (2,) holds over the horizon: two numbers. One of (N, 2) gives each step
+    its own (the MPC's horizon on a reverse segment,
+    :meth:`~mpc_tracker.control.estimator.StateEstimator.disturbance_along`): (N,) each, or
+    ``columns`` (N, 1) against the step's four stages.
+    """
+    if disturbance.ndim == 1:
+        return (disturbance[0] or None), (disturbance[1] or None)
+    per_step = disturbance[:, :, None] if columns else disturbance
+    lateral, yaw = per_step[:, 0], per_step[:, 1]
+    return (lateral if lateral.any() else None), (yaw if yaw.any() else None)
+
+
 def _sum_stages(values: np.ndarray) -> np.ndarray:
     """Sum over the last (stage) axis, without ndarray.sum's Python wrapper."""
     total: np.ndarray = np.add.reduce(values, axis=-1)
@@ -380,26 +396,29 @@ def adapt_reference(model: ActuatedModel, states: np.ndarray, inputs: np.ndarray
     steering that gives ``w_r`` (with ``d_w``) and the heading that points its antenna
     velocity along the path; otherwise the cost pulls the heading against the position.
     Without slip, understeer and disturbance that is the reference as given (returned as is).
+    ``disturbance`` (2,) holds over the horizon; (N, 2) is one per step.
     """
     d = _NO_DISTURBANCE if disturbance is None else np.asarray(disturbance, dtype=float)
+    d_y, d_w = _disturbance_terms(d)
     slip = model.rear_slip_coefficient
-    if not (slip or model.understeer_gradient or model.linear_steering or d[0] or d[1]):
+    if not (slip or model.understeer_gradient or model.linear_steering or d_y is not None
+            or d_w is not None):
         return states, inputs  # arctan(tan(delta_r)) and no heading shift: the kinematic model
     geometry = model.geometry
     speed = inputs[:, 0]
     path_yaw = speed * np.tan(inputs[:, 1]) / geometry.wheelbase
-    steering = model.steering_for(speed, path_yaw - d[1] if d[1] else path_yaw)
+    steering = model.steering_for(speed, path_yaw if d_w is None else path_yaw - d_w)
     moving = np.abs(speed) > 1e-3  # either way: reversing is moving (speed > 0 was not)
     everywhere = moving.all()
     adapted_inputs = inputs.copy()
     adapted_inputs[:, 1] = steering if everywhere else np.where(moving, steering, inputs[:, 1])
-    if not (slip or d[0]):  # the antenna velocity's direction is the kinematic model's
+    if not (slip or d_y is not None):  # the antenna velocity's direction is the kinematic model's
         return states, adapted_inputs
     a, b = geometry.gps_offset_forward, geometry.gps_offset_left
     along = speed - b * path_yaw if b else speed
     lateral = (a - slip * (speed * np.abs(speed))) * path_yaw if slip else a * path_yaw
-    if d[0]:
-        lateral += d[0]
+    if d_y is not None:
+        lateral = lateral + d_y
     shift = np.arctan2(a * path_yaw, along)
     shift -= np.arctan2(lateral, along)
     if np.any(along < 0.0):  # reversing: both directions near +-pi, their difference wrapped

@@ -152,6 +152,22 @@ class StateEstimator:
         return np.array([min(max(phi * gain_y, -limit_y), limit_y),
                          min(max(phi * gain_w, -limit_w), limit_w)])
 
+    def disturbance_along(self, speeds: np.ndarray, steerings: np.ndarray) -> np.ndarray:
+        """:meth:`disturbance_at` (N, 2) of each step's speed and wheel angle (N,) (m/s, rad).
+
+        The MPC's horizon on a reverse segment: the disturbance fades where the speed does.
+        """
+        speeds = np.asarray(speeds, dtype=float)
+        if self.disturbance_scaling == "speed":
+            phi = np.abs(speeds)
+        elif self.disturbance_scaling == "lateral_acceleration" and self.model is not None:
+            phi = speeds * self.model.yaw_rate(speeds, np.asarray(steerings, dtype=float))
+        else:
+            phi = np.ones_like(speeds)
+        along: np.ndarray = np.clip(phi[:, None] * self.disturbance_gains,
+                                    -self.DISTURBANCE_LIMITS, self.DISTURBANCE_LIMITS)
+        return along
+
     def propagate(self, state: np.ndarray, start: float, end: float) -> np.ndarray:
         """The antenna ``state`` at ``start`` carried to ``end`` (s) by the commands acting."""
         changes = sorted(t_i + self.delay for t_i, _ in self._sent

@@ -473,9 +473,10 @@ class LtvMpc:
         bad numbers or a failed solve give a fallback result with a status and message.
         With the actuated model the state is (4,), the wheels' actual steering last (and (5,),
         the actual speed last, with a speed loop), the
-        reference is made consistent with slip and ``disturbance`` (2,) [d_y, d_w], and the
-        disturbance enters the prediction. ``speed_bounds`` (N,) (m/s), a speed limit of the
-        stack, bound each planned speed below ``speed_limit``; None: ``speed_limit`` alone.
+        reference is made consistent with slip and ``disturbance`` (2,) [d_y, d_w] (or (N, 2),
+        one per step), and the disturbance enters the prediction. ``speed_bounds`` (N,)
+        (m/s), a speed limit of the stack, bound each planned speed below ``speed_limit``;
+        None: ``speed_limit`` alone.
         """
         started = time.perf_counter()
         settings = self.settings

@@ -358,6 +358,15 @@ class MpcTracker:
                     : settings.actuated.state_size - 3])
             if settings.disturbance_time_constant > 0.0:
                 disturbance = self.estimator.disturbance
+                if horizon.direction < 0:
+                    # The disturbance grows with the lateral acceleration: at each step's own
+                    # speed, so it fades where the reference stops. Held at the plan state's
+                    # over a stop (a reverse S ending on its arc at 2 m/s), the reference's
+                    # heading turned by atan(d_y / v) as v -> 0 and the car stopped 42-95 mrad
+                    # off the goal's heading. Forward segments still hold it (their runs
+                    # unchanged).
+                    disturbance = self.estimator.disturbance_along(horizon.inputs[:, 0],
+                                                                   horizon.inputs[:, 1])
         self.mpc.set_direction(horizon.direction)
         result = self.mpc.solve(
             plan_state, horizon.states, horizon.inputs, self.previous_command, elapsed,

@@ -302,7 +302,7 @@ class Controller(LifecycleNodeMixin, Node):
             if TFMessage is None:
                 self.get_logger().warning(f"tf2_msgs is not installed ({TF_MISSING}): a "
                                           "costmap in another frame than the path's stops")
-            # Kept by readers no executor waits on, taken before each step (costmap_inputs.py).
+            # Kept by readers no executor waits on, taken between steps (costmap_inputs.py).
             self._costmap_inputs = CostmapInputs(self, OccupancyGrid, OccupancyGridUpdate,
                                                  TFMessage)
 

@@ -270,6 +270,20 @@ def prepare_path(poses: FloatArray, stamps: FloatArray | None, frame_id: str,
         return PreparedPath(poses, stamps, frame_id, None, str(error), stamp_ns)
 
 
+def build_unless_tracked(poses: FloatArray, stamps: FloatArray | None, frame_id: str,
+                         stamp_ns: int, values: Mapping[str, Any],
+                         tracked: PreparedPath | None) -> PreparedPath | None:
+    """The path built with ``values``; None when it re-sends ``tracked`` (nothing to rebuild).
+
+    The one rule of every way a path comes in: :meth:`ControlLoop.receive_path`, the node's
+    worker and :class:`~mpc_tracker.control.path_updates.ImmediateBuilds`. A rebuild for new
+    values passes ``tracked`` None.
+    """
+    if tracked is not None and tracked.same_path(poses, stamps, frame_id):
+        return None
+    return prepare_path(poses, stamps, frame_id, values, stamp_ns)
+
+
 def path_rebuild_needed(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
     """Whether a path's reference built with ``old`` values differs from one built with ``new``.
 
@@ -417,11 +431,11 @@ class ControlLoop:
         ``stamp_ns`` is the path message's header stamp, which names it in step records;
         ``goal``: it is the path of the FollowPath goal that came last.
         """
-        poses = np.asarray(poses, dtype=float)
-        if self.is_current(poses, stamps, frame_id):
+        prepared = build_unless_tracked(np.asarray(poses, dtype=float), stamps, frame_id,
+                                        stamp_ns, self.values, self._path)
+        if prepared is None:
             return self.unchanged(goal)
-        return self.use_path(prepare_path(poses, stamps, frame_id, self.values, stamp_ns),
-                             goal=goal)
+        return self.use_path(prepared, goal=goal)
 
     def goal_started(self) -> None:
         """A FollowPath goal came; its path is on its way (built off the control thread).
@@ -437,10 +451,6 @@ class ControlLoop:
     def path_stamp_ns(self) -> int | None:
         """Header stamp (ns) of the path message tracked (or refused) now; None: no path."""
         return None if self._path is None else self._path.stamp_ns
-
-    def is_current(self, poses: FloatArray, stamps: FloatArray | None, frame_id: str) -> bool:
-        """Whether this is the path tracked now, re-sent (nothing to rebuild)."""
-        return self._path is not None and self._path.same_path(poses, stamps, frame_id)
 
     def unchanged(self, goal: bool = False) -> PathOutcome:
         """The outcome of a path re-sent unchanged.

@@ -26,8 +26,8 @@ from mpc_tracker.control.control_loop import (
     ControlLoop,
     PathOutcome,
     PreparedPath,
+    build_unless_tracked,
     path_rebuild_needed,
-    prepare_path,
 )
 from mpc_tracker.control.step_record import PARAMETERS, StepRecord
 
@@ -71,19 +71,6 @@ class PathArrays(Protocol):
     @property
     def stamp_ns(self) -> int:
         """The message's header stamp (ns): names the path in step records."""
-
-
-def build_unless_tracked(poses: FloatArray, stamps: FloatArray | None, frame_id: str,
-                         stamp_ns: int, values: Mapping[str, Any],
-                         tracked: PreparedPath | None) -> PreparedPath | None:
-    """The path built with ``values``; None when it re-sends ``tracked`` (nothing to rebuild).
-
-    The rule of every builder: the node's worker and :class:`ImmediateBuilds`. A rebuild for
-    new values passes ``tracked`` None.
-    """
-    if tracked is not None and tracked.same_path(poses, stamps, frame_id):
-        return None
-    return prepare_path(poses, stamps, frame_id, values, stamp_ns)
 
 
 class ImmediateBuilds:

@@ -39,7 +39,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid, Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
@@ -68,7 +67,7 @@ from mpc_tracker.nodes.lifecycle import refuse_unavailable_transitions
 from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.path_builder import PathBuilder
-from mpc_tracker.nodes.qos import qos_profile
+from mpc_tracker.nodes.qos import qos_profile, unacknowledged
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
 from mpc_tracker.topics import (
@@ -383,10 +382,8 @@ class Controller(LifecycleNodeMixin, Node):
             self._path_builder = None
         if wait_for > 0.0:
             started = time.monotonic()
-            acknowledged = all(
-                publisher.wait_for_all_acked(Duration(seconds=wait_for))
-                for publisher in (self.command_publisher, self.ackermann_publisher)
-                if publisher is not None)
+            acknowledged = unacknowledged(
+                (self.command_publisher, self.ackermann_publisher), wait_for) is None
             self.get_logger().info(
                 f"sent the final stop command (acknowledged: {acknowledged}, "
                 f"{time.monotonic() - started:.3f} s)"

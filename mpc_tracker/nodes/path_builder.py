@@ -47,8 +47,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from mpc_tracker.control.control_loop import PreparedPath, prepare_path
-from mpc_tracker.control.path_updates import build_unless_tracked
+from mpc_tracker.control.control_loop import PreparedPath, build_unless_tracked, prepare_path
 from mpc_tracker.messages import path_arrays, stamp_nanoseconds
 from mpc_tracker.nodes.child_process import bind_to_parent
 from mpc_tracker.topics import REFERENCE_PATH

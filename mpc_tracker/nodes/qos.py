@@ -7,6 +7,11 @@ message packages' classes, which rclpy serializes when a node publishes.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterable
+from typing import Any
+
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mpc_tracker.messages import MessageBuilder, rclpy_types
@@ -29,3 +34,19 @@ def qos_profile(spec: QosSpec, transient_local: bool | None = None, depth: int |
         reliability=ReliabilityPolicy.RELIABLE if spec.reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
+
+
+def unacknowledged(publishers: Iterable[Any], limit: float) -> str | None:
+    """The first topic whose reliable subscribers did not acknowledge all within ``limit`` s.
+
+    None when all did (best-effort ones at once). A node exiting right after its last
+    publish must wait so: a reliable writer repairs a lost sample only while it lives.
+    """
+    deadline = time.monotonic() + limit
+    for publisher in publishers:
+        if publisher is None:
+            continue
+        left = max(0.0, deadline - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            return str(publisher.topic_name)
+    return None

@@ -49,7 +49,7 @@ from mpc_tracker.messages import (
     to_nanoseconds,
 )
 from mpc_tracker.nodes.parameters import NodeParameters
-from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile
+from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile, unacknowledged
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
@@ -78,6 +78,10 @@ except ImportError as error:
     TFMessage, TF_MISSING = None, str(error)
 
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
+# s (wall) the last messages may take to be acknowledged before the node exits: a reliable
+# writer repairs a lost sample only while it lives, and a recorder busy with a lockstep run's
+# backlog lost the simulator's last 6 odometry messages so (a fresh-clone CI run, 1 of 207).
+FINAL_ACK_LIMIT = 2.0
 
 
 class Simulator(Node):
@@ -139,6 +143,7 @@ class Simulator(Node):
         # Realtime: the period begun at the last tick, integrated at the next one.
         self._running_period: tuple[float, np.ndarray, np.ndarray] | None = None
         wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.clock_publisher: Any = None
         if self.lockstep:
             self.clock_publisher = self.create_publisher(
                 ClockMessage, CLOCK.name, qos_profile(CLOCK.qos)
@@ -178,6 +183,14 @@ class Simulator(Node):
                 self.get_clock().now().nanoseconds, self.base_frame, self.antenna_frame,
                 self.geometry.gps_offset_forward, self.geometry.gps_offset_left, 0.0)]))
             self._static_publisher = static  # kept alive: late joiners get it (transient local)
+
+    def _wait_for_acknowledgements(self) -> None:
+        """Until every reliable subscriber acknowledged what was published, or the limit."""
+        topic = unacknowledged((self.odom_publisher, self.truth_publisher,
+                                self.clock_publisher, self.tf_publisher), FINAL_ACK_LIMIT)
+        if topic is not None:
+            self.get_logger().warning(f"{topic}: not every subscriber acknowledged the last "
+                                      f"messages within {FINAL_ACK_LIMIT:g} s")
 
     def _measured_twist(self) -> tuple[float, float, float]:
         """The antenna frame's twist from the plant's wheel speed and yaw rate sensors."""
@@ -316,12 +329,13 @@ class Simulator(Node):
             self._lockstep_publish()
 
     def finish(self) -> None:
-        """Log the last period (realtime) and close the ground-truth log."""
+        """Log the last period (realtime), close the ground-truth log, let the last go out."""
         try:
             self._end_running_period()
         finally:
             if self.log is not None:
                 self.log.close()
+        self._wait_for_acknowledgements()
         speed = ""
         if self.lockstep and self._first_answer is not None and self.step > 0:
             started, first_step = self._first_answer

@@ -38,7 +38,7 @@ from rclpy.task import Future
 
 from mpc_tracker.control.control_loop import SUCCEEDED, GoalReport
 from mpc_tracker.nodes.child_process import bind_to_parent
-from mpc_tracker.nodes.service_responses import RESPONSE_MATCH_LIMIT, patient_service_responses
+from mpc_tracker.nodes.fastdds_profiles import FOLLOW_PATH_PROFILES
 
 CANCELED = "canceled"
 INACTIVE = "the controller is inactive (lifecycle): activate it to take FollowPath goals"
@@ -336,14 +336,13 @@ def serve(connection: Any, parent_pid: int, action_name: str, node_name: str, na
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    # Niced, this process can match a new client's reader late: its goal response waits.
-    with patient_service_responses() as patient:
+    with FOLLOW_PATH_PROFILES.applied() as patient:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(node_name, namespace=namespace, parameter_overrides=[
             Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)])
         host = _ActionHost(node, action_name, connection, accepting)
-    waits = (f"responses wait up to {RESPONSE_MATCH_LIMIT:g} s for a new client" if patient
-             else "responses as the user's Fast DDS profiles say")
+    waits = (f"responses wait up to {FOLLOW_PATH_PROFILES.response_match_limit:g} s for a new "
+             "client" if patient else "responses as the user's Fast DDS profiles say")
     node.get_logger().info(
         f"FollowPath server on {action_name} (process {os.getpid()}; {waits})")
     connection.send(("ready", None))

@@ -29,6 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from mpc_tracker.nodes import stop_signals
 from mpc_tracker.nodes.cpu_wakeup import CpuLatencyRequest
+from mpc_tracker.nodes.fastdds_profiles import FastDdsProfiles
 from mpc_tracker.params import ParameterError
 
 CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"
@@ -37,11 +38,13 @@ CPU_LATENCY_PARAMETER = "cpu_wakeup_latency_us"
 TEARDOWN_REPORT_S = 4.0
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
+             profiles: FastDdsProfiles | None = None) -> int:
     """Run one node in this process; returns the exit code (2: bad parameters).
 
     The node may have a ``done`` attribute (set when it has finished its work) and a
     ``finish()`` method (last actions while ROS is still up, e.g. a stop command).
+    ``profiles``: Fast DDS settings for this process's participant.
     """
     stop_requested = stop_signals.install()
     node = None
@@ -49,12 +52,14 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     try:
         if stop_requested:
             return 0  # asked to stop while it started: it never runs
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = make_node()
-        except (ParameterError, ParameterException) as error:
-            print(f"{Path(sys.argv[0]).name}: error: {error}", file=sys.stderr)
-            return 2
+        # The participant comes with the process's first node: both within the profiles.
+        with (profiles or FastDdsProfiles()).applied():
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            try:
+                node = make_node()
+            except (ParameterError, ParameterException) as error:
+                print(f"{Path(sys.argv[0]).name}: error: {error}", file=sys.stderr)
+                return 2
         latency_request = request_cpu_latency(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)

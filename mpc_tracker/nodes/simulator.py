@@ -48,6 +48,7 @@ from mpc_tracker.messages import (
     stamp_nanoseconds,
     to_nanoseconds,
 )
+from mpc_tracker.nodes.fastdds_profiles import SIMULATOR_PROFILES
 from mpc_tracker.nodes.parameters import NodeParameters
 from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile, unacknowledged
 from mpc_tracker.nodes.run_log import GroundTruthWriter
@@ -80,8 +81,8 @@ except ImportError as error:
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
 # s (wall) the last messages may take to be acknowledged before the node exits: a reliable
 # writer repairs a lost sample only while it lives, and a recorder busy with a lockstep run's
-# backlog lost the simulator's last 6 odometry messages so (a fresh-clone CI run, 1 of 207).
-FINAL_ACK_LIMIT = 2.0
+# backlog lost the simulator's last 6 odometry messages so (1 test of 207, under load).
+FINAL_ACK_LIMIT = 3.0
 
 
 class Simulator(Node):
@@ -183,14 +184,6 @@ class Simulator(Node):
                 self.get_clock().now().nanoseconds, self.base_frame, self.antenna_frame,
                 self.geometry.gps_offset_forward, self.geometry.gps_offset_left, 0.0)]))
             self._static_publisher = static  # kept alive: late joiners get it (transient local)
-
-    def _wait_for_acknowledgements(self) -> None:
-        """Until every reliable subscriber acknowledged what was published, or the limit."""
-        topic = unacknowledged((self.odom_publisher, self.truth_publisher,
-                                self.clock_publisher, self.tf_publisher), FINAL_ACK_LIMIT)
-        if topic is not None:
-            self.get_logger().warning(f"{topic}: not every subscriber acknowledged the last "
-                                      f"messages within {FINAL_ACK_LIMIT:g} s")
 
     def _measured_twist(self) -> tuple[float, float, float]:
         """The antenna frame's twist from the plant's wheel speed and yaw rate sensors."""
@@ -329,13 +322,16 @@ class Simulator(Node):
             self._lockstep_publish()
 
     def finish(self) -> None:
-        """Log the last period (realtime), close the ground-truth log, let the last go out."""
+        """Log the last period (realtime), close the ground-truth log, let the last go out.
+
+        A run that ended itself (``stop_after``) waits for its subscribers' acknowledgement
+        of the last messages; one stopped from outside does not.
+        """
         try:
             self._end_running_period()
         finally:
             if self.log is not None:
                 self.log.close()
-        self._wait_for_acknowledgements()
         speed = ""
         if self.lockstep and self._first_answer is not None and self.step > 0:
             started, first_step = self._first_answer
@@ -343,12 +339,23 @@ class Simulator(Node):
             simulated = (self.step - first_step) * self.period
             speed = (f"; {self.step - first_step} steps ({simulated:.3f} s) in {wall:.3f} s "
                      f"wall from the first command: real-time factor {simulated / wall:.1f}")
-        self.get_logger().info(f"stopped after {self.step} steps ({self._time():.3f} s){speed}")
+        delivered = ""
+        if self.done:
+            started = time.monotonic()
+            topic = unacknowledged((self.odom_publisher, self.truth_publisher,
+                                    self.clock_publisher, self.tf_publisher), FINAL_ACK_LIMIT)
+            if topic is not None:
+                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
+                                          f"last messages within {FINAL_ACK_LIMIT:g} s")
+            else:
+                delivered = f"; last messages acknowledged in {time.monotonic() - started:.2f} s"
+        self.get_logger().info(
+            f"stopped after {self.step} steps ({self._time():.3f} s){speed}{delivered}")
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run mpc_tracker simulator``."""
-    return run_node(Simulator, args)
+    return run_node(Simulator, args, SIMULATOR_PROFILES)
 
 
 if __name__ == "__main__":

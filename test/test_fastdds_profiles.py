@@ -1,26 +1,31 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The FollowPath process's service responses wait for a late client instead of being dropped.
+"""Fast DDS settings per process: a service response waits for a late client's reader.
 
 What is measured is rmw_fastrtps's own wait: a client whose response reader can never match
 (it asks for transient-local responses, the server offers volatile ones) makes the server's
 send block for the writer's ``max_blocking_time`` and then drop the response. Only a lower
-bound is asserted: load can lengthen the wait, never shorten it below the profile's.
+bound is asserted: load can lengthen the wait, never shorten it below the profile's. The
+process's first node (rmw_fastrtps makes the participant with it) is made within the block,
+its service after.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
+from pathlib import Path
 
 from bag_helpers import REPO
 from ros_processes import ros_environment
 
-from mpc_tracker.nodes.service_responses import (
+from mpc_tracker.nodes.fastdds_profiles import (
+    FOLLOW_PATH_PROFILES,
     PROFILES_VARIABLES,
-    patient_service_responses,
-    profiles_xml,
+    SIMULATOR_PROFILES,
+    FastDdsProfiles,
 )
 
 LIMIT = 1.5  # s: well above Fast DDS's 0.1 s default
@@ -31,15 +36,15 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.srv import GetParameters
-from mpc_tracker.nodes.service_responses import patient_service_responses
+from mpc_tracker.nodes.fastdds_profiles import FastDdsProfiles
 
-handled = []
-with patient_service_responses(float(sys.argv[1])) as patient:
+with FastDdsProfiles(response_match_limit=float(sys.argv[1])).applied() as applied:
     rclpy.init()
     server = rclpy.create_node("late_client_server")
-    server.create_service(GetParameters, "late_client_probe",
-                          lambda request, response: handled.append(time.monotonic()) or response)
 after = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+handled = []
+server.create_service(GetParameters, "late_client_probe",
+                      lambda request, response: handled.append(time.monotonic()) or response)
 client_node = rclpy.create_node("late_client")
 never_matching = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -51,7 +56,7 @@ deadline = time.monotonic() + 20.0
 while not handled and time.monotonic() < deadline:
     executor.spin_once(timeout_sec=0.1)
 blocked = time.monotonic() - handled[0] if handled else None
-print(json.dumps({"patient": patient, "blocked_s": blocked, "variable_after": after}))
+print(json.dumps({"applied": applied, "blocked_s": blocked, "variable_after": after}))
 """
 
 
@@ -70,40 +75,59 @@ def test_a_response_waits_the_profiles_limit_for_a_client_reader_that_has_not_ma
     for name in PROFILES_VARIABLES:
         env.pop(name, None)
     outcome = serve_one_late_client(env, LIMIT)
-    assert outcome["patient"] is True
+    assert outcome["applied"] is True
     assert outcome["variable_after"] is None  # restored once the participant was made
     assert outcome["blocked_s"] is not None and outcome["blocked_s"] >= 0.95 * LIMIT
 
 
 def test_the_users_own_fast_dds_profiles_are_left_alone(ros_domain, tmp_path):
     own = tmp_path / "own.xml"
-    own.write_text(profiles_xml(0.2))
+    own.write_text(FastDdsProfiles(response_match_limit=0.2).xml())
     env = ros_environment(ros_domain)
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(own)
     outcome = serve_one_late_client(env, LIMIT)
-    assert outcome["patient"] is False
+    assert outcome["applied"] is False
     assert outcome["variable_after"] == str(own)
     assert outcome["blocked_s"] is not None  # served, with the user's wait
 
 
-def test_the_profile_names_fast_dds_service_writers_and_the_limit_in_seconds():
-    root = ElementTree.fromstring(profiles_xml(2.25))
-    namespace = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
-    publisher = root.find("dds:profiles/dds:publisher", namespace)
-    assert publisher is not None and publisher.get("profile_name") == "service"
-    wait = publisher.find("dds:qos/dds:reliability/dds:max_blocking_time", namespace)
-    assert wait is not None
-    assert (wait.findtext("dds:sec", namespaces=namespace),
-            wait.findtext("dds:nanosec", namespaces=namespace)) == ("2", "250000000")
+NAMESPACE = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
 
-def test_the_profiles_file_exists_only_within_the_block(monkeypatch):
+def duration_of(element: ElementTree.Element | None) -> tuple[str | None, str | None]:
+    assert element is not None
+    return (element.findtext("dds:sec", namespaces=NAMESPACE),
+            element.findtext("dds:nanosec", namespaces=NAMESPACE))
+
+
+def test_the_profiles_name_fast_dds_service_writers_and_the_default_writer():
+    root = ElementTree.fromstring(
+        FastDdsProfiles(response_match_limit=2.25, heartbeat_period=0.1).xml())
+    publishers = {p.get("profile_name"): p
+                  for p in root.findall("dds:profiles/dds:publisher", NAMESPACE)}
+    assert set(publishers) == {"service", "writers"}
+    assert duration_of(publishers["service"].find(
+        "dds:qos/dds:reliability/dds:max_blocking_time", NAMESPACE)) == ("2", "250000000")
+    assert publishers["writers"].get("is_default_profile") == "true"
+    assert duration_of(publishers["writers"].find(
+        "dds:times/dds:heartbeatPeriod", NAMESPACE)) == ("0", "100000000")
+
+
+def test_each_process_asks_only_for_its_own_setting():
+    assert FOLLOW_PATH_PROFILES.response_match_limit and FOLLOW_PATH_PROFILES.heartbeat_period \
+        is None
+    assert SIMULATOR_PROFILES.heartbeat_period and SIMULATOR_PROFILES.response_match_limit \
+        is None
+
+
+def test_the_profiles_file_exists_only_within_the_block_and_nothing_asked_sets_nothing(
+        monkeypatch):
     for name in PROFILES_VARIABLES:
         monkeypatch.delenv(name, raising=False)
-    import os
-    from pathlib import Path
-
-    with patient_service_responses(1.0) as patient:
+    profiles = FastDdsProfiles(heartbeat_period=0.5)
+    with profiles.applied() as applied:
         path = Path(os.environ[PROFILES_VARIABLES[0]])
-        assert patient and path.read_text() == profiles_xml(1.0)
+        assert applied and path.read_text() == profiles.xml()
     assert not path.exists() and PROFILES_VARIABLES[0] not in os.environ
+    with FastDdsProfiles().applied() as applied:
+        assert not applied and PROFILES_VARIABLES[0] not in os.environ

@@ -1,0 +1,90 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Fast DDS settings ROS has no QoS for, given to one process through an XML profiles file.
+
+Checked against Jazzy's rmw_fastrtps 8.4.3 and Fast DDS 2.14:
+
+- **A service response waits for its client's reader** (``response_match_limit``).
+  rmw_fastrtps sends a response only once the server's response writer has matched the
+  client's response reader, waiting at most the writer's ``max_blocking_time`` (0.1 s unless
+  a profile named "service" says otherwise; ``rmw_response.cpp``). A client that sends its
+  first request the moment the server is available can arrive before that match on a loaded
+  machine: the response is dropped ("client will not receive response") while the request
+  took effect. A FollowPath goal was so accepted and driven, its client never told (a
+  fresh-clone CI run, 1 of 1122 tests).
+- **A writer's heartbeat period** (``heartbeat_period``). A reliable reader acknowledges,
+  and asks again for what it lost, when the writer's heartbeat comes: every 3 s by Fast
+  DDS's default. A node that waits for the acknowledgement of its last messages before it
+  exits (the simulator ending a run) waited 1.6-1.7 s so.
+
+Fast DDS reads the file when the process's first participant is made: rmw_fastrtps makes it
+with the process's first node, not at ``rclpy.init`` (a test shows it). The file exists only
+for that and the variable is restored after. The user's own profiles file,
+when set, is theirs: it is left alone and nothing here applies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+PROFILES_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def _duration(seconds: float) -> str:
+    whole = int(seconds)
+    return f"<sec>{whole}</sec><nanosec>{round((seconds - whole) * 1e9)}</nanosec>"
+
+
+@dataclass(frozen=True)
+class FastDdsProfiles:
+    """What one process asks of Fast DDS; None leaves Fast DDS's default."""
+
+    response_match_limit: float | None = None  # s a service response waits for its client
+    heartbeat_period: float | None = None  # s between a reliable writer's heartbeats
+
+    def xml(self) -> str:
+        """The profiles document."""
+        profiles = []
+        if self.response_match_limit is not None:
+            profiles.append(
+                '    <publisher profile_name="service">\n'
+                "      <qos><reliability><max_blocking_time>"
+                f"{_duration(self.response_match_limit)}"
+                "</max_blocking_time></reliability></qos>\n"
+                "    </publisher>\n")
+        if self.heartbeat_period is not None:
+            profiles.append(
+                '    <publisher profile_name="writers" is_default_profile="true">\n'
+                "      <times><heartbeatPeriod>"
+                f"{_duration(self.heartbeat_period)}"
+                "</heartbeatPeriod></times>\n"
+                "    </publisher>\n")
+        return ('<?xml version="1.0" encoding="UTF-8"?>\n'
+                '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+                "  <profiles>\n" + "".join(profiles) + "  </profiles>\n</dds>\n")
+
+    @contextlib.contextmanager
+    def applied(self) -> Iterator[bool]:
+        """Within: the process's first participant gets these. Yields whether they apply."""
+        asked = self.response_match_limit is not None or self.heartbeat_period is not None
+        if not asked or any(os.environ.get(name) for name in PROFILES_VARIABLES):
+            yield False
+            return
+        with tempfile.TemporaryDirectory(prefix="mpc_tracker_fastdds_") as directory:
+            path = Path(directory) / "profiles.xml"
+            path.write_text(self.xml())
+            os.environ[PROFILES_VARIABLES[0]] = str(path)
+            try:
+                yield True
+            finally:
+                os.environ.pop(PROFILES_VARIABLES[0], None)
+
+
+# The FollowPath process: niced, it can match a new client's reader late.
+FOLLOW_PATH_PROFILES = FastDdsProfiles(response_match_limit=2.0)
+# The simulator: a run's last messages acknowledged (or repaired) soon after they went out.
+SIMULATOR_PROFILES = FastDdsProfiles(heartbeat_period=0.1)

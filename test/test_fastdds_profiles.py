@@ -22,7 +22,9 @@ from bag_helpers import REPO
 from ros_processes import ros_environment
 
 from mpc_tracker.nodes.fastdds_profiles import (
+    CONTROLLER_PROFILES,
     FOLLOW_PATH_PROFILES,
+    OURS,
     PROFILES_VARIABLES,
     SIMULATOR_PROFILES,
     FastDdsProfiles,
@@ -114,8 +116,8 @@ def test_the_profiles_name_fast_dds_service_writers_and_the_default_writer():
 
 
 def test_each_process_asks_only_for_its_own_setting():
-    assert FOLLOW_PATH_PROFILES.response_match_limit and FOLLOW_PATH_PROFILES.heartbeat_period \
-        is None
+    for servers in (FOLLOW_PATH_PROFILES, CONTROLLER_PROFILES):
+        assert servers.response_match_limit and servers.heartbeat_period is None
     assert SIMULATOR_PROFILES.heartbeat_period and SIMULATOR_PROFILES.response_match_limit \
         is None
 
@@ -131,3 +133,14 @@ def test_the_profiles_file_exists_only_within_the_block_and_nothing_asked_sets_n
     assert not path.exists() and PROFILES_VARIABLES[0] not in os.environ
     with FastDdsProfiles().applied() as applied:
         assert not applied and PROFILES_VARIABLES[0] not in os.environ
+
+
+def test_a_helper_spawned_within_its_nodes_block_applies_its_own_profiles(monkeypatch):
+    for name in (*PROFILES_VARIABLES, OURS):
+        monkeypatch.delenv(name, raising=False)
+    helper = FastDdsProfiles(response_match_limit=2.0)
+    with CONTROLLER_PROFILES.applied():
+        parents = os.environ[PROFILES_VARIABLES[0]]
+        with helper.applied() as applied:  # as the spawned helper sees the environment
+            assert applied and os.environ[PROFILES_VARIABLES[0]] != parents
+            assert Path(os.environ[PROFILES_VARIABLES[0]]).read_text() == helper.xml()

@@ -63,6 +63,7 @@ from mpc_tracker.nodes.costmap_inputs import (
     UPDATE_FIELDS,
     CostmapInputs,
 )
+from mpc_tracker.nodes.fastdds_profiles import CONTROLLER_PROFILES
 from mpc_tracker.nodes.lifecycle import refuse_unavailable_transitions
 from mpc_tracker.nodes.odometry_reader import read_odometry
 from mpc_tracker.nodes.parameters import NodeParameters
@@ -753,7 +754,7 @@ class Controller(LifecycleNodeMixin, Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run mpc_tracker controller``."""
-    return run_node(Controller, args)
+    return run_node(Controller, args, CONTROLLER_PROFILES)
 
 
 if __name__ == "__main__":

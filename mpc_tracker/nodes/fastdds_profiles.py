@@ -10,7 +10,9 @@ Checked against Jazzy's rmw_fastrtps 8.4.3 and Fast DDS 2.14:
   first request the moment the server is available can arrive before that match on a loaded
   machine: the response is dropped ("client will not receive response") while the request
   took effect. A FollowPath goal was so accepted and driven, its client never told (a
-  fresh-clone CI run, 1 of 1122 tests).
+  fresh-clone CI run, 1 of 1122 tests); a lifecycle transition so lost fails a Nav2
+  lifecycle_manager's bringup. The send blocks the process's executor, but only until the
+  match (Fast DDS wakes it then), and only for a client's first request.
 - **A writer's heartbeat period** (``heartbeat_period``). A reliable reader acknowledges,
   and asks again for what it lost, when the writer's heartbeat comes: every 3 s by Fast
   DDS's default. A node that waits for the acknowledgement of its last messages before it
@@ -32,6 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 PROFILES_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+# Names the profiles file this module set: a helper process spawned within a node's block
+# inherits the variable, and is not to take its parent's file for the user's.
+OURS = "MPC_TRACKER_FASTDDS_PROFILES"
 
 
 def _duration(seconds: float) -> str:
@@ -71,20 +76,26 @@ class FastDdsProfiles:
     def applied(self) -> Iterator[bool]:
         """Within: the process's first participant gets these. Yields whether they apply."""
         asked = self.response_match_limit is not None or self.heartbeat_period is not None
-        if not asked or any(os.environ.get(name) for name in PROFILES_VARIABLES):
+        users = [name for name in PROFILES_VARIABLES
+                 if os.environ.get(name) and os.environ.get(name) != os.environ.get(OURS)]
+        if not asked or users:
             yield False
             return
         with tempfile.TemporaryDirectory(prefix="mpc_tracker_fastdds_") as directory:
             path = Path(directory) / "profiles.xml"
             path.write_text(self.xml())
-            os.environ[PROFILES_VARIABLES[0]] = str(path)
+            os.environ[PROFILES_VARIABLES[0]] = os.environ[OURS] = str(path)
             try:
                 yield True
             finally:
-                os.environ.pop(PROFILES_VARIABLES[0], None)
+                for name in (PROFILES_VARIABLES[0], OURS):
+                    os.environ.pop(name, None)
 
 
 # The FollowPath process: niced, it can match a new client's reader late.
 FOLLOW_PATH_PROFILES = FastDdsProfiles(response_match_limit=2.0)
+# The controller: its lifecycle and parameter services; a shorter bound, as its executor
+# also runs the control steps.
+CONTROLLER_PROFILES = FastDdsProfiles(response_match_limit=1.0)
 # The simulator: a run's last messages acknowledged (or repaired) soon after they went out.
 SIMULATOR_PROFILES = FastDdsProfiles(heartbeat_period=0.1)

@@ -192,6 +192,8 @@ def test_mpc_tracker_run_leaves_a_complete_bag_and_its_plot(
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     run = load_run(out / "bag")
     assert len(run.steps()) == 30 == len(run.answered_steps())  # every step, none missed
+    # The simulator lived until the recorder had its last messages (else they may be lost).
+    assert "last messages acknowledged in" in (out / "logs" / "simulator.log").read_text()
     assert run.paths and len(run.ground_truth) >= 30
     check = subprocess.run([sys.executable, "-m", "mpc_tracker", "replay-check", out / "bag"],
                            cwd=REPO, capture_output=True, text=True, timeout=60, check=False)

@@ -10,18 +10,19 @@ Checked against Jazzy's rmw_fastrtps 8.4.3 and Fast DDS 2.14:
   first request the moment the server is available can arrive before that match on a loaded
   machine: the response is dropped ("client will not receive response") while the request
   took effect. A FollowPath goal was so accepted and driven, its client never told (a
-  fresh-clone CI run, 1 of 1122 tests); a lifecycle transition so lost fails a Nav2
-  lifecycle_manager's bringup. The send blocks the process's executor, but only until the
-  match (Fast DDS wakes it then), and only for a client's first request.
+  fresh-clone CI run, 1 of 1122 tests). The send blocks the process's executor until the
+  match (Fast DDS wakes it then) or the limit: a client's first request, or every request
+  of a client whose reader never matches (incompatible QoS).
 - **A writer's heartbeat period** (``heartbeat_period``). A reliable reader acknowledges,
   and asks again for what it lost, when the writer's heartbeat comes: every 3 s by Fast
   DDS's default. A node that waits for the acknowledgement of its last messages before it
   exits (the simulator ending a run) waited 1.6-1.7 s so.
 
-Fast DDS reads the file when the process's first participant is made: rmw_fastrtps makes it
-with the process's first node, not at ``rclpy.init`` (a test shows it). The file exists only
-for that and the variable is restored after. The user's own profiles file,
-when set, is theirs: it is left alone and nothing here applies.
+Fast DDS reads the file when the process's first participant is made, and rmw_fastrtps makes
+that with the process's first node, not at ``rclpy.init`` (measured: with only the init in
+the block, the response wait stayed 0.1 s). The file exists only for that; the variable is
+removed after. The user's own profiles (the variables, or ``DEFAULT_FASTRTPS_PROFILES.xml``
+in the working directory, which Fast DDS also loads) are theirs: then nothing here applies.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 PROFILES_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+# Loaded by Fast DDS 2.x from the working directory unless SKIP_DEFAULT_XML_FILE is 1.
+WORKING_DIRECTORY_FILE = "DEFAULT_FASTRTPS_PROFILES.xml"
 # Names the profiles file this module set: a helper process spawned within a node's block
 # inherits the variable, and is not to take its parent's file for the user's.
 OURS = "MPC_TRACKER_FASTDDS_PROFILES"
@@ -42,6 +45,16 @@ OURS = "MPC_TRACKER_FASTDDS_PROFILES"
 def _duration(seconds: float) -> str:
     whole = int(seconds)
     return f"<sec>{whole}</sec><nanosec>{round((seconds - whole) * 1e9)}</nanosec>"
+
+
+def users_own_profiles() -> bool:
+    """Whether the user gave Fast DDS profiles of their own (a parent's file is not theirs)."""
+    ours = os.environ.get(OURS)
+    if any(os.environ.get(name) and os.environ.get(name) != ours
+           for name in PROFILES_VARIABLES):
+        return True
+    return os.environ.get("SKIP_DEFAULT_XML_FILE") != "1" and Path(
+        WORKING_DIRECTORY_FILE).is_file()
 
 
 @dataclass(frozen=True)
@@ -74,28 +87,47 @@ class FastDdsProfiles:
 
     @contextlib.contextmanager
     def applied(self) -> Iterator[bool]:
-        """Within: the process's first participant gets these. Yields whether they apply."""
+        """Within: the process's first participant gets these. Yields whether they apply.
+
+        A parent's file inherited is dropped first, also when nothing is asked. A file that
+        cannot be written leaves Fast DDS's defaults (False): no node fails to start for it.
+        """
+        inherited = os.environ.get(OURS)
+        if inherited:
+            for name in (*PROFILES_VARIABLES, OURS):
+                if os.environ.get(name) == inherited:
+                    del os.environ[name]
         asked = self.response_match_limit is not None or self.heartbeat_period is not None
-        users = [name for name in PROFILES_VARIABLES
-                 if os.environ.get(name) and os.environ.get(name) != os.environ.get(OURS)]
-        if not asked or users:
+        if not asked or users_own_profiles():
             yield False
             return
-        with tempfile.TemporaryDirectory(prefix="mpc_tracker_fastdds_") as directory:
-            path = Path(directory) / "profiles.xml"
+        try:
+            directory = tempfile.TemporaryDirectory(prefix="mpc_tracker_fastdds_")
+        except OSError:
+            yield False
+            return
+        path = Path(directory.name) / "profiles.xml"
+        try:
             path.write_text(self.xml())
-            os.environ[PROFILES_VARIABLES[0]] = os.environ[OURS] = str(path)
-            try:
-                yield True
-            finally:
-                for name in (PROFILES_VARIABLES[0], OURS):
-                    os.environ.pop(name, None)
+        except OSError:
+            directory.cleanup()
+            yield False
+            return
+        os.environ[PROFILES_VARIABLES[0]] = os.environ[OURS] = str(path)
+        try:
+            yield True
+        finally:
+            for name in (PROFILES_VARIABLES[0], OURS):
+                os.environ.pop(name, None)
+            with contextlib.suppress(OSError):
+                directory.cleanup()
 
 
 # The FollowPath process: niced, it can match a new client's reader late.
 FOLLOW_PATH_PROFILES = FastDdsProfiles(response_match_limit=2.0)
-# The controller: its lifecycle and parameter services; a shorter bound, as its executor
-# also runs the control steps.
-CONTROLLER_PROFILES = FastDdsProfiles(response_match_limit=1.0)
-# The simulator: a run's last messages acknowledged (or repaired) soon after they went out.
-SIMULATOR_PROFILES = FastDdsProfiles(heartbeat_period=0.1)
+# The controller's lifecycle and parameter services: its executor also runs the control
+# steps, so the bound stays below the default odom_timeout and command_timeout (0.5 s).
+CONTROLLER_PROFILES = FastDdsProfiles(response_match_limit=0.3)
+# The simulator and the replay: a run's last messages acknowledged (or repaired) soon after
+# they went out.
+PUBLISHER_PROFILES = FastDdsProfiles(heartbeat_period=0.1)

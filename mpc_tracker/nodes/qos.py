@@ -35,6 +35,12 @@ def qos_profile(spec: QosSpec, transient_local: bool | None = None, depth: int |
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
 
+# s (wall) a node that ended its own work waits for its last messages' acknowledgement: a
+# reliable writer repairs a lost sample only while it lives, and a recorder busy with a
+# lockstep run's backlog lost the simulator's last 6 odometry messages so (1 test of 207,
+# under load). Below the runner's 4 s teardown report.
+FINAL_ACK_LIMIT = 2.0
+
 
 def unacknowledged(publishers: Iterable[Any], limit: float) -> str | None:
     """The first topic whose reliable subscribers did not acknowledge all within ``limit`` s.

@@ -107,6 +107,7 @@ def run_fallible_node(
     program: str,
     errors: tuple[type[Exception], ...],
     args: list[str] | None = None,
+    profiles: FastDdsProfiles | None = None,
 ) -> int:
     """Run a node whose work can fail (the recorder, the replay); exit code 1 when it did.
 
@@ -121,7 +122,7 @@ def run_fallible_node(
         return nodes[-1]
 
     try:
-        code = run_node(make, args)
+        code = run_node(make, args, profiles)
     except errors as error:
         print(f"{program}: error: {error}", file=sys.stderr)
         return 1

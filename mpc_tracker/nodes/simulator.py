@@ -48,9 +48,9 @@ from mpc_tracker.messages import (
     stamp_nanoseconds,
     to_nanoseconds,
 )
-from mpc_tracker.nodes.fastdds_profiles import SIMULATOR_PROFILES
+from mpc_tracker.nodes.fastdds_profiles import PUBLISHER_PROFILES
 from mpc_tracker.nodes.parameters import NodeParameters
-from mpc_tracker.nodes.qos import ROS_MESSAGES, qos_profile, unacknowledged
+from mpc_tracker.nodes.qos import FINAL_ACK_LIMIT, ROS_MESSAGES, qos_profile, unacknowledged
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
@@ -79,10 +79,6 @@ except ImportError as error:
     TFMessage, TF_MISSING = None, str(error)
 
 RESEND_PERIOD = 0.2  # s (wall) between re-sent odometry of a lockstep step
-# s (wall) the last messages may take to be acknowledged before the node exits: a reliable
-# writer repairs a lost sample only while it lives, and a recorder busy with a lockstep run's
-# backlog lost the simulator's last 6 odometry messages so (1 test of 207, under load).
-FINAL_ACK_LIMIT = 3.0
 
 
 class Simulator(Node):
@@ -355,7 +351,7 @@ class Simulator(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run mpc_tracker simulator``."""
-    return run_node(Simulator, args, SIMULATOR_PROFILES)
+    return run_node(Simulator, args, PUBLISHER_PROFILES)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ def qos_profile(spec: QosSpec, transient_local: bool | None = None, depth: int |
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
 
+
 # s (wall) a node that ended its own work waits for its last messages' acknowledgement: a
 # reliable writer repairs a lost sample only while it lives, and a recorder busy with a
 # lockstep run's backlog lost the simulator's last 6 odometry messages so (1 test of 207,
@@ -56,3 +57,17 @@ def unacknowledged(publishers: Iterable[Any], limit: float) -> str | None:
         if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
             return str(publisher.topic_name)
     return None
+
+
+def last_messages_delivered(node: Any, publishers: Iterable[Any]) -> float | None:
+    """Wait (up to FINAL_ACK_LIMIT) for the last messages' acknowledgement: the seconds taken.
+
+    None, with a WARN line of the node's, when a subscriber did not acknowledge in time.
+    """
+    started = time.monotonic()
+    topic = unacknowledged(publishers, FINAL_ACK_LIMIT)
+    if topic is not None:
+        node.get_logger().warning(f"{topic}: not every subscriber acknowledged the last "
+                                  f"messages within {FINAL_ACK_LIMIT:g} s")
+        return None
+    return time.monotonic() - started

@@ -36,7 +36,7 @@ from mpc_tracker.bag import BagError, BagReader
 from mpc_tracker.bag.metadata import TopicMetadata
 from mpc_tracker.nodes.bag_ros import UnknownTypeError, message_class, publisher_profile
 from mpc_tracker.nodes.fastdds_profiles import PUBLISHER_PROFILES
-from mpc_tracker.nodes.qos import FINAL_ACK_LIMIT, ROS_MESSAGES, qos_profile, unacknowledged
+from mpc_tracker.nodes.qos import ROS_MESSAGES, last_messages_delivered, qos_profile
 from mpc_tracker.nodes.runner import run_fallible_node
 from mpc_tracker.topics import CLOCK
 
@@ -243,11 +243,7 @@ class Replay(Node):
         self.reader.close()
         summary = f"played {self.pass_played} of {self.expected} messages"
         if not interrupted and not self.error:  # as the simulator: the last get repaired
-            topic = unacknowledged((*self.outputs.values(), self.clock_publisher),
-                                   FINAL_ACK_LIMIT)
-            if topic is not None:
-                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
-                                          f"last messages within {FINAL_ACK_LIMIT:g} s")
+            last_messages_delivered(self, (*self.outputs.values(), self.clock_publisher))
         if interrupted:
             self.get_logger().info(f"stopped: {summary}")
         elif not self.error and self.pass_played < self.expected:

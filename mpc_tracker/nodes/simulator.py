@@ -50,7 +50,7 @@ from mpc_tracker.messages import (
 )
 from mpc_tracker.nodes.fastdds_profiles import PUBLISHER_PROFILES
 from mpc_tracker.nodes.parameters import NodeParameters
-from mpc_tracker.nodes.qos import FINAL_ACK_LIMIT, ROS_MESSAGES, qos_profile, unacknowledged
+from mpc_tracker.nodes.qos import ROS_MESSAGES, last_messages_delivered, qos_profile
 from mpc_tracker.nodes.run_log import GroundTruthWriter
 from mpc_tracker.nodes.runner import run_node
 from mpc_tracker.params import ParameterError
@@ -337,14 +337,10 @@ class Simulator(Node):
                      f"wall from the first command: real-time factor {simulated / wall:.1f}")
         delivered = ""
         if self.done:
-            started = time.monotonic()
-            topic = unacknowledged((self.odom_publisher, self.truth_publisher,
-                                    self.clock_publisher, self.tf_publisher), FINAL_ACK_LIMIT)
-            if topic is not None:
-                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
-                                          f"last messages within {FINAL_ACK_LIMIT:g} s")
-            else:
-                delivered = f"; last messages acknowledged in {time.monotonic() - started:.2f} s"
+            waited = last_messages_delivered(self, (self.odom_publisher, self.truth_publisher,
+                                                    self.clock_publisher, self.tf_publisher))
+            if waited is not None:
+                delivered = f"; last messages acknowledged in {waited:.2f} s"
         self.get_logger().info(
             f"stopped after {self.step} steps ({self._time():.3f} s){speed}{delivered}")
 

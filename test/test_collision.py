@@ -124,6 +124,78 @@ def test_the_footprint_covers_cells_it_touches_and_turns_with_the_pose():
         False, False, True, False, True, False, False, True]  # a notch in the front misses
 
 
+@pytest.mark.parametrize("footprint", ["rectangle", "notched"])
+def test_no_cell_a_footprint_touches_is_missed_by_shapelys_account(footprint):
+    """Random plans, one obstacle cell near each: shapely's distance from the footprint polygon
+    to the cell's centre (within half a diagonal: touched) must be a hit, pose by pose.
+
+    The whole-plan box that answers "clear" at once (``plan_box_clear``) and the per-pose
+    boxes must never leave out such a cell; a cell shapely finds far from every footprint
+    must not stop a convex footprint's pose (the half-planes are exact along the edges).
+    """
+    from shapely.geometry import Point, Polygon
+
+    rng = np.random.default_rng(7)
+    polygon = (footprint_polygon(resolve({})) if footprint == "rectangle" else
+               np.array([[3.4, 0.9], [-0.9, 0.9], [-0.9, -0.9], [3.4, -0.9], [3.0, 0.0]]))
+    resolution = 0.1
+    half_diagonal = resolution * math.sqrt(0.5)
+    touched = 0
+    for _ in range(400):
+        start = rng.uniform(-5.0, 5.0, 2)
+        corner = polygon[rng.integers(len(polygon))]
+        # Half the plans turn that corner of the last footprint onto an axis, where it meets
+        # the edge of a box around the poses; the others head anywhere.
+        heading = (rng.uniform(-math.pi, math.pi) if rng.random() < 0.5 else
+                   0.5 * math.pi * rng.integers(4) - math.atan2(corner[1], corner[0]))
+        headings = np.full(21, heading)
+        steps = 0.2 * np.column_stack((np.cos(headings), np.sin(headings)))
+        poses = np.column_stack((start + np.cumsum(steps, axis=0), headings))
+        x, y, yaw = poses[rng.choice([0, -1]) if rng.random() < 0.6 else rng.integers(21)]
+        c, s = math.cos(yaw), math.sin(yaw)
+        near = (np.array([x + c * corner[0] - s * corner[1], y + s * corner[0] + c * corner[1]])
+                + rng.uniform(-0.12, 0.12, 2) if rng.random() < 0.7
+                else np.array([x, y]) + rng.uniform(-5.0, 5.0, 2))
+        data = np.zeros((400, 400), dtype=np.int8)
+        column, row = (np.floor((near - (-20.0)) / resolution)).astype(int)
+        data[row, column] = 100
+        costmap = Costmap.from_grid("map", 0.0, resolution, 400, 400, (-20.0, -20.0, 0.0),
+                                    data.ravel(), 100)
+        cell = Point(*costmap.obstacles[0])
+        hits = colliding_poses(costmap, polygon, poses)
+        for k, (x, y, yaw) in enumerate(poses):
+            c, s = math.cos(yaw), math.sin(yaw)
+            placed = Polygon(np.column_stack((x + c * polygon[:, 0] - s * polygon[:, 1],
+                                              y + s * polygon[:, 0] + c * polygon[:, 1])))
+            distance = placed.distance(cell)
+            if distance <= half_diagonal - 1e-9:
+                touched += 1
+                assert hits[k], (k, distance)
+            elif distance > half_diagonal + 1e-9 and footprint == "rectangle":
+                # Convex: the half-planes reach past the polygon only at its corners.
+                assert not hits[k] or distance <= resolution, (k, distance)
+    assert touched > 200  # the cells did land under footprints
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+def test_a_cell_just_beyond_the_farthest_corner_is_a_hit_on_either_side(side):
+    """The front-left corner, the footprint's farthest point from the rear axle, turned to
+    point along -x or +x: the cell whose centre is 0.055 m beyond it (within half a diagonal)
+    lies just outside a box of the corner's reach, so the plan's box must be wider."""
+    footprint = footprint_polygon(resolve({}))
+    reach = math.hypot(3.4, 0.9)
+    heading = math.atan2(-0.9, 3.4) + (math.pi if side < 0 else 0.0)
+    corner_x = -20.0 + 0.1 * (100.05 if side < 0 else 100.95)  # 0.005 m inside cell 100
+    data = np.zeros((400, 400), dtype=np.int8)
+    data[200, 99 if side < 0 else 101] = 100  # centre 0.055 m beyond the corner along x
+    costmap = Costmap.from_grid("map", 0.0, 0.1, 400, 400, (-20.0, -20.0, 0.0), data.ravel(),
+                                100)
+    pose = np.array([[corner_x - side * reach, 0.05, heading]])
+    assert colliding_poses(costmap, footprint, pose).tolist() == [True]
+    pose[0, 0] -= side * 0.02  # 0.075 m from the centre: beyond half a diagonal
+    assert colliding_poses(costmap, footprint, pose).tolist() == [False]
+
+
 def test_unknown_and_inscribed_cells_are_free_at_the_default_threshold():
     fields = grid(10.0)
     data = fields["data"].copy()

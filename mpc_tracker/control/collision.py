@@ -171,7 +171,7 @@ def colliding_poses(costmap: Costmap, footprint: FloatArray, poses: FloatArray) 
     """
     poses = np.asarray(poses, dtype=float)
     hits = np.zeros(len(poses), dtype=bool)
-    if not len(poses):
+    if not len(poses) or plan_box_clear(costmap, footprint, poses):
         return hits
     cos_yaw, sin_yaw = np.cos(poses[:, 2]), np.sin(poses[:, 2])  # (K,)
     corners = np.stack(
@@ -215,6 +215,27 @@ def colliding_poses(costmap: Costmap, footprint: FloatArray, poses: FloatArray) 
                    | near_edges(local, footprint, margin)).reshape(ox.shape)
     hits[near] = np.any(covered, axis=1)
     return hits
+
+
+def plan_box_clear(costmap: Costmap, footprint: FloatArray, poses: FloatArray) -> bool:
+    """Whether the box holding every pose's footprint, whatever its yaw, has no obstacle cell.
+
+    The usual case, a plan far from every obstacle, in one count: the poses' cells widened
+    by the footprint's reach from the rear axle and one cell. Half the cost of the check's
+    per-pose boxes (``benchmarks/collision.py``), which run only when this box holds any.
+    """
+    cells = costmap.to_grid(poses[:, :2])
+    reach = math.sqrt(float(np.max(np.einsum("ij,ij->i", footprint, footprint)))) / (
+        costmap.resolution) + 1.0
+    (x_min, y_min), (x_max, y_max) = cells.min(axis=0), cells.max(axis=0)
+    width, height = costmap.width, costmap.height
+    low_x = min(max(math.floor(x_min - reach), 0), width)
+    low_y = min(max(math.floor(y_min - reach), 0), height)
+    high_x = min(max(math.floor(x_max + reach) + 1, low_x), width)
+    high_y = min(max(math.floor(y_max + reach) + 1, low_y), height)
+    counts = costmap.counts
+    return bool(counts[high_y, high_x] - counts[low_y, high_x] - counts[high_y, low_x]
+                + counts[low_y, low_x] == 0)
 
 
 def half_planes(polygon: FloatArray) -> tuple[FloatArray, FloatArray] | None:

@@ -121,3 +121,44 @@ def test_a_biased_noisy_twist_is_on_the_whole_no_worse_than_gps_alone():
     assert with_twist.mean() <= gps_alone.mean()
     assert np.all(with_twist <= 1.6 * gps_alone), (with_twist, gps_alone)
     assert np.all(with_twist <= 0.012)
+
+
+def _speed_state_after_a_ramp(monkeypatch, speed_filter_time: float) -> dict[str, float]:
+    """A car far quicker than its model's speed loop, ramped up on a turn with a biased wheel.
+
+    The plant's speed follows the command within 0.01 s, its wheel speed reads 0.1 m/s low;
+    the model is told 0.25 s (a car file's guess). Open-loop commands at 50 Hz: 1 m/s^2 from
+    rest to 6 m/s on 0.25 rad of steering (a circle of about 10 m), then 3 s at 6 m/s.
+    """
+    monkeypatch.setattr(StateEstimator, "SPEED_FILTER_TIME", speed_filter_time)
+    options = PlantOptions(speed_time_constant=0.01, steering_time_constant=0.05,
+                           speed_bias=-0.1)
+    plant = Plant(GEOMETRY, np.zeros(3), options)
+    model = ActuatedModel(GEOMETRY, steering_time_constant=0.05, speed_time_constant=0.25)
+    estimator = StateEstimator(GEOMETRY, 0.02, 0.0, 0.6, model, disturbance_time_constant=4.0)
+    estimator.reset(np.array([0.0, 0.25]))
+    worst, bias = 0.0, 0.0
+    for k in range(450):
+        time = 0.02 * k
+        command = np.array([min(time, 6.0), 0.25])
+        estimator.plan_state(time, plant.measure(), plant.measure_twist())
+        if time >= 6.0:  # after the ramp: the state is the car's speed
+            assert estimator._estimate is not None
+            worst = max(worst, abs(float(estimator._estimate[4]) - plant.speed))
+            bias = float(estimator.twist_bias[0])
+        estimator.record(time, command)
+        plant.command(command)
+        plant.advance(0.02)
+    return {"speed_error": worst, "bias": bias}
+
+
+def test_the_speed_state_follows_a_car_quicker_than_its_model_through_a_ramp(monkeypatch):
+    """The wheel speed measures the speed state: blended over the pose's 0.6 s filter, the state
+    fell behind the car through the ramp, the wheel-speed bias learnt the gap and the state then
+    ran ahead of the car after it (on the family's vehicle 3 sample 7: 39 mm RMS on the circle,
+    against 15.6 mm)."""
+    kept = _speed_state_after_a_ramp(monkeypatch, StateEstimator.SPEED_FILTER_TIME)
+    assert kept["speed_error"] <= 0.1, kept  # measured 0.074 m/s
+    assert kept["bias"] == pytest.approx(-0.1, abs=0.03), kept  # measured -0.111 m/s
+    slow = _speed_state_after_a_ramp(monkeypatch, 0.6)  # the pose's filter time, as before
+    assert slow["bias"] < -0.3, slow  # measured -0.371 m/s: the ramp's lag taken for a bias

@@ -65,6 +65,10 @@ class StateEstimator:
     TWIST_BIAS_LIMITS = np.array([1.0, 0.2])  # m/s, rad/s: beyond this it is a fault
     # phi_0 of each scaling: below it the regressor learns little (m/s, m/s^2).
     REGRESSOR_FLOORS = {"constant": 0.0, "speed": 0.5, "lateral_acceleration": 0.5}
+    # s over which the wheel speed is blended into the speed state (at most filter_time): at
+    # 50 Hz 0.1 s leaves a third of a wheel speed's noise (0.05 -> 0.016 m/s) and follows a
+    # ramp at 1 m/s^2 within 0.1 m/s however wrong the speed loop's model (:meth:`_speed_gain`).
+    SPEED_FILTER_TIME = 0.1
     SPEED_SCALE_TIME = 3.0  # s over which the speed scale is learnt from GPS alone
     SPEED_SCALE_LIMITS = (0.5, 1.5)  # beyond this it is a fault, not a scale
     SPEED_SCALE_FLOOR = 0.5  # m/s: below it the along-track innovation is noise
@@ -280,7 +284,8 @@ class StateEstimator:
                     self._learn_twist_bias(predicted, innovation, gains)
                     # Dead-reckoned: the twist was there (the wheel speed measures the state).
                     if self.model.has_speed_state and twist is not None:
-                        estimate[4] += gains[2] * (twist[0] - self.twist_bias[0] - predicted[4])
+                        estimate[4] += self._speed_gain(elapsed) * (
+                            twist[0] - self.twist_bias[0] - predicted[4])
                 else:
                     self._learn_speed_scale(time, predicted, innovation, float(gains[0]))
                 if self.disturbance_time_constant > 0.0 and elapsed > 0.0:
@@ -404,6 +409,20 @@ class StateEstimator:
             return np.ones(3)
         base = 1.0 - math.exp(-elapsed / self.filter_time)
         return np.array([base, 1.0 - math.exp(-elapsed / self.filter_time_at(speed)), base])
+
+    def _speed_gain(self, elapsed: float) -> float:
+        """Blend gain of the wheel speed into the speed state, over :attr:`SPEED_FILTER_TIME`.
+
+        The wheel speed measures that state; the speed loop's model only carries it between
+        fixes. Blended over the pose's ``filter_time`` (0.6 s in the car files), a loop the
+        model has too slow (told 0.25 s, the car 0.01 s) left the state behind the car through
+        a ramp, the wheel-speed bias learnt the difference, and the state then ran 0.25 m/s
+        ahead of the car for seconds after it (vehicle 3 sample 7, circle at 6 m/s: 39 mm RMS,
+        15.6 mm with this; docs/plant_family.md).
+        """
+        if self.filter_time <= 0.0:
+            return 1.0
+        return 1.0 - math.exp(-elapsed / min(self.filter_time, self.SPEED_FILTER_TIME))
 
     @staticmethod
     def _correction(heading: float, innovation: FloatArray, gains: FloatArray) -> FloatArray:

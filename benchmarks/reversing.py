@@ -19,13 +19,16 @@ ST and MB have, do not apply. The MPC runs with config/vehicle_N.yaml as shipped
 sample's speed loop, servo and delay within its 0.7-1.3 factors; the reversing pure pursuit
 with one set of gains per vehicle (``family_vehicle_N`` of config/baselines.yaml, else
 ``vehicle_N``). Scenarios: the three-point turn and the reverse S of MANOEUVRES on the
-vehicle's geometry, and the parallel parking planned for the vehicle (sim/parking.py), at
-reverse speeds 1 and 2 m/s; the body (width, overhangs) is CommonRoad's car's. The final pose
-is judged where the car came to rest (FAMILY_SETTLE s after the goal). Every row, then per
+vehicle's geometry, and the parallel parking planned for the vehicle (sim/parking.py) into
+gaps of 2.25 and 1.5 car lengths (parallel_parking, tight_parking), at reverse speeds 1 and
+2 m/s; the body (width, overhangs) is CommonRoad's car's. The final pose is judged where the
+car came to rest (FAMILY_SETTLE s after the goal). Every row, then per
 scenario x speed how many samples meet each of issue 21's targets and the MPC / pure pursuit
 RMS ratio's median and worst. ``--zero-speed-bias`` sets the wheel-speed sensor's drawn bias
 to 0, ``--kinematic-column`` adds the MPC with the kinematic model (the model KS is),
-``--scenarios`` picks some; docs/evaluation.md has the measured tables.
+``--scenarios`` picks some, ``--clearance`` adds each parking run's least distance from
+the driven body to the parked cars (shapely's polygons); docs/evaluation.md has the measured
+tables.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from mpc_tracker.commands.compare import family_gains, vehicle_values
+from mpc_tracker.control.collision import footprint_polygon
 from mpc_tracker.control.model import VehicleGeometry
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import load_parameter_file, resolve
@@ -52,6 +56,7 @@ from mpc_tracker.sim.manoeuvres import (
     run_manoeuvre,
     scenario_poses,
 )
+from mpc_tracker.sim.parking import SCENARIO_GAPS, parking_scene
 from mpc_tracker.sim.plants import vehicle_parameters
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -123,7 +128,7 @@ def row(scenario: str, plant: str, speed: float, variant: str) -> dict[str, Any]
 # --family: config/plant_family.yaml's samples, each on CommonRoad's KS model (see above).
 FAMILY_FILE = CONFIG / "plant_family.yaml"
 FAMILY_MODEL = "ks"
-FAMILY_SCENARIOS = ("three_point_turn", "reverse_s", "parallel_parking")
+FAMILY_SCENARIOS = ("three_point_turn", "reverse_s", "parallel_parking", "tight_parking")
 # Issue 21's targets: final pose, reverse cross-track RMS per reverse speed (m), the MPC's
 # RMS against the reversing pure pursuit's on the same plant.
 GOAL_POSITION_TARGET = 0.10  # m
@@ -162,8 +167,8 @@ def commonroad_body(vehicle: int) -> dict[str, float]:
     """The car's body from CommonRoad's length ``l`` and width ``w`` (its YAML has none).
 
     The library gives no overhangs: the body is centred on the wheelbase's middle, as
-    CommonRoad's planners place a car's rectangle. It sizes the parking scene (the gap is 2.25
-    car lengths) and the footprints its plan is checked with.
+    CommonRoad's planners place a car's rectangle. It sizes the parking scenes (the gaps are
+    2.25 and 1.5 car lengths) and the footprints their plans are checked with.
     """
     p = vehicle_parameters(vehicle)
     overhang = 0.5 * (float(p.l) - (float(p.a) + float(p.b)))
@@ -192,13 +197,44 @@ def family_poses(scenario: str, values: dict[str, Any]) -> np.ndarray:
     return scenario_poses(scenario, values)
 
 
+def parking_clearance(states: np.ndarray, values: dict[str, Any], scenario: str) -> float:
+    """m: the driven body's least distance to the parked cars of a parking ``scenario``.
+
+    The true antenna states (K, 3) taken back to the rear axle, the car's footprint there
+    and the scene's cars as shapely's polygons (not the planner's grid check); 0 where they
+    touch or overlap.
+    """
+    from shapely.geometry import Polygon, box
+
+    resolved = resolve(dict(values))
+    footprint = footprint_polygon(resolved)
+    scene = parking_scene(footprint, SCENARIO_GAPS[scenario])
+    geometry = VehicleGeometry.from_parameters(resolved)
+    rear_x, rear_y = geometry.rear_axle(states[:, 0], states[:, 1], states[:, 2])
+    cars = [box(*obstacle) for obstacle in scene.obstacles]
+    nearest = math.inf
+    for x, y, heading in zip(rear_x, rear_y, states[:, 2], strict=True):
+        c, s = math.cos(heading), math.sin(heading)
+        body = Polygon([(x + c * u - s * v, y + s * u + c * v) for u, v in footprint])
+        nearest = min(nearest, *(body.distance(car) for car in cars))
+    return nearest
+
+
 def _run_metrics(poses: np.ndarray, values: dict[str, Any], controller: str,
-                 gains: dict[str, Any] | None) -> dict[str, Any]:
-    """The numbers of one run: RMS per direction, cusps, goal, violations."""
-    metrics = run_manoeuvre(poses, values, FAMILY_DURATION, controller, gains,
-                            settle=FAMILY_SETTLE).metrics
+                 gains: dict[str, Any] | None, clearance_of: str | None = None
+                 ) -> dict[str, Any]:
+    """The numbers of one run: RMS per direction, cusps, goal, violations.
+
+    ``clearance_of``: a parking scenario whose cars the run's clearance is measured to.
+    """
+    run = run_manoeuvre(poses, values, FAMILY_DURATION, controller, gains,
+                        settle=FAMILY_SETTLE)
+    metrics = run.metrics
     cusps = metrics["cusp_stop_errors_m"]
-    return {"rms": metrics["cross_track_rms_m"], "forward": _pooled(metrics["segments"], 1),
+    clearance = (parking_clearance(run.log.array("states"), values, clearance_of)
+                 if clearance_of else math.nan)
+    return {"clearance": clearance,
+            "rms": metrics["cross_track_rms_m"], "forward": _pooled(metrics["segments"], 1),
             "reverse": _pooled(metrics["segments"], -1),
             "cusps": cusps, "cusps_stopped": all(
                 error is not None and error <= values["cusp_tolerance"] for error in cusps),
@@ -219,8 +255,11 @@ FAMILY_MPC: dict[str, dict[str, Any]] = {
 
 def family_row(sample: PlantSample, scenario: str, speed: float,
                shipped: dict[str, Any], gains: dict[str, Any],
-               columns: Sequence[str] = ("MPC",)) -> dict[str, Any]:
-    """One sample x scenario x reverse speed: each MPC column's run and the pure pursuit's."""
+               columns: Sequence[str] = ("MPC",), clearance: bool = False) -> dict[str, Any]:
+    """One sample x scenario x reverse speed: each MPC column's run and the pure pursuit's.
+
+    ``clearance``: each run's least distance to the parked cars too (parking scenarios).
+    """
     values = {**sample.values(shipped), "reverse_speed_limit": speed, "path_speed": 2.0}
     base = {"vehicle": sample.vehicle, "sample": sample.index, "scenario": scenario,
             "speed": speed, "plant": dict(sample.plant), "told": dict(sample.told)}
@@ -228,10 +267,11 @@ def family_row(sample: PlantSample, scenario: str, speed: float,
         poses = family_poses(scenario, values)
     except PathError as error:
         return {**base, "refused": str(error)}
-    pure = _run_metrics(poses, values, "pure_pursuit", gains)
+    clearance_of = scenario if clearance and scenario in SCENARIO_GAPS else None
+    pure = _run_metrics(poses, values, "pure_pursuit", gains, clearance_of)
     runs = {}
     for name in columns:
-        mpc = _run_metrics(poses, {**values, **FAMILY_MPC[name]}, "mpc", None)
+        mpc = _run_metrics(poses, {**values, **FAMILY_MPC[name]}, "mpc", None, clearance_of)
         ratio = mpc["rms"] / pure["rms"] if pure["rms"] > 0.0 else math.nan
         reverse_ratio = (mpc["reverse"][0] / pure["reverse"][0] if pure["reverse"][0] > 0.0
                          else math.nan)
@@ -278,15 +318,18 @@ def _goal(run: dict[str, Any]) -> str:
             f"{pose(run['rest_error'], run['rest_heading'])}")
 
 
-def family_lines(r: dict[str, Any]) -> list[str]:
-    """The rows of one sample x scenario x speed: each MPC column, then the pure pursuit."""
+def family_lines(r: dict[str, Any], clearance: bool = False) -> list[str]:
+    """The rows of one sample x scenario x speed: each MPC column, then the pure pursuit.
+
+    ``clearance``: a last column, the run's least distance to the parked cars (mm).
+    """
     plant = r["plant"]
     lags = (f"{plant['plant_speed_time_constant']:.2f} / "
             f"{plant['plant_steering_time_constant']:.2f} / {plant['plant_actuation_delay']:.2f}")
     head = (f"| {r['vehicle']} | {r['sample']} | {lags} | "
             f"{100 * plant['plant_gps_noise_std']:.1f} | {r['scenario']} | {r['speed']:g} |")
     if "refused" in r:
-        return [head + f" - | cannot drive it: {r['refused']} |" + " |" * 6]
+        return [head + f" - | cannot drive it: {r['refused']} |" + " |" * (7 if clearance else 6)]
     runs = [*r["mpc"].items(), (PURE_PURSUIT, r["pure_pursuit"])]
     lines = []
     for name, run in runs:
@@ -296,7 +339,7 @@ def family_lines(r: dict[str, Any]) -> list[str]:
         lines.append(head + f" {name} | {_mm(run['forward'][0])} / {_mm(run['reverse'][0])} | "
                      f"{_mm(run['forward'][1])} / {_mm(run['reverse'][1])} | "
                      f"{_cusps(run['cusps'])} | {_goal(run)} | {run['violations']} | {ratio} | "
-                     f"{missed} |")
+                     f"{missed} |" + (f" {_mm(run['clearance'])} |" if clearance else ""))
     return lines
 
 
@@ -334,8 +377,8 @@ def family_summary(rows: list[dict[str, Any]]) -> list[str]:
 
 def family_main(size: int, seed: int, vehicles: Sequence[int] | None,
                 columns: Sequence[str] = ("MPC",), zero_speed_bias: bool = False,
-                scenarios: Sequence[str] = FAMILY_SCENARIOS) -> int:
-    """Run the family, print every row and the summary."""
+                scenarios: Sequence[str] = FAMILY_SCENARIOS, clearance: bool = False) -> int:
+    """Run the family, print every row and the summary (``clearance``: a column more)."""
     try:
         samples = family_samples(size, seed, vehicles, zero_speed_bias=zero_speed_bias)
     except FamilyError as error:
@@ -344,16 +387,17 @@ def family_main(size: int, seed: int, vehicles: Sequence[int] | None,
     tuned = load_tuned(CONFIG / "baselines.yaml")
     shipped = {v: family_shipped(v) for v in {s.vehicle for s in samples}}
     gains = {v: family_gains(tuned, "pure_pursuit", v) for v in shipped}
-    print(FAMILY_HEADER)
-    print("|" + "---|" * FAMILY_HEADER.count(" | ") + "---|")
+    header = FAMILY_HEADER + (" closest to the parked cars mm |" if clearance else "")
+    print(header)
+    print("|" + "---|" * header.count(" | ") + "---|")
     rows = []
     for sample in samples:
         for scenario in scenarios:
             for speed in SPEEDS:
                 r = family_row(sample, scenario, speed, shipped[sample.vehicle],
-                               gains[sample.vehicle], columns)
+                               gains[sample.vehicle], columns, clearance)
                 rows.append(r)
-                print("\n".join(family_lines(r)), flush=True)
+                print("\n".join(family_lines(r, clearance)), flush=True)
     print()
     print("\n".join(family_summary(rows)))
     return 0
@@ -377,6 +421,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"{', '.join(FAMILY_SCENARIOS)} (default: all)")
     parser.add_argument("--zero-speed-bias", action="store_true",
                         help="with --family: the wheel-speed sensor without its drawn bias")
+    parser.add_argument("--clearance", action="store_true",
+                        help="with --family: each parking run's least distance to the parked "
+                        "cars (shapely)")
     args = parser.parse_args(argv)
     if args.family is not None:
         if args.family < 1:
@@ -394,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"{', '.join(FAMILY_SCENARIOS)})")
         columns = tuple(FAMILY_MPC) if args.kinematic_column else ("MPC",)
         return family_main(args.family, args.seed, vehicles, columns, args.zero_speed_bias,
-                           scenarios)
+                           scenarios, args.clearance)
     plants = ("kinematic",) if args.quick else tuple(PLANTS)
     print("| scenario | plant | reverse m/s | variant | fwd RMS mm | fwd max mm | rev RMS mm "
           "| rev max mm | cusp stop max mm | goal | goal error mm | wrong-sign v |")

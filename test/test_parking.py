@@ -1,9 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The parallel-parking path planned with OMPL's Reeds–Shepp curves (issue 21).
+"""The parallel-parking paths planned with OMPL's Reeds–Shepp curves (issue 21).
 
-Its clearance is checked with shapely's polygons (an independent geometry library), not with
-the planner's own grid check; its drivability by the controller's own path preparation and by
-the MPC on a CommonRoad KS plant with actuator lags and GPS noise.
+Into the default 2.25-car-length gap (one reverse leg) and a 1.5-car-length one (the reverse
+leg, then a shuffle forward in the gap). Their clearance is checked with shapely's polygons
+(an independent geometry library), not with the planner's own grid check; their drivability
+by the controller's own path preparation and by the MPC on a CommonRoad KS plant with
+actuator lags and GPS noise.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ from mpc_tracker.control.reversing import SegmentedReference  # noqa: E402
 from mpc_tracker.params import load_parameter_file, resolve  # noqa: E402
 from mpc_tracker.sim.manoeuvres import run_manoeuvre  # noqa: E402
 from mpc_tracker.sim.parking import (  # noqa: E402
+    GAP_CLEARANCE,
     ROAD_WIDTH,
+    TIGHT_GAP_LENGTHS,
     ParkingError,
     drive_curves,
     plan_parallel_parking,
@@ -56,11 +60,27 @@ def plan():
     return plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"])
 
 
-def outline(pose: np.ndarray) -> Polygon:
+@pytest.fixture(scope="module")
+def tight_plan():
+    return plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"],
+                                 gap_lengths=TIGHT_GAP_LENGTHS)
+
+
+def outline(pose: np.ndarray, footprint: np.ndarray = FOOTPRINT) -> Polygon:
     """The footprint at a rear-axle pose, as shapely's polygon."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    corners = [(pose[0] + c * x - s * y, pose[1] + s * x + c * y) for x, y in FOOTPRINT]
+    corners = [(pose[0] + c * x - s * y, pose[1] + s * x + c * y) for x, y in footprint]
     return Polygon(corners)
+
+
+def closest_approach(rear_axle: np.ndarray, scene, footprint: np.ndarray = FOOTPRINT
+                     ) -> tuple[float, float, float]:
+    """(m) the bodies' least distance to the parked cars, to the curb, to the far edge."""
+    cars = [box(*obstacle) for obstacle in scene.obstacles]
+    bodies = [outline(pose, footprint) for pose in rear_axle]
+    return (min(body.distance(car) for body in bodies for car in cars),
+            min(body.bounds[1] for body in bodies),
+            ROAD_WIDTH - max(body.bounds[3] for body in bodies))
 
 
 def test_the_manoeuvre_is_forward_then_backward_into_the_gap_and_clear_of_everything(plan):
@@ -102,11 +122,52 @@ def test_the_controllers_path_preparation_takes_it_as_two_segments_without_a_war
     assert reference.notes == ("2 direction segments (FR), 1 cusps",)
 
 
-def test_a_gap_too_short_for_one_reverse_leg_is_refused_in_one_line():
+def test_the_default_gap_takes_one_reverse_leg_and_no_shuffle(plan):
+    assert plan.shuffles == 0 and np.array_equal(plan.entry, plan.scene.goal)
+
+
+def test_a_gap_of_one_and_a_half_car_lengths_is_parked_with_a_shuffle_clear_of_everything(
+        tight_plan):
+    # Issue 21: the gap is 1.5 of the car's own lengths (from its footprint), 6.45 m.
+    scene = tight_plan.scene
+    assert scene.car_length == pytest.approx(4.3) and scene.gap_length == pytest.approx(6.45)
+    directions = travel_directions(tight_plan.rear_axle)
+    flips = np.flatnonzero(np.diff(directions))
+    # Forward along the lane, back into the gap, forward in it: a cusp in the gap.
+    assert directions[0] == 1 and directions[-1] == 1 and len(flips) >= 2
+    assert tight_plan.shuffles >= 1
+    road = box(-1e3, 0.0, 1e3, ROAD_WIDTH)
+    assert all(road.contains(outline(pose)) for pose in tight_plan.rear_axle)
+    cars, curb, far = closest_approach(tight_plan.rear_axle, scene)
+    assert cars > 0.0 and curb > 0.0 and far > 0.0
+    # The moves in the gap (after the last cusp into it) keep GAP_CLEARANCE to the cars.
+    in_gap = tight_plan.rear_axle[flips[-1]:]
+    assert closest_approach(in_gap, scene)[0] >= GAP_CLEARANCE - 0.01
+    parked = outline(tight_plan.rear_axle[-1])
+    gap = box(0.0, 0.0, scene.gap_length, ROAD_WIDTH)
+    assert gap.contains(parked) and parked.bounds[3] < scene.obstacles[0][3] + 0.3
+    assert abs(tight_plan.rear_axle[-1, 2]) < 0.03  # parallel to the curb
+    assert np.hypot(*(tight_plan.rear_axle[-1, :2] - scene.goal[:2])) < 0.05
+
+
+def test_the_controllers_path_preparation_takes_the_tight_parking_as_it_is(tight_plan):
+    reference = path_reference(tight_plan.antenna, None, resolve({"allow_reversing": True}))
+    assert isinstance(reference, SegmentedReference)
+    assert reference.directions == (1, -1, 1)
+    assert reference.notes == ("3 direction segments (FRF), 2 cusps",)
+
+
+def test_the_tight_parking_is_planned_the_same_every_time(tight_plan):
+    again = plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"],
+                                  gap_lengths=TIGHT_GAP_LENGTHS)
+    assert np.array_equal(again.antenna, tight_plan.antenna)
+
+
+def test_a_gap_too_short_to_shuffle_in_is_refused_in_one_line():
     with pytest.raises(ParkingError) as error:
-        plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"], gap_lengths=1.5)
+        plan_parallel_parking(GEOMETRY, FOOTPRINT, VALUES["steering_limit"], gap_lengths=1.1)
     message = str(error.value)
-    assert "no collision-free parallel parking into a 6.45 m gap (1.5 car lengths of 4.30 m)"\
+    assert "no collision-free parallel parking into a 4.73 m gap (1.1 car lengths of 4.30 m)"\
         in message and "\n" not in message
 
 
@@ -130,6 +191,30 @@ def test_the_mpc_parks_a_commonroad_car_with_lags_and_gps_noise_within_the_targe
     assert all(row["wrong_sign_commands"] == 0 for row in metrics["segments"])
     reverse = next(row for row in metrics["segments"] if row["direction"] == -1)
     assert reverse["rms_m"] <= 0.05
+
+
+def test_the_mpc_parks_a_commonroad_car_in_the_tight_gap_without_touching_the_cars():
+    # The same car and plant as above, into 1.5 car lengths: the targets as above, and the
+    # car as it drove (its true antenna states, back to the rear axle) clear of the cars,
+    # the curb and the far edge by shapely's check.
+    overrides = {**VEHICLE_2, "reverse_speed_limit": 1.0, "path_speed": 2.0}
+    values = resolve(overrides)
+    geometry = VehicleGeometry.from_parameters(values)
+    footprint = footprint_polygon(values)
+    planned = plan_parallel_parking(geometry, footprint, values["steering_limit"],
+                                    TIGHT_GAP_LENGTHS, values)
+    run = run_manoeuvre(planned.antenna, overrides)
+    metrics = run.metrics
+    assert metrics["goal_reached"] and metrics["cusps"] >= 2
+    assert metrics["goal_position_error_m"] <= values["goal_tolerance"] + 0.02
+    assert metrics["goal_heading_error_rad"] <= 0.05
+    assert max(metrics["cusp_stop_errors_m"]) <= values["cusp_tolerance"]
+    assert all(row["wrong_sign_commands"] == 0 for row in metrics["segments"])
+    assert all(row["rms_m"] <= 0.05 for row in metrics["segments"] if row["direction"] == -1)
+    states = run.log.array("states")
+    rear_x, rear_y = geometry.rear_axle(states[:, 0], states[:, 1], states[:, 2])
+    driven = np.column_stack((rear_x, rear_y, states[:, 2]))
+    assert min(closest_approach(driven, planned.scene, footprint)) > 0.0
 
 
 def test_simulate_parallel_parking_reports_the_cusp_and_the_goal_and_evaluate_agrees(

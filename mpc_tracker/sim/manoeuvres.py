@@ -146,15 +146,23 @@ def three_point_turn_poses(values: Mapping[str, Any]) -> np.ndarray:
 
 def parallel_parking_poses(values: Mapping[str, Any]) -> np.ndarray:
     """Antenna poses of the parallel parking OMPL's curves plan (sim/parking.py)."""
-    from mpc_tracker.sim.parking import parking_poses  # parking builds on this module
+    from mpc_tracker.sim.parking import SCENARIO_GAPS, parking_poses  # builds on this module
 
-    return parking_poses(values)
+    return parking_poses(values, SCENARIO_GAPS["parallel_parking"])
+
+
+def tight_parking_poses(values: Mapping[str, Any]) -> np.ndarray:
+    """Antenna poses of the parallel parking into a 1.5-car-length gap, shuffling in it."""
+    from mpc_tracker.sim.parking import SCENARIO_GAPS, parking_poses
+
+    return parking_poses(values, SCENARIO_GAPS["tight_parking"])
 
 
 # Scenarios of ``mpc-tracker simulate`` and ``run``: a manoeuvre's antenna poses for the run's
 # parameters (Smac-style headings).
 MANOEUVRE_SCENARIOS = {"three_point_turn": three_point_turn_poses,
-                       "parallel_parking": parallel_parking_poses}
+                       "parallel_parking": parallel_parking_poses,
+                       "tight_parking": tight_parking_poses}
 
 
 def scenario_poses(name: str, values: Mapping[str, Any]) -> np.ndarray:

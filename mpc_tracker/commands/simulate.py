@@ -3,7 +3,8 @@
 
 Scenarios are the study's runs (a timed reference robot, as the study tracked it), tracks
 (a geometric path driven at a speed profile, by the MPC or a baseline controller) or
-manoeuvres with cusps (``three_point_turn``, driven with ``allow_reversing``).
+manoeuvres with cusps (``three_point_turn``, ``parallel_parking``, ``tight_parking``, driven
+with ``allow_reversing``).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ A gap too short for one reverse leg (the default car needs 2.25 car lengths for 
 as drivers park in one: back in, then forward and back within the gap. That shuffle is planned
 backwards, as leaving the gap is (:func:`shuffle_out`): from the parked pose straight back to
 the car behind, forward steered out to the car ahead, back steered in, ... each move as far as
-the body keeps GAP_CLEARANCE (SHUFFLE_STOP_MARGIN more at a cusp); the reverse leg then ends
+the body keeps GAP_CLEARANCE (a stop margin more at a cusp); the reverse leg then ends
 where the first k of those moves end, for k = 0, 1, ... until a manoeuvre is clear. Every
 step is a fixed search over a grid, so the same scene gives the same path (no random
 sampling); the 1.5-car-length gap of issue 21 takes about 2-4 s to plan here.
@@ -76,10 +76,12 @@ MAX_CUSPS = 3  # of the reverse leg: one with more is no parking a driver would 
 # bends them: at a walking pace in the gap the MPC needs less room than on the lane's curves.
 GAP_TURN_MARGIN = 0.9
 GAP_CLEARANCE = 0.05  # m the shuffle keeps the body from the cars and the curb
-# m more a move in the gap stops short of its first contact at a cusp, where the car may stop
-# past it (within cusp_tolerance, 0.1 m by default): half that is what the default car's
-# 1.5-length gap leaves (0.1 m leaves it no shuffle that a reverse leg reaches).
-SHUFFLE_STOP_MARGIN = 0.05
+DRIVEN_GAP_CLEARANCE = 0.02  # m of it the shuffle keeps as driven, after the leg's ramp
+# m more a move in the gap stops short of its first contact at a cusp, the largest first that
+# leaves a manoeuvre: a car with a slow speed loop rolls up to about 5 cm past the cusp
+# (0.3-0.47 s in the plant family), and the controller takes a cusp as reached within
+# cusp_tolerance (0.1 m by default). The default car's 1.5-length gap leaves only 5 cm.
+SHUFFLE_STOP_MARGINS = (0.15, 0.05)
 MIN_SHUFFLE_M = 0.5  # m: a shorter move is jitter to the controller (segments >= 0.3 m)
 MAX_SHUFFLES = 6  # moves in the gap after the reverse leg
 SHUFFLE_STEP = 0.02  # m of rear-axle travel between the shuffle's checked poses
@@ -304,17 +306,17 @@ class ShuffleMove:
     """One move out of the gap: rear-axle poses (M, 3) up to where the body would touch."""
 
     poses: FloatArray  # (M, 3) from the move's start to its last clear pose
-    stop: int  # index of the pose SHUFFLE_STOP_MARGIN before that: where it stops at a cusp
+    stop: int  # index of the pose a stop margin before that: where it stops at a cusp
 
 
 def shuffle_out(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
-                curvature: float) -> list[ShuffleMove]:
+                curvature: float, stop_margin: float) -> list[ShuffleMove]:
     """The moves out of the gap from the parked pose, as a driver leaves it.
 
     Planned backwards, as unparking is: straight back toward the car behind, then forward
     steered out (left, at ``curvature`` 1/m) and back steered in (right), each as far as the
     body, grown by GAP_CLEARANCE, stays clear of the cars and the curb, and stopped
-    SHUFFLE_STOP_MARGIN before that where the next move begins (a cusp); every move turns
+    ``stop_margin`` (m) before that where the next move begins (a cusp); every move turns
     the nose further out. The list stops at MAX_SHUFFLES moves, before a move shorter than
     MIN_SHUFFLE_M, or after one that nothing stops within a car length (it has left the
     gap). Driven in reverse order and direction, they are the shuffle that ends a tight
@@ -322,7 +324,7 @@ def shuffle_out(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
     """
     grown = inflated_footprint(footprint, GAP_CLEARANCE)
     distances = np.arange(SHUFFLE_STEP, scene.car_length + 1e-9, SHUFFLE_STEP)
-    margin = int(round(SHUFFLE_STOP_MARGIN / SHUFFLE_STEP))
+    margin = int(round(stop_margin / SHUFFLE_STEP))
     pose, moves = np.asarray(scene.goal, dtype=float), []
     for number in range(MAX_SHUFFLES):
         direction = -1 if number % 2 == 0 else 1
@@ -362,36 +364,45 @@ def plan_parallel_parking(geometry: VehicleGeometry, footprint: FloatArray,
     else at the pose after one move more of :func:`shuffle_out` (backwards from the parked
     pose), and so on: the first such entry pose with a clear manoeuvre wins, and the car
     ends it with that shuffle, forward and back in the gap, at GAP_TURN_MARGIN of the
-    steering limit's curvature. Every manoeuvre is checked as driven: clear of the scene,
-    and taken by the controller's path preparation (``path_values``' parameters, with
-    allow_reversing; default: the schema's with this geometry and steering limit) without
-    a note. ParkingError when none is (a gap too short for the turning radius).
+    steering limit's curvature. The shuffle's cusps keep the first of SHUFFLE_STOP_MARGINS
+    with which any entry pose has a clear manoeuvre. Every manoeuvre is checked as driven:
+    clear of the scene, and taken by the controller's path preparation (``path_values``'
+    parameters, with allow_reversing; default: the schema's with this geometry and steering
+    limit) without a note. ParkingError when none is (a gap too short for the turning radius).
     """
     scene = parking_scene(footprint, gap_lengths)
     costmap = scene_costmap(scene)
     radius = turning_radius(geometry, steering_limit)
     curvature = 1.0 / turning_radius(geometry, steering_limit, GAP_TURN_MARGIN)
-    moves = shuffle_out(scene, costmap, footprint, curvature)
     if path_values is None:
         path_values = {"wheelbase": geometry.wheelbase,
                        "gps_offset_forward": geometry.gps_offset_forward,
                        "gps_offset_left": geometry.gps_offset_left,
                        "steering_limit": steering_limit}
     path_values = resolve({**path_values, "allow_reversing": True})
-    tried = 0
-    for count in range(len(moves) + 1):
-        tail = shuffle_in(moves[:count]) if count else scene.goal[None]
-        found, attempts = reverse_into(scene, costmap, footprint, geometry, radius, tail,
-                                       path_values)
-        tried += attempts
-        if found is not None:
-            waypoint, (antenna, rear_axle) = found
-            return ParkingPlan(scene, rear_axle, antenna, waypoint, radius, tried,
-                               tail[0].copy(), count)
+    found, tried = reverse_into(scene, costmap, footprint, geometry, radius, scene.goal[None],
+                                path_values)
+    if found is not None:
+        waypoint, (antenna, rear_axle) = found
+        return ParkingPlan(scene, rear_axle, antenna, waypoint, radius, tried,
+                           scene.goal.copy(), 0)
+    most = 0
+    for stop_margin in SHUFFLE_STOP_MARGINS:
+        moves = shuffle_out(scene, costmap, footprint, curvature, stop_margin)
+        most = max(most, len(moves))
+        for count in range(1, len(moves) + 1):
+            tail = shuffle_in(moves[:count])
+            found, attempts = reverse_into(scene, costmap, footprint, geometry, radius, tail,
+                                           path_values)
+            tried += attempts
+            if found is not None:
+                waypoint, (antenna, rear_axle) = found
+                return ParkingPlan(scene, rear_axle, antenna, waypoint, radius, tried,
+                                   tail[0].copy(), count)
     raise ParkingError(
         f"no collision-free parallel parking into a {scene.gap_length:.2f} m gap "
         f"({gap_lengths:g} car lengths of {scene.car_length:.2f} m) at a {radius:.2f} m "
-        f"turning radius, with up to {len(moves)} moves in the gap: tried {tried} waypoints")
+        f"turning radius, with up to {most} moves in the gap: tried {tried} waypoints")
 
 
 def clear_poses(costmap: Costmap, footprint: FloatArray, poses: FloatArray) -> bool:
@@ -425,7 +436,9 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
     """(waypoint, driven (antenna, rear axle)) of the best manoeuvre ending with ``tail``.
 
     ``tail`` (M, 3): rear-axle poses from the reverse leg's end to the parked pose (the
-    shuffle; one pose, the goal, for none). The waypoints tried: headings WAYPOINT_YAWS
+    shuffle; one pose, the goal, for none), whose driven poses (as many, about) keep
+    GAP_CLEARANCE as its own do: the ramp where the reverse leg runs on into it moves them.
+    The waypoints tried: headings WAYPOINT_YAWS
     (straight first, then angled toward the curb as a driver noses in), from the lane's
     middle toward the parked cars, along the lane from two car lengths before the gap's
     end to two past it. The first heading with any clear manoeuvre wins; among its
@@ -438,6 +451,7 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
     best: tuple[tuple[int, int], FloatArray, tuple[FloatArray, FloatArray]] | None = None
     end = scene.gap_length
     entry = tail[0]
+    grown = inflated_footprint(footprint, DRIVEN_GAP_CLEARANCE)
     for yaw in WAYPOINT_YAWS:
         for y in np.arange(lane_y, lowest - 1e-9, -WAYPOINT_STEP):
             for x in np.arange(end - 2.0 * scene.car_length, end + 2.0 * scene.car_length,
@@ -462,7 +476,9 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
                     continue
                 driven = drive_curves(np.vstack((forward, backward[1:], tail[1:])),
                                       geometry, start)
-                if not clear_poses(costmap, footprint, driven[1]):
+                if not clear_poses(costmap, footprint, driven[1]) or (
+                        len(tail) > 1 and not clear_poses(costmap, grown,
+                                                          driven[1][-len(tail):])):
                     continue  # the curves are clear, the car driving them is not
                 if not accepted(driven[0], path_values):
                     continue  # the controller would bend or stop it (a turn it cannot make)

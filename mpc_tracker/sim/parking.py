@@ -19,7 +19,7 @@ the car behind, forward steered out to the car ahead, back steered in, ... each 
 the body keeps GAP_CLEARANCE (a stop margin more at a cusp); the reverse leg then ends
 where the first k of those moves end, for k = 0, 1, ... until a manoeuvre is clear. Every
 step is a fixed search over a grid, so the same scene gives the same path (no random
-sampling); the 1.5-car-length gap of issue 21 takes about 2-4 s to plan here.
+sampling); the 1.5-car-length gap of issue 21 takes 3-7 s to plan on this shared machine.
 
 Reeds–Shepp curves jump in curvature where an arc meets a line or another arc: the rear axle
 can follow that only by turning the wheels at once, and the antenna ahead of it would trace a
@@ -81,7 +81,7 @@ DRIVEN_GAP_CLEARANCE = 0.02  # m of it the shuffle keeps as driven, after the le
 # leaves a manoeuvre: a car with a slow speed loop rolls up to about 5 cm past the cusp
 # (0.3-0.47 s in the plant family), and the controller takes a cusp as reached within
 # cusp_tolerance (0.1 m by default). The default car's 1.5-length gap leaves only 5 cm.
-SHUFFLE_STOP_MARGINS = (0.15, 0.05)
+SHUFFLE_STOP_MARGINS = (0.15, 0.1, 0.05)
 MIN_SHUFFLE_M = 0.5  # m: a shorter move is jitter to the controller (segments >= 0.3 m)
 MAX_SHUFFLES = 6  # moves in the gap after the reverse leg
 SHUFFLE_STEP = 0.02  # m of rear-axle travel between the shuffle's checked poses

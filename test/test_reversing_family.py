@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """benchmarks/reversing.py --family: its samples are the plant family's, on KS, drawn
-deterministically; its scenarios are the vehicle's; its targets are issue 21's (no full runs)."""
+deterministically; its scenarios are the vehicle's; its targets are issue 21's; its
+clearance column is a distance to the parked cars (no full runs)."""
 
 import importlib.util
 import math
@@ -96,3 +97,14 @@ def test_bad_family_arguments_get_one_line(argv, message, capsys):
     assert exit_info.value.code == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert message in error and "Traceback" not in error
+
+
+def test_the_clearance_column_is_the_driven_bodys_distance_to_the_parked_cars():
+    pytest.importorskip("ompl")
+    from mpc_tracker.params import resolve
+    from mpc_tracker.sim.manoeuvres import scenario_poses
+
+    poses = scenario_poses("parallel_parking", resolve({}))  # antenna poses, vehicle heading
+    assert 0.0 < benchmark.parking_clearance(poses, {}, "parallel_parking") < 0.2
+    # Parked 2 m further along, the body is inside the car ahead.
+    assert benchmark.parking_clearance(poses + [2.0, 0.0, 0.0], {}, "parallel_parking") == 0.0

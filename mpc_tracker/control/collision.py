@@ -221,8 +221,8 @@ def plan_box_clear(costmap: Costmap, footprint: FloatArray, poses: FloatArray) -
     """Whether the box holding every pose's footprint, whatever its yaw, has no obstacle cell.
 
     The usual case, a plan far from every obstacle, in one count: the poses' cells widened
-    by the footprint's reach from the rear axle and one cell. Half the cost of the check's
-    per-pose boxes (``benchmarks/collision.py``), which run only when this box holds any.
+    by the footprint's reach from the rear axle and one cell. Less than half the cost of the
+    check's per-pose boxes (``benchmarks/collision.py``), which run only when this box holds any.
     """
     cells = costmap.to_grid(poses[:, :2])
     reach = math.sqrt(float(np.max(np.einsum("ij,ij->i", footprint, footprint)))) / (

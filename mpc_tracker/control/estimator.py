@@ -66,8 +66,9 @@ class StateEstimator:
     # phi_0 of each scaling: below it the regressor learns little (m/s, m/s^2).
     REGRESSOR_FLOORS = {"constant": 0.0, "speed": 0.5, "lateral_acceleration": 0.5}
     # s over which the wheel speed is blended into the speed state (at most filter_time): at
-    # 50 Hz 0.1 s leaves a third of a wheel speed's noise (0.05 -> 0.016 m/s) and follows a
-    # ramp at 1 m/s^2 within 0.1 m/s however wrong the speed loop's model (:meth:`_speed_gain`).
+    # 50 Hz 0.1 s leaves a third of a wheel speed's noise (0.05 -> 0.016 m/s); through a ramp
+    # at 1 m/s^2 on a loop modelled 25 times too slow the state stays within 0.074 m/s of the
+    # car (test_speed_loop; :meth:`_speed_gain`).
     SPEED_FILTER_TIME = 0.1
     SPEED_SCALE_TIME = 3.0  # s over which the speed scale is learnt from GPS alone
     SPEED_SCALE_LIMITS = (0.5, 1.5)  # beyond this it is a fault, not a scale

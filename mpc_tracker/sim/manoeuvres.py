@@ -11,6 +11,7 @@ face against the travel) or, ``orientations=False``, the identity on all but the
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -144,25 +145,23 @@ def three_point_turn_poses(values: Mapping[str, Any]) -> np.ndarray:
     return manoeuvre_poses(road_three_point_turn(values), VehicleGeometry.from_parameters(values))
 
 
-def parallel_parking_poses(values: Mapping[str, Any]) -> np.ndarray:
-    """Antenna poses of the parallel parking OMPL's curves plan (sim/parking.py)."""
+def parking_scenario_poses(values: Mapping[str, Any], scenario: str) -> np.ndarray:
+    """Antenna poses of a parking ``scenario`` OMPL's curves plan (sim/parking.py).
+
+    Into the gap SCENARIO_GAPS gives it (parallel_parking 2.25, tight_parking 1.5 car lengths).
+    """
     from mpc_tracker.sim.parking import SCENARIO_GAPS, parking_poses  # builds on this module
 
-    return parking_poses(values, SCENARIO_GAPS["parallel_parking"])
-
-
-def tight_parking_poses(values: Mapping[str, Any]) -> np.ndarray:
-    """Antenna poses of the parallel parking into a 1.5-car-length gap, shuffling in it."""
-    from mpc_tracker.sim.parking import SCENARIO_GAPS, parking_poses
-
-    return parking_poses(values, SCENARIO_GAPS["tight_parking"])
+    return parking_poses(values, SCENARIO_GAPS[scenario])
 
 
 # Scenarios of ``mpc-tracker simulate`` and ``run``: a manoeuvre's antenna poses for the run's
 # parameters (Smac-style headings).
-MANOEUVRE_SCENARIOS = {"three_point_turn": three_point_turn_poses,
-                       "parallel_parking": parallel_parking_poses,
-                       "tight_parking": tight_parking_poses}
+MANOEUVRE_SCENARIOS = {
+    "three_point_turn": three_point_turn_poses,
+    **{name: functools.partial(parking_scenario_poses, scenario=name)
+       for name in ("parallel_parking", "tight_parking")},
+}
 
 
 def scenario_poses(name: str, values: Mapping[str, Any]) -> np.ndarray:

@@ -222,6 +222,10 @@ def test_the_shipped_lags_column_runs_the_vehicle_file_as_it_ships(tmp_path, cap
     (["--vehicles", "params"], "CommonRoad vehicles"),
     (["--tracks", "figure_eight"], "use --speeds"),
     (["--figure-sample", "40"], "--figure-sample 40"),
+    (["--samples", "30"], "--samples: 30 is not within the 30 samples 0-29"),
+    (["--samples", "3-1"], "--samples: 3-1 is not within"),
+    (["--samples", "a"], "--samples: 'a' is not an index or a range A-B"),
+    (["--samples", "2,5", "--figure-sample", "0"], "--figure-sample 0 is not one of the samples"),
 ])
 def test_family_options_are_checked_in_one_line(tmp_path, capsys, arguments, reason):
     assert main(["compare", "--plant-family", "default", *arguments,
@@ -229,9 +233,26 @@ def test_family_options_are_checked_in_one_line(tmp_path, capsys, arguments, rea
     assert reason in capsys.readouterr().err
 
 
-def test_family_size_needs_a_family(tmp_path, capsys):
-    assert main(["compare", "--family-size", "3", "--out", str(tmp_path)]) == 2
-    assert "--family-size needs --plant-family" in capsys.readouterr().err
+@pytest.mark.parametrize("option", [["--family-size", "3"], ["--samples", "1"]])
+def test_family_options_need_a_family(tmp_path, capsys, option):
+    assert main(["compare", *option, "--out", str(tmp_path)]) == 2
+    assert f"{option[0]} needs --plant-family" in capsys.readouterr().err
+
+
+def test_samples_runs_only_those_each_the_same_plant_as_in_the_whole_family(tmp_path):
+    """A worst row rerun alone (--samples) is the row of the whole run, not another plant."""
+    grid = ["compare", "--plant-family", "default", "--family-size", "3", "--vehicles", "1",
+            "--tracks", "s_curve", "--speeds", "6", "--duration", "2",
+            "--controllers", "pure_pursuit", "--workers", "1"]
+    assert main([*grid, "--out", str(tmp_path / "whole")]) == 0
+    assert main([*grid, "--samples", "2", "--out", str(tmp_path / "one")]) == 0
+    whole = {r["plant_sample"]: r for r in
+             json.loads((tmp_path / "whole" / "compare.json").read_text())}
+    alone = json.loads((tmp_path / "one" / "compare.json").read_text())
+    assert sorted(whole) == [0, 1, 2] and [r["plant_sample"] for r in alone] == [2]
+    assert alone[0] == whole[2] != {**whole[1], "plant_sample": 2}  # every sampled value, the run
+    summary = json.loads((tmp_path / "one" / "family_summary.json").read_text())
+    assert summary["plant_samples"] == [2]
 
 
 def test_the_baseline_sweep_over_the_family_scores_one_gain_set_on_every_sample():

@@ -191,8 +191,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     family.add_argument("--family-size", type=int, metavar="N",
                         help="plants per vehicle (default: the family file's size); growing "
                         "it keeps the samples and results already there")
-    family.add_argument("--figure-sample", type=int, default=0, metavar="I",
-                        help="the sample drawn in the xy and error-along-path figures")
+    family.add_argument("--samples", metavar="LIST",
+                        help="only these sample indices of each vehicle, e.g. 4,22 or 0-9 "
+                        "(default: all of --family-size); a sample is the same plant whichever "
+                        "others run, so a worst row can be rerun alone")
+    family.add_argument("--figure-sample", type=int, metavar="I",
+                        help="the sample drawn in the xy and error-along-path figures (default: "
+                        "the first that runs)")
     family.add_argument("--controller-params-per-sample", type=Path, metavar="DIR",
                         help="parameter files DIR/vehicle_V/sample_I.yaml (what `mpc-tracker "
                         "identify` found from a bag of that plant): each adds an MPC run with "
@@ -412,7 +417,7 @@ def compare(args: argparse.Namespace) -> int:
     """Run the grid, write compare.json, compare.md and the plots."""
     if args.plant_family is not None:
         return compare_family(args)
-    for option in ("family_size", "controller_params_per_sample"):
+    for option in ("family_size", "samples", "figure_sample", "controller_params_per_sample"):
         if getattr(args, option) is not None:
             raise CommandError(f"--{option.replace('_', '-')} needs --plant-family")
     if args.identify:
@@ -705,9 +710,11 @@ def compare_family(args: argparse.Namespace) -> int:
     size = family.size if args.family_size is None else args.family_size
     if size < 1:
         raise CommandError(f"--family-size must be at least 1, got {size}")
-    if not 0 <= args.figure_sample < size:
-        raise CommandError(f"--figure-sample {args.figure_sample} is not one of the "
-                           f"{size} samples")
+    indices = family_sample_indices(args.samples, size)
+    figure_sample = indices[0] if args.figure_sample is None else args.figure_sample
+    if figure_sample not in indices:
+        raise CommandError(f"--figure-sample {figure_sample} is not one of the samples run")
+    args = argparse.Namespace(**{**vars(args), "figure_sample": figure_sample})
     vehicles = family_vehicles(args.vehicles, family)
     tracks = family_tracks(args.tracks, args.speeds, family)
     controllers = parse_controllers(args.controllers, family=True)
@@ -725,14 +732,14 @@ def compare_family(args: argparse.Namespace) -> int:
                            f"{IDENTIFIED_DIRECTORY}): drop --controller-params-per-sample")
     if args.identify and "mpc" not in controllers:
         raise CommandError("--identify adds identified MPC runs: --controllers needs mpc")
-    samples = sample_family(family, vehicles, size, args.seed)
+    samples = [sample for sample in sample_family(family, vehicles, size, args.seed)
+               if sample.index in set(indices)]
     identifying = (identification_cells(samples, shipped, _track_digest(IDENTIFICATION_TRACK))
                    if args.identify else [])
     # Checked before any cluster starts (with --identify: all but the identified runs).
     family_cells(samples, shipped, tracks, controllers, tuned, args.duration,
                  identified_parameters(args.controller_params_per_sample, samples))
     out = output_directory(args.out)
-    figure_sample = args.figure_sample
     try:
         with dask_client(args.scheduler, args.workers) as client:
             entries = (identify_samples(client, identifying, out, sys.stderr)
@@ -748,6 +755,24 @@ def compare_family(args: argparse.Namespace) -> int:
                                     args, figures, entries)
     except FleetError as error:
         raise CommandError(str(error)) from None
+
+
+def family_sample_indices(text: str | None, size: int) -> list[int]:
+    """``--samples`` (indices and ranges ``A-B``, each below ``size``), else 0 .. size - 1."""
+    if text is None:
+        return list(range(size))
+    indices: set[int] = set()
+    for item in parse_list(text, "samples"):
+        first, _, last = item.partition("-")
+        try:
+            low, high = int(first), int(last or first)
+        except ValueError:
+            raise CommandError(f"--samples: {item!r} is not an index or a range A-B") from None
+        if not 0 <= low <= high < size:
+            raise CommandError(f"--samples: {item} is not within the {size} samples "
+                               f"0-{size - 1} (--family-size)")
+        indices.update(range(low, high + 1))
+    return sorted(indices)
 
 
 def family_vehicles(text: str | None, family: PlantFamily) -> list[int]:
@@ -928,17 +953,20 @@ def write_family_outputs(out: Path, cells: list[Cell], results: dict[str, CellRe
     summary = summarise(found, order)
     size = max((cell.params["plant_sample"] for cell in cells), default=-1) + 1
     samples = sorted({(int(c.params["vehicle"]), c.params["plant_sample"]) for c in cells})
+    indices = sorted({index for _, index in samples})
     write_text(out / "compare.json", json.dumps(records, indent=2, sort_keys=True) + "\n")
     write_parquet(out / "compare.parquet", records)
     write_text(out / FAMILY_SUMMARY, json.dumps({
         "family": str(path), "seed": args.seed, "family_size": size,
-        "vehicles": sorted({v for v, _ in samples}),
+        "vehicles": sorted({v for v, _ in samples}), "plant_samples": indices,
         "summary": summary,
         "ratios": [{**ratio.__dict__, "ratio": ratio.ratio} for ratio in found],
         **({} if identification is None else {"identification": identification}),
     }, indent=2, sort_keys=True) + "\n")
     figures = _write_track_figures(drawn, tracks, out)
-    title = (f"{len(samples)} sampled plants ({size} per vehicle), {path.name}, seed {args.seed}")
+    which = (f"{size} per vehicle" if len(indices) == size
+             else f"samples {', '.join(map(str, indices))} of each vehicle")
+    title = f"{len(samples)} sampled plants ({which}), {path.name}, seed {args.seed}"
     if found:
         figures.append(write_bytes(out / FAMILY_FIGURE, render_ratio_figure(
             found, CONTROLLER_NAMES, title, order)))

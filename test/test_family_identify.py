@@ -8,10 +8,8 @@ along the lane change from rest; identify sees the wheel speed and the IMU yaw r
 plant's sensors measure. The tyres' yaw lag and the sensors' noise trade servo lag against
 delay (their sum is what the yaw rate shows), so each is checked within 0.05 s and their sum
 within 30 %; the speed loop, seen in the speed alone, within 30 %. Sample 0's drive, which
-stays within 1.3 cm of the path, fits its 25 ms delay at 0 +- 0.02 s: short (below 0.05 s
-within two standard deviations), which is what the controller needs to know, so it is kept;
-before that rule identify refused the sample. A drive that excites nothing (a straight line)
-is still refused, with the reason.
+stays within 1.3 cm of the path, leaves its 25 ms delay undetermined (0 +- 0.02 s): identify
+refuses it rather than guess, and the sample has no identified run (the report says why).
 """
 
 from __future__ import annotations
@@ -37,7 +35,7 @@ def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_co
     out = tmp_path / "family"
     assert main([*TINY, "--out", str(out)]) == 0
     family = load_family(FAMILY)
-    for index in (0, 1):
+    for index in (1,):
         sample = sample_plant(family, 2, index, seed=1)
         path = out / "identified" / "vehicle_2" / f"sample_{index}.yaml"
         found = load_parameter_file(path, "controller")
@@ -60,29 +58,30 @@ def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_co
         assert (bag / "metadata.yaml").is_file()
     records = json.loads((out / "compare.json").read_text())
     assert sorted((r["plant_sample"], r["controller"]) for r in records) == [
-        (i, c) for i in (0, 1) for c in ("mpc", "mpc_identified", "pure_pursuit", "stanley")]
+        (0, "mpc"), (0, "pure_pursuit"), (0, "stanley"),
+        *((1, c) for c in ("mpc", "mpc_identified", "pure_pursuit", "stanley"))]
     run = next(r for r in records if r["plant_sample"] == 1 and r["controller"] ==
                "mpc_identified")
     assert run["plant"] == "mb"
     summary = json.loads((out / "family_summary.json").read_text())
     assert {row["mpc"] for row in summary["summary"]} == {"mpc", "mpc_identified"}
     identified = [row for row in summary["summary"] if row["mpc"] == "mpc_identified"]
-    assert identified[0]["samples"] == 2
+    assert identified[0]["samples"] == 1
     entries = summary["identification"]
-    assert [(e["plant_sample"], e["status"]) for e in entries] == [(0, "identified"),
+    assert [(e["plant_sample"], e["status"]) for e in entries] == [(0, "refused"),
                                                                    (1, "identified")]
-    report = json.loads((out / "identified" / "vehicle_2" / "sample_0.identify.json")
-                        .read_text())["parameters"]["delay_compensation"]
-    assert report["only_bounded"] and report["value"] + 2 * report["std"] <= 0.05
+    assert "cannot identify delay_compensation: the fit leaves it undetermined" in (
+        entries[0]["reason"])
+    assert not (out / "identified" / "vehicle_2" / "sample_0.yaml").exists()
     assert all(e["drive_goal_reached"] for e in entries)
     table = (out / "compare.md").read_text()
-    assert "| MPC (identified) | s_curve | 6 | all | 2 |" in table
-    assert "2 of 2 samples identified" in table
+    assert "| MPC (identified) | s_curve | 6 | all | 1 |" in table
+    assert "1 of 2 samples identified" in table
     capsys.readouterr()
 
     assert main([*TINY, "--out", str(out)]) == 0  # resumed: no drive runs again
     err = capsys.readouterr().err
-    assert "2/2" in err and "8/8" in err
+    assert "2/2" in err and "7/7" in err
     assert json.loads((out / "family_summary.json").read_text())["identification"] == entries
 
 

@@ -512,20 +512,3 @@ def test_a_bag_that_only_turns_hard_is_refused(plant_bag):
     message = str(refused.value)
     assert message.count("cannot identify") == 1 and "turns harder than 1 m/s^2" in message
     assert "record gentler turns" in message
-
-
-@pytest.mark.parametrize(("name", "value", "std", "refused"), [
-    ("delay_compensation", 0.0, 0.021, False),  # 0 +- 0.02 s: short, known to be
-    ("delay_compensation", 0.01, 0.019, False),  # below 0.05 s within two std
-    ("delay_compensation", 0.015, 0.064, True),  # could be 0.14 s: not known
-    ("steering_time_constant", 0.057, 0.037, True),  # could be 0.13 s
-    ("speed_time_constant", 0.30, 0.10, False),  # precise enough: less than half of it
-    ("steering_offset", 0.0, 0.02, True),  # an offset is never "short": only precise counts
-])
-def test_a_short_lag_or_delay_is_kept_and_an_unknown_one_refused(name, value, std, refused):
-    """The rule that decides refusal, as the family's drives met it (docs/plant_family.md)."""
-    from mpc_tracker.analysis.identification import Estimate
-
-    estimate = Estimate(name, value, std, True)
-    assert estimate.undetermined is refused
-    assert estimate.only_bounded is (not refused and not estimate.precise)

@@ -74,15 +74,14 @@ MIN_SPEED_SPAN = 0.5  # m/s the speed command must span (speed-loop constant)
 # m/s^2: above it the tyres' slip shows in the yaw rate (about 0.1 g; see the module docstring).
 KINEMATIC_LATERAL_ACCELERATION = 1.0
 # A fitted value is undetermined when its standard deviation exceeds
-# max(UNDETERMINED_RELATIVE * |value|, UNDETERMINED_ABSOLUTE[name]).
+# max(UNDETERMINED_RELATIVE * |value|, UNDETERMINED_ABSOLUTE[name]). A delay fitted at
+# 0 +- 0.02 s is refused too, although it looks "known to be short": on the plant family's
+# lane change (docs/plant_family.md) keeping such delays identified 6 more of 90 samples, and
+# one of them (true delay 0.081 s, its lag taken up by a 0.19 s servo for 0.07) then ran at
+# 1.42 x the best baseline, 16.8 cm max, where the shipped file ran at 0.39 x.
 UNDETERMINED_RELATIVE = 0.5
 UNDETERMINED_ABSOLUTE = {"speed_time_constant": 0.02, "steering_time_constant": 0.02,
                          "delay_compensation": 0.02, "steering_offset": 0.01, "speed_scale": 0.05}
-# s: a lag or delay is determined small enough, whatever its relative uncertainty, when its
-# value plus two standard deviations stays below this (2.5 control periods at 50 Hz): a delay
-# fitted at 0 +- 0.02 s is known to be short, not unknown.
-NEGLIGIBLE_BOUND = {"speed_time_constant": 0.05, "steering_time_constant": 0.05,
-                    "delay_compensation": 0.05}
 # First-pass channel weights (typical residuals): speed (m/s), yaw rate (rad/s).
 NOMINAL_SPEED_RESIDUAL = 0.05
 NOMINAL_YAW_RATE_RESIDUAL = 0.01
@@ -456,26 +455,10 @@ class Estimate:
         return UNITS[self.name]
 
     @property
-    def negligible(self) -> bool:
-        """A lag or delay whose value + 2 std is below NEGLIGIBLE_BOUND: short, if not exact."""
-        bound = NEGLIGIBLE_BOUND.get(self.name)
-        return bound is not None and self.value + 2.0 * self.std <= bound
-
-    @property
-    def precise(self) -> bool:
-        """Its uncertainty is less than half of it (or than its floor)."""
-        limit = max(UNDETERMINED_RELATIVE * abs(self.value), UNDETERMINED_ABSOLUTE[self.name])
-        return self.std <= limit
-
-    @property
-    def only_bounded(self) -> bool:
-        """Fitted and not precise, but known to be negligible: reported as short, not exact."""
-        return self.identified and not self.precise and self.negligible
-
-    @property
     def undetermined(self) -> bool:
-        """Fitted, neither precise nor negligible (a controller step cannot tell those from 0)."""
-        return self.identified and not (self.precise or self.negligible)
+        """A fitted value whose uncertainty is as large as itself (or than its floor)."""
+        limit = max(UNDETERMINED_RELATIVE * abs(self.value), UNDETERMINED_ABSOLUTE[self.name])
+        return self.identified and not self.std <= limit
 
 
 @dataclass(frozen=True)

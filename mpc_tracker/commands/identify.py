@@ -23,7 +23,6 @@ from typing import Any
 
 from mpc_tracker.analysis.identification import (
     KINEMATIC_LATERAL_ACCELERATION,
-    NEGLIGIBLE_BOUND,
     PARAMETERS,
     UNITS,
     BagSeries,
@@ -168,10 +167,7 @@ def _value_text(result: Identification, name: str) -> str:
     if not estimate.identified:
         return f"{rounded(name, estimate.value):g}{unit} (held, not fitted)"
     digits = DECIMALS[name]
-    text = f"{estimate.value:.{digits}f} +- {estimate.std:.{digits}f}{unit}"
-    if estimate.only_bounded:
-        text += f" (short: below {NEGLIGIBLE_BOUND[name]:g}{unit} within two std)"
-    return text
+    return f"{estimate.value:.{digits}f} +- {estimate.std:.{digits}f}{unit}"
 
 
 def report_text(result: Identification, series: Sequence[BagSeries], geometry_source: str
@@ -201,8 +197,7 @@ def report_document(result: Identification, series: Sequence[BagSeries],
         "bags": [s.source for s in series],
         "parameters": {
             name: {"value": estimate.value, "std": estimate.std, "unit": estimate.unit,
-                   "identified": estimate.identified,
-                   "only_bounded": estimate.only_bounded}
+                   "identified": estimate.identified}
             for name, estimate in result.estimates.items()
         },
         "residual": {"speed_rms_m_s": result.speed_rms,

@@ -68,8 +68,11 @@ def loop_with(values: dict | None = None, costmap: dict | None = None) -> Contro
 
 
 def drive(loop: ControlLoop, duration: float, costmaps: dict[float, dict] | None = None,
-          start: float = 0.0, state: np.ndarray | None = None) -> dict:
-    """Run the loop; ``costmaps`` {time: grid fields} arrive (stamped then) before that step."""
+          start: float = 0.0, state: np.ndarray | None = None, answer=None) -> dict:
+    """Run the loop; ``costmaps`` {time: grid fields} arrive (stamped then) before that step.
+
+    ``answer(loop, fix, t)``: the decision (default ``loop.receive_odometry``).
+    """
     state = np.zeros(3) if state is None else state.copy()
     command = loop.command.copy()
     pending = sorted((costmaps or {}).items(), key=lambda item: item[0])
@@ -81,7 +84,7 @@ def drive(loop: ControlLoop, duration: float, costmaps: dict[float, dict] | None
             assert loop.receive_costmap(stamp=when, **fields).accepted
         twist = antenna_twist(command, loop.settings.geometry)
         fix = Fix(int(round(t * 1e9)), "map", "gps_link", state.copy(), tuple(twist))
-        decision = loop.receive_odometry(fix, t)
+        decision = (answer or ControlLoop.receive_odometry)(loop, fix, t)
         command = decision.command
         times.append(t)
         speeds.append(command[0])
@@ -244,6 +247,29 @@ def test_an_obstacle_on_the_path_ahead_stops_the_car_before_it_with_margin():
     assert values["overshoot_m"] == 0.0
     rates = np.diff(run["speed"]) / STEP
     assert rates.min() >= -loop.settings.acceleration_limit - 1e-6  # within the physics
+
+
+def test_the_check_made_after_the_command_drives_exactly_as_the_step_with_it():
+    """The node sends step_odometry's command, then check_step (outside the latency)."""
+    unchecked = []
+
+    def split(loop, fix, t):
+        decision = loop.step_odometry(fix, t)
+        unchecked.append(decision)
+        return loop.check_step(decision)
+
+    def never_checked(loop, fix, t):  # the next step checks the previous plan first
+        return loop.step_odometry(fix, t)
+
+    whole = drive(loop_with(costmap=grid(20.0)), 20.0)
+    halves = drive(loop_with(costmap=grid(20.0)), 20.0, answer=split)
+    alone = drive(loop_with(costmap=grid(20.0)), 20.0, answer=never_checked)
+    assert np.array_equal(whole["speed"], halves["speed"])
+    assert np.array_equal(whole["speed"], alone["speed"])
+    assert whole["speed"][-50:].max() == 0.0  # it did stop for the blob
+    assert [d.reason for d in halves["decisions"]] == [d.reason for d in whole["decisions"]]
+    assert "collision" not in unchecked[0].values  # the check came after the command
+    assert first(halves, "collision").values["collision"] == "blocked"
 
 
 def test_an_obstacle_beside_the_path_does_not_slow_the_car():

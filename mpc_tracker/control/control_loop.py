@@ -175,6 +175,11 @@ class StepDecision(Decision):
                             ("_reported", (state, fallback_count, step_time, extra))):
             object.__setattr__(self, name, value)
 
+    @property
+    def reported(self) -> tuple[FloatArray, int, float, dict[str, Any] | None]:
+        """(state, fallback count, step time (s), extra values): what values are read from."""
+        return self._reported
+
     @functools.cached_property
     def values(self) -> dict[str, Any]:
         """The step's diagnostics key/values (see tracker.step_values), the collision check's."""
@@ -394,6 +399,8 @@ class ControlLoop:
         self.footprint = footprint_polygon(self.values)  # (P, 2) m, rear-axle frame
         self.blocked: Blocked | None = None  # the obstacle the robot stops for
         self._blocked_since: float | None = None  # s: kept across a new path's first check
+        # (step, odometry time (s), clock (s), goal judged): a step whose plan check is due
+        self._unchecked: tuple[TrackingStep, float, float, bool] | None = None
         self._unchecked_since: float | None = None  # s: since when no costmap could check
         self._now = -math.inf  # s, the latest clock reading of a decision (ramps start there)
         self.goal_check: GoalChecker | None = None  # the tracked path's last pose, judged
@@ -824,8 +831,21 @@ class ControlLoop:
         """The answer to one odometry received at ``now`` (s, the clock stamps are on).
 
         ``received`` (s) is the time on the watchdog's clock (the node's steady clock, which
-        runs on when a sim clock stops); default ``now``.
+        runs on when a sim clock stops); default ``now``. The step and its plan's collision
+        check at once: :meth:`step_odometry`, then :meth:`check_step`.
         """
+        return self.check_step(self.step_odometry(fix, now, received))
+
+    def step_odometry(self, fix: Fix, now: float, received: float | None = None
+                      ) -> Decision:
+        """:meth:`receive_odometry` up to the command; :meth:`check_step` must follow.
+
+        The plan's collision check changes what this step reports and the next steps' speed
+        (a stop cap), never this step's command, so the node sends the command in between
+        and the check is not in the odometry -> command latency. The progress check reads
+        the obstacle found by the previous step's collision check.
+        """
+        self._settle_check()
         key = fix.key
         # Any odometry shows the sensor is alive (a frozen one fails the age check instead).
         self.last_received = now if received is None else received
@@ -860,19 +880,43 @@ class ControlLoop:
         level = STATUS_LEVELS.get(step.status, "warn")
         reason = "" if level == "ok" else step.status
         message = step.message or "tracking"
-        check = self._check_plan(step, fix.time, now) if self.use_costmap else None
-        extra = None if check is None else dict(check.values)
-        if check is not None and check.reason and level != "error":
-            level, message, reason = check.level, check.message, check.reason
+        judged = step.status == "goal_reached" and self.goal_check is not None
+        if self.use_costmap:
+            self._unchecked = (step, fix.time, now, judged)
         stuck = self._progress_problem(step, fix)
         if stuck:  # said once; the halt's own line repeats a shorter reason
             self.halted = "no progress within movement_time_allowance, waiting for a new path"
             return self._stop(key, "progress", "warn", stuck)
-        if step.status == "goal_reached" and self.goal_check is not None:
-            level, message, reason, goal = self._judge_goal(self.goal_check, fix)
-            extra = {**(extra or {}), **goal}
+        extra = None
+        if judged and self.goal_check is not None:
+            level, message, reason, extra = self._judge_goal(self.goal_check, fix)
         return StepDecision(self.command, level, message, reason, step, fix.state,
                             self.fallback_count, self.settings.step_time, extra)
+
+    def check_step(self, decision: Decision) -> Decision:
+        """The decision of :meth:`step_odometry` with its plan's collision check made.
+
+        The check's warning replaces the step's own unless that is an error or the goal's
+        verdict; its values join the diagnostics. Without a step to check: ``decision``.
+        """
+        pending, self._unchecked = self._unchecked, None
+        if pending is None:
+            return decision
+        step, time, now, judged = pending
+        check = self._check_plan(step, time, now)
+        if check is None or not isinstance(decision, StepDecision) or decision.command is None:
+            return decision
+        level, message, reason = decision.level, decision.message, decision.reason
+        if check.reason and level != "error" and not judged:
+            level, message, reason = check.level, check.message, check.reason
+        state, fallback_count, step_time, extra = decision.reported
+        return StepDecision(decision.command, level, message, reason, decision.step, state,
+                            fallback_count, step_time, {**check.values, **(extra or {})})
+
+    def _settle_check(self) -> None:
+        """A step left unchecked (a caller without check_step) is checked before the next."""
+        if self._unchecked is not None:
+            self.check_step(Decision(None, "ok", ""))
 
     def _judge_goal(self, checker: GoalChecker, fix: Fix
                     ) -> tuple[str, str, str, dict[str, Any]]:

@@ -571,12 +571,17 @@ class Controller(LifecycleNodeMixin, Node):
             self._carry_out(self.path_updates.take_ready(values, now_ns))
             self._watch_pending()
         now_ns = self.get_clock().now().nanoseconds
-        decision = self.loop.receive_odometry(fix, now_ns * 1e-9, received=time.monotonic())
-        self._answer(decision, fix)
+        decision = self.loop.step_odometry(fix, now_ns * 1e-9, received=time.monotonic())
+        if decision.command is not None:
+            self._send(decision.command, fix, decision)
         published_ns, callback_s = time.time_ns(), time.perf_counter() - called
-        # Everything below happens after the command is out. The loop has just heard the
-        # sensor, so the next watchdog check is due a check period from now: while odometry
-        # comes more often, the watchdog does not wake the executor at all.
+        # Everything below happens after the command is out. First the plan's collision
+        # check, which changes what this step reports and the next steps' speed, not this
+        # command (the loop's own order, as replay-check's receive_odometry makes it).
+        decision = self.loop.check_step(decision)
+        self._report_decision(decision)
+        # The loop has just heard the sensor, so the next watchdog check is due a check period
+        # from now: while odometry comes more often, the watchdog does not wake the executor.
         self._watchdog.reset()
         # Costmaps and transforms that came meanwhile, for the next step: taken here, after
         # the command, their reading is outside the odometry -> command latency.
@@ -607,6 +612,10 @@ class Controller(LifecycleNodeMixin, Node):
         """Send the decision's command (stamped as the odometry, else now); report it."""
         if decision.command is not None:
             self._send(decision.command, fix, decision)
+        self._report_decision(decision)
+
+    def _report_decision(self, decision: Decision) -> None:
+        """A sent decision to FollowPath, the log and (without a step) the diagnostics."""
         if decision.repeated:
             return
         if self.follow_path is not None and self.follow_path.active:

@@ -116,3 +116,27 @@ def test_identify_options_are_checked_in_one_line(tmp_path, capsys, arguments, r
 def test_identify_needs_a_family(tmp_path, capsys):
     assert main(["compare", "--identify", "--out", str(tmp_path)]) == 2
     assert "--identify needs --plant-family" in capsys.readouterr().err
+
+
+def test_a_speed_loop_too_quick_to_see_is_refused_alone_and_the_others_keep_their_spread():
+    """Vehicle 2 sample 26 (seed 0): a 19 ms speed loop, its ramp shaped by the acceleration
+    limit alone. The fit leaves it at its bound 0 with a Jacobian column of zeros; that one
+    column once made every standard deviation infinite, and the refusal named all five."""
+    from mpc_tracker.commands.compare import _track_digest, vehicle_values
+    from mpc_tracker.commands.family_identify import (
+        IDENTIFICATION_TRACK,
+        identification_cells,
+    )
+    from mpc_tracker.params import resolve
+
+    family = load_family(FAMILY)
+    sample = sample_plant(family, 2, 26)
+    assert sample.plant["plant_speed_time_constant"] < 0.02
+    shipped = {2: vehicle_values(resolve(family.params), "2", {})}
+    cell = identification_cells([sample], shipped, _track_digest(IDENTIFICATION_TRACK))[0]
+    record = identification_cell(cell.params)["record"]
+    assert record["status"] == "refused"
+    reason = record["reason"]
+    assert reason.startswith("cannot identify speed_time_constant: the fit leaves it "
+                             "undetermined"), reason
+    assert reason.count("cannot identify") == 1, reason

@@ -552,12 +552,7 @@ def identify(
     kept = sum(int(np.count_nonzero(s.kinematic)) for s in series)
     residual_count, free = 2 * kept, len(fit)
     variance = 2.0 * final.cost / max(residual_count - free, 1)
-    jacobian = np.asarray(final.jac, dtype=float)
-    try:
-        covariance = variance * np.linalg.inv(jacobian.T @ jacobian)
-        stds = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    except np.linalg.LinAlgError:
-        stds = np.full(free, np.inf)
+    stds = standard_deviations(np.asarray(final.jac, dtype=float), variance)
     values = parameters_of(final.x)
     estimates = {name: Estimate(name, values[name], 0.0, False) for name in PARAMETERS}
     for name, std in zip(fit, stds, strict=True):
@@ -572,6 +567,25 @@ def identify(
     if undetermined:
         raise NotIdentifiableError(undetermined)
     return result
+
+
+def standard_deviations(jacobian: np.ndarray, variance: float) -> np.ndarray:
+    """One standard deviation per column of ``jacobian``: cov = variance (JᵀJ)⁻¹.
+
+    A column the residuals do not move at all (a lag at its bound 0 whose ramp the rate
+    limit shapes entirely) gets inf, and the others are found without it: one parameter the
+    bags cannot see must not hide the values of those they can.
+    """
+    norms = np.linalg.norm(jacobian, axis=0)
+    seen = norms > 1e-9 * max(float(norms.max(initial=0.0)), np.finfo(float).tiny)
+    stds = np.full(jacobian.shape[1], np.inf)
+    try:
+        kept = jacobian[:, seen]
+        covariance = variance * np.linalg.inv(kept.T @ kept)
+        stds[seen] = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    except np.linalg.LinAlgError:
+        pass
+    return stds
 
 
 def _rms(values: np.ndarray) -> float:

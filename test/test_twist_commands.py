@@ -165,9 +165,12 @@ def test_a_bag_from_before_twist_stamped_still_reads_as_stamped(capsys, tmp_path
     assert code == 0, err
     assert ("Commands:     /cmd_vel (geometry_msgs/msg/TwistStamped: command_type twist in the "
             "run's parameters)") in out
-    code, out, err = cli(capsys, "replay-check", bag, "--tolerance", "0")
+    # The default tolerance (1e-6), as the golden bags' own replay test: the bag was recorded
+    # on another machine, and OSQP's and numpy's last bits follow the CPU's vector units
+    # (6.6e-10 m/s on an AVX-512 machine). A misread command type is off by a whole step.
+    code, out, err = cli(capsys, "replay-check", bag)
     assert code == 0, out + err
-    assert "ok: largest 0 " in out
+    assert "ok: largest" in out and "compared 150 commands" in out
 
 
 def test_unstamped_commands_answer_the_odometry_logged_before_them():

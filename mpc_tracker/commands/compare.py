@@ -732,8 +732,7 @@ def compare_family(args: argparse.Namespace) -> int:
                            f"{IDENTIFIED_DIRECTORY}): drop --controller-params-per-sample")
     if args.identify and "mpc" not in controllers:
         raise CommandError("--identify adds identified MPC runs: --controllers needs mpc")
-    samples = [sample for sample in sample_family(family, vehicles, size, args.seed)
-               if sample.index in set(indices)]
+    samples = sample_family(family, vehicles, size, args.seed, indices)
     identifying = (identification_cells(samples, shipped, _track_digest(IDENTIFICATION_TRACK))
                    if args.identify else [])
     # Checked before any cluster starts (with --identify: all but the identified runs).

@@ -123,11 +123,11 @@ def sample_plant(family: PlantFamily, vehicle: int, index: int, seed: int = 0) -
     return PlantSample(vehicle, index, model, plant, told, factors)
 
 
-def sample_family(family: PlantFamily, vehicles: Sequence[int], size: int, seed: int = 0
-                  ) -> list[PlantSample]:
-    """Samples 0 .. ``size`` - 1 of each vehicle, vehicle by vehicle."""
+def sample_family(family: PlantFamily, vehicles: Sequence[int], size: int, seed: int = 0,
+                  indices: Sequence[int] | None = None) -> list[PlantSample]:
+    """Samples 0 .. ``size`` - 1 (or ``indices`` only) of each vehicle, vehicle by vehicle."""
     return [sample_plant(family, vehicle, index, seed)
-            for vehicle in vehicles for index in range(size)]
+            for vehicle in vehicles for index in (range(size) if indices is None else indices)]
 
 
 def load_family(path: str | Path) -> PlantFamily:

@@ -188,7 +188,7 @@ def test_the_plan_the_reference_and_the_diagnostics_are_published(rig):
     values = {v.key: v.value for v in status.values}
     for key in ("solve_time_ms", "compute_time_ms", "solver_status", "iterations",
                 "cross_track_error_m", "heading_error_rad", "steering_angle_rad", "speed_mps",
-                "fallback_count", "progress_m", "status"):
+                "fallback_count", "progress_m", "status", "wheel_speed_bias_mps"):
         assert key in values, key
     assert values["solver_status"] == "solved" and values["fallback_count"] == "0"
     assert float(values["cross_track_error_m"]) == pytest.approx(0.0, abs=1e-6)

@@ -26,7 +26,7 @@ from mpc_tracker.control.mpc import LtvMpc, MpcSettings
 from mpc_tracker.control.path_waypoints import direction_segments, distinct_points, pose_headings
 from mpc_tracker.control.reference import PathReference, path_reference
 from mpc_tracker.control.reversing import SegmentedReference
-from mpc_tracker.control.tracking_step import MpcTracker
+from mpc_tracker.control.tracking_step import CUSP_STOP_SPEED, MpcTracker
 from mpc_tracker.control.vehicle_frame import antenna_twist
 from mpc_tracker.params import defaults, load_parameter_file, resolve
 from mpc_tracker.sim.manoeuvres import (
@@ -127,6 +127,21 @@ def test_forward_then_reverse_without_orientations_reverses_over_its_own_line():
     run = run_manoeuvre(_poses("forward_then_reverse", orientations=False), {})
     _check(run)
     assert [row["direction"] for row in run.metrics["segments"]] == [1, -1]
+
+
+@pytest.mark.parametrize("bias", [0.15, -0.15])
+def test_a_biased_wheel_speed_does_not_switch_a_cusp_while_the_car_still_rolls(bias):
+    # The wheel speed read raw said "stopped" while a car it read 0.15 m/s slow still rolled
+    # at 0.11-0.14 m/s, 45-65 mm short of the cusp (the family's tight gap missed two cusps
+    # so, by 106 and 111 mm). With the learnt bias out: under 0.04 m/s, 8-21 mm.
+    values = {**KS_VEHICLE_2, "plant_speed_bias": bias, "plant_gps_noise_std": 0.02}
+    run = run_manoeuvre(_poses("three_point_turn", wheelbase=float(values["wheelbase"])),
+                        values, duration=60.0)
+    segments = np.array([step.reference.progress.segment for step in run.log.steps])
+    switches = [int(np.flatnonzero(segments > cusp)[0]) for cusp in range(2)]
+    rolling = np.abs(run.log.array("applied")[switches, 0])  # the plant's speed loop's
+    assert np.all(rolling < CUSP_STOP_SPEED), rolling
+    assert max(run.metrics["cusp_stop_errors_m"]) < 0.03, run.metrics["cusp_stop_errors_m"]
 
 
 def test_a_three_point_turn_on_commonroad_ks_with_lags_stops_at_each_cusp():

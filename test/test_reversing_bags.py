@@ -24,6 +24,7 @@ from mpc_tracker.control.path_waypoints import pose_facing
 from mpc_tracker.control.reference import PathError
 from mpc_tracker.params import load_parameter_file, resolve
 from mpc_tracker.sim.manoeuvres import (
+    MANOEUVRES,
     ROAD_WIDTH_M,
     manoeuvre_poses,
     road_three_point_turn,
@@ -42,6 +43,24 @@ def reversing_bag(tmp_path_factory) -> tuple[Path, object]:
     values = resolve({"allow_reversing": True})
     run = run_manoeuvre(scenario_poses("three_point_turn", values), values)
     write_offline_bag(root / "bag", run, run.values)
+    return root / "bag", run
+
+
+@pytest.fixture(scope="module", params=[0.15, -0.15], ids=["bias+0.15", "bias-0.15"])
+def biased_bag(request, tmp_path_factory) -> tuple[Path, object]:
+    """The three-point turn on CommonRoad's KS of vehicle 2 (0.3 s speed loop, 0.1 s servo,
+    2 cm GPS) whose wheel speed reads ``request.param`` m/s high, and its bag with the twist
+    the sensors measured (as a car's odometry carries it)."""
+    root = tmp_path_factory.mktemp("biased_bag")
+    values = {**load_parameter_file(CONFIG / "vehicle_2.yaml", "controller"),
+              "allow_reversing": True, "delay_compensation": 0.0, "plant_model": "ks",
+              "plant_speed_time_constant": 0.3, "plant_steering_time_constant": 0.1,
+              "speed_time_constant": 0.3, "steering_time_constant": 0.1,
+              "plant_gps_noise_std": 0.02, "plant_speed_bias": request.param}
+    geometry = VehicleGeometry.from_parameters(resolve(values))
+    run = run_manoeuvre(manoeuvre_poses(MANOEUVRES["three_point_turn"], geometry, heading=0.3),
+                        values, duration=60.0)
+    write_offline_bag(root / "bag", run, run.values, sensor_twist=True)
     return root / "bag", run
 
 
@@ -75,6 +94,20 @@ def test_the_segments_the_evaluation_finds_are_the_ones_the_controller_tracked(r
     assert len(series.segments) == len(tracked)
     assert np.array_equal(series.segments, tracked)
     assert sorted(set(tracked)) == [0, 1, 2]
+
+
+def test_a_biased_wheel_speed_bag_is_split_where_the_controller_switched(biased_bag):
+    # The controller takes its learnt wheel-speed bias out of the wheel speed at a cusp;
+    # the evaluation takes out the bias each step reported (diagnostics), so it finds the
+    # switches where they were. Read raw, 12-13 steps fell in the wrong segment: 1-4
+    # commands counted as violations, and a cusp stop of 16-21 mm read as 57-66 mm.
+    bag, run = biased_bag
+    recorded = load_run(bag)
+    series = tracking_series(recorded, recorded.parameters())
+    assert np.array_equal(series.segments, _segments_of(run))
+    metrics = evaluate_run(recorded, recorded.parameters())
+    assert metrics["constraint_violations"] == 0
+    assert metrics["cusp_stop_errors_m"] == pytest.approx(run.metrics["cusp_stop_errors_m"])
 
 
 def _flip_one_command(recorded, segments: np.ndarray, segment: int) -> None:

@@ -451,10 +451,19 @@ class TrackingSeries:
 
 def _progress_at(run: RecordedRun, steps: list[OdometrySample]) -> np.ndarray:
     """Path progress (m) the controller reported at each step (its latest diagnostics)."""
-    reports = [(d.log_time_ns, _float(d.values, "progress_m")) for d in run.diagnostics]
+    return _reported_at(run, steps, "progress_m", math.nan)
+
+
+def _reported_at(run: RecordedRun, steps: list[OdometrySample], key: str, missing: float
+                 ) -> np.ndarray:
+    """The value of diagnostics ``key`` the controller last reported before each step.
+
+    Before its first report, the first; ``missing`` where no report has the key.
+    """
+    reports = [(d.log_time_ns, _float(d.values, key)) for d in run.diagnostics]
     reports = [(t, p) for t, p in reports if p is not None and math.isfinite(p)]
     if not reports:
-        return np.full(len(steps), np.nan)
+        return np.full(len(steps), missing)
     times = np.array([t for t, _ in reports])
     values = np.array([p for _, p in reports])
     index = np.searchsorted(times, [s.log_time_ns for s in steps], side="right") - 1
@@ -506,11 +515,14 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
     """Rear-axle speed (m/s) the controller knew at each step (MpcTracker._speed_now's).
 
     The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
-    true, or auto on odometry that carries one), zero where its stop commands had lasted
-    long enough to settle (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`); else
-    the command sent the step before. Without a twist, a controller with an actuated model
-    (speed_time_constant > 0) used its speed-loop estimate, which the bag does not hold: its
-    cusp switches may then be found a step or so off.
+    true, or auto on odometry that carries one), less the wheel-speed bias the controller
+    reported last (diagnostics: 0 in bags from before it did; between two reports of a
+    rate-limited /diagnostics the older one, the bias being learnt over seconds), and zero
+    where its stop commands had lasted long enough to settle
+    (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`); else the command sent the
+    step before. Without a twist, a controller with an actuated model (speed_time_constant
+    > 0) used its speed-loop estimate, which the bag does not hold: its cusp switches may
+    then be found a step or so off.
     """
     previous = np.concatenate(([0.0], commands[:-1, 0]))
     twists = np.array([s.twist for s in steps])
@@ -519,6 +531,7 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
         return previous
     wheel = np.array([antenna_motion(float(t[0]), float(t[2]), settings.geometry)[0]
                       for t in twists])
+    wheel -= _reported_at(run, steps, "wheel_speed_bias_mps", 0.0)
     lag = float(values["speed_time_constant"])
     delay = float(values["delay_compensation"])
     stopped_since: float | None = None

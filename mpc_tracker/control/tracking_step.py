@@ -161,6 +161,7 @@ class TrackingStep:
     status: str  # an MpcStatus value, "goal_reached" or "reference_warning"
     message: str = ""
     plan_state: FloatArray | None = None  # (3,) the state the MPC planned from (estimate)
+    wheel_speed_bias: float = 0.0  # m/s: the estimator's learnt wheel-speed bias at the step
 
 
 class MpcTracker:
@@ -384,19 +385,22 @@ class MpcTracker:
                    ) -> float:
         """The rear-axle speed (m/s) as known now: measured, else modelled, else commanded.
 
-        The odometry's wheel speed when the tracker takes it, but zero once the stop
-        commands (slower than CUSP_STOP_SPEED) have lasted long enough for the speed loop to
-        settle (:func:`settled_at_rest`); else the speed-loop state of the actuated model; else the
-        last command (exact with an ideal speed loop). All come from the odometry and the
-        commands, so replay-check decides a cusp the same way, and a bag's evaluation
-        (``evaluation._known_speeds``) too.
+        The odometry's wheel speed less the estimator's learnt wheel-speed bias when the
+        tracker takes it, but zero once the stop commands (slower than CUSP_STOP_SPEED) have
+        lasted long enough for the speed loop to settle (:func:`settled_at_rest`); else the
+        speed-loop state of the actuated model; else the last command (exact with an ideal
+        speed loop). The bias out because a wheel speed biased by 0.15 m/s toward the cusp read
+        "stopped" with the car still rolling at 0.2 m/s, 10 cm short of the cusp (the tight
+        gap's two missed cusps on the plant family). All come from the odometry and the
+        commands, so replay-check decides a cusp the same way; a bag's evaluation
+        (``evaluation._known_speeds``) takes the bias each step reported.
         """
         if twist is not None:
             actuated = self.settings.actuated
             lag = 0.0 if actuated is None else actuated.speed_time_constant
             if settled_at_rest(self._stopped_since, time, lag, self.estimator.delay):
                 return 0.0
-            return float(twist[0])
+            return float(twist[0] - self.estimator.twist_bias[0])
         if plan_state.shape == (5,):
             return float(plan_state[4])
         return float(self._commanded()[0])
@@ -427,7 +431,8 @@ class MpcTracker:
         self._previous_time = time
         self._stopped_since = stops_since(self._stopped_since, time, float(command[0]))
         self.estimator.record(time, command)
-        return TrackingStep(time, command, result, horizon, status, message, plan_state)
+        return TrackingStep(time, command, result, horizon, status, message, plan_state,
+                            float(self.estimator.twist_bias[0]))
 
 
 def step_values(step: TrackingStep, state: FloatArray, fallback_count: int) -> dict[str, Any]:
@@ -441,6 +446,8 @@ def step_values(step: TrackingStep, state: FloatArray, fallback_count: int) -> d
         "status": step.status,
         "speed_mps": float(step.command[0]),
         "steering_angle_rad": float(step.command[1]),
+        # what a bag's evaluation takes out of the wheel speed to find the cusps switched
+        "wheel_speed_bias_mps": step.wheel_speed_bias,
     }
     if result is not None:
         values.update(

@@ -42,12 +42,16 @@ def odometry(time: float, state, twist=(0.0, 0.0, 0.0)) -> Fix:
                tuple(twist))
 
 
-def drive(loop: ControlLoop, start: np.ndarray, seconds: float):
-    """The kinematic plant driven by the loop at 10 Hz: its decisions and goal reports."""
+def drive(loop: ControlLoop, start: np.ndarray, seconds: float, speed_bias: float = 0.0):
+    """The kinematic plant driven by the loop at 10 Hz: its decisions and goal reports.
+
+    ``speed_bias`` (m/s): what the odometry's wheel speed reads above the plant's.
+    """
     plant = plant_from_values(loop.values, loop.settings.geometry, start)
     decisions, reports = [], []
     for k in range(int(round(seconds / 0.1))):
-        twist = antenna_twist(np.array([plant.speed, plant.steering]), loop.settings.geometry)
+        twist = antenna_twist(np.array([plant.speed + speed_bias, plant.steering]),
+                              loop.settings.geometry)
         decision = loop.receive_odometry(odometry(0.1 * k, plant.measure(), twist), 0.1 * k)
         decisions.append(decision)
         reports.append(loop.goal_report(decision))
@@ -118,6 +122,20 @@ def test_a_last_orientation_the_car_cannot_reach_is_reported_once_stopped_not_re
     # Not retried: the robot stays stopped, and the verdict stays the same.
     assert all(d.command[0] == 0.0 for d in decisions[first:])
     assert set(outcomes(reports[first:])) == {"NO_VALID_CONTROL"}
+
+
+@pytest.mark.parametrize("bias", [0.15, -0.15])
+def test_an_unreachable_goal_is_reported_at_rest_with_a_biased_wheel_speed(bias):
+    # Judged on the raw wheel speed, a car at rest read 0.15 m/s: "stopping" for ever, the
+    # goal never ended. Now at rest as a cusp judges it: the learnt bias out.
+    poses = diagonal(last_yaw=HEADING + 0.6)
+    loop = goal_loop(poses)
+    decisions, reports = drive(loop, poses[0], 20.0, speed_bias=bias)
+    ended = [k for k, report in enumerate(reports) if report.outcome]
+    assert ended, "the goal never ended"
+    assert reports[ended[0]].outcome == "NO_VALID_CONTROL"
+    assert decisions[ended[0]].reason == "goal_missed"
+    assert all(d.command[0] == 0.0 for d in decisions[ended[0] - 1:])  # judged at rest
 
 
 def test_a_robot_stopped_at_the_end_but_beside_it_is_reported_with_the_distance():

@@ -931,7 +931,13 @@ class ControlLoop:
         if verdict.reached:
             return "ok", "goal reached", "", {**values, "goal": "reached"}
         problem = verdict.describe(checker)
-        if abs(float(self._measured_motion(fix)[0])) >= GOAL_STOP_SPEED:
+        # At rest as the cusps judge it (the wheel speed less its learnt bias, or stop
+        # commands settled): read raw, a wheel speed biased by 0.15 m/s held the verdict at
+        # "stopping" for ever, the FollowPath goal never ending.
+        speed = self.tracker.speed_known
+        if not math.isfinite(speed):
+            speed = float(self._measured_motion(fix)[0])
+        if abs(speed) >= GOAL_STOP_SPEED:
             return ("ok", f"at the end of the path, stopping: {problem}", "",
                     {**values, "goal": "stopping"})
         return ("error", f"stopped at the end of the path outside the goal tolerances: "

@@ -203,6 +203,9 @@ class MpcTracker:
         self.previous_command: FloatArray | None = None
         self._previous_time: float | None = None
         self._stopped_since: float | None = None  # s: first of the stop commands since
+        # m/s: the rear axle's speed as the last step knew it (_speed_now; NaN before one):
+        # whether the car is at rest, at a cusp and at the goal alike
+        self.speed_known = math.nan
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
         self.cusp = CuspProcedure(reference)  # the stop and steering at rest at a cusp
@@ -319,7 +322,7 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
             None if bounds is None else cap,
         )
-        speed_now = self._speed_now(time, plan_state, measured_twist)
+        speed_now = self.speed_known = self._speed_now(time, plan_state, measured_twist)
         moving = min(abs(speed_now), abs(float(self._commanded()[0])))
         if self.cusp.aligning and moving >= CUSP_STOP_SPEED:
             # A path that came while moving (measured and commanded): no steering at rest.

@@ -36,6 +36,7 @@ from mpc_tracker.sim.parking import (  # noqa: E402
     drive_curves,
     plan_parallel_parking,
     reeds_shepp_leg,
+    reeds_shepp_pose_count,
     travel_directions,
 )
 
@@ -112,6 +113,17 @@ def test_the_curves_driven_with_ramped_steering_end_where_the_curves_do():
     _, driven = drive_curves(curves, GEOMETRY, start)
     assert np.hypot(*(driven[-1, :2] - goal[:2])) < 0.05
     assert abs(driven[-1, 2] - goal[2]) < 0.02
+
+
+def test_a_leg_sampled_with_a_stride_is_exactly_every_strideth_pose_and_the_count_is_known():
+    # The planner rejects most legs on their every 6th pose sampled alone, and skips legs no
+    # shorter than the best by their pose count: both must be the full leg's own.
+    waypoint, goal = np.array([10.0, 3.5, 0.0]), np.array([3.05, 1.1, 0.0])
+    leg = reeds_shepp_leg(waypoint, goal, 5.0)
+    for stride in (1, 6, 7):
+        assert np.array_equal(reeds_shepp_leg(waypoint, goal, 5.0, stride=stride),
+                              leg[::stride])
+    assert reeds_shepp_pose_count(waypoint, goal, 5.0) == len(leg)
 
 
 def test_the_controllers_path_preparation_takes_it_as_two_segments_without_a_warning(plan):

@@ -166,26 +166,46 @@ def turning_radius(geometry: VehicleGeometry, steering_limit: float,
     return geometry.wheelbase / (margin * math.tan(limit))
 
 
-def reeds_shepp_leg(start: FloatArray, goal: FloatArray, radius: float,
-                    spacing: float = SPACING) -> FloatArray:
-    """OMPL's shortest Reeds–Shepp path from ``start`` to ``goal`` (rear axle [x, y, yaw]).
-
-    Rear-axle poses every ``spacing`` m (about), ``start`` and ``goal`` included.
-    """
+def _reeds_shepp(start: FloatArray, goal: FloatArray, radius: float, spacing: float
+                 ) -> tuple[Any, Any, Any, int]:
+    """OMPL's space, the two states and the number of steps (``spacing`` m) between them."""
     from ompl import base as ob  # the optional planner library (requirements.txt)
 
     space = ob.ReedsSheppStateSpace(radius)
-    begin, end, state = space.allocState(), space.allocState(), space.allocState()
+    begin, end = space.allocState(), space.allocState()
     for target, pose in ((begin, start), (end, goal)):
         target.setX(float(pose[0]))
         target.setY(float(pose[1]))
         target.setYaw(float(pose[2]))
     length = space.distance(begin, end)  # m: OMPL scales the unit-radius length by radius
-    count = max(int(math.ceil(length / spacing)), 1)
-    poses = np.empty((count + 1, 3))
-    for k in range(count + 1):
+    return space, begin, end, max(int(math.ceil(length / spacing)), 1)
+
+
+def reeds_shepp_pose_count(start: FloatArray, goal: FloatArray, radius: float,
+                           spacing: float = SPACING) -> int:
+    """How many poses :func:`reeds_shepp_leg` gives, without sampling them.
+
+    Sampling pose by pose took a third of a tight plan's time, mostly on legs no shorter
+    than the best found.
+    """
+    return _reeds_shepp(start, goal, radius, spacing)[3] + 1
+
+
+def reeds_shepp_leg(start: FloatArray, goal: FloatArray, radius: float,
+                    spacing: float = SPACING, stride: int = 1) -> FloatArray:
+    """OMPL's shortest Reeds–Shepp path from ``start`` to ``goal`` (rear axle [x, y, yaw]).
+
+    Rear-axle poses every ``spacing`` m (about), ``start`` and ``goal`` included; with
+    ``stride`` only every stride-th of them (exactly ``poses[::stride]``, for a first
+    collision check: sampling pose by pose in Python was a third of a tight plan's time).
+    """
+    space, begin, end, count = _reeds_shepp(start, goal, radius, spacing)
+    state = space.allocState()
+    steps = range(0, count + 1, stride)
+    poses = np.empty((len(steps), 3))
+    for index, k in enumerate(steps):
         space.interpolate(begin, end, k / count, state)
-        poses[k] = state.getX(), state.getY(), state.getYaw()
+        poses[index] = state.getX(), state.getY(), state.getYaw()
     return poses
 
 
@@ -452,37 +472,44 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
     end = scene.gap_length
     entry = tail[0]
     grown = inflated_footprint(footprint, DRIVEN_GAP_CLEARANCE)
+    xs = np.arange(end - 2.0 * scene.car_length, end + 2.0 * scene.car_length, WAYPOINT_STEP)
+    ys = np.arange(lane_y, lowest - 1e-9, -WAYPOINT_STEP)
     for yaw in WAYPOINT_YAWS:
-        for y in np.arange(lane_y, lowest - 1e-9, -WAYPOINT_STEP):
-            for x in np.arange(end - 2.0 * scene.car_length, end + 2.0 * scene.car_length,
-                               WAYPOINT_STEP):
-                waypoint = np.array([x, y, yaw])
-                if colliding_poses(costmap, footprint, waypoint[None])[0]:
-                    continue
-                tried += 1
-                backward = reeds_shepp_leg(waypoint, entry, radius)
-                directions = travel_directions(backward)
-                cusps = 1 + int(np.count_nonzero(np.diff(directions)))
-                if directions[0] > 0 or cusps > MAX_CUSPS or (
-                        best is not None and (cusps, len(backward)) >= best[0]):
-                    continue
-                if not clear_poses(costmap, footprint, backward):
-                    continue
-                # Along the lane at the waypoint's offset from the curb, up to it.
-                start = np.array([scene.start[0], y, 0.0])
-                forward = reeds_shepp_leg(start, waypoint, radius)
-                if np.any(travel_directions(forward) < 0) or not clear_poses(
-                        costmap, footprint, forward):
-                    continue
-                driven = drive_curves(np.vstack((forward, backward[1:], tail[1:])),
-                                      geometry, start)
-                if not clear_poses(costmap, footprint, driven[1]) or (
-                        len(tail) > 1 and not clear_poses(costmap, grown,
-                                                          driven[1][-len(tail):])):
-                    continue  # the curves are clear, the car driving them is not
-                if not accepted(driven[0], path_values):
-                    continue  # the controller would bend or stop it (a turn it cannot make)
-                best = ((cusps, len(backward)), waypoint, driven)
+        grid = np.array([[x, y, yaw] for y in ys for x in xs]).reshape(-1, 3)
+        # The waypoints' own collisions in one call (one each was a tenth of a plan's time).
+        for waypoint in grid[~colliding_poses(costmap, footprint, grid)]:
+            y = float(waypoint[1])
+            tried += 1
+            if (best is not None and best[0][0] == 1 and reeds_shepp_pose_count(
+                    waypoint, entry, radius) >= best[0][1]):
+                continue  # one direction, as the best, and no shorter: cannot win
+            # Most legs collide: found on clear_poses' own first poses, sampled alone.
+            if colliding_poses(costmap, footprint, reeds_shepp_leg(
+                    waypoint, entry, radius, stride=COARSE_STRIDE)).any():
+                continue
+            backward = reeds_shepp_leg(waypoint, entry, radius)
+            directions = travel_directions(backward)
+            cusps = 1 + int(np.count_nonzero(np.diff(directions)))
+            if directions[0] > 0 or cusps > MAX_CUSPS or (
+                    best is not None and (cusps, len(backward)) >= best[0]):
+                continue
+            if not clear_poses(costmap, footprint, backward):
+                continue
+            # Along the lane at the waypoint's offset from the curb, up to it.
+            start = np.array([scene.start[0], y, 0.0])
+            forward = reeds_shepp_leg(start, waypoint, radius)
+            if np.any(travel_directions(forward) < 0) or not clear_poses(
+                    costmap, footprint, forward):
+                continue
+            driven = drive_curves(np.vstack((forward, backward[1:], tail[1:])),
+                                  geometry, start)
+            if not clear_poses(costmap, footprint, driven[1]) or (
+                    len(tail) > 1 and not clear_poses(costmap, grown,
+                                                      driven[1][-len(tail):])):
+                continue  # the curves are clear, the car driving them is not
+            if not accepted(driven[0], path_values):
+                continue  # the controller would bend or stop it (a turn it cannot make)
+            best = ((cusps, len(backward)), waypoint, driven)
         if best is not None:
             break
     return (None if best is None else (best[1], best[2])), tried

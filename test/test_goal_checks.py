@@ -142,8 +142,10 @@ def test_a_robot_stopped_at_the_end_but_beside_it_is_reported_with_the_distance(
     loop = goal_loop(diagonal())
     end = diagonal()[-1]
     beside = end + np.array([-0.3 * math.sin(HEADING), 0.3 * math.cos(HEADING), 0.0])
-    decision = loop.receive_odometry(odometry(0.0, beside), 0.0)
-    report = loop.goal_report(decision)
+    # At rest takes CUSP_STOP_HOLD_S of slow odometry (one noisy wheel speed is no stop).
+    first = loop.goal_report(loop.receive_odometry(odometry(0.0, beside), 0.0))
+    assert not first.outcome
+    report = loop.goal_report(loop.receive_odometry(odometry(0.1, beside), 0.1))
     assert report.outcome == "NO_VALID_CONTROL"
     assert "0.3 m from the goal (xy_goal_tolerance 0.25 m)" in report.message
     # Within goal_tolerance along the path and within xy_goal_tolerance: reached, as before.

@@ -108,3 +108,23 @@ def test_the_clearance_column_is_the_driven_bodys_distance_to_the_parked_cars():
     assert 0.0 < benchmark.parking_clearance(poses, {}, "parallel_parking") < 0.2
     # Parked 2 m further along, the body is inside the car ahead.
     assert benchmark.parking_clearance(poses + [2.0, 0.0, 0.0], {}, "parallel_parking") == 0.0
+
+
+def test_a_noisy_biased_wheel_speed_switches_each_cusp_at_rest_on_a_held_out_plant():
+    # Vehicle 2, seed 1's sample 1 (speed loop 0.43 s, told 0.56; wheel speed -0.19 m/s
+    # biased, 0.04 m/s noise): switched on one sample each, its wheel speed 2 sigma off,
+    # the car still rolling at 0.12-0.13 m/s, 86 and 104 mm from its two cusps. At rest is
+    # now CUSP_STOP_HOLD_S of slow samples: 20 and 31 mm, at 0.09 and 0.05 m/s (the bias
+    # learnt 0.02 m/s short of the drawn one).
+    from mpc_tracker.sim.manoeuvres import run_manoeuvre
+
+    sample = benchmark.family_samples(2, seed=1, vehicles=[2])[1]
+    values = {**sample.values(benchmark.family_shipped(2)), "reverse_speed_limit": 2.0,
+              "path_speed": 2.0}
+    run = run_manoeuvre(benchmark.family_poses("three_point_turn", values), values,
+                        benchmark.FAMILY_DURATION)
+    segments = [step.reference.progress.segment for step in run.log.steps]
+    switches = [segments.index(cusp + 1) for cusp in range(2)]
+    rolling = [abs(float(run.log.array("applied")[k - 1, 0])) for k in switches]
+    assert max(rolling) < 0.1, rolling  # the plant's speed when it was judged at rest
+    assert max(run.metrics["cusp_stop_errors_m"]) < 0.05, run.metrics["cusp_stop_errors_m"]

@@ -76,7 +76,6 @@ from mpc_tracker.control.mpc import MpcSettings, MpcStatus
 from mpc_tracker.control.reference import PathError, PathSettings, Reference, path_reference
 from mpc_tracker.control.speed_limit import NO_CAP, SpeedCap, SpeedLimitError, limit_speed
 from mpc_tracker.control.tracking_step import (
-    CUSP_STOP_SPEED,
     STEERING_AT_CUSP,
     MpcTracker,
     TrackingStep,
@@ -329,10 +328,6 @@ GOAL_ERRORS = {
 }
 # A costmap refusal that lasted collision_timeout: the reason that ends a goal (GOAL_ERRORS).
 LASTING_COSTMAP_REFUSALS = {"costmap": "costmap_lost", "costmap_frames": "costmap_tf"}
-# m/s: a robot at the end of the path slower than this is stopped there (as at a cusp), and a
-# goal it has not reached by then it will not reach.
-GOAL_STOP_SPEED = CUSP_STOP_SPEED
-
 
 @dataclass(frozen=True)
 class GoalReport:
@@ -931,13 +926,10 @@ class ControlLoop:
         if verdict.reached:
             return "ok", "goal reached", "", {**values, "goal": "reached"}
         problem = verdict.describe(checker)
-        # At rest as the cusps judge it (the wheel speed less its learnt bias, or stop
-        # commands settled): read raw, a wheel speed biased by 0.15 m/s held the verdict at
-        # "stopping" for ever, the FollowPath goal never ending.
-        speed = self.tracker.speed_known
-        if not math.isfinite(speed):
-            speed = float(self._measured_motion(fix)[0])
-        if abs(speed) >= GOAL_STOP_SPEED:
+        # At rest as a cusp's switch judges it (the wheel speed less its learnt bias, or stop
+        # commands settled, for CUSP_STOP_HOLD_S): read raw, a wheel speed biased by 0.15 m/s
+        # held the verdict at "stopping" for ever, the FollowPath goal never ending.
+        if not self.tracker.at_rest:
             return ("ok", f"at the end of the path, stopping: {problem}", "",
                     {**values, "goal": "stopping"})
         return ("error", f"stopped at the end of the path outside the goal tolerances: "

@@ -37,6 +37,10 @@ TWIST_MODES = ("auto", "true", "false")  # use_measured_twist
 # level the control loop takes a measured twist as noise below; at it, a 0.6 s speed loop
 # (the slow end of real cars) rolls on by 0.03 m, within the default cusp_tolerance.
 CUSP_STOP_SPEED = 0.05
+# s the rear axle must stay slower than CUSP_STOP_SPEED to be at rest: one wheel-speed sample
+# 2 sigma off (0.04 m/s noise) read "stopped" with the car still rolling at 0.13-0.17 m/s,
+# 9-10 cm short of the cusp (the family's held-out three-point turn, vehicle 2 sample 1).
+CUSP_STOP_HOLD_S = 0.05
 # s beyond the speed loop's 3 tau and the delay after which a car commanded to stand still is
 # at rest whatever its wheel speed reads (a wheel speed biased by more than CUSP_STOP_SPEED
 # held a car before its cusp for ever, and noise cancelled its wheels' turn at rest).
@@ -69,12 +73,12 @@ def settled_at_rest(stopped_since: float | None, time: float, speed_time_constan
 class CuspProcedure:
     """What happens at a cusp, for the MPC tracker and the baselines alike.
 
-    Once a horizon says ``cusp`` and the rear axle is slower than CUSP_STOP_SPEED, the next
-    direction segment begins (:meth:`advance`). Then, still at rest, the wheels turn to the
-    new segment's first steering angle (:meth:`steering_first`, as Autoware's
-    keep_steer_control_until_converged): a slow servo turning while the car already moves
-    steers the first metres the wrong way (a 0.4 rad/s servo on a three-point turn: reverse
-    RMS 19.8 cm without, 0.9 mm with).
+    Once a horizon says ``cusp`` and the rear axle has been slower than CUSP_STOP_SPEED for
+    CUSP_STOP_HOLD_S, the next direction segment begins (:meth:`advance`). Then, still at
+    rest, the wheels turn to the new segment's first steering angle (:meth:`steering_first`,
+    as Autoware's keep_steer_control_until_converged): a slow servo turning while the car
+    already moves steers the first metres the wrong way (a 0.4 rad/s servo on a three-point
+    turn: reverse RMS 19.8 cm without, 0.9 mm with).
     """
 
     def __init__(self, reference: Reference | None = None) -> None:
@@ -85,16 +89,33 @@ class CuspProcedure:
         # three-point turn: 31.9 mm RMS on its first leg, 0.09 mm offline where the wheels
         # start at the angle). Forward-only paths start as they always did.
         self.aligning = hasattr(reference, "segments")
+        self._slow_since: float | None = None  # s: the first of the slow steps since
+        self.resting = False  # at rest at the last step (see observe)
+
+    def observe(self, time: float, speed: float) -> bool:
+        """Whether the car is at rest (``speed``: the rear axle's, m/s, at ``time``, s).
+
+        At rest: this speed and every one for CUSP_STOP_HOLD_S before it slower than
+        CUSP_STOP_SPEED (NaN counts as moving).
+        """
+        if not abs(speed) < CUSP_STOP_SPEED:
+            self._slow_since = None
+        elif self._slow_since is None or time < self._slow_since:  # or the clock jumped back
+            self._slow_since = time
+        self.resting = (self._slow_since is not None
+                        and time - self._slow_since >= CUSP_STOP_HOLD_S - 1e-9)
+        return self.resting
 
     def advance(self, reference: Reference, horizon: ReferenceHorizon, speed: float,
-                query: Callable[[PathProgress], ReferenceHorizon]
+                query: Callable[[PathProgress], ReferenceHorizon], time: float
                 ) -> tuple[ReferenceHorizon, str]:
         """The horizon to drive on and what changed ("" if nothing).
 
-        ``speed`` (m/s) is the rear axle's as known now; ``query(progress)`` the horizon of
-        the reference for another progress (the same time and state).
+        ``speed`` (m/s) is the rear axle's as known at ``time`` (s), every step (it makes
+        :meth:`observe`'s verdict); ``query(progress)`` the horizon of the reference for
+        another progress (the same time and state).
         """
-        if not horizon.cusp or abs(speed) >= CUSP_STOP_SPEED:
+        if not self.observe(time, speed) or not horizon.cusp:
             return horizon, ""
         # Only a SegmentedReference's horizons say cusp.
         horizon = query(cast("SegmentedReference", reference).next_segment(horizon.progress))
@@ -136,7 +157,8 @@ def segments_driven(reference: Reference, times: FloatArray, states: FloatArray,
                       state: FloatArray = state) -> ReferenceHorizon:
                 return reference.horizon(time, state, steps, step_time, other)
 
-            horizon, _ = procedure.advance(reference, query(progress), float(speed), query)
+            horizon, _ = procedure.advance(reference, query(progress), float(speed), query,
+                                           float(time))
             progress = horizon.progress
         segments[k] = progress.segment
     return segments
@@ -203,13 +225,15 @@ class MpcTracker:
         self.previous_command: FloatArray | None = None
         self._previous_time: float | None = None
         self._stopped_since: float | None = None  # s: first of the stop commands since
-        # m/s: the rear axle's speed as the last step knew it (_speed_now; NaN before one):
-        # whether the car is at rest, at a cusp and at the goal alike
-        self.speed_known = math.nan
         self.progress: PathProgress = START  # passed to each horizon, the answer's kept
         self.speed_cap: SpeedCap = NO_CAP  # the stack's speed limit over time (rear axle)
         self.cusp = CuspProcedure(reference)  # the stop and steering at rest at a cusp
         self.stop_cap: SpeedCap = NO_CAP  # the collision check's stop (rear axle), beside it
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the last step found the car at rest, as a cusp's switch judges it."""
+        return self.cusp.resting
 
     @property
     def use_measured_twist(self) -> bool:
@@ -322,7 +346,7 @@ class MpcTracker:
             plan_time, plan_state[:3], settings.horizon_steps, settings.step_time, self.progress,
             None if bounds is None else cap,
         )
-        speed_now = self.speed_known = self._speed_now(time, plan_state, measured_twist)
+        speed_now = self._speed_now(time, plan_state, measured_twist)
         moving = min(abs(speed_now), abs(float(self._commanded()[0])))
         if self.cusp.aligning and moving >= CUSP_STOP_SPEED:
             # A path that came while moving (measured and commanded): no steering at rest.
@@ -333,7 +357,8 @@ class MpcTracker:
             lambda progress: reference.horizon(plan_time, plan_state[:3],
                                                     settings.horizon_steps,
                                                     settings.step_time, progress,
-                                                    None if bounds is None else cap))
+                                                    None if bounds is None else cap),
+            time)
         if switched:
             self.mpc.reset()
         self.progress = horizon.progress

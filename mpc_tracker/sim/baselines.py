@@ -109,7 +109,8 @@ class _Baseline:
         horizon, switched = self.cusp.advance(
             self.reference, horizon, speed_now,
             lambda progress: self.reference.horizon(time, state, 2, settings.step_time,
-                                                    progress))
+                                                    progress),
+            time)
         self.progress = horizon.progress
         if horizon.direction < 0 and not self.reverses:
             horizon = replace(horizon, warning=f"{type(self).__name__} drives forward only: "

@@ -350,8 +350,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # ROS nodes: path_publisher.
     ParamSpec("scenario", "study3",
               "What to publish: a study run (its reference robot, timed), a track, or a "
-              "manoeuvre with cusps (three_point_turn, parallel_parking, tight_parking, for this "
-              "vehicle; Smac-style headings)",
+              "manoeuvre with cusps (three_point_turn, parallel_parking, tight_parking or "
+              "parking, the same as tight_parking; for this vehicle, Smac-style headings)",
               nodes=("path_publisher",)),
     ParamSpec("path_file", "",
               "CSV file of x,y[,speed] rows to publish instead of the scenario (empty: none)",

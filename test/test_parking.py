@@ -246,6 +246,21 @@ def test_simulate_parallel_parking_reports_the_cusp_and_the_goal_and_evaluate_ag
     assert evaluated["cusps_stopped"] == 1.0 and evaluated["constraint_violations"] == 0
 
 
+def test_simulate_scenario_parking_parks_into_the_tight_gap(tmp_path, capsys):
+    # The issue's own command: `mpc-tracker simulate --scenario parking` is the 1.5-car-length
+    # gap (tight_parking), its cusps and its goal in metrics.json.
+    from mpc_tracker.cli import main
+
+    assert main(["simulate", "--scenario", "parking", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "2/2 cusps stopped within 0.1 m" in out and "goal reached" in out
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["cusps"] == 2 and metrics["cusps_stopped"] == 1.0
+    assert metrics["constraint_violations"] == 0
+    assert metrics["goal_position_error_m"] <= VALUES["goal_tolerance"] + 0.02
+    assert metrics["goal_heading_error_rad"] <= VALUES["yaw_goal_tolerance"]
+
+
 def test_simulate_parallel_parking_of_a_car_that_cannot_is_one_line(tmp_path, capsys):
     from mpc_tracker.cli import main
 

@@ -156,11 +156,13 @@ def parking_scenario_poses(values: Mapping[str, Any], scenario: str) -> np.ndarr
 
 
 # Scenarios of ``mpc-tracker simulate`` and ``run``: a manoeuvre's antenna poses for the run's
-# parameters (Smac-style headings).
+# parameters (Smac-style headings). ``parking`` is the tight gap: parallel parking into 1.5 car
+# lengths, the name the issue asked for (``--scenario parking``).
 MANOEUVRE_SCENARIOS = {
     "three_point_turn": three_point_turn_poses,
     **{name: functools.partial(parking_scenario_poses, scenario=name)
        for name in ("parallel_parking", "tight_parking")},
+    "parking": functools.partial(parking_scenario_poses, scenario="tight_parking"),
 }
 
 

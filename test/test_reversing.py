@@ -548,3 +548,33 @@ def test_a_biased_or_noisy_wheel_speed_neither_holds_the_car_before_a_cusp_nor_s
     assert run.metrics["goal_reached"]
     assert run.metrics["cusps_stopped"] == 1.0
     assert run.metrics["cross_track_rms_m"] < 0.05
+
+
+@pytest.mark.parametrize("bias", [0.15, -0.15])
+def test_a_replan_at_rest_on_a_cusp_with_a_biased_wheel_speed_keeps_the_next_leg(bias):
+    # At rest on the first cusp, switched to the reverse leg, the planner re-sends its path.
+    # Read raw, a wheel speed 0.15 m/s high said "moving forward" and the robot was put back
+    # on the forward leg it had just finished; now the learnt bias is out and at rest is the
+    # cusp's own verdict.
+    values = resolve({"allow_reversing": True})
+    poses = manoeuvre_poses(MANOEUVRES["three_point_turn"], GEOMETRY, heading=0.3)
+    loop = ControlLoop(values)
+    assert loop.receive_path(poses, None, "map").accepted
+    geometry = loop.settings.geometry
+    plant = plant_from_values(values, geometry,
+                              loop.tracker.reference.segments[0].states_along(np.array([0.0]))[0])
+    replanned = None
+    for k in range(300):
+        twist = antenna_twist(np.array([plant.speed + bias, plant.steering]), geometry)
+        fix = Fix(k * 100_000_000, "map", "gps_link", plant.measure(), twist)
+        if (replanned is None and loop.tracker.progress.segment == 1
+                and abs(plant.speed) < 1e-3):
+            outcome = loop.receive_path(poses[:-1], None, "map")  # a replan, one pose less
+            assert outcome.accepted and "continuing at" in outcome.message, outcome.message
+            replanned = loop.tracker.progress.segment
+        decision = loop.receive_odometry(fix, k * 0.1)
+        plant.command(decision.command)
+        plant.advance(0.1)
+        if replanned is not None:
+            break
+    assert replanned == 1

@@ -517,7 +517,9 @@ def _known_speeds(run: RecordedRun, steps: list[OdometrySample], commands: np.nd
     The odometry's wheel speed when the controller takes its twist (``use_measured_twist``
     true, or auto on odometry that carries one), less the wheel-speed bias the controller
     reported last (diagnostics: 0 in bags from before it did; between two reports of a
-    rate-limited /diagnostics the older one, the bias being learnt over seconds), and zero
+    rate-limited /diagnostics the older one, and on a recorded robot's bag the report of a
+    step before, the bias being learnt over seconds: a switch within a step of the
+    controller's, exact in an offline bag whose diagnostics share the odometry's stamp), and zero
     where its stop commands had lasted long enough to settle
     (:func:`~mpc_tracker.control.tracking_step.settled_at_rest`); else the command sent the
     step before. Without a twist, a controller with an actuated model (speed_time_constant

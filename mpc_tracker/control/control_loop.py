@@ -329,6 +329,7 @@ GOAL_ERRORS = {
 # A costmap refusal that lasted collision_timeout: the reason that ends a goal (GOAL_ERRORS).
 LASTING_COSTMAP_REFUSALS = {"costmap": "costmap_lost", "costmap_frames": "costmap_tf"}
 
+
 @dataclass(frozen=True)
 class GoalReport:
     """Where a FollowPath goal stands after one decision: feedback, and its end if it ended."""
@@ -507,7 +508,9 @@ class ControlLoop:
         # The newest measurement, not the last odometry driven on: after a cancel the robot
         # stopped while its odometry got stops (the goal after it said "continuing at 2 m/s"
         # at rest and its commands ramped at the 2 m/s^2 hard limit, not the profile's).
-        speed = float(self._measured_motion(fix)[0])
+        # The wheel speed less its learnt bias: read raw, a wheel speed 0.15 m/s high at rest
+        # on a cusp sent a replanned robot back onto the leg it had just finished.
+        speed = self.tracker.wheel_speed(float(self._measured_motion(fix)[0]))
         self.tracker.continue_on(prepared.reference, fix.time, speed,
                                  keep_plan=self._plan_agrees(prepared.reference),
                                  state=fix.state)

@@ -103,7 +103,7 @@ class CuspProcedure:
         elif self._slow_since is None or time < self._slow_since:  # or the clock jumped back
             self._slow_since = time
         self.resting = (self._slow_since is not None
-                        and time - self._slow_since >= CUSP_STOP_HOLD_S - 1e-9)
+                        and time - self._slow_since >= CUSP_STOP_HOLD_S - 1e-6)
         return self.resting
 
     def advance(self, reference: Reference, horizon: ReferenceHorizon, speed: float,
@@ -230,6 +230,13 @@ class MpcTracker:
         self.cusp = CuspProcedure(reference)  # the stop and steering at rest at a cusp
         self.stop_cap: SpeedCap = NO_CAP  # the collision check's stop (rear axle), beside it
 
+    def wheel_speed(self, measured: float) -> float:
+        """The rear axle's speed (m/s) from the odometry's wheel speed ``measured`` (m/s).
+
+        Less the wheel-speed bias the estimator learnt (0 until it dead-reckons on the twist).
+        """
+        return measured - float(self.estimator.twist_bias[0])
+
     @property
     def at_rest(self) -> bool:
         """Whether the last step found the car at rest, as a cusp's switch judges it."""
@@ -303,10 +310,10 @@ class MpcTracker:
     def _direction_of_motion(self, previous: Reference | None, speed: float) -> int:
         """+1 or -1: the sign of ``speed`` (m/s) when moving, else the tracked segment's way.
 
-        At rest (slower than CUSP_STOP_SPEED, as at a cusp) the robot is about to drive the
-        way its segment goes, not the way it came.
+        At rest (slower than CUSP_STOP_SPEED, or at rest as the last step judged it, as at a
+        cusp) the robot is about to drive the way its segment goes, not the way it came.
         """
-        if math.isfinite(speed) and abs(speed) >= CUSP_STOP_SPEED:
+        if not self.at_rest and math.isfinite(speed) and abs(speed) >= CUSP_STOP_SPEED:
             return 1 if speed > 0.0 else -1
         directions = getattr(previous, "directions", (1,))
         return int(directions[min(max(self.progress.segment, 0), len(directions) - 1)])
@@ -428,7 +435,7 @@ class MpcTracker:
             lag = 0.0 if actuated is None else actuated.speed_time_constant
             if settled_at_rest(self._stopped_since, time, lag, self.estimator.delay):
                 return 0.0
-            return float(twist[0] - self.estimator.twist_bias[0])
+            return self.wheel_speed(float(twist[0]))
         if plan_state.shape == (5,):
             return float(plan_state[4])
         return float(self._commanded()[0])

@@ -509,7 +509,7 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
                 continue  # the curves are clear, the car driving them is not
             if not accepted(driven[0], path_values):
                 continue  # the controller would bend or stop it (a turn it cannot make)
-            best = ((cusps, len(backward)), waypoint, driven)
+            best = ((cusps, len(backward)), waypoint.copy(), driven)
         if best is not None:
             break
     return (None if best is None else (best[1], best[2])), tried

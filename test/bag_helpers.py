@@ -100,7 +100,10 @@ def damaged_copy(source: Path, copy: Path, kind: str = "zstd") -> tuple[Path, in
     mcap_file = next(copy.glob("*.mcap"))
     index = middle_chunk(mcap_file)
     data = bytearray(mcap_file.read_bytes())
-    start = index.chunk_start_offset + CHUNK_DATA + (0 if kind == "zstd" else 1000)
+    # Inside this chunk's compressed bytes: a recorder's last chunks can hold one message
+    # (287 bytes: 1000 bytes in, the damage fell in the next chunk and the error named it).
+    inside = min(1000, (index.compressed_size - 8) // 2)
+    start = index.chunk_start_offset + CHUNK_DATA + (0 if kind == "zstd" else inside)
     for i in range(start, start + 8):
         data[i] ^= 0xFF
     mcap_file.write_bytes(bytes(data))

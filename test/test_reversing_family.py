@@ -125,6 +125,7 @@ def test_a_noisy_biased_wheel_speed_switches_each_cusp_at_rest_on_a_held_out_pla
                         benchmark.FAMILY_DURATION)
     segments = [step.reference.progress.segment for step in run.log.steps]
     switches = [segments.index(cusp + 1) for cusp in range(2)]
-    rolling = [abs(float(run.log.array("applied")[k - 1, 0])) for k in switches]
+    applied = run.log.array("applied")
+    rolling = [abs(float(applied[k - 1, 0])) for k in switches]
     assert max(rolling) < 0.1, rolling  # the plant's speed when it was judged at rest
     assert max(run.metrics["cusp_stop_errors_m"]) < 0.05, run.metrics["cusp_stop_errors_m"]

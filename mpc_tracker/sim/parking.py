@@ -493,8 +493,8 @@ def reverse_into(scene: ParkingScene, costmap: Costmap, footprint: FloatArray,
             if directions[0] > 0 or cusps > MAX_CUSPS or (
                     best is not None and (cusps, len(backward)) >= best[0]):
                 continue
-            if not clear_poses(costmap, footprint, backward):
-                continue
+            if colliding_poses(costmap, footprint, backward).any():
+                continue  # its every COARSE_STRIDE-th pose was clear above: the rest here
             # Along the lane at the waypoint's offset from the curb, up to it.
             start = np.array([scene.start[0], y, 0.0])
             forward = reeds_shepp_leg(start, waypoint, radius)

@@ -222,8 +222,13 @@ class RosProbe:
         self.wait_for(task.done, timeout, "the executor's thread")
         return task.result()
 
-    def call(self, service_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
-        """Call a service and return its response."""
+    def call(self, service_type: Any, name: str, request: Any, timeout: float = 30.0) -> Any:
+        """Call a service and return its response.
+
+        The default wait is long because the first call often meets a process just started:
+        under a loaded CI (2 cores, other suites running) its node has been seen to take
+        over 10 s to offer its services.
+        """
         client = self.node.create_client(service_type, name)
         self.wait_for(client.service_is_ready, timeout, f"service {name}")
         future = client.call_async(request)

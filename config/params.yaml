@@ -21,6 +21,7 @@
     terminal_weights: [300.0, 300.0, 600.0]
     input_weights: [0.01, 0.01]
     input_rate_weights: [0.1, 1.0]
+    lateral_jerk_weight: 0.0
     model: exact
     discretization: rk4
     solver_max_iterations: 4000

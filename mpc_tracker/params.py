@@ -204,6 +204,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("input_rate_weights", [0.1, 1.0],
               "Weight on the change of input between steps [speed, steering]", 0.0, 1e6,
               length=2),
+    ParamSpec("lateral_jerk_weight", 0.0,
+              "Weight on the lateral jerk v^2 d(steering)/dt / wheelbase ((s^3/m)^2): adds "
+              "weight v^4 / (wheelbase step_time)^2 to the steering's rate weight at each "
+              "predicted speed v, damping the steering at speed only (0: off)", 0.0, 1e3),
     ParamSpec("model", "exact", "Prediction model: exact Jacobians, or the study's printed A, B",
               choices=("exact", "study")),
     ParamSpec("discretization", "rk4", "Discretisation of the exact model",

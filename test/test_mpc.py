@@ -9,6 +9,7 @@ from scipy.optimize import nnls
 
 from mpc_tracker.control.model import (
     VehicleGeometry,
+    dynamics,
     euler_linearization,
     rk4_linearization,
     study_linearization,
@@ -31,11 +32,12 @@ def horizon(settings: MpcSettings = SETTINGS, time: float = 0.0):
     return REFERENCE.horizon(time, None, settings.horizon_steps, settings.step_time)
 
 
-def condensed_problem(settings, state, ref_states, ref_inputs, previous):
+def condensed_problem(settings, state, ref_states, ref_inputs, previous, rate_weights=None):
     """The same cost over w = u - u_r alone, built from scratch in condensed form.
 
     Returns (H, g, D, d): cost w'Hw + 2g'w (+ const.), input rates D w + d (d_0 = u_r,0 -
-    u_prev, d_k = u_r,k - u_r,k-1).
+    u_prev, d_k = u_r,k - u_r,k-1). ``rate_weights`` (N, 2): each step's rate weights
+    (default: the settings' at every step).
     """
     n = settings.horizon_steps
     next_states, a_k, b_k = rk4_linearization(ref_states[:-1], ref_inputs, settings.geometry,
@@ -62,17 +64,19 @@ def condensed_problem(settings, state, ref_states, ref_inputs, previous):
     r_bar = np.diag(np.tile(settings.input_weights, n))
     diff = np.eye(2 * n) - np.eye(2 * n, k=-2)
     steps = np.diff(np.vstack((previous, ref_inputs)), axis=0).ravel()
-    s_bar = np.diag(np.tile(settings.input_rate_weights, n))
+    if rate_weights is None:
+        rate_weights = np.tile(settings.input_rate_weights, (n, 1))
+    s_bar = np.diag(np.ravel(rate_weights))
     free = phi @ e0 + rho
     hessian = gamma.T @ q_bar @ gamma + r_bar + diff.T @ s_bar @ diff
     gradient = gamma.T @ q_bar @ free + diff.T @ s_bar @ steps
     return hessian, gradient, diff, steps
 
 
-def condensed_solution(settings, state, ref_states, ref_inputs, previous):
+def condensed_solution(settings, state, ref_states, ref_inputs, previous, rate_weights=None):
     """Unconstrained optimum of the condensed problem, as applied inputs (N, 2)."""
     hessian, gradient, _, _ = condensed_problem(settings, state, ref_states, ref_inputs,
-                                                previous)
+                                                previous, rate_weights)
     return np.linalg.solve(hessian, -gradient).reshape(-1, 2) + ref_inputs
 
 
@@ -121,6 +125,67 @@ def test_plan_equals_an_independent_condensed_solution_when_no_limit_is_active()
     assert result.status is MpcStatus.SOLVED
     expected = condensed_solution(SETTINGS, state, ref.states, ref.inputs, previous)
     np.testing.assert_allclose(result.predicted_inputs, expected, atol=1e-5)
+
+
+def lateral_jerk_rate_weights(settings, reference_speeds):
+    """Each step's rate weights with the lateral jerk (v^2 d_alpha / (L dt))^2 weighted."""
+    weights = np.tile(settings.input_rate_weights, (len(reference_speeds), 1))
+    jerk_per_steering_step = reference_speeds ** 2 / (settings.geometry.wheelbase
+                                                      * settings.step_time)
+    weights[:, 1] += settings.lateral_jerk_weight * jerk_per_steering_step ** 2
+    return weights
+
+
+# A car whose limits stay inactive at 12 m/s (the condensed solution knows no limits).
+FAST_CAR = dict(horizon_steps=10, solver_tolerance=1e-9, speed_limit=30.0,
+                acceleration_limit=30.0, steering_rate_limit=5.0)
+
+
+def accelerating_reference(settings):
+    """A turn whose speed grows from 2 to 12 m/s over the horizon (the weights vary)."""
+    n = settings.horizon_steps
+    speeds = np.linspace(2.0, 12.0, n)
+    inputs = np.column_stack([speeds, np.full(n, 0.05)])
+    states = np.zeros((n + 1, 3))
+    for k in range(n):  # Euler steps: not the model's RK4 trajectory, the residual covers it
+        states[k + 1] = states[k] + settings.step_time * dynamics(states[k], inputs[k],
+                                                                  settings.geometry)
+    return states, inputs
+
+
+def test_the_lateral_jerk_weight_gives_the_plan_of_an_independent_qp_with_speed_grown_weights():
+    """Each step's steering rate weight grows by weight v_k^4 / (L dt)^2, in P and in q alike."""
+    settings = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
+    mpc = LtvMpc(settings)
+    states, inputs = accelerating_reference(settings)
+    state = states[0] + np.array([0.03, -0.05, 0.02])
+    previous = inputs[0] + np.array([0.01, -0.004])
+    weights = lateral_jerk_rate_weights(settings, inputs[:, 0])
+    assert weights[-1, 1] > 50.0 * weights[0, 1]  # the weights do vary along the horizon
+    for _ in range(2):  # the second solve rewrites the numbers written by the first
+        result = mpc.solve(state, states, inputs, previous)
+        assert result.status is MpcStatus.SOLVED
+        expected = condensed_solution(settings, state, states, inputs, previous, weights)
+        np.testing.assert_allclose(result.predicted_inputs, expected, atol=1e-5)
+    unweighted = condensed_solution(MpcSettings.from_parameters(FAST_CAR), state, states,
+                                    inputs, previous)
+    assert np.abs(unweighted - expected).max() > 1e-3  # the test can tell them apart
+
+
+def test_the_lateral_jerk_weight_damps_the_steering_at_speed_and_not_at_walking_pace():
+    plain = MpcSettings.from_parameters(FAST_CAR)
+    damped = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
+    first_steps = {}
+    for speed in (1.0, 12.0):
+        reference = ReferenceRobot(np.zeros(3), np.array([speed, 0.0]), VehicleGeometry())
+        ref = reference.horizon(0.0, None, 10, 0.1)
+        state = ref.states[0] + np.array([0.0, 0.05, 0.0])  # 5 cm left of the path
+        first_steps[speed] = [abs(LtvMpc(s).solve(state, ref.states, ref.inputs,
+                                                  ref.inputs[0]).command[1])
+                              for s in (plain, damped)]
+    walking, fast = first_steps[1.0], first_steps[12.0]
+    assert walking[1] == pytest.approx(walking[0], rel=0.01)
+    assert fast[1] < 0.5 * fast[0]
 
 
 def test_zero_error_gives_the_reference_input_and_the_reference_prediction():

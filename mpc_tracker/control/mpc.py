@@ -83,6 +83,8 @@ class MpcSettings:
     terminal_weights: tuple[float, float, float]
     input_weights: tuple[float, float]
     input_rate_weights: tuple[float, float]
+    # (s^3/m)^2 per step: the steering's rate weight grows with the speed's fourth power.
+    lateral_jerk_weight: float
     model: str
     discretization: str
     solver_max_iterations: int
@@ -302,7 +304,11 @@ class LtvMpc:
         self._write_dynamics(heading_column, input_matrix)
 
     def _build_cost(self) -> None:
-        """Quadratic cost: stage and terminal error weights, input and input-rate weights."""
+        """Quadratic cost: stage and terminal error weights, input and input-rate weights.
+
+        The input block's entries sit at known positions of P's CSC numbers, so a step can
+        rewrite the rate weights (the lateral-jerk term grows them with speed) in place.
+        """
         settings = self.settings
         n = settings.horizon_steps
         weights = np.zeros(self._nx)  # the actual steering angle and speed are not weighted
@@ -311,20 +317,52 @@ class LtvMpc:
         state_weights[-self._nx : len(state_weights) - self._nx + STATE_SIZE] = (
             settings.terminal_weights)
         rate = np.asarray(settings.input_rate_weights, dtype=float)
-        input_weights = np.tile(settings.input_weights, n).astype(float)
-        # Each w_k appears in the rate terms of steps k and k+1 (the last only in step N-1).
-        rate_diag = np.tile(2.0 * rate, n)
-        rate_diag[-INPUT_SIZE:] = rate
-        off_diag = -np.tile(rate, n - 1)
-        input_block = sparse.diags(
-            [input_weights + rate_diag, off_diag, off_diag],
-            [0, INPUT_SIZE, -INPUT_SIZE],
-            shape=(INPUT_SIZE * n, INPUT_SIZE * n),
-        )
-        hessian = sparse.block_diag([sparse.diags(state_weights), input_block])
-        # OSQP minimises 1/2 z'Pz + q'z; the cost is z'Wz + 2 g'z, so P = 2W and q = 2g.
-        self._cost_matrix = sparse.triu(2.0 * hessian, format="csc")
         self._rate_weights = rate
+        self._input_weight_diagonal = np.tile(settings.input_weights, n).astype(float)
+        self._step_rate_weights = np.tile(rate, (n, 1))
+        diagonal, off_diagonal = self._input_block_numbers(self._step_rate_weights)
+        # Upper triangle of P: the weighted states, then w_i with itself and with w_i+2.
+        states = np.flatnonzero(state_weights)
+        inputs = self._state_count + np.arange(INPUT_SIZE * n)
+        rows = np.concatenate([states, inputs, inputs[:-INPUT_SIZE]])
+        cols = np.concatenate([states, inputs, inputs[INPUT_SIZE:]])
+        entry_ids = np.arange(1, rows.size + 1, dtype=float)
+        pattern = sparse.coo_matrix((entry_ids, (rows, cols)),
+                                    shape=(self._variable_count,) * 2).tocsc()
+        csc_order = pattern.data.astype(np.int64) - 1
+        csc_position = np.empty_like(csc_order)
+        csc_position[csc_order] = np.arange(csc_order.size)
+        self._input_diagonal_positions = csc_position[states.size : states.size + inputs.size]
+        self._input_off_diagonal_positions = csc_position[states.size + inputs.size :]
+        # OSQP minimises 1/2 z'Pz + q'z; the cost is z'Wz + 2 g'z, so P = 2W and q = 2g.
+        pattern.data = 2.0 * np.concatenate([state_weights[states], diagonal, off_diagonal])[
+            csc_order]
+        self._cost_matrix = pattern
+
+    def _input_block_numbers(self, step_rate_weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The input block of W for rate weights S_k (N, 2): its diagonal and (w_k, w_k+1) entries.
+
+        Each w_k appears in the rate terms of steps k and k+1 (the last only in step N-1).
+        """
+        rates = step_rate_weights.ravel()
+        diagonal = self._input_weight_diagonal + rates
+        diagonal[:-INPUT_SIZE] += rates[INPUT_SIZE:]
+        return diagonal, -rates[INPUT_SIZE:]
+
+    def _lateral_jerk_rate_weights(self, reference_speeds: FloatArray) -> FloatArray:
+        """Rate weights S_k (N, 2) with the lateral-jerk term: the steering's grows with v_k^4.
+
+        A steering step d_alpha in one step dt moves the lateral acceleration by about
+        v^2 d_alpha / L, so weighting that jerk (``lateral_jerk_weight``, per (m/s^3)^2) adds
+        ``weight v^4 / (L dt)^2`` to the steering's rate weight: steering at speed is damped,
+        at walking pace it is not.
+        """
+        settings = self.settings
+        weights = self._step_rate_weights
+        scale = settings.lateral_jerk_weight / (settings.geometry.wheelbase
+                                                * settings.step_time) ** 2
+        weights[:, 1] = self._rate_weights[1] + scale * reference_speeds ** 4
+        return weights
 
     def input_numbers(
         self,
@@ -417,6 +455,26 @@ class LtvMpc:
         data = self._constraint_matrix.data
         data[self._heading_column_positions] = heading_column.ravel()
         data[self._input_matrix_positions] = input_matrix.ravel()
+
+    def _write_rate_weights(self, step_rate_weights: FloatArray, reference_inputs: FloatArray,
+                            previous: FloatArray, linear_cost: FloatArray) -> FloatArray:
+        """Write rate weights S_k into P's numbers and the input part of q; returns P's numbers.
+
+        The same terms as :meth:`input_numbers` (whose map holds the fixed weights): rate term
+        k is ``(w_k - w_k-1 + d_k)' S_k (.)``.
+        """
+        diagonal, off_diagonal = self._input_block_numbers(step_rate_weights)
+        data: FloatArray = self._cost_matrix.data
+        data[self._input_diagonal_positions] = 2.0 * diagonal
+        data[self._input_off_diagonal_positions] = 2.0 * off_diagonal
+        steps = np.empty_like(reference_inputs)
+        steps[0] = reference_inputs[0] - previous
+        steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
+        rate_pull = step_rate_weights * steps
+        gradient = rate_pull.copy()
+        gradient[:-1] -= rate_pull[1:]
+        linear_cost[self._state_count :] = 2.0 * gradient.ravel()
+        return data
 
     def current_qp(self) -> QuadraticProgram:
         """A copy of the QP last given to OSQP (before the first step: the one it was set up with).
@@ -543,6 +601,11 @@ class LtvMpc:
         upper[self._state_count :] = numbers[2 * inputs : 4 * inputs]
         linear_cost = self._linear_cost
         linear_cost[self._state_count :] = numbers[4 * inputs :]
+        cost_values = None
+        if settings.lateral_jerk_weight > 0.0:
+            cost_values = self._write_rate_weights(
+                self._lateral_jerk_rate_weights(reference_inputs[:, 0]), reference_inputs,
+                previous, linear_cost)
         if speed_bounds is not None:  # |v_k| <= bound_k: the rows' upper ends forward,
             # v_k - v_r,k <= bound_k - v_r,k; their lower ends in reverse
             rows = slice(self._state_count, self._state_count + inputs, INPUT_SIZE)
@@ -551,7 +614,8 @@ class LtvMpc:
             else:
                 np.maximum(lower[rows], -speed_bounds - reference_inputs[:, 0], out=lower[rows])
 
-        answer = self._solver.solve(linear_cost, lower, upper, self._constraint_matrix.data)
+        answer = self._solver.solve(linear_cost, lower, upper, self._constraint_matrix.data,
+                                    cost_values)
         status_text, solution = answer.status, answer.solution
         status = _ACCEPTED_STATUS.get(status_text)
         if status is None or solution is None or not math.isfinite(np.add.reduce(solution)):

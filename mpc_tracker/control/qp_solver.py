@@ -49,8 +49,12 @@ class QpSolver(Protocol):
     """What the MPC needs of a solver set up with one QP's structure."""
 
     def solve(self, linear_cost: FloatArray, lower: FloatArray, upper: FloatArray,
-              constraint_values: FloatArray) -> QpAnswer:
-        """Solve with these numbers (same sparsity as at setup), warm-started."""
+              constraint_values: FloatArray, cost_values: FloatArray | None = None
+              ) -> QpAnswer:
+        """Solve with these numbers (same sparsity as at setup), warm-started.
+
+        ``cost_values``: P's upper-triangle numbers when they changed (None: as before).
+        """
 
     def update_settings(self, **settings: Any) -> None:
         """Change solver settings (iterations, tolerances) for the next solves."""
@@ -73,16 +77,21 @@ class OsqpSolver:
         self.core = core if all(hasattr(core, name) for name in needed) else None
 
     def solve(self, linear_cost: FloatArray, lower: FloatArray, upper: FloatArray,
-              constraint_values: FloatArray) -> QpAnswer:
+              constraint_values: FloatArray, cost_values: FloatArray | None = None
+              ) -> QpAnswer:
         """Write the numbers into OSQP and solve (see :class:`QpSolver`)."""
         core = self.core
         if core is None:
-            self._osqp.update(q=linear_cost, l=lower, u=upper, Ax=constraint_values)
+            if cost_values is None:
+                self._osqp.update(q=linear_cost, l=lower, u=upper, Ax=constraint_values)
+            else:
+                self._osqp.update(q=linear_cost, l=lower, u=upper, Ax=constraint_values,
+                                  Px=cost_values)
             result = self._osqp.solve(raise_error=False)
             info, solution = result.info, result.x
         else:
             core.update_data_vec(q=linear_cost, l=lower, u=upper)
-            core.update_data_mat(P_x=None, P_i=None, A_x=constraint_values, A_i=None)
+            core.update_data_mat(P_x=cost_values, P_i=None, A_x=constraint_values, A_i=None)
             core.solve()
             info, solution = core.info, core.solution.x
         return QpAnswer(info.status, solution, int(info.iter), float(info.run_time))

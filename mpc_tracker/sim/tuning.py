@@ -37,9 +37,9 @@ from mpc_tracker.sim.family import PlantFamily, load_family, sample_family
 from mpc_tracker.sim.plants import plant_options_from
 
 GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
-    "pure_pursuit": {"lookahead_time": (0.25, 0.5, 1.0), "min_lookahead": (1.5, 3.0, 5.0, 8.0),
-                     "max_lookahead": (20.0,)},
-    "stanley": {"gain": (0.5, 1.0, 2.0, 4.0, 8.0), "softening": (0.5, 2.0)},
+    "pure_pursuit": {"lookahead_time": (0.25, 0.5, 1.0, 1.5),
+                     "min_lookahead": (1.5, 3.0, 5.0, 8.0), "max_lookahead": (20.0,)},
+    "stanley": {"gain": (0.25, 0.5, 1.0, 2.0, 4.0, 8.0), "softening": (0.5, 2.0)},
 }
 TRACKS = ("lane_change", "s_curve", "circle")
 SPEEDS = (4.0, 8.0, 12.0)

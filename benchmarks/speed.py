@@ -65,6 +65,8 @@ ACTUATED_VARIANTS = {
     "speed_servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0,
                     "speed_time_constant": 0.3},
     "vehicle": {},
+    # The same without the lateral-jerk weight: what writing P's numbers each step costs.
+    "vehicle_without_lateral_jerk": {"lateral_jerk_weight": 0.0},
 }
 
 # Targets on this machine (medians): reported, never asserted in tests.
@@ -391,7 +393,7 @@ def measure_actuated(
             "state_size": int(problems[name][0].state.size) if problems[name] else None,
             **{key: variant_values[name][key] for key in (
                 "prediction_model", "steering_time_constant", "speed_time_constant",
-                "disturbance_time_constant")},
+                "disturbance_time_constant", "lateral_jerk_weight")},
             "step": timing_stats(samples[name]["step_s"]),
             "osqp_run": timing_stats(samples[name]["solve_s"]),
             "iterations_median": float(np.median(iterations[name])),
@@ -414,6 +416,9 @@ def measure_actuated(
         "ratio_speed_servo_vs_kinematic": (variants["speed_servo"]["step"]["median"]
                                            / kinematic_step),
         "ratio_vehicle_vs_kinematic": variants["vehicle"]["step"]["median"] / kinematic_step,
+        "ratio_lateral_jerk_vs_without": (
+            variants["vehicle"]["step"]["median"]
+            / variants["vehicle_without_lateral_jerk"]["step"]["median"]),
     }
 
 
@@ -707,7 +712,9 @@ def format_report(results: Mapping[str, Any]) -> str:
     iterations = ", ".join(f"{name} {v['iterations_median']:g}"
                            for name, v in actuated["variants"].items())
     lines.append(f"actuated rows: {actuated['note']}; OSQP iterations (median): {iterations}; "
-                 f"vehicle / kinematic step {actuated['ratio_vehicle_vs_kinematic']:.2f}")
+                 f"vehicle / kinematic step {actuated['ratio_vehicle_vs_kinematic']:.2f}; "
+                 f"vehicle / without its lateral-jerk weight "
+                 f"{actuated['ratio_lateral_jerk_vs_without']:.2f}")
     lines.append("")
     lines.append(f"{'ratio / target':<44}{'value':>9}  {'target':<10}met")
     for name, target in results["targets"].items():

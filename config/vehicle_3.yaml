@@ -35,6 +35,12 @@
     speed_time_constant: 0.25
     steering_time_constant: 0.1
     delay_compensation: 0.15
+    # A weight on the lateral jerk v^2 d(steering)/dt / L: the steering's rate weight grows
+    # with v^4 (the cars' 1.0 becomes 2 at 6 m/s, 4-4.6 at 8, 8.5-9.7 at 10, 17-19 at 12). Cars
+    # with more delay than told oscillated at speed; with it none of the family's 90 plants
+    # left 15 cm at 10-12 m/s (5 did, to 0.49 m), at 3-10 % more median RMS
+    # (docs/plant_family.md, "A lateral-jerk weight").
+    lateral_jerk_weight: 5.0e-5
     disturbance_time_constant: 4.0
     measurement_filter_time: 0.6
     # A fixed filter at every speed (the study robot's 2 m across the heading at low speed is

@@ -100,11 +100,12 @@ def test_replayed_steps_are_the_closed_loop_and_bare_osqp_repeats_its_iterations
         assert measured["bare_osqp_iterations_match"], horizon
 
 
-def test_actuated_rows_time_the_four_mpcs_at_horizon_20_on_the_same_problems(quick_results):
+def test_actuated_rows_time_the_five_mpcs_at_horizon_20_on_the_same_problems(quick_results):
     actuated = quick_results["actuated"]
     assert actuated["measured"] and actuated["horizon"] == 20 and actuated["steps"] > 0
     variants = actuated["variants"]
-    assert set(variants) == {"kinematic", "servo", "speed_servo", "vehicle"}
+    assert set(variants) == {"kinematic", "servo", "speed_servo", "vehicle",
+                             "vehicle_without_lateral_jerk"}
     for name, variant in variants.items():
         assert positive(variant["step"]["median"]), name
         assert variant["step"]["count"] == 2 * actuated["steps"], name  # two quick passes
@@ -128,6 +129,12 @@ def test_actuated_rows_time_the_four_mpcs_at_horizon_20_on_the_same_problems(qui
         variant = name
         ratio = quick_results[f"ratio_{name}_vs_kinematic"]
         assert ratio == pytest.approx(variants[variant]["step"]["median"] / kinematic)
+    # The car file's lateral-jerk weight, and the same MPC without it.
+    assert variants["vehicle"]["lateral_jerk_weight"] > 0.0
+    assert variants["vehicle_without_lateral_jerk"]["lateral_jerk_weight"] == 0.0
+    assert quick_results["actuated"]["ratio_lateral_jerk_vs_without"] == pytest.approx(
+        variants["vehicle"]["step"]["median"]
+        / variants["vehicle_without_lateral_jerk"]["step"]["median"])
     target = quick_results["targets"]["ratio_servo_vs_kinematic"]
     assert target["target"] == "<= 1.5"
     assert target["value"] == quick_results["ratio_servo_vs_kinematic"]

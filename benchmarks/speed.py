@@ -58,12 +58,14 @@ ACTUATED_CONSTANTS = {"speed_time_constant": 0.0, "steering_time_constant": 0.03
 ACTUATED_RUN = {"track": "lane_change", "speed": 8.0, "plant_model": "st", "noise": 0.02,
                 "delay": 0.1, "lateral_acceleration_limit": 4.0}
 # Each variant: the vehicle's parameters with these overrides (None: as the file has them).
+# The first three without the car file's lateral-jerk weight: the MPCs the states were added to.
 ACTUATED_VARIANTS = {
     "kinematic": {"prediction_model": "kinematic", "steering_time_constant": 0.0,
-                  "disturbance_time_constant": 0.0},
-    "servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0},
+                  "disturbance_time_constant": 0.0, "lateral_jerk_weight": 0.0},
+    "servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0,
+              "lateral_jerk_weight": 0.0},
     "speed_servo": {"prediction_model": "kinematic", "disturbance_time_constant": 0.0,
-                    "speed_time_constant": 0.3},
+                    "speed_time_constant": 0.3, "lateral_jerk_weight": 0.0},
     "vehicle": {},
     # The same without the lateral-jerk weight: what writing P's numbers each step costs.
     "vehicle_without_lateral_jerk": {"lateral_jerk_weight": 0.0},

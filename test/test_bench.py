@@ -131,7 +131,8 @@ def test_actuated_rows_time_the_five_mpcs_at_horizon_20_on_the_same_problems(qui
         assert ratio == pytest.approx(variants[variant]["step"]["median"] / kinematic)
     # The car file's lateral-jerk weight, and the same MPC without it.
     assert variants["vehicle"]["lateral_jerk_weight"] > 0.0
-    assert variants["vehicle_without_lateral_jerk"]["lateral_jerk_weight"] == 0.0
+    for name in ("kinematic", "servo", "speed_servo", "vehicle_without_lateral_jerk"):
+        assert variants[name]["lateral_jerk_weight"] == 0.0, name
     assert quick_results["actuated"]["ratio_lateral_jerk_vs_without"] == pytest.approx(
         variants["vehicle"]["step"]["median"]
         / variants["vehicle_without_lateral_jerk"]["step"]["median"])

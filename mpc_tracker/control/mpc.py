@@ -177,6 +177,22 @@ def _clip(values: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArra
     return clipped
 
 
+def _rate_terms(reference_inputs: FloatArray, previous: FloatArray, rate_weights: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """The reference's input steps d_k (N, 2) and the rate terms' linear part g (N, 2).
+
+    Rate term k is ``(w_k - w_k-1 + d_k)' S_k (.)`` with ``d_0 = u_r,0 - previous``: it pulls
+    w_k by S_k d_k and w_k-1 by -S_k d_k. ``rate_weights``: S (2,), or one per step (N, 2).
+    """
+    steps = np.empty_like(reference_inputs)
+    steps[0] = reference_inputs[0] - previous
+    steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
+    rate_pull = rate_weights * steps
+    gradient = rate_pull.copy()
+    gradient[:-1] -= rate_pull[1:]
+    return steps, gradient
+
+
 class LtvMpc:
     """The tracking controller: state and reference horizon in, command out."""
 
@@ -385,12 +401,7 @@ class LtvMpc:
         reference_inputs = step_data[: INPUT_SIZE * n].reshape(n, INPUT_SIZE)
         previous = step_data[INPUT_SIZE * n : INPUT_SIZE * (n + 1)]
         windows = np.vstack((step_data[INPUT_SIZE * (n + 1) :], later_windows))
-        steps = np.empty_like(reference_inputs)
-        steps[0] = reference_inputs[0] - previous
-        steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
-        rate_pull = self._rate_weights * steps
-        gradient = rate_pull.copy()
-        gradient[:-1] -= rate_pull[1:]
+        steps, gradient = _rate_terms(reference_inputs, previous, self._rate_weights)
         return np.concatenate([
             (input_lower - reference_inputs).ravel(), (-windows - steps).ravel(),
             (input_upper - reference_inputs).ravel(), (windows - steps).ravel(),
@@ -467,12 +478,7 @@ class LtvMpc:
         data: FloatArray = self._cost_matrix.data
         data[self._input_diagonal_positions] = 2.0 * diagonal
         data[self._input_off_diagonal_positions] = 2.0 * off_diagonal
-        steps = np.empty_like(reference_inputs)
-        steps[0] = reference_inputs[0] - previous
-        steps[1:] = reference_inputs[1:] - reference_inputs[:-1]
-        rate_pull = step_rate_weights * steps
-        gradient = rate_pull.copy()
-        gradient[:-1] -= rate_pull[1:]
+        _, gradient = _rate_terms(reference_inputs, previous, step_rate_weights)
         linear_cost[self._state_count :] = 2.0 * gradient.ravel()
         return data
 

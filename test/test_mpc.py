@@ -378,6 +378,22 @@ def test_public_osqp_calls_give_the_same_plan_as_the_extension_calls():
         np.testing.assert_allclose(result.predicted_inputs, expected.predicted_inputs, atol=1e-9)
 
 
+def test_public_osqp_calls_rewrite_the_lateral_jerk_weights_as_the_extension_calls_do():
+    settings = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
+    states, inputs = accelerating_reference(settings)
+    fast, public = LtvMpc(settings), LtvMpc(settings)
+    public._solver.core = None
+    for offset in (0.05, -0.03, 0.08):  # each solve rewrites P's numbers
+        state = states[0] + np.array([0.0, offset, 0.01])
+        expected = fast.solve(state, states, inputs, inputs[0])
+        result = public.solve(state, states, inputs, inputs[0])
+        assert result.status is expected.status is MpcStatus.SOLVED
+        np.testing.assert_allclose(result.predicted_inputs, expected.predicted_inputs, atol=1e-9)
+        condensed = condensed_solution(settings, state, states, inputs, inputs[0],
+                                       lateral_jerk_rate_weights(settings, inputs[:, 0]))
+        np.testing.assert_allclose(result.predicted_inputs, condensed, atol=1e-5)
+
+
 @pytest.mark.parametrize("previous", [np.array([0.5]), np.zeros(3), np.float64(0.3)])
 def test_malformed_previous_command_is_a_stop_not_an_exception(previous):
     mpc = LtvMpc(SETTINGS)

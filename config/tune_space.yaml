@@ -11,3 +11,5 @@ search:
   - {name: steering_rate_weight, parameter: input_rate_weights, elements: [1], low: 0.01, high: 100.0, log: true}
   - {name: horizon_steps, parameter: horizon_steps, low: 8, high: 40, type: int}
   - {name: measurement_filter_time, parameter: measurement_filter_time, low: 0.0, high: 1.5}
+  # Per (m/s^3)^2 of lateral jerk: the car files ship 5e-5, the study's params.yaml 0.
+  - {name: lateral_jerk_weight, parameter: lateral_jerk_weight, low: 0.0, high: 5.0e-4}

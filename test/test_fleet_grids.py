@@ -129,7 +129,8 @@ def test_tune_writes_loadable_parameters_and_resumes_its_study(tmp_path, capsys,
                  "--out", str(out)]
     assert main([*arguments, "--trials", "3"]) == 0
     tuned = load_parameter_file(out / "tuned_params.yaml", "controller")
-    assert {"state_weights", "horizon_steps", "measurement_filter_time"} <= set(tuned)
+    assert {"state_weights", "horizon_steps", "measurement_filter_time",
+            "lateral_jerk_weight"} <= set(tuned)
     rows = pq.read_table(out / "rows.parquet").to_pylist()
     assert [(r["set"], r["speed"]) for r in rows] == [("search", 3.0), ("held-out", 2.0)]
     assert rows[0]["tuned_score"] <= rows[0]["default_score"]  # trial 0 is the default

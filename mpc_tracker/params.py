@@ -25,6 +25,11 @@ class ParameterError(ValueError):
     """A parameter value, name or file that cannot be used; the message says why."""
 
 
+# The top of every cost weight's range and of the MPC's per-step rate weights: a bound on
+# the numbers OSQP's cost is given, whatever the parameters.
+WEIGHT_LIMIT = 1e6
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """Declaration of one parameter."""
@@ -194,20 +199,23 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("horizon_steps", 20, "Prediction horizon N (steps)", 2, 200),
     ParamSpec("step_time", 0.1, "Prediction step dt of the MPC (s)", 0.001, 1.0),
     ParamSpec("state_weights", [10.0, 10.0, 20.0],
-              "Diagonal of Q on the error [x (1/m^2), y (1/m^2), heading (1/rad^2)]", 0.0, 1e6,
-              length=3),
+              "Diagonal of Q on the error [x (1/m^2), y (1/m^2), heading (1/rad^2)]", 0.0,
+              WEIGHT_LIMIT, length=3),
     ParamSpec("terminal_weights", [300.0, 300.0, 600.0],
-              "Diagonal of the terminal weight on the last predicted error", 0.0, 1e6, length=3),
+              "Diagonal of the terminal weight on the last predicted error", 0.0, WEIGHT_LIMIT,
+              length=3),
     ParamSpec("input_weights", [0.01, 0.01],
               "Diagonal of R on the input deviation [speed (s^2/m^2), steering (1/rad^2)]",
-              0.0, 1e6, length=2),
+              0.0, WEIGHT_LIMIT, length=2),
     ParamSpec("input_rate_weights", [0.1, 1.0],
-              "Weight on the change of input between steps [speed, steering]", 0.0, 1e6,
+              "Weight on the change of input between steps [speed, steering]", 0.0, WEIGHT_LIMIT,
               length=2),
     ParamSpec("lateral_jerk_weight", 0.0,
               "Weight on the lateral jerk v^2 d(steering)/dt / wheelbase ((s^3/m)^2): adds "
               "weight v^4 / (wheelbase step_time)^2 to the steering's rate weight at each "
-              "predicted speed v, damping the steering at speed only (0: off)", 0.0, 1e3),
+              "step's reference speed v (held to the speed limits), damping the steering at "
+              "speed only; it scales with 1/step_time^2, so retune it with step_time "
+              "(0: off; the car files ship 5e-5)", 0.0, 1e-2),
     ParamSpec("model", "exact", "Prediction model: exact Jacobians, or the study's printed A, B",
               choices=("exact", "study")),
     ParamSpec("discretization", "rk4", "Discretisation of the exact model",

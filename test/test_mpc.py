@@ -17,7 +17,7 @@ from mpc_tracker.control.model import (
 )
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings, MpcStatus
 from mpc_tracker.control.reference import ReferenceRobot
-from mpc_tracker.params import defaults
+from mpc_tracker.params import WEIGHT_LIMIT, defaults
 
 SETTINGS = MpcSettings.from_parameters(dict(horizon_steps=10, solver_tolerance=1e-9))
 REFERENCE = ReferenceRobot(np.array([-1.0, -1.0, 5.0]), np.array([0.5, math.pi / 9]),
@@ -138,14 +138,16 @@ def lateral_jerk_rate_weights(settings, reference_speeds):
 
 # A car whose limits stay inactive at 12 m/s (the condensed solution knows no limits).
 FAST_CAR = dict(horizon_steps=10, solver_tolerance=1e-9, speed_limit=30.0,
-                acceleration_limit=30.0, steering_rate_limit=5.0)
+                reverse_speed_limit=30.0, acceleration_limit=30.0, steering_rate_limit=5.0)
 
 
-def accelerating_reference(settings):
-    """A turn whose speed grows from 2 to 12 m/s over the horizon (the weights vary)."""
+def accelerating_reference(settings, direction=1.0):
+    """A tightening turn whose speed grows from 2 to 12 m/s over the horizon (the weights
+    vary), forward or (``direction`` -1) in reverse; the steering's reference steps are not 0,
+    so q's pull on each step's neighbours counts."""
     n = settings.horizon_steps
-    speeds = np.linspace(2.0, 12.0, n)
-    inputs = np.column_stack([speeds, np.full(n, 0.05)])
+    speeds = direction * np.linspace(2.0, 12.0, n)
+    inputs = np.column_stack([speeds, np.linspace(0.0, 0.1, n)])
     states = np.zeros((n + 1, 3))
     for k in range(n):  # Euler steps: not the model's RK4 trajectory, the residual covers it
         states[k + 1] = states[k] + settings.step_time * dynamics(states[k], inputs[k],
@@ -153,11 +155,15 @@ def accelerating_reference(settings):
     return states, inputs
 
 
-def test_the_lateral_jerk_weight_gives_the_plan_of_an_independent_qp_with_speed_grown_weights():
-    """Each step's steering rate weight grows by weight v_k^4 / (L dt)^2, in P and in q alike."""
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_lateral_jerk_weight_gives_the_plan_of_an_independent_qp_with_speed_grown_weights(
+        direction):
+    """Each step's steering rate weight grows by weight v_k^4 / (L dt)^2, in P and in q alike,
+    forward and in reverse."""
     settings = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
     mpc = LtvMpc(settings)
-    states, inputs = accelerating_reference(settings)
+    mpc.set_direction(int(direction))
+    states, inputs = accelerating_reference(settings, direction)
     state = states[0] + np.array([0.03, -0.05, 0.02])
     previous = inputs[0] + np.array([0.01, -0.004])
     weights = lateral_jerk_rate_weights(settings, inputs[:, 0])
@@ -186,6 +192,38 @@ def test_the_lateral_jerk_weight_damps_the_steering_at_speed_and_not_at_walking_
     walking, fast = first_steps[1.0], first_steps[12.0]
     assert walking[1] == pytest.approx(walking[0], rel=0.01)
     assert fast[1] < 0.5 * fast[0]
+
+
+def test_under_a_speed_limit_the_lateral_jerk_weight_damps_the_speed_driven_not_the_reference():
+    """A 1 m/s limit of the stack under a 12 m/s reference is steered as at 1 m/s."""
+    plain = MpcSettings.from_parameters(FAST_CAR)
+    damped = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
+    reference = ReferenceRobot(np.zeros(3), np.array([12.0, 0.0]), VehicleGeometry())
+    ref = reference.horizon(0.0, None, 10, 0.1)
+    state = ref.states[0] + np.array([0.0, 0.05, 0.0])
+    limit, previous = np.full(10, 1.0), np.array([1.0, 0.0])  # already held to the limit
+    commands = [LtvMpc(s).solve(state, ref.states, ref.inputs, previous,
+                                speed_bounds=limit).command for s in (plain, damped)]
+    assert commands[0][0] <= 1.0 + 1e-6  # the limit holds the speed
+    assert abs(commands[0][1]) > 1e-3  # the offset is steered against
+    assert commands[1][1] == pytest.approx(commands[0][1], rel=0.01)
+
+
+def test_the_lateral_jerk_weights_stop_at_the_schemas_top_rate_weight():
+    """At the range's top, 40 m/s and a 10 ms step the term would be 4e7: OSQP gets <= 1e6."""
+    settings = MpcSettings.from_parameters(dict(
+        FAST_CAR, lateral_jerk_weight=1e-2, step_time=0.01, speed_limit=45.0))
+    mpc = LtvMpc(settings)
+    given = []
+    solve = mpc._solver.solve
+    mpc._solver.solve = lambda *numbers: given.append(numbers[4]) or solve(*numbers)
+    reference = ReferenceRobot(np.zeros(3), np.array([40.0, 0.0]), VehicleGeometry())
+    ref = reference.horizon(0.0, None, 10, 0.01)
+    result = mpc.solve(ref.states[0] + np.array([0.0, 0.05, 0.0]), ref.states, ref.inputs,
+                       ref.inputs[0])
+    assert result.status is MpcStatus.SOLVED
+    # P = 2 W: a steering input's diagonal holds twice the weights of its two rate terms.
+    assert 2e6 <= given[0].max() <= 4.0 * WEIGHT_LIMIT + 1.0
 
 
 def test_zero_error_gives_the_reference_input_and_the_reference_prediction():
@@ -383,13 +421,14 @@ def test_public_osqp_calls_rewrite_the_lateral_jerk_weights_as_the_extension_cal
     states, inputs = accelerating_reference(settings)
     fast, public = LtvMpc(settings), LtvMpc(settings)
     public._solver.core = None
+    previous = inputs[0] + np.array([0.02, -0.01])  # the first rate term is not 0 either
     for offset in (0.05, -0.03, 0.08):  # each solve rewrites P's numbers
         state = states[0] + np.array([0.0, offset, 0.01])
-        expected = fast.solve(state, states, inputs, inputs[0])
-        result = public.solve(state, states, inputs, inputs[0])
+        expected = fast.solve(state, states, inputs, previous)
+        result = public.solve(state, states, inputs, previous)
         assert result.status is expected.status is MpcStatus.SOLVED
         np.testing.assert_allclose(result.predicted_inputs, expected.predicted_inputs, atol=1e-9)
-        condensed = condensed_solution(settings, state, states, inputs, inputs[0],
+        condensed = condensed_solution(settings, state, states, inputs, previous,
                                        lateral_jerk_rate_weights(settings, inputs[:, 0]))
         np.testing.assert_allclose(result.predicted_inputs, condensed, atol=1e-5)
 
@@ -580,3 +619,21 @@ def test_the_qp_given_to_osqp_is_a_copy_the_caller_cannot_change():
     again = mpc.current_qp()
     assert not np.any(again.lower == 7.0) and not np.any(again.constraint_matrix.data == 7.0)
     assert again.cost_matrix.shape == (again.constraint_matrix.shape[1],) * 2
+
+
+def test_numbers_osqp_refuses_give_no_solve_and_the_mpc_stops():
+    """A P whose KKT matrix is not quasidefinite is refused by OSQP's update: no solution,
+    a status saying so, and the MPC's fallback rather than the last step's answer."""
+    settings = MpcSettings.from_parameters(dict(FAST_CAR, lateral_jerk_weight=2e-4))
+    mpc = LtvMpc(settings)
+    states, inputs = accelerating_reference(settings)
+    assert mpc.solve(states[0], states, inputs, inputs[0]).status is MpcStatus.SOLVED
+    qp = mpc.current_qp()
+    answer = mpc._solver.solve(qp.linear_cost, qp.lower, qp.upper, qp.constraint_matrix.data,
+                               -qp.cost_matrix.data)
+    assert answer.status.startswith("update refused") and answer.solution is None
+    solve = mpc._solver.solve
+    mpc._solver.solve = lambda *numbers: solve(*numbers[:4], -numbers[4])
+    result = mpc.solve(states[0], states, inputs, inputs[0])
+    assert result.status not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE)
+    assert result.solver_status.startswith("update refused")

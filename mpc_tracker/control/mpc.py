@@ -46,7 +46,7 @@ from mpc_tracker.control.qp_solver import (
     QpSolver,
     QuadraticProgram,
 )
-from mpc_tracker.params import with_defaults
+from mpc_tracker.params import WEIGHT_LIMIT, with_defaults
 
 
 class MpcStatus(StrEnum):
@@ -365,19 +365,28 @@ class LtvMpc:
         diagonal[:-INPUT_SIZE] += rates[INPUT_SIZE:]
         return diagonal, -rates[INPUT_SIZE:]
 
-    def _lateral_jerk_rate_weights(self, reference_speeds: FloatArray) -> FloatArray:
+    def _lateral_jerk_rate_weights(self, reference_speeds: FloatArray,
+                                   speed_bounds: FloatArray | None = None) -> FloatArray:
         """Rate weights S_k (N, 2) with the lateral-jerk term: the steering's grows with v_k^4.
 
         A steering step d_alpha in one step dt moves the lateral acceleration by about
         v^2 d_alpha / L, so weighting that jerk (``lateral_jerk_weight``, per (m/s^3)^2) adds
         ``weight v^4 / (L dt)^2`` to the steering's rate weight: steering at speed is damped,
-        at walking pace it is not.
+        at walking pace it is not. ``v_k`` is the reference's speed of step k, in either
+        direction, held to the speed bounds of the step (a limit of 3 m/s under a 12 m/s
+        reference drives, and is damped, at 3). Each weight stops at the schema's top for
+        ``input_rate_weights`` (:data:`~mpc_tracker.params.WEIGHT_LIMIT`), so OSQP's numbers
+        stay bounded whatever the speed, wheelbase and step.
         """
         settings = self.settings
         weights = self._step_rate_weights
         scale = settings.lateral_jerk_weight / (settings.geometry.wheelbase
                                                 * settings.step_time) ** 2
-        weights[:, 1] = self._rate_weights[1] + scale * reference_speeds ** 4
+        speeds = np.abs(reference_speeds)
+        if speed_bounds is not None:
+            np.minimum(speeds, speed_bounds, out=speeds)
+        weights[:, 1] = np.minimum(self._rate_weights[1] + scale * speeds ** 4,
+                                   WEIGHT_LIMIT)
         return weights
 
     def input_numbers(
@@ -610,8 +619,8 @@ class LtvMpc:
         cost_values = None
         if settings.lateral_jerk_weight > 0.0:
             cost_values = self._write_rate_weights(
-                self._lateral_jerk_rate_weights(reference_inputs[:, 0]), reference_inputs,
-                previous, linear_cost)
+                self._lateral_jerk_rate_weights(reference_inputs[:, 0], speed_bounds),
+                reference_inputs, previous, linear_cost)
         if speed_bounds is not None:  # |v_k| <= bound_k: the rows' upper ends forward,
             # v_k - v_r,k <= bound_k - v_r,k; their lower ends in reverse
             rows = slice(self._state_count, self._state_count + inputs, INPUT_SIZE)

@@ -140,3 +140,22 @@ def test_a_users_actuator_constants_win_over_the_vehicle_files_guess():
     assert values["steering_time_constant"] == 0.1  # not given: the file's
     shipped = vehicle_values(resolve(given), "2")
     assert (shipped["speed_time_constant"], shipped["delay_compensation"]) == (0.25, 0.15)
+
+
+def test_a_users_tuning_wins_over_the_vehicle_files_and_the_cars_limits_do_not():
+    """A --params file that retunes the estimator or the cost is run as given (it was
+    silently replaced by the file's values); the car's geometry and limits stay the car's."""
+    from mpc_tracker.commands.compare import vehicle_values
+    from mpc_tracker.params import resolve
+
+    given = {"measurement_filter_time": 0.0, "disturbance_time_constant": 1.0,
+             "lateral_jerk_weight": 0.0, "use_measured_twist": "false",
+             "steering_limit": 0.2, "speed_limit": 3.0}
+    values = vehicle_values(resolve(given), "2", given)
+    assert (values["measurement_filter_time"], values["disturbance_time_constant"],
+            values["lateral_jerk_weight"], values["use_measured_twist"]) == (0.0, 1.0, 0.0,
+                                                                             "false")
+    shipped = vehicle_values(resolve({}), "2")
+    assert (values["steering_limit"], values["speed_limit"]) == (
+        shipped["steering_limit"], shipped["speed_limit"])
+    assert shipped["measurement_filter_time"] == 0.6 and shipped["lateral_jerk_weight"] == 5e-5

@@ -4,7 +4,8 @@
 Plants are ``kinematic`` (the controller's own model) and CommonRoad's ``ks``, ``st``,
 ``mb``; vehicles are ``params`` (the parameters as given) or CommonRoad cars 1-3, whose
 geometry and limits (``config/vehicle_N.yaml``) override the parameters for controller and
-plant alike. Baselines run with their tuned gains for the vehicle (``config/baselines.yaml``).
+plant alike; the file's other values (lags, tuning) yield to a ``--params`` file's.
+Baselines run with their tuned gains for the vehicle (``config/baselines.yaml``).
 Writes ``DIR/compare.json`` (one record per run), ``DIR/compare.md`` (a markdown table, every
 row) and ``DIR/xy_<track>.png`` (the path and every controller's antenna trace, one panel per
 plant, vehicle and speed). A progress bar goes to stderr.
@@ -132,19 +133,27 @@ def config_file(name: str) -> Path:
         return source
 
 
+# What a car file says of the car itself. The plant is that CommonRoad car, so these always
+# come from its file: a --params value would describe another car than the one driven.
+CAR_PARAMETERS = frozenset({
+    "vehicle", "wheelbase", "gps_offset_forward", "gps_offset_left", "steering_limit",
+    "steering_rate_limit", "speed_limit", "acceleration_limit", "vehicle_mass",
+    "cog_to_rear_axle", "cornering_stiffness_front", "cornering_stiffness_rear"})
+
+
 def vehicle_values(values: dict[str, Any], vehicle: str,
                    given: Iterable[str] = ()) -> dict[str, Any]:
     """``values`` with CommonRoad vehicle ``vehicle``'s file over them (``params``: as given).
 
-    The file's geometry and limits are the car's and always win; its actuator constants are
-    a guess for a car not identified, so those of the constants `identify` measures
-    (:data:`~mpc_tracker.commands.identify.CONTROLLER_PARAMETERS`) named in ``given`` (what
-    the user's parameter file set) keep the user's value.
+    The file's geometry and limits (:data:`CAR_PARAMETERS`) are the car's and always win.
+    The rest of the file (the lags, a guess for a car not identified, and the estimator's and
+    the cost's tuning) is where a user starts: what ``given`` (the user's parameter file)
+    names keeps the user's value.
     """
     if vehicle == DEFAULT_VEHICLE:
         return dict(values)
     overrides = load_parameter_file(config_file(f"vehicle_{vehicle}.yaml"), "controller")
-    kept = set(given) & set(CONTROLLER_PARAMETERS)
+    kept = set(given) - CAR_PARAMETERS
     merged = dict(values)
     merged.update({k: v for k, v in overrides.items() if k in SCHEMA_BY_NAME and k not in kept})
     return resolve(merged)

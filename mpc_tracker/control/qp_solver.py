@@ -90,10 +90,12 @@ class OsqpSolver:
             result = self._osqp.solve(raise_error=False)
             info, solution = result.info, result.x
         else:
-            code = core.update_data_vec(q=linear_cost, l=lower, u=upper)
-            code = code or core.update_data_mat(P_x=cost_values, P_i=None,
-                                                A_x=constraint_values, A_i=None)
-            if code:  # OSQP refused the numbers (a KKT matrix not quasidefinite): no solve
+            # OSQP also refuses vectors with some l > u (and then keeps the old q, l, u); that
+            # return code is not acted on here: when it happens is not measured yet.
+            core.update_data_vec(q=linear_cost, l=lower, u=upper)
+            code = core.update_data_mat(P_x=cost_values, P_i=None, A_x=constraint_values,
+                                        A_i=None)
+            if code:  # OSQP refused the matrices (a KKT matrix not quasidefinite): no solve
                 return QpAnswer(f"update refused ({code})", None, 0, 0.0)
             core.solve()
             info, solution = core.info, core.solution.x

@@ -52,9 +52,9 @@ def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
     log = processes.log("controller")
     assert response.status == GoalStatus.STATUS_SUCCEEDED, log
     assert feedback and feedback[0].feedback.distance_to_goal > 9.0
-    # The probe's last odometry can trail the result under load (once, with every core busy:
-    # 15.54 m, 0.46 m behind): a robot at rest short of its goal never gets there, so waiting
-    # for it tells the two apart.
+    # The probe's last odometry may trail the result under load (once, with every core busy,
+    # it read 15.54 m): a robot at rest short of its goal never gets there, so waiting for it
+    # still tells the two apart.
     side.probe.wait_for(lambda: side.speed() < 1e-3
                         and position(side)[0] == pytest.approx(16.0, abs=0.3), 5.0,
                         f"the robot at rest at its goal, 16 m (at {position(side)[0]:.2f} m; "

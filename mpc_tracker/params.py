@@ -463,6 +463,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "measurement_filter_time_limit; along the heading and of the heading it stays "
               "measurement_filter_time (0: measurement_filter_time at every speed)",
               0.0, 100.0),
+    ParamSpec("measurement_filter_noise", 0.0,
+              "GPS noise (m, sigma of each coordinate) at which the filter's time constants "
+              "are measurement_filter_time's: the estimator measures the noise from the fixes "
+              "and shrinks them in proportion below it, to none on a fix good to millimetres "
+              "(0: the configured times at any noise)", 0.0, 1.0),
     ParamSpec("measurement_filter_time_limit", 2.0,
               "Longest time constant (s) of the GPS filter across the heading at low speed and "
               "at rest (with measurement_filter_distance; never below measurement_filter_time)",

@@ -33,6 +33,15 @@ class StateEstimator:
     ``RESET_HEADING`` from the prediction (a jump, a new start), or more than ``RESET_GAP_S``
     after the previous one, replaces the estimate.
 
+    With ``filter_noise`` (m) the filter's times follow the GPS noise measured from the
+    fixes: ``filter_time`` is the time at that noise, and at less noise the times shrink in
+    proportion (:attr:`filter_scale`). A filter averages noise away but also a model error
+    into the estimate; a fix good to a few millimetres needs no filter (vehicle 2 at 2 m/s
+    on the circle, GPS noise 0: 2.9 mm RMS unfiltered, 7.9 mm with 0.6 s). The noise is
+    measured across the heading, from what each fix moved beyond what the estimate
+    predicted since the previous one (:meth:`_measure_noise`): white noise shows there at
+    twice its variance, a model error hardly at all over one fix.
+
     With an :class:`ActuatedModel` the state carries the wheels' actual steering angle as a
     fourth entry, predicted through the servo (lag and rate limit) from the commands: the
     prediction then moves as the vehicle does, so blending does not bias the pose while the
@@ -74,6 +83,10 @@ class StateEstimator:
     SPEED_SCALE_LIMITS = (0.5, 1.5)  # beyond this it is a fault, not a scale
     SPEED_SCALE_FLOOR = 0.5  # m/s: below it the along-track innovation is noise
 
+    # s over which the GPS noise is measured (filter_noise): a start with a fix good to
+    # millimetres is unfiltered within a second or two.
+    NOISE_TIME = 2.0
+
     RESET_DISTANCE_M = 1.0
     RESET_HEADING = 0.5  # rad
     RESET_GAP_S = 1.0  # a longer gap between measurements starts over (bounded work)
@@ -85,6 +98,7 @@ class StateEstimator:
         disturbance_time_constant: float = 0.0,
         disturbance_scaling: str = "lateral_acceleration",
         filter_distance: float = 0.0, filter_time_limit: float = 0.0,
+        filter_noise: float = 0.0,
     ) -> None:
         self.geometry = geometry
         self.step_time = step_time
@@ -92,6 +106,11 @@ class StateEstimator:
         self.filter_time = max(float(filter_time), 0.0)  # s
         self.filter_distance = max(float(filter_distance), 0.0)  # m
         self.filter_time_limit = max(float(filter_time_limit), self.filter_time)  # s
+        self.filter_noise = max(float(filter_noise), 0.0)  # m: the GPS sigma of filter_time
+        # m^2: the GPS noise measured across the heading; until measured, filter_noise's
+        self.noise_variance = self.filter_noise ** 2
+        self._noise_fixes = 0  # fixes measured: their mean until NOISE_TIME weighs more
+        self._residual: FloatArray | None = None  # (2,) the last fix less its estimate (m)
         self._sent: deque[tuple[float, FloatArray]] = deque()  # (time sent, command)
         self._estimate: FloatArray | None = None
         self._estimate_time = 0.0
@@ -126,6 +145,9 @@ class StateEstimator:
         self.twist_bias = np.zeros(2)
         self._twist = None
         self._model_twist_kept = None
+        self.noise_variance = self.filter_noise ** 2
+        self._noise_fixes = 0
+        self._residual = None
 
     def record(self, time: float, command: FloatArray) -> None:
         """A command sent at ``time`` (s)."""
@@ -257,10 +279,12 @@ class StateEstimator:
             innovation[2] = float(wrap_angle(innovation[2]))
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
                     and abs(innovation[2]) <= self.RESET_HEADING):
+                self._measure_noise(float(predicted[2]), innovation, time - previous_time)
                 gains = self._gains(time - previous_time, self._modelled_speed(time, predicted))
                 estimate = predicted + self._correction(predicted[2], innovation, gains)
                 if self._dead_reckoned:
                     self._learn_twist_bias(predicted, innovation, gains)
+        self._keep_residual(measured, estimate)
         self._prune(min(time, previous_time) if previous is not None else time)
         self._estimate, self._estimate_time = estimate, time
         return estimate
@@ -278,6 +302,7 @@ class StateEstimator:
             if (math.hypot(innovation[0], innovation[1]) <= self.RESET_DISTANCE_M
                     and abs(innovation[2]) <= self.RESET_HEADING):
                 elapsed = time - previous_time
+                self._measure_noise(float(predicted[2]), innovation, elapsed)
                 gains = self._gains(elapsed, self._modelled_speed(time, predicted))
                 estimate = predicted.copy()
                 estimate[:3] += self._correction(predicted[2], innovation, gains)
@@ -301,6 +326,7 @@ class StateEstimator:
             if twist is not None:
                 actuators[1] = twist[0] - self.twist_bias[0]
             estimate = np.array([*measured, *actuators[: self.model.state_size - 3]])
+        self._keep_residual(measured, estimate)
         self._prune(min(time, previous_time) if previous is not None else time)
         self._estimate, self._estimate_time = estimate, time
         return estimate
@@ -387,13 +413,44 @@ class StateEstimator:
         it, ``filter_distance / |v|``, when that is longer, up to ``filter_time_limit``: the
         noise is averaged over a distance, so a slow vehicle, whose steering corrects an
         error only over that distance, is not steered by the noise. 0 without a filter.
-        The heading keeps ``filter_time`` (:meth:`_gains`).
+        The heading keeps ``filter_time`` (:meth:`_gains`). Both x :attr:`filter_scale`.
         """
         if self.filter_time <= 0.0 or self.filter_distance <= 0.0:
-            return self.filter_time
+            return self.filter_time * self.filter_scale
         if abs(speed) * self.filter_time_limit <= self.filter_distance:
-            return self.filter_time_limit
-        return max(self.filter_time, self.filter_distance / abs(speed))
+            return self.filter_time_limit * self.filter_scale
+        return max(self.filter_time, self.filter_distance / abs(speed)) * self.filter_scale
+
+    @property
+    def filter_scale(self) -> float:
+        """What the measured GPS noise makes of the filter's times: noise / ``filter_noise``.
+
+        At most 1 (never more filtering than configured); 1 without a ``filter_noise``.
+        """
+        if self.filter_noise <= 0.0:
+            return 1.0
+        return min(math.sqrt(self.noise_variance) / self.filter_noise, 1.0)
+
+    def _measure_noise(self, heading: float, innovation: FloatArray, elapsed: float) -> None:
+        """One fix's step of :attr:`noise_variance`, from its ``innovation`` (3,).
+
+        The innovation less the previous fix's residual (fix - estimate) is what this fix
+        moved beyond the estimate's prediction since that one: across the heading, white
+        noise of variance s^2 gives it a variance 2 s^2, a model error next to nothing over
+        one fix (the speed loop's lag shows along the heading). The mean of the fixes
+        measured, then averaged over :attr:`NOISE_TIME`: a start does not wait for it.
+        """
+        if self.filter_noise <= 0.0 or self._residual is None or elapsed <= 0.0:
+            return
+        moved = innovation[:2] - self._residual
+        across = -math.sin(heading) * moved[0] + math.cos(heading) * moved[1]
+        self._noise_fixes += 1
+        weight = max(1.0 / self._noise_fixes, 1.0 - math.exp(-elapsed / self.NOISE_TIME))
+        self.noise_variance += weight * (0.5 * across * across - self.noise_variance)
+
+    def _keep_residual(self, measured: FloatArray, estimate: FloatArray) -> None:
+        """The fix less the estimate (m, world), for the next fix's :meth:`_measure_noise`."""
+        self._residual = np.asarray(measured[:2], dtype=float) - estimate[:2]
 
     def _gains(self, elapsed: float, speed: float) -> FloatArray:
         """Blend gains (3,) of a measurement ``elapsed`` s after the estimate, at ``speed``.
@@ -406,10 +463,11 @@ class StateEstimator:
         0.2 m/s and 0.02 rad/s biased twist, against 0.9), and the bias loops keep their
         tuned damping. Without a filter, 1 (the measurement).
         """
-        if self.filter_time <= 0.0:
+        heading_time, across_time = self.filter_time * self.filter_scale, self.filter_time_at(speed)
+        if heading_time <= 0.0:
             return np.ones(3)
-        base = 1.0 - math.exp(-elapsed / self.filter_time)
-        return np.array([base, 1.0 - math.exp(-elapsed / self.filter_time_at(speed)), base])
+        base = 1.0 - math.exp(-elapsed / heading_time)
+        return np.array([base, 1.0 - math.exp(-elapsed / across_time), base])
 
     def _speed_gain(self, elapsed: float) -> float:
         """Blend gain of the wheel speed into the speed state, over :attr:`SPEED_FILTER_TIME`.
@@ -421,9 +479,10 @@ class StateEstimator:
         ahead of the car for seconds after it (vehicle 3 sample 7, circle at 6 m/s: 39 mm RMS,
         15.6 mm with this; docs/plant_family.md).
         """
-        if self.filter_time <= 0.0:
+        filter_time = min(self.filter_time * self.filter_scale, self.SPEED_FILTER_TIME)
+        if filter_time <= 0.0:
             return 1.0
-        return 1.0 - math.exp(-elapsed / min(self.filter_time, self.SPEED_FILTER_TIME))
+        return 1.0 - math.exp(-elapsed / filter_time)
 
     @staticmethod
     def _correction(heading: float, innovation: FloatArray, gains: FloatArray) -> FloatArray:

@@ -97,6 +97,8 @@ class MpcSettings:
     # for at most this long (s); see StateEstimator.filter_time_at.
     measurement_filter_distance: float
     measurement_filter_time_limit: float
+    # m: the GPS noise at which the filter keeps its times (0: always); StateEstimator.
+    measurement_filter_noise: float
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:

@@ -221,7 +221,8 @@ class MpcTracker:
                                         delay_compensation, measurement_filter_time,
                                         settings.actuated, settings.disturbance_time_constant,
                                         filter_distance=settings.measurement_filter_distance,
-                                        filter_time_limit=settings.measurement_filter_time_limit)
+                                        filter_time_limit=settings.measurement_filter_time_limit,
+                                        filter_noise=settings.measurement_filter_noise)
         self.previous_command: FloatArray | None = None
         self._previous_time: float | None = None
         self._stopped_since: float | None = None  # s: first of the stop commands since

@@ -1,16 +1,19 @@
 # SPDX-License-Identifier: Apache-2.0
 """``compare --plant-family --identify``: each sample identified from one drive of its own.
 
-The tiny family is vehicle 2's samples 0 (ST) and 1 (MB) at seed 1: speed loops of 0.31 and
-0.43 s, servos of 0.12 and 0.11 s, delays of 25 and 43 ms, twist noise and bias. Each is
+The tiny family is vehicle 2's samples 1 (MB) and 26 (ST) at seed 0: speed loops of 41 and
+19 ms, servos of 55 and 137 ms, delays of 185 and 105 ms, twist noise and bias. Each is
 driven once by the MPC with the shipped vehicle_2.yaml (its guess of a car's lags, not these)
 along the lane change from rest; identify sees the wheel speed and the IMU yaw rate the
 plant's sensors measure. The tyres' yaw lag and the sensors' noise trade servo lag against
 delay (their sum is what the yaw rate shows), so each is checked within 0.05 s and their sum
-within 30 %; the speed loop, seen in the speed alone, within 30 %. Sample 0's drive, which
-stays within 1.3 cm of the path, leaves its 25 ms delay undetermined (0 +- 0.02 s): identify
+within 30 %; the speed loop, seen in the speed alone, within 30 %. Sample 26's 19 ms speed
+loop is too quick for its drive to show (its ramp is the acceleration limit's): identify
 refuses it rather than guess, and the sample has no identified run (the report says why).
+(Seed 1's samples 0 and 1 served here until the car files' filter followed the GPS noise:
+their drives then showed even a 25 ms delay, and both were identified.)
 """
+
 
 from __future__ import annotations
 
@@ -25,9 +28,9 @@ from mpc_tracker.params import load_parameter_file
 from mpc_tracker.sim.family import load_family, sample_plant
 
 FAMILY = config_file("plant_family.yaml")
-TINY = ["compare", "--plant-family", str(FAMILY), "--family-size", "2", "--vehicles", "2",
-        "--seed", "1", "--tracks", "s_curve", "--speeds", "6", "--duration", "2",
-        "--workers", "1", "--identify"]
+TINY = ["compare", "--plant-family", str(FAMILY), "--family-size", "30", "--samples", "1,26",
+        "--vehicles", "2", "--seed", "0", "--tracks", "s_curve", "--speeds", "6",
+        "--duration", "2", "--workers", "1", "--identify"]
 
 
 def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_column(
@@ -36,7 +39,7 @@ def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_co
     assert main([*TINY, "--out", str(out)]) == 0
     family = load_family(FAMILY)
     for index in (1,):
-        sample = sample_plant(family, 2, index, seed=1)
+        sample = sample_plant(family, 2, index, seed=0)
         path = out / "identified" / "vehicle_2" / f"sample_{index}.yaml"
         found = load_parameter_file(path, "controller")
         assert sorted(found) == ["delay_compensation", "speed_time_constant",
@@ -58,8 +61,8 @@ def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_co
         assert (bag / "metadata.yaml").is_file()
     records = json.loads((out / "compare.json").read_text())
     assert sorted((r["plant_sample"], r["controller"]) for r in records) == [
-        (0, "mpc"), (0, "pure_pursuit"), (0, "stanley"),
-        *((1, c) for c in ("mpc", "mpc_identified", "pure_pursuit", "stanley"))]
+        *((1, c) for c in ("mpc", "mpc_identified", "pure_pursuit", "stanley")),
+        (26, "mpc"), (26, "pure_pursuit"), (26, "stanley")]
     run = next(r for r in records if r["plant_sample"] == 1 and r["controller"] ==
                "mpc_identified")
     assert run["plant"] == "mb"
@@ -68,11 +71,11 @@ def test_each_sample_is_identified_from_its_own_drive_and_runs_the_identified_co
     identified = [row for row in summary["summary"] if row["mpc"] == "mpc_identified"]
     assert identified[0]["samples"] == 1
     entries = summary["identification"]
-    assert [(e["plant_sample"], e["status"]) for e in entries] == [(0, "refused"),
-                                                                   (1, "identified")]
-    assert "cannot identify delay_compensation: the fit leaves it undetermined" in (
-        entries[0]["reason"])
-    assert not (out / "identified" / "vehicle_2" / "sample_0.yaml").exists()
+    assert [(e["plant_sample"], e["status"]) for e in entries] == [(1, "identified"),
+                                                                   (26, "refused")]
+    assert "cannot identify speed_time_constant: the fit leaves it undetermined" in (
+        entries[1]["reason"])
+    assert not (out / "identified" / "vehicle_2" / "sample_26.yaml").exists()
     assert all(e["drive_goal_reached"] for e in entries)
     table = (out / "compare.md").read_text()
     assert "| MPC (identified) | s_curve | 6 | all | 1 |" in table

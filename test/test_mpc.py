@@ -17,6 +17,7 @@ from mpc_tracker.control.model import (
 )
 from mpc_tracker.control.mpc import LtvMpc, MpcSettings, MpcStatus
 from mpc_tracker.control.reference import ReferenceRobot
+from mpc_tracker.control.speed_limit import SpeedCap
 from mpc_tracker.params import WEIGHT_LIMIT, defaults
 
 SETTINGS = MpcSettings.from_parameters(dict(horizon_steps=10, solver_tolerance=1e-9))
@@ -637,3 +638,27 @@ def test_numbers_osqp_refuses_give_no_solve_and_the_mpc_stops():
     result = mpc.solve(states[0], states, inputs, inputs[0])
     assert result.status not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE)
     assert result.solver_status.startswith("update refused")
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("target", [0.0, 0.3])
+def test_every_qp_row_keeps_its_lower_end_below_its_upper_under_a_stack_speed_cap(direction,
+                                                                                 target):
+    """OSQP refuses vectors with some l > u and keeps the old ones: a cap must never cause it.
+
+    The stack's cap (a stop, or a crawl) ramps down from the command at the acceleration
+    limit, which the MPC's rate rows can follow (control_loop._limit_toward), either
+    direction: the speed rows' ends are the direction's [0, cap], the rate rows' symmetric
+    windows, and the QP is solved within the cap.
+    """
+    settings = MpcSettings.from_parameters(FAST_CAR)
+    mpc = LtvMpc(settings)
+    mpc.set_direction(direction)
+    states, inputs = accelerating_reference(settings, float(direction))
+    cap = SpeedCap(target, 0.0, abs(float(inputs[0, 0])), settings.acceleration_limit)
+    bounds = cap.bounds(0.0, settings.horizon_steps, settings.step_time, settings.speed_limit)
+    assert bounds is not None and bounds[-1] == target
+    result = mpc.solve(states[0], states, inputs, inputs[0], speed_bounds=bounds)
+    assert np.all(mpc._lower <= mpc._upper)
+    assert result.solver_status == "solved"
+    assert np.all(np.abs(result.predicted_inputs[:, 0]) <= bounds + 1e-6)

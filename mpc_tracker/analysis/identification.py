@@ -70,6 +70,10 @@ GRID_STEP = 0.002  # s, integration grid of the response model
 MOVING_SPEED = 0.5  # m/s: above it the yaw rate tells the steering angle
 MIN_MOVING_TIME = 2.0  # s of motion above MOVING_SPEED the bags need at all
 MIN_STEERING_SPAN = 0.02  # rad the steering command must span while moving (servo constant)
+# s the steering command is averaged over before its span is taken: a turn, not the jitter a
+# feedback loop steers against GPS noise on a straight (vehicle 2, 7 mm of noise, 4 m/s:
+# 0.021 rad raw, which let a straight line's servo be "identified" 50 % off).
+STEERING_SPAN_TIME = 0.5
 MIN_SPEED_SPAN = 0.5  # m/s the speed command must span (speed-loop constant)
 # m/s^2: above it the tyres' slip shows in the yaw rate (about 0.1 g; see the module docstring).
 KINEMATIC_LATERAL_ACCELERATION = 1.0
@@ -403,6 +407,15 @@ class ResponseModel:
 
 
 # -- excitation and the fit ---------------------------------------------------------------------
+def _smoothed(times: np.ndarray, values: np.ndarray, window: float) -> np.ndarray:
+    """``values`` at ``times`` (s), each the mean of those within ``window`` / 2 of it."""
+    totals = np.concatenate([[0.0], np.cumsum(values)])
+    first = np.searchsorted(times, times - 0.5 * window, side="left")
+    last = np.searchsorted(times, times + 0.5 * window, side="right")
+    means: np.ndarray = (totals[last] - totals[first]) / (last - first)
+    return means
+
+
 def excitation_problems(series: Sequence[BagSeries]) -> dict[str, str]:
     """Why each parameter the bags cannot identify cannot be (parameters they can are absent)."""
     dt = float(np.median(np.concatenate([np.diff(s.times) for s in series])))
@@ -419,8 +432,9 @@ def excitation_problems(series: Sequence[BagSeries]) -> dict[str, str]:
                f"lacks): record gentler turns or a lower speed")
         return dict.fromkeys(PARAMETERS, why)
     problems: dict[str, str] = {}
-    steering = np.concatenate([np.interp(s.times[s.moving], s.command_times, s.commands[:, 1])
-                               for s in series])
+    steering = np.concatenate([_smoothed(s.times, np.interp(s.times, s.command_times,
+                                                            s.commands[:, 1]),
+                                         STEERING_SPAN_TIME)[s.moving] for s in series])
     steering_span = float(np.percentile(steering, 98) - np.percentile(steering, 2))
     speeds = np.concatenate([s.commands[:, 0] for s in series])
     speed_span = float(np.percentile(speeds, 98) - np.percentile(speeds, 2))

@@ -157,12 +157,7 @@ class _Stages:
                                                       geometry.gps_offset_forward)
         if slip:
             self.offset = self.offset - np.complex128(1j * slip) * self.speed_squared
-        # The antenna swings about the rear axle at the body's yaw rate, the disturbance's
-        # with the model's: as the estimator's dead reckoning on a measured yaw rate and the
-        # reference (adapt_reference) have it. With the model's alone the MPC planned a
-        # lever-arm velocity of d_w x the antenna offset the reference did not, and held a
-        # steady offset in a turn (MB vehicle 2 on the circle at 2 m/s: 3-5 mm inside).
-        gains = self.rates * self.offset
+        gains = self.yaw * self.offset
         gains += speed_column
         if lateral is not None:
             gains += 1j * lateral
@@ -262,7 +257,7 @@ def actuated_linearization(model: ActuatedModel, state: FloatArray, control: Flo
     direct: ComplexArray = stages.weighted_units
     if model.rear_slip_coefficient:
         direct = direct - ((2j * model.rear_slip_coefficient) * np.abs(speed_column)
-                           * stages.rates * stages.weighted_units)
+                           * stages.yaw * stages.weighted_units)
     if speed_state:
         moved[..., 0, :] += _xy(direct @ speed_shares[1])
         moved[..., 3, :] += _xy(direct @ speed_lags)

@@ -103,9 +103,11 @@
     cusp_tolerance: 0.1
     # Controller: known actuation delay to compensate (s); GPS filter time constant (s), and
     # across the heading below 2 m / 0.3 s = 6.7 m/s the time 2 m take, up to 2 s
-    # (docs/evaluation.md, low speeds).
+    # (docs/evaluation.md, low speeds); 0: those times at any GPS noise (the car files' 0.03 m
+    # shortens them below 3 cm of noise measured from the fixes).
     delay_compensation: 0.0
     measurement_filter_time: 0.3
+    measurement_filter_noise: 0.0
     measurement_filter_distance: 2.0
     measurement_filter_time_limit: 2.0
     # Simulator: steering actuator rate limit (0: none). Path publisher: 0 = geometric track.

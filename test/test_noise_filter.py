@@ -18,20 +18,23 @@ from mpc_tracker.sim.simulation import Plant, PlantOptions
 GEOMETRY = VehicleGeometry(2.5, 1.25, 0.0)
 
 
-def _measured_noise(gps_noise: float, filter_noise: float = 0.03) -> StateEstimator:
-    """An estimator after 12 s of fixes from a car its model has wrong, at 10 Hz.
+def _measured_noise(gps_noise: float, filter_noise: float = 0.03, fixes: int = 120,
+                    actuated: bool = True) -> StateEstimator:
+    """An estimator after ``fixes`` fixes (12 s) from a car its model has wrong, at 10 Hz.
 
     The car's speed loop (0.4 s, 90 % of the command) and servo (0.1 s) are unknown to the
-    model, which has the wheels and the speed follow at once; open-loop commands: 4 s
-    straight at 6 m/s, then a steady turn of 0.15 rad.
+    model (``actuated``: the single track with a servo and speed state, of 0 s; else the
+    kinematic model); open-loop commands: 4 s straight at 6 m/s, then a steady turn of
+    0.15 rad.
     """
     options = PlantOptions(gps_noise_std=gps_noise, speed_time_constant=0.4, speed_scale=0.9,
                            steering_time_constant=0.1, seed=3)
     plant = Plant(GEOMETRY, np.zeros(3), options, initial_speed=5.4)
-    estimator = StateEstimator(GEOMETRY, 0.1, 0.0, 0.6, ActuatedModel(GEOMETRY),
+    estimator = StateEstimator(GEOMETRY, 0.1, 0.0, 0.6,
+                               ActuatedModel(GEOMETRY) if actuated else None,
                                disturbance_time_constant=4.0, filter_noise=filter_noise)
     estimator.reset(np.array([6.0, 0.0]))
-    for k in range(120):
+    for k in range(fixes):
         time = 0.1 * k
         command = np.array([6.0, 0.0 if time < 4.0 else 0.15])
         estimator.plan_state(time, plant.measure())
@@ -41,9 +44,10 @@ def _measured_noise(gps_noise: float, filter_noise: float = 0.03) -> StateEstima
     return estimator
 
 
+@pytest.mark.parametrize("actuated", [True, False])
 @pytest.mark.parametrize("gps_noise", [0.005, 0.02])
-def test_the_gps_noise_is_measured_from_the_fixes(gps_noise):
-    estimator = _measured_noise(gps_noise)
+def test_the_gps_noise_is_measured_from_the_fixes(gps_noise, actuated):
+    estimator = _measured_noise(gps_noise, actuated=actuated)
     assert np.sqrt(estimator.noise_variance) == pytest.approx(gps_noise, rel=0.3)
     assert estimator.filter_scale == pytest.approx(gps_noise / 0.03, rel=0.3)
 
@@ -57,6 +61,11 @@ def test_a_model_that_has_the_car_wrong_does_not_show_as_noise():
     estimator = _measured_noise(0.0)
     assert np.sqrt(estimator.noise_variance) < 0.0015
     assert estimator.filter_scale < 0.05
+
+
+def test_a_start_does_not_wait_for_the_noise_to_be_measured():
+    """After 1 s of clean fixes the filter is short (the mean of the fixes measured so far)."""
+    assert _measured_noise(0.0, fixes=10).filter_scale < 0.1
 
 
 def test_more_noise_than_the_reference_keeps_the_configured_filter():

@@ -47,7 +47,8 @@
     # the noise from the fixes and shortens the filter in proportion below it (0.2 s at 1 cm,
     # none at 0): a filter also averages the model's errors into the estimate. Screened on 15
     # plants of the family at 2-8 m/s, the best fixed time was 0-0.15 s below 0.5 cm, 0.15-0.3
-    # at 1-1.5 cm and 0.3-0.6 at 2 cm (docs/plant_family.md, "A filter that follows the noise").
+    # at 1-1.5 cm and 0.3-0.6 at 2 cm (docs/plant_family.md, "a GPS filter that follows the
+    # noise").
     measurement_filter_noise: 0.03
     # A fixed filter at every speed (the study robot's 2 m across the heading at low speed is
     # off): started from rest with the issue's biased twist (0.2 m/s, 0.02 rad/s), 2 m cost

@@ -14,7 +14,6 @@ refuses it rather than guess, and the sample has no identified run (the report s
 their drives then showed even a 25 ms delay, and both were identified.)
 """
 
-
 from __future__ import annotations
 
 import json

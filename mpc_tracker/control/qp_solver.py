@@ -90,8 +90,9 @@ class OsqpSolver:
             result = self._osqp.solve(raise_error=False)
             info, solution = result.info, result.x
         else:
-            # OSQP also refuses vectors with some l > u (and then keeps the old q, l, u); that
-            # return code is not acted on here: when it happens is not measured yet.
+            # OSQP also refuses vectors with some l > u (and then keeps the old q, l, u); the
+            # MPC's rows never have one (speed rows [0, cap] with caps >= 0, symmetric rate
+            # windows: test_mpc's test_every_qp_row_keeps_its_lower_end_below_its_upper...).
             core.update_data_vec(q=linear_cost, l=lower, u=upper)
             code = core.update_data_mat(P_x=cost_values, P_i=None, A_x=constraint_values,
                                         A_i=None)

@@ -44,8 +44,10 @@ def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
     side, processes = rig
     first, _ = side.send(line_path(0.0, 6.0))
     assert side.result(first, 60.0).status == GoalStatus.STATUS_SUCCEEDED
-    stopped_at = position(side)[0]
-    assert stopped_at == pytest.approx(6.0, abs=0.3)
+    # As below: the probe's last odometry may trail the result under load.
+    side.probe.wait_for(lambda: side.speed() < 1e-3
+                        and position(side)[0] == pytest.approx(6.0, abs=0.3), 5.0,
+                        f"the robot at rest at its first goal, 6 m (at {position(side)[0]:.2f} m)")
     # At rest at the first goal: every odometry answered on the old path says goal_reached.
     second, feedback = side.send(line_path(0.0, 16.0))
     response = side.result(second, 60.0)

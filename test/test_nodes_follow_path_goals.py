@@ -34,6 +34,19 @@ def position(side: Nav2Side) -> tuple[float, float]:
     return pose.x, pose.y
 
 
+def wait_at_rest_at(side: Nav2Side, x: float, context: str = "") -> None:
+    """Wait up to 5 s for the robot at rest within 0.3 m of ``x`` along the line.
+
+    The probe's last odometry may trail an action's result under load (once, with every
+    core busy, it read 15.54 m for a goal at 16 m): a robot at rest short of its goal never
+    gets there, so waiting for it still tells the two apart.
+    """
+    side.probe.wait_for(lambda: side.speed() < 1e-3
+                        and position(side)[0] == pytest.approx(x, abs=0.3), 5.0,
+                        f"the robot at rest at {x:g} m (at {position(side)[0]:.2f} m when the "
+                        f"result came{'; ' + context if context else ''})")
+
+
 @pytest.fixture
 def rig(ros_domain, ros_processes, request) -> Any:
     with nav2_side(ros_domain, ros_processes, getattr(request, "param", {})) as side:
@@ -44,23 +57,14 @@ def test_a_goal_after_a_succeeded_goal_succeeds_at_its_own_goal(rig):
     side, processes = rig
     first, _ = side.send(line_path(0.0, 6.0))
     assert side.result(first, 60.0).status == GoalStatus.STATUS_SUCCEEDED
-    # As below: the probe's last odometry may trail the result under load.
-    side.probe.wait_for(lambda: side.speed() < 1e-3
-                        and position(side)[0] == pytest.approx(6.0, abs=0.3), 5.0,
-                        f"the robot at rest at its first goal, 6 m (at {position(side)[0]:.2f} m)")
+    wait_at_rest_at(side, 6.0)
     # At rest at the first goal: every odometry answered on the old path says goal_reached.
     second, feedback = side.send(line_path(0.0, 16.0))
     response = side.result(second, 60.0)
     log = processes.log("controller")
     assert response.status == GoalStatus.STATUS_SUCCEEDED, log
     assert feedback and feedback[0].feedback.distance_to_goal > 9.0
-    # The probe's last odometry may trail the result under load (once, with every core busy,
-    # it read 15.54 m): a robot at rest short of its goal never gets there, so waiting for it
-    # still tells the two apart.
-    side.probe.wait_for(lambda: side.speed() < 1e-3
-                        and position(side)[0] == pytest.approx(16.0, abs=0.3), 5.0,
-                        f"the robot at rest at its goal, 16 m (at {position(side)[0]:.2f} m; "
-                        f"{response.result.error_msg}; {log})")
+    wait_at_rest_at(side, 16.0, f"{response.result.error_msg}; {log}")
 
 
 def test_a_goal_after_an_aborted_goal_ends_on_its_own_path(rig):

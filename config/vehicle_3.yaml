@@ -50,7 +50,11 @@
     # at 1-1.5 cm and 0.3-0.6 at 2 cm (docs/plant_family.md, "a GPS filter that follows the
     # noise").
     measurement_filter_noise: 0.03
-    # A fixed filter at every speed (the study robot's 2 m across the heading at low speed is
-    # off): started from rest with the issue's biased twist (0.2 m/s, 0.02 rad/s), 2 m cost
-    # 0.5-1.4 mm RMS on vehicle 3's 8 m/s tracks (docs/evaluation.md, low speeds).
-    measurement_filter_distance: 0.0
+    # Below 5 m/s the position is averaged across the heading over 3 m (1 s at 3 m/s, 3 s at
+    # 1 m/s, at most 4 s), and the heading's filter follows its own noise (none on an exact
+    # heading; the 0.6 s at 5 mrad and more): on the family's 90 plants at 1 m/s the losses to
+    # the best baseline fell from 99 of 180 runs to 44, at 2-4 m/s from 17 of 360 to 14, with
+    # the lateral disturbance's disturbance_turn_speed (docs/plant_family.md, "Walking pace").
+    measurement_filter_distance: 3.0
+    measurement_filter_time_limit: 4.0
+    measurement_filter_heading_noise: 0.005

@@ -468,6 +468,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "are measurement_filter_time's: the estimator measures the noise from the fixes "
               "and shrinks them in proportion below it, to none on a fix good to millimetres "
               "(0: the configured times at any noise)", 0.0, 1.0),
+    ParamSpec("measurement_filter_heading_noise", 0.0,
+              "Heading noise (rad) at which the filter's time constant of the heading is "
+              "measurement_filter_time's: the estimator measures the heading's noise apart "
+              "from the position's and shrinks it in proportion below it, to none on an exact "
+              "heading (0: the heading follows the position's noise)", 0.0, 1.0),
     ParamSpec("measurement_filter_time_limit", 2.0,
               "Longest time constant (s) of the GPS filter across the heading at low speed and "
               "at rest (with measurement_filter_distance; never below measurement_filter_time)",
@@ -499,6 +504,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "yaw-rate disturbance growing with the lateral acceleration, which the MPC then "
               "predicts (offset-free; 0: none)",
               0.0, 1000.0),
+    ParamSpec("disturbance_turn_speed", 2.0,
+              "Speed v0 (m/s) added to |v| in the lateral disturbance's regressor, (|v| + v0) w "
+              "instead of v w: what grows with the yaw rate alone (a turning point off the rear "
+              "axle) is learnt in slow turns too, where v w is too small to learn from (0: v w)",
+              0.0, 20.0),
     ParamSpec("use_measured_twist", "auto",
               "The estimator dead-reckons between fixes on the odometry's twist (wheel speed, "
               "yaw rate), learning the sensors' biases; auto: once the odometry carries a twist "

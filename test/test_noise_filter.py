@@ -19,7 +19,8 @@ GEOMETRY = VehicleGeometry(2.5, 1.25, 0.0)
 
 
 def _measured_noise(gps_noise: float, filter_noise: float = 0.03, fixes: int = 120,
-                    actuated: bool = True) -> StateEstimator:
+                    actuated: bool = True, heading_noise: float = 0.0,
+                    heading_filter_noise: float = 0.0) -> StateEstimator:
     """An estimator after ``fixes`` fixes (12 s) from a car its model has wrong, at 10 Hz.
 
     The car's speed loop (0.4 s, 90 % of the command) and servo (0.1 s) are unknown to the
@@ -28,11 +29,12 @@ def _measured_noise(gps_noise: float, filter_noise: float = 0.03, fixes: int = 1
     0.15 rad.
     """
     options = PlantOptions(gps_noise_std=gps_noise, speed_time_constant=0.4, speed_scale=0.9,
-                           steering_time_constant=0.1, seed=3)
+                           steering_time_constant=0.1, seed=3, heading_noise_std=heading_noise)
     plant = Plant(GEOMETRY, np.zeros(3), options, initial_speed=5.4)
     estimator = StateEstimator(GEOMETRY, 0.1, 0.0, 0.6,
                                ActuatedModel(GEOMETRY) if actuated else None,
-                               disturbance_time_constant=4.0, filter_noise=filter_noise)
+                               disturbance_time_constant=4.0, filter_noise=filter_noise,
+                               heading_noise=heading_filter_noise)
     estimator.reset(np.array([6.0, 0.0]))
     for k in range(fixes):
         time = 0.1 * k
@@ -102,13 +104,81 @@ def _lane_change_rms(gps_noise: float, **controller: float) -> float:
 
 
 def test_on_a_clean_fix_the_car_file_filters_less_and_tracks_closer():
-    """Measured: 3.9 mm against 5.9 with the 0.6 s filter at any noise."""
+    """Measured: 3.9 mm against 6.9 with the 0.6 s filter at any noise, of the heading too."""
     assert resolve(vehicle_values(resolve({}), "2"))["measurement_filter_noise"] == 0.03
     follows = _lane_change_rms(0.0)
-    assert follows <= 0.75 * _lane_change_rms(0.0, measurement_filter_noise=0.0)
+    assert follows <= 0.75 * _lane_change_rms(0.0, measurement_filter_noise=0.0,
+                                              measurement_filter_heading_noise=0.0)
 
 
 def test_at_the_reference_noise_the_car_file_filters_as_before():
-    """Measured at 3 cm: 8.5 mm against 8.8 with the 0.6 s filter at any noise."""
+    """Measured at 3 cm: 6.7 mm against 8.7 (the exact heading no longer filtered)."""
     follows = _lane_change_rms(0.03)
-    assert follows <= 1.05 * _lane_change_rms(0.03, measurement_filter_noise=0.0)
+    assert follows <= 1.05 * _lane_change_rms(0.03, measurement_filter_noise=0.0,
+                                              measurement_filter_heading_noise=0.0)
+
+
+@pytest.mark.parametrize(("gps_noise", "heading_noise"), [(0.02, 0.0), (0.0, 0.0025),
+                                                          (0.01, 0.004)])
+def test_the_heading_noise_is_measured_apart_from_the_positions(gps_noise, heading_noise):
+    """An exact heading beside a noisy fix is hardly filtered, a noisy one beside a clean fix is.
+
+    On the exact heading the model's yaw error over one fix (its servo is 0 s, the car's
+    0.1 s) measures as 0.11 of the 5 mrad reference.
+    """
+    estimator = _measured_noise(gps_noise, heading_noise=heading_noise,
+                                heading_filter_noise=0.005)
+    assert estimator.filter_scale == pytest.approx(gps_noise / 0.03, rel=0.3, abs=0.05)
+    assert estimator.heading_filter_scale == pytest.approx(heading_noise / 0.005, rel=0.3,
+                                                           abs=0.15)
+
+
+def test_without_a_heading_reference_the_heading_follows_the_positions_noise():
+    estimator = _measured_noise(0.015, heading_noise=0.0)
+    assert estimator.heading_filter_scale == estimator.filter_scale == pytest.approx(0.5, rel=0.3)
+
+
+def test_a_reset_forgets_the_heading_noise_measured():
+    estimator = _measured_noise(0.0, heading_filter_noise=0.005)
+    estimator.reset()
+    assert estimator.heading_filter_scale == 1.0
+
+
+def _slow_lane_change_rms(heading_noise: float, **controller: float) -> float:
+    """RMS cross-track error (m): ST vehicle 2 and its file, lane change at 1 m/s, 2 cm GPS noise.
+
+    The car has the file's speed loop, servo and delay (0.25, 0.1 and 0.15 s).
+    """
+    values = resolve(dict(vehicle_values(resolve({}), "2"), plant_model="st",
+                          lateral_acceleration_limit=4.0, plant_speed_time_constant=0.25,
+                          plant_steering_time_constant=0.1,
+                          plant_heading_noise_std=heading_noise, **controller))
+    options = plant_options_from(values, gps_noise_std=0.02, actuation_delay=0.15)
+    run = run_track("lane_change", values, "mpc", 1.0, options)
+    assert not any(run.log.plan_violations)
+    return float(np.sqrt(np.mean(run.cross_track_errors ** 2)))
+
+
+PREVIOUS_FILTER = {"measurement_filter_heading_noise": 0.0, "measurement_filter_distance": 0.0}
+
+
+def test_at_walking_pace_the_car_file_filters_the_noisy_fix_longer_and_the_heading_less():
+    """Measured: 2.7 mm RMS against 4.6 with 0.6 s across at any speed (the files before).
+
+    At 1 cm of heading noise the files measured 7.2 mm against 6.9 (docs/plant_family.md).
+    """
+    values = resolve(vehicle_values(resolve({}), "2"))
+    assert values["measurement_filter_heading_noise"] == 0.005
+    assert values["measurement_filter_distance"] == 3.0
+    assert _slow_lane_change_rms(0.0) <= 0.85 * _slow_lane_change_rms(0.0, **PREVIOUS_FILTER)
+
+
+def test_an_exact_heading_beside_a_noisy_fix_is_not_filtered_as_the_fix_is():
+    """Measured at 3 cm of GPS noise, 8 m/s: 6.7 mm RMS against 8.2 with the fix's scale."""
+    assert _lane_change_rms(0.03) <= 0.9 * _lane_change_rms(
+        0.03, measurement_filter_heading_noise=0.0)
+
+
+def test_a_noisy_heading_is_filtered_as_before():
+    """Measured at 5 mrad of heading noise: 4.3 mm RMS against 5.6."""
+    assert _slow_lane_change_rms(0.005) <= _slow_lane_change_rms(0.005, **PREVIOUS_FILTER)

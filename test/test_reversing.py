@@ -391,11 +391,12 @@ def test_reverse_segments_predict_the_disturbance_per_step_and_forward_ones_hold
     assert any(np.abs(d).max() > 0.0 for d in forward + reverse)
 
 
+@pytest.mark.parametrize("turn_speed", [0.0, 2.0])
 @pytest.mark.parametrize("scaling", ["lateral_acceleration", "speed", "constant"])
-def test_the_disturbance_along_a_horizon_is_the_estimators_at_each_step(scaling):
+def test_the_disturbance_along_a_horizon_is_the_estimators_at_each_step(scaling, turn_speed):
     model = ActuatedModel(GEOMETRY, 0.1, 0.01, 0.0046, speed_time_constant=0.3)
     estimator = StateEstimator(GEOMETRY, 0.1, model=model, disturbance_time_constant=4.0,
-                               disturbance_scaling=scaling)
+                               disturbance_scaling=scaling, turn_speed=turn_speed)
     estimator.disturbance_gains = np.array([0.02, -0.5])  # beyond the yaw-rate limit at 2 m/s
     speeds, steerings = np.linspace(-2.0, 0.0, 20), np.linspace(-0.5, 0.5, 20)
     along = estimator.disturbance_along(speeds, steerings)

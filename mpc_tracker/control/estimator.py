@@ -35,12 +35,13 @@ class StateEstimator:
 
     With ``filter_noise`` (m) the filter's times follow the GPS noise measured from the
     fixes: ``filter_time`` is the time at that noise, and at less noise the times shrink in
-    proportion (:attr:`filter_scale`). A filter averages noise away but also a model error
-    into the estimate; a fix good to a few millimetres needs no filter (vehicle 2 at 2 m/s
-    on the circle, GPS noise 0: 2.9 mm RMS unfiltered, 7.9 mm with 0.6 s). The noise is
-    measured across the heading, from what each fix moved beyond what the estimate
-    predicted since the previous one (:meth:`_measure_noise`): white noise shows there at
-    twice its variance, a model error hardly at all over one fix.
+    proportion (:attr:`filter_scale`); with ``heading_noise`` (rad) the heading's follows
+    the heading's own noise (:attr:`heading_filter_scale`). A filter averages noise away
+    but also a model error into the estimate; a fix good to a few millimetres needs no
+    filter (vehicle 2 at 2 m/s on the circle, GPS noise 0: 2.9 mm RMS unfiltered, 7.9 mm
+    with 0.6 s). The noise is measured across the heading, from what each fix moved beyond
+    what the estimate predicted since the previous one (:meth:`_measure_noise`): white
+    noise shows there at twice its variance, a model error hardly at all over one fix.
 
     With an :class:`ActuatedModel` the state carries the wheels' actual steering angle as a
     fourth entry, predicted through the servo (lag and rate limit) from the commands: the
@@ -52,7 +53,10 @@ class StateEstimator:
     integrator ``d += (g / T_d) nu``, ``g`` the blend gain, ``nu`` the lateral and heading
     innovation), ``speed`` (|v|: a slip angle and a curvature offset, nothing at a stop) or
     ``lateral_acceleration`` (``v w``: what a linear-tyre model misses in a turn, nothing on
-    a straight or at a stop). The gains ``k`` learn by normalised steps,
+    a straight or at a stop; the lateral one ``sign(v) (|v| + v0) w`` with ``turn_speed``
+    v0, so that a car turning about a point off its rear axle, a lateral velocity that
+    grows with the yaw rate alone, is learnt in a slow turn too: MB at 1 m/s on the 10 m
+    circle, docs/plant_family.md). The gains ``k`` learn by normalised steps,
     ``k += (g / T_d) nu phi / (phi^2 + phi_0^2)``: no learning where ``phi`` is near 0, so a
     transient at low speed or a straight after a turn leaves no phantom drift behind.
 
@@ -98,7 +102,7 @@ class StateEstimator:
         disturbance_time_constant: float = 0.0,
         disturbance_scaling: str = "lateral_acceleration",
         filter_distance: float = 0.0, filter_time_limit: float = 0.0,
-        filter_noise: float = 0.0,
+        filter_noise: float = 0.0, turn_speed: float = 0.0, heading_noise: float = 0.0,
     ) -> None:
         self.geometry = geometry
         self.step_time = step_time
@@ -109,8 +113,13 @@ class StateEstimator:
         self.filter_noise = max(float(filter_noise), 0.0)  # m: the GPS sigma of filter_time
         # m^2: the GPS noise measured across the heading; until measured, filter_noise's
         self.noise_variance = self.filter_noise ** 2
+        # rad: the heading sigma of filter_time (0: the heading takes filter_scale)
+        self.heading_noise = max(float(heading_noise), 0.0)
+        # rad^2: the heading noise measured; until measured, heading_noise's
+        self.heading_noise_variance = self.heading_noise ** 2
         self._noise_fixes = 0  # fixes measured: their mean until NOISE_TIME weighs more
-        self._residual: FloatArray | None = None  # (2,) the last fix less its estimate (m)
+        # (3,) the last fix less its estimate (m, m, rad)
+        self._residual: FloatArray | None = None
         self._sent: deque[tuple[float, FloatArray]] = deque()  # (time sent, command)
         self._estimate: FloatArray | None = None
         self._estimate_time = 0.0
@@ -120,6 +129,8 @@ class StateEstimator:
             raise ValueError(f"disturbance_scaling {disturbance_scaling!r} is not one of "
                              f"{', '.join(self.REGRESSOR_FLOORS)}")
         self.disturbance_scaling = disturbance_scaling
+        # m/s: v0 of the lateral regressor sign(v) (|v| + v0) w (disturbance_turn_speed)
+        self.turn_speed = max(float(turn_speed), 0.0)
         self.disturbance_gains = np.zeros(2)  # k: d = phi k
         self.disturbance = np.zeros(2)  # [d_y (m/s), d_w (rad/s)] at the last plan state
         self._steering = 0.0  # rad, the wheels' angle at the start of the commands kept
@@ -146,6 +157,7 @@ class StateEstimator:
         self._twist = None
         self._model_twist_kept = None
         self.noise_variance = self.filter_noise ** 2
+        self.heading_noise_variance = self.heading_noise ** 2
         self._noise_fixes = 0
         self._residual = None
 
@@ -161,24 +173,28 @@ class StateEstimator:
             acting = command
         return acting
 
-    def regressor(self, speed: float, steering: float) -> float:
-        """``phi`` of the disturbance at rear-axle ``speed`` (m/s) and wheel angle (rad)."""
+    def regressors(self, speed: float, steering: float) -> tuple[float, float]:
+        """(``phi_y``, ``phi_w``) of the disturbance at rear-axle ``speed`` (m/s), wheel angle.
+
+        With ``lateral_acceleration``, ``sign(v) (|v| + v0) w`` and ``v w`` (rad for the angle).
+        """
         if self.disturbance_scaling == "speed":
-            return abs(speed)
+            return abs(speed), abs(speed)
         model = self.model
         if self.disturbance_scaling == "lateral_acceleration" and model is not None:
             # model.yaw_rate in scalars: called for every servo piece of every propagation
             shape = steering if model.linear_steering else math.tan(steering)
-            return speed * (speed * shape / (model.geometry.wheelbase
-                                             + model.understeer_gradient * speed * abs(speed)))
-        return 1.0
+            rate = speed * shape / (model.geometry.wheelbase
+                                    + model.understeer_gradient * speed * abs(speed))
+            return (speed + math.copysign(self.turn_speed, speed)) * rate, speed * rate
+        return 1.0, 1.0
 
     def disturbance_at(self, speed: float, steering: float) -> FloatArray:
         """The disturbance [d_y, d_w] the model predicts at ``speed`` and ``steering``."""
-        phi = self.regressor(speed, steering)
+        phi_y, phi_w = self.regressors(speed, steering)
         (gain_y, gain_w), (limit_y, limit_w) = self.disturbance_gains, self.DISTURBANCE_LIMITS
-        return np.array([min(max(phi * gain_y, -limit_y), limit_y),
-                         min(max(phi * gain_w, -limit_w), limit_w)])
+        return np.array([min(max(phi_y * gain_y, -limit_y), limit_y),
+                         min(max(phi_w * gain_w, -limit_w), limit_w)])
 
     def disturbance_along(self, speeds: FloatArray, steerings: FloatArray) -> FloatArray:
         """:meth:`disturbance_at` (N, 2) of each step's speed and wheel angle (N,) (m/s, rad).
@@ -186,13 +202,14 @@ class StateEstimator:
         The MPC's horizon on a reverse segment: the disturbance fades where the speed does.
         """
         speeds = np.asarray(speeds, dtype=float)
+        phi = np.ones((len(speeds), 2))
         if self.disturbance_scaling == "speed":
-            phi = np.abs(speeds)
+            phi *= np.abs(speeds)[:, None]
         elif self.disturbance_scaling == "lateral_acceleration" and self.model is not None:
-            phi = speeds * self.model.yaw_rate(speeds, np.asarray(steerings, dtype=float))
-        else:
-            phi = np.ones_like(speeds)
-        along: FloatArray = np.clip(phi[:, None] * self.disturbance_gains,
+            rates = self.model.yaw_rate(speeds, np.asarray(steerings, dtype=float))
+            phi[:, 0] = (speeds + np.copysign(self.turn_speed, speeds)) * rates
+            phi[:, 1] = speeds * rates
+        along: FloatArray = np.clip(phi * self.disturbance_gains,
                                     -self.DISTURBANCE_LIMITS, self.DISTURBANCE_LIMITS)
         return along
 
@@ -395,7 +412,8 @@ class StateEstimator:
                          geometry.gps_offset_forward - slip * speed * abs(speed))
         lateral = 0.0
         if self.model is not None:  # d_y = phi k_y with phi of the measured motion
-            phi = {"speed": abs(speed), "lateral_acceleration": speed * yaw_rate}.get(
+            phi = {"speed": abs(speed), "lateral_acceleration":
+                   (speed + math.copysign(self.turn_speed, speed)) * yaw_rate}.get(
                 self.disturbance_scaling, 1.0)
             limit = self.DISTURBANCE_LIMITS[0]
             lateral = min(max(phi * float(self.disturbance_gains[0]), -limit), limit)
@@ -431,26 +449,46 @@ class StateEstimator:
             return 1.0
         return min(math.sqrt(self.noise_variance) / self.filter_noise, 1.0)
 
+    @property
+    def heading_filter_scale(self) -> float:
+        """What the measured heading noise makes of the heading's filter time.
+
+        Measured heading noise / ``heading_noise``, at most 1; :attr:`filter_scale` without
+        a ``heading_noise``. The heading is another sensor than the position (two antennas,
+        an INS): an exact heading filtered over 0.6 s only averages the model's yaw errors
+        into the estimate.
+        """
+        if self.heading_noise <= 0.0:
+            return self.filter_scale
+        return min(math.sqrt(self.heading_noise_variance) / self.heading_noise, 1.0)
+
     def _measure_noise(self, heading: float, innovation: FloatArray, elapsed: float) -> None:
         """One fix's step of :attr:`noise_variance`, from its ``innovation`` (3,).
 
         The innovation less the previous fix's residual (fix - estimate) is what this fix
         moved beyond the estimate's prediction since that one: across the heading, white
         noise of variance s^2 gives it a variance 2 s^2, a model error next to nothing over
-        one fix (the speed loop's lag shows along the heading). The mean of the fixes
+        one fix (the speed loop's lag shows along the heading). The heading's the same way,
+        into :attr:`heading_noise_variance` (with a ``heading_noise``). The mean of the fixes
         measured, then averaged over :attr:`NOISE_TIME`: a start does not wait for it.
         """
-        if self.filter_noise <= 0.0 or self._residual is None or elapsed <= 0.0:
+        if self._residual is None or elapsed <= 0.0:
             return
-        moved = innovation[:2] - self._residual
-        across = -math.sin(heading) * moved[0] + math.cos(heading) * moved[1]
+        moved = innovation - self._residual
         self._noise_fixes += 1
         weight = max(1.0 / self._noise_fixes, 1.0 - math.exp(-elapsed / self.NOISE_TIME))
-        self.noise_variance += weight * (0.5 * across * across - self.noise_variance)
+        if self.filter_noise > 0.0:
+            across = -math.sin(heading) * moved[0] + math.cos(heading) * moved[1]
+            self.noise_variance += weight * (0.5 * across * across - self.noise_variance)
+        if self.heading_noise > 0.0:
+            turned = float(wrap_angle(moved[2]))
+            self.heading_noise_variance += weight * (0.5 * turned * turned
+                                                     - self.heading_noise_variance)
 
     def _keep_residual(self, measured: FloatArray, estimate: FloatArray) -> None:
-        """The fix less the estimate (m, world), for the next fix's :meth:`_measure_noise`."""
-        self._residual = np.asarray(measured[:2], dtype=float) - estimate[:2]
+        """The fix less the estimate (m, world; rad), for the next fix's :meth:`_measure_noise`."""
+        self._residual = np.asarray(measured[:3], dtype=float) - estimate[:3]
+        self._residual[2] = float(wrap_angle(self._residual[2]))
 
     def _gains(self, elapsed: float, speed: float) -> FloatArray:
         """Blend gains (3,) of a measurement ``elapsed`` s after the estimate, at ``speed``.
@@ -461,13 +499,16 @@ class StateEstimator:
         not yet learnt leaves an error of the bias x the filter time (a 2 s filter of all
         three held 2.2 cm RMS on an 8 m/s circle started from rest, ST vehicle 3 with a
         0.2 m/s and 0.02 rad/s biased twist, against 0.9), and the bias loops keep their
-        tuned damping. Without a filter, 1 (the measurement).
+        tuned damping. The heading's x :attr:`heading_filter_scale`, the position's x
+        :attr:`filter_scale`. Without a filter, 1 (the measurement).
         """
-        heading_time, across_time = self.filter_time * self.filter_scale, self.filter_time_at(speed)
-        if heading_time <= 0.0:
-            return np.ones(3)
-        base = 1.0 - math.exp(-elapsed / heading_time)
-        return np.array([base, 1.0 - math.exp(-elapsed / across_time), base])
+        along_time, across_time = self.filter_time * self.filter_scale, self.filter_time_at(speed)
+        heading_time = self.filter_time * self.heading_filter_scale
+        gains = np.ones(3)
+        for axis, time_constant in enumerate((along_time, across_time, heading_time)):
+            if time_constant > 0.0:
+                gains[axis] = 1.0 - math.exp(-elapsed / time_constant)
+        return gains
 
     def _speed_gain(self, elapsed: float) -> float:
         """Blend gain of the wheel speed into the speed state, over :attr:`SPEED_FILTER_TIME`.
@@ -550,10 +591,10 @@ class StateEstimator:
             yaw_miss = (measured_rate - model_rate
                         - float(self.disturbance_at(speed, float(predicted[3]))[1])
                         ) * elapsed / gains[2]
-        phi = self.regressor(speed, float(predicted[3]))
+        phi = np.array(self.regressors(speed, float(predicted[3])))
         floor = self.REGRESSOR_FLOORS[self.disturbance_scaling]
-        step = phi / (phi * phi + floor * floor)
-        learnt = self.disturbance_gains + step / self.disturbance_time_constant * np.array(
+        steps = phi / (phi * phi + floor * floor)
+        learnt = self.disturbance_gains + steps / self.disturbance_time_constant * np.array(
             [gains[1] * lateral, gains[2] * yaw_miss])
         self.disturbance_gains = np.clip(learnt, -self.DISTURBANCE_LIMITS,
                                          self.DISTURBANCE_LIMITS)

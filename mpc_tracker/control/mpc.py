@@ -93,12 +93,16 @@ class MpcSettings:
     actuated: ActuatedModel | None
     # s, how fast the estimator learns the disturbance the MPC predicts (0: none).
     disturbance_time_constant: float
+    # m/s: v0 of the lateral disturbance's regressor sign(v) (|v| + v0) w (StateEstimator).
+    disturbance_turn_speed: float
     # The estimator's GPS filter at low speed: it averages over at least this distance (m),
     # for at most this long (s); see StateEstimator.filter_time_at.
     measurement_filter_distance: float
     measurement_filter_time_limit: float
     # m: the GPS noise at which the filter keeps its times (0: always); StateEstimator.
     measurement_filter_noise: float
+    # rad: the heading noise at which its filter keeps its time (0: the position's scale).
+    measurement_filter_heading_noise: float
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> MpcSettings:

@@ -222,7 +222,9 @@ class MpcTracker:
                                         settings.actuated, settings.disturbance_time_constant,
                                         filter_distance=settings.measurement_filter_distance,
                                         filter_time_limit=settings.measurement_filter_time_limit,
-                                        filter_noise=settings.measurement_filter_noise)
+                                        filter_noise=settings.measurement_filter_noise,
+                                        heading_noise=settings.measurement_filter_heading_noise,
+                                        turn_speed=settings.disturbance_turn_speed)
         self.previous_command: FloatArray | None = None
         self._previous_time: float | None = None
         self._stopped_since: float | None = None  # s: first of the stop commands since

@@ -55,7 +55,8 @@
     # heading; the 0.6 s at 5 mrad and more): on the family's 90 plants at 1 m/s the losses to
     # the best baseline fell from 99 of 180 runs to 44, at 2-4 m/s from 17 of 360 to 14, with
     # the lateral disturbance's disturbance_turn_speed (docs/plant_family.md, "Walking pace").
-    # On a heading with 5 mrad of noise the 3 m cost 5-10 % at 1 m/s: set 0 for such a heading.
+    # The 3 m shrink as the measured heading noise grows, to none at 5 mrad: across the heading
+    # the prediction runs on the heading, and a noisy one turns it.
     measurement_filter_distance: 3.0
     measurement_filter_time_limit: 4.0
     measurement_filter_heading_noise: 0.005

@@ -472,7 +472,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "Heading noise (rad) at which the filter's time constant of the heading is "
               "measurement_filter_time's: the estimator measures the heading's noise apart "
               "from the position's and shrinks it in proportion below it, to none on an exact "
-              "heading (0: the heading follows the position's noise)", 0.0, 1.0),
+              "heading; measurement_filter_distance shrinks as that noise grows, to none at it "
+              "(0: the heading follows the position's noise, the distance stays)", 0.0, 1.0),
     ParamSpec("measurement_filter_time_limit", 2.0,
               "Longest time constant (s) of the GPS filter across the heading at low speed and "
               "at rest (with measurement_filter_distance; never below measurement_filter_time)",
